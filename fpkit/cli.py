@@ -1,0 +1,144 @@
+"""The ``fpkit`` command line: argument parsing only; the work is done by library functions.
+
+Exit codes: 0 success, 2 usage error (bad arguments, unusable input or output), 3 finished but
+some records were quarantined, 1 an unexpected internal error (run with ``--debug`` for the
+traceback), 130 interrupted.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import os
+import sys
+from pathlib import Path
+
+from fpkit import __version__
+
+log = logging.getLogger("fpkit")
+
+EXIT_OK, EXIT_INTERNAL, EXIT_USAGE, EXIT_QUARANTINED = 0, 1, 2, 3
+
+
+class UsageError(Exception):
+    """Raised by command handlers for a problem the user can fix; printed as one line."""
+
+
+def _bytes(text: str) -> int:
+    units = {"k": 2**10, "m": 2**20, "g": 2**30}
+    t = text.strip().lower().removesuffix("ib").removesuffix("b")
+    try:
+        if t and t[-1] in units:
+            return int(float(t[:-1]) * units[t[-1]])
+        return int(t)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a size (e.g. 64MiB, 1048576)") from None
+
+
+def _add_ingest(sub) -> None:
+    p = sub.add_parser(
+        "ingest", help="decode campaign uploads into a parquet dataset",
+        description="Decode campaign uploads (a campaign tree of .pbf/.pbf.err files, or "
+        ".pbs/.pbs.gz streams of length-delimited DataPack messages) into a dataset directory "
+        "of parquet tables: submissions, wifi, imu, phone_steps (and participants). Records that "
+        "cannot be ingested go to DATASET/quarantine with their file, offset, reason and bytes. "
+        "Re-running on the same or new uploads never duplicates a submission. "
+        "Exit status: 0 all ingested, 3 some records quarantined, 2 usage error.")
+    p.add_argument("sources", nargs="+", metavar="SOURCE",
+                   help="campaign tree folder, upload file or stream file")
+    p.add_argument("--out", required=True, metavar="DATASET", help="dataset directory "
+                   "(created, or extended when it is an fpkit dataset)")
+    p.add_argument("--site", metavar="FILE", help="building perimeters: building_dict.json or "
+                   "a GeoJSON FeatureCollection (building_id, name, floors)")
+    p.add_argument("--participants", metavar="FILE", help="participants.csv (participant_id, "
+                   "registered_at, recruitment, department)")
+    p.add_argument("--config", metavar="FILE", help="campaign.toml (name, timezone, "
+                   "campus_ssids, scoring, validity)")
+    p.add_argument("--max-record-bytes", type=_bytes, default="64MiB", metavar="SIZE",
+                   help="largest accepted message (default 64MiB)")
+    p.add_argument("--max-gzip-ratio", type=float, default=1000.0, metavar="R",
+                   help="inflate ratio above which a .gz input is a bomb (default 1000)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_ingest)
+
+
+def _cmd_ingest(args) -> int:
+    from fpkit.io import IngestError, Limits, ingest
+
+    limits = Limits(max_record_bytes=args.max_record_bytes, max_gzip_ratio=args.max_gzip_ratio)
+    try:
+        report = ingest(args.sources, args.out, site=args.site, participants=args.participants,
+                        config=args.config, limits=limits,
+                        progress=False if args.no_progress else None)
+    except IngestError as e:
+        raise UsageError(str(e)) from None
+    print(report.summary())
+    return report.exit_code
+
+
+def _add_demo(sub) -> None:
+    p = sub.add_parser(
+        "demo", help="run every stage on the bundled demo campaign",
+        description="Run the stages that exist on the bundled demo campaign (datasets/), "
+        "writing everything under --out, and print where the results are.")
+    p.add_argument("--out", default="fpkit-demo", metavar="DIR",
+                   help="output folder (default ./fpkit-demo); replaced if it is an earlier "
+                   "demo output")
+    p.set_defaults(func=_cmd_demo)
+
+
+def _cmd_demo(args) -> int:
+    from fpkit.demo import DemoError, run_demo
+
+    try:
+        result = run_demo(Path(args.out))
+    except DemoError as e:
+        raise UsageError(str(e)) from None
+    print(result.summary())
+    return EXIT_OK
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="fpkit",
+        description="Offline data analysis and localization for crowdsourced Wi-Fi "
+        "fingerprints. Run 'fpkit COMMAND --help' for a command's options.")
+    parser.add_argument("--version", action="version", version=f"fpkit {__version__}")
+    parser.add_argument("-v", "--verbose", action="store_true", help="log progress details")
+    parser.add_argument("--debug", action="store_true",
+                        help="show tracebacks of internal errors")
+    sub = parser.add_subparsers(title="commands", dest="command", metavar="COMMAND")
+    _add_ingest(sub)
+    _add_demo(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
+                        format="%(levelname)s %(name)s: %(message)s")
+    if not getattr(args, "func", None):
+        parser.print_help()
+        return EXIT_USAGE
+    try:
+        return args.func(args)
+    except UsageError as e:
+        print(f"fpkit {args.command}: error: {e}", file=sys.stderr)
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        print("fpkit: interrupted", file=sys.stderr)
+        return 130
+    except BrokenPipeError:
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return EXIT_OK
+    except Exception as e:  # noqa: BLE001 - the CLI prints one line, not a traceback
+        if args.debug:
+            raise
+        print(f"fpkit {args.command}: internal error: {type(e).__name__}: {e} "
+              "(run with --debug for the traceback)", file=sys.stderr)
+        return EXIT_INTERNAL
+
+
+if __name__ == "__main__":
+    sys.exit(main())

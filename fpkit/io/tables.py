@@ -1,0 +1,238 @@
+"""Column definitions of the dataset tables: names, Arrow types, units and meaning.
+
+Every table fpkit writes is declared here once, as a :class:`Table`. The declarations are the
+documentation (``fpkit.io.tables.describe()`` renders them, the README links them) and the
+contract that writers are checked against.
+
+Conventions
+-----------
+- Times are Unix milliseconds (``*_ms``). Phone clocks (microseconds since boot, ``*_boot_us``)
+  are kept raw beside them; ``t_ms = device_boot_ms + t_boot_us / 1000`` (float64, which keeps
+  microsecond resolution for present-day Unix times).
+- Angles are degrees (``*_deg``, WGS 84), RSS is dBm (``rss_dbm``), frequencies MHz.
+- ``building_id`` and ``floor`` are hive partition keys of the tables that carry them: on disk
+  ``<table>/building_id=<id>/floor=<n>/part-*.parquet`` (values percent-encoded, null as
+  ``__HIVE_DEFAULT_PARTITION__``). ``read_table`` returns them as ordinary columns.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import pyarrow as pa
+
+
+@dataclass(frozen=True)
+class Column:
+    """One column: name, Arrow type, unit (``""`` when unitless) and meaning."""
+
+    name: str
+    type: pa.DataType
+    unit: str
+    doc: str
+    nullable: bool = True
+
+
+@dataclass(frozen=True)
+class Table:
+    """A dataset table: its columns, partition keys and a one-line meaning."""
+
+    name: str
+    doc: str
+    columns: tuple[Column, ...]
+    partition_by: tuple[str, ...] = ()
+
+    @property
+    def schema(self) -> pa.Schema:
+        """Arrow schema of the stored files (partition keys excluded)."""
+        return pa.schema(
+            [pa.field(c.name, c.type, nullable=c.nullable) for c in self.columns
+             if c.name not in self.partition_by]
+        )
+
+    @property
+    def full_schema(self) -> pa.Schema:
+        """Arrow schema including the partition keys, as :func:`fpkit.io.read_table` returns it."""
+        return pa.schema([pa.field(c.name, c.type, nullable=c.nullable) for c in self.columns])
+
+    def column(self, name: str) -> Column:
+        for c in self.columns:
+            if c.name == name:
+                return c
+        raise KeyError(f"table {self.name!r} has no column {name!r}")
+
+
+_PARTITION = (
+    Column("building_id", pa.string(), "", "building code from the upload's `buildingName` "
+           "(the folder's building when the upload names none)"),
+    Column("floor", pa.int32(), "", "floor number from the upload's `floorLevel` (the folder's "
+           "floor when the upload names none)"),
+)
+
+SUBMISSIONS = Table(
+    "submissions",
+    "one row per upload (collection); copies of the same upload are merged",
+    (
+        Column("submission_id", pa.string(), "", "stable id: first 16 hex digits of SHA-256 of "
+               "participant, start time, mode and boot time, so a copy or re-upload is the same "
+               "submission", nullable=False),
+        Column("participant_id", pa.string(), "", "the upload's `macID`", nullable=False),
+        Column("mode", pa.string(), "", '"path" (collectMode 1) or "point" (collectMode 2)',
+               nullable=False),
+        *_PARTITION,
+        Column("room", pa.string(), "", "the upload's `room` (null when empty)"),
+        Column("device_manufacturer", pa.string(), "", "from `deviceInfo` (null for a placeholder)"),
+        Column("device_model", pa.string(), "", "from `deviceInfo`"),
+        Column("device_brand", pa.string(), "", "from `deviceInfo`"),
+        Column("api_level", pa.int32(), "", "Android API level from `deviceInfo`"),
+        Column("device_info", pa.string(), "", "`deviceInfo` as uploaded"),
+        Column("device_boot_ms", pa.int64(), "ms", "`deviceBootTime`, Unix ms", nullable=False),
+        Column("start_ms", pa.int64(), "ms", "`startTime`, Unix ms", nullable=False),
+        Column("end_ms", pa.int64(), "ms", "`terminalTime`, Unix ms", nullable=False),
+        Column("start_lat_deg", pa.float64(), "deg", "start (or point) label latitude; null when "
+               "the upload has no `startLocation`"),
+        Column("start_lon_deg", pa.float64(), "deg", "start (or point) label longitude"),
+        Column("end_lat_deg", pa.float64(), "deg", "terminal label latitude (path uploads)"),
+        Column("end_lon_deg", pa.float64(), "deg", "terminal label longitude (path uploads)"),
+        Column("coarse_lat_deg", pa.float64(), "deg", "coarse GPS/cellular fix from `extraTwo` "
+               '("lon,lat") when it parses'),
+        Column("coarse_lon_deg", pa.float64(), "deg", "coarse fix longitude from `extraTwo`"),
+        Column("extra_one", pa.int32(), "", "`extraOne` as uploaded"),
+        Column("extra_two", pa.string(), "", "`extraTwo` as uploaded"),
+        Column("total_scans", pa.int32(), "", "`totalScans` as uploaded"),
+        Column("real_step_num", pa.int32(), "", "`realStepNum` as uploaded"),
+        Column("n_readings", pa.int64(), "", "rows of this upload in `wifi`", nullable=False),
+        Column("n_scans", pa.int64(), "", "distinct `scan_num` among the readings", nullable=False),
+        Column("n_imu", pa.int64(), "", "rows of this upload in `imu`", nullable=False),
+        Column("n_phone_steps", pa.int64(), "", "rows of this upload in `phone_steps`",
+               nullable=False),
+        Column("missing_fields", pa.string(), "", "proto2-required fields the upload lacks but "
+               "that fpkit tolerates (`startLocation`), comma-separated; null when complete"),
+        Column("server_flag", pa.string(), "", '"erroneous" when the server set the file aside '
+               "(an `erroneous/` folder or a `.err` suffix), else null"),
+        Column("folder_building_id", pa.string(), "", "the campaign tree's building folder, when "
+               "it differs from `building_id`"),
+        Column("folder_floor", pa.int32(), "", "the campaign tree's floor folder, when it differs "
+               "from `floor`"),
+        Column("source_files", pa.list_(pa.string()), "", "every file this upload was read from "
+               "(copies included), as given on the command line", nullable=False),
+        Column("content_sha256", pa.string(), "", "SHA-256 of the serialized message",
+               nullable=False),
+        Column("size_bytes", pa.int64(), "bytes", "size of the serialized message", nullable=False),
+        Column("ingested_at_ms", pa.int64(), "ms", "when fpkit first ingested it, Unix ms",
+               nullable=False),
+    ),
+    partition_by=("building_id", "floor"),
+)
+
+WIFI = Table(
+    "wifi",
+    "one row per RSS reading (one access point in one scan), in upload order",
+    (
+        Column("submission_id", pa.string(), "", "the upload", nullable=False),
+        *_PARTITION,
+        Column("scan_num", pa.int32(), "", "scan counter within the upload (`scanNum`)",
+               nullable=False),
+        Column("t_ms", pa.float64(), "ms", "arrival time of the reading, Unix ms", nullable=False),
+        Column("t_boot_us", pa.int64(), "us", "raw `timestamp`, microseconds since boot",
+               nullable=False),
+        Column("bssid", pa.string(), "", "access point MAC address as uploaded", nullable=False),
+        Column("ssid", pa.string(), "", "network name (null when not uploaded)"),
+        Column("rss_dbm", pa.int16(), "dBm", "received signal strength (`level`)", nullable=False),
+        Column("freq_mhz", pa.int32(), "MHz", "channel centre frequency (null when not uploaded)"),
+        Column("lat_deg", pa.float64(), "deg", "per-reading location label, when uploaded"),
+        Column("lon_deg", pa.float64(), "deg", "per-reading location label, when uploaded"),
+    ),
+    partition_by=("building_id", "floor"),
+)
+
+SENSORS = ("accelerometer", "linear_acceleration", "gyroscope", "magnetometer", "light")
+
+IMU = Table(
+    "imu",
+    "one row per sensor sample",
+    (
+        Column("submission_id", pa.string(), "", "the upload", nullable=False),
+        *_PARTITION,
+        Column("sensor", pa.string(), "", "one of " + ", ".join(f'"{s}"' for s in SENSORS),
+               nullable=False),
+        Column("t_ms", pa.float64(), "ms", "sample time, Unix ms", nullable=False),
+        Column("t_boot_us", pa.int64(), "us", "raw timestamp, microseconds since boot",
+               nullable=False),
+        Column("x", pa.float32(), "m/s^2 | rad/s | uT | lx", "x axis (accelerometer and linear "
+               "acceleration m/s^2, gyroscope rad/s, magnetometer uT); light: illuminance, lx",
+               nullable=False),
+        Column("y", pa.float32(), "as x", "y axis (null for light)"),
+        Column("z", pa.float32(), "as x", "z axis (null for light)"),
+    ),
+    partition_by=("building_id", "floor"),
+)
+
+PHONE_STEPS = Table(
+    "phone_steps",
+    "one row per step event the phone's own step detector reported",
+    (
+        Column("submission_id", pa.string(), "", "the upload", nullable=False),
+        *_PARTITION,
+        Column("t_ms", pa.float64(), "ms", "step time, Unix ms", nullable=False),
+        Column("t_boot_us", pa.int64(), "us", "raw `stepEvents` value, microseconds since boot",
+               nullable=False),
+    ),
+    partition_by=("building_id", "floor"),
+)
+
+PARTICIPANTS = Table(
+    "participants",
+    "one row per registered participant (from participants.csv, when given)",
+    (
+        Column("participant_id", pa.string(), "", "matches `submissions.participant_id`",
+               nullable=False),
+        Column("registered_at_ms", pa.int64(), "ms", "registration time, Unix ms"),
+        Column("recruitment", pa.string(), "", '"teaching" or "poster"'),
+        Column("department", pa.string(), "", "the participant's department"),
+    ),
+)
+
+QUARANTINE = Table(
+    "quarantine",
+    "records that could not be ingested, with where they came from, why, and their bytes",
+    (
+        Column("source_file", pa.string(), "", "file the record came from", nullable=False),
+        Column("record_index", pa.int64(), "", "0-based record number within the file (streams)",
+               nullable=False),
+        Column("byte_offset", pa.int64(), "bytes", "offset of the record in the file (in the "
+               "decompressed stream for .gz)", nullable=False),
+        Column("length", pa.int64(), "bytes", "bytes the record spans (or claims to)",
+               nullable=False),
+        Column("reason", pa.string(), "", "category: decode_error, too_large, truncated, "
+               "missing_field, invalid_value, conflict, corrupt_gzip, decompression_limit, "
+               "unreadable", nullable=False),
+        Column("detail", pa.string(), "", "human-readable explanation", nullable=False),
+        Column("submission_id", pa.string(), "", "for a conflict or a semantic error: the id the "
+               "record would have had"),
+        Column("raw", pa.large_binary(), "", "the record's bytes (the first `raw_cap` bytes of an "
+               "oversized or unbounded one)", nullable=False),
+        Column("raw_truncated", pa.bool_(), "", "true when `raw` holds only a prefix",
+               nullable=False),
+        Column("raw_sha256", pa.string(), "", "SHA-256 of `raw`", nullable=False),
+        Column("quarantined_at_ms", pa.int64(), "ms", "when, Unix ms", nullable=False),
+    ),
+)
+
+TABLES: dict[str, Table] = {t.name: t for t in (SUBMISSIONS, WIFI, IMU, PHONE_STEPS,
+                                                 PARTICIPANTS, QUARANTINE)}
+
+
+def describe(table: str | None = None) -> str:
+    """Markdown description of one table (or all), with column types, units and meanings."""
+    out = []
+    for t in ([TABLES[table]] if table else TABLES.values()):
+        out.append(f"### `{t.name}`\n{t.doc}."
+                   + (f" Partitioned by {', '.join(f'`{p}`' for p in t.partition_by)}."
+                      if t.partition_by else "") + "\n")
+        out.append("| column | type | unit | meaning |\n|---|---|---|---|")
+        for c in t.columns:
+            null = "" if c.nullable else " (never null)"
+            out.append(f"| `{c.name}` | {c.type} | {c.unit} | {c.doc}{null} |")
+        out.append("")
+    return "\n".join(out)
