@@ -56,8 +56,8 @@ def _add_ingest(sub) -> None:
                    "campus_ssids, scoring, validity)")
     p.add_argument("--max-record-bytes", type=_bytes, default="64MiB", metavar="SIZE",
                    help="largest accepted message (default 64MiB)")
-    p.add_argument("--max-gzip-ratio", type=float, default=1000.0, metavar="R",
-                   help="inflate ratio above which a .gz input is a bomb (default 1000)")
+    p.add_argument("--max-gzip-ratio", type=float, default=100.0, metavar="R",
+                   help="inflate ratio above which a .gz input is a bomb (default 100; real uploads inflate about 2x)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_ingest)
 

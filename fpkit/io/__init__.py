@@ -6,7 +6,7 @@ columns, units and dtypes: :mod:`fpkit.io.tables` (``print(fpkit.io.tables.descr
 """
 
 from fpkit.io.dataset import DatasetError, open_table, read_table
-from fpkit.io.ingest import IngestError, IngestReport, ingest
+from fpkit.io.ingestion import IngestError, IngestReport, ingest
 from fpkit.io.site import SiteError, read_site
 from fpkit.io.sources import Limits
 from fpkit.io.tables import TABLES, describe

@@ -255,6 +255,7 @@ class Transaction:
         self.appends = TableWriter(self.staging / "append", self.run)
         self.replaced: dict[str, pa.Table] = {}
         self.files: dict[str, bytes] = {}
+        self._journal_written = False
 
     def append(self, table: Table, data: pa.Table) -> None:
         """Add rows to ``table`` (new files beside the existing ones)."""
@@ -290,13 +291,21 @@ class Transaction:
                    "moves": moves, "replace": sorted(self.replaced), "files": sorted(self.files),
                    "manifest": manifest}
         write_atomic(self.path / JOURNAL, json.dumps(journal).encode())
+        self._journal_written = True  # from here on, a failure is rolled forward by recover()
         _apply(self.path, journal)
         (self.path / JOURNAL).unlink()
         shutil.rmtree(self.staging, ignore_errors=True)
         shutil.rmtree(self.path / journal["trash"], ignore_errors=True)
 
     def abort(self) -> None:
-        """Discard everything staged; the dataset stays as it was."""
+        """Discard everything staged; the dataset stays as it was.
+
+        After the journal is written the staged files are the commit's source: they are kept
+        for :func:`recover` to roll forward.
+        """
+        if self._journal_written:
+            log.error("%s: commit interrupted; the next write completes it", self.path)
+            return
         try:
             self.appends.close()
         finally:
@@ -354,4 +363,10 @@ def read_table(dataset: str | os.PathLike, name: str, *, columns: list[str] | No
     >>> wifi = read_table("campaign-ds", "wifi", columns=["submission_id", "bssid", "rss_dbm"])
     """
     ds = open_table(dataset, name)
-    return ds.to_table(columns=columns, filter=filter).to_pandas()
+    df = ds.to_table(columns=columns, filter=filter).to_pandas()
+    # integer columns with nulls come back as float64; give them pandas' nullable integers
+    for field in ds.schema:
+        if (pa.types.is_integer(field.type) and field.name in df.columns
+                and df[field.name].dtype.kind == "f"):
+            df[field.name] = df[field.name].astype(f"Int{field.type.bit_width}")
+    return df

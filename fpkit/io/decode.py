@@ -78,11 +78,10 @@ def check_message(msg: DataPack) -> Rejection | None:
             ll = getattr(msg, name)
             return Rejection("invalid_value", f"{name} ({ll.latitude}, {ll.longitude}) is not a "
                                               "finite latitude/longitude")
-    try:
-        for name in ("macID", "deviceInfo", "buildingName", "room", "extraTwo"):
-            getattr(msg, name)
-    except (UnicodeDecodeError, ValueError) as e:
-        return Rejection("invalid_value", f"{name} is not valid UTF-8: {e}")
+    for name in ("macID", "deviceInfo", "buildingName", "room", "extraTwo"):
+        # upb returns bytes, not str, for a proto2 string that is not valid UTF-8
+        if isinstance(getattr(msg, name), bytes):
+            return Rejection("invalid_value", f"{name} is not valid UTF-8")
     if len(msg.buildingName) > MAX_NAME_CHARS or len(msg.macID) > MAX_NAME_CHARS:
         return Rejection("invalid_value", f"buildingName or macID longer than {MAX_NAME_CHARS} "
                                           "characters")
@@ -200,6 +199,10 @@ def submission_row(a: Accepted, counts: tuple[int, int, int, int], now_ms: int) 
 # --------------------------------------------------------------------------- columns
 
 
+def _utf8(s: str | bytes) -> bytes:
+    return s if isinstance(s, bytes) else s.encode()
+
+
 def _columns_from_messages(msgs: list[DataPack]) -> wire.WireColumns:
     """The slow, reference path: the same columns read from upb objects in Python."""
     r_msg, scan, ts, lvl, freq, hasf, bssid, ssid, hass, lat, lon = ([] for _ in range(11))
@@ -213,9 +216,9 @@ def _columns_from_messages(msgs: list[DataPack]) -> wire.WireColumns:
             lvl.append(r.level)
             hasf.append(r.HasField("frequency"))
             freq.append(r.frequency)
-            bssid.append(r.bssid.encode())
+            bssid.append(_utf8(r.bssid))
             hass.append(r.HasField("ssid"))
-            ssid.append(r.ssid.encode())
+            ssid.append(_utf8(r.ssid))
             has_loc = r.HasField("location")
             lat.append(r.location.latitude if has_loc else np.nan)
             lon.append(r.location.longitude if has_loc else np.nan)

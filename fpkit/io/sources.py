@@ -40,7 +40,7 @@ _TAG_FOLDERS = {"erroneous", "test"}
 
 DEFAULT_MAX_RECORD_BYTES = 64 * 2**20
 DEFAULT_RAW_CAP = 1 * 2**20
-DEFAULT_MAX_GZIP_RATIO = 1000.0
+DEFAULT_MAX_GZIP_RATIO = 100.0  # real uploads inflate about 2x; zeros 1000x
 _CHUNK = 1 << 20
 
 
