@@ -102,7 +102,7 @@ def test_malformed_message_gets_a_status_not_a_crash():
     buf, s, e = _batch([good, bad, good])
     got = wire.decode_batch(buf, s, e)
     assert got.status.tolist() == [0, 1, 0]
-    assert got.n_rss.tolist() == [0, 0, 0]
+    assert got.n_rss.tolist() == [0, 0, 0] and got.rss_msg is None
 
 
 def test_delimited_stream_bytes():

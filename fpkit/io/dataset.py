@@ -27,8 +27,10 @@ import urllib.parse
 import uuid
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 import pyarrow as pa
+import pyarrow.compute as pc
 import pyarrow.dataset as pads
 import pyarrow.parquet as pq
 
@@ -158,6 +160,15 @@ def _apply(path: Path, j: dict) -> None:
     write_atomic(path / MANIFEST, json.dumps(j["manifest"], indent=2).encode())
 
 
+def _encoding_options(schema: pa.Schema) -> dict:
+    """Parquet encodings that suit the tables: dictionaries for strings (ids, BSSIDs repeat),
+    byte-stream-split for floats (timestamps, sensor axes); measured faster and smaller than
+    dictionary-everything with zstd."""
+    strings = [f.name for f in schema if pa.types.is_string(f.type)]
+    floats = {f.name: "BYTE_STREAM_SPLIT" for f in schema if pa.types.is_floating(f.type)}
+    return {"use_dictionary": strings, "column_encoding": floats}
+
+
 class TableWriter:
     """Buffers rows of one run per table and partition, writes row groups into a staging folder.
 
@@ -166,8 +177,8 @@ class TableWriter:
     groups of about ``row_group_rows`` rows.
     """
 
-    def __init__(self, staging: Path, run: str, *, row_group_rows: int = 262_144,
-                 max_buffered_rows: int = 2_000_000, compression: str = "zstd"):
+    def __init__(self, staging: Path, run: str, *, row_group_rows: int = 131_072,
+                 max_buffered_rows: int = 1_000_000, compression: str = "zstd"):
         self.staging = staging
         self.run = run
         self.row_group_rows = row_group_rows
@@ -184,20 +195,36 @@ class TableWriter:
         """Add rows (with partition columns) of ``table``."""
         if data.num_rows == 0:
             return
-        if table.partition_by:
-            keys = table.partition_by
-            # split by partition: group row indices by the key tuple
-            key_cols = [data.column(k).to_pylist() for k in keys]
-            groups: dict[tuple, list[int]] = {}
-            for i, kv in enumerate(zip(*key_cols)):
-                groups.setdefault(kv, []).append(i)
-            body = data.select([n for n in data.column_names if n not in keys])
-            for kv, idx in groups.items():
-                part = partition_dir(dict(zip(keys, kv)), keys)
-                sub = body if len(idx) == data.num_rows else body.take(pa.array(idx))
-                self._add(table, part, sub)
-        else:
+        keys = table.partition_by
+        if not keys:
             self._add(table, "", data)
+            return
+        # one integer code per row for its key tuple (dictionary codes, null -> 0), vectorised
+        codes = np.zeros(data.num_rows, np.int64)
+        dicts = []
+        for k in keys:
+            enc = pc.dictionary_encode(data.column(k)).combine_chunks()
+            idx = pc.fill_null(pc.add(enc.indices.cast(pa.int64()), 1), 0).to_numpy()
+            codes = codes * (len(enc.dictionary) + 1) + idx
+            dicts.append(enc.dictionary.to_pylist())
+        body = data.select([n for n in data.column_names if n not in keys])
+        # rows arrive in runs (one upload's rows are contiguous): group runs, not rows
+        starts = np.flatnonzero(np.r_[True, codes[1:] != codes[:-1]])
+        ends = np.r_[starts[1:], len(codes)]
+        runs: dict[int, list[int]] = {}
+        for r, code in enumerate(codes[starts]):
+            runs.setdefault(int(code), []).append(r)
+        key_cols = [data.column(k) for k in keys]
+        for code, rs in runs.items():
+            row = int(starts[rs[0]])
+            values = {k: col[row].as_py() for k, col in zip(keys, key_cols)}
+            if len(runs) == 1:
+                sub = body
+            else:
+                # a copy, not slices: a buffered slice would pin the whole batch's memory
+                idx = np.concatenate([np.arange(starts[r], ends[r]) for r in rs])
+                sub = body.take(pa.array(idx))
+            self._add(table, partition_dir(values, keys), sub)
 
     def _add(self, table: Table, part: str, data: pa.Table) -> None:
         key = (table.name, part)
@@ -223,7 +250,8 @@ class TableWriter:
                 f"{name}/part-{self.run}-0.parquet"
             f = self.staging / rel
             f.parent.mkdir(parents=True, exist_ok=True)
-            w = pq.ParquetWriter(f, TABLES[name].schema, compression=self.compression)
+            w = pq.ParquetWriter(f, TABLES[name].schema, compression=self.compression,
+                                 **_encoding_options(TABLES[name].schema))
             self._writers[key] = w
             self._files.append(rel)
         w.write_table(t, row_group_size=self.row_group_rows)

@@ -16,11 +16,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import pyarrow as pa
+import pyarrow.compute as pc
 
 from fpkit.io import wire
-from fpkit.io.sources import IDENTITY_FIELDS, Origin
+from fpkit.io.sources import IDENTITY_FIELDS, Origin, parse_message
 from fpkit.io.tables import IMU, PHONE_STEPS, SENSORS, WIFI
-from fpkit.schema import DataPack
+from fpkit.schema import DataPack, DataPackHeader
 
 #: proto2-required fields whose absence fpkit tolerates: the real campaign's server stored 72
 #: uploads without ``startLocation`` (all set aside as erroneous); they keep their readings with a
@@ -54,22 +55,32 @@ def _finite_latlon(ll) -> bool:
             and -90.0 <= ll.latitude <= 90.0 and -180.0 <= ll.longitude <= 180.0)
 
 
-def check_message(msg: DataPack) -> Rejection | None:
+def _missing_required(msg) -> Rejection | None:
+    """A missing_field rejection naming the absent proto2-required fields, if any."""
+    if msg.IsInitialized():
+        return None
+    errs = [e for e in msg.FindInitializationErrors() if e not in TOLERATED_MISSING]
+    if not errs:
+        return None
+    shown = ", ".join(errs[:5]) + (f" and {len(errs) - 5} more" if len(errs) > 5 else "")
+    return Rejection("missing_field", "missing required " + shown)
+
+
+def check_message(msg: DataPack | DataPackHeader) -> Rejection | None:
     """None when ``msg`` can be ingested, else the reason it cannot.
 
-    Rules: every proto2-required field present (nested ones included) except those in
-    :data:`TOLERATED_MISSING`; ``collectMode`` 1 or 2; label coordinates finite and within
+    Rules: every proto2-required singular field present except those in
+    :data:`TOLERATED_MISSING` (required fields inside readings and sensor samples are checked by
+    :func:`decode_columns`); ``collectMode`` 1 or 2; label coordinates finite and within
     [-90, 90] x [-180, 180] degrees; text fields valid UTF-8; building names at most
     :data:`MAX_NAME_CHARS` characters. Reading-level checks follow in :func:`decode_columns`.
     """
     missing_id = [f for f in IDENTITY_FIELDS if not msg.HasField(f)]
     if missing_id:
         return Rejection("missing_field", "missing required " + ", ".join(missing_id))
-    if not msg.IsInitialized():
-        errs = [e for e in msg.FindInitializationErrors() if e not in TOLERATED_MISSING]
-        if errs:
-            shown = ", ".join(errs[:5]) + (f" and {len(errs) - 5} more" if len(errs) > 5 else "")
-            return Rejection("missing_field", "missing required " + shown)
+    rej = _missing_required(msg)
+    if rej is not None:
+        return rej
     if msg.collectMode not in MODES:
         return Rejection("invalid_value", f"collectMode is {msg.collectMode}, not 1 (path) or "
                                           "2 (point)")
@@ -122,7 +133,7 @@ def parse_coarse_fix(extra_two: str) -> tuple[float | None, float | None]:
 class Accepted:
     """A message that passed :func:`check_message`, with what its rows need."""
 
-    msg: DataPack
+    msg: DataPackHeader
     data: bytes
     source: str
     origin: Origin
@@ -133,8 +144,10 @@ class Accepted:
     source_files: list[str] = field(default_factory=list)
 
 
-def accept(msg: DataPack, data: bytes, source: str, origin: Origin) -> Accepted:
+def accept(msg: DataPackHeader, data: bytes, source: str, origin: Origin) -> Accepted:
     """Wrap a checked message with its id, hash and partition (folder as fallback)."""
+    # the header keeps the repeated fields as unknown-field bytes; the batch has the raw bytes
+    msg.DiscardUnknownFields()
     sid = submission_id(msg.macID, msg.startTime, msg.collectMode, msg.deviceBootTime)
     building = msg.buildingName if msg.HasField("buildingName") and msg.buildingName else None
     floor = msg.floorLevel if msg.HasField("floorLevel") else None
@@ -304,10 +317,23 @@ def decode_columns(batch: list[Accepted]) -> Columns:
     starts = ends - sizes
     buf = np.frombuffer(b"".join(a.data for a in batch), np.uint8)
     c = wire.decode_batch(buf, starts, ends)
-    if c.status.any():
-        # the fast path declined some messages: decode the whole batch by the reference path
-        c = _columns_from_messages([a.msg for a in batch])
     rejected: dict[int, Rejection] = {}
+    if c.rss_msg is None:
+        # the fast path could not walk some message: the whole batch by the reference path
+        full = []
+        for k, a in enumerate(batch):
+            m, why = parse_message(a.data)
+            rej = Rejection("decode_error", why) if m is None else _missing_required(m)
+            if rej is not None:
+                rejected[k] = rej
+                m = DataPack()
+            full.append(m)
+        c = _columns_from_messages(full)
+    else:
+        for k in np.flatnonzero(c.status == 2):
+            m, _ = parse_message(batch[k].data)
+            rejected[int(k)] = _missing_required(m) or Rejection(
+                "missing_field", "a reading or sensor sample misses a required field")
     bad_loc = c.rss_msg[~np.isnan(c.lat_deg) & ~(np.isfinite(c.lat_deg) & np.isfinite(c.lon_deg)
                                                   & (np.abs(c.lat_deg) <= 90)
                                                   & (np.abs(c.lon_deg) <= 180))]
@@ -366,7 +392,7 @@ def decode_columns(batch: list[Accepted]) -> Columns:
 
     # imu
     ii = np.flatnonzero(keep_msg[c.imu_msg])
-    sensors = pa.array(np.asarray(SENSORS, dtype=object)[c.imu_sensor[ii]], pa.string())
+    sensors = pc.take(pa.array(SENSORS, pa.string()), pa.array(c.imu_sensor[ii]))
     light = c.imu_sensor[ii] == 4
     imu_t = pa.table({
         **meta(c.imu_msg[ii]),
@@ -387,9 +413,7 @@ def decode_columns(batch: list[Accepted]) -> Columns:
     }, schema=PHONE_STEPS.full_schema)
 
     # distinct scans per message: (msg, scan) pairs
-    if len(c.rss_msg):
-        pairs = np.unique(np.stack([c.rss_msg, c.scan_num.astype(np.int64)]), axis=1)
-        n_scans = np.bincount(pairs[0], minlength=n)
-    else:
-        n_scans = np.zeros(n, np.int64)
+    # distinct (message, scan) pairs, as one int64 key
+    keys = np.unique((c.rss_msg << 32) | (c.scan_num.astype(np.int64) & 0xFFFFFFFF))
+    n_scans = np.bincount(keys >> 32, minlength=n)
     return Columns(wifi_t, imu_t, steps_t, c.n_rss, n_scans, c.n_imu, c.n_steps, rejected)

@@ -25,12 +25,12 @@ from fpkit.io import site as siteio
 from fpkit.io.config import (CampaignConfig, ConfigError, dump_campaign_toml, parse_campaign_toml,
                              read_campaign_toml, read_participants)
 from fpkit.io.decode import Accepted, accept, check_message, decode_columns, submission_row
-from fpkit.io.sources import Bad, Limits, Record, discover, iter_records, parse_message
+from fpkit.io.sources import Bad, Limits, Record, discover, iter_records, parse_header
 from fpkit.io.tables import IMU, PARTICIPANTS, PHONE_STEPS, QUARANTINE, SUBMISSIONS, WIFI
 
 log = logging.getLogger(__name__)
 
-BATCH_BYTES = 32 * 2**20
+BATCH_BYTES = 8 * 2**20
 
 
 class IngestError(Exception):
@@ -260,7 +260,7 @@ def ingest(sources: list[str | os.PathLike], out: str | os.PathLike, *,
         nonlocal batch_bytes
         msg = rec.msg
         if msg is None:
-            msg, why = parse_message(rec.data)
+            msg, why = parse_header(rec.data)
             if msg is None:
                 quarantine(_quarantine_row(rec.source, rec.index, rec.offset, len(rec.data),
                                            "decode_error", why, rec.data, False, None, now_ms))

@@ -28,7 +28,7 @@ from pathlib import Path
 
 from google.protobuf.message import DecodeError
 
-from fpkit.schema import DataPack
+from fpkit.schema import DataPack, DataPackHeader
 
 log = logging.getLogger(__name__)
 
@@ -83,7 +83,7 @@ class Record:
     offset: int
     data: bytes
     origin: Origin
-    msg: DataPack | None = None  # parsed already (streams), else parsed by the decoder
+    msg: DataPackHeader | None = None  # header parsed already (streams), else by the decoder
 
 
 @dataclass
@@ -294,9 +294,9 @@ def _read_varint(b: bytearray | bytes, pos: int) -> tuple[int, int]:
     return 0, -1
 
 
-def parse_message(data: bytes) -> tuple[DataPack | None, str]:
-    """Parse ``data`` as a ``DataPack``: (message, "") or (None, why not)."""
-    msg = DataPack()
+def parse_message(data: bytes, cls=DataPack):
+    """Parse ``data`` as a ``DataPack`` (or ``cls``): (message, "") or (None, why not)."""
+    msg = cls()
     try:
         msg.ParseFromString(data)
     except DecodeError as e:
@@ -304,6 +304,15 @@ def parse_message(data: bytes) -> tuple[DataPack | None, str]:
     except Exception as e:  # noqa: BLE001 - upb raises RuntimeError on some malformed input
         return None, f"not a valid DataPack: {type(e).__name__}: {e}"
     return msg, ""
+
+
+def parse_header(data: bytes) -> tuple[DataPackHeader | None, str]:
+    """Parse the singular fields of a ``DataPack`` (fast: repeated fields stay raw bytes).
+
+    The repeated fields' contents are validated later by the columnar decoder, which falls
+    back to a full parse for any message it cannot walk.
+    """
+    return parse_message(data, DataPackHeader)
 
 
 #: Fields without which a record cannot be a submission (they form its identity and clock).
@@ -314,6 +323,23 @@ def has_identity(msg: DataPack) -> bool:
     return all(msg.HasField(f) for f in IDENTITY_FIELDS)
 
 
+def _looks_like_start(w: _Window, q: int, limits: Limits) -> bool:
+    """Cheap test (no parse) that a delimited record could start at window position ``q``:
+    a length within limits, then tag 0x0A (``macID``), its length, then tag 0x10."""
+    w.fill(q + 32)
+    buf = w.buf
+    n, h = _read_varint(buf, q)
+    if h <= 0 or n < 8 or n > limits.max_record_bytes or q + h + 2 > len(buf):
+        return False
+    if buf[q + h] != 0x0A:
+        return False
+    m, hm = _read_varint(buf, q + h + 1)
+    if hm <= 0 or 1 + hm + m >= n:
+        return False
+    tag_pos = q + h + 1 + hm + m
+    return w.fill(tag_pos + 1) and buf[tag_pos] == 0x10
+
+
 def _record_at(w: _Window, q: int, limits: Limits) -> int:
     """Size of a delimited record starting at window position ``q`` that is surely real, or 0.
 
@@ -322,19 +348,10 @@ def _record_at(w: _Window, q: int, limits: Limits) -> int:
     (``collectMode``), parses, has the identity fields and re-serializes to the same bytes. Used
     to resynchronise after a corrupt span.
     """
-    w.fill(q + 16)
+    if not _looks_like_start(w, q, limits):
+        return 0
     buf = w.buf
     n, h = _read_varint(buf, q)
-    if h <= 0 or n < 8 or n > limits.max_record_bytes or q + h + 2 > len(buf):
-        return 0
-    if buf[q + h] != 0x0A:
-        return 0
-    m, hm = _read_varint(buf, q + h + 1)
-    if hm <= 0 or 1 + hm + m >= n:
-        return 0
-    tag_pos = q + h + 1 + hm + m
-    if not w.fill(tag_pos + 1) or buf[tag_pos] != 0x10:
-        return 0
     if not w.fill(q + h + n):
         return 0
     data = bytes(buf[q + h:q + h + n])
@@ -358,13 +375,19 @@ def _starts_before(buf: bytearray, k: int, lo: int) -> Iterator[int]:
 
 
 def _resync_inside(w: _Window, lo: int, hi: int, limits: Limits) -> int:
-    """First position in [lo, hi) where a real record starts, or -1 (no reading past hi)."""
-    k = w.buf.find(b"\x0a", lo, hi)
+    """First position in [lo, hi) where a real record starts, or -1.
+
+    The record's first body byte (tag 0x0A) may lie up to 5 bytes past ``hi``: its length
+    prefix can straddle ``hi``.
+    """
+    w.fill(hi + 5)
+    end = min(hi + 5, len(w.buf))
+    k = w.buf.find(b"\x0a", lo, end)
     while k >= 0:
         for q in _starts_before(w.buf, k, lo):
-            if _record_at(w, q, limits):
+            if q < hi and _record_at(w, q, limits):
                 return q
-        k = w.buf.find(b"\x0a", k + 1, hi)
+        k = w.buf.find(b"\x0a", k + 1, end)
     return -1
 
 
@@ -416,16 +439,17 @@ def _iter_stream(path: str, origin: Origin, limits: Limits) -> Iterator[Record |
                     "later")
             else:
                 data = bytes(w.buf[h:h + n])
-                msg, why = parse_message(data)
+                msg, why = parse_header(data)
                 if msg is None:
                     reason, detail = "decode_error", why
                 elif not has_identity(msg):
                     missing = [f for f in IDENTITY_FIELDS if not msg.HasField(f)]
                     reason, detail = "missing_field", "missing required " + ", ".join(missing)
-                elif (msg.SerializePartialToString() != data
+                elif (w.fill(h + n + 1) and not _looks_like_start(w, h + n, limits)
                       and (q := _resync_inside(w, 1, h + n, limits)) > 0):
-                    # it parses, but a real record starts inside it: a corrupt length prefix
-                    # swallowed what follows. The span before that record is bad.
+                    # it parses, but no record follows it and a real record starts inside it:
+                    # a corrupt length prefix (or lost bytes) made it swallow part of the next
+                    # record. The span before that record is bad.
                     yield Bad(path, index, w.base, q, "decode_error",
                               "corrupt length prefix: the record overlaps the next one",
                               bytes(w.buf[:min(q, limits.raw_cap)]), q > limits.raw_cap)

@@ -11,3 +11,35 @@ from fpkit.schema.ifcs_pb2 import DataPack, LatLon, RssItem, SensorData1D, Senso
 PROTO_PATH = Path(__file__).with_name("ifcs.proto")
 
 __all__ = ["DataPack", "LatLon", "RssItem", "SensorData1D", "SensorData3D", "PROTO_PATH"]
+
+
+def _header_class():
+    """``DataPackHeader``: DataPack's singular fields only, derived from its descriptor.
+
+    Parsing an upload as this type reads the identity, labels and device fields and keeps the
+    repeated fields (readings, sensors, steps) as unparsed unknown-field bytes: the columnar
+    decoder (:mod:`fpkit.io.wire`) reads those. Built at import from ``DataPack``'s own
+    descriptor, so the two can never disagree on a field number or type.
+    """
+    from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
+
+    proto = descriptor_pb2.FileDescriptorProto()
+    DataPack.DESCRIPTOR.file.CopyToProto(proto)
+    proto.name = "fpkit_ifcs_header.proto"
+    proto.package = "fpkit.header"
+    for m in proto.message_type:
+        if m.name == "DataPack":
+            m.name = "DataPackHeader"
+            keep = [f for f in m.field if f.label != f.LABEL_REPEATED]
+            del m.field[:]
+            m.field.extend(keep)
+        for f in m.field:
+            if f.type_name:
+                f.type_name = f.type_name.replace(".ca.mcmaster.ilos.protobuf.", ".fpkit.header.")
+    pool = descriptor_pool.DescriptorPool()
+    pool.Add(proto)
+    return message_factory.GetMessageClass(pool.FindMessageTypeByName("fpkit.header.DataPackHeader"))
+
+
+DataPackHeader = _header_class()
+__all__.append("DataPackHeader")
