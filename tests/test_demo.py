@@ -35,7 +35,7 @@ def test_demo_ingests_the_sample_with_only_the_truncated_file_quarantined(tmp_pa
     assert subs.source_files.map(len).sum() == 15  # one copy merged
     q = read_table(ds, "quarantine")
     assert list(q.reason) == ["decode_error"] and q.source_file[0].endswith(
-        "carol3_2_20190919150000.pbf")
+        "carol3_2_20190919130000.pbf")
     assert len(read_table(ds, "participants")) == 4
     # the stream export's two uploads are there
     assert sum(any(f.endswith("late.pbs.gz") for f in s) for s in subs.source_files) == 2
