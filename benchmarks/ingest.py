@@ -22,7 +22,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import resource
 import shutil
 import subprocess
 import sys
@@ -52,7 +51,7 @@ def make_campaign(root: Path, n_uploads: int, per_upload: int, imu_hz: float = 1
     aps = [":".join(a[i:i + 2] for i in range(0, 12, 2)) for a in aps]
     ssids = ["eduroam", "MacSecure", "MacConnect", "printer-3F", "HP-Direct", None]
     bodies = []
-    for k in range(16):
+    for _ in range(16):
         scans = per_upload // 25
         n = scans * 25
         heard = rng.choice(len(aps), size=n)

@@ -102,7 +102,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="fpkit",
         description="Offline data analysis and localization for crowdsourced Wi-Fi "
-        "fingerprints. Run 'fpkit COMMAND --help' for a command's options.")
+        "fingerprints. Run 'fpkit COMMAND --help' for a command's options.",
+        epilog="Stages still to come: process, localize, report, plan-survey, simulate.")
     parser.add_argument("--version", action="version", version=f"fpkit {__version__}")
     parser.add_argument("-v", "--verbose", action="store_true", help="log progress details")
     parser.add_argument("--debug", action="store_true",

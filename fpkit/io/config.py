@@ -128,7 +128,7 @@ def parse_campaign_toml(text: str, src: str = "campaign.toml") -> CampaignConfig
         parts[k] = _coerce(sections[k], v, f"{src} [{k}]")
     cfg = CampaignConfig(**parts)
     try:
-        cfg.tz
+        ZoneInfo(cfg.campaign.timezone)
     except (ZoneInfoNotFoundError, ValueError):
         raise ConfigError(f"{src} [campaign]: unknown time zone {cfg.campaign.timezone!r}") from None
     for key in ("start_date", "end_date"):

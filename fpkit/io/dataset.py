@@ -215,7 +215,7 @@ class TableWriter:
         for r, code in enumerate(codes[starts]):
             runs.setdefault(int(code), []).append(r)
         key_cols = [data.column(k) for k in keys]
-        for code, rs in runs.items():
+        for rs in runs.values():
             row = int(starts[rs[0]])
             values = {k: col[row].as_py() for k, col in zip(keys, key_cols)}
             if len(runs) == 1:
