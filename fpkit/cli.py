@@ -76,6 +76,40 @@ def _cmd_ingest(args) -> int:
     return report.exit_code
 
 
+def _add_simulate(sub) -> None:
+    p = sub.add_parser(
+        "simulate", help="write a simulated campaign with its ground truth",
+        description="Write a simulated crowdsourcing campaign: a campaign tree of DataPack "
+        "uploads in the server's layout (erroneous/ folder included), site.geojson, "
+        "participants.csv, campaign.toml, test.parquet (a localization test set) and truth/ "
+        "(true positions of readings and steps, step times, phone RSS transforms, injected "
+        "errors). Deterministic for a given --seed.")
+    p.add_argument("--out", required=True, metavar="CAMPAIGN_DIR", help="new or empty folder")
+    p.add_argument("--seed", type=int, default=None, help="random seed (default: the config's)")
+    p.add_argument("--config", metavar="FILE", help="sim.toml: keys of fpkit.sim.SimConfig")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace CAMPAIGN_DIR if it holds an earlier simulation")
+    p.set_defaults(func=_cmd_simulate)
+
+
+def _cmd_simulate(args) -> int:
+    import dataclasses
+
+    from fpkit.sim import SimConfig, SimError, simulate
+
+    try:
+        cfg = SimConfig.from_toml(args.config) if args.config else SimConfig()
+        if args.seed is not None:
+            cfg = dataclasses.replace(cfg, seed=args.seed)
+        summary = simulate(args.out, cfg, overwrite=args.overwrite)
+    except SimError as e:
+        raise UsageError(str(e)) from None
+    print(f"simulated {summary['uploads']} uploads ({summary['submissions']} submissions) of "
+          f"{summary['participants']} participants and {summary['test_fingerprints']} test "
+          f"fingerprints in {summary['seconds']} s\n  campaign: {Path(args.out).resolve()}")
+    return EXIT_OK
+
+
 def _add_demo(sub) -> None:
     p = sub.add_parser(
         "demo", help="run every stage on the bundled demo campaign",
@@ -103,13 +137,14 @@ def build_parser() -> argparse.ArgumentParser:
         prog="fpkit",
         description="Offline data analysis and localization for crowdsourced Wi-Fi "
         "fingerprints. Run 'fpkit COMMAND --help' for a command's options.",
-        epilog="Stages still to come: process, localize, report, plan-survey, simulate.")
+        epilog="Stages still to come: process, localize, report, plan-survey.")
     parser.add_argument("--version", action="version", version=f"fpkit {__version__}")
     parser.add_argument("-v", "--verbose", action="store_true", help="log progress details")
     parser.add_argument("--debug", action="store_true",
                         help="show tracebacks of internal errors")
     sub = parser.add_subparsers(title="commands", dest="command", metavar="COMMAND")
     _add_ingest(sub)
+    _add_simulate(sub)
     _add_demo(sub)
     return parser
 

@@ -1,14 +1,15 @@
-"""The bundled sample campaign is what its builder makes, and `fpkit demo` runs on it."""
+"""The bundled demo campaign is what `fpkit simulate` makes, and `fpkit demo` runs on it."""
 
 from pathlib import Path
 
 import pytest
 
 from fpkit.cli import main
-from fpkit.demo import SAMPLE_DIR, DemoError, build_sample_uploads, find_datasets, run_demo
+from fpkit.demo import DEMO_DIR, DemoError, find_datasets, run_demo
 from fpkit.io import read_table
+from fpkit.sim import SimConfig, simulate
 
-BUNDLED = Path(__file__).resolve().parents[1] / "datasets" / SAMPLE_DIR
+BUNDLED = Path(__file__).resolve().parents[1] / "datasets" / DEMO_DIR
 
 
 def _files(root: Path) -> dict[str, bytes]:
@@ -16,29 +17,23 @@ def _files(root: Path) -> dict[str, bytes]:
             if p.is_file()}
 
 
-def test_bundled_sample_is_what_the_builder_makes(tmp_path):
-    build_sample_uploads(tmp_path / "s")
+def test_bundled_demo_campaign_is_what_the_simulator_makes(tmp_path):
+    simulate(tmp_path / "s", SimConfig())
     fresh, committed = _files(tmp_path / "s"), _files(BUNDLED)
     assert sorted(fresh) == sorted(committed)
     stale = [k for k in fresh if fresh[k] != committed[k]]
-    assert not stale, f"datasets/{SAMPLE_DIR} is stale; rebuild it: {stale}"
+    assert not stale, f"datasets/{DEMO_DIR} is stale; rebuild it with fpkit simulate: {stale[:5]}"
 
 
-def test_demo_ingests_the_sample_with_only_the_truncated_file_quarantined(tmp_path, capsys):
+def test_demo_runs_and_prints_where_the_results_are(tmp_path, capsys):
     assert main(["demo", "--out", str(tmp_path / "demo")]) == 0
     out = capsys.readouterr().out
     assert "demo finished" in out and str((tmp_path / "demo").resolve()) in out
     ds = tmp_path / "demo" / "dataset"
     subs = read_table(ds, "submissions")
-    assert len(subs) == 14
-    assert (subs.server_flag == "erroneous").sum() == 1
-    assert subs.source_files.map(len).sum() == 15  # one copy merged
-    q = read_table(ds, "quarantine")
-    assert list(q.reason) == ["decode_error"] and q.source_file[0].endswith(
-        "carol3_2_20190919130000.pbf")
-    assert len(read_table(ds, "participants")) == 4
-    # the stream export's two uploads are there
-    assert sum(any(f.endswith("late.pbs.gz") for f in s) for s in subs.source_files) == 2
+    assert 350 <= len(subs) <= 500
+    assert len(read_table(ds, "participants")) == 97
+    assert (ds / "site.geojson").exists()
     # running again replaces the earlier demo output
     assert main(["demo", "--out", str(tmp_path / "demo")]) == 0
 
@@ -52,4 +47,4 @@ def test_demo_refuses_a_foreign_folder(tmp_path):
 
 
 def test_find_datasets():
-    assert (find_datasets() / SAMPLE_DIR).is_dir()
+    assert (find_datasets() / DEMO_DIR).is_dir()

@@ -331,9 +331,11 @@ def decode_columns(batch: list[Accepted]) -> Columns:
         c = _columns_from_messages(full)
     else:
         for k in np.flatnonzero(c.status == 2):
-            m, _ = parse_message(batch[k].data)
-            rejected[int(k)] = _missing_required(m) or Rejection(
-                "missing_field", "a reading or sensor sample misses a required field")
+            m, why = parse_message(batch[k].data)
+            rejected[int(k)] = (Rejection("decode_error", why) if m is None else
+                                _missing_required(m) or Rejection(
+                                    "missing_field",
+                                    "a reading or sensor sample misses a required field"))
     bad_loc = c.rss_msg[~np.isnan(c.lat_deg) & ~(np.isfinite(c.lat_deg) & np.isfinite(c.lon_deg)
                                                   & (np.abs(c.lat_deg) <= 90)
                                                   & (np.abs(c.lon_deg) <= 180))]

@@ -1,0 +1,155 @@
+"""Simulated walking: paths on the floor graph, step times, a hand-held accelerometer, and the
+phone's own step detector.
+
+A step event is the start of the swing phase of either foot (thesis Sec. 6.1.4). For a step of
+period ``T`` starting at ``t_k`` the vertical acceleration of a hand-held phone (world frame) is
+modelled as a dip while the body falls after toe-off and a sharp rise at heel strike::
+
+    a_v(t) = -A1 g((t - t_k - 0.25 T) / 0.12 T) + A2 g((t - t_k - 0.62 T) / 0.10 T)
+
+(``g`` a unit Gaussian bump, ``A1`` ~ 1.5, ``A2`` ~ 3.5 m/s^2), plus a forward sway at the
+stride frequency, gravity, a phone held at a random pitch and roll that wobbles slowly, and
+sensor noise; sampled at the phone's rate with timestamp jitter and the odd dropped sample.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+G = 9.80665
+
+
+@dataclass
+class Walk:
+    polyline: np.ndarray     # (k, 2) metres, start first (the true walked route)
+    step_t: np.ndarray       # (n,) s from the walk's start, true step events
+    step_xy: np.ndarray      # (n, 2) where each step event happened
+    duration_s: float
+    speed_m_s: float
+    step_len_m: float
+
+
+def corridor_route(rng: np.random.Generator, nodes: np.ndarray, edges: np.ndarray,
+                   length_m: float, turn: bool) -> np.ndarray:
+    """A walk along corridors of about ``length_m``: straight, or with one turn at a junction."""
+    adj: dict[int, list[int]] = {}
+    for u, v in edges:
+        adj.setdefault(int(u), []).append(int(v))
+        adj.setdefault(int(v), []).append(int(u))
+    best = None
+    for _ in range(30):
+        cur = int(rng.integers(len(nodes)))
+        route = [cur]
+        prev = None
+        dist = 0.0
+        turned = False
+        while dist < length_m:
+            nbrs = [n for n in adj[cur] if n != prev]
+            if not nbrs:
+                break
+            if prev is not None:
+                d0 = nodes[cur] - nodes[prev]
+                straight = [n for n in nbrs if abs(np.cross(d0, nodes[n] - nodes[cur])) < 1e-6
+                            and np.dot(d0, nodes[n] - nodes[cur]) > 0]
+                others = [n for n in nbrs if n not in straight]
+                if turn and not turned and others and rng.uniform() < 0.5:
+                    nxt = int(rng.choice(others))
+                    turned = True
+                elif straight:
+                    nxt = straight[0]
+                else:
+                    break
+            else:
+                nxt = int(rng.choice(nbrs))
+            dist += float(np.linalg.norm(nodes[nxt] - nodes[cur]))
+            prev, cur = cur, nxt
+            route.append(cur)
+        if best is None or abs(dist - length_m) < abs(best[1] - length_m):
+            best = (route, dist)
+        if dist >= 0.8 * length_m and (turned or not turn):
+            break
+    pts = nodes[best[0]]
+    # keep only the corners (start, turns, end)
+    keep = [0] + [i for i in range(1, len(pts) - 1)
+                  if abs(np.cross(pts[i] - pts[i - 1], pts[i + 1] - pts[i])) > 1e-6] + [len(pts) - 1]
+    return pts[keep]
+
+
+def along(polyline: np.ndarray, s: np.ndarray) -> np.ndarray:
+    """Points at arc lengths ``s`` (m) along a polyline (clamped to its ends)."""
+    seg = np.diff(polyline, axis=0)
+    cum = np.r_[0, np.cumsum(np.linalg.norm(seg, axis=1))]
+    s = np.clip(s, 0, cum[-1])
+    x = np.interp(s, cum, polyline[:, 0])
+    y = np.interp(s, cum, polyline[:, 1])
+    return np.stack([x, y], -1)
+
+
+def walk_steps(rng: np.random.Generator, polyline: np.ndarray, speed: float, step_len: float,
+               pause: bool = False) -> Walk:
+    """True step events for walking ``polyline`` at ``speed`` with ``step_len`` steps.
+
+    The walker starts still (first step after 0.3-0.8 s), keeps the cadence with 3% jitter,
+    optionally pauses 2-5 s half-way (and then walks 15% faster), and stops at the end.
+    """
+    length = float(np.linalg.norm(np.diff(polyline, axis=0), axis=1).sum())
+    n = max(int(round(length / step_len)), 1)
+    period = step_len / speed
+    dt = period * rng.normal(1.0, 0.03, n)
+    if pause and n > 6:
+        k = n // 2
+        dt[k] += rng.uniform(2.0, 5.0)
+        dt[k + 1:] /= 1.15
+    t = rng.uniform(0.3, 0.8) + np.r_[0, np.cumsum(dt[:-1])]
+    s = np.arange(n) * (length / n)
+    duration = float(t[-1] + period + rng.uniform(0.3, 1.0))
+    return Walk(polyline, t, along(polyline, s), duration, speed, length / n)
+
+
+def accelerometer(rng: np.random.Generator, step_t: np.ndarray, duration_s: float, rate_hz: float,
+                  walking: bool) -> tuple[np.ndarray, np.ndarray]:
+    """(t_s, xyz m/s^2) of a hand-held phone's accelerometer, gravity included."""
+    n = int(duration_s * rate_hz)
+    t = np.arange(n) / rate_hz + rng.uniform(0, 1 / rate_hz)
+    t = t + rng.normal(0, 0.002, n)
+    keep = rng.uniform(size=n) > 0.01
+    t = np.sort(t[keep])
+    av = np.zeros_like(t)
+    afwd = np.zeros_like(t)
+    if walking and len(step_t):
+        period = np.median(np.diff(step_t)) if len(step_t) > 1 else 0.55
+        # how firmly the phone is held varies a lot between people (real |a| std 0.8-4 m/s^2)
+        style = rng.lognormal(0.0, 0.45)
+        a1, a2 = style * rng.uniform(1.0, 2.0), style * rng.uniform(2.5, 4.5)
+        for tk in step_t:
+            av += -a1 * np.exp(-0.5 * ((t - tk - 0.25 * period) / (0.12 * period)) ** 2)
+            av += a2 * np.exp(-0.5 * ((t - tk - 0.62 * period) / (0.10 * period)) ** 2)
+        afwd = 0.8 * np.sin(np.pi * (t - step_t[0]) / period) * ((t > step_t[0]) &
+                                                                 (t < step_t[-1] + period))
+    pitch = rng.uniform(0.5, 1.1) + 0.05 * np.sin(2 * np.pi * t / rng.uniform(3, 8))
+    roll = rng.normal(0, 0.1) + 0.03 * np.sin(2 * np.pi * t / rng.uniform(2, 6))
+    # specific force in the world frame: gravity reaction + motion
+    fz = G + av
+    fx = afwd
+    cp, sp, cr, sr = np.cos(pitch), np.sin(pitch), np.cos(roll), np.sin(roll)
+    # phone axes: y along the screen up, z out of the screen (pitched back by `pitch`)
+    ax = fz * sp * sr + rng.normal(0, 0.08, t.size)
+    ay = fz * sp * cr + fx * cp + rng.normal(0, 0.08, t.size)
+    az = fz * cp * cr - fx * sp + rng.normal(0, 0.08, t.size)
+    tremor = 0.15 if walking else 0.03
+    xyz = np.stack([ax, ay, az], -1) + rng.normal(0, tremor, (t.size, 3))
+    return t, xyz
+
+
+def phone_step_events(rng: np.random.Generator, step_t: np.ndarray, miss: float = 0.05
+                      ) -> np.ndarray:
+    """The phone's step detector: fires 0.15-0.35 s after the step event (near heel strike),
+    needs the first one or two steps to start, and misses about ``miss`` of the rest."""
+    if len(step_t) == 0:
+        return step_t
+    skip = int(rng.integers(0, 3))
+    keep = rng.uniform(size=len(step_t)) > miss
+    keep[:skip] = False
+    return np.sort(step_t[keep] + rng.uniform(0.15, 0.35, keep.sum()))

@@ -1,0 +1,59 @@
+"""GP maths against direct dense computations of the thesis's formulas."""
+
+import numpy as np
+import pytest
+
+from fpkit import gp
+
+
+def direct_mi(v, s, d, sf2, ell, sn2):
+    """(6.1.1)/beta by the book: entropies of the grid before and after, with inverses."""
+    def k(a, b):
+        r = np.sqrt(((a[:, None, :] - b[None]) ** 2).sum(-1))
+        return sf2 * np.exp(-r / ell)
+
+    def post(a):
+        if len(a) == 0:
+            return k(v, v)
+        return k(v, v) - k(v, a) @ np.linalg.inv(k(a, a) + sn2 * np.eye(len(a))) @ k(a, v)
+    return 0.5 * (np.linalg.slogdet(post(d))[1] - np.linalg.slogdet(post(np.vstack([d, s])))[1])
+
+
+def test_mutual_information_equals_the_dense_formula():
+    rng = np.random.default_rng(0)
+    v = np.stack(np.meshgrid(np.arange(0, 20, 2.0), np.arange(0, 10, 2.0)), -1).reshape(-1, 2)
+    s = rng.uniform(0, 20, (7, 2))
+    d = rng.uniform(0, 20, (5, 2))
+    got = gp.mutual_information(v, s, variance=50, lengthscale=20, noise=10, given_xy=d)
+    assert got == pytest.approx(direct_mi(v, s, d, 50, 20, 10), rel=1e-6)
+    assert gp.mutual_information(v, s, variance=50, lengthscale=20, noise=10) == pytest.approx(
+        direct_mi(v, s, np.zeros((0, 2)), 50, 20, 10), rel=1e-6)
+
+
+def test_mutual_information_properties():
+    v = np.stack(np.meshgrid(np.arange(0, 10, 2.0), np.arange(0, 10, 2.0)), -1).reshape(-1, 2)
+    kw = dict(variance=50, lengthscale=20, noise=10)
+    a = np.array([[1.0, 1.0]])
+    assert gp.mutual_information(v, np.zeros((0, 2)), **kw) == 0.0
+    # information never negative, and less when the spot was already surveyed (submodular)
+    fresh = gp.mutual_information(v, a, **kw)
+    again = gp.mutual_information(v, a, given_xy=a, **kw)
+    assert fresh > again > 0
+    # chain rule: I(S1 u S2) = I(S1) + I(S2 | S1)
+    b = np.array([[7.0, 3.0]])
+    both = gp.mutual_information(v, np.vstack([a, b]), **kw)
+    assert both == pytest.approx(fresh + gp.mutual_information(v, b, given_xy=a, **kw))
+
+
+def test_kernels_and_errors():
+    x = np.array([[0.0, 0.0], [3.0, 4.0]])
+    for name in gp.KERNELS:
+        k = gp.kernel_matrix(x, x, variance=2.0, lengthscale=5.0, kernel=name)
+        assert k[0, 0] == pytest.approx(2.0) and 0 < k[0, 1] < 2.0
+    assert gp.kernel_matrix(x, x, variance=2.0, lengthscale=5.0)[0, 1] == pytest.approx(
+        2 * np.exp(-1))
+    with pytest.raises(ValueError, match="unknown kernel 'rbf'; known: exponential"):
+        gp.kernel_matrix(x, x, variance=1, lengthscale=1, kernel="rbf")
+    c = np.array([[2.0, 0.5], [0.5, 1.0]])
+    assert gp.gaussian_entropy(c) == pytest.approx(
+        0.5 * np.log(np.linalg.det(c)) + (1 + np.log(2 * np.pi)))
