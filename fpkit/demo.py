@@ -45,15 +45,10 @@ def run_demo(out: Path) -> DemoResult:
     """Run the existing stages on the bundled demo campaign; return what was produced."""
     src = find_datasets() / DEMO_DIR
     out = Path(out)
-    if out.exists():
-        if not (out / DEMO_MARKER).exists():
-            if out.is_dir() and not any(out.iterdir()):
-                pass
-            else:
-                raise DemoError(f"{out} exists and is not an earlier demo output; choose "
-                                "another --out")
-        else:
-            shutil.rmtree(out)
+    if (out / DEMO_MARKER).exists():
+        shutil.rmtree(out)
+    elif out.exists() and (not out.is_dir() or any(out.iterdir())):
+        raise DemoError(f"{out} exists and is not an earlier demo output; choose another --out")
     out.mkdir(parents=True, exist_ok=True)
     (out / DEMO_MARKER).write_text("written by fpkit demo; replaced on the next run\n")
     report = ingest([src / "uploads"], out / "dataset",

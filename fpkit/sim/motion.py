@@ -31,6 +31,11 @@ class Walk:
     step_len_m: float
 
 
+def _cross(a: np.ndarray, b: np.ndarray) -> float:
+    """z component of the cross product of two plane vectors."""
+    return float(a[0] * b[1] - a[1] * b[0])
+
+
 def corridor_route(rng: np.random.Generator, nodes: np.ndarray, edges: np.ndarray,
                    length_m: float, turn: bool) -> np.ndarray:
     """A walk along corridors of about ``length_m``: straight, or with one turn at a junction."""
@@ -51,7 +56,7 @@ def corridor_route(rng: np.random.Generator, nodes: np.ndarray, edges: np.ndarra
                 break
             if prev is not None:
                 d0 = nodes[cur] - nodes[prev]
-                straight = [n for n in nbrs if abs(np.cross(d0, nodes[n] - nodes[cur])) < 1e-6
+                straight = [n for n in nbrs if abs(_cross(d0, nodes[n] - nodes[cur])) < 1e-6
                             and np.dot(d0, nodes[n] - nodes[cur]) > 0]
                 others = [n for n in nbrs if n not in straight]
                 if turn and not turned and others and rng.uniform() < 0.5:
@@ -73,7 +78,7 @@ def corridor_route(rng: np.random.Generator, nodes: np.ndarray, edges: np.ndarra
     pts = nodes[best[0]]
     # keep only the corners (start, turns, end)
     keep = [0] + [i for i in range(1, len(pts) - 1)
-                  if abs(np.cross(pts[i] - pts[i - 1], pts[i + 1] - pts[i])) > 1e-6] + [len(pts) - 1]
+                  if abs(_cross(pts[i] - pts[i - 1], pts[i + 1] - pts[i])) > 1e-6] + [len(pts) - 1]
     return pts[keep]
 
 
