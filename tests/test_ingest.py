@@ -338,6 +338,7 @@ def test_bad_participants_file(tree, tmp_path, csv_text, message):
     ("[scoring]\nvariance = 'big'\n", "variance = 'big' is not of the expected kind"),
     ("[scoring]\nvarience = 1.0\n", "unknown key 'varience'"),
     ("[oops]\n", r"unknown section \[oops\]"),
+    ("[validity]\nmoving_point_steps = 3.5\n", "moving_point_steps = 3.5 is not of the expected"),
     ("x = = 1", "not valid TOML"),
 ])
 def test_bad_config_file(tree, tmp_path, toml_text, message):

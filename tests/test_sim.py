@@ -174,6 +174,6 @@ def test_cli_simulate_and_errors(tmp_path, capsys):
     bad.write_text("n_bildings = 2\n")
     assert main(["simulate", "--out", str(tmp_path / "d"), "--config", str(bad)]) == 2
     assert "unknown key 'n_bildings'" in capsys.readouterr().err
-    with pytest.raises(SimError, match="should be a int"):
+    with pytest.raises(SimError, match="n_buildings = 'two' is not of the expected kind"):
         bad.write_text("n_buildings = 'two'\n")
         SimConfig.from_toml(bad)

@@ -83,7 +83,15 @@ class CampaignConfig:
         return ZoneInfo(self.campaign.timezone)
 
 
-def _coerce(cls, table: dict, where: str):
+def dataclass_from_table(cls, table: dict, where: str):
+    """An instance of dataclass ``cls`` from a TOML table, each value checked against the kind
+    of its default (unknown keys, wrong kinds and non-finite numbers are errors).
+
+    Raises
+    ------
+    ConfigError
+        The message names ``where`` and the key.
+    """
     known = {f.name: f for f in fields(cls)}
     kwargs = {}
     for k, v in table.items():
@@ -100,7 +108,8 @@ def _coerce(cls, table: dict, where: str):
             elif isinstance(default, bool) or default is None:
                 v = None if v is None else str(v)
             elif isinstance(default, (int, float)):
-                if isinstance(v, bool) or not isinstance(v, (int, float)):
+                if isinstance(v, bool) or not isinstance(v, (int, float)) or (
+                        isinstance(default, int) and not isinstance(v, int)):
                     raise TypeError
                 v = type(default)(v)
                 if not math.isfinite(v):
@@ -125,7 +134,7 @@ def parse_campaign_toml(text: str, src: str = "campaign.toml") -> CampaignConfig
     for k, v in d.items():
         if k not in sections or not isinstance(v, dict):
             raise ConfigError(f"{src}: unknown section [{k}] (known: {', '.join(sections)})")
-        parts[k] = _coerce(sections[k], v, f"{src} [{k}]")
+        parts[k] = dataclass_from_table(sections[k], v, f"{src} [{k}]")
     cfg = CampaignConfig(**parts)
     try:
         ZoneInfo(cfg.campaign.timezone)

@@ -26,7 +26,7 @@ import logging
 import shutil
 import time
 import tomllib
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from zoneinfo import ZoneInfo
 
@@ -35,6 +35,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from fpkit.gp import kernel_matrix, logdet_psd
+from fpkit.io.config import ConfigError, dataclass_from_table
 from fpkit.io.decode import check_message, submission_id
 from fpkit.io.sources import parse_header
 from fpkit.io.uploads import make_datapack, upload_path, write_upload
@@ -82,22 +83,14 @@ class SimConfig:
 
     @classmethod
     def from_toml(cls, path: str | Path) -> "SimConfig":
+        """Read ``sim.toml``: a flat table of any of these fields."""
         try:
             d = tomllib.loads(Path(path).read_text())
+            return dataclass_from_table(cls, d, str(path))
         except (OSError, tomllib.TOMLDecodeError) as e:
             raise SimError(f"{path}: cannot read ({e})") from None
-        known = {f.name: f for f in fields(cls)}
-        kw = {}
-        for k, v in d.items():
-            if k not in known:
-                raise SimError(f"{path}: unknown key {k!r} (known: {', '.join(known)})")
-            kind = type(getattr(cls(), k))
-            if kind is float and isinstance(v, int) and not isinstance(v, bool):
-                v = float(v)
-            if not isinstance(v, kind) or isinstance(v, bool) != (kind is bool):
-                raise SimError(f"{path}: {k} = {v!r} should be a {kind.__name__}")
-            kw[k] = v
-        return cls(**kw)
+        except ConfigError as e:
+            raise SimError(str(e)) from None
 
 
 @dataclass
