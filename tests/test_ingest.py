@@ -12,7 +12,7 @@ import pytest
 from fpkit.cli import main
 from fpkit.io import IngestError, ingest, read_table
 from fpkit.io import dataset as dsio
-from fpkit.io.uploads import upload_path, write_stream, write_tree, write_upload
+from fpkit.io.uploads import delimited, upload_path, write_stream, write_tree, write_upload
 from fpkit.schema import DataPack
 from tests.conftest import pack
 
@@ -86,6 +86,19 @@ def test_copies_merge_into_one_submission(tmp_path):
     assert len(read_table(tmp_path / "ds", "wifi")) == 12
 
 
+def test_copies_read_after_their_batch_was_flushed_are_listed(tmp_path, monkeypatch):
+    import fpkit.io.ingestion as ing
+    monkeypatch.setattr(ing, "BATCH_BYTES", 1)  # flush after every upload
+    root = tmp_path / "tree"
+    m = pack(1)
+    write_upload(root, "a/x.pbf", m.SerializeToString())
+    write_upload(root, "b/x.pbf", m.SerializeToString())
+    r = ingest([root], tmp_path / "ds")
+    assert r.duplicates_merged == 1
+    subs = read_table(tmp_path / "ds", "submissions")
+    assert sorted(subs.source_files[0]) == [str(root / "a/x.pbf"), str(root / "b/x.pbf")]
+
+
 def test_same_id_different_content_is_a_conflict(tmp_path):
     root = tmp_path / "tree"
     a = pack(1)
@@ -129,6 +142,19 @@ def test_bad_records_are_quarantined_and_the_good_kept(tmp_path, mutate, reason,
     assert row.reason == reason and detail in row.detail
     assert row.raw == bad.SerializePartialToString()
     assert len(read_table(tmp_path / "ds", "wifi")) == 24
+
+
+def test_rejection_found_in_the_columns_names_the_stream_record(tmp_path):
+    # a non-finite reading location is only seen by the columnar decoder, after batching
+    bad = pack(1)
+    bad.rssItems[0].location.latitude, bad.rssItems[0].location.longitude = math.inf, 0.0
+    good = pack(0)
+    write_stream(tmp_path / "s.pbs", [good, bad])
+    r = ingest([tmp_path / "s.pbs"], tmp_path / "ds")
+    assert r.quarantined == {"invalid_value": 1} and r.new_submissions == 1
+    q = read_table(tmp_path / "ds", "quarantine").iloc[0]
+    assert (q.record_index, q.byte_offset) == (1, len(delimited([good.SerializeToString()])))
+    assert q.raw == bad.SerializeToString() and "reading's location" in q.detail
 
 
 def test_missing_start_location_is_kept_with_a_note(tmp_path):

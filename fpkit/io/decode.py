@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import hashlib
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 import pyarrow as pa
@@ -141,14 +141,23 @@ class Accepted:
     sha256: str
     building_id: str | None
     floor: int | None
-    source_files: list[str] = field(default_factory=list)
+    index: int = 0   # record number in its file
+    offset: int = 0  # byte offset in its file
 
 
-def accept(msg: DataPackHeader, data: bytes, source: str, origin: Origin) -> Accepted:
-    """Wrap a checked message with its id, hash and partition (folder as fallback)."""
+def identity_id(msg: DataPack | DataPackHeader) -> str | None:
+    """:func:`submission_id` of a message, or None when it lacks a field the id is made of."""
+    if not all(msg.HasField(f) for f in ("macID", "startTime", "collectMode", "deviceBootTime")):
+        return None
+    return submission_id(msg.macID, msg.startTime, msg.collectMode, msg.deviceBootTime)
+
+
+def accept(msg: DataPackHeader, data: bytes, source: str, origin: Origin, index: int = 0,
+           offset: int = 0) -> Accepted:
+    """Wrap a checked message with its id, hash, partition (folder as fallback) and place."""
     # the header keeps the repeated fields as unknown-field bytes; the batch has the raw bytes
     msg.DiscardUnknownFields()
-    sid = submission_id(msg.macID, msg.startTime, msg.collectMode, msg.deviceBootTime)
+    sid = identity_id(msg)
     building = msg.buildingName if msg.HasField("buildingName") and msg.buildingName else None
     floor = msg.floorLevel if msg.HasField("floorLevel") else None
     if building is None:
@@ -156,11 +165,14 @@ def accept(msg: DataPackHeader, data: bytes, source: str, origin: Origin) -> Acc
         if floor is None:
             floor = origin.folder_floor
     return Accepted(msg, data, source, origin, sid, hashlib.sha256(data).hexdigest(), building,
-                    floor, [source])
+                    floor, index, offset)
 
 
 def submission_row(a: Accepted, counts: tuple[int, int, int, int], now_ms: int) -> dict:
-    """The ``submissions`` row of an accepted message; ``counts`` = (readings, scans, imu, steps)."""
+    """The ``submissions`` row of an accepted message; ``counts`` = (readings, scans, imu, steps).
+
+    ``source_files`` is left out: copies can still arrive later in the run, so the caller adds
+    it when it writes the table."""
     m = a.msg
     man, model, api, brand = parse_device_info(m.deviceInfo)
     clat, clon = parse_coarse_fix(m.extraTwo) if m.HasField("extraTwo") else (None, None)
@@ -202,7 +214,6 @@ def submission_row(a: Accepted, counts: tuple[int, int, int, int], now_ms: int) 
         "folder_building_id": (o.folder_building if o.folder_building not in (None, a.building_id)
                                else None),
         "folder_floor": o.folder_floor if o.folder_floor not in (None, a.floor) else None,
-        "source_files": a.source_files,
         "content_sha256": a.sha256,
         "size_bytes": len(a.data),
         "ingested_at_ms": now_ms,

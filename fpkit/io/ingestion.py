@@ -24,7 +24,8 @@ from fpkit.io import dataset as dsio
 from fpkit.io import site as siteio
 from fpkit.io.config import (CampaignConfig, ConfigError, dump_campaign_toml, parse_campaign_toml,
                              read_campaign_toml, read_participants)
-from fpkit.io.decode import Accepted, accept, check_message, decode_columns, submission_row
+from fpkit.io.decode import (Accepted, accept, check_message, decode_columns, identity_id,
+                             submission_row)
 from fpkit.io.sources import Bad, Limits, Record, discover, iter_records, parse_header
 from fpkit.io.tables import IMU, PARTICIPANTS, PHONE_STEPS, QUARANTINE, SUBMISSIONS, WIFI
 
@@ -198,13 +199,14 @@ def ingest(sources: list[str | os.PathLike], out: str | os.PathLike, *,
 
     old_subs = dsio.open_table(path, "submissions").to_table() if dsio.is_dataset(path) else None
     known_sha: dict[str, str] = {}
-    sources_of: dict[str, list[str]] = {}
+    # where each copy of a submission was read: (file, record index, byte offset)
+    sources_of: dict[str, list[tuple[str, int, int]]] = {}
     if old_subs is not None and old_subs.num_rows:
         for sid, sha, srcs in zip(old_subs.column("submission_id").to_pylist(),
                                   old_subs.column("content_sha256").to_pylist(),
                                   old_subs.column("source_files").to_pylist()):
             known_sha[sid] = sha
-            sources_of[sid] = list(srcs)
+            sources_of[sid] = [(src, 0, 0) for src in srcs]
     old_q = set()
     if dsio.is_dataset(path) and (path / "quarantine").exists():
         q = dsio.open_table(path, "quarantine").to_table(
@@ -241,15 +243,13 @@ def ingest(sources: list[str | os.PathLike], out: str | os.PathLike, *,
             rej = cols.rejected.get(k)
             if rej is not None:
                 known_sha.pop(a.submission_id, None)
-                for src in sources_of.pop(a.submission_id, [a.source]):
-                    quarantine(_quarantine_row(src, 0, 0, len(a.data), rej.reason, rej.detail,
-                                               a.data, False, a.submission_id, now_ms))
+                for src, index, offset in sources_of.pop(a.submission_id):
+                    quarantine(_quarantine_row(src, index, offset, len(a.data), rej.reason,
+                                               rej.detail, a.data, False, a.submission_id, now_ms))
                 continue
             counts = (int(cols.n_rss[k]), int(cols.n_scans[k]), int(cols.n_imu[k]),
                       int(cols.n_steps[k]))
-            row = submission_row(a, counts, now_ms)
-            row["source_files"] = sources_of[a.submission_id]
-            new_rows[a.submission_id] = row
+            new_rows[a.submission_id] = submission_row(a, counts, now_ms)
         for table, data in ((WIFI, cols.wifi), (IMU, cols.imu), (PHONE_STEPS, cols.phone_steps)):
             txn.append(table, data)
             report.rows[table.name] += data.num_rows
@@ -267,16 +267,11 @@ def ingest(sources: list[str | os.PathLike], out: str | os.PathLike, *,
                 return
         rej = check_message(msg)
         if rej is not None:
-            sid = None
-            if rej.reason != "missing_field" or all(
-                    msg.HasField(f) for f in ("macID", "startTime", "collectMode",
-                                              "deviceBootTime")):
-                a = accept(msg, rec.data, rec.source, rec.origin)
-                sid = a.submission_id
             quarantine(_quarantine_row(rec.source, rec.index, rec.offset, len(rec.data),
-                                       rej.reason, rej.detail, rec.data, False, sid, now_ms))
+                                       rej.reason, rej.detail, rec.data, False, identity_id(msg),
+                                       now_ms))
             return
-        a = accept(msg, rec.data, rec.source, rec.origin)
+        a = accept(msg, rec.data, rec.source, rec.origin, rec.index, rec.offset)
         sid = a.submission_id
         if sid in known_sha:
             if known_sha[sid] != a.sha256:
@@ -287,14 +282,14 @@ def ingest(sources: list[str | os.PathLike], out: str | os.PathLike, *,
                     rec.data, False, sid, now_ms))
                 return
             srcs = sources_of[sid]
-            if rec.source in srcs:
+            if any(src == rec.source for src, _, _ in srcs):
                 report.already_ingested += 1
             else:
-                srcs.append(rec.source)
+                srcs.append((rec.source, rec.index, rec.offset))
                 report.duplicates_merged += 1
             return
         known_sha[sid] = a.sha256
-        sources_of[sid] = [rec.source]
+        sources_of[sid] = [(rec.source, rec.index, rec.offset)]
         if a.building_id is not None and buildings and a.building_id not in buildings:
             if a.building_id not in report.unknown_buildings:
                 report.unknown_buildings.append(a.building_id)
@@ -320,13 +315,10 @@ def ingest(sources: list[str | os.PathLike], out: str | os.PathLike, *,
         flush_batch()
         flush_quarantine()
         # submissions: old rows (copies merged) + new rows, rewritten whole (a small table)
-        subs = []
-        if old_subs is not None and old_subs.num_rows:
-            old_list = old_subs.to_pylist()
-            for r in old_list:
-                r["source_files"] = sources_of.get(r["submission_id"], r["source_files"])
-            subs.extend(old_list)
+        subs = old_subs.to_pylist() if old_subs is not None else []
         subs.extend(new_rows.values())
+        for r in subs:
+            r["source_files"] = [src for src, _, _ in sources_of[r["submission_id"]]]
         subs.sort(key=lambda r: (r["start_ms"], r["submission_id"]))
         txn.replace(SUBMISSIONS, pa.Table.from_pylist(subs, schema=SUBMISSIONS.full_schema))
         if part_rows is not None:
