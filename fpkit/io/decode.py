@@ -19,7 +19,7 @@ import pyarrow as pa
 import pyarrow.compute as pc
 
 from fpkit.io import wire
-from fpkit.io.sources import IDENTITY_FIELDS, Origin, parse_message
+from fpkit.io.sources import Origin, missing_identity, parse_message
 from fpkit.io.tables import IMU, PHONE_STEPS, SENSORS, WIFI
 from fpkit.schema import DataPack, DataPackHeader
 
@@ -75,7 +75,7 @@ def check_message(msg: DataPack | DataPackHeader) -> Rejection | None:
     [-90, 90] x [-180, 180] degrees; text fields valid UTF-8; building names at most
     :data:`MAX_NAME_CHARS` characters. Reading-level checks follow in :func:`decode_columns`.
     """
-    missing_id = [f for f in IDENTITY_FIELDS if not msg.HasField(f)]
+    missing_id = missing_identity(msg)
     if missing_id:
         return Rejection("missing_field", "missing required " + ", ".join(missing_id))
     rej = _missing_required(msg)

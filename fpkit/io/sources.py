@@ -319,8 +319,9 @@ def parse_header(data: bytes) -> tuple[DataPackHeader | None, str]:
 IDENTITY_FIELDS = ("macID", "collectMode", "deviceBootTime", "startTime", "terminalTime")
 
 
-def has_identity(msg: DataPack) -> bool:
-    return all(msg.HasField(f) for f in IDENTITY_FIELDS)
+def missing_identity(msg: DataPack | DataPackHeader) -> list[str]:
+    """The :data:`IDENTITY_FIELDS` that ``msg`` lacks (empty when it has them all)."""
+    return [f for f in IDENTITY_FIELDS if not msg.HasField(f)]
 
 
 def _looks_like_start(w: _Window, q: int, limits: Limits) -> bool:
@@ -356,7 +357,7 @@ def _record_at(w: _Window, q: int, limits: Limits) -> int:
         return 0
     data = bytes(buf[q + h:q + h + n])
     msg, _ = parse_message(data)
-    if msg is None or not has_identity(msg) or msg.SerializePartialToString() != data:
+    if msg is None or missing_identity(msg) or msg.SerializePartialToString() != data:
         return 0
     return h + n
 
@@ -442,8 +443,7 @@ def _iter_stream(path: str, origin: Origin, limits: Limits) -> Iterator[Record |
                 msg, why = parse_header(data)
                 if msg is None:
                     reason, detail = "decode_error", why
-                elif not has_identity(msg):
-                    missing = [f for f in IDENTITY_FIELDS if not msg.HasField(f)]
+                elif missing := missing_identity(msg):
                     reason, detail = "missing_field", "missing required " + ", ".join(missing)
                 elif (w.fill(h + n + 1) and not _looks_like_start(w, h + n, limits)
                       and (q := _resync_inside(w, 1, h + n, limits)) > 0):
