@@ -189,7 +189,6 @@ class TableWriter:
         self._writers: dict[tuple[str, str], pq.ParquetWriter] = {}
         self._files: list[str] = []
         self._buffered = 0
-        self.rows_written: dict[str, int] = {}
 
     def write(self, table: Table, data: pa.Table) -> None:
         """Add rows (with partition columns) of ``table``."""
@@ -201,12 +200,10 @@ class TableWriter:
             return
         # one integer code per row for its key tuple (dictionary codes, null -> 0), vectorised
         codes = np.zeros(data.num_rows, np.int64)
-        dicts = []
         for k in keys:
             enc = pc.dictionary_encode(data.column(k)).combine_chunks()
             idx = pc.fill_null(pc.add(enc.indices.cast(pa.int64()), 1), 0).to_numpy()
             codes = codes * (len(enc.dictionary) + 1) + idx
-            dicts.append(enc.dictionary.to_pylist())
         body = data.select([n for n in data.column_names if n not in keys])
         # rows arrive in runs (one upload's rows are contiguous): group runs, not rows
         starts = np.flatnonzero(np.r_[True, codes[1:] != codes[:-1]])
@@ -255,7 +252,6 @@ class TableWriter:
             self._writers[key] = w
             self._files.append(rel)
         w.write_table(t, row_group_size=self.row_group_rows)
-        self.rows_written[key[0]] = self.rows_written.get(key[0], 0) + t.num_rows
 
     def close(self) -> list[str]:
         """Flush and close everything; return the staged files (relative paths)."""

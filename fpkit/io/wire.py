@@ -21,7 +21,7 @@ import numba
 import numpy as np
 
 # DataPack field numbers (fpkit/schema/ifcs.proto)
-_F_RSS, _F_STEPS, _F_LIGHT, _F_GYRO, _F_MAG, _F_ACC, _F_LIN = 8, 13, 14, 15, 16, 17, 18
+_F_LIGHT, _F_GYRO, _F_MAG, _F_ACC, _F_LIN = 14, 15, 16, 17, 18
 
 #: Sensor codes used in :class:`WireColumns.imu_sensor`, indexing :data:`fpkit.io.tables.SENSORS`.
 SENSOR_CODE = {_F_ACC: 0, _F_LIN: 1, _F_GYRO: 2, _F_MAG: 3, _F_LIGHT: 4}

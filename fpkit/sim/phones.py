@@ -53,11 +53,6 @@ class Phone:
     phone_id: str
     step_miss: float = 0.05  # the phone's step detector's miss rate
 
-    @property
-    def api_level(self) -> int | None:
-        parts = self.device_info.split(",")
-        return int(parts[2]) if len(parts) == 4 else None
-
 
 def draw_transform(rng: np.random.Generator) -> tuple[float, float]:
     """A phone's RSS transform: gain in [0.85, 1.15], offset N(0, 6) dB clipped to +-20
