@@ -110,6 +110,63 @@ def _cmd_simulate(args) -> int:
     return EXIT_OK
 
 
+def _add_process(sub) -> None:
+    p = sub.add_parser(
+        "process", help="steps, path labels, validity filters and fingerprints",
+        description="Add the derived tables to an ingested dataset: steps (from the "
+        "accelerometer, else the phone's step events), reading_labels (path uploads' readings "
+        "placed along the path from the steps), validity (SCIENCE.md sec. 7 filters, thresholds "
+        "from campaign.toml), fingerprints and fingerprint_rss, and frames.json (each building's "
+        "local metric frame). Re-running replaces them; the raw tables are never touched.")
+    p.add_argument("dataset", metavar="DATASET", help="dataset written by fpkit ingest")
+    p.add_argument("--config", metavar="FILE", help="campaign.toml to use instead of the "
+                   "dataset's own (campus_ssids, [validity] thresholds)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_process)
+
+
+def _cmd_process(args) -> int:
+    from fpkit.io import DatasetError
+    from fpkit.io.config import ConfigError, read_campaign_toml
+    from fpkit.process import format_summary, process
+
+    try:
+        cfg = read_campaign_toml(args.config) if args.config else None
+        result = process(args.dataset, config=cfg, progress=not args.no_progress)
+    except (DatasetError, ConfigError, FileNotFoundError) as e:
+        raise UsageError(str(e)) from None
+    print(format_summary(result))
+    return EXIT_OK
+
+
+def _add_import_traces(sub) -> None:
+    p = sub.add_parser(
+        "import-traces", help="import ILC 2020 walking traces with ground-truth waypoints",
+        description="Write Indoor Location Competition 2.0 floor folders (floor_info.json, "
+        "geojson_map.json, path_data_files/*.txt[.gz]) as a new dataset: one path submission "
+        "per trace (start and end labels the first and last waypoints), its Wi-Fi readings and "
+        "accelerometer, the waypoints table and the floors' map rectangles as site.geojson.")
+    p.add_argument("floors", nargs="+", metavar="FLOOR_DIR", help="e.g. site2/F3")
+    p.add_argument("--out", required=True, metavar="DATASET", help="new or empty folder")
+    p.add_argument("--building", metavar="ID", help="building id (default: the folder above "
+                   "each floor folder)")
+    p.set_defaults(func=_cmd_import_traces)
+
+
+def _cmd_import_traces(args) -> int:
+    from fpkit.io import DatasetError
+    from fpkit.io.ilc import IlcFormatError, ingest_ilc
+
+    try:
+        r = ingest_ilc(args.floors, args.out, building_id=args.building)
+    except (DatasetError, IlcFormatError) as e:
+        raise UsageError(str(e)) from None
+    print(f"imported {r['traces']} traces into {Path(args.out).resolve()}")
+    for f, why in r["skipped"]:
+        print(f"  skipped {f}: {why}")
+    return EXIT_QUARANTINED if r["skipped"] else EXIT_OK
+
+
 def _add_demo(sub) -> None:
     p = sub.add_parser(
         "demo", help="run every stage on the bundled demo campaign",
@@ -137,13 +194,15 @@ def build_parser() -> argparse.ArgumentParser:
         prog="fpkit",
         description="Offline data analysis and localization for crowdsourced Wi-Fi "
         "fingerprints. Run 'fpkit COMMAND --help' for a command's options.",
-        epilog="Stages still to come: process, localize, report, plan-survey.")
+        epilog="Stages still to come: localize, report, plan-survey.")
     parser.add_argument("--version", action="version", version=f"fpkit {__version__}")
     parser.add_argument("-v", "--verbose", action="store_true", help="log progress details")
     parser.add_argument("--debug", action="store_true",
                         help="show tracebacks of internal errors")
     sub = parser.add_subparsers(title="commands", dest="command", metavar="COMMAND")
     _add_ingest(sub)
+    _add_process(sub)
+    _add_import_traces(sub)
     _add_simulate(sub)
     _add_demo(sub)
     return parser

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from fpkit.io import IngestReport, ingest
+from fpkit.process import ProcessResult, format_summary, process
 
 DEMO_MARKER = ".fpkit-demo"
 DEMO_DIR = "demo-campaign"
@@ -34,9 +35,10 @@ def find_datasets() -> Path:
 class DemoResult:
     out: Path
     ingest: IngestReport
+    process: ProcessResult
 
     def summary(self) -> str:
-        return (self.ingest.summary() + "\n\n"
+        return (self.ingest.summary() + "\n\n" + format_summary(self.process) + "\n\n"
                 f"demo finished; results in {self.out.resolve()}\n"
                 f"  dataset: {(self.out / 'dataset').resolve()}")
 
@@ -54,4 +56,5 @@ def run_demo(out: Path) -> DemoResult:
     report = ingest([src / "uploads"], out / "dataset",
                     site=src / "site.geojson", participants=src / "participants.csv",
                     config=src / "campaign.toml")
-    return DemoResult(out, report)
+    processed = process(out / "dataset")
+    return DemoResult(out, report, processed)

@@ -23,6 +23,7 @@
     speed_m_s = [0.5, 1.6]
     moving_point_steps = 3              # this many steps or more during a point collection
     coarse_fix_max_km = 5.0             # a coarse fix farther than this from campus: fraud
+    outside_tolerance_m = 1.0           # a label this close outside a perimeter counts as in
 """
 
 from __future__ import annotations
@@ -70,6 +71,7 @@ class ValidityParams:
     speed_m_s: tuple[float, float] = (0.5, 1.6)
     moving_point_steps: int = 3
     coarse_fix_max_km: float = 5.0
+    outside_tolerance_m: float = 1.0
 
 
 @dataclass(frozen=True)

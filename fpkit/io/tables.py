@@ -219,8 +219,167 @@ QUARANTINE = Table(
     ),
 )
 
+
+# ---- derived tables, written by ``fpkit process`` (re-running replaces them) ----
+
+_XY = (
+    Column("x_m", pa.float64(), "m", "east of the building's frame origin (`frames.json`)"),
+    Column("y_m", pa.float64(), "m", "north of the building's frame origin"),
+)
+_LATLON = (
+    Column("lat_deg", pa.float64(), "deg", "latitude of the position (WGS 84)"),
+    Column("lon_deg", pa.float64(), "deg", "longitude of the position"),
+)
+_BF = (
+    Column("building_id", pa.string(), "", "the submission's building"),
+    Column("floor", pa.int32(), "", "the submission's floor"),
+)
+
+STEPS = Table(
+    "steps",
+    "one row per step event used by later stages: detected from the accelerometer "
+    "(`fpkit.steps.detect_steps`), or the phone's own events for uploads without one",
+    (
+        Column("submission_id", pa.string(), "", "the upload", nullable=False),
+        Column("t_ms", pa.float64(), "ms", "step time (start of the swing phase), Unix ms",
+               nullable=False),
+        Column("source", pa.string(), "", '"accelerometer" or "phone"', nullable=False),
+        *_BF,
+        Column("x_m", pa.float64(), "m", "where the step was taken: along the path (path "
+               "uploads, step-based labels), the point (point uploads); null without a label"),
+        Column("y_m", pa.float64(), "m", "as x_m, north"),
+    ),
+)
+
+READING_LABELS = Table(
+    "reading_labels",
+    "one row per RSS reading of a path upload: its position along the path at its own arrival "
+    "time",
+    (
+        Column("submission_id", pa.string(), "", "the upload", nullable=False),
+        Column("scan_num", pa.int32(), "", "scan counter within the upload", nullable=False),
+        Column("bssid", pa.string(), "", "access point", nullable=False),
+        Column("t_ms", pa.float64(), "ms", "arrival time, Unix ms", nullable=False),
+        Column("stale", pa.bool_(), "", "arrived before the start or after the end of the "
+               "collection (a cached scan): not placed", nullable=False),
+        *_XY, *_LATLON,
+    ),
+)
+
+VALIDITY = Table(
+    "validity",
+    "one row per submission: the validity filters of SCIENCE.md sec. 7 and what they measured",
+    (
+        Column("submission_id", pa.string(), "", "the upload", nullable=False),
+        Column("participant_id", pa.string(), "", "the participant", nullable=False),
+        *_BF,
+        Column("mode", pa.string(), "", '"path" or "point"', nullable=False),
+        Column("unlabeled", pa.bool_(), "", "no usable location label (no `startLocation`, or a "
+               "path without an end)", nullable=False),
+        Column("no_readings", pa.bool_(), "", "the upload has no Wi-Fi reading (nothing to "
+               "learn from)", nullable=False),
+        Column("outside_building", pa.bool_(), "", "a label (start, end or point) outside the "
+               "building's perimeter, or a building without a perimeter", nullable=False),
+        Column("location_fraud", pa.bool_(), "", "readings but no campus SSID among them, or a "
+               "coarse fix farther than `coarse_fix_max_km` from every building", nullable=False),
+        Column("abnormal_walking", pa.bool_(), "", "path: mean step length or speed outside the "
+               "configured ranges, or no steps", nullable=False),
+        Column("moving_point", pa.bool_(), "", "point: `moving_point_steps` or more steps during "
+               "the collection", nullable=False),
+        Column("valid", pa.bool_(), "", "none of the above", nullable=False),
+        Column("reason", pa.string(), "", "human-readable reasons, '; '-separated (empty when "
+               "valid)", nullable=False),
+        Column("n_readings", pa.int64(), "", "RSS readings of the upload", nullable=False),
+        Column("n_steps", pa.int32(), "", "steps during the collection (source in `step_source`)",
+               nullable=False),
+        Column("step_source", pa.string(), "", '"accelerometer", "phone" or null (no steps)'),
+        Column("path_length_m", pa.float64(), "m", "length of the labelled path (path uploads)"),
+        Column("walk_s", pa.float64(), "s", "walking time: first step to the end of the last"),
+        Column("step_length_m", pa.float64(), "m", "path length / steps (path uploads)"),
+        Column("speed_m_s", pa.float64(), "m/s", "path length / walking time (path uploads)"),
+        Column("server_flag", pa.string(), "", "the server's own verdict, as ingested"),
+    ),
+)
+
+FINGERPRINTS = Table(
+    "fingerprints",
+    "one row per located fingerprint: a point upload's scans averaged, or one scan of a path "
+    "upload placed at its readings' mean arrival time (SCIENCE.md sec. 4)",
+    (
+        Column("fp_id", pa.string(), "", "`<submission_id>-p` (point) or "
+               "`<submission_id>-<scan_num>` (path)", nullable=False),
+        Column("submission_id", pa.string(), "", "the upload", nullable=False),
+        Column("participant_id", pa.string(), "", "the participant (or the data set's user)"),
+        *_BF,
+        *_XY, *_LATLON,
+        Column("t_ms", pa.float64(), "ms", "mean arrival time of its readings, Unix ms"),
+        Column("mode", pa.string(), "", '"path" or "point"'),
+        Column("device_model", pa.string(), "", "phone model"),
+        Column("valid", pa.bool_(), "", "the submission passed every validity filter",
+               nullable=False),
+        Column("n_aps", pa.int32(), "", "access points heard", nullable=False),
+        Column("n_scans", pa.int32(), "", "scans averaged into it", nullable=False),
+        Column("label_method", pa.string(), "", '"point", "steps", "constant_speed" (a path '
+               'without steps) or "dataset" (imported)', nullable=False),
+    ),
+)
+
+FINGERPRINT_RSS = Table(
+    "fingerprint_rss",
+    "one row per access point heard in a fingerprint",
+    (
+        Column("fp_id", pa.string(), "", "the fingerprint", nullable=False),
+        Column("bssid", pa.string(), "", "access point", nullable=False),
+        Column("rss_dbm", pa.float32(), "dBm", "mean RSS over the scans that heard it",
+               nullable=False),
+        Column("n_heard", pa.int32(), "", "scans that heard it", nullable=False),
+    ),
+)
+
+WAYPOINTS = Table(
+    "waypoints",
+    "ground-truth positions a surveyor passed (imported traces, e.g. ILC 2020 `TYPE_WAYPOINT`)",
+    (
+        Column("submission_id", pa.string(), "", "the trace", nullable=False),
+        Column("t_ms", pa.float64(), "ms", "when it was passed, Unix ms", nullable=False),
+        *_XY, *_LATLON,
+    ),
+)
+
 TABLES: dict[str, Table] = {t.name: t for t in (SUBMISSIONS, WIFI, IMU, PHONE_STEPS,
-                                                 PARTICIPANTS, QUARANTINE)}
+                                                 PARTICIPANTS, QUARANTINE, STEPS,
+                                                 READING_LABELS, VALIDITY, FINGERPRINTS,
+                                                 FINGERPRINT_RSS, WAYPOINTS)}
+
+
+def arrow_table(table: Table, columns: dict, n_rows: int | None = None) -> pa.Table:
+    """An Arrow table of ``table``'s full schema from a dict of column values.
+
+    Columns not given are filled with nulls when nullable; a missing non-nullable column, or
+    values that do not convert to the declared type, raise ``ValueError`` naming the column.
+    """
+    unknown = set(columns) - {c.name for c in table.columns}
+    if unknown:
+        raise ValueError(f"table {table.name!r} has no column(s) {', '.join(sorted(unknown))}")
+    if n_rows is None:
+        n_rows = len(next(iter(columns.values()))) if columns else 0
+    arrays = []
+    for c in table.columns:
+        if c.name in columns:
+            try:
+                arr = pa.array(columns[c.name], type=c.type, from_pandas=True)
+            except (pa.ArrowInvalid, pa.ArrowTypeError, TypeError, ValueError) as e:
+                raise ValueError(f"{table.name}.{c.name}: {e}") from None
+        elif c.nullable:
+            arr = pa.nulls(n_rows, c.type)
+        else:
+            raise ValueError(f"{table.name}.{c.name} is required")
+        if len(arr) != n_rows:
+            raise ValueError(f"{table.name}.{c.name}: {len(arr)} values for {n_rows} rows")
+        if not c.nullable and arr.null_count:
+            raise ValueError(f"{table.name}.{c.name}: {arr.null_count} nulls in a never-null column")
+        arrays.append(arr)
+    return pa.Table.from_arrays(arrays, schema=table.full_schema)
 
 
 def describe(table: str | None = None) -> str:

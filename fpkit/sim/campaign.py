@@ -358,9 +358,7 @@ def simulate(out: str | Path, cfg: SimConfig = SimConfig(), *, overwrite: bool =
             walk = motion.walk_steps(rng, route, speed, step, pause=u() < 0.2)
             duration = walk.duration_s
             st_t, st_xy = walk.step_t, walk.step_xy
-            cum_t = np.r_[st_t, duration]
-            cum_s = np.r_[np.arange(len(st_t)) * walk.step_len_m,
-                          len(st_t) * walk.step_len_m]
+            cum_t, cum_s = walk.progress_knots()
             xy_at = lambda s, w=walk, ct=cum_t, cs=cum_s: motion.along(  # noqa: E731
                 w.polyline, np.array([np.interp(s, ct, cs)]))[0]
             if abnormal and not errs:

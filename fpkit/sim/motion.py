@@ -29,6 +29,15 @@ class Walk:
     duration_s: float
     speed_m_s: float
     step_len_m: float
+    step_dur: np.ndarray     # (n,) s each step takes (a pause is standing after a step, not in it)
+
+    def progress_knots(self) -> tuple[np.ndarray, np.ndarray]:
+        """(t_s, arc length m) knots of the true position: step k covers its length between
+        ``step_t[k]`` and ``step_t[k] + step_dur[k]``; the walker stands between steps."""
+        n = len(self.step_t)
+        t = np.column_stack([self.step_t, self.step_t + self.step_dur]).ravel()
+        s = np.column_stack([np.arange(n), np.arange(1, n + 1)]).ravel() * self.step_len_m
+        return np.r_[t, max(self.duration_s, t[-1])], np.r_[s, s[-1]]
 
 
 def _cross(a: np.ndarray, b: np.ndarray) -> float:
@@ -97,20 +106,23 @@ def walk_steps(rng: np.random.Generator, polyline: np.ndarray, speed: float, ste
     """True step events for walking ``polyline`` at ``speed`` with ``step_len`` steps.
 
     The walker starts still (first step after 0.3-0.8 s), keeps the cadence with 3% jitter,
-    optionally pauses 2-5 s half-way (and then walks 15% faster), and stops at the end.
+    optionally pauses 2-5 s half-way (standing after a step; then walks 15% faster), and stops
+    at the end.
     """
     length = float(np.linalg.norm(np.diff(polyline, axis=0), axis=1).sum())
     n = max(int(round(length / step_len)), 1)
     period = step_len / speed
-    dt = period * rng.normal(1.0, 0.03, n)
+    dur = period * rng.normal(1.0, 0.03, n)
+    dt = dur.copy()
     if pause and n > 6:
         k = n // 2
         dt[k] += rng.uniform(2.0, 5.0)
-        dt[k + 1:] /= 1.15
+        dur[k + 1:] /= 1.15
+        dt[k + 1:] = dur[k + 1:]
     t = rng.uniform(0.3, 0.8) + np.r_[0, np.cumsum(dt[:-1])]
     s = np.arange(n) * (length / n)
-    duration = float(t[-1] + period + rng.uniform(0.3, 1.0))
-    return Walk(polyline, t, along(polyline, s), duration, speed, length / n)
+    duration = float(t[-1] + dur[-1] + rng.uniform(0.3, 1.0))
+    return Walk(polyline, t, along(polyline, s), duration, speed, length / n, dur)
 
 
 def accelerometer(rng: np.random.Generator, step_t: np.ndarray, duration_s: float, rate_hz: float,
@@ -129,8 +141,10 @@ def accelerometer(rng: np.random.Generator, step_t: np.ndarray, duration_s: floa
         style = rng.lognormal(0.0, 0.45)
         a1, a2 = style * rng.uniform(1.0, 2.0), style * rng.uniform(2.5, 4.5)
         for tk in step_t:
-            av += -a1 * np.exp(-0.5 * ((t - tk - 0.25 * period) / (0.12 * period)) ** 2)
-            av += a2 * np.exp(-0.5 * ((t - tk - 0.62 * period) / (0.10 * period)) ** 2)
+            # the vertical-load peak of the loading response ends the double support, when
+            # the trailing foot starts its swing (the step event); lowest load mid-swing
+            av += a2 * np.exp(-0.5 * ((t - tk + 0.05 * period) / (0.10 * period)) ** 2)
+            av += -a1 * np.exp(-0.5 * ((t - tk - 0.45 * period) / (0.12 * period)) ** 2)
         afwd = 0.8 * np.sin(np.pi * (t - step_t[0]) / period) * ((t > step_t[0]) &
                                                                  (t < step_t[-1] + period))
     pitch = rng.uniform(0.5, 1.1) + 0.05 * np.sin(2 * np.pi * t / rng.uniform(3, 8))

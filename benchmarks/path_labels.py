@@ -1,0 +1,116 @@
+"""Path-label inference against ground truth: step-based vs constant-speed placement.
+
+1. Real walks: ILC 2020 site2 F3 and F4 (``../shared/data/ilc2020``), 63 traces by surveyors with
+   ground-truth waypoints. Each intermediate waypoint that lies within ``--near`` metres of the
+   straight line between its neighbours is hidden; where was the walker at its time? Predictions
+   along the segment between the neighbours (passed at known times):
+   - constant speed between the two neighbours' times;
+   - crude steps: the share of the steps counted up to the hidden time;
+   - fpkit: the step clock of :mod:`fpkit.labels` (timing within a step, cadence, pauses),
+   with steps from :func:`fpkit.steps.detect_steps` on the trace's accelerometer.
+2. Simulated walks with pauses and pace changes: the demo campaign's path uploads
+   (``datasets/demo-campaign``), each reading placed along the true route from the detected steps
+   (:func:`fpkit.labels.positions_along_path`) or at constant speed from start to end, against
+   the reading's true position.
+
+Usage: ``python benchmarks/path_labels.py [--near M]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from fpkit import labels  # noqa: E402
+from fpkit.io.ilc import read_trace  # noqa: E402
+from fpkit.steps import detect_steps  # noqa: E402
+
+SHARED = Path(os.environ.get("FPKIT_SHARED_DATA", ROOT.parent / "shared" / "data"))
+
+
+def hidden_waypoint_errors(trace, near_m: float) -> pd.DataFrame:
+    """Errors of the three predictions for every hideable waypoint of one trace."""
+    a = trace.accel
+    steps = detect_steps(a["t_ms"], a["x"], a["y"], a["z"])
+    wp = trace.waypoints.drop_duplicates("t_ms")
+    e = labels.hidden_waypoint_errors(wp["t_ms"], wp[["x_m", "y_m"]], steps, near_m=near_m)
+    return pd.DataFrame(e, columns=["segment_m", "constant_speed", "crude_steps",
+                                    "fpkit_steps"]).assign(trace=trace.trace_id)
+
+
+def summary(df: pd.DataFrame, cols) -> str:
+    out = ["| method | mean m | median m | 80th pct m |", "|---|---|---|---|"]
+    for c in cols:
+        out.append(f"| {c} | {df[c].mean():.3f} | {df[c].median():.3f} | "
+                   f"{df[c].quantile(0.8):.3f} |")
+    return "\n".join(out)
+
+
+def simulated(demo: Path) -> pd.DataFrame:
+    from fpkit.io import ingest, read_table
+    import pyarrow.compute as pc
+    truth = pd.read_parquet(demo / "truth" / "submissions.parquet").set_index("submission_id")
+    readings = pd.read_parquet(demo / "truth" / "readings.parquet")
+    with tempfile.TemporaryDirectory() as tmp:
+        ingest([demo / "uploads"], Path(tmp) / "ds", progress=False)
+        acc = read_table(Path(tmp) / "ds", "imu", filter=pc.field("sensor") == "accelerometer")
+        wifi = read_table(Path(tmp) / "ds", "wifi", columns=["submission_id", "scan_num",
+                                                             "bssid", "t_ms"])
+    rows = []
+    for sid, g in acc.groupby("submission_id"):
+        tr = truth.loc[sid]
+        if tr["mode"] != "path" or isinstance(tr["errors"], str):
+            continue
+        route = np.column_stack([tr["route_x_m"], tr["route_y_m"]])
+        steps = detect_steps(g["t_ms"], g["x"], g["y"], g["z"])
+        steps = steps[(steps >= tr.start_ms) & (steps <= tr.end_ms)]
+        w = wifi[wifi.submission_id == sid].merge(
+            readings[readings.submission_id == sid][["scan_num", "bssid", "x_m", "y_m"]],
+            on=["scan_num", "bssid"])
+        w = w[(w.t_ms >= tr.start_ms) & (w.t_ms <= tr.end_ms)]
+        if w.empty or not len(steps):
+            continue
+        t = w["t_ms"].to_numpy()
+        true = w[["x_m", "y_m"]].to_numpy()
+        ours = labels.positions_along_path(route, steps, t)
+        const = labels.positions_constant_speed(route, tr.start_ms, tr.end_ms, t)
+        rows.append(pd.DataFrame({"submission_id": sid, "pause": tr.get("pause", np.nan),
+                                  "fpkit_steps": np.hypot(*(ours - true).T),
+                                  "constant_speed": np.hypot(*(const - true).T)}))
+    return pd.concat(rows, ignore_index=True)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--near", type=float, default=1.0,
+                    help="largest distance of a hidden waypoint from its neighbours' line, m")
+    args = ap.parse_args()
+    t0 = time.perf_counter()
+    files = sorted((SHARED / "ilc2020").glob("*/*/path_data_files/*.txt*"))
+    df = pd.concat([hidden_waypoint_errors(read_trace(f), args.near) for f in files],
+                   ignore_index=True)
+    print(f"## ILC 2020 walks: {len(files)} traces, {len(df)} hidden waypoints within "
+          f"{args.near} m of their neighbours' line ({time.perf_counter() - t0:.1f} s)\n")
+    print(summary(df, ["constant_speed", "crude_steps", "fpkit_steps"]))
+    better = (df.fpkit_steps < df.constant_speed).mean()
+    print(f"\nfpkit closer than constant speed for {better:.0%} of hidden waypoints")
+    t0 = time.perf_counter()
+    sim = simulated(ROOT / "datasets" / "demo-campaign")
+    print(f"\n## Simulated path uploads (demo campaign, valid paths, pauses and pace changes): "
+          f"{sim.submission_id.nunique()} uploads, {len(sim)} readings "
+          f"({time.perf_counter() - t0:.1f} s)\n")
+    print(summary(sim, ["constant_speed", "fpkit_steps"]))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,128 @@
+"""Step-counter accuracy on real data.
+
+1. The Oxford step-counter validation set (``../shared/data/oxford_step_counter/validation``):
+   the count error of :func:`fpkit.steps.detect_steps` per recording against the ground-truth
+   device, at the recordings' own rate (~100 Hz) and resampled to 100, 50, 25, 19 and 15 Hz
+   (jittered sample times, 3 seeds), beside the authors' published algorithm and the phone's
+   hardware counter; mean absolute percentage error (MAPE) overall and per phone position.
+2. The real campaign's path uploads (``../shared/data/mdcc``): the detected count during each
+   collection against the phone's own step-detector events.
+
+Usage: ``python benchmarks/steps.py``.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from fpkit.io.oxford import read_validation_set  # noqa: E402
+from fpkit.steps import detect_steps  # noqa: E402
+
+SHARED = Path(os.environ.get("FPKIT_SHARED_DATA", ROOT.parent / "shared" / "data"))
+RATES = (None, 100, 50, 25, 19, 15)
+
+
+def oxford_errors(recs, rate, seeds=(0, 1, 2)) -> pd.DataFrame:
+    rows = []
+    for r in recs:
+        for seed in (seeds if rate else (0,)):
+            t, a = r.resampled(rate, seed=seed)
+            n = len(detect_steps(t, a[:, 0], a[:, 1], a[:, 2]))
+            rows.append({"user": r.user, "position": r.position, "seed": seed, "count": n,
+                         "truth": r.true_steps,
+                         "ape": 100 * abs(n - r.true_steps) / r.true_steps})
+    return pd.DataFrame(rows)
+
+
+def main() -> None:
+    recs = read_validation_set(SHARED / "oxford_step_counter" / "validation")
+    print("## Oxford validation set: per recording (own rate)\n")
+    e0 = oxford_errors(recs, None)
+    print("| recording | truth | fpkit | published algorithm | hardware counter |")
+    print("|---|---|---|---|---|")
+    for r, c in zip(recs, e0["count"]):
+        hw = "-" if r.hardware_steps is None else r.hardware_steps
+        print(f"| {r.user} {r.position} | {r.true_steps} | {c} | {r.algo_steps} | {hw} |")
+    algo = np.mean([100 * abs(r.algo_steps - r.true_steps) / r.true_steps for r in recs])
+    hw = [100 * abs(r.hardware_steps - r.true_steps) / r.true_steps for r in recs
+          if r.hardware_steps is not None]
+    print(f"\npublished algorithm MAPE {algo:.2f}% (12 recordings; paper: 6.67%); hardware "
+          f"counter MAPE {np.mean(hw):.2f}% ({len(hw)} recordings that have one)\n")
+    print("## MAPE by sample rate (resampled: mean over 3 jitter seeds)\n")
+    positions = sorted({r.position for r in recs})
+    print("| rate | overall | " + " | ".join(positions) + " | worst recording | s |")
+    print("|---|---|" + "---|" * len(positions) + "---|---|")
+    for rate in RATES:
+        t0 = time.perf_counter()
+        e = oxford_errors(recs, rate)
+        dt = time.perf_counter() - t0
+        per = e.groupby("position")["ape"].mean()
+        worst = e.groupby(["user", "position"])["ape"].mean().max()
+        print(f"| {rate or 'own (~100)'} Hz | {e['ape'].mean():.2f}% | "
+              + " | ".join(f"{per[p]:.2f}%" for p in positions)
+              + f" | {worst:.2f}% | {dt:.1f} |")
+
+    print("\n## Timing: detected events against the ground-truth device's step marks\n")
+    print("| recording | median offset ms | IQR ms | median step interval ms |")
+    print("|---|---|---|---|")
+    for r in recs:
+        s = detect_steps(r.t_ms, *r.acc.T)
+        gt = r.true_step_times()
+        j = np.clip(np.searchsorted(s, gt), 1, len(s) - 1)
+        near = np.where(np.abs(s[j] - gt) < np.abs(s[j - 1] - gt), s[j], s[j - 1])
+        off = near - gt
+        q1, q3 = np.percentile(off, [25, 75])
+        print(f"| {r.user} {r.position} | {np.median(off):.0f} | {q1:.0f} to {q3:.0f} | "
+              f"{np.median(np.diff(gt)):.0f} |")
+
+    mdcc = SHARED / "mdcc" / "FpData"
+    if not mdcc.exists():
+        return
+    from fpkit.io import ingest, read_table
+    import pyarrow.compute as pc
+    with tempfile.TemporaryDirectory() as tmp:
+        ingest([mdcc], Path(tmp) / "ds", progress=False)
+        subs = read_table(Path(tmp) / "ds", "submissions").set_index("submission_id")
+        acc = read_table(Path(tmp) / "ds", "imu", filter=pc.field("sensor") == "accelerometer")
+        ph = read_table(Path(tmp) / "ds", "phone_steps")
+    ph_g = ph.groupby("submission_id")["t_ms"]
+    rows = []
+    t0 = time.perf_counter()
+    for sid, g in acc.groupby("submission_id"):
+        s = subs.loc[sid]
+        t = detect_steps(g["t_ms"], g["x"], g["y"], g["z"])
+        t = t[(t >= s.start_ms) & (t <= s.end_ms)]
+        p = ph_g.get_group(sid).to_numpy() if sid in ph_g.groups else np.empty(0)
+        p = p[(p >= s.start_ms) & (p <= s.end_ms)]
+        rate = 1000 / np.median(np.diff(np.sort(g["t_ms"].to_numpy())))
+        rows.append({"n": len(t), "phone": len(p), "rate": rate,
+                     "dur": (s.end_ms - s.start_ms) / 1000, "mode": s["mode"]})
+    dt = time.perf_counter() - t0
+    d = pd.DataFrame(rows)
+    both = d[d["phone"] > 0]
+    print(f"\n## Real campaign: uploads with an accelerometer ({len(d)}, all path uploads; "
+          f"{dt:.1f} s)\n")
+    print("| uploads | steps fpkit | steps phone | ratio median | |diff| median | "
+          "cadence fpkit /s | cadence phone /s |")
+    print("|---|---|---|---|---|---|---|")
+    for name, sel in (("all with phone steps", both), ("~15 Hz", both[both.rate < 20]),
+                      ("~50 Hz and above", both[both.rate >= 20])):
+        print(f"| {name} ({len(sel)}) | {sel.n.sum()} | {sel.phone.sum()} | "
+              f"{(sel.n / sel.phone).median():.2f} | {(sel.n - sel.phone).abs().median():.0f} | "
+              f"{(sel.n / sel.dur).median():.2f} | {(sel.phone / sel.dur).median():.2f} |")
+    print(f"\nuploads with an accelerometer but no phone step during the collection: "
+          f"{(d.phone == 0).sum()} (fpkit finds steps in {((d.phone == 0) & (d.n > 0)).sum()})")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,94 @@
+"""Buildings of a site in their local metric frames.
+
+Each building's frame (:class:`fpkit.geo.LocalFrame`) has its origin at the first vertex of its
+perimeter as stored in ``site.geojson``; ``x_m`` is east and ``y_m`` north of it, in metres.
+``fpkit process`` records the frames in ``DATASET/frames.json``
+(``{building_id: {"lat0_deg", "lon0_deg", "origin"}}``) so that positions in every derived table
+can be mapped back to latitude/longitude without the site file.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from matplotlib.path import Path as _MplPath
+
+from fpkit.geo import LocalFrame
+from fpkit.io import site as siteio
+
+FRAMES_FILE = "frames.json"
+
+
+@dataclass(frozen=True)
+class Building:
+    """One building: id, name, floors, local frame and perimeter in that frame (m)."""
+
+    building_id: str
+    name: str
+    floors: tuple[int, ...]
+    frame: LocalFrame
+    perimeter_xy: np.ndarray          # (k, 2), closed ring, metres
+
+    def contains(self, x_m, y_m) -> np.ndarray:
+        """Whether points (m, in this building's frame) lie inside its perimeter (NaN: False)."""
+        x, y = np.broadcast_arrays(np.asarray(x_m, float), np.asarray(y_m, float))
+        pts = np.column_stack([x.ravel(), y.ravel()])
+        ok = np.isfinite(pts).all(axis=1)
+        inside = np.zeros(len(pts), dtype=bool)
+        if ok.any():
+            inside[ok] = _MplPath(self.perimeter_xy).contains_points(pts[ok])
+        return inside.reshape(x.shape)
+
+    def distance_to(self, x_m, y_m) -> np.ndarray:
+        """Distance, m, from points to the perimeter polygon (0 inside)."""
+        p = np.column_stack([np.ravel(x_m), np.ravel(y_m)]).astype(float)
+        a, b = self.perimeter_xy[:-1], self.perimeter_xy[1:]
+        ab = b - a
+        t = np.clip(((p[:, None, :] - a) * ab).sum(-1) / np.maximum((ab * ab).sum(-1), 1e-12),
+                    0, 1)
+        d = np.hypot(*(p[:, None, :] - (a + t[..., None] * ab)).transpose(2, 0, 1)).min(axis=1)
+        return np.where(self.contains(p[:, 0], p[:, 1]), 0.0, d)
+
+    def bounds(self) -> tuple[float, float, float, float]:
+        """(xmin, ymin, xmax, ymax) of the perimeter, m."""
+        (x0, y0), (x1, y1) = self.perimeter_xy.min(axis=0), self.perimeter_xy.max(axis=0)
+        return float(x0), float(y0), float(x1), float(y1)
+
+
+def buildings_of(site: dict) -> dict[str, Building]:
+    """The buildings of a stored site (see :mod:`fpkit.io.site`), keyed by ``building_id``."""
+    out = {}
+    for f in site.get("features", []):
+        props = f["properties"]
+        ring = np.asarray(f["geometry"]["coordinates"][0], dtype=float)   # [lon, lat]
+        frame = LocalFrame(float(ring[0, 1]), float(ring[0, 0]))
+        x, y = frame.to_xy(ring[:, 1], ring[:, 0])
+        out[str(props["building_id"])] = Building(
+            str(props["building_id"]), str(props.get("name", props["building_id"])),
+            tuple(int(v) for v in props.get("floors", [])), frame, np.column_stack([x, y]))
+    return out
+
+
+def load_buildings(dataset: str | os.PathLike) -> dict[str, Building]:
+    """The buildings of a dataset's ``site.geojson`` (empty when it has none)."""
+    return buildings_of(siteio.load_dataset_site(dataset))
+
+
+def frames_json(buildings: dict[str, Building]) -> bytes:
+    """``frames.json`` content for these buildings."""
+    return (json.dumps({b: {"lat0_deg": v.frame.lat0_deg, "lon0_deg": v.frame.lon0_deg,
+                            "origin": "first vertex of the perimeter in site.geojson"}
+                        for b, v in sorted(buildings.items())}, indent=1) + "\n").encode()
+
+
+def load_frames(dataset: str | os.PathLike) -> dict[str, LocalFrame]:
+    """The frames recorded by ``fpkit process`` (falls back to the site's when absent)."""
+    p = Path(dataset) / FRAMES_FILE
+    if p.exists():
+        d = json.loads(p.read_text(encoding="utf-8"))
+        return {k: LocalFrame(float(v["lat0_deg"]), float(v["lon0_deg"])) for k, v in d.items()}
+    return {k: b.frame for k, b in load_buildings(dataset).items()}

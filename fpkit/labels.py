@@ -1,0 +1,179 @@
+"""Path-label inference: where a walker was along a marked path, from its step times
+(SCIENCE.md sec. 4, thesis Sec. 6.1.4 and 6.3.2).
+
+Model
+-----
+A walk of ``n`` step events is ``n`` steps of equal length ``L = length(path) / n``. Step ``k``
+starts at its event ``t_k`` and lasts ``d_k = t_{k+1} - t_k`` while that is at most ``1.5 c_k``,
+where ``c_k`` is the walker's local cadence (median of the neighbouring step intervals);
+otherwise the walker has paused: the step lasts ``c_k`` and the walker stands at its end until
+the next event. The last step lasts ``c_k``. Within a step the walker advances linearly in time,
+so the step clock
+
+    progress(t) = k + clip((t - t_k) / d_k, 0, 1)   for t_k <= t < t_{k+1}
+
+counts completed steps as a continuous, non-decreasing function of time: 0 before the first step,
+``n`` once the last step is done. Positions are ``progress(t) * L`` metres of arc length along
+the polyline. This uses the timing within a step, the first and the last step, cadence changes and
+pauses, which constant-speed interpolation between the start and end times cannot.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy import ndimage
+
+PAUSE_FACTOR = 1.5
+
+
+def _steps(step_t_ms) -> np.ndarray:
+    s = np.asarray(step_t_ms, dtype=float).ravel()
+    s = np.sort(s[np.isfinite(s)])
+    if len(s) == 0:
+        raise ValueError("no step times: a step-based position needs at least one step")
+    return s
+
+
+def step_durations(step_t_ms) -> np.ndarray:
+    """Duration of each step, ms (see the module docstring); a lone step lasts 600 ms."""
+    s = _steps(step_t_ms)
+    if len(s) == 1:
+        return np.array([600.0])
+    d = np.diff(s)
+    cadence = ndimage.median_filter(d, size=min(7, len(d)) | 1, mode="nearest")
+    dur = np.r_[np.where(d <= PAUSE_FACTOR * cadence, d, cadence), cadence[-1]]
+    return np.maximum(dur, 1.0)
+
+
+def step_progress(step_t_ms, t_ms) -> np.ndarray:
+    """Steps completed (a real number in [0, n]) at each time of ``t_ms`` (ms)."""
+    s = _steps(step_t_ms)
+    dur = step_durations(s)
+    t = np.asarray(t_ms, dtype=float)
+    k = np.searchsorted(s, t, side="right") - 1          # last step started at or before t
+    kc = np.clip(k, 0, len(s) - 1)
+    frac = np.clip((t - s[kc]) / dur[kc], 0.0, 1.0)
+    return np.where(k < 0, 0.0, kc + frac)
+
+
+def _arc(path_xy) -> tuple[np.ndarray, np.ndarray]:
+    p = np.asarray(path_xy, dtype=float)
+    if p.ndim != 2 or p.shape[1] != 2 or len(p) < 1 or not np.isfinite(p).all():
+        raise ValueError(f"path_xy must be a finite (k, 2) array of metres, got shape {p.shape}")
+    return p, np.r_[0.0, np.cumsum(np.hypot(*np.diff(p, axis=0).T))]
+
+
+def path_length(path_xy) -> float:
+    """Length of a polyline, m."""
+    return float(_arc(path_xy)[1][-1])
+
+
+def point_at_distance(path_xy, s_m) -> np.ndarray:
+    """Points at arc lengths ``s_m`` (m, clipped to the path) along a polyline; shape (n, 2)."""
+    p, arc = _arc(path_xy)
+    s = np.clip(np.asarray(s_m, dtype=float), 0.0, arc[-1])
+    if arc[-1] == 0:
+        return np.repeat(p[:1], len(np.atleast_1d(s)), axis=0)
+    return np.column_stack([np.interp(s, arc, p[:, 0]), np.interp(s, arc, p[:, 1])])
+
+
+def positions_along_path(path_xy, step_t_ms, t_ms) -> np.ndarray:
+    """Where a walker following ``path_xy`` was at each time, from its step times.
+
+    Parameters
+    ----------
+    path_xy : array_like, shape (k, 2)
+        The walked polyline, m, start first (start, turn points, end).
+    step_t_ms : array_like
+        Step event times, ms (at least one).
+    t_ms : array_like
+        Query times, ms.
+
+    Returns
+    -------
+    ndarray, shape (len(t_ms), 2)
+        Positions, m: at the start before the first step, at the end once the last step is done.
+
+    Examples
+    --------
+    >>> positions_along_path([[0, 0], [4, 0]], [0, 500, 1000, 1500], [0, 250, 1000, 9000])
+    array([[0. , 0. ],
+           [0.5, 0. ],
+           [2. , 0. ],
+           [4. , 0. ]])
+    """
+    s = _steps(step_t_ms)
+    length = path_length(path_xy)
+    return point_at_distance(path_xy, step_progress(s, t_ms) * (length / len(s)))
+
+
+def positions_between(path_xy, step_t_ms, t_ms, t_start_ms: float, t_end_ms: float) -> np.ndarray:
+    """Positions along a path the walker is known to have been at the start of at ``t_start_ms``
+    and at the end of at ``t_end_ms`` (a walk between two waypoints passed in stride), m.
+
+    The step clock is rescaled so that its progress between the two times maps onto the path:
+    ``s(t) = L (progress(t) - progress(t_start)) / (progress(t_end) - progress(t_start))``.
+    Falls back to constant speed when no step lies between the two times.
+    """
+    t = np.asarray(t_ms, dtype=float)
+    try:
+        p = step_progress(step_t_ms, np.r_[t_start_ms, t_end_ms, t])
+    except ValueError:
+        return positions_constant_speed(path_xy, t_start_ms, t_end_ms, t)
+    span = p[1] - p[0]
+    if span <= 0:
+        return positions_constant_speed(path_xy, t_start_ms, t_end_ms, t)
+    return point_at_distance(path_xy, (p[2:] - p[0]) / span * path_length(path_xy))
+
+
+def positions_constant_speed(path_xy, t_start_ms: float, t_end_ms: float, t_ms) -> np.ndarray:
+    """Naive labels: constant speed along ``path_xy`` from ``t_start_ms`` to ``t_end_ms``, m."""
+    t = np.asarray(t_ms, dtype=float)
+    span = float(t_end_ms) - float(t_start_ms)
+    frac = np.clip((t - t_start_ms) / span, 0.0, 1.0) if span > 0 else np.zeros_like(t)
+    return point_at_distance(path_xy, frac * path_length(path_xy))
+
+
+def hidden_waypoint_errors(wp_t_ms, wp_xy, step_t_ms, *, near_m: float = 1.0) -> np.ndarray:
+    """Leave-one-out check of path labels against ground-truth waypoints.
+
+    Every intermediate waypoint within ``near_m`` of the straight line between its neighbours is
+    hidden in turn; its position at its time is predicted along the segment between the
+    neighbours (passed at their times) three ways.
+
+    Parameters
+    ----------
+    wp_t_ms : array_like, shape (m,)
+        Waypoint times, ms, increasing.
+    wp_xy : array_like, shape (m, 2)
+        Waypoint positions, m.
+    step_t_ms : array_like
+        The walk's step times, ms.
+    near_m : float
+        Largest distance of a hidden waypoint from its neighbours' line, m.
+
+    Returns
+    -------
+    ndarray, shape (k, 4)
+        Per hidden waypoint: segment length (m) and the errors (m) of constant-speed placement,
+        of the share of steps counted (``crude``), and of :func:`positions_between`.
+    """
+    t = np.asarray(wp_t_ms, dtype=float)
+    xy = np.asarray(wp_xy, dtype=float)
+    steps = np.sort(np.asarray(step_t_ms, dtype=float))
+    out = []
+    for i in range(1, len(t) - 1):
+        p0, p1, q = xy[i - 1], xy[i + 1], xy[i]
+        seg = p1 - p0
+        length = float(np.hypot(*seg))
+        if length < 1.0 or not t[i - 1] < t[i] < t[i + 1]:
+            continue
+        if abs(seg[0] * (q - p0)[1] - seg[1] * (q - p0)[0]) / length > near_m:
+            continue
+        path = np.array([p0, p1])
+        const = positions_constant_speed(path, t[i - 1], t[i + 1], [t[i]])[0]
+        inside = steps[(steps >= t[i - 1]) & (steps <= t[i + 1])]
+        crude = p0 + (inside <= t[i]).mean() * seg if len(inside) else const
+        ours = positions_between(path, steps, [t[i]], t[i - 1], t[i + 1])[0]
+        out.append([length, *(float(np.hypot(*(p - q))) for p in (const, crude, ours))])
+    return np.array(out).reshape(-1, 4)

@@ -1,0 +1,148 @@
+"""Step detection from the accelerometer (SCIENCE.md sec. 4).
+
+A step event is the start of the swing phase of either foot. The detector works on the magnitude
+of the acceleration (so the phone's orientation does not matter), resampled onto a uniform
+50 Hz grid (so 15-100 Hz phones, jittered sample times and gaps are handled alike), low-pass
+filtered without phase shift, and picks one peak per step: the vertical-load maximum that ends
+the double-support phase, when the trailing foot leaves the ground and starts its swing.
+
+Peaks count as steps only inside a *walking run*: at least ``min_run`` consecutive peaks whose
+stride times (two steps, left + right, which need not be equal: a phone in a back pocket sees
+0.4 s / 0.75 s alternation) agree with their neighbours' to within ``stride_ratio``. This is what
+keeps a phone being picked up, shaken or put in a pocket from counting, and a still phone gives
+no peak above ``min_prominence``.
+
+Measured on the Oxford step-counter validation set (``benchmarks/steps.py``): 0.37% mean absolute
+count error at the recordings' 100 Hz and at most 0.75% at every rate from 15 to 100 Hz, no phone
+position above 2.0% (published algorithm on the same recordings: 6.67%; the phone's hardware
+counter: 0.97%). The detected events come a median 40-110 ms before the ground-truth device's
+step marks (0 ms for one back-pocket recording).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy import ndimage, signal
+
+GRID_HZ = 50.0
+
+
+def _clean(t_ms, ax, ay, az) -> tuple[np.ndarray, np.ndarray]:
+    t = np.asarray(t_ms, dtype=float)
+    cols = [np.asarray(v, dtype=float) for v in (ax, ay, az)]
+    if not (t.ndim == 1 and all(c.shape == t.shape for c in cols)):
+        raise ValueError(f"t_ms, ax, ay, az must be 1-D arrays of equal length "
+                         f"(got {t.shape}, {np.shape(ax)}, {np.shape(ay)}, {np.shape(az)})")
+    if len(t) == 0:
+        return t, t.copy()
+    a = np.column_stack(cols)
+    ok = np.isfinite(t) & np.isfinite(a).all(axis=1)
+    t, a = t[ok], a[ok]
+    order = np.argsort(t, kind="stable")
+    t, a = t[order], a[order]
+    keep = np.r_[True, np.diff(t) > 0]          # duplicate time stamps: keep the first sample
+    return t[keep], np.linalg.norm(a[keep], axis=1)
+
+
+def _segments(t: np.ndarray, max_gap_ms: float) -> list[slice]:
+    cuts = np.flatnonzero(np.diff(t) > max_gap_ms) + 1
+    bounds = np.r_[0, cuts, len(t)]
+    return [slice(int(s), int(e)) for s, e in zip(bounds[:-1], bounds[1:])]
+
+
+def _peaks(t: np.ndarray, m: np.ndarray, cutoff_hz: float, min_period_s: float,
+           min_prominence: float) -> np.ndarray:
+    grid = np.arange(t[0], t[-1], 1000.0 / GRID_HZ)
+    if len(grid) < 2 * GRID_HZ:                 # under 2 s: not enough for a filter and a run
+        return np.empty(0)
+    mg = np.interp(grid, t, m)
+    sos = signal.butter(2, cutoff_hz, fs=GRID_HZ, output="sos")
+    f = signal.sosfiltfilt(sos, mg - mg.mean())
+    p, _ = signal.find_peaks(f, distance=max(1, int(round(min_period_s * GRID_HZ))),
+                             prominence=min_prominence)
+    return grid[p]
+
+
+def walking_runs(step_t_ms: np.ndarray, *, stride_ratio: float = 1.3, min_run: int = 6,
+                 max_step_s: float = 2.0, window: int = 9) -> np.ndarray:
+    """Boolean mask of the candidate steps that lie in a walking run.
+
+    Parameters
+    ----------
+    step_t_ms : ndarray
+        Sorted candidate step times, ms.
+    stride_ratio : float
+        A stride (two consecutive step intervals) is regular when it is within this factor of the
+        running median of ``window`` strides.
+    min_run : int
+        Fewest consecutive steps linked by regular strides that count as walking.
+    max_step_s : float
+        A longer interval between two candidates ends a run (a pause).
+
+    Returns
+    -------
+    ndarray of bool, same length as ``step_t_ms``.
+    """
+    ts = np.asarray(step_t_ms, dtype=float)
+    keep = np.zeros(len(ts), dtype=bool)
+    if len(ts) < 3:
+        return keep
+    d = np.diff(ts) / 1000.0
+    stride = d[:-1] + d[1:]
+    med = ndimage.median_filter(stride, size=window, mode="nearest")
+    regular = (stride <= med * stride_ratio) & (stride >= med / stride_ratio)
+    good = np.zeros(len(d), dtype=bool)          # interval j joins steps j and j + 1
+    good[:-1] |= regular
+    good[1:] |= regular
+    good &= d <= max_step_s
+    edges = np.diff(np.r_[0, good.astype(np.int8), 0])
+    for s, e in zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)):
+        if e - s + 1 >= min_run:                 # intervals s..e-1 link steps s..e
+            keep[s:e + 1] = True
+    return keep
+
+
+def detect_steps(t_ms, ax, ay, az, *, cutoff_hz: float = 2.5, min_period_s: float = 0.3,
+                 min_prominence: float = 0.6, stride_ratio: float = 1.3, min_run: int = 6,
+                 max_step_s: float = 2.0, max_gap_ms: float = 500.0) -> np.ndarray:
+    """Step event times from an accelerometer trace.
+
+    Parameters
+    ----------
+    t_ms : array_like
+        Sample times, ms (any origin; need not be sorted or uniform; non-finite samples and
+        repeated time stamps are dropped).
+    ax, ay, az : array_like
+        Acceleration including gravity, m/s^2, in any (even changing) phone orientation.
+    cutoff_hz : float
+        Low-pass cut-off, Hz (walking cadence is 1-2 steps/s; faster shaking is filtered out).
+    min_period_s : float
+        Shortest time between two steps, s.
+    min_prominence : float
+        Smallest peak prominence of the filtered magnitude that can be a step, m/s^2 (a still or
+        gently handled phone stays below it).
+    stride_ratio, min_run, max_step_s
+        Walking-run test, see :func:`walking_runs`.
+    max_gap_ms : float
+        A gap between samples longer than this splits the trace; no step is invented inside it.
+
+    Returns
+    -------
+    ndarray of float
+        Step times, ms, sorted, on the input's time axis (resolution 20 ms, the internal grid).
+
+    Examples
+    --------
+    >>> t = np.arange(0, 20_000, 10.0)                      # 20 s at 100 Hz
+    >>> az = 9.81 + 2 * np.sin(2 * np.pi * 1.8 * t / 1000)  # 1.8 steps per second
+    >>> len(detect_steps(t, 0 * t, 0 * t, az))
+    36
+    """
+    t, m = _clean(t_ms, ax, ay, az)
+    if len(t) < 4:
+        return np.empty(0)
+    cand = [_peaks(t[s], m[s], cutoff_hz, min_period_s, min_prominence)
+            for s in _segments(t, max_gap_ms) if s.stop - s.start >= 4]
+    cand = np.concatenate(cand) if cand else np.empty(0)
+    return cand[walking_runs(cand, stride_ratio=stride_ratio, min_run=min_run,
+                             max_step_s=max_step_s)]
