@@ -299,3 +299,24 @@ def test_demo_validity_finds_the_injected_errors(demo):
     clean = v.index.difference(errs.submission_id)
     clean = clean[~v.loc[clean, "no_readings"]]
     assert v.loc[clean, "valid"].mean() > 0.96
+
+
+def test_sensor_clock_on_another_time_base_is_realigned(caplog):
+    """Two real uploads (Galaxy S8) stamp the accelerometer 2^17 s late; their steps must still
+    fall inside the collection."""
+    from fpkit.process import submission_steps
+    start = 1_570_470_073_732.0
+    t = np.arange(0, 20_000, 10.0)
+    az = 9.81 + 2 * np.sin(2 * np.pi * 1.8 * t / 1000)
+    subs = pd.DataFrame({"submission_id": ["a", "b"], "start_ms": [start, start],
+                         "end_ms": [start + 20_000, start + 20_000]})
+    accel = pd.DataFrame({"submission_id": ["a"] * len(t) + ["b"] * len(t),
+                          "t_ms": np.r_[start + t + 131_072_012, start + t],
+                          "x": 0.0, "y": 0.0, "z": np.r_[az, az]})
+    phone = pd.DataFrame({"submission_id": [], "t_ms": []})
+    with caplog.at_level("WARNING"):
+        st = submission_steps(subs, accel, phone)
+    a, b = (st[st.submission_id == k].t_ms.to_numpy() for k in "ab")
+    assert len(a) == len(b) == 36
+    np.testing.assert_allclose(a, b, atol=21)
+    assert "realigned" in caplog.text and "a (+131072.012 s)" in caplog.text
