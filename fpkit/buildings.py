@@ -2,6 +2,9 @@
 
 Each building's frame (:class:`fpkit.geo.LocalFrame`) has its origin at the first vertex of its
 perimeter as stored in ``site.geojson``; ``x_m`` is east and ``y_m`` north of it, in metres.
+Imported fingerprint data sets without a geo-reference store a planar site instead: a feature
+with ``"geometry": null`` and the perimeter in the data set's own metres as the property
+``perimeter_xy``; such a building has no frame (``frame is None``) and no lat/lon.
 ``fpkit process`` records the frames in ``DATASET/frames.json``
 (``{building_id: {"lat0_deg", "lon0_deg", "origin"}}``) so that positions in every derived table
 can be mapped back to latitude/longitude without the site file.
@@ -30,7 +33,7 @@ class Building:
     building_id: str
     name: str
     floors: tuple[int, ...]
-    frame: LocalFrame
+    frame: LocalFrame | None          # None: a planar-only site (imported data sets)
     perimeter_xy: np.ndarray          # (k, 2), closed ring, metres
 
     def contains(self, x_m, y_m) -> np.ndarray:
@@ -64,12 +67,19 @@ def buildings_of(site: dict) -> dict[str, Building]:
     out = {}
     for f in site.get("features", []):
         props = f["properties"]
-        ring = np.asarray(f["geometry"]["coordinates"][0], dtype=float)   # [lon, lat]
-        frame = LocalFrame(float(ring[0, 1]), float(ring[0, 0]))
-        x, y = frame.to_xy(ring[:, 1], ring[:, 0])
+        geom = f.get("geometry")
+        frame = None
+        if geom:
+            ring = np.asarray(geom["coordinates"][0], dtype=float)   # [lon, lat]
+            frame = LocalFrame(float(ring[0, 1]), float(ring[0, 0]))
+            x, y = frame.to_xy(ring[:, 1], ring[:, 0])
+            xy = np.column_stack([x, y])
+        if "perimeter_xy" in props:      # a planar site: the data set's own metres
+            xy = np.asarray(props["perimeter_xy"], dtype=float)
+            frame = None
         out[str(props["building_id"])] = Building(
             str(props["building_id"]), str(props.get("name", props["building_id"])),
-            tuple(int(v) for v in props.get("floors", [])), frame, np.column_stack([x, y]))
+            tuple(int(v) for v in props.get("floors", [])), frame, xy)
     return out
 
 
@@ -82,7 +92,8 @@ def frames_json(buildings: dict[str, Building]) -> bytes:
     """``frames.json`` content for these buildings."""
     return (json.dumps({b: {"lat0_deg": v.frame.lat0_deg, "lon0_deg": v.frame.lon0_deg,
                             "origin": "first vertex of the perimeter in site.geojson"}
-                        for b, v in sorted(buildings.items())}, indent=1) + "\n").encode()
+                        for b, v in sorted(buildings.items()) if v.frame is not None},
+                       indent=1) + "\n").encode()
 
 
 def load_frames(dataset: str | os.PathLike) -> dict[str, LocalFrame]:

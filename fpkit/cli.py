@@ -167,6 +167,85 @@ def _cmd_import_traces(args) -> int:
     return EXIT_QUARANTINED if r["skipped"] else EXIT_OK
 
 
+def _add_localize(sub) -> None:
+    p = sub.add_parser(
+        "localize", help="locate test fingerprints (device-calibrated GP, or WKNN)",
+        description="Locate the fingerprints of a test file with a device-calibrated GP model "
+        "(thesis Sec. 6.4.3) fitted on a processed dataset, or a saved model. test.parquet has "
+        "one row per reading: fp_id, bssid, rss_dbm, optionally building_id, floor, "
+        "device_model and the truth as x_m, y_m or lat_deg, lon_deg. Writes one row per "
+        "fingerprint (position, a, b, log-likelihood, error_m with truth) and, with truth, "
+        "prints Table 6.7 and writes an error CDF figure. Exit status 3 when some fingerprints "
+        "could not be located (their reason is in the output).")
+    p.add_argument("--test", required=True, metavar="FILE", help="test.parquet")
+    src = p.add_mutually_exclusive_group()
+    src.add_argument("--train", metavar="DATASET", help="processed dataset to fit on (default: "
+                     "./fpkit-demo/dataset, what fpkit demo wrote)")
+    src.add_argument("--model", metavar="FILE", help="model saved by --save-model")
+    p.add_argument("--out", metavar="FILE", default="predictions.parquet",
+                   help="predictions parquet (default ./predictions.parquet)")
+    p.add_argument("--method", choices=["gp", "wknn"], default="gp")
+    p.add_argument("--no-calibrate", action="store_true", help="GP without the device "
+                   "transform (a = 1, b = 0)")
+    p.add_argument("--all-fingerprints", action="store_true", help="train on invalid "
+                   "submissions' fingerprints too")
+    p.add_argument("--save-model", metavar="FILE", help="write the fitted GP model (.npz)")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace --out if it is an earlier fpkit localize result")
+    p.set_defaults(func=_cmd_localize)
+
+
+def _cmd_localize(args) -> int:
+    from fpkit.localize.data import LocalizeError
+    from fpkit.localize.run import localize
+
+    train = args.train
+    if train is None and args.model is None:
+        train = "fpkit-demo/dataset"
+        if not Path(train).exists():
+            raise UsageError("no --train or --model given and ./fpkit-demo/dataset does not "
+                             "exist (run fpkit demo first, or pass --train DATASET)")
+    try:
+        r = localize(args.test, train=train, model=args.model, out=args.out,
+                     method=args.method, calibrate=not args.no_calibrate,
+                     save_model=args.save_model, overwrite=args.overwrite,
+                     valid_only=not args.all_fingerprints)
+    except LocalizeError as e:
+        raise UsageError(str(e)) from None
+    print(r.summary())
+    return EXIT_QUARANTINED if r.predictions["x_m"].isna().any() else EXIT_OK
+
+
+def _add_import_fingerprints(sub) -> None:
+    p = sub.add_parser(
+        "import-fingerprints", help="import a public fingerprint data set as a dataset",
+        description="Write fingerprint files of a public data set (ujiindoorloc: "
+        "trainingData.csv/validationData.csv; uji-longterm: a set's rss/crd/tms files or "
+        "prefix, e.g. db/25/trn01) as a new dataset with fingerprints, fingerprint_rss and a "
+        "planar site (each building's data footprint padded), so fpkit localize --train works "
+        "on it. Positions are kept in the data set's own metres.")
+    p.add_argument("files", nargs="+", metavar="FILE")
+    p.add_argument("--format", required=True, choices=["ujiindoorloc", "uji-longterm"])
+    p.add_argument("--out", required=True, metavar="DATASET", help="new or empty folder")
+    p.add_argument("--pad", type=float, default=5.0, metavar="M",
+                   help="footprint padding, m (default 5)")
+    p.set_defaults(func=_cmd_import_fingerprints)
+
+
+def _cmd_import_fingerprints(args) -> int:
+    from fpkit.io import DatasetError
+    from fpkit.io.fingerprint_sets import FingerprintFormatError, import_fingerprints
+
+    try:
+        r = import_fingerprints(args.files, args.format, args.out, pad_m=args.pad)
+    except (DatasetError, FingerprintFormatError) as e:
+        raise UsageError(str(e)) from None
+    print(f"imported {r['fingerprints']:,} fingerprints ({r['readings']:,} readings) into "
+          f"{Path(args.out).resolve()}; buildings: "
+          + ", ".join(f"{b} ({n:,})" for b, n in r["buildings"].items()))
+    return EXIT_OK
+
+
 def _add_demo(sub) -> None:
     p = sub.add_parser(
         "demo", help="run every stage on the bundled demo campaign",
@@ -194,7 +273,7 @@ def build_parser() -> argparse.ArgumentParser:
         prog="fpkit",
         description="Offline data analysis and localization for crowdsourced Wi-Fi "
         "fingerprints. Run 'fpkit COMMAND --help' for a command's options.",
-        epilog="Stages still to come: localize, report, plan-survey.")
+        epilog="Stages still to come: report, plan-survey.")
     parser.add_argument("--version", action="version", version=f"fpkit {__version__}")
     parser.add_argument("-v", "--verbose", action="store_true", help="log progress details")
     parser.add_argument("--debug", action="store_true",
@@ -203,6 +282,8 @@ def build_parser() -> argparse.ArgumentParser:
     _add_ingest(sub)
     _add_process(sub)
     _add_import_traces(sub)
+    _add_localize(sub)
+    _add_import_fingerprints(sub)
     _add_simulate(sub)
     _add_demo(sub)
     return parser

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from fpkit.io import IngestReport, ingest
+from fpkit.localize.run import LocalizeResult, localize
 from fpkit.process import ProcessResult, format_summary, process
 
 DEMO_MARKER = ".fpkit-demo"
@@ -36,9 +37,11 @@ class DemoResult:
     out: Path
     ingest: IngestReport
     process: ProcessResult
+    localize: LocalizeResult
 
     def summary(self) -> str:
         return (self.ingest.summary() + "\n\n" + format_summary(self.process) + "\n\n"
+                + self.localize.summary() + "\n\n"
                 f"demo finished; results in {self.out.resolve()}\n"
                 f"  dataset: {(self.out / 'dataset').resolve()}")
 
@@ -57,4 +60,6 @@ def run_demo(out: Path) -> DemoResult:
                     site=src / "site.geojson", participants=src / "participants.csv",
                     config=src / "campaign.toml")
     processed = process(out / "dataset")
-    return DemoResult(out, report, processed)
+    located = localize(src / "test.parquet", train=out / "dataset",
+                       out=out / "predictions.parquet", save_model=out / "model.npz")
+    return DemoResult(out, report, processed, located)

@@ -135,3 +135,259 @@ def mutual_information(target_xy, sample_xy, *, variance: float, lengthscale: fl
     after = posterior_covariance(target_xy, np.vstack([given_xy, sample_xy]),
                                  noise=np.concatenate([n_d, n_s]), **kw)
     return 0.5 * (logdet_psd(before) - logdet_psd(after))
+
+
+# ------------------------------------------------------------------ GP regression (Sec. 2.1)
+#
+# Localization fits one GP per access point (thesis 6.4.1). On a floor every AP is observed at
+# the same fingerprint positions X, so APs that share the length scale l and the noise ratio
+# r = sn2 / sf2 share the correlation matrix R = C(X, X; l) + r I and its Cholesky factor; each
+# AP keeps its own signal variance sf2_j (sn2_j = r sf2_j) and constant mean m_j, both profiled
+# out of the log marginal likelihood (2.1.9) in closed form:
+#
+#     m_j = 1' R^-1 y_j / 1' R^-1 1,    sf2_j = e_j' R^-1 e_j / n,    e_j = y_j - m_j,
+#     log p(y_j) = -1/2 (n ln sf2_j + ln|R| + n + n ln 2 pi).
+#
+# With one AP per group this is exactly the per-AP maximum-likelihood fit of (sf2, l, sn2).
+
+
+def correlation_matrix(a_xy, b_xy, *, lengthscale: float, kernel: str = "exponential"):
+    """Kernel matrix with unit signal variance."""
+    return kernel_matrix(a_xy, b_xy, variance=1.0, lengthscale=lengthscale, kernel=kernel)
+
+
+def _factor(x_xy, lengthscale, ratio, kernel, counts=None):
+    r = correlation_matrix(x_xy, x_xy, lengthscale=lengthscale, kernel=kernel)
+    r[np.diag_indices_from(r)] += ratio if counts is None else ratio / counts
+    c, _ = cho_factor(r, lower=True, check_finite=False)
+    return np.tril(c)
+
+
+def merge_duplicates(x_xy, y):
+    """Collapse observations at identical positions into their means.
+
+    ``k`` noisy observations of ``f(x)`` with noise variance ``sn2`` carry the same information
+    about ``f`` as their mean with noise ``sn2 / k``; the rest of the likelihood is the
+    within-position scatter. Returns ``(unique_xy (g, 2), means (g, m), counts (g,),
+    scatter (m,))``, ``scatter`` the within-position sums of squares.
+    """
+    x_xy = np.asarray(x_xy, float)
+    y2 = np.asarray(y, float).reshape(len(x_xy), -1)
+    uniq, inv, counts = np.unique(x_xy, axis=0, return_inverse=True, return_counts=True)
+    inv = inv.ravel()
+    sums = np.zeros((len(uniq), y2.shape[1]))
+    np.add.at(sums, inv, y2)
+    means = sums / counts[:, None]
+    scatter = ((y2 - means[inv]) ** 2).sum(axis=0)
+    return uniq, means, counts.astype(float), scatter
+
+
+def profile_loglik(x_xy, y, *, lengthscale: float, noise_ratio: float,
+                   kernel: str = "exponential", mean: str = "constant"):
+    """Log marginal likelihood (2.1.9) of each column of ``y`` with sf2 and the mean profiled.
+
+    Observations at repeated positions are merged exactly (:func:`merge_duplicates`), so a
+    survey with many scans per spot costs one Cholesky of the number of distinct spots.
+
+    Parameters
+    ----------
+    x_xy : array (n, 2)
+        Observation positions, m.
+    y : array (n,) or (n, m)
+        Observations (one column per AP), e.g. dBm.
+    lengthscale, noise_ratio : float
+        Shared l (m) and r = sn2 / sf2.
+    mean : {"constant", "zero"}
+        Constant mean estimated by generalised least squares, or a zero mean.
+
+    Returns
+    -------
+    (loglik, sf2, mean_values, chol, alpha, ux, counts)
+        Per column: log-likelihood (nats), signal variance, mean; the Cholesky factor of the
+        merged correlation matrix ``R = C(ux, ux) + r diag(1 / counts)``, ``alpha = R^-1 (ybar -
+        m)``, the distinct positions ``ux`` and their counts.
+    """
+    y = np.asarray(y, float)
+    n = len(y)
+    ux, ybar, counts, scatter = merge_duplicates(x_xy, y)
+    g = len(ux)
+    chol = _factor(ux, lengthscale, noise_ratio, kernel, counts)
+    if mean == "constant":
+        u = solve_triangular(chol, np.ones(g), lower=True, check_finite=False)
+        w = solve_triangular(chol, ybar, lower=True, check_finite=False)
+        m = (u @ w) / (u @ u)
+        z = w - np.outer(u, m)
+    elif mean == "zero":
+        m = np.zeros(ybar.shape[1])
+        z = solve_triangular(chol, ybar, lower=True, check_finite=False)
+    else:
+        raise ValueError(f"mean must be 'constant' or 'zero', not {mean!r}")
+    quad = (z * z).sum(axis=0) + scatter / noise_ratio
+    sf2 = np.maximum(quad / n, 1e-12)
+    logdet = 2.0 * np.log(np.diag(chol)).sum() + (n - g) * np.log(noise_ratio) \
+        + np.log(counts).sum()
+    ll = -0.5 * (n * np.log(sf2) + logdet + n + n * np.log(2 * np.pi))
+    alpha = solve_triangular(chol.T, z, lower=False, check_finite=False)
+    return ll, sf2, m, chol, alpha, ux, counts
+
+
+def fit_hyperparameters(x_xy, y, *, kernel: str = "exponential", mean: str = "constant",
+                        lengthscale_bounds=(0.5, 200.0), noise_ratio_bounds=(1e-3, 10.0),
+                        start=(10.0, 0.3)) -> tuple[float, float]:
+    """Shared (l, r) maximising the summed profile log-likelihood of the columns of ``y``.
+
+    Bounded quasi-Newton (L-BFGS-B) on (ln l, ln r) from ``start`` and from a coarse grid's best
+    point; returns the better optimum. Cost: one Cholesky of an n x n matrix per evaluation,
+    whatever the number of columns.
+    """
+    from scipy.optimize import minimize
+
+    x_xy = np.asarray(x_xy, float)
+    y = np.asarray(y, float).reshape(len(x_xy), -1)
+    lb = np.log([lengthscale_bounds[0], noise_ratio_bounds[0]])
+    ub = np.log([lengthscale_bounds[1], noise_ratio_bounds[1]])
+
+    def neg(theta):
+        try:
+            ll = profile_loglik(x_xy, y, lengthscale=float(np.exp(theta[0])),
+                                noise_ratio=float(np.exp(theta[1])), kernel=kernel,
+                                mean=mean)[0]
+        except np.linalg.LinAlgError:
+            return 1e300
+        return -float(ll.sum()) / y.size
+
+    grid = [(a, b) for a in np.linspace(lb[0], ub[0], 6) for b in np.linspace(lb[1], ub[1], 4)]
+    best_grid = min(grid, key=lambda t: neg(np.array(t)))
+    results = [minimize(neg, np.clip(np.log(start), lb, ub), method="L-BFGS-B",
+                        bounds=list(zip(lb, ub))),
+               minimize(neg, np.array(best_grid), method="L-BFGS-B", bounds=list(zip(lb, ub)))]
+    best = min(results, key=lambda r: r.fun)
+    return float(np.exp(best.x[0])), float(np.exp(best.x[1]))
+
+
+class SharedGP:
+    """GP regressions of many outputs observed at the same points, sharing l and r.
+
+    Fitted state (all arrays): ``ux`` (g, 2) distinct positions with ``counts``, ``chol``
+    (g, g), ``alpha`` (g, m), ``mean`` (m,),
+    ``variance`` (m,) signal variances sf2, ``lengthscale``, ``noise_ratio``; noise variances are
+    ``noise_ratio * variance``.
+    """
+
+    def __init__(self, x_xy, y, *, lengthscale: float, noise_ratio: float,
+                 kernel: str = "exponential", mean: str = "constant"):
+        self.x_xy = np.asarray(x_xy, float)
+        self.kernel, self.lengthscale, self.noise_ratio = kernel, float(lengthscale), \
+            float(noise_ratio)
+        ll, self.variance, self.mean, self.chol, self.alpha, self.ux, self.counts = \
+            profile_loglik(self.x_xy, y, lengthscale=lengthscale, noise_ratio=noise_ratio,
+                           kernel=kernel, mean=mean)
+        self.loglik = ll
+
+    def predict(self, xs_xy, *, chunk: int = 4096) -> tuple[np.ndarray, np.ndarray]:
+        """Posterior mean (g, m) and the shared variance factor c (g,) at points ``xs_xy``.
+
+        The predictive variance of a new noisy observation of output j at point v is
+        ``variance[j] * c[v]`` with ``c = 1 + r - k' R^-1 k`` (the noise-free process:
+        ``c - r``).
+        """
+        xs = np.asarray(xs_xy, float).reshape(-1, 2)
+        mu = np.empty((len(xs), self.alpha.shape[1]))
+        c = np.empty(len(xs))
+        for s in range(0, len(xs), chunk):
+            k = correlation_matrix(self.ux, xs[s:s + chunk], lengthscale=self.lengthscale,
+                                   kernel=self.kernel)
+            mu[s:s + chunk] = self.mean + k.T @ self.alpha
+            w = solve_triangular(self.chol, k, lower=True, check_finite=False)
+            c[s:s + chunk] = 1.0 + self.noise_ratio - (w * w).sum(axis=0)
+        return mu, np.maximum(c, self.noise_ratio)
+
+
+LENGTHSCALE_GRID = tuple(float(v) for v in np.geomspace(1.0, 200.0, 16))
+NOISE_RATIO_GRID = tuple(float(v) for v in np.geomspace(1e-3, 10.0, 10))
+
+
+def fit_per_output(x_xy, y, *, kernel: str = "exponential", mean: str = "constant",
+                   lengthscales=LENGTHSCALE_GRID, noise_ratios=NOISE_RATIO_GRID,
+                   refine: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Maximum-likelihood (l, r) of every column of ``y`` (one GP per AP, (6.4.1)).
+
+    The profile log-likelihood of all columns is evaluated on the grid ``lengthscales`` x
+    ``noise_ratios`` (one Cholesky factor per grid cell, shared by every column) and each column
+    takes its best cell; ``refine=True`` then polishes each column with bounded L-BFGS-B (one
+    factorisation per evaluation and column).
+
+    Returns
+    -------
+    (lengthscale, noise_ratio, loglik) : arrays (m,)
+    """
+    from scipy.optimize import minimize
+
+    y2 = np.asarray(y, float).reshape(len(x_xy), -1)
+    cells = [(ell, r) for ell in lengthscales for r in noise_ratios]
+    ll = np.full((len(cells), y2.shape[1]), -np.inf)
+    for i, (ell, r) in enumerate(cells):
+        try:
+            ll[i] = profile_loglik(x_xy, y2, lengthscale=ell, noise_ratio=r, kernel=kernel,
+                                   mean=mean)[0]
+        except np.linalg.LinAlgError:
+            continue
+    best = ll.argmax(axis=0)
+    ell = np.array([cells[b][0] for b in best])
+    ratio = np.array([cells[b][1] for b in best])
+    top = ll[best, np.arange(y2.shape[1])]
+    if refine:
+        lb = np.log([min(lengthscales), min(noise_ratios)])
+        ub = np.log([max(lengthscales), max(noise_ratios)])
+        for j in range(y2.shape[1]):
+            col = y2[:, [j]]
+
+            def neg(t):
+                try:
+                    return -float(profile_loglik(x_xy, col, lengthscale=float(np.exp(t[0])),
+                                                 noise_ratio=float(np.exp(t[1])),
+                                                 kernel=kernel, mean=mean)[0][0])
+                except np.linalg.LinAlgError:
+                    return 1e300
+            r = minimize(neg, np.log([ell[j], ratio[j]]), method="L-BFGS-B",
+                         bounds=list(zip(lb, ub)))
+            if -r.fun > top[j]:
+                ell[j], ratio[j], top[j] = np.exp(r.x[0]), np.exp(r.x[1]), -r.fun
+    return ell, ratio, top
+
+
+class IndependentGPs:
+    """One GP per column of ``y``, each with its own (l, r); columns with equal (l, r) share
+    their Cholesky factor (:class:`SharedGP`)."""
+
+    def __init__(self, x_xy, y, *, lengthscale, noise_ratio, kernel: str = "exponential",
+                 mean: str = "constant"):
+        y2 = np.asarray(y, float).reshape(len(x_xy), -1)
+        m = y2.shape[1]
+        self.lengthscale = np.broadcast_to(np.asarray(lengthscale, float), m).copy()
+        self.noise_ratio = np.broadcast_to(np.asarray(noise_ratio, float), m).copy()
+        self.groups = []
+        keys = list(zip(self.lengthscale, self.noise_ratio))
+        for key in sorted(set(keys)):
+            cols = np.array([i for i, k in enumerate(keys) if k == key])
+            self.groups.append((cols, SharedGP(x_xy, y2[:, cols], lengthscale=key[0],
+                                               noise_ratio=key[1], kernel=kernel,
+                                               mean=mean)))
+        self.variance = np.empty(m)
+        self.mean = np.empty(m)
+        self.loglik = np.empty(m)
+        for cols, g in self.groups:
+            self.variance[cols], self.mean[cols], self.loglik[cols] = g.variance, g.mean, \
+                g.loglik
+
+    def predict(self, xs_xy) -> tuple[np.ndarray, np.ndarray]:
+        """Posterior mean (g, m) and predictive variance of a new noisy observation (g, m)."""
+        xs = np.asarray(xs_xy, float).reshape(-1, 2)
+        m = len(self.variance)
+        mu = np.empty((len(xs), m))
+        var = np.empty((len(xs), m))
+        for cols, g in self.groups:
+            mu_g, c = g.predict(xs)
+            mu[:, cols] = mu_g
+            var[:, cols] = c[:, None] * g.variance[None, :]
+        return mu, var

@@ -78,7 +78,7 @@ def label_xy(subs: pd.DataFrame, buildings: dict[str, Building],
     sids = subs["submission_id"].to_numpy()
     for bid, idx in subs.groupby("building_id", dropna=True).indices.items():
         b = buildings.get(str(bid))
-        if b is None:
+        if b is None or b.frame is None:
             continue
         for end in ("start", "end"):
             lat = subs[f"{end}_lat_deg"].to_numpy(float)[idx]
@@ -335,7 +335,7 @@ def check_validity(subs: pd.DataFrame, xy: pd.DataFrame, wifi: pd.DataFrame,
     has_fix = np.isfinite(clat) & np.isfinite(clon)
     if has_fix.any() and buildings:
         dist = np.full(n, np.inf)
-        for b in buildings.values():
+        for b in (b for b in buildings.values() if b.frame is not None):
             x, y = b.frame.to_xy(clat[has_fix], clon[has_fix])
             dist[has_fix] = np.minimum(dist[has_fix], b.distance_to(x, y))
         for i in np.flatnonzero(has_fix & (dist > params.coarse_fix_max_km * 1000)):
@@ -507,7 +507,7 @@ def _add_latlon(df: pd.DataFrame, buildings: dict[str, Building]) -> pd.DataFram
         for bid, idx in df.groupby("building_id", dropna=True).indices.items():
             b = buildings.get(str(bid))
             x = df["x_m"].to_numpy(float)[idx]
-            if b is None or not np.isfinite(x).any():
+            if b is None or b.frame is None or not np.isfinite(x).any():
                 continue
             la, lo = b.frame.to_latlon(x, df["y_m"].to_numpy(float)[idx])
             lat[idx], lon[idx] = la, lo

@@ -1,0 +1,150 @@
+"""Fingerprint sets for localization: training sets from datasets, test sets from parquet.
+
+A :class:`FingerprintSet` holds two tables in the dataset's column conventions:
+
+- ``meta``: one row per fingerprint, ``fp_id`` (str), ``building_id`` (str or null),
+  ``floor`` (Int32 or null), ``device_model`` (str or null), ``x_m``, ``y_m`` (float64, m, in
+  the building's frame; NaN when unknown);
+- ``rss``: one row per heard access point, ``fp_id``, ``bssid`` (str), ``rss_dbm`` (float64).
+
+``test.parquet`` (``fpkit localize --test``): one row per reading, columns ``fp_id``,
+``bssid``, ``rss_dbm`` required; ``building_id``, ``floor``, ``device_model`` optional; the
+truth optional as ``x_m``, ``y_m`` (the training dataset's frame) or ``lat_deg``, ``lon_deg``.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from fpkit.buildings import Building, load_buildings
+from fpkit.io import dataset as dsio
+
+
+class LocalizeError(ValueError):
+    """Unusable training or test data (the message names the file and the reason)."""
+
+
+@dataclass
+class FingerprintSet:
+    meta: pd.DataFrame
+    rss: pd.DataFrame
+
+    def __len__(self) -> int:
+        return len(self.meta)
+
+    def subset(self, mask) -> "FingerprintSet":
+        m = self.meta[np.asarray(mask, bool)]
+        return FingerprintSet(m.reset_index(drop=True), self.rss[self.rss.fp_id.isin(m.fp_id)])
+
+    def matrix(self, bssids: list[str], fill_dbm: float) -> np.ndarray:
+        """(n, len(bssids)) RSS matrix in ``meta`` order, unheard at ``fill_dbm``."""
+        row = pd.Index(self.meta["fp_id"]).get_indexer(self.rss["fp_id"])
+        col = pd.Index(bssids).get_indexer(self.rss["bssid"])
+        ok = (row >= 0) & (col >= 0)
+        m = np.full((len(self.meta), len(bssids)), fill_dbm, dtype=float)
+        m[row[ok], col[ok]] = self.rss["rss_dbm"].to_numpy(float)[ok]
+        return m
+
+
+def load_training(dataset: str | os.PathLike, *, valid_only: bool = True,
+                  modes: tuple[str, ...] | None = None) -> tuple[FingerprintSet,
+                                                                  dict[str, Building]]:
+    """Fingerprints of a processed dataset (``fpkit process`` or ``fpkit import-fingerprints``)
+    and its buildings.
+
+    Parameters
+    ----------
+    valid_only : bool
+        Keep fingerprints of valid submissions only (default).
+    modes : tuple of str, optional
+        Keep only these collection modes (``"point"``, ``"path"``).
+
+    Raises
+    ------
+    LocalizeError
+        Not a dataset, no fingerprints (run ``fpkit process``), or none left after filtering.
+    """
+    path = Path(dataset)
+    if not dsio.is_dataset(path):
+        raise LocalizeError(f"{path} is not an fpkit dataset")
+    fp = dsio.read_table(path, "fingerprints")
+    if fp.empty:
+        raise LocalizeError(f"{path} has no fingerprints (run fpkit process {path} first)")
+    keep = fp["x_m"].notna() & fp["y_m"].notna()
+    if valid_only:
+        keep &= fp["valid"].astype(bool)
+    if modes:
+        keep &= fp["mode"].isin(modes)
+    fp = fp[keep]
+    if fp.empty:
+        raise LocalizeError(f"{path}: no located fingerprints left after filtering "
+                            f"(valid_only={valid_only}, modes={modes})")
+    rss = dsio.read_table(path, "fingerprint_rss")
+    rss = rss[rss["fp_id"].isin(fp["fp_id"])]
+    meta = fp[["fp_id", "building_id", "floor", "device_model", "x_m", "y_m"]] \
+        .reset_index(drop=True)
+    return (FingerprintSet(meta, rss[["fp_id", "bssid", "rss_dbm"]].astype(
+        {"rss_dbm": float}).reset_index(drop=True)), load_buildings(path))
+
+
+def read_test(path: str | os.PathLike, buildings: dict[str, Building] | None = None
+              ) -> FingerprintSet:
+    """Read a ``test.parquet`` (see the module docstring) into a :class:`FingerprintSet`.
+
+    Readings of one fingerprint are averaged per BSSID. Truth given as lat/lon is mapped into
+    the building's frame (needs ``buildings``).
+
+    Raises
+    ------
+    LocalizeError
+        Missing file, not parquet, no rows, a required column missing, or non-numeric RSS.
+    """
+    path = Path(path)
+    if not path.exists():
+        raise LocalizeError(f"{path}: no such test file")
+    try:
+        df = pd.read_parquet(path)
+    except Exception as e:  # noqa: BLE001 - pyarrow raises many kinds
+        raise LocalizeError(f"{path}: not a readable parquet file ({e})") from None
+    missing = [c for c in ("fp_id", "bssid", "rss_dbm") if c not in df.columns]
+    if missing:
+        raise LocalizeError(f"{path}: missing column(s) {', '.join(missing)} (need fp_id, "
+                            f"bssid, rss_dbm; optional building_id, floor, device_model, "
+                            f"x_m/y_m or lat_deg/lon_deg)")
+    if df.empty:
+        raise LocalizeError(f"{path}: no rows")
+    rss = pd.to_numeric(df["rss_dbm"], errors="coerce")
+    bad = rss.isna() | ~np.isfinite(rss)
+    if bad.all():
+        raise LocalizeError(f"{path}: rss_dbm has no numeric value")
+    if bad.any():
+        rows = np.flatnonzero(bad.to_numpy())[:5].tolist()
+        raise LocalizeError(f"{path}: rss_dbm not a finite number in {int(bad.sum())} row(s), "
+                            f"e.g. rows {rows}")
+    df = df.assign(rss_dbm=rss.astype(float), fp_id=df["fp_id"].astype(str),
+                   bssid=df["bssid"].astype(str).str.lower())
+    first = df.groupby("fp_id", sort=False).first()
+    meta = pd.DataFrame({"fp_id": first.index.to_numpy()})
+    for col, dtype in (("building_id", object), ("device_model", object)):
+        meta[col] = first[col].astype(object).where(first[col].notna(), None).to_numpy() \
+            if col in first else None
+    meta["building_id"] = [None if v is None else str(v) for v in meta["building_id"]]
+    meta["floor"] = pd.array(first["floor"].to_numpy() if "floor" in first else
+                             [pd.NA] * len(meta), dtype="Int32")
+    x = first["x_m"].to_numpy(float) if "x_m" in first else np.full(len(meta), np.nan)
+    y = first["y_m"].to_numpy(float) if "y_m" in first else np.full(len(meta), np.nan)
+    if "lat_deg" in first and buildings:
+        need = ~np.isfinite(x)
+        for i in np.flatnonzero(need):
+            b = buildings.get(meta.at[i, "building_id"])
+            la, lo = first["lat_deg"].iloc[i], first["lon_deg"].iloc[i]
+            if b is not None and b.frame is not None and np.isfinite(la) and np.isfinite(lo):
+                x[i], y[i] = (float(v) for v in b.frame.to_xy(la, lo))
+    meta["x_m"], meta["y_m"] = x, y
+    agg = df.groupby(["fp_id", "bssid"], sort=False)["rss_dbm"].mean().reset_index()
+    return FingerprintSet(meta, agg)

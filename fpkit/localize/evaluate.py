@@ -1,0 +1,95 @@
+"""Localization error summaries: Table 6.7 (mean and 80th percentile per building/floor and
+device) and error CDF figures."""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+import pandas as pd
+
+
+def summarize(errors) -> dict:
+    """Mean, median and 80th percentile (m) and count of the finite errors."""
+    e = np.asarray(errors, float)
+    e = e[np.isfinite(e)]
+    if not len(e):
+        return {"n": 0, "mean_m": np.nan, "median_m": np.nan, "p80_m": np.nan}
+    return {"n": len(e), "mean_m": float(e.mean()), "median_m": float(np.median(e)),
+            "p80_m": float(np.quantile(e, 0.8))}
+
+
+def error_table(pred: pd.DataFrame, device: pd.Series | np.ndarray | None = None
+                ) -> pd.DataFrame:
+    """Table 6.7: mean and 80th-percentile error per building/floor and device, with "all"
+    rows and columns.
+
+    Parameters
+    ----------
+    pred : DataFrame
+        A localizer's output with ``error_m``.
+    device : array, optional
+        The test fingerprints' device models, in ``pred`` order.
+
+    Returns
+    -------
+    DataFrame
+        Index: ``"<building>/<floor>"`` and ``"all"``; columns ``(device, "mean_m" | "p80_m" |
+        "n")`` with a device ``"all"``.
+    """
+    if "error_m" not in pred:
+        raise ValueError("the predictions have no error_m (the test data had no truth)")
+    d = pd.DataFrame({"bf": pred["building_id"].astype(str) + "/" + pred["floor"].astype(str),
+                      "device": np.asarray(device if device is not None else
+                                           ["all"] * len(pred), dtype=object),
+                      "e": pred["error_m"].to_numpy(float)})
+    d = d[np.isfinite(d["e"])]
+    rows = {}
+    for bf in sorted(d["bf"].unique()) + ["all"]:
+        part = d if bf == "all" else d[d["bf"] == bf]
+        row = {}
+        for dev in sorted(d["device"].unique()) + (["all"] if d["device"].nunique() > 1 else []):
+            s = summarize(part["e"] if dev == "all" else part.loc[part["device"] == dev, "e"])
+            row[(dev, "mean_m")], row[(dev, "p80_m")], row[(dev, "n")] = \
+                s["mean_m"], s["p80_m"], s["n"]
+        rows[bf] = row
+    out = pd.DataFrame.from_dict(rows, orient="index")
+    out.columns = pd.MultiIndex.from_tuples(out.columns)
+    return out
+
+
+def format_error_table(table: pd.DataFrame) -> str:
+    """Plain-text rendering of :func:`error_table` (mean / 80th percentile in metres)."""
+    devices = list(dict.fromkeys(c[0] for c in table.columns))
+    head = f"{'building/floor':<16}" + "".join(f"{d[:18]:>22}" for d in devices)
+    sub = f"{'':<16}" + "".join(f"{'mean  p80    n':>22}" for _ in devices)
+    lines = [head, sub]
+    for idx, r in table.iterrows():
+        cells = []
+        for d in devices:
+            n = r[(d, "n")]
+            cells.append(f"{'-':>22}" if not n or pd.isna(n) else
+                         f"{r[(d, 'mean_m')]:>8.2f}{r[(d, 'p80_m')]:>7.2f}{int(n):>7d}")
+        lines.append(f"{idx:<16}" + "".join(cells))
+    return "\n".join(lines)
+
+
+def error_cdf_figure(errors: dict[str, np.ndarray], path: str | os.PathLike,
+                     title: str = "Localization error CDF") -> None:
+    """Save the empirical CDFs of several error sets (label -> errors in m) as a PNG."""
+    import matplotlib
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6.4, 4.2), dpi=120)
+    for label, e in errors.items():
+        e = np.sort(np.asarray(e, float)[np.isfinite(e)])
+        if len(e):
+            ax.step(e, np.arange(1, len(e) + 1) / len(e), where="post",
+                    label=f"{label} (mean {e.mean():.1f} m, n={len(e)})")
+    ax.set(xlabel="error (m)", ylabel="fraction of test fingerprints", title=title, ylim=(0, 1))
+    ax.grid(alpha=0.3)
+    ax.legend(loc="lower right", fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)

@@ -1,0 +1,100 @@
+"""Reference grids, the building/floor classifier and the shared prediction bookkeeping."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+
+from fpkit.buildings import Building
+from fpkit.localize.data import FingerprintSet, LocalizeError
+
+FloorKey = tuple[str, int]
+
+
+def reference_grid(building: Building, spacing_m: float = 1.0) -> np.ndarray:
+    """Points every ``spacing_m`` metres inside the building's perimeter, shape (g, 2).
+
+    The lattice is anchored at the perimeter's bounding-box corner plus half a spacing.
+    """
+    if spacing_m <= 0:
+        raise ValueError("grid spacing must be positive")
+    x0, y0, x1, y1 = building.bounds()
+    xs = np.arange(x0 + spacing_m / 2, x1, spacing_m)
+    ys = np.arange(y0 + spacing_m / 2, y1, spacing_m)
+    gx, gy = np.meshgrid(xs, ys)
+    pts = np.column_stack([gx.ravel(), gy.ravel()])
+    inside = building.contains(pts[:, 0], pts[:, 1])
+    if not inside.any():
+        raise LocalizeError(f"building {building.building_id!r}: no {spacing_m} m grid point "
+                            f"inside its perimeter")
+    return pts[inside]
+
+
+def floor_keys(meta: pd.DataFrame) -> list[FloorKey | None]:
+    out = []
+    for b, f in zip(meta["building_id"], meta["floor"]):
+        out.append(None if b is None or pd.isna(b) or pd.isna(f) else (str(b), int(f)))
+    return out
+
+
+class FloorClassifier:
+    """Building and floor of a fingerprint: k nearest training fingerprints in RSS space
+    (Euclidean over the union of training APs, unheard at ``fill_dbm``), majority vote."""
+
+    def __init__(self, k: int = 3, fill_dbm: float = -100.0):
+        self.k, self.fill_dbm = k, fill_dbm
+
+    def fit(self, train: FingerprintSet) -> "FloorClassifier":
+        from sklearn.neighbors import KNeighborsClassifier
+        keys = floor_keys(train.meta)
+        ok = np.array([k is not None for k in keys])
+        if not ok.any():
+            raise LocalizeError("no training fingerprint has a building and floor")
+        t = train.subset(ok)
+        self.bssids_ = sorted(t.rss["bssid"].unique())
+        self.labels_ = sorted({k for k in keys if k is not None})
+        y = np.array([self.labels_.index(k) for k in keys if k is not None])
+        self.clf_ = KNeighborsClassifier(n_neighbors=min(self.k, len(y)))
+        self.clf_.fit(t.matrix(self.bssids_, self.fill_dbm), y)
+        return self
+
+    def predict(self, test: FingerprintSet) -> list[FloorKey]:
+        m = test.matrix(self.bssids_, self.fill_dbm)
+        return [self.labels_[i] for i in self.clf_.predict(m)]
+
+
+def resolve_floors(test: FingerprintSet, known: set, classifier: FloorClassifier | None
+                   ) -> tuple[list[FloorKey | None], list[str], list[str | None]]:
+    """Which floor model locates each test fingerprint.
+
+    Returns per fingerprint: the floor key (None when it cannot be located), where it came from
+    (``"given"`` or ``"predicted"``), and the reason when it is None.
+    """
+    given = floor_keys(test.meta)
+    need = [i for i, k in enumerate(given) if k is None]
+    predicted = {}
+    if need and classifier is not None:
+        preds = classifier.predict(test.subset(np.isin(np.arange(len(test)), need)))
+        predicted = dict(zip(need, preds))
+    keys, source, reason = [], [], []
+    for i, k in enumerate(given):
+        if k is None:
+            k = predicted.get(i)
+            source.append("predicted")
+        else:
+            source.append("given")
+        if k is None:
+            keys.append(None)
+            reason.append("no building/floor given and no classifier")
+        elif k not in known:
+            keys.append(None)
+            b = test.meta.at[i, "building_id"]
+            trained = sorted({kb for kb, _ in known})
+            reason.append(f"unknown building/floor {k[0]!r}/{k[1]} (trained: "
+                          + (f"floors {sorted(f for kb, f in known if kb == k[0])} of "
+                             f"{k[0]!r})" if b in trained else
+                             f"buildings {', '.join(map(repr, trained))})"))
+        else:
+            keys.append(k)
+            reason.append(None)
+    return keys, source, reason

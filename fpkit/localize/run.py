@@ -1,0 +1,123 @@
+"""``fpkit localize``: fit (or load) a localizer, locate a test file, write and summarise."""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from fpkit.localize.data import LocalizeError, load_training, read_test
+from fpkit.localize.evaluate import error_cdf_figure, error_table, format_error_table, summarize
+from fpkit.localize.gp_localizer import GPLocalizer
+from fpkit.localize.wknn import WKNNLocalizer
+
+PRED_META = b"fpkit-predictions"
+
+
+@dataclass
+class LocalizeResult:
+    predictions: pd.DataFrame
+    out: Path | None
+    figure: Path | None
+    table: pd.DataFrame | None
+    seconds: dict = field(default_factory=dict)
+    method: str = "gp"
+
+    def summary(self) -> str:
+        p = self.predictions
+        located = p["x_m"].notna()
+        lines = [f"located {int(located.sum())} of {len(p)} test fingerprints with "
+                 f"{self.method} (fit {self.seconds.get('fit', 0):.1f} s, predict "
+                 f"{self.seconds.get('predict', 0):.2f} s)"]
+        for why, n in p.loc[~located, "reason"].value_counts().items():
+            lines.append(f"  not located ({n}): {why}")
+        n_pred = int((p["floor_source"] == "predicted").sum())
+        if n_pred:
+            lines.append(f"  building/floor predicted for {n_pred} fingerprints")
+        if self.table is not None:
+            s = summarize(p["error_m"])
+            lines += [f"error: mean {s['mean_m']:.2f} m, median {s['median_m']:.2f} m, 80th "
+                      f"percentile {s['p80_m']:.2f} m (n={s['n']})", "",
+                      "Table 6.7 (m):", format_error_table(self.table)]
+        if self.out:
+            lines.append(f"\npredictions: {self.out}")
+        if self.figure:
+            lines.append(f"error CDF: {self.figure}")
+        return "\n".join(lines)
+
+
+def write_predictions(pred: pd.DataFrame, out: Path, *, overwrite: bool = False) -> Path:
+    """Write predictions as parquet; never replaces a file fpkit did not write (or, without
+    ``overwrite``, any file)."""
+    out = Path(out)
+    if out.exists():
+        try:
+            mine = (pq.read_schema(out).metadata or {}).get(b"fpkit") == PRED_META
+        except Exception:  # noqa: BLE001 - not parquet at all
+            mine = False
+        if not mine:
+            raise LocalizeError(f"{out} exists and was not written by fpkit localize; not "
+                                f"overwriting it (choose another --out)")
+        if not overwrite:
+            raise LocalizeError(f"{out} exists (an earlier fpkit localize result); pass "
+                                f"--overwrite to replace it")
+    table = pa.Table.from_pandas(pred, preserve_index=False)
+    table = table.replace_schema_metadata({**(table.schema.metadata or {}), b"fpkit": PRED_META})
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_name(out.name + ".tmp")
+    pq.write_table(table, tmp)
+    os.replace(tmp, out)
+    return out
+
+
+def localize(test: str | os.PathLike, *, train: str | os.PathLike | None = None,
+             model: str | os.PathLike | None = None, out: str | os.PathLike | None = None,
+             method: str = "gp", calibrate: bool = True, save_model: str | os.PathLike | None
+             = None, overwrite: bool = False, figure: bool = True,
+             valid_only: bool = True) -> LocalizeResult:
+    """Locate the fingerprints of ``test`` (see :func:`fpkit.localize.read_test`).
+
+    Either ``model`` (a file from ``GPLocalizer.save``) or ``train`` (a processed dataset) gives
+    the model. Writes ``out`` (parquet) and, when the test has truth, ``<out>-cdf.png``.
+    """
+    import time
+    if model is None and train is None:
+        raise LocalizeError("give a training dataset (--train) or a fitted model (--model)")
+    t0 = time.perf_counter()
+    if model is not None:
+        if method != "gp":
+            raise LocalizeError("--model holds a GP model; --method wknn needs --train")
+        loc = GPLocalizer.load(model)
+        loc.calibrate = calibrate
+        buildings = loc.buildings_
+    else:
+        tr, buildings = load_training(train, valid_only=valid_only)
+        if method == "gp":
+            loc = GPLocalizer(calibrate=calibrate).fit(tr, buildings)
+        elif method == "wknn":
+            loc = WKNNLocalizer().fit(tr, buildings)
+        else:
+            raise LocalizeError(f"unknown method {method!r} (gp, wknn)")
+    t1 = time.perf_counter()
+    ts = read_test(test, buildings)
+    pred = loc.predict(ts)
+    t2 = time.perf_counter()
+    if save_model is not None:
+        if method != "gp":
+            raise LocalizeError("only GP models are saved (--save-model with --method gp)")
+        loc.save(save_model)
+    outp = write_predictions(pred, Path(out), overwrite=overwrite) if out else None
+    table = fig = None
+    if "error_m" in pred and pred["error_m"].notna().any():
+        table = error_table(pred, ts.meta["device_model"].fillna("unknown").to_numpy())
+        if figure and outp is not None:
+            fig = outp.with_name(outp.stem + "-cdf.png")
+            error_cdf_figure({f"{method}{'' if calibrate or method != 'gp' else ' (uncal.)'}":
+                              pred["error_m"].to_numpy()}, fig)
+    name = method if method != "gp" else ("gp, calibrated" if calibrate else "gp, uncalibrated")
+    return LocalizeResult(pred, outp, fig, table, {"fit": t1 - t0, "predict": t2 - t1}, name)
