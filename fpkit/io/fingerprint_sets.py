@@ -115,8 +115,8 @@ def read_uji_longterm(path: str | os.PathLike) -> tuple[pd.DataFrame, pd.DataFra
     device = "Galaxy A5 (2017)" if month == "25" and set_name in _A5_SETS else "Galaxy S3"
     ids = np.array([f"{month}-{set_name}-{i}" for i in range(len(rss))], dtype=object)
     long = _long(rss, ids, [f"wap{j + 1:03d}" for j in range(rss.shape[1])])
-    t_ms = pd.to_datetime(pd.Series(tms), format="%Y%m%d%H%M%S%f", errors="coerce",
-                          utc=True).astype("int64") / 1e6
+    t_ms = (pd.to_datetime(pd.Series(tms), format="%Y%m%d%H%M%S%f", errors="coerce", utc=True)
+            - pd.Timestamp(0, tz="UTC")) / pd.Timedelta(milliseconds=1)
     heard = long.groupby("fp_id").size()
     fp = pd.DataFrame({
         "fp_id": ids, "submission_id": ids, "participant_id": f"{month}-{set_name}",

@@ -20,7 +20,10 @@ untransformed posterior: a term that does not depend on (a, b).
 
 So the optimum over the box is at one of at most seven candidate values of ``a`` (the box ends,
 the stationary points with ``b`` free and at either bound, and the two values of ``a`` where
-``b*(a)`` meets a bound), each with ``b = clip(b*(a))``; all are evaluated and the best kept.
+``b*(a)`` meets a bound), each with ``b = clip(b*(a))``. Where the profile's optimum (``b``
+free, ``a`` clipped to its box) has its ``b`` inside the box it is the answer (the profile is
+unimodal and bounds the constrained objective from above); the other six candidates are
+evaluated only where it does not.
 Everything is vectorised over test fingerprints and reference points: the sufficient statistics
 are seven (T, M) x (M, G) matrix products.
 """
@@ -41,7 +44,8 @@ def _stationary(A, B, C, M):
 def loglik_grid(obs: np.ndarray, mu: np.ndarray, s2: np.ndarray, *,
                 heard: np.ndarray | None = None, transform: np.ndarray | None = None,
                 calibrate: bool = True, a_bounds=(0.8, 1.2),
-                b_bounds=(-20.0, 20.0)) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                b_bounds=(-20.0, 20.0), min_readings: int = 1
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Best log-likelihood, ``a`` and ``b`` of every test fingerprint at every reference point.
 
     Parameters
@@ -58,6 +62,8 @@ def loglik_grid(obs: np.ndarray, mu: np.ndarray, s2: np.ndarray, *,
         a term that does not depend on (a, b).
     calibrate : bool
         Fit (a, b) in the box; ``False`` fixes a = 1, b = 0.
+    min_readings : int
+        Pairs with fewer transformable readings keep a = 1, b = 0 (two parameters need data).
 
     Returns
     -------
@@ -82,49 +88,72 @@ def loglik_grid(obs: np.ndarray, mu: np.ndarray, s2: np.ndarray, *,
     s_mumu = H @ Smu2W.T
     s_omu = xh @ SmuW.T
     m_h = H @ S.T                                         # (T, G) transformed APs
-    const = -0.5 * (H @ (S * logs2).T)
-    # everything else compared untransformed: all APs minus the transformed ones
-    rest = ((x * x) @ W.T - 2 * x @ muW.T + (mu * muW + logs2).sum(axis=1)[None, :]) \
-        - ((xh * xh) @ SW.T - 2 * xh @ SmuW.T + H @ (Smu2W + S * logs2).T)
+    h_log = H @ (S * logs2).T
+    const = -0.5 * h_log
+    # everything else is compared untransformed: the sum over all APs minus the transformed
+    # ones (whose terms at a = 1, b = 0 are s_oo - 2 s_omu + s_mumu + h_log)
+    rest = ((x * x) @ W.T - 2 * (x @ muW.T) + (mu * muW + logs2).sum(axis=1)[None, :]
+            - s_oo + 2 * s_omu - s_mumu - h_log)
     const = const - 0.5 * rest
     M = np.maximum(m_h, 1.0)
 
-    def ll(a, b):
+    def ll(a, b, st):
+        s_oo, s_omu, s_o, s_mumu, s_mu, s1, const, M = st
         q = s_oo - 2 * a * s_omu - 2 * b * s_o + a * a * s_mumu + 2 * a * b * s_mu + b * b * s1
         return const - 0.5 * (np.maximum(q, 0.0) / (a * a) + 2 * M * np.log(a))
 
+    full = (s_oo, s_omu, s_o, s_mumu, s_mu, s1, const, M)
     if not calibrate:
         one = np.ones_like(s_omu)
-        return ll(one, 0.0 * one), one, 0.0 * one
+        return ll(1.0, 0.0, full), one, 0.0 * one
 
     a_lo, a_hi = a_bounds
     b_lo, b_hi = b_bounds
-    s1_safe = np.maximum(s1, 1e-300)
-
-    def b_star(a):
-        return np.clip((s_o - a * s_mu) / s1_safe, b_lo, b_hi)
-
-    cands = [np.full_like(s_omu, a_lo), np.full_like(s_omu, a_hi)]
-    # b profiled out
-    A0 = s_mumu - s_mu * s_mu / s1_safe
-    B0 = s_omu - s_o * s_mu / s1_safe
-    C0 = s_oo - s_o * s_o / s1_safe
-    cands.append(_stationary(A0, B0, C0, M))
-    for beta in (b_lo, b_hi):
-        cands.append(_stationary(s_mumu, s_omu - beta * s_mu,
-                                 s_oo - 2 * beta * s_o + beta * beta * s1, M))
-        with np.errstate(divide="ignore", invalid="ignore"):
-            cands.append((s_o - beta * s1) / np.where(s_mu == 0, np.nan, s_mu))
-    best_ll = best_a = best_b = None
-    for a in cands:
-        a = np.clip(np.nan_to_num(a, nan=a_lo), a_lo, a_hi)
-        b = b_star(a)
-        v = ll(a, b)
-        if best_ll is None:
-            best_ll, best_a, best_b = v, a, b
-        else:
-            better = v > best_ll
-            best_ll = np.where(better, v, best_ll)
-            best_a = np.where(better, a, best_a)
-            best_b = np.where(better, b, best_b)
+    s1 = np.maximum(s1, 1e-300)
+    M = np.broadcast_to(M, s_omu.shape)
+    const = np.broadcast_to(const, s_omu.shape)
+    s_mu = np.broadcast_to(s_mu, s_omu.shape)
+    s_mumu = np.broadcast_to(s_mumu, s_omu.shape)
+    s1 = np.broadcast_to(s1, s_omu.shape)
+    full = (s_oo, s_omu, s_o, s_mumu, s_mu, s1, const, M)
+    # 1. b profiled out: the stationary a of the profile, clipped to the box; where the
+    #    matching b lies inside its box this is the optimum (the profile is unimodal in a)
+    A0 = s_mumu - s_mu * s_mu / s1
+    B0 = s_omu - s_o * s_mu / s1
+    C0 = s_oo - s_o * s_o / s1
+    a = np.clip(np.nan_to_num(_stationary(A0, B0, C0, M), nan=1.0), a_lo, a_hi)
+    b_free = (s_o - a * s_mu) / s1
+    b = np.clip(b_free, b_lo, b_hi)
+    best_ll, best_a, best_b = ll(a, b, full), a, b
+    # 2. elsewhere the optimum has b on a bound (or at a crossing of b*(a) with it): evaluate
+    #    the remaining candidates there only
+    rest_idx = np.flatnonzero((b_free < b_lo) | (b_free > b_hi))
+    if len(rest_idx):
+        st = tuple(np.asarray(v).ravel()[rest_idx] for v in full)
+        so, somu, s_o_, smumu, smu, s1_ = st[0], st[1], st[2], st[3], st[4], st[5]
+        cands = [np.full(len(rest_idx), a_lo), np.full(len(rest_idx), a_hi)]
+        for beta in (b_lo, b_hi):
+            cands.append(_stationary(smumu, somu - beta * smu,
+                                     so - 2 * beta * s_o_ + beta * beta * s1_, st[7]))
+            with np.errstate(divide="ignore", invalid="ignore"):
+                cands.append((s_o_ - beta * s1_) / np.where(smu == 0, np.nan, smu))
+        bl = best_ll.ravel()[rest_idx]
+        ba = best_a.ravel()[rest_idx]
+        bb = best_b.ravel()[rest_idx]
+        for ac in cands:
+            ac = np.clip(np.nan_to_num(ac, nan=a_lo), a_lo, a_hi)
+            bc = np.clip((s_o_ - ac * smu) / s1_, b_lo, b_hi)
+            v = ll(ac, bc, st)
+            better = v > bl
+            bl, ba, bb = np.where(better, v, bl), np.where(better, ac, ba), \
+                np.where(better, bc, bb)
+        best_ll, best_a, best_b = best_ll.copy(), best_a.copy(), best_b.copy()
+        best_ll.ravel()[rest_idx], best_a.ravel()[rest_idx], best_b.ravel()[rest_idx] = \
+            bl, ba, bb
+    few = m_h < min_readings
+    if few.any():
+        few = np.broadcast_to(few, best_ll.shape)
+        best_ll = np.where(few, ll(1.0, 0.0, full), best_ll)
+        best_a = np.where(few, 1.0, best_a)
+        best_b = np.where(few, 0.0, best_b)
     return best_ll, best_a, best_b

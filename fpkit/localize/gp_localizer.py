@@ -138,6 +138,8 @@ class GPLocalizer:
         Floor of the predictive standard deviation, dBm.
     calib_min_dbm : float or None
         The device transform applies where the map is above this, dBm (None: everywhere).
+    min_calib_readings : int
+        Fewer transformable readings than this at a point: no transform there (a = 1, b = 0).
     support_m : float or None
         Reference points within this distance of a training fingerprint, m (None: all).
     n_jobs : int
@@ -152,7 +154,8 @@ class GPLocalizer:
                  b_bounds: tuple[float, float] = (-20.0, 20.0), top_k: int = 1,
                  max_fit_points: int = 800, min_train: int = 10, hyper: str = "per_ap",
                  refine: bool = False, min_std_dbm: float = 5.0,
-                 calib_min_dbm: float | None = -95.0, support_m: float | None = 5.0,
+                 calib_min_dbm: float | None = -95.0, min_calib_readings: int = 8,
+                 support_m: float | None = 5.0,
                  n_jobs: int = 1, seed: int = 0):
         self.kernel, self.mean, self.grid_m = kernel, mean, grid_m
         self.min_heard, self.unheard_dbm, self.calibrate = min_heard, unheard_dbm, calibrate
@@ -161,6 +164,7 @@ class GPLocalizer:
             max_fit_points, min_train, n_jobs, seed
         self.hyper, self.refine, self.min_std_dbm = hyper, refine, min_std_dbm
         self.calib_min_dbm, self.support_m = calib_min_dbm, support_m
+        self.min_calib_readings = min_calib_readings
 
     def get_params(self) -> dict:
         return {k: getattr(self, k) for k in ("kernel", "mean", "grid_m", "min_heard",
@@ -168,7 +172,8 @@ class GPLocalizer:
                                               "b_bounds", "top_k", "max_fit_points",
                                               "min_train", "hyper", "refine",
                                               "min_std_dbm", "calib_min_dbm",
-                                              "support_m", "n_jobs", "seed")}
+                                              "min_calib_readings", "support_m", "n_jobs",
+                                              "seed")}
 
     # ------------------------------------------------------------------ fit
     def fit(self, train: FingerprintSet, buildings: dict[str, Building]) -> "GPLocalizer":
@@ -254,7 +259,8 @@ class GPLocalizer:
             for s in range(0, len(rows), step):
                 r = rows[s:s + step]
                 L, A, B = loglik_grid(obs[r], fm.mu, np.maximum(fm.s2, self.min_std_dbm ** 2),
-                                      heard=heard[r], transform=transform, calibrate=self.calibrate, a_bounds=self.a_bounds,
+                                      heard=heard[r], transform=transform,
+                                      min_readings=self.min_calib_readings, calibrate=self.calibrate, a_bounds=self.a_bounds,
                                       b_bounds=self.b_bounds)
                 best = L.argmax(axis=1)
                 ar = np.arange(len(r))

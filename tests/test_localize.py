@@ -1,0 +1,382 @@
+"""Localization: the GP against scikit-learn, exact calibration, the localizers end to end,
+the error cases, model files and the public data set importers."""
+
+from __future__ import annotations
+
+import gzip
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+from scipy.optimize import minimize
+
+from fpkit import gp
+from fpkit.buildings import Building
+from fpkit.cli import main
+from fpkit.io.fingerprint_sets import (FingerprintFormatError, import_fingerprints,
+                                       read_uji_longterm, read_ujiindoorloc)
+from fpkit.localize import (FingerprintSet, GPLocalizer, LocalizeError, WKNNLocalizer,
+                            load_training, read_test)
+from fpkit.localize.calibration import loglik_grid
+from fpkit.localize.run import localize, write_predictions
+from tests.conftest import real_data
+
+
+# ------------------------------------------------------------------ GP maths
+def _data(n=60, seed=0):
+    rng = np.random.default_rng(seed)
+    x = rng.uniform(0, 40, (n, 2))
+    y = -65 - 12 * np.sin(x[:, 0] / 8) + 6 * np.cos(x[:, 1] / 5) + rng.normal(0, 2, n)
+    return x, y - y.mean()
+
+
+def test_gp_matches_scikit_learn():
+    from sklearn.gaussian_process import GaussianProcessRegressor
+    from sklearn.gaussian_process.kernels import ConstantKernel, Matern, WhiteKernel
+    x, y = _data()
+    ell, ratio, ll = gp.fit_per_output(x, y, mean="zero", refine=True)
+    g = gp.IndependentGPs(x, y, lengthscale=ell, noise_ratio=ratio, mean="zero")
+    sf2 = g.variance[0]
+    kernel = ConstantKernel(50, (1e-3, 1e5)) * Matern(10, (0.5, 500), nu=0.5) \
+        + WhiteKernel(5, (1e-6, 1e4))
+    sk = GaussianProcessRegressor(kernel, n_restarts_optimizer=4, random_state=0).fit(x, y)
+    # same optimum: hyperparameters and log-likelihood
+    p = sk.kernel_.get_params()
+    assert p["k1__k2__length_scale"] == pytest.approx(ell[0], rel=2e-3)
+    assert p["k1__k1__constant_value"] == pytest.approx(sf2, rel=5e-3)
+    assert p["k2__noise_level"] == pytest.approx(ratio[0] * sf2, rel=5e-3)
+    assert sk.log_marginal_likelihood_value_ == pytest.approx(ll[0], abs=1e-5)
+    # at the same hyperparameters: log-likelihood, posterior mean and variance to 1e-6
+    theta = np.log([sf2, ell[0], ratio[0] * sf2])
+    assert sk.log_marginal_likelihood(theta) == pytest.approx(g.loglik[0], abs=1e-6)
+    fixed = GaussianProcessRegressor(ConstantKernel(sf2, "fixed") * Matern(ell[0], "fixed",
+                                                                           nu=0.5)
+                                     + WhiteKernel(ratio[0] * sf2, "fixed"),
+                                     optimizer=None).fit(x, y)
+    xs = np.random.default_rng(5).uniform(0, 40, (25, 2))
+    mu, var = g.predict(xs)
+    m2, sd = fixed.predict(xs, return_std=True)
+    np.testing.assert_allclose(mu[:, 0], m2, rtol=0, atol=1e-6)
+    np.testing.assert_allclose(var[:, 0], sd ** 2, rtol=1e-6)
+
+
+@pytest.mark.parametrize("kernel", sorted(gp.KERNELS))
+def test_repeated_positions_are_merged_exactly(kernel):
+    rng = np.random.default_rng(2)
+    x = np.repeat(rng.uniform(0, 30, (15, 2)), 4, axis=0)
+    y = rng.normal(-70, 6, (60, 3))
+    ll, sf2, m, *_ = gp.profile_loglik(x, y, lengthscale=6, noise_ratio=0.4, kernel=kernel)
+    from scipy.linalg import cho_factor, cho_solve
+    r = gp.correlation_matrix(x, x, lengthscale=6, kernel=kernel) + 0.4 * np.eye(60)
+    c = cho_factor(r)
+    one = np.ones(60)
+    for j in range(3):
+        mj = one @ cho_solve(c, y[:, j]) / (one @ cho_solve(c, one))
+        e = y[:, j] - mj
+        s = e @ cho_solve(c, e) / 60
+        full = -0.5 * (60 * np.log(s) + 2 * np.log(np.diag(c[0])).sum() + 60
+                       + 60 * np.log(2 * np.pi))
+        assert ll[j] == pytest.approx(full, abs=1e-8) and m[j] == pytest.approx(mj)
+        assert sf2[j] == pytest.approx(s)
+
+
+def test_calibration_is_the_exact_box_optimum():
+    rng = np.random.default_rng(1)
+    M, G, T = 10, 25, 5
+    mu = rng.uniform(-95, -40, (G, M))
+    s2 = rng.uniform(10, 60, (G, M))
+    obs = rng.uniform(-100, -30, (T, M))
+    obs[0] = 1.15 * mu[3] + 12 + rng.normal(0, 1, M)
+    obs[1] = 0.6 * mu[5] - 35                               # optimum on the box boundary
+    heard = rng.uniform(size=(T, M)) > 0.3
+    heard[:, :3] = True
+    obs = np.where(heard, obs, -100.0)
+    transform = mu > -80
+    ll, a, b = loglik_grid(obs, mu, s2, heard=heard, transform=transform)
+    for t in range(T):
+        for v in range(G):
+            tr = heard[t] & transform[v]
+            fixed = 0.5 * np.sum((obs[t, ~tr] - mu[v, ~tr]) ** 2 / s2[v, ~tr]
+                                 + np.log(2 * np.pi * s2[v, ~tr]))
+
+            def nll(p):
+                return fixed + 0.5 * np.sum((obs[t, tr] - p[0] * mu[v, tr] - p[1]) ** 2
+                                            / (p[0] ** 2 * s2[v, tr])
+                                            + np.log(2 * np.pi * p[0] ** 2 * s2[v, tr]))
+            best = min((minimize(nll, [a0, b0], bounds=[(0.8, 1.2), (-20, 20)])
+                        for a0 in (0.8, 1.0, 1.2) for b0 in (-20, 0, 20)), key=lambda r: r.fun)
+            assert -best.fun <= ll[t, v] + 1e-8
+            assert ll[t, v] == pytest.approx(-nll([a[t, v], b[t, v]]), abs=1e-8)
+    assert b[1, 5] == pytest.approx(-20)                      # the optimum on the b bound
+
+
+# ------------------------------------------------------------------ a synthetic floor
+def _floor(seed=0, n_ap=30):
+    rng = np.random.default_rng(seed)
+    ap = rng.uniform([0, 0], [60, 30], (n_ap, 2))
+    ring = np.array([[0, 0], [60, 0], [60, 30], [0, 30], [0, 0]], float)
+    b = Building("B", "test", (1,), None, ring)
+
+    def rss(xy, a=1.0, bb=0.0, noise=1.5):
+        d = np.linalg.norm(np.asarray(xy)[:, None] - ap[None], axis=2)
+        v = -35 - 22 * np.log10(d + 1) + rng.normal(0, noise, d.shape)
+        return np.where(v > -92, a * v + bb, np.nan)
+
+    def fpset(xy, values, prefix, building="B", floor=1, device="survey"):
+        ids = [f"{prefix}{i}" for i in range(len(xy))]
+        meta = pd.DataFrame({"fp_id": ids, "building_id": building,
+                             "floor": pd.array([floor] * len(ids), dtype="Int32"),
+                             "device_model": device, "x_m": xy[:, 0], "y_m": xy[:, 1]})
+        r, c = np.nonzero(np.isfinite(values))
+        rss_df = pd.DataFrame({"fp_id": np.array(ids)[r], "bssid": [f"ap{j:02d}" for j in c],
+                               "rss_dbm": values[r, c]})
+        return FingerprintSet(meta, rss_df)
+
+    gx, gy = np.meshgrid(np.arange(2, 60, 4.0), np.arange(2, 30, 4.0))
+    train_xy = np.column_stack([gx.ravel(), gy.ravel()])
+    return b, rss, fpset, train_xy
+
+
+def test_calibration_recovers_a_known_device_and_the_position():
+    """A device reading 0.9 y - 12 dBm. Over the readings' range a and b trade off against
+    each other, so what must be recovered is the transform itself (within 2 dB where the
+    readings are) and the positions."""
+    b, rss, fpset, train_xy = _floor()
+    train = fpset(train_xy, rss(train_xy), "t")
+    model = GPLocalizer(grid_m=1.0, min_std_dbm=2.0).fit(train, {"B": b})
+    test_xy = train_xy[::7] + 0.5                      # on reference points (grid centres)
+    test = fpset(test_xy, rss(test_xy, a=0.9, bb=-12.0, noise=0.5), "q", device="other")
+    p = model.predict(test)
+    assert p["reason"].isna().all()
+    for y in (-80.0, -65.0, -50.0):
+        est = np.median(p["a"] * y + p["b"])
+        assert est == pytest.approx(0.9 * y - 12, abs=2.0), y
+    assert p["error_m"].mean() < 2.0
+    model.calibrate = False
+    q = model.predict(test)
+    assert q["error_m"].mean() > 3 * p["error_m"].mean()
+    assert (q["a"] == 1).all() and (q["b"] == 0).all()
+
+
+def test_fingerprint_at_a_reference_point_is_located_there():
+    b, rss, fpset, train_xy = _floor(seed=3)
+    train = fpset(train_xy, rss(train_xy, noise=0.0), "t")
+    model = GPLocalizer(grid_m=2.0, calibrate=False, support_m=None).fit(train, {"B": b})
+    fm = model.floors_[("B", 1)]
+    pts = fm.grid_xy[[10, 100, 200]]
+    test = FingerprintSet(
+        pd.DataFrame({"fp_id": ["a", "b", "c"], "building_id": "B",
+                      "floor": pd.array([1, 1, 1], dtype="Int32"), "device_model": "x",
+                      "x_m": pts[:, 0], "y_m": pts[:, 1]}),
+        pd.DataFrame({"fp_id": np.repeat(["a", "b", "c"], len(fm.bssids)),
+                      "bssid": fm.bssids * 3,
+                      "rss_dbm": fm.mu[[10, 100, 200]].ravel().astype(float)}))
+    p = model.predict(test)
+    np.testing.assert_allclose(p[["x_m", "y_m"]].to_numpy(), pts)
+
+
+def test_unknown_floor_and_no_common_ap_get_a_reason_and_the_rest_are_located():
+    b, rss, fpset, train_xy = _floor()
+    model = GPLocalizer(grid_m=2.0).fit(fpset(train_xy, rss(train_xy), "t"), {"B": b})
+    good = fpset(train_xy[:2], rss(train_xy[:2]), "g")
+    other = fpset(train_xy[:1], rss(train_xy[:1]), "u", floor=7)
+    alien = FingerprintSet(pd.DataFrame({"fp_id": ["z"], "building_id": "B",
+                                         "floor": pd.array([1], dtype="Int32"),
+                                         "device_model": "x", "x_m": [1.0], "y_m": [1.0]}),
+                           pd.DataFrame({"fp_id": ["z"], "bssid": ["ff:ff"], "rss_dbm": [-50.0]}))
+    nofloor = fpset(train_xy[3:4], rss(train_xy[3:4]), "n", building=None, floor=pd.NA)
+    test = FingerprintSet(pd.concat([g.meta for g in (good, other, alien, nofloor)],
+                                    ignore_index=True),
+                          pd.concat([g.rss for g in (good, other, alien, nofloor)]))
+    for loc in (model, WKNNLocalizer(k=2, weights="uniform").fit(
+            fpset(train_xy, rss(train_xy), "t"), {"B": b})):
+        p = loc.predict(test).set_index("fp_id")
+        assert p.loc[["g0", "g1", "n0"], "x_m"].notna().all()
+        assert p.at["n0", "floor_source"] == "predicted" and p.at["n0", "floor"] == 1
+        assert "unknown building/floor 'B'/7" in p.at["u0", "reason"]
+        assert "no AP in common" in p.at["z", "reason"] and np.isnan(p.at["z", "x_m"])
+
+
+def test_wknn_hand_case():
+    ring = np.array([[0, 0], [10, 0], [10, 10], [0, 10], [0, 0]], float)
+    b = Building("B", "b", (1,), None, ring)
+    meta = pd.DataFrame({"fp_id": ["p", "q", "r"], "building_id": "B",
+                         "floor": pd.array([1, 1, 1], dtype="Int32"), "device_model": "d",
+                         "x_m": [0.0, 4.0, 8.0], "y_m": [0.0, 0.0, 0.0]})
+    rss = pd.DataFrame({"fp_id": ["p", "q", "r"], "bssid": ["a", "a", "a"],
+                        "rss_dbm": [-40.0, -60.0, -80.0]})
+    train = FingerprintSet(meta, rss)
+    test = FingerprintSet(meta.iloc[:1].assign(fp_id="t"),
+                          pd.DataFrame({"fp_id": ["t"], "bssid": ["a"], "rss_dbm": [-55.0]}))
+    p = WKNNLocalizer(k=2, weights="distance").fit(train, {"B": b}).predict(test)
+    # neighbours q (5 dB away, 4 m) and p (15 dB, 0 m): weights 1/5 and 1/15
+    assert p.at[0, "x_m"] == pytest.approx((4 / 5 + 0 / 15) / (1 / 5 + 1 / 15))
+    w = WKNNLocalizer().fit(train, {"B": b})
+    assert w.k_ in w.k_grid and w.weights_ in ("distance", "uniform")
+
+
+def test_model_file_round_trip_and_refusals(tmp_path):
+    b, rss, fpset, train_xy = _floor()
+    model = GPLocalizer(grid_m=2.0).fit(fpset(train_xy, rss(train_xy), "t"), {"B": b})
+    test = fpset(train_xy[::5] + 1, rss(train_xy[::5] + 1, a=0.9, bb=-4), "q")
+    f = model.save(tmp_path / "m.npz")
+    again = GPLocalizer.load(f)
+    pd.testing.assert_frame_equal(model.predict(test), again.predict(test))
+    with np.load(f, allow_pickle=False) as z:                  # arrays and JSON only
+        assert json.loads(bytes(z["header"]).decode())["format"] == "fpkit-gp-localizer"
+    other = tmp_path / "notes.npz"
+    other.write_bytes(b"my notes")
+    with pytest.raises(LocalizeError, match="not an fpkit model; not overwriting"):
+        model.save(other)
+    assert other.read_bytes() == b"my notes"
+    with pytest.raises(LocalizeError, match="not an fpkit model file"):
+        GPLocalizer.load(other)
+    with pytest.raises(LocalizeError, match="not fitted"):
+        GPLocalizer().predict(test)
+
+
+# ------------------------------------------------------------------ test files and the CLI
+def _test_file(tmp_path, df, name="test.parquet"):
+    p = tmp_path / name
+    df.to_parquet(p)
+    return p
+
+
+def test_read_test_errors(tmp_path):
+    with pytest.raises(LocalizeError, match="no such test file"):
+        read_test(tmp_path / "missing.parquet")
+    bad = tmp_path / "bad.parquet"
+    bad.write_text("not parquet")
+    with pytest.raises(LocalizeError, match="not a readable parquet"):
+        read_test(bad)
+    with pytest.raises(LocalizeError, match="missing column.*rss_dbm"):
+        read_test(_test_file(tmp_path, pd.DataFrame({"fp_id": ["a"], "bssid": ["x"]})))
+    with pytest.raises(LocalizeError, match="no rows"):
+        read_test(_test_file(tmp_path, pd.DataFrame({"fp_id": pd.Series([], dtype=str),
+                                                     "bssid": pd.Series([], dtype=str),
+                                                     "rss_dbm": pd.Series([], dtype=float)})))
+    with pytest.raises(LocalizeError, match=r"not a finite number in 1 row\(s\), e.g. rows \[1\]"):
+        read_test(_test_file(tmp_path, pd.DataFrame({"fp_id": ["a", "a"], "bssid": ["x", "y"],
+                                                     "rss_dbm": ["-50", "loud"]})))
+    t = read_test(_test_file(tmp_path, pd.DataFrame(
+        {"fp_id": ["a", "a", "a"], "bssid": ["X", "x", "y"], "rss_dbm": [-50, -60, -70]})))
+    assert t.rss.set_index("bssid").at["x", "rss_dbm"] == -55   # repeated readings averaged
+    assert t.meta["building_id"].isna().all() and np.isnan(t.meta.at[0, "x_m"])
+
+
+@pytest.fixture(scope="module")
+def demo_dataset(tmp_path_factory):
+    from pathlib import Path
+
+    from fpkit.io import ingest
+    from fpkit.process import process
+    demo = Path(__file__).resolve().parents[1] / "datasets" / "demo-campaign"
+    ds = tmp_path_factory.mktemp("loc") / "ds"
+    ingest([demo / "uploads"], ds, site=demo / "site.geojson", config=demo / "campaign.toml",
+           progress=False)
+    process(ds, progress=False)
+    return ds, demo / "test.parquet"
+
+
+def test_demo_localization_calibrated_beats_uncalibrated(demo_dataset, tmp_path):
+    ds, test = demo_dataset
+    cal = localize(test, train=ds, out=tmp_path / "p.parquet")
+    unc = localize(test, train=ds, out=tmp_path / "q.parquet", calibrate=False)
+    e1, e0 = cal.predictions["error_m"], unc.predictions["error_m"]
+    assert e1.notna().all() and len(e1) == 216
+    assert e1.mean() < e0.mean() and e1.mean() < 5.0
+    assert (tmp_path / "p-cdf.png").stat().st_size > 10_000
+    assert "Table 6.7" in cal.summary() and "all" in cal.table.index
+    # lat/lon of the estimates in the buildings' frames
+    assert cal.predictions["lat_deg"].between(43, 44).all()
+
+
+def test_cli_localize(demo_dataset, tmp_path, capsys, monkeypatch):
+    ds, test = demo_dataset
+    out = tmp_path / "pred.parquet"
+    assert main(["localize", "--test", str(test), "--train", str(ds), "--out", str(out),
+                 "--save-model", str(tmp_path / "m.npz")]) == 0
+    assert "Table 6.7" in capsys.readouterr().out
+    # the saved model gives the same answer without refitting; the earlier file is not
+    # replaced without --overwrite
+    assert main(["localize", "--test", str(test), "--model", str(tmp_path / "m.npz"),
+                 "--out", str(out)]) == 2
+    assert "--overwrite" in capsys.readouterr().err
+    assert main(["localize", "--test", str(test), "--model", str(tmp_path / "m.npz"),
+                 "--out", str(out), "--overwrite"]) == 0
+    # a file fpkit did not write is never replaced
+    mine = tmp_path / "mine.parquet"
+    pd.DataFrame({"x": [1]}).to_parquet(mine)
+    assert main(["localize", "--test", str(test), "--model", str(tmp_path / "m.npz"),
+                 "--out", str(mine), "--overwrite"]) == 2
+    assert "not written by fpkit" in capsys.readouterr().err
+    # no default dataset where we run
+    monkeypatch.chdir(tmp_path)
+    assert main(["localize", "--test", str(test)]) == 2
+    err = capsys.readouterr().err
+    assert "run fpkit demo first" in err and len(err.strip().splitlines()) == 1
+    # an unknown floor: exit 3, the rest located
+    df = pd.read_parquet(test)
+    df.loc[df.fp_id == df.fp_id.iloc[0], "floor"] = 9
+    f = _test_file(tmp_path, df, "t9.parquet")
+    assert main(["localize", "--test", str(f), "--train", str(ds), "--out",
+                 str(tmp_path / "t9-pred.parquet")]) == 3
+    assert "not located (1): unknown building/floor 'ENG'/9" in capsys.readouterr().out
+
+
+def test_write_predictions_is_atomic_and_marked(tmp_path):
+    p = write_predictions(pd.DataFrame({"fp_id": ["a"]}), tmp_path / "x.parquet")
+    import pyarrow.parquet as pq
+    assert pq.read_schema(p).metadata[b"fpkit"] == b"fpkit-predictions"
+    assert not list(tmp_path.glob("*.tmp"))
+
+
+# ------------------------------------------------------------------ importers
+def test_ujiindoorloc_reader_and_import(tmp_path):
+    f = tmp_path / "trainingData.csv"
+    f.write_text("WAP001,WAP002,LONGITUDE,LATITUDE,FLOOR,BUILDINGID,SPACEID,RELATIVEPOSITION,"
+                 "USERID,PHONEID,TIMESTAMP\n"
+                 "-60,100,-7600.5,4864900.0,1,0,101,2,3,13,1371713733\n"
+                 "100,-80,-7610.5,4864910.0,1,0,102,2,3,13,1371713740\n")
+    fp, rss = read_ujiindoorloc(f)
+    assert fp[["x_m", "y_m"]].to_numpy().tolist() == [[-7600.5, 4864900.0], [-7610.5, 4864910.0]]
+    assert fp["device_model"].tolist() == ["phone13", "phone13"]
+    assert fp["participant_id"].tolist() == ["user3", "user3"]
+    assert rss[["bssid", "rss_dbm"]].to_numpy().tolist() == [["wap001", -60.0], ["wap002", -80.0]]
+    r = import_fingerprints([f], "ujiindoorloc", tmp_path / "ds")
+    assert r["fingerprints"] == 2
+    train, buildings = load_training(tmp_path / "ds")
+    assert buildings["0"].frame is None and buildings["0"].contains(-7605.5, 4864905.0)
+    with pytest.raises(Exception, match="already is a dataset"):
+        import_fingerprints([f], "ujiindoorloc", tmp_path / "ds")
+    bad = tmp_path / "other.csv"
+    bad.write_text("a,b\n1,2\n")
+    with pytest.raises(FingerprintFormatError, match="not UJIIndoorLoc"):
+        read_ujiindoorloc(bad)
+    with pytest.raises(FingerprintFormatError, match="unknown format"):
+        import_fingerprints([f], "csv", tmp_path / "ds2")
+
+
+def test_uji_longterm_reader(tmp_path):
+    d = tmp_path / "25"
+    d.mkdir()
+    with gzip.open(d / "tst07rss.csv.gz", "wt") as fh:
+        fh.write("100,-70,-80\n-60,100,100\n")
+    (d / "tst07crd.csv").write_text("1.5,2.5,3\n4.0,5.0,5\n")
+    (d / "tst07tms.csv").write_text("20180622131706280\n20180622131709792\n")
+    fp, rss = read_uji_longterm(d / "tst07")
+    assert fp["device_model"].unique().tolist() == ["Galaxy A5 (2017)"]
+    assert fp["floor"].tolist() == [3, 5] and rss["bssid"].tolist() == ["wap002", "wap003",
+                                                                          "wap001"]
+    assert fp["t_ms"].iloc[0] == pytest.approx(1529673426280.0)
+    with pytest.raises(FingerprintFormatError, match="no tst08rss"):
+        read_uji_longterm(d / "tst08")
+
+
+def test_real_public_sets_import():
+    fp, rss = read_ujiindoorloc(real_data("ujiindoorloc", "trainingData.csv.gz"))
+    assert len(fp) == 19_937 and fp["device_model"].nunique() == 16
+    assert fp.groupby(["building_id", "floor"]).ngroups == 13
+    fp2, _ = read_uji_longterm(real_data("uji_longterm", "db", "25", "trn01rss.csv.gz"))
+    assert len(fp2) == 576 and set(fp2["floor"]) == {3, 5}
