@@ -246,6 +246,45 @@ def _cmd_import_fingerprints(args) -> int:
     return EXIT_OK
 
 
+def _add_score(sub) -> None:
+    p = sub.add_parser(
+        "score", help="contribution scores (6.1.1) and the leaderboard",
+        description="Score every (valid) submission of a processed dataset by (6.1.1): beta "
+        "times the mutual information between the floor grid's radio field and observations at "
+        "its locations (the point, or a path's step events), given everything surveyed on the "
+        "floor before it, with campaign.toml's [scoring] parameters (Table 6.1 by default). "
+        "Writes the scores table and prints the leaderboard with the reward threshold.")
+    p.add_argument("dataset", metavar="DATASET")
+    p.add_argument("--all-submissions", action="store_true",
+                   help="score invalid submissions too")
+    p.add_argument("--top", type=int, default=15, help="leaderboard rows to print")
+    p.set_defaults(func=_cmd_score)
+
+
+def _cmd_score(args) -> int:
+    from fpkit.io import DatasetError
+    from fpkit.io.config import CampaignConfig, ConfigError, read_campaign_toml
+    from fpkit.scores import leaderboard, score_dataset
+
+    try:
+        toml = Path(args.dataset) / "campaign.toml"
+        cfg = read_campaign_toml(toml) if toml.exists() else CampaignConfig()
+        r = score_dataset(args.dataset, valid_only=not args.all_submissions,
+                          params=cfg.scoring, write=True)
+    except (DatasetError, ConfigError) as e:
+        raise UsageError(str(e)) from None
+    lb = leaderboard(r.scores, cfg.scoring.reward_threshold)
+    print(f"scored {len(r.scores)} submissions on {len(r.heatmaps)} floors; "
+          f"{int(lb.rewarded.sum())} of {len(lb)} participants reached "
+          f"{cfg.scoring.reward_threshold:g}")
+    print(f"{'rank':>4}  {'participant':<20}{'score':>9}{'uploads':>9}")
+    for i, row in lb.head(args.top).iterrows():
+        mark = "*" if row.rewarded else " "
+        print(f"{i + 1:>4}  {row.participant_id:<20}{row.total_score:>9.1f}"
+              f"{row.submissions:>9d} {mark}")
+    return EXIT_OK
+
+
 def _add_demo(sub) -> None:
     p = sub.add_parser(
         "demo", help="run every stage on the bundled demo campaign",
@@ -283,6 +322,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_process(sub)
     _add_import_traces(sub)
     _add_localize(sub)
+    _add_score(sub)
     _add_import_fingerprints(sub)
     _add_simulate(sub)
     _add_demo(sub)

@@ -346,10 +346,30 @@ WAYPOINTS = Table(
     ),
 )
 
+SCORES = Table(
+    "scores",
+    "one row per scored submission: its contribution score (6.1.1) given everything surveyed "
+    "on its floor before it (`fpkit score`)",
+    (
+        Column("submission_id", pa.string(), "", "the upload", nullable=False),
+        Column("participant_id", pa.string(), "", "the participant", nullable=False),
+        *_BF,
+        Column("t_ms", pa.float64(), "ms", "collection start, Unix ms (the scoring order)",
+               nullable=False),
+        Column("mode", pa.string(), "", '"path" or "point"', nullable=False),
+        Column("n_locations", pa.int32(), "", "survey locations S: the point, or the path's step "
+               "events", nullable=False),
+        Column("mi_nats", pa.float64(), "nats", "MI between the floor grid's field and "
+               "observations at S, given the floor's earlier locations", nullable=False),
+        Column("beta", pa.float64(), "", "Table 6.1 weight (point 1, path 3)", nullable=False),
+        Column("score", pa.float64(), "", "beta * mi_nats", nullable=False),
+    ),
+)
+
 TABLES: dict[str, Table] = {t.name: t for t in (SUBMISSIONS, WIFI, IMU, PHONE_STEPS,
                                                  PARTICIPANTS, QUARANTINE, STEPS,
                                                  READING_LABELS, VALIDITY, FINGERPRINTS,
-                                                 FINGERPRINT_RSS, WAYPOINTS)}
+                                                 FINGERPRINT_RSS, WAYPOINTS, SCORES)}
 
 
 def arrow_table(table: Table, columns: dict, n_rows: int | None = None) -> pa.Table:

@@ -1,0 +1,250 @@
+"""Contribution scores (thesis (6.1.1), SCIENCE.md sec. 5) and the uncertainty heatmap.
+
+A submission's score is ``beta * MI(f_V; y_S | y_D)`` in nats: the information its survey
+locations ``S`` (the point, or a path's step-event positions) give about the noise-free radio
+field on its floor's grid ``V`` (``grid_m`` spacing inside the perimeter), given the locations
+``D`` surveyed on that floor before it (upload order); ``beta`` is 1 for point and 3 for path
+uploads (Table 6.1). Only the locations matter, never the RSS values.
+
+:class:`FloorPosterior` keeps each floor's posterior and updates it per submission, never
+refitting from scratch:
+
+- ``MI(f_V; y_S | y_D) = H(y_S | y_D) - H(y_S | f_V, y_D)``
+  ``= 1/2 (ln|Sigma_SS|D + sn2 I| - ln|Sigma_SS|V,D + sn2 I|)``: two k x k determinants for
+  ``k`` new locations, instead of the G x G ones of the definition;
+- ``Sigma_SS|D = K_SS - C'C`` with ``C = L_A^-1 K_DS`` and ``L_A`` the Cholesky factor of
+  ``K_DD + sn2 I``;
+- ``Sigma_SS|V,D = Sigma_SS|V - F'F``: the residual process given the noise-free grid,
+  ``Sigma_SS|V = K_SS - E_S'E_S`` with ``E_S = L_V^-1 K_VS`` (``L_V`` the fixed factor of
+  ``K_VV``), ``F = L_M^-1 (K_DS - E_D'E_S)`` and ``L_M`` the factor of ``Sigma_DD|V + sn2 I``;
+- after the submission, ``L_A`` and ``L_M`` grow by one block row each (rank-k Cholesky
+  extensions), ``E_D`` by k columns and ``B = L_A^-1 K_DV`` by k rows;
+- the heatmap, the posterior variance at every grid point, is ``diag(K_VV) - colsum(B * B)``.
+
+Cost per submission: ``O(G^2 k + G |D| k + |D|^2 k)`` (triangular solves and products, all
+BLAS), against ``O(|D|^3 + G^3)`` for the dense formula (:func:`fpkit.gp.mutual_information`),
+which the tests and ``benchmarks/scores.py`` compare it with.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+from scipy.linalg import cholesky, solve_triangular
+
+from fpkit import gp
+from fpkit.buildings import Building, load_buildings
+from fpkit.io.config import ScoringParams
+
+log = logging.getLogger(__name__)
+JITTER = 1e-8
+
+
+def _append_chol(L: np.ndarray, cross: np.ndarray, chol_new: np.ndarray) -> np.ndarray:
+    """Cholesky factor of [[A, X], [X', Y]] from A's factor ``L``, ``cross = L^-1 X`` and the
+    factor of ``Y - cross' cross``."""
+    n, k = L.shape[0], chol_new.shape[0]
+    out = np.zeros((n + k, n + k))
+    out[:n, :n] = L
+    out[n:, :n] = cross.T
+    out[n:, n:] = chol_new
+    return out
+
+
+class FloorPosterior:
+    """The GP on a floor's grid given the locations surveyed so far, updated per submission
+    (module docstring).
+
+    Parameters
+    ----------
+    grid_xy : array (G, 2)
+        Target points ``V``, m.
+    variance, lengthscale, noise : float
+        Kernel sf2 (dBm^2), l (m), observation noise sn2 (dBm^2), Table 6.1 by default.
+    kernel : str
+        One of :data:`fpkit.gp.KERNELS`. The exponential kernel (the thesis's) keeps ``K_VV``
+        well conditioned on a 2 m grid; the squared exponential makes it numerically singular
+        there, and then this and the dense formula both measure the jitter.
+    """
+
+    def __init__(self, grid_xy, *, variance: float = 50.0, lengthscale: float = 20.0,
+                 noise: float = 10.0, kernel: str = "exponential"):
+        self.grid_xy = np.asarray(grid_xy, float).reshape(-1, 2)
+        self.kw = dict(variance=variance, lengthscale=lengthscale, kernel=kernel)
+        self.noise = float(noise)
+        kvv = gp.kernel_matrix(self.grid_xy, self.grid_xy, **self.kw)
+        self.prior_var = np.diag(kvv).copy()
+        kvv[np.diag_indices_from(kvv)] += JITTER * variance
+        self.L_V = cholesky(kvv, lower=True, check_finite=False)     # fixed: K_VV
+        g = len(self.grid_xy)
+        self.d_xy = np.zeros((0, 2))
+        self.L_A = np.zeros((0, 0))      # chol(K_DD + sn2 I)
+        self.B = np.zeros((0, g))        # L_A^-1 K_DV: the heatmap and Sigma_VS|D
+        self.E = np.zeros((g, 0))        # L_V^-1 K_VD
+        self.L_M = np.zeros((0, 0))      # chol(Sigma_DD|V + sn2 I)
+
+    def _terms(self, s_xy):
+        k_vs = gp.kernel_matrix(self.grid_xy, s_xy, **self.kw)
+        k_ss = gp.kernel_matrix(s_xy, s_xy, **self.kw)
+        e_s = solve_triangular(self.L_V, k_vs, lower=True, check_finite=False)
+        p = k_ss.copy()                  # Sigma_SS|D + sn2 I
+        q = k_ss - e_s.T @ e_s           # Sigma_SS|V,D + sn2 I
+        if len(self.d_xy):
+            k_ds = gp.kernel_matrix(self.d_xy, s_xy, **self.kw)
+            c = solve_triangular(self.L_A, k_ds, lower=True, check_finite=False)
+            p -= c.T @ c
+            f = solve_triangular(self.L_M, k_ds - self.E.T @ e_s, lower=True,
+                                 check_finite=False)
+            q -= f.T @ f
+        else:
+            c = f = np.zeros((0, len(s_xy)))
+        p[np.diag_indices_from(p)] += self.noise
+        q[np.diag_indices_from(q)] += self.noise
+        l_p = cholesky(p, lower=True, check_finite=False)
+        l_q = cholesky(q, lower=True, check_finite=False)
+        mi = float(np.log(np.diag(l_p)).sum() - np.log(np.diag(l_q)).sum())
+        return mi, k_vs, e_s, c, l_p, f, l_q
+
+    def gain(self, s_xy) -> float:
+        """MI (nats) the locations ``s_xy`` would add, without recording them."""
+        s_xy = np.asarray(s_xy, float).reshape(-1, 2)
+        return self._terms(s_xy)[0] if len(s_xy) else 0.0
+
+    def add(self, s_xy) -> float:
+        """Record observations at ``s_xy``; return the MI (nats) they added."""
+        s_xy = np.asarray(s_xy, float).reshape(-1, 2)
+        if not len(s_xy):
+            return 0.0
+        mi, k_vs, e_s, c, l_p, f, l_q = self._terms(s_xy)
+        # B's new rows: L_P^-1 (K_SV - C' B) = L_P^-1 Sigma_SV|D
+        self.B = np.vstack([self.B, solve_triangular(l_p, k_vs.T - c.T @ self.B, lower=True,
+                                                     check_finite=False)])
+        self.L_A = _append_chol(self.L_A, c, l_p)
+        self.L_M = _append_chol(self.L_M, f, l_q)
+        self.E = np.hstack([self.E, e_s])
+        self.d_xy = np.vstack([self.d_xy, s_xy])
+        return mi
+
+    def variance(self) -> np.ndarray:
+        """Posterior variance of the noise-free field at every grid point (the heatmap)."""
+        return self.prior_var - (self.B * self.B).sum(axis=0)
+
+
+def floor_grid(building: Building, grid_m: float) -> np.ndarray:
+    """The scoring grid: points every ``grid_m`` inside the perimeter (Table 6.1: 2 m)."""
+    from fpkit.localize.floors import reference_grid
+    return reference_grid(building, grid_m)
+
+
+@dataclass
+class ScoreResult:
+    scores: pd.DataFrame
+    heatmaps: dict      # (building_id, floor) -> (grid_xy, variance)
+
+
+def survey_locations(validity: pd.DataFrame, steps: pd.DataFrame,
+                     fingerprints: pd.DataFrame) -> dict[str, np.ndarray]:
+    """Each submission's S: the point (point uploads), the step-event positions (path
+    uploads; its fingerprints' positions when it has no placed step)."""
+    st = steps.dropna(subset=["x_m", "y_m"])
+    steps_of = {k: g[["x_m", "y_m"]].to_numpy(float) for k, g in st.groupby("submission_id")}
+    fp = fingerprints.dropna(subset=["x_m", "y_m"])
+    fps_of = {k: g[["x_m", "y_m"]].to_numpy(float) for k, g in fp.groupby("submission_id")}
+    out = {}
+    for sid, mode in zip(validity["submission_id"], validity["mode"]):
+        if mode == "path" and sid in steps_of:
+            out[sid] = steps_of[sid]
+        elif sid in fps_of:
+            out[sid] = fps_of[sid][:1] if mode == "point" else fps_of[sid]
+    return out
+
+
+def score_submissions(subs: pd.DataFrame, locations: dict[str, np.ndarray],
+                      buildings: dict[str, Building], params: ScoringParams = ScoringParams(),
+                      *, kernel: str = "exponential", progress: bool = False) -> ScoreResult:
+    """Score submissions in upload order (``start_ms``), floor by floor (6.1.1).
+
+    Submissions without locations, or on a building without a perimeter, get no row.
+    """
+    rows = []
+    heat = {}
+    subs = subs.sort_values(["start_ms", "submission_id"], kind="stable")
+    groups = list(subs.groupby(["building_id", "floor"], sort=True))
+    it = groups
+    if progress:
+        from tqdm.auto import tqdm
+        it = tqdm(groups, desc="scores", unit="floor", leave=False)
+    for (bid, floor), g in it:
+        b = buildings.get(str(bid))
+        todo = [r for r in g.itertuples(index=False) if r.submission_id in locations]
+        if b is None or not todo:
+            continue
+        post = FloorPosterior(floor_grid(b, params.grid_m), variance=params.variance,
+                              lengthscale=params.lengthscale_m, noise=params.noise,
+                              kernel=kernel)
+        for r in todo:
+            s = locations[r.submission_id]
+            beta = params.beta_path if r.mode == "path" else params.beta_point
+            mi = post.add(s)
+            rows.append({"submission_id": r.submission_id, "participant_id": r.participant_id,
+                         "building_id": str(bid), "floor": int(floor), "t_ms": float(r.start_ms),
+                         "mode": r.mode, "n_locations": len(s), "mi_nats": mi, "beta": beta,
+                         "score": beta * mi})
+        heat[(str(bid), int(floor))] = (post.grid_xy, post.variance())
+    cols = ["submission_id", "participant_id", "building_id", "floor", "t_ms", "mode",
+            "n_locations", "mi_nats", "beta", "score"]
+    return ScoreResult(pd.DataFrame(rows, columns=cols), heat)
+
+
+def leaderboard(scores: pd.DataFrame, threshold: float = 30.0) -> pd.DataFrame:
+    """Participants by total score, with submissions, and whether they reached the reward
+    ``threshold`` (Table 6.1: 30)."""
+    if scores.empty:
+        return pd.DataFrame(columns=["participant_id", "total_score", "submissions",
+                                     "rewarded"])
+    lb = scores.groupby("participant_id").agg(total_score=("score", "sum"),
+                                              submissions=("score", "size")).reset_index()
+    lb["rewarded"] = lb["total_score"] >= threshold
+    return lb.sort_values(["total_score", "participant_id"], ascending=[False, True],
+                          ignore_index=True)
+
+
+def score_dataset(dataset: str | os.PathLike, *, valid_only: bool = True,
+                  params: ScoringParams | None = None, progress: bool = False,
+                  write: bool = False) -> ScoreResult:
+    """Scores of a processed dataset's submissions (valid ones by default); ``write`` stores
+    them as the ``scores`` table (replacing an earlier one)."""
+    from fpkit.io import dataset as dsio
+    from fpkit.io.config import read_campaign_toml
+    path = Path(dataset)
+    if params is None:
+        toml = path / "campaign.toml"
+        params = read_campaign_toml(toml).scoring if toml.exists() else ScoringParams()
+    v = dsio.read_table(path, "validity")
+    if v.empty:
+        raise dsio.DatasetError(f"{path}: no validity table (run fpkit process first)")
+    subs = dsio.read_table(path, "submissions", columns=["submission_id", "participant_id",
+                                                         "building_id", "floor", "mode",
+                                                         "start_ms"])
+    if valid_only:
+        subs = subs[subs["submission_id"].isin(v.loc[v["valid"], "submission_id"])]
+    locs = survey_locations(v, dsio.read_table(path, "steps"),
+                            dsio.read_table(path, "fingerprints"))
+    result = score_submissions(subs, locs, load_buildings(path), params, progress=progress)
+    if write:
+        from fpkit.io import tables as T
+        txn = dsio.Transaction(path)
+        try:
+            txn.replace(T.SCORES, T.arrow_table(T.SCORES, {c.name: result.scores[c.name]
+                                                           for c in T.SCORES.columns},
+                                                n_rows=len(result.scores)))
+            txn.commit()
+        except BaseException:
+            txn.abort()
+            raise
+    return result

@@ -1,0 +1,92 @@
+"""Contribution scores (6.1.1): incremental posterior against the dense formula, ordering,
+weights, the leaderboard, the CLI."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from fpkit import gp
+from fpkit.buildings import Building
+from fpkit.cli import main
+from fpkit.io import read_table
+from fpkit.io.config import ScoringParams
+from fpkit.scores import FloorPosterior, leaderboard, score_submissions
+
+
+def _grid(w=30, h=16, step=2.0):
+    gx, gy = np.meshgrid(np.arange(step / 2, w, step), np.arange(step / 2, h, step))
+    return np.column_stack([gx.ravel(), gy.ravel()])
+
+
+@pytest.mark.parametrize("kernel", ["exponential", "matern32"])
+def test_incremental_equals_the_dense_formula(kernel):
+    rng = np.random.default_rng(4)
+    v = _grid()
+    post = FloorPosterior(v, kernel=kernel, lengthscale=8.0 if kernel != "exponential" else 20)
+    past = np.zeros((0, 2))
+    kw = dict(variance=50.0, lengthscale=post.kw["lengthscale"], noise=10.0, kernel=kernel)
+    for i in range(12):
+        s = rng.uniform([0, 0], [30, 16], (1 if i % 3 else int(rng.integers(3, 25)), 2))
+        before = post.gain(s)
+        mi = post.add(s)
+        ref = gp.mutual_information(v, s, given_xy=past if len(past) else None, **kw)
+        assert mi == pytest.approx(ref, rel=1e-6) and before == mi
+        past = np.vstack([past, s])
+    dense = np.diag(gp.posterior_covariance(v, past, **{k: kw[k] for k in kw}))
+    np.testing.assert_allclose(post.variance(), dense, rtol=0, atol=1e-6)
+
+
+def test_scores_follow_upload_order_floors_and_weights():
+    ring = np.array([[0, 0], [30, 0], [30, 16], [0, 16], [0, 0]], float)
+    b = Building("B", "b", (1, 2), None, ring)
+    subs = pd.DataFrame({"submission_id": ["late", "early", "path", "other_floor", "nolocs"],
+                         "participant_id": ["p", "p", "q", "q", "r"],
+                         "building_id": "B", "floor": [1, 1, 1, 2, 1],
+                         "mode": ["point", "point", "path", "point", "point"],
+                         "start_ms": [3000, 1000, 2000, 500, 10]})
+    pt = np.array([[10.0, 8.0]])
+    locs = {"late": pt, "early": pt, "other_floor": pt,
+            "path": np.column_stack([np.linspace(2, 28, 20), np.full(20, 8.0)])}
+    r = score_submissions(subs, locs, {"B": b}, ScoringParams())
+    s = r.scores.set_index("submission_id")
+    assert "nolocs" not in s.index
+    # the same point: first on its floor scores more than the repeat; other floor independent
+    assert s.at["early", "score"] > s.at["late", "score"] > 0
+    assert s.at["other_floor", "score"] == pytest.approx(s.at["early", "score"])
+    assert s.at["path", "beta"] == 3.0 and s.at["early", "beta"] == 1.0
+    assert s.at["path", "score"] == pytest.approx(3 * s.at["path", "mi_nats"])
+    grid = r.heatmaps[("B", 1)][0]
+    v = gp.mutual_information(grid, locs["path"], variance=50, lengthscale=20, noise=10,
+                              given_xy=pt)
+    assert s.at["path", "mi_nats"] == pytest.approx(v, rel=1e-6)
+    lb = leaderboard(r.scores, threshold=30)
+    assert lb["participant_id"].tolist() == ["q", "p"]
+    assert lb["total_score"].iloc[0] == pytest.approx(s.loc[["path", "other_floor"],
+                                                            "score"].sum())
+    assert lb["rewarded"].tolist() == [lb["total_score"].iloc[0] >= 30,
+                                       lb["total_score"].iloc[1] >= 30]
+
+
+def test_cli_score(tmp_path, capsys):
+    from pathlib import Path
+
+    from fpkit.io import ingest
+    from fpkit.process import process
+    demo = Path(__file__).resolve().parents[1] / "datasets" / "demo-campaign"
+    ds = tmp_path / "ds"
+    ingest([demo / "uploads"], ds, site=demo / "site.geojson", config=demo / "campaign.toml",
+           progress=False)
+    assert main(["score", str(ds)]) == 2                    # not processed yet
+    assert "run fpkit process first" in capsys.readouterr().err
+    process(ds, progress=False)
+    assert main(["score", str(ds), "--top", "3"]) == 0
+    out = capsys.readouterr().out
+    assert "participants reached 30" in out
+    sc = read_table(ds, "scores")
+    v = read_table(ds, "validity")
+    assert set(sc["submission_id"]) <= set(v.loc[v["valid"], "submission_id"])
+    assert (sc["score"] >= 0).all() and len(sc) > 300
+    assert main(["score", str(ds)]) == 0                    # a re-run replaces the table
+    assert len(read_table(ds, "scores")) == len(sc)
