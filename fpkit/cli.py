@@ -258,6 +258,9 @@ def _add_score(sub) -> None:
     p.add_argument("--all-submissions", action="store_true",
                    help="score invalid submissions too")
     p.add_argument("--top", type=int, default=15, help="leaderboard rows to print")
+    p.add_argument("--heatmaps", metavar="DIR", help="write each floor's heatmap (posterior "
+                   "variance given every survey location) as heatmap_<building>_<floor>.png "
+                   "and .geojson into DIR")
     p.set_defaults(func=_cmd_score)
 
 
@@ -273,6 +276,23 @@ def _cmd_score(args) -> int:
                           params=cfg.scoring, write=True)
     except (DatasetError, ConfigError) as e:
         raise UsageError(str(e)) from None
+    if args.heatmaps:
+        import json
+
+        from fpkit.buildings import load_buildings
+        from fpkit.scores import heatmap_figure, heatmap_geojson
+        out = Path(args.heatmaps)
+        out.mkdir(parents=True, exist_ok=True)
+        buildings = load_buildings(args.dataset)
+        for (bid, floor), (grid, var) in sorted(r.heatmaps.items()):
+            stem = out / f"heatmap_{bid}_{floor}"
+            heatmap_figure(grid, var, buildings[bid], floor, stem.with_suffix(".png"),
+                           prior_variance=cfg.scoring.variance,
+                           locations=r.locations.get((bid, floor)))
+            if buildings[bid].frame is not None:
+                stem.with_suffix(".geojson").write_text(json.dumps(heatmap_geojson(
+                    grid, var, buildings[bid], floor, cfg.scoring.grid_m)))
+        print(f"heatmaps of {len(r.heatmaps)} floors in {out.resolve()}")
     lb = leaderboard(r.scores, cfg.scoring.reward_threshold)
     print(f"scored {len(r.scores)} submissions on {len(r.heatmaps)} floors; "
           f"{int(lb.rewarded.sum())} of {len(lb)} participants reached "

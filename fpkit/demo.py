@@ -1,4 +1,5 @@
-"""``fpkit demo``: every stage that exists, run on the bundled demo campaign.
+"""``fpkit demo``: every stage that exists, run on the bundled demo campaign: ingest, process,
+localize (the demo's test set), score.
 
 The demo campaign (``datasets/demo-campaign/``) is what ``fpkit simulate`` writes with the
 default configuration (``tests/test_demo.py`` rebuilds it and fails if the committed files
@@ -15,6 +16,7 @@ from pathlib import Path
 from fpkit.io import IngestReport, ingest
 from fpkit.localize.run import LocalizeResult, localize
 from fpkit.process import ProcessResult, format_summary, process
+from fpkit.scores import ScoreResult, leaderboard, score_dataset
 
 DEMO_MARKER = ".fpkit-demo"
 DEMO_DIR = "demo-campaign"
@@ -38,10 +40,17 @@ class DemoResult:
     ingest: IngestReport
     process: ProcessResult
     localize: LocalizeResult
+    scores: ScoreResult
 
     def summary(self) -> str:
+        lb = leaderboard(self.scores.scores)
+        board = "\n".join(f"  {i + 1:>2}. {r.participant_id:<12} {r.total_score:7.1f}"
+                           for i, r in lb.head(5).iterrows())
         return (self.ingest.summary() + "\n\n" + format_summary(self.process) + "\n\n"
                 + self.localize.summary() + "\n\n"
+                + f"scores (6.1.1): {len(self.scores.scores)} valid submissions scored; "
+                  f"{int(lb.rewarded.sum())} of {len(lb)} participants reached 30\n"
+                + board + "\n\n"
                 f"demo finished; results in {self.out.resolve()}\n"
                 f"  dataset: {(self.out / 'dataset').resolve()}")
 
@@ -62,4 +71,5 @@ def run_demo(out: Path) -> DemoResult:
     processed = process(out / "dataset")
     located = localize(src / "test.parquet", train=out / "dataset",
                        out=out / "predictions.parquet", save_model=out / "model.npz")
-    return DemoResult(out, report, processed, located)
+    scored = score_dataset(out / "dataset", write=True)
+    return DemoResult(out, report, processed, located, scored)

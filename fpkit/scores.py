@@ -145,6 +145,7 @@ def floor_grid(building: Building, grid_m: float) -> np.ndarray:
 class ScoreResult:
     scores: pd.DataFrame
     heatmaps: dict      # (building_id, floor) -> (grid_xy, variance)
+    locations: dict = None   # (building_id, floor) -> all survey locations, (n, 2) m
 
 
 def survey_locations(validity: pd.DataFrame, steps: pd.DataFrame,
@@ -173,6 +174,7 @@ def score_submissions(subs: pd.DataFrame, locations: dict[str, np.ndarray],
     """
     rows = []
     heat = {}
+    locs_by_floor = {}
     subs = subs.sort_values(["start_ms", "submission_id"], kind="stable")
     groups = list(subs.groupby(["building_id", "floor"], sort=True))
     it = groups
@@ -196,9 +198,10 @@ def score_submissions(subs: pd.DataFrame, locations: dict[str, np.ndarray],
                          "mode": r.mode, "n_locations": len(s), "mi_nats": mi, "beta": beta,
                          "score": beta * mi})
         heat[(str(bid), int(floor))] = (post.grid_xy, post.variance())
+        locs_by_floor[(str(bid), int(floor))] = post.d_xy
     cols = ["submission_id", "participant_id", "building_id", "floor", "t_ms", "mode",
             "n_locations", "mi_nats", "beta", "score"]
-    return ScoreResult(pd.DataFrame(rows, columns=cols), heat)
+    return ScoreResult(pd.DataFrame(rows, columns=cols), heat, locs_by_floor)
 
 
 def leaderboard(scores: pd.DataFrame, threshold: float = 30.0) -> pd.DataFrame:
@@ -248,3 +251,50 @@ def score_dataset(dataset: str | os.PathLike, *, valid_only: bool = True,
             txn.abort()
             raise
     return result
+
+
+def heatmap_geojson(grid_xy: np.ndarray, variance: np.ndarray, building: Building,
+                    floor: int, grid_m: float) -> dict:
+    """A floor's heatmap as GeoJSON: one square cell per grid point (lon/lat polygons), with
+    ``variance`` (dBm^2, posterior of the noise-free field) and the cell centre's ``x_m``,
+    ``y_m``. Raises ``ValueError`` for a planar site (no geo-reference)."""
+    if building.frame is None:
+        raise ValueError(f"building {building.building_id!r} has no geo-reference")
+    h = grid_m / 2
+    corners = np.array([[-h, -h], [h, -h], [h, h], [-h, h], [-h, -h]])
+    pts = grid_xy[:, None, :] + corners[None]
+    lat, lon = building.frame.to_latlon(pts[..., 0], pts[..., 1])
+    feats = []
+    for i in range(len(grid_xy)):
+        feats.append({"type": "Feature",
+                      "geometry": {"type": "Polygon", "coordinates": [
+                          [[round(float(a), 8), round(float(b), 8)]
+                           for a, b in zip(lon[i], lat[i])]]},
+                      "properties": {"building_id": building.building_id, "floor": int(floor),
+                                     "x_m": float(grid_xy[i, 0]), "y_m": float(grid_xy[i, 1]),
+                                     "variance": float(variance[i])}})
+    return {"type": "FeatureCollection", "features": feats}
+
+
+def heatmap_figure(grid_xy, variance, building: Building, floor: int, path, *,
+                   prior_variance: float, locations: np.ndarray | None = None) -> None:
+    """Save a floor's heatmap (posterior standard deviation over the outline) as a PNG."""
+    import matplotlib
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+
+    x0, y0, x1, y1 = building.bounds()
+    fig, ax = plt.subplots(figsize=(max(5.0, min(12.0, (x1 - x0) / 8)), 4.5), dpi=120)
+    ax.plot(*building.perimeter_xy.T, color="k", lw=1)
+    sc = ax.scatter(grid_xy[:, 0], grid_xy[:, 1], c=np.sqrt(np.maximum(variance, 0)), s=8,
+                    marker="s", cmap="magma", vmin=0, vmax=np.sqrt(prior_variance))
+    if locations is not None and len(locations):
+        ax.scatter(locations[:, 0], locations[:, 1], s=3, color="c", label="survey locations")
+        ax.legend(loc="upper right", fontsize=8)
+    ax.set_aspect("equal")
+    ax.set(xlabel="x (m, east)", ylabel="y (m, north)",
+           title=f"{building.name}, floor {floor}: posterior std of the radio field (dB)")
+    fig.colorbar(sc, ax=ax, label="dB", shrink=0.8)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)

@@ -88,5 +88,13 @@ def test_cli_score(tmp_path, capsys):
     v = read_table(ds, "validity")
     assert set(sc["submission_id"]) <= set(v.loc[v["valid"], "submission_id"])
     assert (sc["score"] >= 0).all() and len(sc) > 300
-    assert main(["score", str(ds)]) == 0                    # a re-run replaces the table
-    assert len(read_table(ds, "scores")) == len(sc)
+    assert main(["score", str(ds), "--heatmaps", str(tmp_path / "heat")]) == 0
+    assert len(read_table(ds, "scores")) == len(sc)          # a re-run replaces the table
+    import json
+    pngs = sorted((tmp_path / "heat").glob("*.png"))
+    assert len(pngs) == sc.groupby(["building_id", "floor"]).ngroups
+    gj = json.loads((tmp_path / "heat" / (pngs[0].stem + ".geojson")).read_text())
+    f0 = gj["features"][0]
+    assert f0["geometry"]["type"] == "Polygon" and 0 <= f0["properties"]["variance"] <= 50
+    ring = f0["geometry"]["coordinates"][0]
+    assert ring[0] == ring[-1] and -81 < ring[0][0] < -80 and 43 < ring[0][1] < 44
