@@ -1,9 +1,13 @@
 """fpkit: offline data analysis and localization for crowdsourced Wi-Fi fingerprints.
 
-Modules (see the README): ``fpkit.io`` ingests campaign uploads into parquet datasets and reads
-them back (``fpkit.io.ingest``, ``fpkit.io.read_table``); ``fpkit.sim`` simulates campaigns with
-their ground truth; ``fpkit.geo`` holds local metric frames and ``fpkit.gp`` the GP maths
-(kernels, posterior covariance, entropy, mutual information).
+Modules (see the README), in data-flow order: ``fpkit.io`` ingests campaign uploads (and public
+traces and fingerprint sets) into parquet datasets and reads them back (``fpkit.io.ingest``,
+``fpkit.io.read_table``); ``fpkit.steps``, ``fpkit.labels`` and ``fpkit.process`` detect steps,
+place path readings and judge validity into located fingerprints; ``fpkit.localize`` fits
+device-calibrated GP radio maps (and WKNN); ``fpkit.scores`` scores contributions (6.1.1).
+``fpkit.sim`` simulates campaigns with their ground truth; ``fpkit.geo`` and
+``fpkit.buildings`` hold local metric frames and perimeters, and ``fpkit.gp`` the GP maths
+(kernels, regression, posterior covariance, entropy, mutual information).
 """
 
 import logging
