@@ -209,8 +209,7 @@ def part_speed() -> None:
         mus, sds = zip(*(g.predict(grid, return_std=True) for g in sk))
         t_sk_grid = (time.perf_counter() - t0) * n_ap / n_base_ap
         mu_b = np.column_stack(mus + tuple(mu[:, n_base_ap:].T))
-        s2_b = np.column_stack([np.square(sds)] + [s2[:, n_base_ap:]]) if False else \
-            np.column_stack([np.square(s) for s in sds] + list(s2[:, n_base_ap:].T))
+        s2_b = np.column_stack([np.square(s) for s in sds] + list(s2[:, n_base_ap:].T))
         n_base_fp, n_base_pts = 2, 100
         t0 = time.perf_counter()
         for t in range(n_base_fp):

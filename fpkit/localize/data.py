@@ -42,13 +42,10 @@ class FingerprintSet:
         return FingerprintSet(m.reset_index(drop=True), self.rss[self.rss.fp_id.isin(m.fp_id)])
 
     def matrix(self, bssids: list[str], fill_dbm: float) -> np.ndarray:
-        """(n, len(bssids)) RSS matrix in ``meta`` order, unheard at ``fill_dbm``."""
-        row = pd.Index(self.meta["fp_id"]).get_indexer(self.rss["fp_id"])
-        col = pd.Index(bssids).get_indexer(self.rss["bssid"])
-        ok = (row >= 0) & (col >= 0)
-        m = np.full((len(self.meta), len(bssids)), fill_dbm, dtype=float)
-        m[row[ok], col[ok]] = self.rss["rss_dbm"].to_numpy(float)[ok]
-        return m
+        """(n, len(bssids)) RSS matrix in ``meta`` order, unheard at ``fill_dbm``
+        (:func:`fpkit.process.fingerprint_matrix`)."""
+        from fpkit.process import fingerprint_matrix
+        return fingerprint_matrix(self.meta, self.rss, fill_dbm=fill_dbm, bssids=bssids)[0]
 
 
 def load_training(dataset: str | os.PathLike, *, valid_only: bool = True,
