@@ -153,8 +153,7 @@ def part_ujilt() -> None:
                             Path(tmp) / "a5")
         import_fingerprints([db / f"tst{i:02d}" for i in range(1, 6)], "uji-longterm",
                             Path(tmp) / "s3")
-        train, _ = load_training(Path(tmp) / "trn")
-        _, buildings = load_training(Path(tmp) / "trn")
+        train, buildings = load_training(Path(tmp) / "trn")
         a5, _ = load_training(Path(tmp) / "a5")
         s3, _ = load_training(Path(tmp) / "s3")
     for name, test in (("Galaxy A5 (2017) tst06-10 (other device)", a5),

@@ -28,7 +28,7 @@ sys.path.insert(0, str(ROOT))
 
 from fpkit.io import ingest, read_table  # noqa: E402
 from fpkit.io.config import read_campaign_toml  # noqa: E402
-from fpkit.process import process  # noqa: E402
+from fpkit.process import process, table_6_2  # noqa: E402
 
 SHARED = Path(os.environ.get("FPKIT_SHARED_DATA", ROOT.parent / "shared" / "data"))
 THESIS_62 = {"scans": 4856, "fingerprints": 1404, "scan time (h)": 13.16,
@@ -40,16 +40,13 @@ FLAGS = ["unlabeled", "no_readings", "outside_building", "location_fraud", "abno
          "moving_point", "valid"]
 
 
-def table_62(d: pd.DataFrame, fp: pd.DataFrame) -> dict:
-    f = fp[fp.submission_id.isin(d.submission_id)]
-    return {"uploads": len(d), "scans": int(d.n_scans.sum()), "fingerprints": len(f),
-            "scan time (h)": round(float((d.end_ms - d.start_ms).sum() / 3.6e6), 2),
-            "buildings / floors": f"{d.building_id.nunique()} / "
-                                  f"{len(d[['building_id', 'floor']].drop_duplicates())}",
-            "point rounds": int((d["mode"] == "point").sum()),
-            "path rounds": int((d["mode"] == "path").sum()),
-            "km walked": round(float(d.loc[d["mode"] == "path", "path_length_m"].sum() / 1000),
-                               2)}
+def table_62(d: pd.DataFrame, validity: pd.DataFrame, fp: pd.DataFrame) -> dict:
+    t = table_6_2(d, validity, fp)
+    return {"uploads": t["uploads"], "scans": t["scans"], "fingerprints": t["fingerprints"],
+            "scan time (h)": round(t["scan_time_h"], 2),
+            "buildings / floors": f"{t['buildings']} / {t['floors']}",
+            "point rounds": t["point_rounds"], "path rounds": t["path_rounds"],
+            "km walked": round(t["km_walked"], 2)}
 
 
 def main() -> None:
@@ -74,7 +71,7 @@ def main() -> None:
            "window, server-accepted": d[window & d.server_flag.isna()]}
 
     print("## Table 6.2: fingerprint characteristics\n")
-    rows = {k: table_62(v, r.fingerprints) for k, v in sel.items()}
+    rows = {k: table_62(v, r.validity, r.fingerprints) for k, v in sel.items()}
     keys = list(next(iter(rows.values())))
     print("| | " + " | ".join(sel) + " | thesis |")
     print("|---|" + "---|" * (len(sel) + 1))

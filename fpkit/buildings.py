@@ -62,6 +62,24 @@ class Building:
         return float(x0), float(y0), float(x1), float(y1)
 
 
+def add_latlon(df, buildings: dict[str, Building]):
+    """``df`` with ``lat_deg``, ``lon_deg`` of its ``x_m``, ``y_m`` in the frame of each row's
+    ``building_id`` (NaN for rows whose building is unknown or planar, or without a position).
+    """
+    lat = np.full(len(df), np.nan)
+    lon = np.full(len(df), np.nan)
+    if len(df):
+        x_all = df["x_m"].to_numpy(float)
+        y_all = df["y_m"].to_numpy(float)
+        for bid, idx in df.groupby("building_id", dropna=True).indices.items():
+            b = buildings.get(str(bid))
+            ok = idx[np.isfinite(x_all[idx])]
+            if b is None or b.frame is None or not len(ok):
+                continue
+            lat[ok], lon[ok] = b.frame.to_latlon(x_all[ok], y_all[ok])
+    return df.assign(lat_deg=lat, lon_deg=lon)
+
+
 def buildings_of(site: dict) -> dict[str, Building]:
     """The buildings of a stored site (see :mod:`fpkit.io.site`), keyed by ``building_id``."""
     out = {}

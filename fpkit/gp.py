@@ -276,11 +276,10 @@ class SharedGP:
 
     def __init__(self, x_xy, y, *, lengthscale: float, noise_ratio: float,
                  kernel: str = "exponential", mean: str = "constant"):
-        self.x_xy = np.asarray(x_xy, float)
         self.kernel, self.lengthscale, self.noise_ratio = kernel, float(lengthscale), \
             float(noise_ratio)
         ll, self.variance, self.mean, self.chol, self.alpha, self.ux, self.counts = \
-            profile_loglik(self.x_xy, y, lengthscale=lengthscale, noise_ratio=noise_ratio,
+            profile_loglik(np.asarray(x_xy, float), y, lengthscale=lengthscale, noise_ratio=noise_ratio,
                            kernel=kernel, mean=mean)
         self.loglik = ll
 

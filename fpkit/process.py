@@ -26,7 +26,7 @@ import pandas as pd
 import pyarrow.compute as pc
 
 from fpkit import labels
-from fpkit.buildings import Building, frames_json, load_buildings
+from fpkit.buildings import Building, add_latlon, frames_json, load_buildings
 from fpkit.io import dataset as dsio
 from fpkit.io import tables as T
 from fpkit.io.config import CampaignConfig, ValidityParams, read_campaign_toml
@@ -500,20 +500,6 @@ def fingerprint_matrix(fingerprints: pd.DataFrame, rss: pd.DataFrame, *,
     return m, fp_ids, list(bssids)
 
 
-def _add_latlon(df: pd.DataFrame, buildings: dict[str, Building]) -> pd.DataFrame:
-    lat = np.full(len(df), np.nan)
-    lon = np.full(len(df), np.nan)
-    if len(df):
-        for bid, idx in df.groupby("building_id", dropna=True).indices.items():
-            b = buildings.get(str(bid))
-            x = df["x_m"].to_numpy(float)[idx]
-            if b is None or b.frame is None or not np.isfinite(x).any():
-                continue
-            la, lo = b.frame.to_latlon(x, df["y_m"].to_numpy(float)[idx])
-            lat[idx], lon[idx] = la, lo
-    return df.assign(lat_deg=lat, lon_deg=lon)
-
-
 @dataclass
 class ProcessResult:
     """What :func:`process` computed (the same frames it wrote)."""
@@ -549,30 +535,34 @@ def server_agreement(validity: pd.DataFrame) -> pd.DataFrame:
     return pd.crosstab(pd.Series(ours, name="fpkit"), pd.Series(server, name="server"))
 
 
-def campaign_figures(subs: pd.DataFrame, wifi: pd.DataFrame, validity: pd.DataFrame,
+def table_6_2(subs: pd.DataFrame, validity: pd.DataFrame, fingerprints: pd.DataFrame) -> dict:
+    """Table 6.2's figures of a set of submissions: uploads, scans, fingerprints, scan time,
+    buildings/floors, point and path rounds, km walked (their labelled path lengths).
+
+    ``subs`` is any selection of ``submissions`` rows; ``validity`` and ``fingerprints`` may
+    cover more submissions than it.
+    """
+    ids = subs["submission_id"]
+    v = validity.set_index("submission_id").loc[ids]
+    return {
+        "uploads": len(subs),
+        "scans": int(subs["n_scans"].sum()),
+        "fingerprints": int(fingerprints["submission_id"].isin(ids).sum()),
+        "scan_time_h": float((subs["end_ms"] - subs["start_ms"]).clip(lower=0).sum() / 3.6e6),
+        "buildings": int(subs["building_id"].nunique()),
+        "floors": int(subs[["building_id", "floor"]].drop_duplicates().shape[0]),
+        "point_rounds": int((subs["mode"] == "point").sum()),
+        "path_rounds": int((subs["mode"] == "path").sum()),
+        "km_walked": float(v.loc[v["mode"] == "path", "path_length_m"].sum() / 1000),
+    }
+
+
+def campaign_figures(subs: pd.DataFrame, validity: pd.DataFrame,
                      fingerprints: pd.DataFrame) -> dict:
-    """Table 6.2's figures: scans, fingerprints, scan time, buildings/floors, point and path
-    rounds with km walked (all uploads, and the valid ones)."""
-    scans = wifi.groupby(["submission_id", "scan_num"]).size()
-    v = validity.set_index("submission_id")
-    out = {}
-    for name, keep in (("all", slice(None)), ("valid", v.index[v["valid"]])):
-        s = subs.set_index("submission_id").loc[keep] if name == "valid" else \
-            subs.set_index("submission_id")
-        vv = v.loc[s.index]
-        f = fingerprints[fingerprints["submission_id"].isin(s.index)]
-        out[name] = {
-            "uploads": len(s),
-            "scans": int(scans[scans.index.get_level_values(0).isin(s.index)].size),
-            "fingerprints": len(f),
-            "scan_time_h": float((s["end_ms"] - s["start_ms"]).clip(lower=0).sum() / 3.6e6),
-            "buildings": int(s["building_id"].nunique()),
-            "floors": int(s[["building_id", "floor"]].drop_duplicates().shape[0]),
-            "point_rounds": int((s["mode"] == "point").sum()),
-            "path_rounds": int((s["mode"] == "path").sum()),
-            "km_walked": float(vv.loc[vv["mode"] == "path", "path_length_m"].sum() / 1000),
-        }
-    return out
+    """:func:`table_6_2` of all uploads and of the valid ones."""
+    valid = subs["submission_id"].isin(validity.loc[validity["valid"], "submission_id"])
+    return {"all": table_6_2(subs, validity, fingerprints),
+            "valid": table_6_2(subs[valid], validity, fingerprints)}
 
 
 def process(dataset: str | os.PathLike, *, config: CampaignConfig | None = None,
@@ -624,10 +614,10 @@ def process(dataset: str | os.PathLike, *, config: CampaignConfig | None = None,
                          campus_ssids=config.campaign.campus_ssids)
     fp, rss = build_fingerprints(subs, xy, wifi, rl, val, steps)
 
-    steps_t = _add_latlon(step_positions(subs, xy, steps), buildings)
-    rl = _add_latlon(rl.merge(subs[["submission_id", "building_id"]], on="submission_id"),
+    steps_t = add_latlon(step_positions(subs, xy, steps), buildings)
+    rl = add_latlon(rl.merge(subs[["submission_id", "building_id"]], on="submission_id"),
                      buildings)
-    fp = _add_latlon(fp, buildings)
+    fp = add_latlon(fp, buildings)
 
     txn = dsio.Transaction(path)
     try:
@@ -647,7 +637,7 @@ def process(dataset: str | os.PathLike, *, config: CampaignConfig | None = None,
         txn.abort()
         raise
     summary = {"validity": validity_summary(val), "server": server_agreement(val),
-               "figures": campaign_figures(subs, wifi, val, fp), "unknown_buildings": unknown}
+               "figures": campaign_figures(subs, val, fp), "unknown_buildings": unknown}
     return ProcessResult(steps_t, rl, val, fp, rss, summary)
 
 

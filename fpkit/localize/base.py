@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from fpkit.buildings import Building
+from fpkit.buildings import Building, add_latlon
 from fpkit.localize.data import FingerprintSet
 
 PREDICTION_COLUMNS = {
@@ -40,12 +40,7 @@ def assemble(test: FingerprintSet, keys, source, reason, xy, a, b, loglik, n_com
         "loglik": np.asarray(loglik, float), "n_common_aps": np.asarray(n_common, np.int64),
         "reason": reason,
     })
-    for bid, idx in out.groupby("building_id").indices.items():
-        bl = buildings.get(bid)
-        ok = idx[np.isfinite(xy[idx, 0])]
-        if bl is not None and bl.frame is not None and len(ok):
-            la, lo = bl.frame.to_latlon(xy[ok, 0], xy[ok, 1])
-            out.loc[ok, "lat_deg"], out.loc[ok, "lon_deg"] = la, lo
+    out = add_latlon(out, buildings)
     tx, ty = test.meta["x_m"].to_numpy(float), test.meta["y_m"].to_numpy(float)
     if np.isfinite(tx).any():
         same = np.array([k is not None and (tb is None or pd.isna(tf) or
