@@ -4,7 +4,8 @@ Modules (see the README), in data-flow order: ``fpkit.io`` ingests campaign uplo
 traces and fingerprint sets) into parquet datasets and reads them back (``fpkit.io.ingest``,
 ``fpkit.io.read_table``); ``fpkit.steps``, ``fpkit.labels`` and ``fpkit.process`` detect steps,
 place path readings and judge validity into located fingerprints; ``fpkit.localize`` fits
-device-calibrated GP radio maps (and WKNN); ``fpkit.scores`` scores contributions (6.1.1).
+device-calibrated GP radio maps (and WKNN); ``fpkit.scores`` scores contributions (6.1.1); ``fpkit.analytics`` summarises participants'
+behaviour and ``fpkit.report`` writes the campaign report.
 ``fpkit.sim`` simulates campaigns with their ground truth; ``fpkit.geo`` and
 ``fpkit.buildings`` hold local metric frames and perimeters, and ``fpkit.gp`` the GP maths
 (kernels, regression, posterior covariance, entropy, mutual information).

@@ -20,14 +20,63 @@ never averaged in.
 
 from __future__ import annotations
 
+import datetime as dt
+
 import numpy as np
 import pandas as pd
+
+from fpkit.io.config import CampaignInfo
 
 SCORE_GROUPS = (("Low", lambda s: (s > 0) & (s < 10)),
                 ("Borderline", lambda s: (s >= 30) & (s <= 35)),
                 ("High", lambda s: s > 45))
 BUCKETS = (("< 1 h", 0, 3600.0), ("1 h - 1 d", 3600.0, 86400.0),
            ("1 - 7 d", 86400.0, 7 * 86400.0), (">= 7 d", 7 * 86400.0, np.inf))
+
+
+EXCLUSION_REASONS = ("test participant", "test building", "before the campaign window",
+                     "after the campaign window")
+
+
+def select_uploads(subs: pd.DataFrame, info: CampaignInfo, *, start_date: str | None = None,
+                   end_date: str | None = None) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """The uploads an analysis covers: the campaign window, test uploads left out.
+
+    Parameters
+    ----------
+    subs : DataFrame
+        ``submissions`` rows (``submission_id, participant_id, building_id, start_ms``).
+    info : CampaignInfo
+        The ``[campaign]`` section: ``timezone``, ``start_date`` / ``end_date`` (inclusive
+        calendar dates in that zone; either may be absent), ``test_participants`` and
+        ``test_buildings`` (uploads by or naming these are test uploads).
+    start_date, end_date : str, optional
+        ``YYYY-MM-DD``; override the section's window.
+
+    Returns
+    -------
+    (selected, excluded) : DataFrames
+        The kept rows, and the left-out ones with a ``reason`` column (the first of
+        :data:`EXCLUSION_REASONS` that applies).
+    """
+    start = start_date if start_date is not None else info.start_date
+    end = end_date if end_date is not None else info.end_date
+    local = pd.to_datetime(subs["start_ms"], unit="ms", utc=True).dt.tz_convert(info.timezone)
+    reason = pd.Series(None, index=subs.index, dtype=object)
+    tests = [(subs["participant_id"].isin(info.test_participants), EXCLUSION_REASONS[0]),
+             (subs["building_id"].astype(str).isin(info.test_buildings), EXCLUSION_REASONS[1])]
+    if start:
+        t0 = pd.Timestamp(dt.date.fromisoformat(start)).tz_localize(info.timezone)
+        tests.append((local < t0, EXCLUSION_REASONS[2]))
+    if end:
+        t1 = pd.Timestamp(dt.date.fromisoformat(end) + dt.timedelta(days=1)).tz_localize(
+            info.timezone)
+        tests.append((local >= t1, EXCLUSION_REASONS[3]))
+    for mask, why in tests:
+        reason[mask.to_numpy() & reason.isna().to_numpy()] = why
+    keep = reason.isna()
+    excluded = subs[~keep].assign(reason=reason[~keep])
+    return subs[keep], excluded
 
 
 def participant_summary(subs: pd.DataFrame, scores: pd.DataFrame | None = None,

@@ -305,11 +305,55 @@ def _cmd_score(args) -> int:
     return EXIT_OK
 
 
+def _add_report(sub) -> None:
+    p = sub.add_parser(
+        "report", help="the campaign report (HTML, PNG figures, CSV tables)",
+        description="Write the campaign report of a processed dataset: DIR/index.html (one "
+        "self-contained page, readable offline) with the summary, Tables 6.2-6.5, the "
+        "leaderboard, participant behaviour, Figs. 6.5-6.10 and heatmaps (and Table 6.7 with "
+        "the error CDF given --predictions), the figures as DIR/figures/*.png and the tables "
+        "as DIR/tables/*.csv. Covers the campaign window of campaign.toml without its test "
+        "uploads unless told otherwise. An earlier report in DIR is replaced; any other "
+        "non-empty DIR is refused.")
+    p.add_argument("dataset", metavar="DATASET", help="a processed dataset")
+    p.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    p.add_argument("--config", metavar="FILE", help="campaign.toml to use instead of the "
+                   "dataset's")
+    p.add_argument("--start", metavar="YYYY-MM-DD", help="first day covered (campaign time "
+                   "zone; default [campaign] start_date)")
+    p.add_argument("--end", metavar="YYYY-MM-DD", help="last day covered (default [campaign] "
+                   "end_date)")
+    p.add_argument("--include-tests", action="store_true", help="keep the test uploads "
+                   "(test_participants, test_buildings of campaign.toml)")
+    p.add_argument("--predictions", metavar="FILE", help="an fpkit localize result to report "
+                   "(Table 6.7 and the error CDF when it has truth)")
+    p.add_argument("--max-heatmaps", type=int, default=6, metavar="N",
+                   help="heatmaps of the N floors with the most scored uploads (default 6)")
+    p.set_defaults(func=_cmd_report)
+
+
+def _cmd_report(args) -> int:
+    from fpkit.io import DatasetError
+    from fpkit.io.config import ConfigError, read_campaign_toml
+    from fpkit.report import ReportError, build_report
+
+    try:
+        cfg = read_campaign_toml(args.config) if args.config else None
+        r = build_report(args.dataset, args.out, config=cfg, start_date=args.start,
+                         end_date=args.end, include_tests=args.include_tests,
+                         predictions=args.predictions, max_heatmaps=args.max_heatmaps)
+    except (ReportError, DatasetError, ConfigError) as e:
+        raise UsageError(str(e)) from None
+    print(r.text())
+    return EXIT_OK
+
+
 def _add_demo(sub) -> None:
     p = sub.add_parser(
         "demo", help="run every stage on the bundled demo campaign",
-        description="Run the stages that exist on the bundled demo campaign (datasets/), "
-        "writing everything under --out, and print where the results are.")
+        description="Run the stages that exist on the bundled demo campaign (datasets/): "
+        "ingest, process, localize, score and report, writing everything under --out, and "
+        "print where the results are.")
     p.add_argument("--out", default="fpkit-demo", metavar="DIR",
                    help="output folder (default ./fpkit-demo); replaced if it is an earlier "
                    "demo output")
@@ -332,7 +376,7 @@ def build_parser() -> argparse.ArgumentParser:
         prog="fpkit",
         description="Offline data analysis and localization for crowdsourced Wi-Fi "
         "fingerprints. Run 'fpkit COMMAND --help' for a command's options.",
-        epilog="Stages still to come: report, plan-survey.")
+        epilog="Stage still to come: plan-survey.")
     parser.add_argument("--version", action="version", version=f"fpkit {__version__}")
     parser.add_argument("-v", "--verbose", action="store_true", help="log progress details")
     parser.add_argument("--debug", action="store_true",
@@ -343,6 +387,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_import_traces(sub)
     _add_localize(sub)
     _add_score(sub)
+    _add_report(sub)
     _add_import_fingerprints(sub)
     _add_simulate(sub)
     _add_demo(sub)

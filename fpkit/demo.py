@@ -1,5 +1,5 @@
 """``fpkit demo``: every stage that exists, run on the bundled demo campaign: ingest, process,
-localize (the demo's test set), score.
+localize (the demo's test set), score, report.
 
 The demo campaign (``datasets/demo-campaign/``) is what ``fpkit simulate`` writes with the
 default configuration (``tests/test_demo.py`` rebuilds it and fails if the committed files
@@ -16,6 +16,7 @@ from pathlib import Path
 from fpkit.io import IngestReport, ingest
 from fpkit.localize.run import LocalizeResult, localize
 from fpkit.process import ProcessResult, format_summary, process
+from fpkit.report import ReportResult, build_report
 from fpkit.scores import ScoreResult, leaderboard, score_dataset
 
 DEMO_MARKER = ".fpkit-demo"
@@ -41,6 +42,7 @@ class DemoResult:
     process: ProcessResult
     localize: LocalizeResult
     scores: ScoreResult
+    report: ReportResult
 
     def summary(self) -> str:
         lb = leaderboard(self.scores.scores)
@@ -50,9 +52,10 @@ class DemoResult:
                 + self.localize.summary() + "\n\n"
                 + f"scores (6.1.1): {len(self.scores.scores)} valid submissions scored; "
                   f"{int(lb.rewarded.sum())} of {len(lb)} participants reached 30\n"
-                + board + "\n\n"
+                + board + "\n\n" + self.report.text() + "\n\n"
                 f"demo finished; results in {self.out.resolve()}\n"
-                f"  dataset: {(self.out / 'dataset').resolve()}")
+                f"  dataset: {(self.out / 'dataset').resolve()}\n"
+                f"  report:  {self.report.index.resolve()} (open it in a browser)")
 
 
 def run_demo(out: Path) -> DemoResult:
@@ -72,4 +75,5 @@ def run_demo(out: Path) -> DemoResult:
     located = localize(src / "test.parquet", train=out / "dataset",
                        out=out / "predictions.parquet", save_model=out / "model.npz")
     scored = score_dataset(out / "dataset", write=True)
-    return DemoResult(out, report, processed, located, scored)
+    rep = build_report(out / "dataset", out / "report", predictions=out / "predictions.parquet")
+    return DemoResult(out, report, processed, located, scored, rep)

@@ -149,11 +149,16 @@ class ScoreResult:
 
 
 def survey_locations(validity: pd.DataFrame, steps: pd.DataFrame,
-                     fingerprints: pd.DataFrame) -> dict[str, np.ndarray]:
-    """Each submission's S: the point (point uploads), the step-event positions (path
-    uploads; its fingerprints' positions when it has no placed step)."""
+                     fingerprints: pd.DataFrame, path_locations: str = "steps"
+                     ) -> dict[str, np.ndarray]:
+    """Each submission's S: the point (point uploads); for path uploads the step-event
+    positions (``path_locations="steps"``, SCIENCE.md sec. 5; its scan positions when it has
+    no placed step) or its scan (fingerprint) positions (``"scans"``)."""
+    if path_locations not in ("steps", "scans"):
+        raise ValueError(f"path_locations must be 'steps' or 'scans', not {path_locations!r}")
     st = steps.dropna(subset=["x_m", "y_m"])
-    steps_of = {k: g[["x_m", "y_m"]].to_numpy(float) for k, g in st.groupby("submission_id")}
+    steps_of = {k: g[["x_m", "y_m"]].to_numpy(float) for k, g in st.groupby("submission_id")} \
+        if path_locations == "steps" else {}
     fp = fingerprints.dropna(subset=["x_m", "y_m"])
     fps_of = {k: g[["x_m", "y_m"]].to_numpy(float) for k, g in fp.groupby("submission_id")}
     out = {}
@@ -237,7 +242,7 @@ def score_dataset(dataset: str | os.PathLike, *, valid_only: bool = True,
     if valid_only:
         subs = subs[subs["submission_id"].isin(v.loc[v["valid"], "submission_id"])]
     locs = survey_locations(v, dsio.read_table(path, "steps"),
-                            dsio.read_table(path, "fingerprints"))
+                            dsio.read_table(path, "fingerprints"), params.path_locations)
     result = score_submissions(subs, locs, load_buildings(path), params, progress=progress)
     if write:
         from fpkit.io import tables as T
@@ -276,25 +281,63 @@ def heatmap_geojson(grid_xy: np.ndarray, variance: np.ndarray, building: Buildin
     return {"type": "FeatureCollection", "features": feats}
 
 
-def heatmap_figure(grid_xy, variance, building: Building, floor: int, path, *,
-                   prior_variance: float, locations: np.ndarray | None = None) -> None:
-    """Save a floor's heatmap (posterior standard deviation over the outline) as a PNG."""
+def floor_figsize(building: Building, width_in: float = 8.0) -> tuple[float, float]:
+    """A figure size (inches) that fits a floor plan of ``building`` at ``width_in`` wide."""
+    x0, y0, x1, y1 = building.bounds()
+    aspect = (y1 - y0) / max(x1 - x0, 1e-9)
+    return width_in, float(np.clip(width_in * aspect * 0.85 + 1.3, 2.8, 9.0))
+
+
+def grid_image(grid_xy: np.ndarray, values: np.ndarray) -> tuple[np.ndarray, tuple]:
+    """Values on a regular grid of points as an image (NaN where there is no point) and its
+    ``extent`` for ``imshow``; the spacing is the smallest step between grid coordinates."""
+    def step(v):
+        d = np.diff(np.unique(np.round(v, 6)))
+        return float(d[d > 1e-6].min()) if (d > 1e-6).any() else 1.0
+    g = min(step(grid_xy[:, 0]), step(grid_xy[:, 1]))
+    lo = grid_xy.min(axis=0)
+    ij = np.rint((grid_xy - lo) / g).astype(int)
+    img = np.full((ij[:, 1].max() + 1, ij[:, 0].max() + 1), np.nan)
+    img[ij[:, 1], ij[:, 0]] = values
+    ext = (lo[0] - g / 2, lo[0] + g * (img.shape[1] - 0.5), lo[1] - g / 2,
+           lo[1] + g * (img.shape[0] - 0.5))
+    return img, ext
+
+
+def heatmap_plot(grid_xy: np.ndarray, variance: np.ndarray, building: Building, floor: int, *,
+                 prior_variance: float, locations: np.ndarray | None = None, ax=None,
+                 title: str | None = None):
+    """A floor's heatmap: posterior standard deviation (dB) of the radio field on the grid, over
+    the outline, with the survey locations. Returns the figure."""
     import matplotlib
     matplotlib.use("Agg", force=False)
     import matplotlib.pyplot as plt
 
-    x0, y0, x1, y1 = building.bounds()
-    fig, ax = plt.subplots(figsize=(max(5.0, min(12.0, (x1 - x0) / 8)), 4.5), dpi=120)
-    ax.plot(*building.perimeter_xy.T, color="k", lw=1)
-    sc = ax.scatter(grid_xy[:, 0], grid_xy[:, 1], c=np.sqrt(np.maximum(variance, 0)), s=8,
-                    marker="s", cmap="magma", vmin=0, vmax=np.sqrt(prior_variance))
+    if ax is None:
+        fig, ax = plt.subplots(figsize=floor_figsize(building), dpi=120, layout="constrained")
+    else:
+        fig = ax.figure
+    img, ext = grid_image(grid_xy, np.sqrt(np.maximum(variance, 0)))
+    im = ax.imshow(img, origin="lower", extent=ext, cmap="magma", vmin=0,
+                   vmax=np.sqrt(prior_variance), interpolation="nearest")
+    ax.plot(*np.vstack([building.perimeter_xy, building.perimeter_xy[:1]]).T, color="k", lw=1)
+    ax.set_aspect("equal")
+    ax.set(xlabel="x (m, east)", ylabel="y (m, north)")
     if locations is not None and len(locations):
         ax.scatter(locations[:, 0], locations[:, 1], s=3, color="c", label="survey locations")
-        ax.legend(loc="upper right", fontsize=8)
-    ax.set_aspect("equal")
-    ax.set(xlabel="x (m, east)", ylabel="y (m, north)",
-           title=f"{building.name}, floor {floor}: posterior std of the radio field (dB)")
-    fig.colorbar(sc, ax=ax, label="dB", shrink=0.8)
-    fig.tight_layout()
+        ax.legend(loc="upper right", fontsize=8, framealpha=0.85)
+    ax.set_title(title or f"{building.name}, floor {floor}: posterior std of the radio field "
+                          "(dB)")
+    fig.colorbar(im, ax=ax, label="posterior std (dB)", shrink=0.9)
+    return fig
+
+
+def heatmap_figure(grid_xy, variance, building: Building, floor: int, path, *,
+                   prior_variance: float, locations: np.ndarray | None = None) -> None:
+    """Save a floor's heatmap (:func:`heatmap_plot`) as a PNG."""
+    import matplotlib.pyplot as plt
+
+    fig = heatmap_plot(grid_xy, variance, building, floor, prior_variance=prior_variance,
+                       locations=locations)
     fig.savefig(path)
     plt.close(fig)

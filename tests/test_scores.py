@@ -98,3 +98,26 @@ def test_cli_score(tmp_path, capsys):
     assert f0["geometry"]["type"] == "Polygon" and 0 <= f0["properties"]["variance"] <= 50
     ring = f0["geometry"]["coordinates"][0]
     assert ring[0] == ring[-1] and -81 < ring[0][0] < -80 and 43 < ring[0][1] < 44
+
+
+def test_survey_locations_steps_or_scans():
+    import pandas as pd
+
+    from fpkit.io.config import ConfigError, parse_campaign_toml
+    from fpkit.scores import survey_locations
+    v = pd.DataFrame({"submission_id": ["p", "q", "r"], "mode": ["path", "point", "path"]})
+    steps = pd.DataFrame({"submission_id": ["p"] * 3, "x_m": [0.0, 1.0, 2.0],
+                          "y_m": [0.0, 0.0, 0.0]})
+    fp = pd.DataFrame({"submission_id": ["p", "p", "q", "r"], "x_m": [0.5, 1.5, 9.0, 4.0],
+                       "y_m": [0.0, 0.0, 9.0, 4.0]})
+    s = survey_locations(v, steps, fp)
+    assert s["p"].tolist() == [[0, 0], [1, 0], [2, 0]]
+    assert s["q"].tolist() == [[9, 9]] and s["r"].tolist() == [[4, 4]]   # no steps: its scans
+    s = survey_locations(v, steps, fp, "scans")
+    assert s["p"].tolist() == [[0.5, 0], [1.5, 0]] and s["q"].tolist() == [[9, 9]]
+    with pytest.raises(ValueError, match="steps' or 'scans'"):
+        survey_locations(v, steps, fp, "walks")
+    assert parse_campaign_toml('[scoring]\npath_locations = "scans"').scoring.path_locations \
+        == "scans"
+    with pytest.raises(ConfigError, match="path_locations"):
+        parse_campaign_toml('[scoring]\npath_locations = "both"')

@@ -8,6 +8,8 @@
     campus_ssids = ["eduroam", "MacSecure"]
     start_date = "2019-09-01"           # optional analysis window (inclusive dates)
     end_date = "2020-01-31"
+    test_participants = ["test"]        # uploads of these participants are test uploads
+    test_buildings = ["0"]              # uploads naming these buildings are test uploads
 
     [scoring]                           # Table 6.1
     grid_m = 2.0                        # grid interval, m
@@ -17,6 +19,7 @@
     beta_point = 1.0
     beta_path = 3.0
     reward_threshold = 30.0
+    path_locations = "steps"            # a path's S: "steps" (step events) or "scans"
 
     [validity]                          # Sec. 6.4.1
     step_length_m = [0.3, 0.8]
@@ -48,6 +51,8 @@ class CampaignInfo:
     campus_ssids: tuple[str, ...] = ()
     start_date: str | None = None
     end_date: str | None = None
+    test_participants: tuple[str, ...] = ()
+    test_buildings: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -61,6 +66,7 @@ class ScoringParams:
     beta_point: float = 1.0
     beta_path: float = 3.0
     reward_threshold: float = 30.0
+    path_locations: str = "steps"
 
 
 @dataclass(frozen=True)
@@ -142,6 +148,9 @@ def parse_campaign_toml(text: str, src: str = "campaign.toml") -> CampaignConfig
         ZoneInfo(cfg.campaign.timezone)
     except (ZoneInfoNotFoundError, ValueError):
         raise ConfigError(f"{src} [campaign]: unknown time zone {cfg.campaign.timezone!r}") from None
+    if cfg.scoring.path_locations not in ("steps", "scans"):
+        raise ConfigError(f"{src} [scoring]: path_locations = {cfg.scoring.path_locations!r} "
+                          "is not \"steps\" or \"scans\"")
     for key in ("start_date", "end_date"):
         val = getattr(cfg.campaign, key)
         if val is not None:

@@ -23,6 +23,8 @@ PREDICTION_COLUMNS = {
     "n_common_aps": "APs heard by the fingerprint that the floor model knows",
     "reason": "why the fingerprint was not located (null when it was)",
     "error_m": "distance to the true position, m (when the test data has it)",
+    "device_model": "the test fingerprint's device model (fpkit localize adds it when the test "
+                    "data names one)",
 }
 
 

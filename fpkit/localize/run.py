@@ -106,6 +106,8 @@ def localize(test: str | os.PathLike, *, train: str | os.PathLike | None = None,
     t1 = time.perf_counter()
     ts = read_test(test, buildings)
     pred = loc.predict(ts)
+    if "device_model" in ts.meta:
+        pred["device_model"] = ts.meta["device_model"].to_numpy()
     t2 = time.perf_counter()
     if save_model is not None:
         if method != "gp":

@@ -1,0 +1,416 @@
+"""``fpkit report``: the campaign report of a processed dataset.
+
+Writes, into ``out``:
+
+- ``index.html``: one self-contained page (figures embedded, readable offline) with a summary,
+  Tables 6.2, 6.3, 6.4 (when the register has recruitment), 6.5, the leaderboard, the
+  participants, Figs. 6.5-6.10, heatmaps and, given a localization result, Table 6.7 and the
+  error CDF;
+- ``figures/*.png``: every figure of the page;
+- ``tables/*.csv``: every table of the page (and the per-participant summary in full);
+- ``.fpkit-report``: a marker; a folder holding it is an earlier report and is replaced, any
+  other non-empty folder is refused.
+
+What it covers: the uploads in the campaign window (``[campaign] start_date`` / ``end_date`` in
+``campaign.toml``, or the arguments), test uploads (``test_participants``, ``test_buildings``)
+left out and counted. Scores are those of (6.1.1) over the *valid* uploads so covered, in upload
+order per floor (so an upload before the window does not lower a later one's score).
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import logging
+import os
+import shutil
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from fpkit import __version__
+from fpkit.analytics import (participant_summary, recruitment_table, score_group_table,
+                             select_uploads)
+from fpkit.buildings import load_buildings
+from fpkit.io import dataset as dsio
+from fpkit.io.config import CampaignConfig, read_campaign_toml
+from fpkit.localize.evaluate import error_cdf_figure, error_table, summarize
+from fpkit.process import table_6_2, validity_summary
+from fpkit.report import figures as F
+from fpkit.report.html import Page
+from fpkit.scores import heatmap_plot, leaderboard, score_submissions, survey_locations
+
+log = logging.getLogger(__name__)
+MARKER = ".fpkit-report"
+
+TABLE_62_ROWS = (("uploads", "uploads"), ("scans", "scans"), ("fingerprints", "fingerprints"),
+                 ("scan_time_h", "scan time (h)"), ("buildings", "buildings"),
+                 ("floors", "building floors"), ("point_rounds", "point rounds"),
+                 ("path_rounds", "path rounds"), ("km_walked", "km walked (paths)"))
+
+
+class ReportError(Exception):
+    """The report cannot be made (not a processed dataset, unusable output folder)."""
+
+
+@dataclass
+class ReportResult:
+    out: Path
+    index: Path
+    figures: dict = field(default_factory=dict)     # name -> PNG path
+    tables: dict = field(default_factory=dict)      # name -> CSV path
+    summary: dict = field(default_factory=dict)
+
+    def text(self) -> str:
+        s = self.summary
+        return (f"report: {self.index}\n"
+                f"  {s['participants']} participants, {s['uploads']} uploads "
+                f"({s['valid']} valid), {s['fingerprints']:,} fingerprints, "
+                f"{s['km_walked']:.2f} km walked; {len(self.figures)} figures, "
+                f"{len(self.tables)} tables")
+
+
+def _prepare_out(out: Path) -> None:
+    if out.exists() and not out.is_dir():
+        raise ReportError(f"{out} exists and is not a folder")
+    if out.is_dir() and any(out.iterdir()):
+        if not (out / MARKER).exists():
+            raise ReportError(f"{out} is not empty and not an earlier fpkit report; not "
+                              f"touching it (choose another --out)")
+        for name in ("index.html", "figures", "tables"):
+            p = out / name
+            if p.is_dir():
+                shutil.rmtree(p)
+            elif p.exists():
+                p.unlink()
+    (out / "figures").mkdir(parents=True, exist_ok=True)
+    (out / "tables").mkdir(parents=True, exist_ok=True)
+    (out / MARKER).write_text("written by fpkit report; replaced by the next report here\n")
+
+
+def _window_text(cfg: CampaignConfig, start: str | None, end: str | None) -> str:
+    a = start or cfg.campaign.start_date
+    b = end or cfg.campaign.end_date
+    if not a and not b:
+        return "all dates"
+    return f"{a or 'the first upload'} to {b or 'the last upload'} ({cfg.campaign.timezone})"
+
+
+def _table_62(sel: pd.DataFrame, validity: pd.DataFrame, fp: pd.DataFrame) -> pd.DataFrame:
+    valid_ids = validity.loc[validity["valid"], "submission_id"]
+    cols = {"all uploads": sel}
+    if sel["server_flag"].notna().any():
+        cols["server-accepted"] = sel[sel["server_flag"].isna()]
+    cols["valid (fpkit)"] = sel[sel["submission_id"].isin(valid_ids)]
+    out = {}
+    for name, part in cols.items():
+        t = table_6_2(part, validity, fp[fp["valid"]] if name == "valid (fpkit)" else fp)
+        out[name] = {label: (round(t[k], 2) if isinstance(t[k], float) else t[k])
+                     for k, label in TABLE_62_ROWS}
+    df = pd.DataFrame({k: pd.Series(list(col.values()), index=list(col), dtype=object)
+                       for k, col in out.items()})
+    df.index.name = "Table 6.2"
+    return df
+
+
+def _participants_view(summary: pd.DataFrame, tz: str) -> pd.DataFrame:
+    d = summary.sort_values(["score", "participant_id"], ascending=[False, True])
+    when = lambda ms: pd.to_datetime(ms, unit="ms", utc=True).dt.tz_convert(tz).dt.strftime(
+        "%Y-%m-%d")
+    view = pd.DataFrame({
+        "participant": d["participant_id"], "submissions": d["submissions"],
+        "paths": d["paths"], "points": d["points"], "score": d["score"].round(2),
+        "score / submission": d["score_per_submission"].round(2),
+        "B/F explored": d["bf_explored"], "active days": d["active_days"],
+        "active hours": d["active_hours"], "first upload": when(d["first_ms"]),
+        "last upload": when(d["last_ms"]), "group": d["score_group"].fillna("")})
+    return view.set_index("participant")
+
+
+def _choose_path(valid_sel: pd.DataFrame, fp: pd.DataFrame, buildings) -> str | None:
+    paths = valid_sel[(valid_sel["mode"] == "path")
+                      & valid_sel["building_id"].astype(str).isin(buildings)]
+    if paths.empty:
+        return None
+    n = fp[fp["submission_id"].isin(paths["submission_id"])].groupby("submission_id").size()
+    return None if n.empty else str(n.sort_values(ascending=False, kind="stable").index[0])
+
+
+def build_report(dataset: str | os.PathLike, out: str | os.PathLike, *,
+                 config: CampaignConfig | None = None, start_date: str | None = None,
+                 end_date: str | None = None, include_tests: bool = False,
+                 predictions: str | os.PathLike | None = None, max_heatmaps: int = 6,
+                 progress: bool = False) -> ReportResult:
+    """Write the campaign report of a processed dataset into ``out`` (see the module docstring).
+
+    Parameters
+    ----------
+    dataset : path-like
+        A dataset that ``fpkit process`` has run on.
+    out : path-like
+        Output folder (created; an earlier report there is replaced).
+    config : CampaignConfig, optional
+        Default: the dataset's ``campaign.toml``.
+    start_date, end_date : str, optional
+        ``YYYY-MM-DD`` (inclusive, campaign time zone); override the configured window.
+    include_tests : bool
+        Keep test uploads (``test_participants`` / ``test_buildings``).
+    predictions : path-like, optional
+        An ``fpkit localize`` result; with truth (``error_m``) it adds Table 6.7 and the CDF.
+    max_heatmaps : int
+        Heatmaps of at most this many floors (those with the most scored submissions).
+
+    Raises
+    ------
+    ReportError
+        Not a processed dataset, an unusable ``out``, an unreadable ``predictions``.
+    """
+    path, out = Path(dataset), Path(out)
+    if not dsio.is_dataset(path):
+        raise ReportError(f"{path} is not an fpkit dataset (run fpkit ingest first)")
+    if config is None:
+        toml = path / "campaign.toml"
+        config = read_campaign_toml(toml) if toml.exists() else CampaignConfig()
+    for d in (start_date, end_date):
+        if d is not None:
+            try:
+                dt.date.fromisoformat(d)
+            except ValueError:
+                raise ReportError(f"{d!r} is not a YYYY-MM-DD date") from None
+    validity = dsio.read_table(path, "validity")
+    if validity.empty:
+        raise ReportError(f"{path}: no validity table (run fpkit process first)")
+    pred = None
+    if predictions is not None:
+        try:
+            pred = pd.read_parquet(predictions)
+        except Exception as e:  # noqa: BLE001 - any unreadable file is the user's to fix
+            raise ReportError(f"{predictions}: not a readable predictions file ({e})") from None
+    subs = dsio.read_table(path, "submissions")
+    fp_all = dsio.read_table(path, "fingerprints")
+    steps = dsio.read_table(path, "steps")
+    participants = dsio.read_table(path, "participants")
+    buildings = load_buildings(path)
+    info = config.campaign
+    tz = info.timezone
+    if include_tests:
+        info = type(info)(**{**info.__dict__, "test_participants": (), "test_buildings": ()})
+    sel, excluded = select_uploads(subs, info, start_date=start_date, end_date=end_date)
+    ids = set(sel["submission_id"])
+    val = validity[validity["submission_id"].isin(ids)]
+    valid_ids = set(val.loc[val["valid"], "submission_id"])
+    valid_sel = sel[sel["submission_id"].isin(valid_ids)]
+    fp = fp_all[fp_all["submission_id"].isin(ids)]
+    fpv = fp[fp["submission_id"].isin(valid_ids)]
+
+    locs = survey_locations(val, steps, fp, config.scoring.path_locations)
+    scored = score_submissions(valid_sel, locs, buildings, config.scoring, progress=progress)
+    sc = scored.scores
+    threshold = config.scoring.reward_threshold
+    lb = leaderboard(sc, threshold)
+    psum, no_subs = participant_summary(sel, sc, participants if len(participants) else None,
+                                        tz=tz)
+
+    _prepare_out(out)
+    figs, tabs = {}, {}
+    page = Page(f"Campaign report: {info.name}",
+                f"dataset {path.resolve()} · window {_window_text(config, start_date, end_date)}"
+                f" · generated {dt.datetime.now(dt.timezone.utc):%Y-%m-%d %H:%M} UTC by fpkit "
+                f"{__version__}")
+
+    def save_fig(name: str, fig) -> Path:
+        import matplotlib.pyplot as plt
+        p = out / "figures" / f"{name}.png"
+        fig.savefig(p)
+        plt.close(fig)
+        figs[name] = p
+        return p
+
+    def save_table(name: str, df: pd.DataFrame, index: bool = True) -> None:
+        p = out / "tables" / f"{name}.csv"
+        df.to_csv(p, index=index)
+        tabs[name] = p
+
+    # ---- summary -------------------------------------------------------------------------
+    km = float(val.loc[val["valid"] & (val["mode"] == "path"), "path_length_m"].sum() / 1000)
+    summary = {"participants": int(sel["participant_id"].nunique()), "uploads": len(sel),
+               "valid": len(valid_sel), "fingerprints": len(fpv), "km_walked": km,
+               "excluded": len(excluded), "scored": len(sc),
+               "rewarded": int(lb["rewarded"].sum()) if len(lb) else 0}
+    page.section("Summary", "summary")
+    cards = [("participants with uploads", f"{summary['participants']}"),
+             ("uploads", f"{len(sel):,} ({int((sel['mode'] == 'path').sum())} path / "
+                         f"{int((sel['mode'] == 'point').sum())} point)"),
+             ("valid uploads", f"{len(valid_sel):,} ({100 * len(valid_sel) / max(len(sel), 1):.1f}%)"),
+             ("fingerprints (valid uploads)", f"{len(fpv):,}"),
+             ("km walked (valid paths)", f"{km:.2f}"),
+             ("participants reaching the reward", f"{summary['rewarded']} of {len(lb)}")]
+    if pred is not None and "error_m" in pred and pred["error_m"].notna().any():
+        s = summarize(pred["error_m"])
+        cards.append(("localization mean / 80th pct error", f"{s['mean_m']:.2f} / "
+                                                           f"{s['p80_m']:.2f} m"))
+    page.cards(cards)
+    lines = [f"{len(sel):,} uploads from {summary['participants']} participants in "
+             f"{sel['building_id'].nunique()} buildings are covered"]
+    if len(excluded):
+        why = excluded["reason"].value_counts()
+        lines.append("left out: " + ", ".join(f"{n} {r}" for r, n in why.items()))
+    if len(no_subs):
+        lines.append(f"{len(no_subs)} registered participants have no upload in this window "
+                     "(reported apart, not averaged in)")
+    page.text("; ".join(lines) + ".")
+    if len(excluded):
+        ex = excluded.groupby("reason").agg(uploads=("submission_id", "size"),
+                                            participants=("participant_id", "nunique"))
+        save_table("excluded_uploads", ex)
+
+    # ---- Tables 6.2, 6.5 ----------------------------------------------------------------
+    page.section("Data collected (Table 6.2)", "table-6-2")
+    t62 = _table_62(sel, validity, fp)
+    page.table(t62)
+    save_table("table_6_2", t62)
+    page.text("Scans and scan time count every covered upload; fingerprints are one per point "
+              "upload and one per scan of a path upload; km walked sums the labelled path "
+              "lengths (start to end, through any turn points).", "note")
+
+    page.section("Validity (Table 6.5)", "table-6-5")
+    t65 = validity_summary(val).set_index("check")
+    t65["share"] = (100 * t65["share"]).round(1).astype(str) + "%"
+    n_paths, n_points = int((val["mode"] == "path").sum()), int((val["mode"] == "point").sum())
+    page.table(t65)
+    page.text(f"An upload can fail several checks. Shares are of all {len(val)} covered uploads "
+              f"({n_paths} paths, {n_points} points): abnormal walking applies to paths, "
+              "motion during collection to points.", "note")
+    save_table("table_6_5", t65)
+
+    # ---- scores ---------------------------------------------------------------------------
+    page.section("Contribution scores", "scores")
+    p = save_fig("fig_6_6_scores", F.scores_figure(lb, threshold))
+    page.figure(p, f"Fig. 6.6: total score (6.1.1) per participant over the {len(sc)} valid, "
+                   f"located uploads, with the reward threshold {threshold:g}.", "scores")
+    sp = config.scoring
+    med = sc.groupby("mode")["score"].median()
+    page.text(f"Each upload is scored given every earlier scored upload on its floor: a {sp.grid_m:g} m "
+              f"grid, sf2 = {sp.variance:g} dBm^2, length scale {sp.lengthscale_m:g} m, sn2 = "
+              f"{sp.noise:g} dBm^2, beta {sp.beta_point:g} (point) / {sp.beta_path:g} (path); a "
+              f"path's locations are its {'step events' if sp.path_locations == 'steps' else 'scan positions'}. "
+              f"Median score of a path {med.get('path', float('nan')):.2f}, of a point "
+              f"{med.get('point', float('nan')):.2f}.", "note")
+    lbv = lb.copy()
+    lbv.index = np.arange(1, len(lbv) + 1)
+    lbv.index.name = "rank"
+    lbv["total_score"] = lbv["total_score"].round(2)
+    page.heading("Leaderboard")
+    page.table(lbv, sortable=True, scroll=True)
+    save_table("leaderboard", lbv)
+    save_table("scores", sc, index=False)
+
+    # ---- behaviour ------------------------------------------------------------------------
+    page.section("Participant behaviour (Tables 6.3, 6.4)", "behaviour")
+    t63 = score_group_table(psum)
+    t63.index.name = "Table 6.3"
+    page.heading("By score group (Low 0 < s < 10, Borderline 30-35, High > 45)")
+    page.table(t63)
+    save_table("table_6_3", t63)
+    if psum["recruitment"].notna().any():
+        t64 = recruitment_table(psum)
+        t64.index.name = "Table 6.4"
+        page.heading("By recruitment")
+        page.table(t64)
+        save_table("table_6_4", t64)
+    else:
+        page.text("Table 6.4 (by recruitment) needs participants.csv with a recruitment column; "
+                  "this dataset has none.", "note")
+    if psum["registered_at_ms"].isna().all():
+        page.text("No registration times are known, so T_r2fs (registration to first upload) "
+                  "is not available.", "note")
+    page.heading("Participants")
+    pv = _participants_view(psum, tz)
+    page.table(pv, sortable=True, scroll=True)
+    save_table("participants", psum, index=False)
+    if len(no_subs):
+        save_table("participants_without_uploads", no_subs, index=False)
+    p = save_fig("fig_6_5_registrations", F.registrations_figure(
+        sel, participants if len(participants) else None, tz))
+    page.figure(p, "Fig. 6.5: participants over time.", "registrations over time")
+
+    # ---- fingerprints ---------------------------------------------------------------------
+    page.section("Fingerprints (Figs. 6.8-6.10)", "fingerprints")
+    p = save_fig("fig_6_8_fingerprints", F.fingerprints_figure(fpv, tz))
+    page.figure(p, "Fig. 6.8: fingerprints of valid uploads over time and per participant.",
+                "fingerprints over time and per participant")
+    p = save_fig("fig_6_9_devices", F.devices_figure(fpv, sel))
+    page.figure(p, "Fig. 6.9: fingerprints by device model and Android API level (API 28 "
+                   "throttles Wi-Fi scans to 4 per 2 minutes).", "devices")
+    p = save_fig("fig_6_10_buildings", F.buildings_figure(fpv))
+    page.figure(p, "Fig. 6.10: fingerprints by building.", "fingerprints by building")
+    by_b = fpv.groupby([fpv["building_id"].astype(str), "mode"]).size().unstack(fill_value=0)
+    by_b.index.name = "building"
+    save_table("fingerprints_by_building", by_b)
+
+    # ---- one path, heatmaps -------------------------------------------------------------
+    page.section("Survey locations and heatmaps", "heatmaps")
+    sid = _choose_path(valid_sel, fpv, buildings)
+    if sid is not None:
+        r = valid_sel.set_index("submission_id").loc[sid]
+        b = buildings[str(r["building_id"])]
+        from fpkit.process import label_xy
+        lab = label_xy(valid_sel[valid_sel["submission_id"] == sid], buildings,
+                       dsio.read_table(path, "waypoints"))
+        poly = lab.iloc[0]["path_xy"] if "path_xy" in lab else None
+        if poly is None or len(poly) < 2:
+            poly = np.array([[lab.iloc[0]["start_x_m"], lab.iloc[0]["start_y_m"]],
+                             [lab.iloc[0]["end_x_m"], lab.iloc[0]["end_y_m"]]])
+        st = steps[(steps["submission_id"] == sid)].dropna(subset=["x_m"])
+        f = fpv[fpv["submission_id"] == sid]
+        p = save_fig("fig_6_7_path", F.path_positions_figure(
+            b, int(r["floor"]), np.asarray(poly, float), st[["x_m", "y_m"]].to_numpy(float),
+            f[["x_m", "y_m"]].to_numpy(float),
+            title=f"{b.name}, floor {int(r['floor'])}: scan positions of path upload {sid}"))
+        page.figure(p, f"Fig. 6.7: the valid path upload with the most fingerprints ({len(f)}),"
+                       " its step events and its scan positions (from the step clock).",
+                    "a path upload's scan positions")
+    counts = sc.groupby(["building_id", "floor"]).size().sort_values(ascending=False,
+                                                                      kind="stable")
+    shown = list(counts.index[:max_heatmaps])
+    for bid, floor in shown:
+        grid, var = scored.heatmaps[(bid, floor)]
+        b = buildings[bid]
+        name = f"heatmap_{bid}_{floor}".replace("/", "_")
+        p = save_fig(name, heatmap_plot(grid, var, b, floor,
+                                        prior_variance=config.scoring.variance,
+                                        locations=scored.locations[(bid, floor)]))
+        page.figure(p, f"Heatmap, {b.name} floor {floor}: posterior standard deviation of the "
+                       f"radio field given the {int(counts[(bid, floor)])} scored uploads' "
+                       f"survey locations (prior {np.sqrt(config.scoring.variance):.2f} dB).",
+                    f"heatmap {bid} {floor}")
+    if len(counts) > len(shown):
+        page.text(f"Heatmaps of the {len(shown)} floors with the most scored uploads are shown, "
+                  f"of {len(counts)}; fpkit score --heatmaps DIR writes them all.", "note")
+    if len(counts) == 0:
+        page.text("No valid, located upload to draw a heatmap from.", "note")
+
+    # ---- localization -------------------------------------------------------------------
+    if pred is not None:
+        page.section("Localization (Table 6.7)", "localization")
+        if "error_m" in pred and pred["error_m"].notna().any():
+            dev = pred["device_model"] if "device_model" in pred else None
+            t67 = error_table(pred, dev)
+            t67.index.name = "building/floor"
+            page.table(t67.round(2))
+            save_table("table_6_7", t67)
+            p = out / "figures" / "localization_cdf.png"
+            error_cdf_figure({"predictions": pred["error_m"].to_numpy()}, p)
+            figs["localization_cdf"] = p
+            page.figure(p, f"Localization error CDF of {Path(predictions).name}.",
+                        "localization error CDF")
+        else:
+            page.text(f"{predictions} has no truth (error_m), so no errors to report.", "note")
+
+    index = out / "index.html"
+    tmp = index.with_name("index.html.tmp")
+    tmp.write_text(page.render(), encoding="utf-8")
+    os.replace(tmp, index)
+    log.info("report written to %s", index)
+    return ReportResult(out, index, figs, tabs, summary)

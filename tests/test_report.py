@@ -1,0 +1,164 @@
+"""`fpkit report`: the campaign report of the demo campaign, its tables against the library's
+functions, its output-folder safety, and its rendering in headless Chromium."""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import shutil
+import subprocess
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from fpkit.cli import main
+from fpkit.demo import run_demo
+from fpkit.io import read_table
+from fpkit.report import ReportError, build_report
+
+CHROMIUM = next((shutil.which(n) for n in ("chromium", "chromium-browser", "google-chrome")
+                 if shutil.which(n)), None)
+REQUIRE_CHROMIUM = os.environ.get("FPKIT_REQUIRE_CHROMIUM") == "1"
+
+# Injected into a copy of the page: records load errors (scripts and resources) and, once the
+# page has loaded, writes into <body data-check> how many images there are, how many decoded
+# and are laid out with a non-zero size.
+CHECK_HEAD = """<script>window.__errors=[];
+window.addEventListener('error',function(e){window.__errors.push(String(e.message||
+(e.target&&(e.target.src||e.target.href))||'error'));},true);</script>"""
+CHECK_BODY = """<script>window.addEventListener('load',function(){
+var im=Array.prototype.slice.call(document.images);
+var shown=im.filter(function(i){var r=i.getBoundingClientRect();
+return i.complete&&i.naturalWidth>0&&r.width>0&&r.height>0;});
+document.body.setAttribute('data-check',JSON.stringify({images:im.length,shown:shown.length,
+tables:document.querySelectorAll('table').length,errors:window.__errors}));});</script>"""
+
+
+@pytest.fixture(scope="module")
+def demo(tmp_path_factory):
+    return run_demo(tmp_path_factory.mktemp("report") / "demo")
+
+
+def test_demo_report_has_every_section_figure_and_table(demo):
+    r = demo.report
+    html = r.index.read_text()
+    for name in ("fig_6_5_registrations", "fig_6_6_scores", "fig_6_7_path",
+                 "fig_6_8_fingerprints", "fig_6_9_devices", "fig_6_10_buildings",
+                 "localization_cdf"):
+        assert name in r.figures and r.figures[name].stat().st_size > 5000
+    assert sum(k.startswith("heatmap_") for k in r.figures) == 6
+    for name in ("table_6_2", "table_6_3", "table_6_4", "table_6_5", "table_6_7",
+                 "leaderboard", "participants", "scores"):
+        assert r.tables[name].exists()
+    # every figure is embedded (self-contained: no file or network reference)
+    assert html.count('src="data:image/png;base64,') == len(r.figures)
+    assert not re.search(r'(src|href)="(?!data:|#)', html)
+    for title in ("Table 6.2", "Table 6.5", "Table 6.3", "Table 6.4", "Table 6.7", "Fig. 6.5",
+                  "Fig. 6.6", "Fig. 6.7", "Fig. 6.8", "Fig. 6.9", "Fig. 6.10", "Heatmap"):
+        assert title in html, title
+
+
+def test_report_numbers_are_the_library_functions(demo):
+    from fpkit.analytics import participant_summary, score_group_table, select_uploads
+    from fpkit.io.config import read_campaign_toml
+    ds = demo.out / "dataset"
+    cfg = read_campaign_toml(ds / "campaign.toml")
+    subs = read_table(ds, "submissions")
+    sel, excluded = select_uploads(subs, cfg.campaign)
+    s = demo.report.summary
+    assert s["uploads"] == len(sel) and s["excluded"] == len(excluded) > 0
+    assert (excluded["reason"] == "after the campaign window").all()
+    t62 = pd.read_csv(demo.report.tables["table_6_2"], index_col=0)
+    assert int(t62.at["uploads", "all uploads"]) == len(sel)
+    assert int(t62.at["scans", "all uploads"]) == int(sel["n_scans"].sum())
+    v = read_table(ds, "validity").set_index("submission_id").loc[sel["submission_id"]]
+    assert int(t62.at["uploads", "valid (fpkit)"]) == int(v["valid"].sum()) == s["valid"]
+    t65 = pd.read_csv(demo.report.tables["table_6_5"], index_col=0)
+    assert int(t65.at["labels outside buildings", "uploads"]) == int(v["outside_building"].sum())
+    sc = pd.read_csv(demo.report.tables["scores"])
+    assert set(sc["submission_id"]) <= set(v.index[v["valid"]])
+    t63 = pd.read_csv(demo.report.tables["table_6_3"], index_col=0, dtype=str)
+    psum, _ = participant_summary(sel, sc, read_table(ds, "participants"), tz=cfg.tz.key)
+    expect = score_group_table(psum)
+    assert t63.fillna("").to_numpy().tolist() == expect.to_numpy().tolist()
+    lb = pd.read_csv(demo.report.tables["leaderboard"])
+    assert lb["total_score"].is_monotonic_decreasing
+    assert s["rewarded"] == int((lb["total_score"] >= 30).sum())
+
+
+def test_report_window_tests_and_output_safety(demo, tmp_path, capsys):
+    ds = demo.out / "dataset"
+    out = tmp_path / "rep"
+    r = build_report(ds, out, start_date="2019-10-01", end_date="2019-10-31", max_heatmaps=1)
+    assert 0 < r.summary["uploads"] < demo.report.summary["uploads"]
+    assert sum(k.startswith("heatmap_") for k in r.figures) == 1
+    (out / "figures" / "stale.png").write_bytes(b"x")
+    build_report(ds, out, max_heatmaps=0)             # an earlier report is replaced
+    assert not (out / "figures" / "stale.png").exists()
+    foreign = tmp_path / "mine"
+    foreign.mkdir()
+    (foreign / "notes.txt").write_text("keep")
+    with pytest.raises(ReportError, match="not an earlier fpkit report"):
+        build_report(ds, foreign)
+    assert (foreign / "notes.txt").read_text() == "keep"
+    assert main(["report", str(ds), "--out", str(foreign)]) == 2
+    assert "not an earlier fpkit report" in capsys.readouterr().err
+    assert main(["report", str(tmp_path / "nothing"), "--out", str(tmp_path / "o")]) == 2
+    assert "is not an fpkit dataset" in capsys.readouterr().err
+    assert main(["report", str(ds), "--out", str(tmp_path / "o"), "--start", "Sept 1"]) == 2
+    assert "is not a YYYY-MM-DD date" in capsys.readouterr().err
+    bad = tmp_path / "pred.parquet"
+    bad.write_text("not parquet")
+    assert main(["report", str(ds), "--out", str(tmp_path / "o"), "--predictions",
+                 str(bad)]) == 2
+    assert "not a readable predictions file" in capsys.readouterr().err
+    assert main(["report", str(ds), "--out", str(tmp_path / "o2"), "--max-heatmaps",
+                 "0"]) == 0
+    assert "report:" in capsys.readouterr().out
+
+
+def test_report_needs_processing(tmp_path):
+    from fpkit.io import ingest
+    demo_src = Path(__file__).resolve().parents[1] / "datasets" / "demo-campaign"
+    ds = tmp_path / "ds"
+    ingest([next((demo_src / "uploads").rglob("*.pbf"))], ds, progress=False)
+    with pytest.raises(ReportError, match="run fpkit process first"):
+        build_report(ds, tmp_path / "out")
+    assert not (tmp_path / "out").exists()
+
+
+def _chromium(args: list[str], html: Path) -> subprocess.CompletedProcess:
+    return subprocess.run([CHROMIUM, "--headless", "--no-sandbox", "--disable-gpu",
+                           "--hide-scrollbars", "--virtual-time-budget=10000", *args,
+                           html.resolve().as_uri()], capture_output=True, text=True,
+                          timeout=180)
+
+
+@pytest.mark.skipif(CHROMIUM is None and not REQUIRE_CHROMIUM,
+                    reason="no chromium on this machine (.ci/run installs it)")
+def test_report_renders_in_headless_chromium(demo, tmp_path):
+    assert CHROMIUM is not None, "FPKIT_REQUIRE_CHROMIUM=1 but no chromium is installed"
+    page = demo.report.index.read_text()
+    probe = demo.report.out / "check.html"      # beside index.html, so paths resolve alike
+    probe.write_text(page.replace("</head>", CHECK_HEAD + "</head>", 1)
+                     .replace("</body>", CHECK_BODY + "</body>", 1))
+    try:
+        dom = _chromium(["--dump-dom"], probe)
+    finally:
+        probe.unlink()
+    assert dom.returncode == 0, dom.stderr[-2000:]
+    m = re.search(r'data-check="([^"]*)"', dom.stdout)
+    assert m, "the page did not finish loading"
+    check = json.loads(m.group(1).replace("&quot;", '"'))
+    assert check["errors"] == []
+    assert check["images"] == len(demo.report.figures)
+    assert check["shown"] == check["images"]
+    assert check["tables"] == 7      # 6.2, 6.5, leaderboard, 6.3, 6.4, participants, 6.7
+    # a screenshot to look at: FPKIT_ARTIFACTS/report.png (.ci/run keeps it) or tmp_path
+    shots = Path(os.environ.get("FPKIT_ARTIFACTS", tmp_path))
+    shots.mkdir(parents=True, exist_ok=True)
+    shot = shots / "report.png"
+    res = _chromium([f"--screenshot={shot}", "--window-size=1280,4000"], demo.report.index)
+    assert res.returncode == 0 and shot.stat().st_size > 50_000
