@@ -27,7 +27,6 @@ Usage: ``python benchmarks/localize.py [--parts mdcc,uji,ujilt,speed]``.
 from __future__ import annotations
 
 import argparse
-import glob
 import os
 import sys
 import tempfile
@@ -38,7 +37,6 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 import numpy as np  # noqa: E402
-import pandas as pd  # noqa: E402
 
 from fpkit.localize import GPLocalizer, WKNNLocalizer, load_training  # noqa: E402
 from fpkit.localize.evaluate import summarize  # noqa: E402
@@ -76,7 +74,6 @@ def table(results: dict[str, list], title: str, extra: dict | None = None) -> No
 
 def part_mdcc() -> None:
     from fpkit.io import ingest
-    from fpkit.localize.data import FingerprintSet
     from fpkit.process import process
     with tempfile.TemporaryDirectory() as tmp:
         ds = Path(tmp) / "ds"

@@ -348,6 +348,88 @@ def _cmd_report(args) -> int:
     return EXIT_OK
 
 
+def _floats(text: str) -> list[float]:
+    try:
+        return [float(t) for t in text.split(",") if t.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a comma-separated list of numbers") \
+            from None
+
+
+def _add_plan_survey(sub) -> None:
+    p = sub.add_parser(
+        "plan-survey", help="plan informative survey walks under a length budget",
+        description="Plan where surveyors should walk next: walks on a floor graph (a grid "
+        "over the floor's perimeter, or --graph) that maximise the mutual information (3.1.8) "
+        "between the radio field at the graph's vertices and samples every --sample-spacing m "
+        "along the walks, given the pilot locations (the dataset's fingerprints on that floor, "
+        "or --pilot). Writes DIR/plan.json, plan.geojson (walks as LineStrings, samples as "
+        "points), plan.png (outline, uncertainty heatmap, walks numbered) and graph.json, and "
+        "prints utility, length, the expected reduction of the mean predictive variance and "
+        "the run time. Without a dataset: --graph graph.json [--pilot pilot.csv] --variance V "
+        "--lengthscale L --noise N.")
+    p.add_argument("dataset", nargs="?", metavar="DATASET", help="a (processed) dataset")
+    p.add_argument("--site", metavar="FILE", help="a bare site file (building_dict.json or "
+                   "GeoJSON) instead of a dataset")
+    p.add_argument("--building", metavar="B", help="building id")
+    p.add_argument("--floor", type=int, metavar="F", help="floor number")
+    p.add_argument("--graph", metavar="FILE", help="graph.json ({nodes: [{id, x_m, y_m}], "
+                   "edges: [[id, id]]}) or GeoJSON LineStrings (lon/lat, with --building)")
+    p.add_argument("--pilot", metavar="CSV", help="pilot locations (x_m,y_m)")
+    p.add_argument("--variance", type=float, metavar="V", help="kernel signal variance sf2, "
+                   "dBm^2 (default: fitted to the pilot fingerprints, else campaign.toml / "
+                   "Table 6.1)")
+    p.add_argument("--lengthscale", type=float, metavar="L", help="kernel length scale, m")
+    p.add_argument("--noise", type=float, metavar="N", help="noise variance sn2, dBm^2")
+    p.add_argument("--budget", type=float, metavar="METRES", help="walk length budget, m")
+    p.add_argument("--start", metavar="ID|LAT,LON", help="start vertex (default the first)")
+    p.add_argument("--end", metavar="ID|LAT,LON", help="end vertex (default the start: a tour)")
+    p.add_argument("--method", default="ga", choices=["ga", "greedy", "exact", "seq-ga"],
+                   help="planner (default ga; several walkers: ga = joint, seq-ga = "
+                   "SEQ-ALLOC-GA)")
+    p.add_argument("--walkers", type=int, default=1, metavar="N", help="number of surveyors")
+    p.add_argument("--budgets", type=_floats, metavar="B1,B2,...", help="each walker's budget")
+    p.add_argument("--depots", metavar="ID,ID,...", help="depots walkers start from and may "
+                   "end at (default the start)")
+    p.add_argument("--spacing", type=float, default=2.5, metavar="M",
+                   help="grid graph spacing, m (default 2.5)")
+    p.add_argument("--sample-spacing", type=float, default=0.5, metavar="M",
+                   help="sample interval along walks, m (default 0.5)")
+    p.add_argument("--population", type=int, default=100, help="GA population (default 100)")
+    p.add_argument("--generations", type=int, default=50, help="GA generations (default 50)")
+    p.add_argument("--time-limit", type=float, default=600.0, metavar="S",
+                   help="exact: give up after S seconds (default 600)")
+    p.add_argument("--score", metavar="WALK", help="score this walk (GeoJSON LineString or "
+                   "JSON vertex ids) instead of planning")
+    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    p.add_argument("--out", metavar="DIR", required=True, help="output folder")
+    p.set_defaults(func=_cmd_plan_survey)
+
+
+def _cmd_plan_survey(args) -> int:
+    from fpkit.io.config import ConfigError
+    from fpkit.io.site import SiteError
+    from fpkit.survey.graph import GraphError
+    from fpkit.survey.planners import PlanError
+    from fpkit.survey.run import SurveyError, plan_survey
+
+    try:
+        r = plan_survey(budget_m=args.budget, out=args.out, dataset=args.dataset,
+                        site=args.site, building=args.building, floor=args.floor,
+                        graph_file=args.graph, pilot_file=args.pilot,
+                        variance=args.variance, lengthscale=args.lengthscale,
+                        noise=args.noise, start=args.start, end=args.end,
+                        method=args.method, walkers=args.walkers, budgets=args.budgets,
+                        depots=args.depots.split(",") if args.depots else None,
+                        spacing_m=args.spacing, sample_m=args.sample_spacing, seed=args.seed,
+                        population=args.population, generations=args.generations,
+                        time_limit_s=args.time_limit, score_file=args.score)
+    except (SurveyError, PlanError, GraphError, ConfigError, SiteError) as e:
+        raise UsageError(str(e)) from None
+    print(r.text())
+    return EXIT_OK
+
+
 def _add_demo(sub) -> None:
     p = sub.add_parser(
         "demo", help="run every stage on the bundled demo campaign",
@@ -376,7 +458,8 @@ def build_parser() -> argparse.ArgumentParser:
         prog="fpkit",
         description="Offline data analysis and localization for crowdsourced Wi-Fi "
         "fingerprints. Run 'fpkit COMMAND --help' for a command's options.",
-        epilog="Stage still to come: plan-survey.")
+        epilog="Every stage: ingest, process, localize, score, report, plan-survey (and demo "
+        "runs the first five on the bundled demo campaign).")
     parser.add_argument("--version", action="version", version=f"fpkit {__version__}")
     parser.add_argument("-v", "--verbose", action="store_true", help="log progress details")
     parser.add_argument("--debug", action="store_true",
@@ -388,6 +471,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_localize(sub)
     _add_score(sub)
     _add_report(sub)
+    _add_plan_survey(sub)
     _add_import_fingerprints(sub)
     _add_simulate(sub)
     _add_demo(sub)

@@ -18,7 +18,7 @@ log-diagonals of factors; no matrix is inverted.
 from __future__ import annotations
 
 import numpy as np
-from scipy.linalg import cho_factor, solve_triangular
+from scipy.linalg import cho_factor, cholesky, solve_triangular
 from scipy.spatial.distance import cdist
 
 _JITTER = 1e-9
@@ -390,3 +390,145 @@ class IndependentGPs:
             mu[:, cols] = mu_g
             var[:, cols] = c[:, None] * g.variance[None, :]
         return mu, var
+
+
+# ------------------------------------------------------------------ incremental information
+#
+# Scoring (6.1.1) and survey planning (3.1.8) both need the information that noisy observations
+# add about the noise-free field at target points V, given earlier observations D, many times
+# over with D growing. Both forms below keep Cholesky factors and extend or condition them,
+# never refitting from scratch.
+
+
+def _append_chol(L: np.ndarray, cross: np.ndarray, chol_new: np.ndarray) -> np.ndarray:
+    """Cholesky factor of [[A, X], [X', Y]] from A's factor ``L``, ``cross = L^-1 X`` and the
+    factor of ``Y - cross' cross``."""
+    n, k = L.shape[0], chol_new.shape[0]
+    out = np.zeros((n + k, n + k))
+    out[:n, :n] = L
+    out[n:, :n] = cross.T
+    out[n:, n:] = chol_new
+    return out
+
+
+class FloorPosterior:
+    """The GP on a floor's grid given the locations surveyed so far, updated per submission
+    (module docstring).
+
+    Parameters
+    ----------
+    grid_xy : array (G, 2)
+        Target points ``V``, m.
+    variance, lengthscale, noise : float
+        Kernel sf2 (dBm^2), l (m), observation noise sn2 (dBm^2), Table 6.1 by default.
+    kernel : str
+        One of :data:`fpkit.gp.KERNELS`. The exponential kernel (the thesis's) keeps ``K_VV``
+        well conditioned on a 2 m grid; the squared exponential makes it numerically singular
+        there, and then this and the dense formula both measure the jitter.
+    """
+
+    def __init__(self, grid_xy, *, variance: float = 50.0, lengthscale: float = 20.0,
+                 noise: float = 10.0, kernel: str = "exponential"):
+        self.grid_xy = np.asarray(grid_xy, float).reshape(-1, 2)
+        self.kw = dict(variance=variance, lengthscale=lengthscale, kernel=kernel)
+        self.noise = float(noise)
+        kvv = kernel_matrix(self.grid_xy, self.grid_xy, **self.kw)
+        self.prior_var = np.diag(kvv).copy()
+        kvv[np.diag_indices_from(kvv)] += _JITTER * variance
+        self.L_V = cholesky(kvv, lower=True, check_finite=False)     # fixed: K_VV
+        g = len(self.grid_xy)
+        self.d_xy = np.zeros((0, 2))
+        self.L_A = np.zeros((0, 0))      # chol(K_DD + sn2 I)
+        self.B = np.zeros((0, g))        # L_A^-1 K_DV: the heatmap and Sigma_VS|D
+        self.E = np.zeros((g, 0))        # L_V^-1 K_VD
+        self.L_M = np.zeros((0, 0))      # chol(Sigma_DD|V + sn2 I)
+
+    def _terms(self, s_xy):
+        k_vs = kernel_matrix(self.grid_xy, s_xy, **self.kw)
+        k_ss = kernel_matrix(s_xy, s_xy, **self.kw)
+        e_s = solve_triangular(self.L_V, k_vs, lower=True, check_finite=False)
+        p = k_ss.copy()                  # Sigma_SS|D + sn2 I
+        q = k_ss - e_s.T @ e_s           # Sigma_SS|V,D + sn2 I
+        if len(self.d_xy):
+            k_ds = kernel_matrix(self.d_xy, s_xy, **self.kw)
+            c = solve_triangular(self.L_A, k_ds, lower=True, check_finite=False)
+            p -= c.T @ c
+            f = solve_triangular(self.L_M, k_ds - self.E.T @ e_s, lower=True,
+                                 check_finite=False)
+            q -= f.T @ f
+        else:
+            c = f = np.zeros((0, len(s_xy)))
+        p[np.diag_indices_from(p)] += self.noise
+        q[np.diag_indices_from(q)] += self.noise
+        l_p = cholesky(p, lower=True, check_finite=False)
+        l_q = cholesky(q, lower=True, check_finite=False)
+        mi = float(np.log(np.diag(l_p)).sum() - np.log(np.diag(l_q)).sum())
+        return mi, k_vs, e_s, c, l_p, f, l_q
+
+    def gain(self, s_xy) -> float:
+        """MI (nats) the locations ``s_xy`` would add, without recording them."""
+        s_xy = np.asarray(s_xy, float).reshape(-1, 2)
+        return self._terms(s_xy)[0] if len(s_xy) else 0.0
+
+    def add(self, s_xy) -> float:
+        """Record observations at ``s_xy``; return the MI (nats) they added."""
+        s_xy = np.asarray(s_xy, float).reshape(-1, 2)
+        if not len(s_xy):
+            return 0.0
+        mi, k_vs, e_s, c, l_p, f, l_q = self._terms(s_xy)
+        # B's new rows: L_P^-1 (K_SV - C' B) = L_P^-1 Sigma_SV|D
+        self.B = np.vstack([self.B, solve_triangular(l_p, k_vs.T - c.T @ self.B, lower=True,
+                                                     check_finite=False)])
+        self.L_A = _append_chol(self.L_A, c, l_p)
+        self.L_M = _append_chol(self.L_M, f, l_q)
+        self.E = np.hstack([self.E, e_s])
+        self.d_xy = np.vstack([self.d_xy, s_xy])
+        return mi
+
+    def variance(self) -> np.ndarray:
+        """Posterior variance of the noise-free field at every grid point (the heatmap)."""
+        return self.prior_var - (self.B * self.B).sum(axis=0)
+
+
+class Conditioner:
+    """Conditional covariances of the noise-free field given noisy observations at ``D`` and,
+    optionally, the noise-free field at targets ``V``: ``Sigma_AB|D`` and ``Sigma_AB|V,D``.
+
+    The information observations at ``S`` (noise ``N``) add about ``f_V`` given ``y_D`` is then
+    ``1/2 ln|Sigma_SS|D + N| - 1/2 ln|Sigma_SS|V,D + N|`` (3.1.8 minus its value at D alone).
+    """
+
+    def __init__(self, target_xy, given_xy, *, variance: float, lengthscale: float,
+                 noise: float, kernel: str = "exponential"):
+        self.kw = dict(variance=float(variance), lengthscale=float(lengthscale), kernel=kernel)
+        self.noise = float(noise)
+        v = np.asarray(target_xy, float).reshape(-1, 2)
+        d = np.asarray(given_xy, float).reshape(-1, 2)
+        self.given_xy = d
+        kdd = kernel_matrix(d, d, **self.kw) if len(d) else np.zeros((0, 0))
+        kdd[np.diag_indices_from(kdd)] += self.noise
+        self._L_D = cholesky(kdd, lower=True) if len(d) else np.zeros((0, 0))
+        kvv = kernel_matrix(v, v, **self.kw)
+        kvv[np.diag_indices_from(kvv)] += _JITTER * self.kw["variance"]
+        kvd = kernel_matrix(v, d, **self.kw) if len(d) else np.zeros((len(v), 0))
+        self._L_VD = cholesky(np.block([[kvv, kvd], [kvd.T, kdd]]), lower=True)
+        self._vd_xy = np.vstack([v, d])
+
+    def covariances(self, a_xy, b_xy=None) -> tuple[np.ndarray, np.ndarray]:
+        """``(Sigma_AB|D, Sigma_AB|V,D)`` (B defaults to A)."""
+        a_xy = np.asarray(a_xy, float).reshape(-1, 2)
+        same = b_xy is None
+        b_xy = a_xy if same else np.asarray(b_xy, float).reshape(-1, 2)
+        k = kernel_matrix(a_xy, b_xy, **self.kw)
+        c1 = k.copy()
+
+        def white(L, x_xy, pts):
+            return solve_triangular(L, kernel_matrix(x_xy, pts, **self.kw), lower=True,
+                                    check_finite=False)
+        if len(self.given_xy):
+            ua = white(self._L_D, self.given_xy, a_xy)
+            ub = ua if same else white(self._L_D, self.given_xy, b_xy)
+            c1 -= ua.T @ ub
+        wa = white(self._L_VD, self._vd_xy, a_xy)
+        wb = wa if same else white(self._L_VD, self._vd_xy, b_xy)
+        return c1, k - wa.T @ wb

@@ -6,7 +6,7 @@ field on its floor's grid ``V`` (``grid_m`` spacing inside the perimeter), given
 ``D`` surveyed on that floor before it (upload order); ``beta`` is 1 for point and 3 for path
 uploads (Table 6.1). Only the locations matter, never the RSS values.
 
-:class:`FloorPosterior` keeps each floor's posterior and updates it per submission, never
+:class:`fpkit.gp.FloorPosterior` (the GP maths lives in :mod:`fpkit.gp`) keeps each floor's posterior and updates it per submission, never
 refitting from scratch:
 
 - ``MI(f_V; y_S | y_D) = H(y_S | y_D) - H(y_S | f_V, y_D)``
@@ -35,104 +35,12 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
-from scipy.linalg import cholesky, solve_triangular
 
-from fpkit import gp
+from fpkit.gp import FloorPosterior  # noqa: F401 - re-exported: the scoring posterior
 from fpkit.buildings import Building, load_buildings
 from fpkit.io.config import ScoringParams
 
 log = logging.getLogger(__name__)
-JITTER = 1e-8
-
-
-def _append_chol(L: np.ndarray, cross: np.ndarray, chol_new: np.ndarray) -> np.ndarray:
-    """Cholesky factor of [[A, X], [X', Y]] from A's factor ``L``, ``cross = L^-1 X`` and the
-    factor of ``Y - cross' cross``."""
-    n, k = L.shape[0], chol_new.shape[0]
-    out = np.zeros((n + k, n + k))
-    out[:n, :n] = L
-    out[n:, :n] = cross.T
-    out[n:, n:] = chol_new
-    return out
-
-
-class FloorPosterior:
-    """The GP on a floor's grid given the locations surveyed so far, updated per submission
-    (module docstring).
-
-    Parameters
-    ----------
-    grid_xy : array (G, 2)
-        Target points ``V``, m.
-    variance, lengthscale, noise : float
-        Kernel sf2 (dBm^2), l (m), observation noise sn2 (dBm^2), Table 6.1 by default.
-    kernel : str
-        One of :data:`fpkit.gp.KERNELS`. The exponential kernel (the thesis's) keeps ``K_VV``
-        well conditioned on a 2 m grid; the squared exponential makes it numerically singular
-        there, and then this and the dense formula both measure the jitter.
-    """
-
-    def __init__(self, grid_xy, *, variance: float = 50.0, lengthscale: float = 20.0,
-                 noise: float = 10.0, kernel: str = "exponential"):
-        self.grid_xy = np.asarray(grid_xy, float).reshape(-1, 2)
-        self.kw = dict(variance=variance, lengthscale=lengthscale, kernel=kernel)
-        self.noise = float(noise)
-        kvv = gp.kernel_matrix(self.grid_xy, self.grid_xy, **self.kw)
-        self.prior_var = np.diag(kvv).copy()
-        kvv[np.diag_indices_from(kvv)] += JITTER * variance
-        self.L_V = cholesky(kvv, lower=True, check_finite=False)     # fixed: K_VV
-        g = len(self.grid_xy)
-        self.d_xy = np.zeros((0, 2))
-        self.L_A = np.zeros((0, 0))      # chol(K_DD + sn2 I)
-        self.B = np.zeros((0, g))        # L_A^-1 K_DV: the heatmap and Sigma_VS|D
-        self.E = np.zeros((g, 0))        # L_V^-1 K_VD
-        self.L_M = np.zeros((0, 0))      # chol(Sigma_DD|V + sn2 I)
-
-    def _terms(self, s_xy):
-        k_vs = gp.kernel_matrix(self.grid_xy, s_xy, **self.kw)
-        k_ss = gp.kernel_matrix(s_xy, s_xy, **self.kw)
-        e_s = solve_triangular(self.L_V, k_vs, lower=True, check_finite=False)
-        p = k_ss.copy()                  # Sigma_SS|D + sn2 I
-        q = k_ss - e_s.T @ e_s           # Sigma_SS|V,D + sn2 I
-        if len(self.d_xy):
-            k_ds = gp.kernel_matrix(self.d_xy, s_xy, **self.kw)
-            c = solve_triangular(self.L_A, k_ds, lower=True, check_finite=False)
-            p -= c.T @ c
-            f = solve_triangular(self.L_M, k_ds - self.E.T @ e_s, lower=True,
-                                 check_finite=False)
-            q -= f.T @ f
-        else:
-            c = f = np.zeros((0, len(s_xy)))
-        p[np.diag_indices_from(p)] += self.noise
-        q[np.diag_indices_from(q)] += self.noise
-        l_p = cholesky(p, lower=True, check_finite=False)
-        l_q = cholesky(q, lower=True, check_finite=False)
-        mi = float(np.log(np.diag(l_p)).sum() - np.log(np.diag(l_q)).sum())
-        return mi, k_vs, e_s, c, l_p, f, l_q
-
-    def gain(self, s_xy) -> float:
-        """MI (nats) the locations ``s_xy`` would add, without recording them."""
-        s_xy = np.asarray(s_xy, float).reshape(-1, 2)
-        return self._terms(s_xy)[0] if len(s_xy) else 0.0
-
-    def add(self, s_xy) -> float:
-        """Record observations at ``s_xy``; return the MI (nats) they added."""
-        s_xy = np.asarray(s_xy, float).reshape(-1, 2)
-        if not len(s_xy):
-            return 0.0
-        mi, k_vs, e_s, c, l_p, f, l_q = self._terms(s_xy)
-        # B's new rows: L_P^-1 (K_SV - C' B) = L_P^-1 Sigma_SV|D
-        self.B = np.vstack([self.B, solve_triangular(l_p, k_vs.T - c.T @ self.B, lower=True,
-                                                     check_finite=False)])
-        self.L_A = _append_chol(self.L_A, c, l_p)
-        self.L_M = _append_chol(self.L_M, f, l_q)
-        self.E = np.hstack([self.E, e_s])
-        self.d_xy = np.vstack([self.d_xy, s_xy])
-        return mi
-
-    def variance(self) -> np.ndarray:
-        """Posterior variance of the noise-free field at every grid point (the heatmap)."""
-        return self.prior_var - (self.B * self.B).sum(axis=0)
 
 
 def floor_grid(building: Building, grid_m: float) -> np.ndarray:

@@ -22,7 +22,7 @@ from __future__ import annotations
 import gzip
 import json
 import os
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -206,7 +206,6 @@ def ingest_ilc(floor_dirs: list[str | os.PathLike], out: str | os.PathLike, *,
                     skipped.append((str(f), str(e)))
                     continue
                 start = int(tr.meta.get("startTime", tr.waypoints["t_ms"].iloc[0]))
-                end = int(tr.meta.get("endTime", tr.waypoints["t_ms"].iloc[-1]))
                 sid = submission_id(tr.trace_id, start, 1, start)
                 wp = tr.waypoints
                 lat, lon = geo.to_latlon(wp["x_m"], wp["y_m"])

@@ -1,0 +1,269 @@
+"""Exact survey planning: depth-first branch and bound over walks, with an admissible bound.
+
+Search. Walks grow edge by edge from the start; a walk ending at an allowed end vertex is a
+candidate solution. A partial walk is pruned when the end is out of reach of its remaining
+budget, when an equivalent walk was already expanded (on a lattice graph the samples, hence the
+utility and every continuation, depend only on the current vertex and the multiset of edges
+walked, not their order), or when an upper bound on every continuation's utility is no better
+than the best walk found so far (the incumbent, first from :func:`fpkit.survey.planners.greedy`).
+Children are tried in order of their own gain, so good incumbents come early.
+
+Bound. For a partial walk with samples ``A`` (pilots included) and room for at most ``m`` more
+edge traversals, any continuation ``T = T_1 u ... u T_m`` (traversal ``i`` samples its edge's
+interior points and its head vertex) satisfies
+
+    MI(f_V; y_T | y_A) <= MI(f_T; y_T | y_A)                    (f_V -> f_T -> y_T)
+                        = H(y_T | y_A) - H(noise_T)
+                       <= sum_i [H(y_T_i | y_A) - H(noise_T_i)]  (conditioning reduces entropy)
+
+so each traversal is bounded by the *field* information of its samples given ``A`` alone:
+``g(e) = 1/2 ln|I + Sigma_{T_e T_e | A} / sn2|`` (the larger of its two directions). A second or
+later traversal of the same edge is conditioned on at least that edge's interior samples, so it
+is bounded by the same quantity given only the pilots and one pass of the interior, computed
+once. The bound is the best sum of ``m`` such terms over edges the walk can still traverse and
+return from. It rests only on the chain rule and on conditioning reducing entropy, not on
+submodularity of the target MI (which fails for samples off the targets in general), so the
+search is exact: when it finishes, the incumbent is optimal (``Plan.optimal``).
+
+The per-node state is the conditional covariance of the universe of sample points given ``A``
+(and given ``A`` and ``f_V``), updated by a rank-k downdate per traversal (a k x k Cholesky and
+a triangular solve; k = samples per edge), so a child's gain and the bound's terms are small
+log-determinants read from it.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+
+import numpy as np
+
+from fpkit.survey import _kernels as K
+from fpkit.survey.planners import EPS, Plan, PlanError, SurveyProblem, greedy
+
+log = logging.getLogger(__name__)
+
+
+class _Search:
+    def __init__(self, problem: SurveyProblem, time_limit_s: float, node_limit: int):
+        u = problem.utility
+        if not u.lattice:
+            raise PlanError("exact planning needs a graph whose edges are whole multiples of "
+                            f"the sample spacing ({u.spacing_m:g} m), e.g. a grid graph with "
+                            "--spacing a multiple of it")
+        self.p, self.u, self.g = problem, u, problem.graph
+        g = self.g
+        self.noise = u.noise
+        self.e_min = float(g.length_m.min())
+        self.dend = problem.end_dist()
+        self.ends = set(problem.ends)
+        self.deadline = time.perf_counter() + time_limit_s
+        self.node_limit = node_limit
+        E = len(g.edges)
+        # samples of traversing edge e forwards (a -> b: interior + b) and backwards (+ a)
+        k = max(len(x) for x in u.edge_interior) + 1
+        if any(len(x) + 1 != k for x in u.edge_interior):
+            raise PlanError("exact planning needs edges of equal length (a grid graph)")
+        self.k = k
+        fwd = np.array([np.r_[u.edge_interior[e], g.edges[e, 1]] for e in range(E)], np.int64)
+        bwd = np.array([np.r_[u.edge_interior[e], g.edges[e, 0]] for e in range(E)], np.int64)
+        self.dir_samples = np.vstack([fwd, bwd])                    # (2E, k)
+        self.dir_tail = np.r_[g.edges[:, 0], g.edges[:, 1]]
+        self.dir_head = np.r_[g.edges[:, 1], g.edges[:, 0]]
+        self.dir_len = np.r_[g.length_m, g.length_m]
+        self.dir_edge = np.r_[np.arange(E), np.arange(E)]
+        self.out_dirs = [np.flatnonzero(self.dir_tail == v) for v in range(g.n)]
+        # consecutive traversals: (p, d) with head(p) = tail(d)
+        pairs = [(p_, d_) for p_ in range(2 * E) for d_ in self.out_dirs[self.dir_head[p_]]]
+        self.pair_prev = np.array([a for a, _ in pairs], np.int64)
+        self.pair_next = np.array([b for _, b in pairs], np.int64)
+        # later passes of an edge: field information of interior + both ends given D and
+        # one pass of the interior
+        self.repeat = np.empty(E)
+        for e in range(E):
+            inner = u.edge_interior[e]
+            both = np.r_[inner, g.edges[e]]
+            c = u.C_D[np.ix_(both, both)]
+            if len(inner):
+                ci = u.C_D[np.ix_(inner, inner)] + self.noise * np.eye(len(inner))
+                x = np.linalg.solve(ci, u.C_D[np.ix_(inner, both)])
+                c = c - u.C_D[np.ix_(both, inner)] @ x
+            self.repeat[e] = 0.5 * np.linalg.slogdet(np.eye(len(both)) + c / self.noise)[1]
+        self.best_gain = -np.inf
+        self.best_walk: list[int] | None = None
+        self.nodes = 0
+        self.pruned_bound = 0
+        self.pruned_seen = 0
+        self.seen: set = set()
+        self.gave_up = ""
+
+    def offer(self, walk, gain) -> None:
+        if gain > self.best_gain + 1e-12:
+            self.best_gain, self.best_walk = gain, list(walk)
+
+    def _bipartite(self) -> np.ndarray | None:
+        g = self.g
+        color = -np.ones(g.n, np.int64)
+        for root in range(g.n):
+            if color[root] >= 0:
+                continue
+            color[root], stack = 0, [root]
+            while stack:
+                a = stack.pop()
+                for b in g.neighbors[a]:
+                    if color[b] < 0:
+                        color[b] = 1 - color[a]
+                        stack.append(int(b))
+                    elif color[b] == color[a]:
+                        return None
+        return color
+
+    def _reach(self, v: int, r: float) -> np.ndarray:
+        """Directions a walk at ``v`` with ``r`` metres left can traverse and still end."""
+        return np.flatnonzero(self.g.dist[v, self.dir_tail] + self.dir_len
+                              + self.dend[self.dir_head] <= r + EPS)
+
+    def _points(self, dirs: np.ndarray) -> np.ndarray:
+        """Universe points the directions ``dirs`` sample, and their tails (sorted)."""
+        mask = np.zeros(len(self.u.universe_xy), bool)
+        mask[self.dir_samples[dirs]] = True
+        mask[self.dir_tail[dirs]] = True
+        return np.flatnonzero(mask)
+
+    def run(self) -> None:
+        u = self.u
+        start = self.p.start
+        self.color = self._bipartite()
+        r = self.p.budget_m
+        ids = self._points(self._reach(start, r))
+        ids = np.union1d(ids, [start])
+        C = u.C_D[np.ix_(ids, ids)]
+        Q = u.C_VD[np.ix_(ids, ids)]
+        pos = -np.ones(len(u.universe_xy), np.int64)
+        pos[ids] = np.arange(len(ids))
+        p0 = pos[[start]]
+        gain0, C, Q = self._observe(C, Q, p0)
+        if start in self.ends:
+            self.offer([start], gain0)
+        self._dfs([start], r, ids, C, Q, gain0, np.zeros(len(self.g.edges), np.int16))
+
+    def _observe(self, C, Q, p):
+        """Gain of observing positions ``p`` (rows of C, Q) and the downdated C, Q."""
+        n = self.noise * np.eye(len(p))
+        L1 = np.linalg.cholesky(C[np.ix_(p, p)] + n)
+        L2 = np.linalg.cholesky(Q[np.ix_(p, p)] + n)
+        x1 = np.linalg.solve(L1, C[p, :])
+        x2 = np.linalg.solve(L2, Q[p, :])
+        gain = float(np.log(np.diag(L1)).sum() - np.log(np.diag(L2)).sum())
+        return gain, C - x1.T @ x1, Q - x2.T @ x2
+
+    def _bound(self, v, r, pos, C, gain) -> float:
+        """``gain`` plus the best sum, over walks of the remaining traversals from ``v``, of
+        each traversal's field information given A and the traversal before it (module
+        docstring; a dynamic programme over traversal directions)."""
+        rd = self._reach(v, r)
+        m = int(np.floor((r + EPS) / self.e_min))
+        if not len(rd) or m <= 0:
+            return gain
+        loc = -np.ones(len(self.dir_tail), np.int64)
+        loc[rd] = np.arange(len(rd))
+        first = rd[self.dir_tail[rd] == v]
+        ok = (loc[self.pair_prev] >= 0) & (loc[self.pair_next] >= 0)
+        pp, pn = self.pair_prev[ok], self.pair_next[ok]
+        best = K.walk_bound(C, pos[self.dir_samples[first]], loc[first],
+                            pos[self.dir_samples[pp]], pos[self.dir_samples[pn]], loc[pp],
+                            loc[pn], self.dend[self.dir_head[rd]], len(rd), m, self.e_min,
+                            float(r), self.noise, 0.0 if v in self.ends else -np.inf)
+        return gain + best if np.isfinite(best) else gain
+
+    def _dfs(self, walk, r, ids, C, Q, gain, counts) -> None:
+        self.nodes += 1
+        if self.nodes % 1024 == 0:
+            if time.perf_counter() > self.deadline:
+                self.gave_up = "time limit"
+            elif self.nodes > self.node_limit:
+                self.gave_up = "node limit"
+        if self.gave_up:
+            return
+        v = walk[-1]
+        dirs = self.out_dirs[v]
+        dirs = dirs[self.dir_len[dirs] + self.dend[self.dir_head[dirs]] <= r + EPS]
+        if not len(dirs):
+            return
+        pos = -np.ones(len(self.u.universe_xy), np.int64)
+        pos[ids] = np.arange(len(ids))
+        last = r < 2 * self.e_min - EPS          # room for one more traversal only
+        if not last and self._bound(v, r, pos, C, gain) <= self.best_gain + 1e-9:
+            self.pruned_bound += 1
+            return
+        P = pos[self.dir_samples[dirs]]                       # (children, k)
+        dgs = K.step_gains(C, Q, P, self.noise)
+        if last:                                  # leaves: no state to carry on
+            for d, dg in zip(dirs, dgs):
+                if int(self.dir_head[d]) in self.ends:
+                    walk.append(int(self.dir_head[d]))
+                    self.offer(walk, gain + float(dg))
+                    walk.pop()
+            return
+        for c in np.argsort(-dgs, kind="stable"):
+            d, dg = int(dirs[c]), float(dgs[c])
+            e, head = int(self.dir_edge[d]), int(self.dir_head[d])
+            counts[e] += 1
+            key = (head, counts.tobytes())
+            if key in self.seen:
+                self.pruned_seen += 1
+                counts[e] -= 1
+                continue
+            self.seen.add(key)
+            r2 = r - float(self.dir_len[d])
+            keep_ids = self._points(self._reach(head, r2))
+            keep = pos[keep_ids]
+            C2 = K.downdate(C, P[c], keep, self.noise)
+            Q2 = K.downdate(Q, P[c], keep, self.noise)
+            walk.append(head)
+            if head in self.ends:
+                self.offer(walk, gain + dg)
+            self._dfs(walk, r2, keep_ids, C2, Q2, gain + dg, counts)
+            walk.pop()
+            counts[e] -= 1
+            if self.gave_up:
+                return
+
+
+def branch_and_bound(problem: SurveyProblem, *, seed: int | None = 0,
+                     time_limit_s: float = 600.0, node_limit: int = 50_000_000,
+                     incumbent: list[int] | None = None) -> Plan:
+    """The optimal walk (module docstring), or the best found when a limit stops the search
+    (``optimal`` False, ``message`` says which limit).
+
+    Parameters
+    ----------
+    problem : SurveyProblem
+        On a lattice grid graph (equal edges, a whole number of sample spacings).
+    time_limit_s, node_limit : limits of the search.
+    incumbent : list of int, optional
+        A known walk (e.g. from GA) to start from; greedy's walk is used as well.
+    """
+    t0 = time.perf_counter()
+    search = _Search(problem, time_limit_s, node_limit)
+    u = problem.utility
+    start = greedy(problem)
+    search.offer(start.walk, start.gain_nats)
+    if incumbent is not None:
+        search.offer(incumbent, u.gain(incumbent))
+    import sys
+    old = sys.getrecursionlimit()
+    sys.setrecursionlimit(max(old, 10_000))
+    try:
+        search.run()
+    finally:
+        sys.setrecursionlimit(old)
+    walk = search.best_walk
+    gain = u.gain(walk)
+    optimal = not search.gave_up
+    msg = (f"proved optimal: {search.nodes:,} nodes, {search.pruned_bound:,} pruned by the "
+           f"bound, {search.pruned_seen:,} equivalent walks skipped" if optimal else
+           f"gave up ({search.gave_up}) after {search.nodes:,} nodes; best walk found returned")
+    log.info("exact: %s", msg)
+    return Plan("exact", [walk], u.base_nats + gain, gain, [problem.graph.walk_length(walk)],
+                time.perf_counter() - t0, optimal=optimal, message=msg, walk_gains=[gain])

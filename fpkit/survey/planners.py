@@ -1,0 +1,500 @@
+"""Survey planners behind one interface (thesis Sec. 3.2, Ch. 5).
+
+``plan(problem, method=..., seed=...)`` with a :class:`SurveyProblem` ``(graph, start, end,
+budget, utility)`` returns a :class:`Plan`: the walk(s) as vertex indices, utility and gain
+(nats), lengths (m), run time and, for ``exact``, whether optimality was proved.
+
+- ``greedy``: Alg. 1, the vertex of best marginal benefit-cost ratio added while the shortest
+  walk through the chosen vertices fits the budget (exact Held-Karp order up to
+  :data:`EXACT_ORDER_MAX` chosen vertices, cheapest insertion + 2-opt beyond), lazily
+  evaluated: candidates are re-scored in batches in the order of their last ratio, and a
+  round stops once the best fresh ratio beats every stale one.
+- ``ga``: Sec. 3.2.2: Alg. 2 initialisation, tournaments of 10, single-point crossover at a
+  common vertex, local-extension mutation (Fig. 3.2) of 90% of the offspring, population and
+  generations as parameters. Where the thesis is silent (:class:`GAParams`): one crossover
+  per population member per generation; a mutation that would exceed the budget is retried at
+  up to 3 positions; the update keeps the best 10% of the parents, then the offspring, then
+  the other parents, each utility once (a tour and its reverse are one solution); on graphs
+  without the cycles Fig. 3.2 needs (a corridor) the extension is a spur out and back; 20% of
+  each generation are fresh Alg. 2 walks. Without the last two, walks that use the whole
+  budget can no longer change (extension only lengthens them) and 2 of 5 seeds stalled 6%
+  below the optimum on Area One at 40 m (``benchmarks/ipp.py``); with them all 6 seeds tried
+  reach it at 40-50 m. ``GAParams(elite_share=1, immigrant_share=0)`` is the plain
+  (mu + lambda) update.
+- ``exact``: :func:`fpkit.survey.exact.branch_and_bound`.
+- Several walkers (Sec. 5.2): :func:`plan_walkers` (``seq-ga``, the SEQ-ALLOC-GA baseline, and
+  ``joint-ga``, block-coordinate re-planning of each walker given the others).
+
+Learned planners (thesis Ch. 4-5) would be one more ``method`` with the same inputs and
+output.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from fpkit.survey.graph import FloorGraph
+from fpkit.survey.utility import PathUtility
+
+EXACT_ORDER_MAX = 9
+EPS = 1e-9
+
+
+class PlanError(ValueError):
+    """A planning problem without a solution (unreachable end, budget too small)."""
+
+
+@dataclass
+class SurveyProblem:
+    """``<G, v_s, v_t, f_D, B>`` (Sec. 3.1.1): vertex indices ``start`` and ``end`` (``ends``:
+    any of several, for walkers that may finish at any depot), budget in metres."""
+
+    graph: FloorGraph
+    start: int
+    end: int | None
+    budget_m: float
+    utility: PathUtility
+    ends: tuple[int, ...] = ()
+
+    def __post_init__(self):
+        g = self.graph
+        self.ends = tuple(int(e) for e in (self.ends or (self.end,)))
+        for v in (self.start, *self.ends):
+            if not 0 <= int(v) < g.n:
+                raise PlanError(f"vertex index {v} is not in the graph")
+        reach = [e for e in self.ends if np.isfinite(g.dist[self.start, e])]
+        if not reach:
+            raise PlanError(f"the end {'vertices are' if len(self.ends) > 1 else 'vertex is'} "
+                            f"not reachable from the start {g.ids[self.start]!r}")
+        need = min(g.dist[self.start, e] for e in reach)
+        if need > self.budget_m + EPS:
+            raise PlanError(f"budget {self.budget_m:g} m is below the shortest walk from "
+                            f"{g.ids[self.start]!r} to the end ({need:.2f} m)")
+        self.ends = tuple(reach)
+
+    def end_dist(self) -> np.ndarray:
+        """Distance from every vertex to the nearest allowed end, m."""
+        return self.graph.dist[:, list(self.ends)].min(axis=1)
+
+
+@dataclass
+class Plan:
+    method: str
+    walks: list                      # vertex-index lists
+    utility_nats: float              # f_D of all walks together
+    gain_nats: float                 # minus f_D of no walk
+    lengths_m: list
+    seconds: float
+    optimal: bool = False
+    message: str = ""
+    walk_gains: list = field(default_factory=list)   # each walk's own gain given the earlier
+    history: list = field(default_factory=list)      # best gain per generation (ga)
+
+    @property
+    def walk(self) -> list:
+        return self.walks[0]
+
+
+# ------------------------------------------------------------------------------------------
+# orders through required vertices (the Steiner TSP of Alg. 1) on the metric closure
+
+
+def _order_cost(dist, order) -> float:
+    return float(sum(dist[a, b] for a, b in zip(order[:-1], order[1:])))
+
+
+def held_karp(dist: np.ndarray, s: int, t: int, req: list[int]) -> list[int]:
+    """The shortest order s -> req (all, any order) -> t on a metric ``dist`` (exact DP)."""
+    req = [v for v in dict.fromkeys(req) if v not in (s, t)]
+    k = len(req)
+    if k == 0:
+        return [s, t]
+    d = dist[np.ix_(req, req)]
+    full = 1 << k
+    cost = np.full((full, k), np.inf)
+    parent = -np.ones((full, k), np.int64)
+    for j in range(k):
+        cost[1 << j, j] = dist[s, req[j]]
+    for mask in range(1, full):
+        row = cost[mask]
+        if not np.isfinite(row).any():
+            continue
+        outside = [j for j in range(k) if not mask >> j & 1]
+        if not outside:
+            continue
+        inside = [i for i in range(k) if mask >> i & 1]
+        sub = row[inside][:, None] + d[np.ix_(inside, outside)]
+        best = sub.argmin(axis=0)
+        for col, j in enumerate(outside):
+            nm = mask | (1 << j)
+            c = sub[best[col], col]
+            if c < cost[nm, j]:
+                cost[nm, j] = c
+                parent[nm, j] = inside[best[col]]
+    last = cost[full - 1] + dist[req, t]
+    j = int(np.argmin(last))
+    mask, order = full - 1, []
+    while j >= 0:
+        order.append(req[j])
+        pj = parent[mask, j]
+        mask ^= 1 << j
+        j = int(pj)
+    return [s, *order[::-1], t]
+
+
+def _two_opt(dist, order) -> list[int]:
+    order = list(order)
+    improved = True
+    while improved:
+        improved = False
+        for i in range(1, len(order) - 2):
+            for j in range(i + 1, len(order) - 1):
+                a, b, c, d = order[i - 1], order[i], order[j], order[j + 1]
+                if dist[a, c] + dist[b, d] < dist[a, b] + dist[c, d] - 1e-9:
+                    order[i:j + 1] = order[i:j + 1][::-1]
+                    improved = True
+    return order
+
+
+def order_through(dist, s: int, t: int, req: list[int]) -> list[int]:
+    """A short order visiting ``req``: exact while small, insertion + 2-opt beyond."""
+    req = [v for v in dict.fromkeys(req) if v not in (s, t)]
+    if len(req) <= EXACT_ORDER_MAX:
+        return held_karp(dist, s, t, req)
+    order = [s, t]
+    for v in req:
+        inc = [dist[order[i], v] + dist[v, order[i + 1]] - dist[order[i], order[i + 1]]
+               for i in range(len(order) - 1)]
+        i = int(np.argmin(inc))
+        order.insert(i + 1, v)
+    return _two_opt(dist, order)
+
+
+def expand(graph: FloorGraph, order: list[int]) -> list[int]:
+    """A walk (adjacent vertices) through ``order`` by shortest paths."""
+    walk = [order[0]]
+    for a, b in zip(order[:-1], order[1:]):
+        if a != b:
+            walk += graph.shortest(a, b)[1:]
+    return walk
+
+
+# ------------------------------------------------------------------------------------------
+# greedy (Alg. 1)
+
+
+def greedy(problem: SurveyProblem, batch: int = 16) -> Plan:
+    g, u, B = problem.graph, problem.utility, problem.budget_m
+    t0 = time.perf_counter()
+    s = problem.start
+    t = min(problem.ends, key=lambda e: g.dist[s, e])
+    chosen: list[int] = []
+    order = [s, t]
+    walk = expand(g, order)
+    length, value = g.walk_length(walk), u.gain(walk)
+    stale = {v: np.inf for v in range(g.n)}
+    while True:
+        cands = sorted((v for v in stale if v not in walk), key=lambda v: -stale[v])
+        best = None
+        done = set()
+        while cands:
+            chunk = [v for v in cands if v not in done][:batch]
+            if not chunk:
+                break
+            orders = [order_through(g.dist, s, t, chosen + [v]) for v in chunk]
+            costs = [_order_cost(g.dist, o) for o in orders]
+            ok = [i for i, c in enumerate(costs) if c <= B + EPS]
+            for i, v in enumerate(chunk):
+                done.add(v)
+                if i not in ok:
+                    stale[v] = -np.inf               # cannot fit now, nor later
+            if ok:
+                walks = [expand(g, orders[i]) for i in ok]
+                vals = u.gains(walks)
+                for i, w, val in zip(ok, walks, vals):
+                    ratio = (val - value) / max(costs[i] - length, 1e-6)
+                    stale[chunk[i]] = ratio
+                    if best is None or ratio > best[0]:
+                        best = (ratio, chunk[i], orders[i], w, val, costs[i])
+            rest = [stale[v] for v in cands if v not in done]
+            if best is not None and (not rest or best[0] >= max(rest)):
+                break
+        if best is None:
+            break
+        _, v, order, walk, value, length = best
+        chosen.append(v)
+        del stale[v]
+    return Plan("greedy", [walk], u.base_nats + value, value, [g.walk_length(walk)],
+                time.perf_counter() - t0, walk_gains=[value])
+
+
+# ------------------------------------------------------------------------------------------
+# genetic algorithm (Sec. 3.2.2)
+
+
+@dataclass
+class GAParams:
+    """GA settings: the thesis's (population, generations, tournament size, share mutated;
+    Table 3.2) and the choices it leaves open (module docstring)."""
+
+    population: int = 100
+    generations: int = 50
+    tournament: int = 10
+    mutation_share: float = 0.9
+    pairs: int | None = None          # crossovers per generation (default: population)
+    mutation_tries: int = 3           # positions tried before a mutation is given up
+    elite_share: float = 0.1          # parents kept ahead of the offspring in each update
+    immigrant_share: float = 0.2      # fresh Alg. 2 walks added to the offspring each generation
+
+
+def _walk_len(g: FloorGraph, walk) -> float:
+    return float(sum(g.length_m[g.edge_of[(a, b)]] for a, b in zip(walk[:-1], walk[1:])))
+
+
+def init_chromosome(problem: SurveyProblem, rng: np.random.Generator,
+                    max_tries: int = 1000) -> list[int]:
+    """Alg. 2: a random walk from the start to half the budget, a shortest path to the end,
+    then random vertices inserted where they lengthen it least while it stays within the
+    other half; restarted when the result exceeds the budget."""
+    g, B = problem.graph, problem.budget_m
+    dend = problem.end_dist()
+    for _ in range(max_tries):
+        seq, used = [problem.start], 0.0
+        while True:
+            nb = g.neighbors[seq[-1]]
+            if not len(nb):
+                break
+            v = int(rng.choice(nb))
+            step = g.edge_length(seq[-1], v)
+            if used + step > 0.5 * B:
+                break
+            seq.append(v)
+            used += step
+        mid = seq[-1]
+        ends = [e for e in problem.ends if np.isfinite(g.dist[mid, e])]
+        if not ends:
+            continue
+        end = int(rng.choice([e for e in ends if g.dist[mid, e] <= dend[mid] + EPS]))
+        seq2 = g.shortest(mid, end)
+        l2 = _walk_len(g, seq2)
+        while l2 < 0.5 * B:
+            pool = np.setdiff1d(np.arange(g.n), np.array(seq + seq2))
+            if not len(pool):
+                break
+            v = int(rng.choice(pool))
+            inc = [g.dist[a, v] + g.dist[v, b] - g.edge_length(a, b)
+                   for a, b in zip(seq2[:-1], seq2[1:])]
+            if not inc or not np.isfinite(min(inc)):
+                break
+            i = int(np.argmin(inc))
+            cand = seq2[:i + 1] + g.shortest(seq2[i], v)[1:] + g.shortest(v, seq2[i + 1])[1:] \
+                + seq2[i + 2:]
+            lc = _walk_len(g, cand)
+            if lc > 0.5 * B:
+                break
+            seq2, l2 = cand, lc
+        chrom = seq + seq2[1:]
+        if used + l2 <= B + EPS:
+            return chrom
+    raise PlanError("could not initialise a walk within the budget (Alg. 2 kept exceeding "
+                    "it); is the budget close to the shortest walk?")
+
+
+def crossover(a: list[int], b: list[int], rng: np.random.Generator) -> list[list[int]]:
+    """Single-point crossover at a common intermediate vertex (both offspring)."""
+    pa = {}
+    for i, v in enumerate(a[1:-1], 1):
+        pa.setdefault(v, []).append(i)
+    pb = {}
+    for j, v in enumerate(b[1:-1], 1):
+        pb.setdefault(v, []).append(j)
+    common = sorted(set(pa) & set(pb))
+    if not common:
+        return []
+    v = common[int(rng.integers(len(common)))]
+    i = pa[v][int(rng.integers(len(pa[v])))]
+    j = pb[v][int(rng.integers(len(pb[v])))]
+    return [b[:j] + a[i:], a[:i] + b[j:]]
+
+
+def mutate(g: FloorGraph, walk: list[int], rng: np.random.Generator) -> list[int] | None:
+    """Local extension (Fig. 3.2): between two adjacent intermediate vertices v_i, v_j insert a
+    common neighbour v_k, or a detour v_i -> a -> b -> v_j through their own neighbours; where
+    the graph has no such cycle (corridors), a spur v_i -> a -> v_i."""
+    if len(walk) < 2:
+        return None
+    lo, hi = (1, len(walk) - 3) if len(walk) >= 4 else (0, len(walk) - 2)
+    i = int(rng.integers(lo, hi + 1))
+    vi, vj = walk[i], walk[i + 1]
+    ni, nj = set(g.neighbors[vi].tolist()), set(g.neighbors[vj].tolist())
+    common = sorted((ni & nj) - {vi, vj})
+    if common:
+        k = common[int(rng.integers(len(common)))]
+        return walk[:i + 1] + [k] + walk[i + 1:]
+    pairs = [(a, b) for a in sorted(ni - {vj}) for b in sorted(nj - {vi})
+             if a != b and (a, b) in g.edge_of]
+    if pairs:
+        a, b = pairs[int(rng.integers(len(pairs)))]
+        return walk[:i + 1] + [a, b] + walk[i + 1:]
+    # no cycle through v_i and v_j (a corridor, a tree): extend by a spur out and back
+    spurs = sorted(ni - {vj})
+    if not spurs:
+        return None
+    a = spurs[int(rng.integers(len(spurs)))]
+    return walk[:i + 1] + [a, vi] + walk[i + 1:]
+
+
+def ga(problem: SurveyProblem, params: GAParams = GAParams(), seed: int | None = 0,
+       initial: list[list[int]] | None = None, given=()) -> Plan:
+    """Sec. 3.2.2; ``initial`` walks join the first population; ``given`` walks (other
+    surveyors') are observed too (the gain is of the walk together with them)."""
+    g, u, B = problem.graph, problem.utility, problem.budget_m
+    t0 = time.perf_counter()
+    rng = np.random.default_rng(seed)
+    ends = set(problem.ends)
+    pop = [list(w) for w in (initial or []) if _walk_len(g, w) <= B + EPS]
+    while len(pop) < params.population:
+        pop.append(init_chromosome(problem, rng))
+    base = u.joint_gain(list(given)) if given else 0.0
+    fit = list(u.gains(pop, given=given))
+    history = [max(fit) - base]
+    for _ in range(params.generations):
+        kids = []
+        for _ in range(params.pairs or params.population):
+            parents = []
+            for _ in range(2):
+                entrants = rng.choice(len(pop), size=min(params.tournament, len(pop)),
+                                      replace=False)
+                parents.append(pop[int(max(entrants, key=lambda k: fit[k]))])
+            for child in crossover(parents[0], parents[1], rng):
+                if child[-1] in ends and _walk_len(g, child) <= B + EPS:
+                    if rng.random() < params.mutation_share:
+                        for _ in range(params.mutation_tries):
+                            m = mutate(g, child, rng)
+                            if m is not None and _walk_len(g, m) <= B + EPS:
+                                child = m
+                                break
+                    kids.append(child)
+        # random immigrants (Alg. 2 walks) keep suffixes in the pool that crossover can use
+        kids += [init_chromosome(problem, rng)
+                 for _ in range(int(round(params.immigrant_share * params.population)))]
+        if kids:
+            kfit = list(u.gains(kids, given=given))
+            # parents and offspring merged, best first; walks of equal utility (a tour and
+            # its reverse, the same edges in another order) kept once, for diversity
+            merged = {}
+            order = np.argsort(fit)[::-1]
+            n_elite = max(1, int(round(params.elite_share * params.population)))
+            elite = [(pop[i], fit[i]) for i in order[:n_elite]]
+            rest = [(pop[i], fit[i]) for i in order[n_elite:]]
+            kid_pairs = sorted(zip(kids, kfit), key=lambda wf: -wf[1])
+            pool = elite + kid_pairs + rest if params.elite_share < 1 else \
+                sorted(elite + kid_pairs + rest, key=lambda wf: -wf[1])   # (mu + lambda)
+            for w, f in pool:
+                merged.setdefault(round(float(f), 10), (w, f))
+            best = list(merged.values())[:params.population]
+            pop = [list(w) for w, _ in best]
+            fit = [f for _, f in best]
+        history.append(max(fit) - base)
+    k = int(np.argmax(fit))
+    gain = fit[k] - base
+    return Plan("ga", [pop[k]], u.base_nats + fit[k], gain, [_walk_len(g, pop[k])],
+                time.perf_counter() - t0, walk_gains=[gain], history=history)
+
+
+# ------------------------------------------------------------------------------------------
+# several walkers (Sec. 5.2)
+
+
+def plan_walkers(graph: FloorGraph, utility: PathUtility, starts: list[int],
+                 budgets: list[float], depots: list[int], *, method: str = "joint-ga",
+                 params: GAParams = GAParams(), seed: int | None = 0, rounds: int = 3) -> Plan:
+    """Walks for N walkers from ``starts`` with their ``budgets``, each ending at any of
+    ``depots``, maximising the joint utility (5.2.1).
+
+    ``seq-ga`` (SEQ-ALLOC-GA): walkers planned one after another in the given order, each by
+    GA given the walks before it. ``joint-ga``: SEQ-ALLOC-GA in decreasing-budget order, then
+    ``rounds`` of block-coordinate ascent: each walker re-planned by GA given all the others
+    (seeded with its current walk, so the joint utility never decreases).
+    """
+    if len(starts) != len(budgets):
+        raise PlanError(f"{len(starts)} walkers but {len(budgets)} budgets")
+    t0 = time.perf_counter()
+    problems = [SurveyProblem(graph, s, None, b, utility, ends=tuple(depots))
+                for s, b in zip(starts, budgets)]
+    order = list(range(len(problems)))
+    if method == "joint-ga":
+        order = sorted(order, key=lambda i: -budgets[i])
+    elif method != "seq-ga":
+        raise PlanError(f"unknown multi-walker method {method!r} (seq-ga, joint-ga)")
+    walks: list = [None] * len(problems)
+    sub_seed = np.random.SeedSequence(seed if seed is not None else None)
+    seeds = iter(sub_seed.generate_state(64))
+    for i in order:
+        given = [w for w in walks if w is not None]
+        walks[i] = ga(problems[i], params, seed=int(next(seeds)), given=given).walk
+    if method == "joint-ga":
+        best = utility.joint_gain(walks)
+        for _ in range(rounds):
+            improved = False
+            for i in order:
+                others = [w for j, w in enumerate(walks) if j != i]
+                p = ga(problems[i], params, seed=int(next(seeds)), initial=[walks[i]],
+                       given=others)
+                cand = walks[:i] + [p.walk] + walks[i + 1:]
+                val = utility.joint_gain(cand)
+                if val > best + 1e-9:
+                    walks, best, improved = cand, val, True
+            if not improved:
+                break
+    gain = utility.joint_gain(walks)
+    own, seen = [], []
+    for w in walks:
+        own.append(utility.joint_gain(seen + [w]) - (utility.joint_gain(seen) if seen else 0.0))
+        seen.append(w)
+    return Plan(method, walks, utility.base_nats + gain, gain,
+                [graph.walk_length(w) for w in walks], time.perf_counter() - t0,
+                walk_gains=own)
+
+
+# ------------------------------------------------------------------------------------------
+
+
+METHODS = ("greedy", "ga", "exact")
+
+
+def plan(problem: SurveyProblem, method: str = "ga", seed: int | None = 0, **options) -> Plan:
+    """Plan one walk for ``problem`` with ``method`` (``greedy``, ``ga``, ``exact``).
+
+    Options: ``ga``: ``population``, ``generations``, ``tournament``, ``mutation_share``;
+    ``exact``: ``time_limit_s``, ``node_limit``, ``incumbent`` (a walk to start from).
+    """
+    if method == "greedy":
+        return greedy(problem)
+    if method == "ga":
+        return ga(problem, GAParams(**options), seed=seed)
+    if method == "exact":
+        from fpkit.survey.exact import branch_and_bound
+        return branch_and_bound(problem, seed=seed, **options)
+    raise PlanError(f"unknown method {method!r} (known: {', '.join(METHODS)})")
+
+
+def check_walk(problem: SurveyProblem, walk) -> None:
+    """Raise :class:`PlanError` unless ``walk`` is connected, starts and ends where the
+    problem says and fits the budget."""
+    g = problem.graph
+    if not walk or walk[0] != problem.start or walk[-1] not in problem.ends:
+        raise PlanError("the walk does not start and end where the problem says")
+    if not g.is_walk(walk):
+        raise PlanError("the walk uses a pair of vertices without an edge")
+    if g.walk_length(walk) > problem.budget_m + 1e-6:
+        raise PlanError(f"the walk ({g.walk_length(walk):.2f} m) exceeds the budget "
+                        f"({problem.budget_m:g} m)")
+
+
+__all__ = ["SurveyProblem", "Plan", "PlanError", "GAParams", "plan", "plan_walkers", "greedy",
+           "ga", "held_karp", "order_through", "expand", "check_walk", "init_chromosome",
+           "crossover", "mutate"]

@@ -1,0 +1,449 @@
+"""``fpkit plan-survey``: build the floor graph and utility, plan (or score) walks, write
+``plan.json``, ``plan.geojson`` and ``plan.png``.
+
+Inputs, in order of precedence: a graph file (``--graph``, JSON nodes/edges in metres or GeoJSON
+LineStrings) or a grid over a building's perimeter (``--spacing``) from a dataset or a bare site
+file; pilot locations from ``--pilot`` (CSV ``x_m,y_m``) or the dataset's valid fingerprints on
+that floor; kernel hyperparameters from ``--variance/--lengthscale/--noise``, else fitted to
+the pilot fingerprints (:func:`pilot_hyperparameters`), else ``campaign.toml [scoring]`` /
+Table 6.1.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import logging
+import os
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from fpkit.buildings import Building, buildings_of, load_buildings
+from fpkit.io.config import CampaignConfig, ScoringParams, read_campaign_toml
+from fpkit.survey.graph import FloorGraph, GraphError, graph_from_geojson, graph_from_json, \
+    grid_graph
+from fpkit.survey.planners import (GAParams, Plan, PlanError, SurveyProblem, check_walk, plan,
+                                   plan_walkers)
+from fpkit.survey.utility import PathUtility, walk_samples
+
+log = logging.getLogger(__name__)
+MARKER = ".fpkit-plan"
+
+
+class SurveyError(Exception):
+    """A plan-survey run that cannot proceed (bad input, unknown building or floor)."""
+
+
+@dataclass
+class Hyper:
+    variance: float
+    lengthscale: float
+    noise: float
+    source: str
+
+
+@dataclass
+class SurveyResult:
+    plan: Plan
+    graph: FloorGraph
+    utility: PathUtility
+    hyper: Hyper
+    out: Path | None
+    files: dict = field(default_factory=dict)
+    variance_before: float = float("nan")
+    variance_after: float = float("nan")
+
+    def text(self) -> str:
+        p = self.plan
+        lines = [f"{p.method}: {len(p.walks)} walk(s) on {self.graph.n} vertices / "
+                 f"{len(self.graph.edges)} edges; kernel sf2 {self.hyper.variance:.3g} dBm^2, "
+                 f"l {self.hyper.lengthscale:.3g} m, sn2 {self.hyper.noise:.3g} dBm^2 "
+                 f"({self.hyper.source}); {len(self.utility.pilot_xy)} pilot locations"]
+        for i, (w, L, gn) in enumerate(zip(p.walks, p.lengths_m, p.walk_gains or
+                                           [p.gain_nats])):
+            ids = [self.graph.ids[v] for v in w]
+            shown = " ".join(map(str, ids if len(ids) <= 24 else ids[:12] + ["..."] + ids[-6:]))
+            lines.append(f"  walk {i + 1}: {L:.1f} m, gain {gn:.4f} nats: {shown}")
+        lines += [f"utility f_D {p.utility_nats:.4f} nats (gain over the pilots "
+                  f"{p.gain_nats:.4f} nats)",
+                  f"mean predictive variance at the targets {self.variance_before:.3f} -> "
+                  f"{self.variance_after:.3f} dBm^2 "
+                  f"({100 * (1 - self.variance_after / self.variance_before):.1f}% lower)",
+                  f"run time {p.seconds:.2f} s"
+                  + (f"; {p.message}" if p.message else "")]
+        if p.method == "exact":
+            lines.append("optimal: " + ("yes (proved)" if p.optimal else "not proved"))
+        for k, f in self.files.items():
+            lines.append(f"{k}: {f}")
+        return "\n".join(lines)
+
+
+# ---- inputs ------------------------------------------------------------------------------
+
+
+def read_pilot_csv(path: str | os.PathLike) -> np.ndarray:
+    """Pilot locations from a CSV with columns ``x_m,y_m`` (m)."""
+    src = os.fspath(path)
+    try:
+        with open(src, newline="", encoding="utf-8") as fh:
+            rows = list(csv.DictReader(fh))
+    except FileNotFoundError:
+        raise SurveyError(f"{src}: file not found") from None
+    if not rows or not {"x_m", "y_m"} <= set(rows[0]):
+        raise SurveyError(f"{src}: expected a header with x_m,y_m")
+    out = []
+    for i, r in enumerate(rows, start=2):
+        try:
+            out.append((float(r["x_m"]), float(r["y_m"])))
+        except (TypeError, ValueError):
+            raise SurveyError(f"{src}:{i}: x_m, y_m are not numbers ({r})") from None
+    xy = np.array(out, float)
+    if not np.isfinite(xy).all():
+        raise SurveyError(f"{src}: a pilot location is not finite")
+    return xy
+
+
+def pilot_hyperparameters(x_xy: np.ndarray, rss: np.ndarray, min_heard: int = 5
+                          ) -> Hyper | None:
+    """Kernel hyperparameters from pilot fingerprints: one maximum-likelihood GP per access
+    point heard in ``min_heard`` or more of them (:func:`fpkit.gp.fit_per_output`, fill -100
+    dBm), pooled by the median of each AP's length scale, signal variance and noise variance.
+    None when no AP qualifies."""
+    from fpkit import gp
+    heard = (rss > -100).sum(axis=0) >= min_heard
+    if len(x_xy) < min_heard or not heard.any():
+        return None
+    y = rss[:, heard]
+    ell, ratio, _ = gp.fit_per_output(x_xy, y)
+    sf2 = np.empty(len(ell))
+    for j in range(len(ell)):
+        sf2[j] = gp.profile_loglik(x_xy, y[:, [j]], lengthscale=float(ell[j]),
+                                   noise_ratio=float(ratio[j]))[1][0]
+    return Hyper(float(np.median(sf2)), float(np.median(ell)), float(np.median(sf2 * ratio)),
+                 f"fitted to {len(x_xy)} pilot fingerprints, median of {int(heard.sum())} APs")
+
+
+def _dataset_pilots(dataset: Path, bid: str, floor: int):
+    from fpkit.io import dataset as dsio
+    from fpkit.process import fingerprint_matrix
+    fp = dsio.read_table(dataset, "fingerprints")
+    if fp.empty:
+        return np.zeros((0, 2)), None
+    fp = fp[(fp["building_id"].astype(str) == bid) & (fp["floor"] == floor) & fp["valid"]]
+    fp = fp.dropna(subset=["x_m", "y_m"])
+    if fp.empty:
+        return np.zeros((0, 2)), None
+    rss = dsio.read_table(dataset, "fingerprint_rss")
+    m, ids, _ = fingerprint_matrix(fp, rss[rss["fp_id"].isin(fp["fp_id"])])
+    xy = fp.set_index("fp_id").loc[ids, ["x_m", "y_m"]].to_numpy(float)
+    return xy, m
+
+
+def _vertex(graph: FloorGraph, spec: str) -> int:
+    s = str(spec).strip()
+    if "," in s:
+        try:
+            lat, lon = (float(t) for t in s.split(","))
+        except ValueError:
+            raise SurveyError(f"{spec!r} is neither a vertex id nor LAT,LON") from None
+        b = graph.building
+        if b is None or b.frame is None:
+            raise SurveyError(f"{spec!r}: LAT,LON needs a geo-referenced building")
+        x, y = b.frame.to_xy(np.array([lat]), np.array([lon]))
+        i = graph.nearest(float(x[0]), float(y[0]))
+        d = float(np.hypot(graph.xy[i, 0] - x[0], graph.xy[i, 1] - y[0]))
+        if d > 10:
+            raise SurveyError(f"{spec!r} is {d:.0f} m from the nearest vertex; is it on this "
+                              "floor?")
+        return i
+    try:
+        return graph.index(s)
+    except GraphError as e:
+        raise SurveyError(str(e)) from None
+
+
+def read_walk(graph: FloorGraph, path: str | os.PathLike) -> list[int]:
+    """A walk to score: GeoJSON (a LineString, lon/lat, its coordinates snapped to the nearest
+    vertices) or JSON (a list of vertex ids, or ``{"vertices": [...]}``)."""
+    src = os.fspath(path)
+    try:
+        d = json.loads(Path(src).read_text())
+    except FileNotFoundError:
+        raise SurveyError(f"{src}: file not found") from None
+    except json.JSONDecodeError as e:
+        raise SurveyError(f"{src}: not valid JSON ({e})") from None
+    if isinstance(d, dict) and "vertices" in d:
+        d = d["vertices"]
+    if isinstance(d, dict) and "walks" in d:
+        d = d["walks"][0]["vertices"]
+    if isinstance(d, list):
+        return [_vertex(graph, str(v)) for v in d]
+    feats = d.get("features", [d]) if isinstance(d, dict) else []
+    for f in feats:
+        g = f.get("geometry", f)
+        if g.get("type") == "LineString":
+            b = graph.building
+            if b is None or b.frame is None:
+                raise SurveyError(f"{src}: a lon/lat walk needs a geo-referenced building")
+            c = np.asarray(g["coordinates"], float)
+            x, y = b.frame.to_xy(c[:, 1], c[:, 0])
+            walk = [graph.nearest(px, py) for px, py in zip(x, y)]
+            return [v for i, v in enumerate(walk) if i == 0 or v != walk[i - 1]]
+    raise SurveyError(f"{src}: no LineString or vertex list in it")
+
+
+# ---- outputs -----------------------------------------------------------------------------
+
+
+def _prepare_out(out: Path) -> None:
+    if out.exists() and not out.is_dir():
+        raise SurveyError(f"{out} exists and is not a folder")
+    if out.is_dir() and any(out.iterdir()) and not (out / MARKER).exists():
+        raise SurveyError(f"{out} is not empty and not an earlier fpkit plan; not touching it "
+                          "(choose another --out)")
+    out.mkdir(parents=True, exist_ok=True)
+    (out / MARKER).write_text("written by fpkit plan-survey; replaced by the next plan here\n")
+
+
+def plan_geojson(result: SurveyResult) -> dict:
+    """Each walk as a LineString (lon/lat when geo-referenced, else local metres with
+    ``"planar": true``) and its sample points."""
+    g, u = result.graph, result.utility
+    b = g.building
+    geo = b is not None and b.frame is not None
+
+    def coords(xy):
+        if geo:
+            lat, lon = b.frame.to_latlon(xy[:, 0], xy[:, 1])
+            return [[round(float(a), 8), round(float(c), 8)] for a, c in zip(lon, lat)]
+        return [[round(float(a), 4), round(float(c), 4)] for a, c in xy]
+
+    feats = []
+    for i, (w, L) in enumerate(zip(result.plan.walks, result.plan.lengths_m)):
+        feats.append({"type": "Feature", "geometry": {"type": "LineString",
+                                                       "coordinates": coords(g.xy[w])},
+                      "properties": {"walk": i + 1, "kind": "walk", "length_m": round(L, 3),
+                                     "vertices": [g.ids[v] for v in w], "planar": not geo}})
+        s = walk_samples(g, w, u.spacing_m)
+        for j, c in enumerate(coords(s)):
+            feats.append({"type": "Feature", "geometry": {"type": "Point", "coordinates": c},
+                          "properties": {"walk": i + 1, "kind": "sample", "index": j,
+                                         "x_m": round(float(s[j, 0]), 4),
+                                         "y_m": round(float(s[j, 1]), 4)}})
+    return {"type": "FeatureCollection", "features": feats}
+
+
+def plan_figure(result: SurveyResult, path: Path) -> None:
+    """Floor outline, the uncertainty heatmap given the pilots (what is surveyed), the planned
+    walks numbered."""
+    import matplotlib
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+
+    from fpkit.scores import floor_figsize, grid_image
+    g, u, p = result.graph, result.utility, result.plan
+    b = g.building
+    lo, hi = g.xy.min(axis=0) - 2, g.xy.max(axis=0) + 2
+    if b is not None:
+        x0, y0, x1, y1 = b.bounds()
+        lo, hi = np.minimum(lo, [x0, y0]), np.maximum(hi, [x1, y1])
+    step = max(0.5, float(min(hi - lo)) / 60)
+    gx, gy = np.meshgrid(np.arange(lo[0], hi[0] + step / 2, step),
+                         np.arange(lo[1], hi[1] + step / 2, step))
+    pts = np.column_stack([gx.ravel(), gy.ravel()])
+    if b is not None:
+        pts = pts[b.contains(pts[:, 0], pts[:, 1])]
+    var = u.variance_after([], pts)
+    size = floor_figsize(b) if b is not None else (8.0, max(3.0, 8.0 * (hi[1] - lo[1]) /
+                                                           max(hi[0] - lo[0], 1) + 1.0))
+    fig, ax = plt.subplots(figsize=size, dpi=120, layout="constrained")
+    img, ext = grid_image(pts, np.sqrt(np.maximum(var, 0)))
+    im = ax.imshow(img, origin="lower", extent=ext, cmap="magma", vmin=0,
+                   vmax=np.sqrt(u.kw["variance"]), interpolation="nearest", alpha=0.9)
+    fig.colorbar(im, ax=ax, label="posterior std given the pilots (dB)", shrink=0.85)
+    if b is not None:
+        ax.plot(*np.vstack([b.perimeter_xy, b.perimeter_xy[:1]]).T, color="k", lw=1)
+    for a, c in g.edges:
+        ax.plot(*g.xy[[a, c]].T, color="0.75", lw=0.6, zorder=1)
+    ax.scatter(*g.xy.T, s=6, color="0.6", zorder=2)
+    if len(u.pilot_xy):
+        ax.scatter(*u.pilot_xy.T, s=14, marker="s", color="c", label="pilot locations",
+                   zorder=3)
+    colors = plt.get_cmap("tab10")
+    for i, w in enumerate(p.walks):
+        xy = g.xy[w]
+        ax.plot(*xy.T, color=colors(i % 10), lw=2.2, zorder=4,
+                label=f"walk {i + 1} ({p.lengths_m[i]:.0f} m)")
+        ax.scatter(*xy[0], s=70, marker="o", color=colors(i % 10), edgecolor="k", zorder=5)
+        mid = xy[len(xy) // 2]
+        ax.annotate(str(i + 1), mid, color="w", fontsize=10, weight="bold", ha="center",
+                    va="center", bbox=dict(boxstyle="circle", fc=colors(i % 10), ec="k"),
+                    zorder=6)
+    ax.set_aspect("equal")
+    ax.set(xlabel="x (m, east)", ylabel="y (m, north)",
+           title=f"{p.method}: utility {p.utility_nats:.2f} nats (gain {p.gain_nats:.2f}), "
+                 f"{sum(p.lengths_m):.0f} m")
+    fig.legend(loc="outside lower center", ncol=4, frameon=False, fontsize=8)
+    fig.savefig(path)
+    plt.close(fig)
+
+
+# ---- the run -----------------------------------------------------------------------------
+
+
+def plan_survey(*, budget_m: float | None, out: str | os.PathLike | None,
+                dataset: str | os.PathLike | None = None, site: str | os.PathLike | None = None,
+                building: str | None = None, floor: int | None = None,
+                graph_file: str | os.PathLike | None = None,
+                pilot_file: str | os.PathLike | None = None,
+                variance: float | None = None, lengthscale: float | None = None,
+                noise: float | None = None, start: str | None = None, end: str | None = None,
+                method: str = "ga", walkers: int = 1, budgets: list[float] | None = None,
+                depots: list[str] | None = None, spacing_m: float = 2.5,
+                sample_m: float = 0.5, seed: int = 0, population: int = 100,
+                generations: int = 50, time_limit_s: float = 600.0,
+                score_file: str | os.PathLike | None = None) -> SurveyResult:
+    """Plan survey walks (or score a given one) and write the outputs (module docstring)."""
+    t_start = time.perf_counter()
+    cfg = CampaignConfig()
+    b: Building | None = None
+    if dataset is not None:
+        from fpkit.io import dataset as dsio
+        if not dsio.is_dataset(dataset):
+            raise SurveyError(f"{dataset} is not an fpkit dataset")
+        toml = Path(dataset) / "campaign.toml"
+        if toml.exists():
+            cfg = read_campaign_toml(toml)
+        buildings = load_buildings(dataset)
+    elif site is not None:
+        from fpkit.io.site import read_site
+        buildings = buildings_of(read_site(site))
+    else:
+        buildings = {}
+    if building is not None:
+        if str(building) not in buildings:
+            known = ", ".join(sorted(buildings)) or "none"
+            raise SurveyError(f"unknown building {building!r} (known: {known})")
+        b = buildings[str(building)]
+        if floor is None:
+            raise SurveyError("give --floor with --building")
+        if b.floors and int(floor) not in b.floors:
+            raise SurveyError(f"building {building!r} has no floor {floor} (floors: "
+                              f"{', '.join(map(str, b.floors))})")
+    if graph_file is not None:
+        try:
+            doc = json.loads(Path(graph_file).read_text())
+        except FileNotFoundError:
+            raise SurveyError(f"{graph_file}: file not found") from None
+        except json.JSONDecodeError as e:
+            raise SurveyError(f"{graph_file}: not valid JSON ({e})") from None
+        if isinstance(doc, dict) and doc.get("type") in ("FeatureCollection", "Feature",
+                                                         "LineString", "MultiLineString"):
+            if b is None:
+                raise SurveyError("a GeoJSON graph needs --building (and a dataset or --site)")
+            graph = graph_from_geojson(doc, b, floor)
+        else:
+            graph = graph_from_json(doc, b, floor)
+    elif b is not None:
+        graph = grid_graph(b, spacing_m, floor=int(floor))
+    else:
+        raise SurveyError("give a floor (DATASET or --site with --building and --floor) or "
+                          "--graph")
+
+    pilot_xy, pilot_rss = np.zeros((0, 2)), None
+    if pilot_file is not None:
+        pilot_xy = read_pilot_csv(pilot_file)
+    elif dataset is not None and b is not None:
+        pilot_xy, pilot_rss = _dataset_pilots(Path(dataset), b.building_id, int(floor))
+    hyper = None
+    if variance is not None and lengthscale is not None and noise is not None:
+        hyper = Hyper(variance, lengthscale, noise, "given")
+    elif pilot_rss is not None:
+        hyper = pilot_hyperparameters(pilot_xy, pilot_rss)
+    if hyper is None:
+        sp: ScoringParams = cfg.scoring
+        hyper = Hyper(variance or sp.variance, lengthscale or sp.lengthscale_m,
+                      noise or sp.noise, "campaign.toml [scoring]" if dataset else
+                      "Table 6.1 defaults")
+    else:
+        hyper = Hyper(variance or hyper.variance, lengthscale or hyper.lengthscale,
+                      noise or hyper.noise, hyper.source)
+    try:
+        u = PathUtility(graph, variance=hyper.variance, lengthscale=hyper.lengthscale,
+                        noise=hyper.noise, pilot_xy=pilot_xy, spacing_m=sample_m)
+    except ValueError as e:
+        raise SurveyError(str(e)) from None
+
+    s = _vertex(graph, start) if start is not None else 0
+    e = _vertex(graph, end) if end is not None else s
+    if score_file is not None:
+        walk = read_walk(graph, score_file)
+        if not graph.is_walk(walk):
+            raise SurveyError(f"{score_file}: consecutive points are not joined by edges of "
+                              "the graph")
+        t0 = time.perf_counter()
+        gain = u.gain(walk)
+        result = Plan("score", [walk], u.base_nats + gain, gain, [graph.walk_length(walk)],
+                      time.perf_counter() - t0, walk_gains=[gain])
+    elif walkers > 1 or depots:
+        dep = [_vertex(graph, d) for d in (depots or [str(graph.ids[s])])]
+        bl = budgets or [budget_m] * walkers
+        if len(bl) != walkers:
+            raise SurveyError(f"--walkers {walkers} needs {walkers} budgets, got {len(bl)}")
+        if any(x is None for x in bl):
+            raise SurveyError("give --budget or --budgets")
+        starts = [dep[i % len(dep)] for i in range(walkers)]
+        m = {"ga": "joint-ga", "joint-ga": "joint-ga", "seq-ga": "seq-ga"}.get(method)
+        if m is None:
+            raise SurveyError(f"--method {method} plans one walker; several walkers use ga "
+                              "(joint) or seq-ga")
+        result = plan_walkers(graph, u, starts, bl, dep, method=m,
+                              params=GAParams(population, generations), seed=seed)
+    else:
+        if budget_m is None:
+            raise SurveyError("give --budget METRES")
+        problem = SurveyProblem(graph, s, e, budget_m, u)
+        opts = {"ga": dict(population=population, generations=generations),
+                "exact": dict(time_limit_s=time_limit_s), "greedy": {}}.get(method)
+        if opts is None:
+            raise SurveyError(f"unknown --method {method!r} (ga, greedy, exact, seq-ga)")
+        result = plan(problem, method, seed=seed, **opts)
+        check_walk(problem, result.walk)
+    targets = u.target_xy
+    vb = float(u.variance_after([], targets).mean())
+    va = float(u.variance_after(result.walks, targets).mean())
+    res = SurveyResult(result, graph, u, hyper, Path(out) if out else None,
+                       variance_before=vb, variance_after=va)
+    if out is not None:
+        outp = Path(out)
+        _prepare_out(outp)
+        doc = {"method": result.method, "seconds": round(result.seconds, 4),
+               "walks": [{"vertices": [graph.ids[v] for v in w], "length_m": round(L, 4),
+                          "utility_nats": round(u.base_nats + g, 6), "gain_nats": round(g, 6)}
+                         for w, L, g in zip(result.walks, result.lengths_m,
+                                            result.walk_gains or [result.gain_nats])],
+               "optimal": bool(result.optimal),
+               "utility_nats": round(result.utility_nats, 6),
+               "gain_nats": round(result.gain_nats, 6),
+               "mean_variance_before": round(vb, 6), "mean_variance_after": round(va, 6),
+               "kernel": {"variance": hyper.variance, "lengthscale_m": hyper.lengthscale,
+                          "noise": hyper.noise, "source": hyper.source},
+               "sample_spacing_m": sample_m, "pilots": len(pilot_xy), "seed": seed,
+               "message": result.message}
+        if walkers > 1:
+            doc["walks"] = [dict(w, walker=i + 1) for i, w in enumerate(doc["walks"])]
+        (outp / "plan.json").write_text(json.dumps(doc, indent=2) + "\n")
+        (outp / "plan.geojson").write_text(json.dumps(plan_geojson(res)) + "\n")
+        (outp / "graph.json").write_text(json.dumps(graph.to_json()) + "\n")
+        plan_figure(res, outp / "plan.png")
+        res.files = {"plan": outp / "plan.json", "geojson": outp / "plan.geojson",
+                     "figure": outp / "plan.png", "graph": outp / "graph.json"}
+    log.info("plan-survey done in %.1f s", time.perf_counter() - t_start)
+    return res
+
+
+__all__ = ["plan_survey", "SurveyError", "SurveyResult", "pilot_hyperparameters",
+           "read_pilot_csv", "read_walk", "PlanError", "GraphError"]

@@ -1,0 +1,357 @@
+"""Site-survey planning: floor graphs, the path utility against the dense formula, the planners
+(exact against brute-force enumeration, constraints, determinism), several walkers and
+`fpkit plan-survey`."""
+
+from __future__ import annotations
+
+import itertools
+import json
+
+import numpy as np
+import pytest
+
+from fpkit import gp
+from fpkit.buildings import Building
+from fpkit.cli import main
+from fpkit.survey.graph import FloorGraph, GraphError, graph_from_json, grid_graph
+from fpkit.survey.planners import (GAParams, PlanError, SurveyProblem, check_walk, crossover,
+                                   held_karp, mutate, plan, plan_walkers)
+from fpkit.survey.utility import PathUtility, walk_samples
+
+KW = dict(variance=50.0, lengthscale=8.0, noise=10.0)
+
+
+def grid(nx: int, ny: int, step: float = 2.5) -> FloorGraph:
+    ids = list(range(nx * ny))
+    xy = np.array([[(i % nx) * step, (i // nx) * step] for i in ids])
+    edges = [(i, i + 1) for i in ids if i % nx < nx - 1] + [(i, i + nx) for i in ids
+                                                            if i < nx * (ny - 1)]
+    return FloorGraph(ids, xy, edges, [step] * len(edges))
+
+
+def all_walks(g: FloorGraph, s: int, ends: set, budget: float):
+    """Every walk from s ending in ``ends`` within the budget (brute force)."""
+    out = []
+
+    def rec(w, left):
+        if w[-1] in ends:
+            out.append(list(w))
+        for nb in g.neighbors[w[-1]]:
+            L = g.edge_length(w[-1], nb)
+            if L <= left + 1e-9 and g.dist[nb, min(ends, key=lambda e: g.dist[nb, e])] \
+                    <= left - L + 1e-9:
+                w.append(int(nb))
+                rec(w, left - L)
+                w.pop()
+    rec([s], budget)
+    return out
+
+
+# ---- graphs ------------------------------------------------------------------------------
+
+def test_grid_graph_respects_the_outline():
+    # an L-shaped room: the notch has no vertices and no edge crosses it
+    ring = np.array([[0, 0], [10, 0], [10, 5], [5, 5], [5, 10], [0, 10], [0, 0]], float)
+    b = Building("L", "L room", (1,), None, ring)
+    g = grid_graph(b, 2.0, floor=1)
+    assert b.contains(g.xy[:, 0], g.xy[:, 1]).all()
+    assert not ((g.xy[:, 0] > 5.5) & (g.xy[:, 1] > 5.5)).any()
+    mid = (g.xy[g.edges[:, 0]] + g.xy[g.edges[:, 1]]) / 2
+    assert b.contains(mid[:, 0], mid[:, 1]).all()
+    assert np.allclose(g.length_m, 2.0)
+    # shortest paths: Manhattan distances on a connected grid
+    i, j = g.nearest(1, 1), g.nearest(1, 9)
+    assert g.dist[i, j] == pytest.approx(8.0)
+    p = g.shortest(i, j)
+    assert p[0] == i and p[-1] == j and g.walk_length(p) == pytest.approx(8.0)
+
+
+def test_graph_from_json_and_its_errors(tmp_path):
+    g = graph_from_json({"nodes": [{"id": "a", "x_m": 0, "y_m": 0},
+                                   {"id": "b", "x_m": 3, "y_m": 4}], "edges": [["a", "b"]]})
+    assert g.length_m.tolist() == [5.0] and g.index("b") == 1
+    with pytest.raises(GraphError, match="does not join two known node ids"):
+        graph_from_json({"nodes": [{"id": 0, "x_m": 0, "y_m": 0}], "edges": [[0, 7]]})
+    with pytest.raises(GraphError, match="same position"):
+        graph_from_json({"nodes": [{"id": 0, "x_m": 0, "y_m": 0},
+                                   {"id": 1, "x_m": 0, "y_m": 0}], "edges": [[0, 1]]})
+    with pytest.raises(GraphError, match="expected"):
+        graph_from_json({"nodes": [{"id": 0}], "edges": []})
+    bad = tmp_path / "g.json"
+    bad.write_text("{nope")
+    with pytest.raises(GraphError, match="not valid JSON"):
+        graph_from_json(bad)
+    with pytest.raises(GraphError, match="no vertex with id"):
+        g.index("zz")
+
+
+def test_graph_from_geojson_lines():
+    from fpkit.geo import LocalFrame
+    from fpkit.survey.graph import graph_from_geojson
+    frame = LocalFrame(43.26, -79.92)
+    ring = np.array([[0, 0], [20, 0], [20, 10], [0, 10], [0, 0]], float)
+    b = Building("B", "b", (1,), frame, ring)
+    pts = np.array([[1, 1], [11, 1], [11, 6], [1, 1]], float)      # a triangle of corridors
+    lat, lon = frame.to_latlon(pts[:, 0], pts[:, 1])
+    gj = {"type": "FeatureCollection", "features": [{"type": "Feature", "geometry": {
+        "type": "LineString", "coordinates": [[a, c] for a, c in zip(lon, lat)]}}]}
+    g = graph_from_geojson(gj, b, 1)
+    assert g.n == 3 and len(g.edges) == 3
+    assert sorted(np.round(g.length_m, 6)) == pytest.approx([5.0, 10.0, float(np.hypot(10, 5))])
+    assert np.allclose(g.latlon[:, 0], lat[:3]) or np.allclose(sorted(g.latlon[:, 0]),
+                                                              sorted(lat[:3]))
+
+
+# ---- utility -----------------------------------------------------------------------------
+
+def test_samples_every_d_metres_along_the_whole_walk():
+    g = graph_from_json({"nodes": [{"id": 0, "x_m": 0, "y_m": 0}, {"id": 1, "x_m": 1.2,
+                                                                   "y_m": 0},
+                                   {"id": 2, "x_m": 1.2, "y_m": 1.0}],
+                         "edges": [[0, 1], [1, 2]]})
+    s = walk_samples(g, [0, 1, 2], 0.5)
+    # arc lengths 0, .5, 1, 1.5, 2 and the end 2.2
+    assert np.allclose(s, [[0, 0], [0.5, 0], [1.0, 0], [1.2, 0.3], [1.2, 0.8], [1.2, 1.0]])
+    back = walk_samples(g, [0, 1, 0], 0.5)          # a revisited stretch is sampled again
+    assert len(back) == 6 and np.allclose(back[-1], [0, 0])
+
+
+@pytest.mark.parametrize("step", [2.5, 2.2])         # lattice and general graphs
+def test_utility_equals_the_dense_formula(step):
+    g = grid(4, 3, step)
+    rng = np.random.default_rng(3)
+    pilot = rng.uniform(0, 3 * step, (6, 2))
+    u = PathUtility(g, pilot_xy=pilot, **KW)
+    assert u.lattice == (step == 2.5)
+    walks = [[0, 1, 2, 6, 5, 1, 0], [0, 4, 8, 9, 10, 11], [5], [0, 1, 0, 1, 0]]
+    vals = u.gains(walks)
+    for w, val in zip(walks, vals):
+        s = walk_samples(g, w, 0.5)
+        dense = gp.mutual_information(g.xy, np.vstack([s, pilot]), **KW)
+        assert u.base_nats + val == pytest.approx(dense, rel=1e-7)
+        assert u(w) == pytest.approx(u.dense(w), rel=1e-7)
+    assert u.base_nats == pytest.approx(gp.mutual_information(g.xy, pilot, **KW), rel=1e-9)
+    # on a lattice a tour and its reverse sample the same places
+    if u.lattice:
+        assert u.gain([0, 1, 2, 6, 5, 1, 0]) == pytest.approx(u.gain([0, 1, 5, 6, 2, 1, 0]))
+    # several walks together (5.2.1)
+    s = np.vstack([walk_samples(g, w, 0.5) for w in walks[:2]] + [pilot])
+    assert u.base_nats + u.joint_gain(walks[:2]) == pytest.approx(
+        gp.mutual_information(g.xy, s, **KW), rel=1e-7)
+    # custom targets
+    t = rng.uniform(0, 5, (9, 2))
+    ut = PathUtility(g, pilot_xy=pilot, target_xy=t, **KW)
+    assert ut(walks[1]) == pytest.approx(gp.mutual_information(
+        t, np.vstack([walk_samples(g, walks[1], 0.5), pilot]), **KW), rel=1e-7)
+
+
+# ---- planners ----------------------------------------------------------------------------
+
+def test_held_karp_is_the_shortest_order():
+    rng = np.random.default_rng(0)
+    p = rng.uniform(0, 10, (7, 2))
+    d = np.hypot(*(p[:, None] - p[None]).transpose(2, 0, 1))
+    best = min(itertools.permutations([1, 2, 3, 4, 5]),
+               key=lambda o: d[0, o[0]] + sum(d[a, b] for a, b in zip(o[:-1], o[1:]))
+               + d[o[-1], 6])
+    o = held_karp(d, 0, 6, [1, 2, 3, 4, 5])
+    cost = lambda o: sum(d[a, b] for a, b in zip(o[:-1], o[1:]))
+    assert cost(o) == pytest.approx(cost([0, *best, 6]))
+
+
+@pytest.mark.parametrize("start,end,budget", [(0, 0, 12.5), (0, 8, 12.5), (4, 4, 15.0)])
+def test_exact_equals_brute_force(start, end, budget):
+    g = grid(3, 3)
+    u = PathUtility(g, pilot_xy=np.array([[1.0, 4.0], [4.5, 0.5]]), **KW)
+    pr = SurveyProblem(g, start, end, budget, u)
+    walks = all_walks(g, start, {end}, budget)
+    vals = u.gains(walks)
+    dense_best = max(u.dense(w) for w in walks)
+    p = plan(pr, "exact")
+    assert p.optimal
+    assert p.utility_nats == pytest.approx(dense_best, rel=1e-7)
+    assert p.gain_nats == pytest.approx(vals.max(), rel=1e-9)
+    check_walk(pr, p.walk)
+
+
+def test_exact_utility_never_decreases_with_budget():
+    g = grid(4, 3)
+    u = PathUtility(g, **KW)
+    vals = [plan(SurveyProblem(g, 0, 0, b, u), "exact").gain_nats for b in (5, 10, 15, 20)]
+    assert all(b >= a - 1e-12 for a, b in zip(vals, vals[1:]))
+
+
+def test_every_planner_keeps_the_constraints_and_seeds_repeat():
+    g = grid(5, 4)
+    u = PathUtility(g, pilot_xy=np.array([[2.0, 2.0]]), **KW)
+    pr = SurveyProblem(g, 0, 19, 30.0, u)
+    for method, kw in (("greedy", {}), ("ga", dict(population=30, generations=10)),
+                       ("exact", dict(time_limit_s=60))):
+        p = plan(pr, method, seed=7, **kw)
+        check_walk(pr, p.walk)
+        assert p.lengths_m[0] <= 30.0 + 1e-9 and p.gain_nats > 0
+        if method != "exact":
+            q = plan(pr, method, seed=7, **kw)
+            assert q.walk == p.walk
+    ex = plan(pr, "exact")
+    ga = plan(pr, "ga", seed=1, population=60, generations=40)
+    gr = plan(pr, "greedy")
+    assert ex.optimal and ex.gain_nats >= max(ga.gain_nats, gr.gain_nats) - 1e-9
+
+
+def test_ga_operators():
+    g = grid(4, 4)
+    rng = np.random.default_rng(0)
+    a, b = [0, 1, 5, 6, 2, 3], [0, 4, 5, 9, 10, 11, 7, 3]
+    kids = crossover(a, b, rng)
+    assert sorted(map(tuple, kids)) == sorted([(0, 4, 5, 6, 2, 3), (0, 1, 5, 9, 10, 11, 7, 3)])
+    assert crossover([0, 1, 3], [0, 2, 3], rng) == []
+    for _ in range(20):
+        m = mutate(g, [0, 1, 2, 3, 7], rng)
+        assert m is None or (g.is_walk(m) and m[0] == 0 and m[-1] == 7 and len(m) > 5)
+
+
+def test_problem_errors():
+    g = FloorGraph([0, 1, 2], np.array([[0, 0], [1, 0], [5, 5]]), [(0, 1)], [1.0])
+    u = PathUtility(g, **KW)
+    with pytest.raises(PlanError, match="not reachable"):
+        SurveyProblem(g, 0, 2, 100.0, u)
+    with pytest.raises(PlanError, match="below the shortest walk"):
+        SurveyProblem(g, 0, 1, 0.5, u)
+    with pytest.raises(PlanError, match="unknown method"):
+        plan(SurveyProblem(g, 0, 1, 3.0, u), "annealing")
+
+
+def test_several_walkers_from_depots():
+    g = grid(6, 3)
+    u = PathUtility(g, **KW)
+    depots = [0, 17]
+    budgets = [25.0, 10.0]
+    params = GAParams(population=30, generations=10)
+    seq = plan_walkers(g, u, [0, 17], budgets, depots, method="seq-ga", params=params, seed=2)
+    joint = plan_walkers(g, u, [0, 17], budgets, depots, method="joint-ga", params=params,
+                         seed=2)
+    for p in (seq, joint):
+        assert len(p.walks) == 2
+        for w, s, b in zip(p.walks, [0, 17], budgets):
+            assert w[0] == s and w[-1] in depots and g.is_walk(w)
+            assert g.walk_length(w) <= b + 1e-9
+        assert p.gain_nats == pytest.approx(u.joint_gain(p.walks))
+        assert sum(p.walk_gains) == pytest.approx(p.gain_nats)
+    again = plan_walkers(g, u, [0, 17], budgets, depots, method="joint-ga", params=params,
+                         seed=2)
+    assert again.walks == joint.walks
+
+
+# ---- the command line --------------------------------------------------------------------
+
+def _files(tmp_path):
+    nodes = [{"id": i, "x_m": (i % 4) * 2.5, "y_m": (i // 4) * 2.5} for i in range(12)]
+    edges = [[i, i + 1] for i in range(12) if i % 4 < 3] + [[i, i + 4] for i in range(8)]
+    (tmp_path / "graph.json").write_text(json.dumps({"nodes": nodes, "edges": edges}))
+    (tmp_path / "pilot.csv").write_text("x_m,y_m\n1.0,1.0\n6.0,4.0\n")
+
+
+def test_cli_plan_survey_without_a_dataset(tmp_path, capsys):
+    _files(tmp_path)
+    out = tmp_path / "out"
+    args = ["plan-survey", "--graph", str(tmp_path / "graph.json"), "--pilot",
+            str(tmp_path / "pilot.csv"), "--variance", "50", "--lengthscale", "8", "--noise",
+            "10", "--budget", "15", "--start", "0", "--end", "0", "--method", "exact",
+            "--out", str(out)]
+    assert main(args) == 0
+    text = capsys.readouterr().out
+    assert "optimal: yes (proved)" in text and "lower)" in text
+    doc = json.loads((out / "plan.json").read_text())
+    assert doc["method"] == "exact" and doc["optimal"] is True
+    w = doc["walks"][0]
+    assert w["vertices"][0] == 0 and w["vertices"][-1] == 0 and w["length_m"] <= 15
+    assert w["utility_nats"] > w["gain_nats"] > 0
+    gj = json.loads((out / "plan.geojson").read_text())
+    kinds = [f["properties"]["kind"] for f in gj["features"]]
+    assert kinds.count("walk") == 1 and kinds.count("sample") == int(w["length_m"] / 0.5) + 1
+    assert (out / "plan.png").stat().st_size > 10_000
+    # score the planned walk: the same utility
+    (tmp_path / "walk.json").write_text(json.dumps(w["vertices"]))
+    assert main(args[:-2] + ["--score", str(tmp_path / "walk.json"), "--out",
+                             str(tmp_path / "scored")]) == 0
+    scored = json.loads((tmp_path / "scored" / "plan.json").read_text())
+    assert scored["walks"][0]["gain_nats"] == pytest.approx(w["gain_nats"], rel=1e-9)
+    # GA and greedy with a seed are deterministic; an earlier plan is replaced
+    ga = args[:-4] + ["--method", "ga", "--seed", "3", "--population", "20",
+                      "--generations", "5", "--out", str(out)]
+    assert main(ga) == 0
+    first = json.loads((out / "plan.json").read_text())["walks"]
+    assert main(ga) == 0
+    assert json.loads((out / "plan.json").read_text())["walks"] == first
+
+
+def test_cli_plan_survey_errors(tmp_path, capsys):
+    _files(tmp_path)
+    base = ["plan-survey", "--graph", str(tmp_path / "graph.json"), "--variance", "50",
+            "--lengthscale", "8", "--noise", "10"]
+    assert main(base + ["--budget", "2", "--start", "0", "--end", "11", "--out",
+                        str(tmp_path / "a")]) == 2
+    assert "below the shortest walk" in capsys.readouterr().err
+    assert main(base + ["--budget", "20", "--start", "99", "--out", str(tmp_path / "b")]) == 2
+    assert "no vertex with id" in capsys.readouterr().err
+    foreign = tmp_path / "mine"
+    foreign.mkdir()
+    (foreign / "keep.txt").write_text("x")
+    assert main(base + ["--budget", "20", "--out", str(foreign)]) == 2
+    assert "not an earlier fpkit plan" in capsys.readouterr().err
+    assert (foreign / "keep.txt").read_text() == "x"
+    # an unreachable end
+    g = {"nodes": [{"id": 0, "x_m": 0, "y_m": 0}, {"id": 1, "x_m": 1, "y_m": 0},
+                   {"id": 2, "x_m": 9, "y_m": 9}], "edges": [[0, 1]]}
+    (tmp_path / "g2.json").write_text(json.dumps(g))
+    assert main(["plan-survey", "--graph", str(tmp_path / "g2.json"), "--budget", "50",
+                 "--start", "0", "--end", "2", "--out", str(tmp_path / "c")]) == 2
+    assert "not reachable" in capsys.readouterr().err
+
+
+def test_cli_plan_survey_on_a_dataset_floor(tmp_path, capsys):
+    from pathlib import Path
+
+    from fpkit.io import ingest
+    from fpkit.process import process
+    demo = Path(__file__).resolve().parents[1] / "datasets" / "demo-campaign"
+    ds = tmp_path / "ds"
+    ingest([demo / "uploads" / "LIB"], ds, site=demo / "site.geojson",
+           config=demo / "campaign.toml", progress=False)
+    process(ds, progress=False)
+    out = tmp_path / "plan"
+    assert main(["plan-survey", str(ds), "--building", "LIB", "--floor", "2", "--budget", "40",
+                 "--spacing", "5", "--method", "greedy", "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "fitted to" in text and "pilot fingerprints" in text
+    gj = json.loads((out / "plan.geojson").read_text())
+    lon, lat = gj["features"][0]["geometry"]["coordinates"][0]
+    assert -81 < lon < -79 and 43 < lat < 44
+    assert main(["plan-survey", str(ds), "--building", "LIB", "--floor", "9", "--budget", "40",
+                 "--out", str(tmp_path / "x")]) == 2
+    assert "has no floor 9" in capsys.readouterr().err
+    assert main(["plan-survey", str(ds), "--building", "NOPE", "--floor", "1", "--budget",
+                 "40", "--out", str(tmp_path / "y")]) == 2
+    assert "unknown building 'NOPE'" in capsys.readouterr().err
+    # the planned walk's GeoJSON scores back to the same utility
+    planned = json.loads((out / "plan.json").read_text())["walks"][0]
+    assert main(["plan-survey", str(ds), "--building", "LIB", "--floor", "2", "--spacing", "5",
+                 "--score", str(out / "plan.geojson"), "--out", str(tmp_path / "rescore")]) == 0
+    capsys.readouterr()
+    again = json.loads((tmp_path / "rescore" / "plan.json").read_text())["walks"][0]
+    assert again["vertices"] == planned["vertices"]
+    assert again["gain_nats"] == pytest.approx(planned["gain_nats"], rel=1e-9)
+    # a bare site file, no survey data yet: Table 6.1's kernel, no pilots
+    assert main(["plan-survey", "--site", str(demo / "site.geojson"), "--building", "LIB",
+                 "--floor", "2", "--spacing", "5", "--budget", "30", "--method", "greedy",
+                 "--out", str(tmp_path / "bare")]) == 0
+    text = capsys.readouterr().out
+    assert "Table 6.1 defaults" in text and "0 pilot locations" in text
+    # two walkers from two depots with different budgets
+    assert main(["plan-survey", str(ds), "--building", "LIB", "--floor", "2", "--spacing", "5",
+                 "--walkers", "2", "--budgets", "40,20", "--depots", "0,5", "--population",
+                 "20", "--generations", "5", "--out", str(tmp_path / "two")]) == 0
+    doc = json.loads((tmp_path / "two" / "plan.json").read_text())
+    assert [w["walker"] for w in doc["walks"]] == [1, 2]
+    assert doc["walks"][0]["length_m"] <= 40 and doc["walks"][1]["length_m"] <= 20
