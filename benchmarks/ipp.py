@@ -21,7 +21,7 @@ matrices and two posterior covariances from scratch, via ``fpkit.gp.mutual_infor
 random sample of them, timed in the same run.
 
 Several walkers (Sec. 5.2) on Area One: SEQ-ALLOC-GA against the joint GA with budgets that
-differ (mean of 3 seeds).
+differ, in either order (mean of 3 seeds; walker i starts at depot i mod 2).
 
 Usage: ``python benchmarks/ipp.py [--parts one,two,real,walkers] [--exact-limit S]``.
 """
@@ -184,35 +184,31 @@ def run_instance(name: str, g: FloorGraph, pilots: np.ndarray, kernel: dict, bud
 
 def run_walkers(seeds=(0, 1, 2)) -> None:
     """Several surveyors on Area One (Sec. 5.2): depots at two opposite corners, budgets that
-    differ; SEQ-ALLOC-GA in the given order and largest budget first, against the joint GA."""
+    differ, given in either order; SEQ-ALLOC-GA (plans walkers in the given order) against the
+    joint GA (the same seeds)."""
     g, pilots = area_one()
     depots = [0, g.n - 1]
     print("\n## Several walkers, Area One, depots at vertices 0 and 26 (opposite corners)\n")
-    print("| budgets (m) | SEQ-ALLOC-GA, given order | SEQ-ALLOC-GA, largest first | joint GA "
-          "| joint vs given order |")
-    print("|---|---|---|---|---|")
+    print("| budgets in the given order (m) | SEQ-ALLOC-GA | joint GA | joint vs SEQ-ALLOC-GA |")
+    print("|---|---|---|---|")
     params = GAParams(population=100, generations=50)
-    for budgets in ((10, 40), (15, 15), (10, 20, 40), (20, 20, 20)):
+    for budgets in ((10, 40), (40, 10), (10, 20, 40), (40, 20, 10), (20, 20, 20)):
         starts = [depots[i % 2] for i in range(len(budgets))]
         res = {}
-        for name, method, order in (("given", "seq-ga", None), ("largest", "seq-ga", "desc"),
-                                    ("joint", "joint-ga", None)):
+        for method in ("seq-ga", "joint-ga"):
             vals, secs = [], []
             for sd in seeds:
                 u = PathUtility(g, pilot_xy=pilots, **KERNEL)
-                b, st = list(budgets), list(starts)
-                if order == "desc":
-                    o = sorted(range(len(b)), key=lambda i: -b[i])
-                    b, st = [b[i] for i in o], [st[i] for i in o]
                 t = time.perf_counter()
-                p = plan_walkers(g, u, st, b, depots, method=method, params=params, seed=sd)
+                p = plan_walkers(g, u, starts, list(budgets), depots, method=method,
+                                 params=params, seed=sd)
                 secs.append(time.perf_counter() - t)
                 vals.append(p.gain_nats)
-            res[name] = (np.mean(vals), np.mean(secs))
-        gain = 100 * (res["joint"][0] / res["given"][0] - 1)
-        print(f"| {', '.join(map(str, budgets))} | {res['given'][0]:.4f} ({res['given'][1]:.1f} s)"
-              f" | {res['largest'][0]:.4f} ({res['largest'][1]:.1f} s) | {res['joint'][0]:.4f} "
-              f"({res['joint'][1]:.1f} s) | {gain:+.2f}% |", flush=True)
+            res[method] = (np.mean(vals), np.mean(secs))
+        gain = 100 * (res["joint-ga"][0] / res["seq-ga"][0] - 1)
+        print(f"| {', '.join(map(str, budgets))} | {res['seq-ga'][0]:.4f} ({res['seq-ga'][1]:.1f} s)"
+              f" | {res['joint-ga'][0]:.4f} ({res['joint-ga'][1]:.1f} s) | {gain:+.2f}% |",
+              flush=True)
 
 
 def main() -> None:

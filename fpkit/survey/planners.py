@@ -416,31 +416,45 @@ def plan_walkers(graph: FloorGraph, utility: PathUtility, starts: list[int],
     ``depots``, maximising the joint utility (5.2.1).
 
     ``seq-ga`` (SEQ-ALLOC-GA): walkers planned one after another in the given order, each by
-    GA given the walks before it. ``joint-ga``: SEQ-ALLOC-GA in decreasing-budget order, then
-    ``rounds`` of block-coordinate ascent: each walker re-planned by GA given all the others
-    (seeded with its current walk, so the joint utility never decreases).
+    GA given the walks before it. ``joint-ga``: the best of SEQ-ALLOC-GA in the given order
+    and in decreasing and increasing budget order (the order matters when budgets differ),
+    then ``rounds`` of
+    block-coordinate ascent: each walker re-planned by GA given all the others (seeded with its
+    current walk, so the joint utility never decreases) until a round improves nothing.
     """
     if len(starts) != len(budgets):
         raise PlanError(f"{len(starts)} walkers but {len(budgets)} budgets")
     t0 = time.perf_counter()
     problems = [SurveyProblem(graph, s, None, b, utility, ends=tuple(depots))
                 for s, b in zip(starts, budgets)]
-    order = list(range(len(problems)))
-    if method == "joint-ga":
-        order = sorted(order, key=lambda i: -budgets[i])
-    elif method != "seq-ga":
+    if method not in ("seq-ga", "joint-ga"):
         raise PlanError(f"unknown multi-walker method {method!r} (seq-ga, joint-ga)")
-    walks: list = [None] * len(problems)
-    sub_seed = np.random.SeedSequence(seed if seed is not None else None)
-    seeds = iter(sub_seed.generate_state(64))
-    for i in order:
-        given = [w for w in walks if w is not None]
-        walks[i] = ga(problems[i], params, seed=int(next(seeds)), given=given).walk
+    seeds = iter(np.random.SeedSequence(seed).generate_state(256))
+
+    def sequential(order):
+        walks: list = [None] * len(problems)
+        for i in order:
+            given = [w for w in walks if w is not None]
+            walks[i] = ga(problems[i], params, seed=int(next(seeds)), given=given).walk
+        return walks
+
+    given_order = list(range(len(problems)))
+    walks = sequential(given_order)
     if method == "joint-ga":
         best = utility.joint_gain(walks)
+        by_budget = sorted(given_order, key=lambda i: -budgets[i])
+        tried = [given_order]
+        for order in (by_budget, by_budget[::-1]):
+            if order in tried:
+                continue
+            tried.append(order)
+            alt = sequential(order)
+            val = utility.joint_gain(alt)
+            if val > best:
+                walks, best = alt, val
         for _ in range(rounds):
             improved = False
-            for i in order:
+            for i in by_budget:
                 others = [w for j, w in enumerate(walks) if j != i]
                 p = ga(problems[i], params, seed=int(next(seeds)), initial=[walks[i]],
                        given=others)
