@@ -12,16 +12,17 @@ Bound. For a partial walk with samples ``A`` (pilots included) and room for at m
 edge traversals, any continuation ``T = T_1 u ... u T_m`` (traversal ``i`` samples its edge's
 interior points and its head vertex) satisfies
 
-    MI(f_V; y_T | y_A) <= MI(f_T; y_T | y_A)                    (f_V -> f_T -> y_T)
+    MI(f_V; y_T | y_A) <= MI(f_T; y_T | y_A)                          (f_V -> f_T -> y_T)
                         = H(y_T | y_A) - H(noise_T)
-                       <= sum_i [H(y_T_i | y_A) - H(noise_T_i)]  (conditioning reduces entropy)
+                        = sum_i [H(y_Ti | y_A, y_T1..T(i-1)) - H(noise_Ti)]   (chain rule)
+                       <= sum_i [H(y_Ti | y_A, y_T(i-1)) - H(noise_Ti)]   (conditioning reduces
+                                                                           entropy)
 
-so each traversal is bounded by the *field* information of its samples given ``A`` alone:
-``g(e) = 1/2 ln|I + Sigma_{T_e T_e | A} / sn2|`` (the larger of its two directions). A second or
-later traversal of the same edge is conditioned on at least that edge's interior samples, so it
-is bounded by the same quantity given only the pilots and one pass of the interior, computed
-once. The bound is the best sum of ``m`` such terms over edges the walk can still traverse and
-return from. It rests only on the chain rule and on conditioning reducing entropy, not on
+so traversal ``i`` is bounded by the *field* information of its samples given ``A`` and the
+traversal before it (given ``A`` alone for the first), a quantity of two consecutive traversal
+directions. The best sum over walks of up to ``m`` traversals that can still reach the end is a
+small dynamic programme over directions (:func:`fpkit.survey._kernels.walk_bound`). The bound
+rests only on data processing, the chain rule and conditioning reducing entropy, not on
 submodularity of the target MI (which fails for samples off the targets in general), so the
 search is exact: when it finishes, the incumbent is optimal (``Plan.optimal``).
 
@@ -77,18 +78,6 @@ class _Search:
         pairs = [(p_, d_) for p_ in range(2 * E) for d_ in self.out_dirs[self.dir_head[p_]]]
         self.pair_prev = np.array([a for a, _ in pairs], np.int64)
         self.pair_next = np.array([b for _, b in pairs], np.int64)
-        # later passes of an edge: field information of interior + both ends given D and
-        # one pass of the interior
-        self.repeat = np.empty(E)
-        for e in range(E):
-            inner = u.edge_interior[e]
-            both = np.r_[inner, g.edges[e]]
-            c = u.C_D[np.ix_(both, both)]
-            if len(inner):
-                ci = u.C_D[np.ix_(inner, inner)] + self.noise * np.eye(len(inner))
-                x = np.linalg.solve(ci, u.C_D[np.ix_(inner, both)])
-                c = c - u.C_D[np.ix_(both, inner)] @ x
-            self.repeat[e] = 0.5 * np.linalg.slogdet(np.eye(len(both)) + c / self.noise)[1]
         self.best_gain = -np.inf
         self.best_walk: list[int] | None = None
         self.nodes = 0
@@ -100,23 +89,6 @@ class _Search:
     def offer(self, walk, gain) -> None:
         if gain > self.best_gain + 1e-12:
             self.best_gain, self.best_walk = gain, list(walk)
-
-    def _bipartite(self) -> np.ndarray | None:
-        g = self.g
-        color = -np.ones(g.n, np.int64)
-        for root in range(g.n):
-            if color[root] >= 0:
-                continue
-            color[root], stack = 0, [root]
-            while stack:
-                a = stack.pop()
-                for b in g.neighbors[a]:
-                    if color[b] < 0:
-                        color[b] = 1 - color[a]
-                        stack.append(int(b))
-                    elif color[b] == color[a]:
-                        return None
-        return color
 
     def _reach(self, v: int, r: float) -> np.ndarray:
         """Directions a walk at ``v`` with ``r`` metres left can traverse and still end."""
@@ -133,7 +105,6 @@ class _Search:
     def run(self) -> None:
         u = self.u
         start = self.p.start
-        self.color = self._bipartite()
         r = self.p.budget_m
         ids = self._points(self._reach(start, r))
         ids = np.union1d(ids, [start])
@@ -142,20 +113,12 @@ class _Search:
         pos = -np.ones(len(u.universe_xy), np.int64)
         pos[ids] = np.arange(len(ids))
         p0 = pos[[start]]
-        gain0, C, Q = self._observe(C, Q, p0)
+        gain0 = float(K.step_gains(C, Q, p0[None, :], self.noise)[0])
+        every = np.arange(len(ids))
+        C, Q = K.downdate(C, p0, every, self.noise), K.downdate(Q, p0, every, self.noise)
         if start in self.ends:
             self.offer([start], gain0)
         self._dfs([start], r, ids, C, Q, gain0, np.zeros(len(self.g.edges), np.int16))
-
-    def _observe(self, C, Q, p):
-        """Gain of observing positions ``p`` (rows of C, Q) and the downdated C, Q."""
-        n = self.noise * np.eye(len(p))
-        L1 = np.linalg.cholesky(C[np.ix_(p, p)] + n)
-        L2 = np.linalg.cholesky(Q[np.ix_(p, p)] + n)
-        x1 = np.linalg.solve(L1, C[p, :])
-        x2 = np.linalg.solve(L2, Q[p, :])
-        gain = float(np.log(np.diag(L1)).sum() - np.log(np.diag(L2)).sum())
-        return gain, C - x1.T @ x1, Q - x2.T @ x2
 
     def _bound(self, v, r, pos, C, gain) -> float:
         """``gain`` plus the best sum, over walks of the remaining traversals from ``v``, of
