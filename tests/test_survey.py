@@ -308,6 +308,14 @@ def test_cli_plan_survey_errors(tmp_path, capsys):
     assert main(["plan-survey", "--graph", str(tmp_path / "g2.json"), "--budget", "50",
                  "--start", "0", "--end", "2", "--out", str(tmp_path / "c")]) == 2
     assert "not reachable" in capsys.readouterr().err
+    # unreadable inputs name the file
+    assert main(["plan-survey", "--graph", str(tmp_path / "none.json"), "--budget", "5",
+                 "--out", str(tmp_path / "d")]) == 2
+    assert "none.json: file not found" in capsys.readouterr().err
+    (tmp_path / "walk.json").write_text("[0, 1")
+    assert main(base + ["--score", str(tmp_path / "walk.json"), "--out",
+                        str(tmp_path / "e")]) == 2
+    assert "walk.json: not valid JSON" in capsys.readouterr().err
 
 
 def test_cli_plan_survey_on_a_dataset_floor(tmp_path, capsys):

@@ -186,19 +186,25 @@ def grid_graph(building: Building, spacing_m: float = 2.5, *, floor: int | None 
                       building, floor)
 
 
+def read_json(path: str | os.PathLike):
+    """A JSON file's content; :class:`GraphError` naming the file when it is missing or not
+    JSON (graphs, GeoJSON, walks to score all read through here)."""
+    where = os.fspath(path)
+    try:
+        return json.loads(Path(where).read_text())
+    except FileNotFoundError:
+        raise GraphError(f"{where}: file not found") from None
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        raise GraphError(f"{where}: not valid JSON ({e})") from None
+
+
 def graph_from_json(src: str | os.PathLike | dict, building: Building | None = None,
                     floor: int | None = None) -> FloorGraph:
     """A graph from ``{"nodes": [{"id": 0, "x_m": 0.0, "y_m": 0.0}, ...], "edges": [[0, 1],
     ...]}`` (a dict or a JSON file); edge lengths are Euclidean, m."""
     where = "graph"
     if not isinstance(src, dict):
-        where = os.fspath(src)
-        try:
-            src = json.loads(Path(src).read_text())
-        except FileNotFoundError:
-            raise GraphError(f"{where}: file not found") from None
-        except json.JSONDecodeError as e:
-            raise GraphError(f"{where}: not valid JSON ({e})") from None
+        where, src = os.fspath(src), read_json(src)
     try:
         nodes, edges = src["nodes"], src["edges"]
         ids = [n["id"] for n in nodes]
@@ -236,11 +242,7 @@ def graph_from_geojson(src: str | os.PathLike | dict, building: Building,
                          "GeoJSON graph")
     where = "graph"
     if not isinstance(src, dict):
-        where = os.fspath(src)
-        try:
-            src = json.loads(Path(src).read_text())
-        except (FileNotFoundError, json.JSONDecodeError) as e:
-            raise GraphError(f"{where}: not a readable GeoJSON file ({e})") from None
+        where, src = os.fspath(src), read_json(src)
     feats = src.get("features", [src]) if isinstance(src, dict) else []
     lines = []
     for f in feats:

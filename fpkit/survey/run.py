@@ -23,8 +23,8 @@ import numpy as np
 
 from fpkit.buildings import Building, buildings_of, load_buildings
 from fpkit.io.config import CampaignConfig, ScoringParams, read_campaign_toml
-from fpkit.survey.graph import FloorGraph, GraphError, graph_from_geojson, graph_from_json, \
-    grid_graph
+from fpkit.survey.graph import (FloorGraph, GraphError, graph_from_geojson, graph_from_json,
+                                grid_graph, read_json)
 from fpkit.survey.planners import (GAParams, Plan, PlanError, SurveyProblem, check_walk, plan,
                                    plan_walkers)
 from fpkit.survey.utility import PathUtility, walk_samples
@@ -169,12 +169,7 @@ def read_walk(graph: FloorGraph, path: str | os.PathLike) -> list[int]:
     """A walk to score: GeoJSON (a LineString, lon/lat, its coordinates snapped to the nearest
     vertices) or JSON (a list of vertex ids, or ``{"vertices": [...]}``)."""
     src = os.fspath(path)
-    try:
-        d = json.loads(Path(src).read_text())
-    except FileNotFoundError:
-        raise SurveyError(f"{src}: file not found") from None
-    except json.JSONDecodeError as e:
-        raise SurveyError(f"{src}: not valid JSON ({e})") from None
+    d = read_json(src)
     if isinstance(d, dict) and "vertices" in d:
         d = d["vertices"]
     if isinstance(d, dict) and "walks" in d:
@@ -334,12 +329,7 @@ def plan_survey(*, budget_m: float | None, out: str | os.PathLike | None,
             raise SurveyError(f"building {building!r} has no floor {floor} (floors: "
                               f"{', '.join(map(str, b.floors))})")
     if graph_file is not None:
-        try:
-            doc = json.loads(Path(graph_file).read_text())
-        except FileNotFoundError:
-            raise SurveyError(f"{graph_file}: file not found") from None
-        except json.JSONDecodeError as e:
-            raise SurveyError(f"{graph_file}: not valid JSON ({e})") from None
+        doc = read_json(graph_file)
         if isinstance(doc, dict) and doc.get("type") in ("FeatureCollection", "Feature",
                                                          "LineString", "MultiLineString"):
             if b is None:
