@@ -34,6 +34,17 @@ def _chol_inplace(a, n):
 
 
 @numba.njit(cache=True, nogil=True)
+def _forward_sub(L, x, n):
+    """``x[:n] <- L[:n, :n]^-1 x[:n]`` in place (L lower triangular), column by column."""
+    for c in range(x.shape[1]):
+        for i in range(n):
+            s = x[i, c]
+            for t in range(i):
+                s -= L[i, t] * x[t, c]
+            x[i, c] = s / L[i, i]
+
+
+@numba.njit(cache=True, nogil=True)
 def field_info(C, S, sn):
     """``1/2 ln|I + C[S_i, S_i] / sn|`` for each row of ``S`` (n, k)."""
     n, k = S.shape
@@ -64,13 +75,10 @@ def cond_field_info(C, G, S, sn):
                 a[i, j] = C[G[r, i], G[r, j]]
             a[i, i] += sn
         _chol_inplace(a, g)
-        # x = L^-1 C_GS
-        for c in range(k):
-            for i in range(g):
-                s = C[G[r, i], S[r, c]]
-                for t in range(i):
-                    s -= a[i, t] * x[t, c]
-                x[i, c] = s / a[i, i]
+        for i in range(g):                      # x = L^-1 C_GS
+            for c in range(k):
+                x[i, c] = C[G[r, i], S[r, c]]
+        _forward_sub(a, x, g)
         for i in range(k):
             for j in range(k):
                 s = C[S[r, i], S[r, j]]
@@ -113,12 +121,10 @@ def downdate(C, p, keep, sn):
         a[i, i] += sn
     _chol_inplace(a, k)
     x = np.empty((k, nk))
-    for c in range(nk):
-        for i in range(k):
-            s = C[p[i], keep[c]]
-            for t in range(i):
-                s -= a[i, t] * x[t, c]
-            x[i, c] = s / a[i, i]
+    for i in range(k):
+        for c in range(nk):
+            x[i, c] = C[p[i], keep[c]]
+    _forward_sub(a, x, k)
     out = np.empty((nk, nk))
     for i in range(nk):
         for j in range(i, nk):
