@@ -196,6 +196,13 @@ def floor_figsize(building: Building, width_in: float = 8.0) -> tuple[float, flo
     return width_in, float(np.clip(width_in * aspect * 0.85 + 1.3, 2.8, 9.0))
 
 
+def floor_outline(ax, building: Building) -> None:
+    """Draw a building's perimeter on ``ax`` in its frame: equal axes, metres east/north."""
+    ax.plot(*np.vstack([building.perimeter_xy, building.perimeter_xy[:1]]).T, color="k", lw=1)
+    ax.set_aspect("equal")
+    ax.set(xlabel="x (m, east)", ylabel="y (m, north)")
+
+
 def grid_image(grid_xy: np.ndarray, values: np.ndarray) -> tuple[np.ndarray, tuple]:
     """Values on a regular grid of points as an image (NaN where there is no point) and its
     ``extent`` for ``imshow``; the spacing is the smallest step between grid coordinates."""
@@ -228,9 +235,7 @@ def heatmap_plot(grid_xy: np.ndarray, variance: np.ndarray, building: Building, 
     img, ext = grid_image(grid_xy, np.sqrt(np.maximum(variance, 0)))
     im = ax.imshow(img, origin="lower", extent=ext, cmap="magma", vmin=0,
                    vmax=np.sqrt(prior_variance), interpolation="nearest")
-    ax.plot(*np.vstack([building.perimeter_xy, building.perimeter_xy[:1]]).T, color="k", lw=1)
-    ax.set_aspect("equal")
-    ax.set(xlabel="x (m, east)", ylabel="y (m, north)")
+    floor_outline(ax, building)
     if locations is not None and len(locations):
         ax.scatter(locations[:, 0], locations[:, 1], s=3, color="c", label="survey locations")
         ax.legend(loc="upper right", fontsize=8, framealpha=0.85)

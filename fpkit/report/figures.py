@@ -179,20 +179,14 @@ def buildings_figure(fp: pd.DataFrame):
     return fig
 
 
-def _outline(ax, building: Building) -> None:
-    ax.plot(*np.vstack([building.perimeter_xy, building.perimeter_xy[:1]]).T, color="k", lw=1)
-    ax.set_aspect("equal")
-    ax.set(xlabel="x (m, east)", ylabel="y (m, north)")
-
-
 def path_positions_figure(building: Building, floor: int, label_xy: np.ndarray,
                           steps_xy: np.ndarray, fp_xy: np.ndarray, title: str = ""):
     """Fig. 6.7: one path upload on its floor: the labelled path (start to end), where its steps
     were taken and where its scans (fingerprints) were placed."""
     plt = _plt()
-    from fpkit.scores import floor_figsize
+    from fpkit.scores import floor_figsize, floor_outline
     fig, ax = plt.subplots(figsize=floor_figsize(building), dpi=120, layout="constrained")
-    _outline(ax, building)
+    floor_outline(ax, building)
     ax.plot(label_xy[:, 0], label_xy[:, 1], color="0.5", lw=1.5, label="labelled path")
     ax.scatter(*label_xy[0], marker="o", s=60, color="g", zorder=3, label="start")
     ax.scatter(*label_xy[-1], marker="s", s=60, color="r", zorder=3, label="end")

@@ -238,7 +238,7 @@ def plan_figure(result: SurveyResult, path: Path) -> None:
     matplotlib.use("Agg", force=False)
     import matplotlib.pyplot as plt
 
-    from fpkit.scores import floor_figsize, grid_image
+    from fpkit.scores import floor_figsize, floor_outline, grid_image
     g, u, p = result.graph, result.utility, result.plan
     b = g.building
     lo, hi = g.xy.min(axis=0) - 2, g.xy.max(axis=0) + 2
@@ -260,7 +260,7 @@ def plan_figure(result: SurveyResult, path: Path) -> None:
                    vmax=np.sqrt(u.kw["variance"]), interpolation="nearest", alpha=0.9)
     fig.colorbar(im, ax=ax, label="posterior std given the pilots (dB)", shrink=0.85)
     if b is not None:
-        ax.plot(*np.vstack([b.perimeter_xy, b.perimeter_xy[:1]]).T, color="k", lw=1)
+        floor_outline(ax, b)
     for a, c in g.edges:
         ax.plot(*g.xy[[a, c]].T, color="0.75", lw=0.6, zorder=1)
     ax.scatter(*g.xy.T, s=6, color="0.6", zorder=2)
