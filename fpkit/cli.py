@@ -59,18 +59,20 @@ def _add_ingest(sub) -> None:
     p.add_argument("--max-gzip-ratio", type=float, default=100.0, metavar="R",
                    help="inflate ratio above which a .gz input is a bomb (default 100; real uploads inflate about 2x)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--no-wait", action="store_true", help="exit (status 2) instead of waiting "
+                   "when another process is writing the dataset")
     p.set_defaults(func=_cmd_ingest)
 
 
 def _cmd_ingest(args) -> int:
-    from fpkit.io import IngestError, Limits, ingest
+    from fpkit.io import DatasetError, IngestError, Limits, ingest
 
     limits = Limits(max_record_bytes=args.max_record_bytes, max_gzip_ratio=args.max_gzip_ratio)
     try:
         report = ingest(args.sources, args.out, site=args.site, participants=args.participants,
                         config=args.config, limits=limits,
-                        progress=False if args.no_progress else None)
-    except IngestError as e:
+                        progress=False if args.no_progress else None, wait=not args.no_wait)
+    except (IngestError, DatasetError) as e:
         raise UsageError(str(e)) from None
     print(report.summary())
     return report.exit_code
@@ -122,6 +124,8 @@ def _add_process(sub) -> None:
     p.add_argument("--config", metavar="FILE", help="campaign.toml to use instead of the "
                    "dataset's own (campus_ssids, [validity] thresholds)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--no-wait", action="store_true", help="exit (status 2) instead of waiting "
+                   "when another process is writing the dataset")
     p.set_defaults(func=_cmd_process)
 
 
@@ -132,7 +136,8 @@ def _cmd_process(args) -> int:
 
     try:
         cfg = read_campaign_toml(args.config) if args.config else None
-        result = process(args.dataset, config=cfg, progress=not args.no_progress)
+        result = process(args.dataset, config=cfg, progress=not args.no_progress,
+                         wait=not args.no_wait)
     except (DatasetError, ConfigError, FileNotFoundError) as e:
         raise UsageError(str(e)) from None
     print(format_summary(result))
@@ -150,6 +155,8 @@ def _add_import_traces(sub) -> None:
     p.add_argument("--out", required=True, metavar="DATASET", help="new or empty folder")
     p.add_argument("--building", metavar="ID", help="building id (default: the folder above "
                    "each floor folder)")
+    p.add_argument("--no-wait", action="store_true", help="exit (status 2) instead of waiting "
+                   "when another process is writing the dataset")
     p.set_defaults(func=_cmd_import_traces)
 
 
@@ -158,7 +165,7 @@ def _cmd_import_traces(args) -> int:
     from fpkit.io.ilc import IlcFormatError, ingest_ilc
 
     try:
-        r = ingest_ilc(args.floors, args.out, building_id=args.building)
+        r = ingest_ilc(args.floors, args.out, building_id=args.building, wait=not args.no_wait)
     except (DatasetError, IlcFormatError) as e:
         raise UsageError(str(e)) from None
     print(f"imported {r['traces']} traces into {Path(args.out).resolve()}")
@@ -229,6 +236,8 @@ def _add_import_fingerprints(sub) -> None:
     p.add_argument("--out", required=True, metavar="DATASET", help="new or empty folder")
     p.add_argument("--pad", type=float, default=5.0, metavar="M",
                    help="footprint padding, m (default 5)")
+    p.add_argument("--no-wait", action="store_true", help="exit (status 2) instead of waiting "
+                   "when another process is writing the dataset")
     p.set_defaults(func=_cmd_import_fingerprints)
 
 
@@ -237,7 +246,8 @@ def _cmd_import_fingerprints(args) -> int:
     from fpkit.io.fingerprint_sets import FingerprintFormatError, import_fingerprints
 
     try:
-        r = import_fingerprints(args.files, args.format, args.out, pad_m=args.pad)
+        r = import_fingerprints(args.files, args.format, args.out, pad_m=args.pad,
+                                wait=not args.no_wait)
     except (DatasetError, FingerprintFormatError) as e:
         raise UsageError(str(e)) from None
     print(f"imported {r['fingerprints']:,} fingerprints ({r['readings']:,} readings) into "
@@ -261,6 +271,8 @@ def _add_score(sub) -> None:
     p.add_argument("--heatmaps", metavar="DIR", help="write each floor's heatmap (posterior "
                    "variance given every survey location) as heatmap_<building>_<floor>.png "
                    "and .geojson into DIR")
+    p.add_argument("--no-wait", action="store_true", help="exit (status 2) instead of waiting "
+                   "when another process is writing the dataset")
     p.set_defaults(func=_cmd_score)
 
 
@@ -273,7 +285,7 @@ def _cmd_score(args) -> int:
         toml = Path(args.dataset) / "campaign.toml"
         cfg = read_campaign_toml(toml) if toml.exists() else CampaignConfig()
         r = score_dataset(args.dataset, valid_only=not args.all_submissions,
-                          params=cfg.scoring, write=True)
+                          params=cfg.scoring, write=True, wait=not args.no_wait)
     except (DatasetError, ConfigError) as e:
         raise UsageError(str(e)) from None
     if args.heatmaps:

@@ -238,7 +238,8 @@ def label_readings(subs: pd.DataFrame, xy: pd.DataFrame, wifi: pd.DataFrame,
         cols["y_m"].append(pos[:, 1])
         cols["label_method"].append(np.full(n, method, dtype=object))
     if not cols["t_ms"]:
-        return pd.DataFrame({k: [] for k in cols})
+        return T.empty_frame(T.READING_LABELS, [k for k in cols if k != "label_method"],
+                             extra={"label_method": "str"})
     return pd.DataFrame({k: np.concatenate(v) for k, v in cols.items()})
 
 
@@ -566,7 +567,7 @@ def campaign_figures(subs: pd.DataFrame, validity: pd.DataFrame,
 
 
 def process(dataset: str | os.PathLike, *, config: CampaignConfig | None = None,
-            progress: bool = True, **detect_kw) -> ProcessResult:
+            progress: bool = True, wait: bool = True, **detect_kw) -> ProcessResult:
     """Compute and store the derived tables of ``dataset`` (see the module docstring).
 
     Parameters
@@ -578,6 +579,10 @@ def process(dataset: str | os.PathLike, *, config: CampaignConfig | None = None,
         defaults when it has none).
     progress : bool
         Show progress bars.
+    wait : bool
+        Queue behind another writer of the dataset (default), else raise
+        :class:`~fpkit.io.dataset.DatasetBusy`. The dataset is read and written under its
+        writer lock, so the derived tables always match one committed state of the raw ones.
     **detect_kw
         Passed to :func:`fpkit.steps.detect_steps`.
 
@@ -592,35 +597,34 @@ def process(dataset: str | os.PathLike, *, config: CampaignConfig | None = None,
     if config is None:
         toml = path / "campaign.toml"
         config = read_campaign_toml(toml) if toml.exists() else CampaignConfig()
-    subs = dsio.read_table(path, "submissions")
-    if subs.empty:
-        raise dsio.DatasetError(f"{path}: no submissions to process")
-    wifi = dsio.read_table(path, "wifi", columns=["submission_id", "scan_num", "t_ms", "bssid",
-                                                  "ssid", "rss_dbm"])
-    accel = dsio.read_table(path, "imu", columns=["submission_id", "t_ms", "x", "y", "z"],
-                            filter=pc.field("sensor") == "accelerometer")
-    phone = dsio.read_table(path, "phone_steps", columns=["submission_id", "t_ms"])
-    waypoints = dsio.read_table(path, "waypoints")
-    buildings = load_buildings(path)
-    unknown = sorted(set(subs["building_id"].dropna().astype(str)) - set(buildings))
-    if unknown:
-        log.info("%s: buildings without a perimeter in site.geojson (their uploads are "
-                 "marked outside_building): %s", path, ", ".join(map(repr, unknown)))
+    with dsio.transaction(path, wait=wait) as txn:
+        subs = dsio.read_table(path, "submissions")
+        if subs.empty:
+            raise dsio.DatasetError(f"{path}: no submissions to process")
+        wifi = dsio.read_table(path, "wifi", columns=["submission_id", "scan_num", "t_ms", "bssid",
+                                                      "ssid", "rss_dbm"])
+        accel = dsio.read_table(path, "imu", columns=["submission_id", "t_ms", "x", "y", "z"],
+                                filter=pc.field("sensor") == "accelerometer")
+        phone = dsio.read_table(path, "phone_steps", columns=["submission_id", "t_ms"])
+        waypoints = dsio.read_table(path, "waypoints")
+        buildings = load_buildings(path)
+        unknown = sorted(set(subs["building_id"].dropna().astype(str)) - set(buildings))
+        if unknown:
+            log.info("%s: buildings without a perimeter in site.geojson (their uploads are "
+                     "marked outside_building): %s", path, ", ".join(map(repr, unknown)))
 
-    xy = label_xy(subs, buildings, waypoints)
-    steps = submission_steps(subs, accel, phone, progress=progress, **detect_kw)
-    rl = label_readings(subs, xy, wifi, steps)
-    val = check_validity(subs, xy, wifi, steps, buildings, params=config.validity,
-                         campus_ssids=config.campaign.campus_ssids)
-    fp, rss = build_fingerprints(subs, xy, wifi, rl, val, steps)
+        xy = label_xy(subs, buildings, waypoints)
+        steps = submission_steps(subs, accel, phone, progress=progress, **detect_kw)
+        rl = label_readings(subs, xy, wifi, steps)
+        val = check_validity(subs, xy, wifi, steps, buildings, params=config.validity,
+                             campus_ssids=config.campaign.campus_ssids)
+        fp, rss = build_fingerprints(subs, xy, wifi, rl, val, steps)
 
-    steps_t = add_latlon(step_positions(subs, xy, steps), buildings)
-    rl = add_latlon(rl.merge(subs[["submission_id", "building_id"]], on="submission_id"),
-                     buildings)
-    fp = add_latlon(fp, buildings)
+        steps_t = add_latlon(step_positions(subs, xy, steps), buildings)
+        rl = add_latlon(rl.merge(subs[["submission_id", "building_id"]], on="submission_id"),
+                         buildings)
+        fp = add_latlon(fp, buildings)
 
-    txn = dsio.Transaction(path)
-    try:
         txn.replace(T.STEPS, T.arrow_table(T.STEPS, {c.name: steps_t[c.name] for c in
                                                      T.STEPS.columns}))
         txn.replace(T.READING_LABELS, T.arrow_table(
@@ -632,10 +636,6 @@ def process(dataset: str | os.PathLike, *, config: CampaignConfig | None = None,
         txn.replace(T.FINGERPRINT_RSS, T.arrow_table(
             T.FINGERPRINT_RSS, {c.name: rss[c.name] for c in T.FINGERPRINT_RSS.columns}))
         txn.put_file("frames.json", frames_json(buildings))
-        txn.commit()
-    except BaseException:
-        txn.abort()
-        raise
     summary = {"validity": validity_summary(val), "server": server_agreement(val),
                "figures": campaign_figures(subs, val, fp), "unknown_buildings": unknown}
     return ProcessResult(steps_t, rl, val, fp, rss, summary)

@@ -28,6 +28,7 @@ which the tests and ``benchmarks/scores.py`` compare it with.
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import os
 from dataclasses import dataclass
@@ -132,37 +133,34 @@ def leaderboard(scores: pd.DataFrame, threshold: float = 30.0) -> pd.DataFrame:
 
 def score_dataset(dataset: str | os.PathLike, *, valid_only: bool = True,
                   params: ScoringParams | None = None, progress: bool = False,
-                  write: bool = False) -> ScoreResult:
+                  write: bool = False, wait: bool = True) -> ScoreResult:
     """Scores of a processed dataset's submissions (valid ones by default); ``write`` stores
-    them as the ``scores`` table (replacing an earlier one)."""
+    them as the ``scores`` table (replacing an earlier one), reading and writing under the
+    dataset's writer lock (``wait``: queue behind another writer, else
+    :class:`~fpkit.io.dataset.DatasetBusy`)."""
     from fpkit.io import dataset as dsio
     from fpkit.io.config import read_campaign_toml
     path = Path(dataset)
     if params is None:
         toml = path / "campaign.toml"
         params = read_campaign_toml(toml).scoring if toml.exists() else ScoringParams()
-    v = dsio.read_table(path, "validity")
-    if v.empty:
-        raise dsio.DatasetError(f"{path}: no validity table (run fpkit process first)")
-    subs = dsio.read_table(path, "submissions", columns=["submission_id", "participant_id",
-                                                         "building_id", "floor", "mode",
-                                                         "start_ms"])
-    if valid_only:
-        subs = subs[subs["submission_id"].isin(v.loc[v["valid"], "submission_id"])]
-    locs = survey_locations(v, dsio.read_table(path, "steps"),
-                            dsio.read_table(path, "fingerprints"), params.path_locations)
-    result = score_submissions(subs, locs, load_buildings(path), params, progress=progress)
-    if write:
-        from fpkit.io import tables as T
-        txn = dsio.Transaction(path)
-        try:
+    with (dsio.transaction(path, wait=wait) if write else contextlib.nullcontext()) as txn:
+        v = dsio.read_table(path, "validity")
+        if v.empty:
+            raise dsio.DatasetError(f"{path}: no validity table (run fpkit process first)")
+        subs = dsio.read_table(path, "submissions", columns=["submission_id", "participant_id",
+                                                             "building_id", "floor", "mode",
+                                                             "start_ms"])
+        if valid_only:
+            subs = subs[subs["submission_id"].isin(v.loc[v["valid"], "submission_id"])]
+        locs = survey_locations(v, dsio.read_table(path, "steps"),
+                                dsio.read_table(path, "fingerprints"), params.path_locations)
+        result = score_submissions(subs, locs, load_buildings(path), params, progress=progress)
+        if write:
+            from fpkit.io import tables as T
             txn.replace(T.SCORES, T.arrow_table(T.SCORES, {c.name: result.scores[c.name]
                                                            for c in T.SCORES.columns},
                                                 n_rows=len(result.scores)))
-            txn.commit()
-        except BaseException:
-            txn.abort()
-            raise
     return result
 
 

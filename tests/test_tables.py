@@ -21,7 +21,9 @@ def test_every_column_documented_and_partition_keys_declared():
         assert len(names) == len(set(names))
         assert all(c.doc for c in t.columns)
         assert set(t.partition_by) <= set(names)
-        assert set(t.schema.names) == set(names) - set(t.partition_by)
+        # format 2 stores every column, partition keys included, in every file
+        assert t.schema.names == names
+        assert set(t.v1_file_schema.names) == set(names) - set(t.partition_by)
 
 
 def test_read_table_errors_and_empty_tables(tmp_path):

@@ -1,30 +1,52 @@
-"""The dataset directory: parquet tables written aside and committed atomically.
+"""The dataset directory: parquet tables written aside and committed atomically, one writer at
+a time.
 
-Layout::
+Layout (format 2)::
 
     DATASET/
       fpkit.json                 format marker and table list (written last on every commit)
       site.geojson  campaign.toml
-      <table>/building_id=<b>/floor=<f>/part-<run>-<n>.parquet   (partitioned tables)
-      <table>/part-<run>-<n>.parquet                             (the others)
+      <table>/<building_id>/<floor>/part-<run>-<n>.parquet   (tables keyed by building and floor)
+      <table>/part-<run>-<n>.parquet                         (the others)
+      .fpkit.lock  .fpkit.commit.lock                        (lock files, never data)
 
-Every ``<table>/`` folder is a parquet dataset that ``pandas.read_parquet`` and
-``pyarrow.dataset`` open directly. A run writes its files under ``DATASET/.staging-<run>/``; the
-commit writes a journal (``DATASET/.commit.json``), moves appended files into place and swaps the
-folders of rewritten tables, then deletes the journal. A crash before the journal leaves the old
-dataset untouched (the staging folder is discarded by the next run); a crash after it is rolled
-forward by the next run (:func:`recover`). Files are never modified after they are written.
+Every ``<table>/`` folder is a parquet dataset that ``pandas.read_parquet``,
+``pyarrow.dataset``, ``polars.scan_parquet`` and DuckDB's ``read_parquet`` open directly, with
+the documented columns and types: ``building_id`` and ``floor`` are stored in every file (folder
+names only group the files; they are percent-encoded, a leading ``.`` or ``_`` escaped, because
+pyarrow skips such names, and a missing value is ``@none``). No folder name has the hive form
+``key=value``, so no reader infers partition columns of its own type from a path; pyarrow and
+DuckDB still skip files by the columns' statistics when a query filters on them.
+
+Writing. A writer holds the dataset's lock (:class:`DatasetLock`, an OS ``flock`` on
+``.fpkit.lock`` released by the kernel when the process dies) from before it reads the dataset
+until its commit is done, so concurrent writers queue instead of overwriting each other's
+changes. A run writes its files under ``DATASET/.staging-<run>/``; the commit writes a journal
+(``DATASET/.commit.json``), moves appended files into place and swaps the folders of rewritten
+tables, then deletes the journal. A crash before the journal leaves the old dataset untouched
+(the staging folder is discarded by the next writer); a crash after it is rolled forward by the
+next writer or reader (:func:`recover`). Files are never modified after they are written.
+
+Reading. :func:`read_table` holds a shared lock on ``.fpkit.commit.lock`` while it lists and
+reads files, and a commit holds it exclusively while it moves them, so fpkit's readers see one
+committed state, never a mix. (Tools that do not take the lock can, in the milliseconds a commit
+takes, see part of one.)
 """
 
 from __future__ import annotations
 
+import contextlib
+import errno
 import json
 import logging
 import os
 import shutil
+import socket
+import sys
 import time
 import urllib.parse
 import uuid
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -36,17 +58,30 @@ import pyarrow.parquet as pq
 
 from fpkit.io.tables import TABLES, Table
 
+try:
+    import fcntl
+except ImportError:  # pragma: no cover - not POSIX
+    fcntl = None
+
 log = logging.getLogger(__name__)
 
 FORMAT = "fpkit-dataset"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
 MANIFEST = "fpkit.json"
 JOURNAL = ".commit.json"
-HIVE_NULL = "__HIVE_DEFAULT_PARTITION__"
+LOCK = ".fpkit.lock"
+COMMIT_LOCK = ".fpkit.commit.lock"
+NULL_SEGMENT = "@none"
+HIVE_NULL = "__HIVE_DEFAULT_PARTITION__"  # format 1's folder name for a missing value
+_OWN = (LOCK, COMMIT_LOCK, JOURNAL)
 
 
 class DatasetError(Exception):
     """The dataset directory cannot be used as asked (message says why)."""
+
+
+class DatasetBusy(DatasetError):
+    """Another process is writing the dataset and the caller chose not to wait."""
 
 
 def _fsync_dir(path: Path) -> None:
@@ -73,15 +108,21 @@ def write_atomic(path: Path, data: bytes) -> None:
     _fsync_dir(path.parent)
 
 
+def _segment(value: object) -> str:
+    """Folder name of one partition value: percent-encoded (no value can escape its folder or
+    name a special file), a leading ``.`` or ``_`` escaped (pyarrow and pandas skip such
+    names), ``@none`` for a missing value (no encoded value starts with ``@``)."""
+    if value is None:
+        return NULL_SEGMENT
+    s = urllib.parse.quote(str(value), safe="")
+    if s[:1] in "._":
+        s = f"%{ord(s[0]):02X}" + s[1:]
+    return s
+
+
 def partition_dir(values: dict[str, object], keys: tuple[str, ...]) -> str:
-    """Hive partition folder for ``values``: names from uploads are percent-encoded, so no
-    building or floor value can escape its folder or name a special file."""
-    parts = []
-    for k in keys:
-        v = values.get(k)
-        s = HIVE_NULL if v is None else urllib.parse.quote(str(v), safe="")
-        parts.append(f"{k}={s}")
-    return "/".join(parts)
+    """Folder of one partition, ``<building_id>/<floor>`` (see :func:`_segment`)."""
+    return "/".join(_segment(values.get(k)) for k in keys)
 
 
 def is_dataset(path: Path) -> bool:
@@ -93,8 +134,116 @@ def read_manifest(path: Path) -> dict:
         return json.load(fh)
 
 
+def format_version(path: Path) -> int:
+    """The dataset's format version (1: hive folder names, partition keys not in the files)."""
+    return int(read_manifest(path).get("version", 1))
+
+
+# ---- locks ----------------------------------------------------------------------------------
+
+def _holder_text() -> str:
+    argv = " ".join(Path(sys.argv[0]).name.split() + sys.argv[1:3]) if sys.argv else "python"
+    return json.dumps({"pid": os.getpid(), "host": socket.gethostname(), "command": argv,
+                       "since": time.strftime("%Y-%m-%d %H:%M:%S")})
+
+
+def _describe_holder(raw: str) -> str:
+    try:
+        h = json.loads(raw)
+        return f"process {h['pid']} on {h['host']} ({h['command']!r}, since {h['since']})"
+    except (ValueError, KeyError, TypeError):
+        return "another process"
+
+
+class DatasetLock:
+    """Exclusive lock of one dataset's writers: ``flock`` on ``DATASET/.fpkit.lock``.
+
+    The kernel releases it when the holding process exits or is killed, so a crashed writer
+    never blocks the next one. The holder writes who it is into the file, so a waiting or
+    refused writer can name it.
+
+    Parameters
+    ----------
+    path : path-like
+        The dataset folder (must exist).
+    wait : bool
+        Wait for the holder to finish (saying so once, as a warning) instead of raising
+        :class:`DatasetBusy`.
+    """
+
+    def __init__(self, path: str | os.PathLike, *, wait: bool = True):
+        self.path = Path(path)
+        self.wait = wait
+        self._fd: int | None = None
+
+    def __enter__(self) -> DatasetLock:
+        fd = os.open(self.path / LOCK, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            if fcntl is not None:
+                try:
+                    fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                except OSError as e:
+                    if e.errno not in (errno.EAGAIN, errno.EACCES, errno.EWOULDBLOCK):
+                        raise
+                    holder = _describe_holder(os.pread(fd, 4096, 0).decode(errors="replace"))
+                    if not self.wait:
+                        raise DatasetBusy(f"{self.path} is being written by {holder}; run again "
+                                          "when it has finished, or without --no-wait to queue "
+                                          "behind it") from None
+                    log.warning("%s is being written by %s; waiting for it to finish",
+                                self.path, holder)
+                    fcntl.flock(fd, fcntl.LOCK_EX)
+            os.ftruncate(fd, 0)
+            os.pwrite(fd, _holder_text().encode(), 0)
+        except BaseException:
+            os.close(fd)
+            raise
+        self._fd = fd
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self._fd is not None:
+            with contextlib.suppress(OSError):
+                os.ftruncate(self._fd, 0)
+            os.close(self._fd)  # closing the descriptor releases the flock
+            self._fd = None
+
+
+@contextlib.contextmanager
+def _commit_lock(path: Path, shared: bool) -> Iterator[None]:
+    """Shared (readers) or exclusive (a commit moving files) lock on ``.fpkit.commit.lock``.
+    Readers of a dataset they cannot write (read-only media) read without it."""
+    if fcntl is None:
+        yield
+        return
+    try:
+        fd = os.open(path / COMMIT_LOCK, os.O_RDWR | os.O_CREAT, 0o644)
+    except OSError:
+        if not shared:
+            raise
+        yield
+        return
+    try:
+        fcntl.flock(fd, fcntl.LOCK_SH if shared else fcntl.LOCK_EX)
+        yield
+    finally:
+        os.close(fd)
+
+
+def _check_target(path: Path) -> None:
+    if path.exists() and not path.is_dir():
+        raise DatasetError(f"{path} exists and is not a folder")
+    if path.is_dir() and not is_dataset(path) and not (path / JOURNAL).exists():
+        if any(p for p in path.iterdir()
+               if not (p.name.startswith(".staging-") or p.name in _OWN)):
+            raise DatasetError(f"{path} is a non-empty folder that is not an fpkit dataset "
+                               f"(no {MANIFEST}); choose a new or empty folder")
+
+
 def open_for_writing(path: str | os.PathLike) -> Path:
-    """Check ``path`` is an fpkit dataset, an empty folder or absent; recover a crashed commit.
+    """Check ``path`` is an fpkit dataset, an empty folder or absent, and create it. Call it
+    before taking the lock (nothing is written into a folder that is not a dataset), and
+    :func:`prepare` after.
 
     Raises
     ------
@@ -103,38 +252,100 @@ def open_for_writing(path: str | os.PathLike) -> Path:
         writes into someone else's folder).
     """
     path = Path(path)
-    if path.exists() and not path.is_dir():
-        raise DatasetError(f"{path} exists and is not a folder")
-    if path.is_dir() and not is_dataset(path):
-        if (path / JOURNAL).exists():
-            recover(path)
-        elif any(p for p in path.iterdir() if not p.name.startswith(".staging-")):
-            raise DatasetError(f"{path} is a non-empty folder that is not an fpkit dataset "
-                               f"(no {MANIFEST}); choose a new or empty folder")
+    _check_target(path)
     path.mkdir(parents=True, exist_ok=True)
-    recover(path)
-    if is_dataset(path):
-        m = read_manifest(path)
-        if m.get("format") != FORMAT or int(m.get("version", 0)) > FORMAT_VERSION:
-            raise DatasetError(f"{path / MANIFEST} is not a dataset this fpkit can write "
-                               f"(format {m.get('format')!r} version {m.get('version')!r})")
     return path
 
 
+def prepare(path: Path) -> None:
+    """Under the writer's lock: complete a crashed commit, discard abandoned staging folders,
+    check the format, and bring a format-1 dataset to format 2 (same rows, the partition
+    columns written into the files)."""
+    _check_target(path)  # again, under the lock: the folder may have changed while we waited
+    recover(path)
+    if not is_dataset(path):
+        return
+    m = read_manifest(path)
+    if m.get("format") != FORMAT or int(m.get("version", 0)) > FORMAT_VERSION:
+        raise DatasetError(f"{path / MANIFEST} is not a dataset this fpkit can write "
+                           f"(format {m.get('format')!r} version {m.get('version')!r})")
+    if int(m.get("version", 1)) < FORMAT_VERSION:
+        _upgrade(path, m)
+
+
+def _upgrade(path: Path, manifest: dict) -> None:
+    """Rewrite a format-1 dataset's partitioned tables in format 2 (one commit)."""
+    names = [n for n in manifest.get("tables", []) if n in TABLES and TABLES[n].partition_by
+             and (path / n).is_dir()]
+    log.warning("%s: upgrading the dataset from format %s to %s (tables %s rewritten with "
+                "the same rows)", path, manifest.get("version", 1), FORMAT_VERSION,
+                ", ".join(names) or "none")
+    txn = Transaction(path)
+    try:
+        for n in names:
+            txn.replace(TABLES[n], open_table(path, n).to_table())
+        txn.commit()
+    except BaseException:
+        txn.abort()
+        raise
+
+
 def recover(path: Path) -> None:
-    """Finish a commit that a crash interrupted, and remove abandoned staging folders."""
+    """Finish a commit that a crash interrupted, and remove abandoned staging folders.
+    Only a holder of the dataset's lock may call it."""
     path = Path(path)
     journal = path / JOURNAL
     if journal.exists():
         with open(journal) as fh:
             j = json.load(fh)
         log.warning("%s: completing an interrupted commit (run %s)", path, j["run"])
-        _apply(path, j)
-        journal.unlink()
+        with _commit_lock(path, shared=False):
+            _apply(path, j)
+            journal.unlink()
     for p in path.glob(".staging-*"):
         shutil.rmtree(p, ignore_errors=True)
     for p in path.glob(".trash-*"):
         shutil.rmtree(p, ignore_errors=True)
+
+
+@contextlib.contextmanager
+def transaction(path: str | os.PathLike, *, wait: bool = True,
+                create: bool = False) -> Iterator[Transaction]:
+    """Change a dataset: lock it, yield a :class:`Transaction`, commit when the block ends.
+
+    Everything the block reads of the dataset is read under the lock, so a read-modify-write
+    (ingest's merge of submissions, process's derived tables) cannot lose another writer's
+    commit. An exception in the block discards what it staged; the dataset stays as it was.
+
+    Parameters
+    ----------
+    path : path-like
+        The dataset.
+    wait : bool
+        Queue behind another writer (default) or raise :class:`DatasetBusy` at once.
+    create : bool
+        Create the dataset when ``path`` is absent or an empty folder (ingest, importers);
+        otherwise it must already be one.
+
+    Examples
+    --------
+    >>> with transaction("campaign-ds") as txn:                      # doctest: +SKIP
+    ...     txn.replace(TABLES["scores"], scores)
+    """
+    path = Path(path)
+    if not create and not is_dataset(path):
+        raise DatasetError(f"{path} is not an fpkit dataset (no {MANIFEST}; run fpkit ingest "
+                           "first)")
+    path = open_for_writing(path)
+    with DatasetLock(path, wait=wait):
+        prepare(path)
+        txn = Transaction(path)
+        try:
+            yield txn
+            txn.commit()
+        except BaseException:
+            txn.abort()
+            raise
 
 
 def _apply(path: Path, j: dict) -> None:
@@ -189,9 +400,12 @@ class TableWriter:
         self._writers: dict[tuple[str, str], pq.ParquetWriter] = {}
         self._files: list[str] = []
         self._buffered = 0
+        self.touched: set[str] = set()  # tables given rows or an empty batch
+
 
     def write(self, table: Table, data: pa.Table) -> None:
         """Add rows (with partition columns) of ``table``."""
+        self.touched.add(table.name)
         if data.num_rows == 0:
             return
         keys = table.partition_by
@@ -204,7 +418,7 @@ class TableWriter:
             enc = pc.dictionary_encode(data.column(k)).combine_chunks()
             idx = pc.fill_null(pc.add(enc.indices.cast(pa.int64()), 1), 0).to_numpy()
             codes = codes * (len(enc.dictionary) + 1) + idx
-        body = data.select([n for n in data.column_names if n not in keys])
+        body = data  # the keys stay in the rows: every file carries its building and floor
         # rows arrive in runs (one upload's rows are contiguous): group runs, not rows
         starts = np.flatnonzero(np.r_[True, codes[1:] != codes[:-1]])
         ends = np.r_[starts[1:], len(codes)]
@@ -243,8 +457,11 @@ class TableWriter:
         w = self._writers.get(key)
         if w is None:
             name, part = key
-            rel = f"{name}/{part}/part-{self.run}-0.parquet" if part else \
-                f"{name}/part-{self.run}-0.parquet"
+            # a run-wide file counter: two keys whose folders coincide on a case-insensitive
+            # file system still get files of their own
+            n = len(self._files)
+            rel = f"{name}/{part}/part-{self.run}-{n}.parquet" if part else \
+                f"{name}/part-{self.run}-{n}.parquet"
             f = self.staging / rel
             f.parent.mkdir(parents=True, exist_ok=True)
             w = pq.ParquetWriter(f, TABLES[name].schema, compression=self.compression,
@@ -252,6 +469,16 @@ class TableWriter:
             self._writers[key] = w
             self._files.append(rel)
         w.write_table(t, row_group_size=self.row_group_rows)
+
+    def write_empty(self, table: Table) -> str:
+        """Stage an empty file of ``table`` (its columns, no rows) so that every reader finds
+        the table and its columns; returns its relative path."""
+        rel = f"{table.name}/part-{self.run}-{len(self._files)}.parquet"
+        f = self.staging / rel
+        f.parent.mkdir(parents=True, exist_ok=True)
+        pq.write_table(table.schema.empty_table(), f)
+        self._files.append(rel)
+        return rel
 
     def close(self) -> list[str]:
         """Flush and close everything; return the staged files (relative paths)."""
@@ -296,11 +523,15 @@ class Transaction:
     def commit(self, extra_manifest: dict | None = None) -> None:
         """Make the staged changes the dataset, atomically as far as readers of tables go."""
         moves = self.appends.close()
+        written = {m.split("/")[0] for m in moves}
+        for name in sorted(self.appends.touched - written):
+            if not (self.path / name).is_dir() or not any((self.path / name).rglob("*.parquet")):
+                moves.append(self.appends.write_empty(TABLES[name]))
         for name, data in self.replaced.items():
             w = TableWriter(self.staging / "replace", self.run)
             w.write(TABLES[name], data)
-            w.close()
-            (self.staging / "replace" / name).mkdir(parents=True, exist_ok=True)
+            if not w.close():
+                w.write_empty(TABLES[name])
         (self.staging / "files").mkdir(exist_ok=True)
         for name, data in self.files.items():
             write_atomic(self.staging / "files" / name, data)
@@ -314,10 +545,11 @@ class Transaction:
         journal = {"run": self.run, "staging": self.staging_name, "trash": f".trash-{self.run}",
                    "moves": moves, "replace": sorted(self.replaced), "files": sorted(self.files),
                    "manifest": manifest}
-        write_atomic(self.path / JOURNAL, json.dumps(journal).encode())
-        self._journal_written = True  # from here on, a failure is rolled forward by recover()
-        _apply(self.path, journal)
-        (self.path / JOURNAL).unlink()
+        with _commit_lock(self.path, shared=False):
+            write_atomic(self.path / JOURNAL, json.dumps(journal).encode())
+            self._journal_written = True  # from here on a failure is rolled forward (recover)
+            _apply(self.path, journal)
+            (self.path / JOURNAL).unlink()
         shutil.rmtree(self.staging, ignore_errors=True)
         shutil.rmtree(self.path / journal["trash"], ignore_errors=True)
 
@@ -336,28 +568,43 @@ class Transaction:
             shutil.rmtree(self.staging, ignore_errors=True)
 
 
-def _partitioning(table: Table):
-    if not table.partition_by:
-        return None
-    fields = [table.full_schema.field(k) for k in table.partition_by]
-    return pads.partitioning(pa.schema(fields), flavor="hive")
-
-
-def open_table(dataset: str | os.PathLike, name: str) -> pads.Dataset:
-    """The ``pyarrow.dataset.Dataset`` of one table (partition keys typed as documented)."""
-    path = Path(dataset)
-    if not is_dataset(path):
-        raise DatasetError(f"{path} is not an fpkit dataset (no {MANIFEST})")
-    if name not in TABLES:
-        raise DatasetError(f"unknown table {name!r}; tables: {', '.join(TABLES)}")
+def _open(path: Path, name: str) -> pads.Dataset:
     t = TABLES[name]
     folder = path / name
     files = sorted(str(p) for p in folder.rglob("*.parquet")) if folder.is_dir() else []
     if not files:
         return pads.dataset(pa.table({c.name: pa.array([], c.type) for c in t.columns},
                                      schema=t.full_schema))
-    return pads.dataset(files, schema=t.full_schema, format="parquet",
-                        partitioning=_partitioning(t), partition_base_dir=str(folder))
+    if t.partition_by and format_version(path) < 2:
+        fields = [t.full_schema.field(k) for k in t.partition_by]
+        return pads.dataset(files, schema=t.full_schema, format="parquet",
+                            partitioning=pads.partitioning(pa.schema(fields), flavor="hive"),
+                            partition_base_dir=str(folder))
+    return pads.dataset(files, schema=t.full_schema, format="parquet")
+
+
+def open_table(dataset: str | os.PathLike, name: str) -> pads.Dataset:
+    """The ``pyarrow.dataset.Dataset`` of one table, typed as documented.
+
+    The dataset lists the files committed when it is opened; for a read that a concurrent
+    commit cannot disturb, use :func:`read_table`.
+    """
+    path = Path(dataset)
+    if not is_dataset(path):
+        raise DatasetError(f"{path} is not an fpkit dataset (no {MANIFEST})")
+    if name not in TABLES:
+        raise DatasetError(f"unknown table {name!r}; tables: {', '.join(TABLES)}")
+    return _open(path, name)
+
+
+def _roll_forward(path: Path) -> None:
+    """A reader that finds a crashed commit completes it when no writer is active (an active
+    writer completes it itself before it writes)."""
+    try:
+        with DatasetLock(path, wait=False):
+            recover(path)
+    except (DatasetBusy, OSError):
+        pass
 
 
 def read_table(dataset: str | os.PathLike, name: str, *, columns: list[str] | None = None,
@@ -374,23 +621,26 @@ def read_table(dataset: str | os.PathLike, name: str, *, columns: list[str] | No
     columns : list of str, optional
         Only these columns.
     filter : pyarrow.compute.Expression, optional
-        Row filter, e.g. ``pc.field("building_id") == "ITB"`` (partition pruning applies).
+        Row filter, e.g. ``pc.field("building_id") == "ITB"`` (files and row groups are skipped by their statistics).
 
     Returns
     -------
     pandas.DataFrame
-        Columns in the documented order; an empty frame with those columns when the table has
-        no rows.
+        Columns in the documented order, with the dtypes ``pandas.read_parquet`` gives
+        (integer columns that can be null as pandas' nullable ``Int32`` / ``Int64``); an empty
+        frame with those columns when the table has no rows.
 
     Examples
     --------
     >>> wifi = read_table("campaign-ds", "wifi", columns=["submission_id", "bssid", "rss_dbm"])
     """
-    ds = open_table(dataset, name)
-    df = ds.to_table(columns=columns, filter=filter).to_pandas()
-    # integer columns with nulls come back as float64; give them pandas' nullable integers
-    for field in ds.schema:
-        if (pa.types.is_integer(field.type) and field.name in df.columns
-                and df[field.name].dtype.kind == "f"):
-            df[field.name] = df[field.name].astype(f"Int{field.type.bit_width}")
-    return df
+    path = Path(dataset)
+    open_table(path, name)  # checks the dataset and the table's name
+    if (path / JOURNAL).exists():
+        _roll_forward(path)
+    with _commit_lock(path, shared=True):
+        ds = _open(path, name)
+        data = ds.to_table(columns=columns, filter=filter)
+    # the stored files' pandas metadata: the same dtypes as pandas.read_parquet gives (nullable
+    # integer columns as pandas' Int32/Int64, whether or not this read holds a null)
+    return data.replace_schema_metadata(TABLES[name].schema.metadata).to_pandas()

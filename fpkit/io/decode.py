@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import hashlib
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import pyarrow as pa
@@ -20,7 +20,7 @@ import pyarrow.compute as pc
 
 from fpkit.io import wire
 from fpkit.io.sources import Origin, missing_identity, parse_message
-from fpkit.io.tables import IMU, PHONE_STEPS, SENSORS, WIFI
+from fpkit.io.tables import IMU, PHONE_STEPS, RSS_MAX_DBM, RSS_MIN_DBM, SENSORS, WIFI
 from fpkit.schema import DataPack, DataPackHeader
 
 #: proto2-required fields whose absence fpkit tolerates: the real campaign's server stored 72
@@ -302,6 +302,9 @@ class Columns:
     n_imu: np.ndarray
     n_steps: np.ndarray
     rejected: dict[int, Rejection]
+    #: message index -> (readings left out for an RSS outside [RSS_MIN_DBM, RSS_MAX_DBM],
+    #: readings in the message, up to 5 of the levels left out)
+    out_of_range: dict[int, tuple[int, int, list[int]]] = field(default_factory=dict)
 
 
 def _bad_utf8_rows(offsets: np.ndarray, data: np.ndarray) -> np.ndarray:
@@ -318,9 +321,11 @@ def _bad_utf8_rows(offsets: np.ndarray, data: np.ndarray) -> np.ndarray:
 def decode_columns(batch: list[Accepted]) -> Columns:
     """Decode a batch of accepted messages into ``wifi``, ``imu`` and ``phone_steps`` tables.
 
-    Messages that turn out unusable at the reading level (a non-finite reading location, an RSS
-    outside int16, a BSSID or SSID that is not UTF-8) are listed in ``Columns.rejected`` and
-    contribute no rows.
+    Messages that turn out unusable at the reading level (a non-finite reading location, a
+    BSSID or SSID that is not UTF-8) are listed in ``Columns.rejected`` and contribute no rows.
+    Readings whose RSS no phone reports (outside [``RSS_MIN_DBM``, ``RSS_MAX_DBM``]) are left
+    out, the message's other rows kept, and listed in ``Columns.out_of_range``; ``n_rss`` and
+    ``n_scans`` count the kept readings.
     """
     n = len(batch)
     sizes = np.fromiter((len(a.data) for a in batch), np.int64, n)
@@ -353,10 +358,13 @@ def decode_columns(batch: list[Accepted]) -> Columns:
     for k in np.unique(bad_loc):
         rejected[int(k)] = Rejection("invalid_value", "a reading's location is not a finite "
                                                       "latitude/longitude")
-    bad_lvl = c.rss_msg[(c.rss_dbm < -32768) | (c.rss_dbm > 32767)]
-    for k in np.unique(bad_lvl):
-        rejected.setdefault(int(k), Rejection("invalid_value", "an RSS level is outside the "
-                                                               "int16 range"))
+    in_range = (c.rss_dbm >= RSS_MIN_DBM) & (c.rss_dbm <= RSS_MAX_DBM)
+    out_of_range = {}
+    if not in_range.all():
+        total = np.bincount(c.rss_msg, minlength=n)
+        for k in np.unique(c.rss_msg[~in_range]):
+            lv = c.rss_dbm[(c.rss_msg == k) & ~in_range]
+            out_of_range[int(k)] = (len(lv), int(total[k]), [int(v) for v in lv[:5]])
     for name, off, dat in (("bssid", c.bssid_offsets, c.bssid_data),
                            ("ssid", c.ssid_offsets, c.ssid_data)):
         try:
@@ -381,7 +389,7 @@ def decode_columns(batch: list[Accepted]) -> Columns:
                 "floor": flr.take(idx)}
 
     # wifi
-    rk = keep_msg[c.rss_msg]
+    rk = keep_msg[c.rss_msg] & in_range
     ri = np.flatnonzero(rk)
     t_ms = boot[c.rss_msg] + c.t_boot_us / 1000.0
     bssid = _strings(c.bssid_offsets, c.bssid_data, None)
@@ -427,6 +435,9 @@ def decode_columns(batch: list[Accepted]) -> Columns:
 
     # distinct scans per message: (msg, scan) pairs
     # distinct (message, scan) pairs, as one int64 key
-    keys = np.unique((c.rss_msg << 32) | (c.scan_num.astype(np.int64) & 0xFFFFFFFF))
+    keys = np.unique((c.rss_msg[in_range] << 32)
+                     | (c.scan_num[in_range].astype(np.int64) & 0xFFFFFFFF))
     n_scans = np.bincount(keys >> 32, minlength=n)
-    return Columns(wifi_t, imu_t, steps_t, c.n_rss, n_scans, c.n_imu, c.n_steps, rejected)
+    n_rss = np.bincount(c.rss_msg[in_range], minlength=n)
+    return Columns(wifi_t, imu_t, steps_t, n_rss, n_scans, c.n_imu, c.n_steps, rejected,
+                   {k: v for k, v in out_of_range.items() if k not in rejected})

@@ -137,8 +137,9 @@ def footprint(xy: np.ndarray, pad_m: float = 5.0) -> list[list[float]]:
 
 
 def import_fingerprints(files: list[str | os.PathLike], fmt: str, out: str | os.PathLike, *,
-                        pad_m: float = 5.0) -> dict:
+                        pad_m: float = 5.0, wait: bool = True) -> dict:
     """Write fingerprint files of format ``fmt`` as a new dataset (see the module docstring).
+    ``wait``: queue behind another writer of ``out`` (else :class:`~fpkit.io.dataset.DatasetBusy`).
 
     Returns ``{"fingerprints": n, "readings": m, "buildings": {...}}``.
 
@@ -163,9 +164,6 @@ def import_fingerprints(files: list[str | os.PathLike], fmt: str, out: str | os.
     if dup.any():
         raise FingerprintFormatError(f"fingerprint id {fp['fp_id'][dup].iloc[0]!r} appears "
                                      f"twice: the same file given twice?")
-    path = dsio.open_for_writing(out)
-    if dsio.is_dataset(path):
-        raise dsio.DatasetError(f"{path} already is a dataset; import into a new folder")
     features = []
     for bid, g in fp.groupby("building_id"):
         features.append({"type": "Feature", "geometry": None, "properties": {
@@ -174,8 +172,9 @@ def import_fingerprints(files: list[str | os.PathLike], fmt: str, out: str | os.
             "perimeter_xy": footprint(g[["x_m", "y_m"]].to_numpy(float), pad_m),
             "source": f"convex hull of the {fmt} fingerprints padded by {pad_m} m"}})
     fp = fp.assign(lat_deg=np.nan, lon_deg=np.nan)
-    txn = dsio.Transaction(path)
-    try:
+    with dsio.transaction(out, wait=wait, create=True) as txn:
+        if dsio.is_dataset(txn.path):
+            raise dsio.DatasetError(f"{txn.path} already is a dataset; import into a new folder")
         txn.replace(T.FINGERPRINTS, T.arrow_table(T.FINGERPRINTS, {
             c.name: fp[c.name] for c in T.FINGERPRINTS.columns}))
         txn.replace(T.FINGERPRINT_RSS, T.arrow_table(T.FINGERPRINT_RSS, {
@@ -185,9 +184,5 @@ def import_fingerprints(files: list[str | os.PathLike], fmt: str, out: str | os.
         txn.put_file("import.json", (json.dumps({"format": fmt, "files": [str(f) for f in files],
                                                  "fingerprints": len(fp)}, indent=1) + "\n")
                      .encode())
-        txn.commit()
-    except BaseException:
-        txn.abort()
-        raise
     return {"fingerprints": len(fp), "readings": len(rss),
             "buildings": {str(b): int(n) for b, n in fp.groupby("building_id").size().items()}}

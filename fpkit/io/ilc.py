@@ -158,7 +158,7 @@ def floor_number(name: str) -> int:
 
 
 def ingest_ilc(floor_dirs: list[str | os.PathLike], out: str | os.PathLike, *,
-               building_id: str | None = None) -> dict:
+               building_id: str | None = None, wait: bool = True) -> dict:
     """Write the traces of ILC floor folders as a dataset: one path submission per trace.
 
     Tables: ``submissions`` (start label = first waypoint, end = last, both geo-referenced),
@@ -169,6 +169,7 @@ def ingest_ilc(floor_dirs: list[str | os.PathLike], out: str | os.PathLike, *,
     Positions in derived tables use the building frame of :mod:`fpkit.buildings` (origin at the
     map's south-west corner, on the ellipsoid), which differs from the map's stretched metres
     by under 1 m across a 240 m floor; the ``waypoints`` table keeps the map's own ``x_m, y_m``.
+    ``wait``: queue behind another writer of ``out`` (else :class:`~fpkit.io.dataset.DatasetBusy`).
 
     Returns
     -------
@@ -180,16 +181,14 @@ def ingest_ilc(floor_dirs: list[str | os.PathLike], out: str | os.PathLike, *,
     from fpkit.io import tables as T
     from fpkit.io.decode import submission_id
 
-    path = dsio.open_for_writing(out)
-    if dsio.is_dataset(path):
-        raise dsio.DatasetError(f"{path} already is a dataset; import ILC traces into a new "
-                                f"folder (fpkit does not merge them into existing data)")
-    txn = dsio.Transaction(path)
     wp_rows: list[pd.DataFrame] = []
     features: dict[str, dict] = {}
     skipped: list[tuple[str, str]] = []
     n = 0
-    try:
+    with dsio.transaction(out, wait=wait, create=True) as txn:
+        if dsio.is_dataset(txn.path):
+            raise dsio.DatasetError(f"{txn.path} already is a dataset; import ILC traces into a "
+                                    "new folder (fpkit does not merge them into existing data)")
         for fd in floor_dirs:
             fd = Path(fd)
             geo = floor_georef(fd)
@@ -251,8 +250,4 @@ def ingest_ilc(floor_dirs: list[str | os.PathLike], out: str | os.PathLike, *,
             txn.append(T.WAYPOINTS, T.arrow_table(T.WAYPOINTS, dict(wp_all)))
         txn.put_file("site.geojson", siteio.dumps({"type": "FeatureCollection",
                                                    "features": list(features.values())}))
-        txn.commit()
-    except BaseException:
-        txn.abort()
-        raise
     return {"traces": n, "skipped": skipped}

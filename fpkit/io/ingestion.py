@@ -9,6 +9,7 @@ buffers, not by the number of files.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import logging
 import os
@@ -27,7 +28,8 @@ from fpkit.io.config import (CampaignConfig, ConfigError, dump_campaign_toml, pa
 from fpkit.io.decode import (Accepted, accept, check_message, decode_columns, identity_id,
                              submission_row)
 from fpkit.io.sources import Bad, Limits, Record, discover, iter_records, parse_header
-from fpkit.io.tables import IMU, PARTICIPANTS, PHONE_STEPS, QUARANTINE, SUBMISSIONS, WIFI
+from fpkit.io.tables import (IMU, PARTICIPANTS, PHONE_STEPS, QUARANTINE, RSS_MAX_DBM, RSS_MIN_DBM,
+                             SUBMISSIONS, WIFI)
 
 log = logging.getLogger(__name__)
 
@@ -154,7 +156,7 @@ def ingest(sources: list[str | os.PathLike], out: str | os.PathLike, *,
            participants: str | os.PathLike | None = None,
            config: str | os.PathLike | None = None,
            limits: Limits = Limits(),
-           progress: bool | None = None) -> IngestReport:
+           progress: bool | None = None, wait: bool = True) -> IngestReport:
     """Ingest campaign uploads into the dataset directory ``out``.
 
     Parameters
@@ -175,6 +177,10 @@ def ingest(sources: list[str | os.PathLike], out: str | os.PathLike, *,
         Record size, quarantine raw-byte and gzip-ratio limits.
     progress : bool, optional
         Show a progress bar; default: only on a terminal.
+    wait : bool
+        When another process is writing ``out``, wait for it (saying so once) instead of
+        raising :class:`~fpkit.io.dataset.DatasetBusy`. Writers of one dataset never run at
+        the same time: each reads and commits under the dataset's lock.
 
     Returns
     -------
@@ -190,11 +196,30 @@ def ingest(sources: list[str | os.PathLike], out: str | os.PathLike, *,
     t0 = time.perf_counter()
     now_ms = int(time.time() * 1000)
     try:
-        path = dsio.open_for_writing(out)
-        cfg, files, part_rows, buildings = _load_side_files(path, site, participants, config)
         found, skipped = discover(list(sources))
-    except (dsio.DatasetError, siteio.SiteError, ConfigError, FileNotFoundError) as e:
+    except FileNotFoundError as e:
         raise IngestError(str(e)) from None
+    with contextlib.ExitStack() as stack:
+        try:
+            txn = stack.enter_context(dsio.transaction(out, wait=wait, create=True))
+            side = _load_side_files(txn.path, site, participants, config)
+        except dsio.DatasetBusy:
+            raise
+        except (dsio.DatasetError, siteio.SiteError, ConfigError, FileNotFoundError) as e:
+            raise IngestError(str(e)) from None
+        report = _ingest_into(txn, found, skipped, side, limits, progress, now_ms)
+    report.seconds = time.perf_counter() - t0
+    report.unknown_buildings.sort()
+    log.info("%s", report.summary())
+    return report
+
+
+def _ingest_into(txn: dsio.Transaction, found: list, skipped: list[str], side: tuple,
+                 limits: Limits, progress: bool | None, now_ms: int) -> IngestReport:
+    """The body of :func:`ingest`, under the dataset's writer lock: everything read of the
+    dataset (its submissions, quarantine, side files) is the state this commit replaces."""
+    path = txn.path
+    _cfg, files, part_rows, buildings = side
     report = IngestReport(dataset=path, files=len(found), skipped_files=skipped)
 
     old_subs = dsio.open_table(path, "submissions").to_table() if dsio.is_dataset(path) else None
@@ -213,7 +238,6 @@ def ingest(sources: list[str | os.PathLike], out: str | os.PathLike, *,
             columns=["source_file", "byte_offset", "raw_sha256"])
         old_q = set(zip(*(q.column(c).to_pylist() for c in q.column_names)))
 
-    txn = dsio.Transaction(path)
     new_rows: dict[str, dict] = {}
     q_rows: list[dict] = []
     batch: list[Accepted] = []
@@ -247,6 +271,16 @@ def ingest(sources: list[str | os.PathLike], out: str | os.PathLike, *,
                     quarantine(_quarantine_row(src, index, offset, len(a.data), rej.reason,
                                                rej.detail, a.data, False, a.submission_id, now_ms))
                 continue
+            oor = cols.out_of_range.get(k)
+            if oor is not None:
+                n_out, n_all, levels = oor
+                src, index, offset = sources_of[a.submission_id][0]
+                quarantine(_quarantine_row(
+                    src, index, offset, len(a.data), "invalid_value",
+                    f"{n_out} of {n_all} readings have an RSS no phone reports (outside "
+                    f"[{RSS_MIN_DBM}, {RSS_MAX_DBM}] dBm; e.g. {levels}); they are left out and "
+                    f"the upload's other {n_all - n_out} readings ingested", a.data, False,
+                    a.submission_id, now_ms))
             counts = (int(cols.n_rss[k]), int(cols.n_scans[k]), int(cols.n_imu[k]),
                       int(cols.n_steps[k]))
             new_rows[a.submission_id] = submission_row(a, counts, now_ms)
@@ -298,42 +332,36 @@ def ingest(sources: list[str | os.PathLike], out: str | os.PathLike, *,
         if batch_bytes >= BATCH_BYTES:
             flush_batch()
 
-    try:
-        total = sum(_size(p) for p, _ in found)
-        with tqdm(total=total, unit="B", unit_scale=True, desc="ingest",
-                  disable=(None if progress is None else not progress), leave=False) as bar:
-            for p, root in found:
-                for item in iter_records(p, root, limits):
-                    if isinstance(item, Bad):
-                        quarantine(_quarantine_row(item.source, item.index, item.offset,
-                                                   item.length, item.reason, item.detail,
-                                                   item.raw, item.raw_truncated, None, now_ms))
-                    else:
-                        report.records += 1
-                        handle(item)
-                bar.update(_size(p))
-        flush_batch()
-        flush_quarantine()
-        # submissions: old rows (copies merged) + new rows, rewritten whole (a small table)
-        subs = old_subs.to_pylist() if old_subs is not None else []
-        subs.extend(new_rows.values())
-        for r in subs:
-            r["source_files"] = [src for src, _, _ in sources_of[r["submission_id"]]]
-        subs.sort(key=lambda r: (r["start_ms"], r["submission_id"]))
-        txn.replace(SUBMISSIONS, pa.Table.from_pylist(subs, schema=SUBMISSIONS.full_schema))
-        if part_rows is not None:
-            txn.replace(PARTICIPANTS, pa.Table.from_pylist(part_rows, schema=PARTICIPANTS.schema))
-        for name, data in files.items():
-            txn.put_file(name, data)
-        txn.commit()
-    except BaseException:
-        txn.abort()
-        raise
+    total = sum(_size(p) for p, _ in found)
+    with tqdm(total=total, unit="B", unit_scale=True, desc="ingest",
+              disable=(None if progress is None else not progress), leave=False) as bar:
+        for p, root in found:
+            for item in iter_records(p, root, limits):
+                if isinstance(item, Bad):
+                    quarantine(_quarantine_row(item.source, item.index, item.offset,
+                                               item.length, item.reason, item.detail,
+                                               item.raw, item.raw_truncated, None, now_ms))
+                else:
+                    report.records += 1
+                    handle(item)
+            bar.update(_size(p))
+    flush_batch()
+    flush_quarantine()
+    for table in (WIFI, IMU, PHONE_STEPS, QUARANTINE):  # every table exists, empty or not
+        txn.append(table, table.schema.empty_table())
+    # submissions: old rows (copies merged) + new rows, rewritten whole (a small table)
+    subs = old_subs.to_pylist() if old_subs is not None else []
+    subs.extend(new_rows.values())
+    for r in subs:
+        r["source_files"] = [src for src, _, _ in sources_of[r["submission_id"]]]
+    subs.sort(key=lambda r: (r["start_ms"], r["submission_id"]))
+    txn.replace(SUBMISSIONS, pa.Table.from_pylist(subs, schema=SUBMISSIONS.full_schema))
+    if part_rows is not None:
+        txn.replace(PARTICIPANTS, pa.Table.from_pylist(part_rows, schema=PARTICIPANTS.schema))
+    for name, data in files.items():
+        txn.put_file(name, data)
     report.new_submissions = len(new_rows)
     report.total_submissions = len(subs)
-    report.seconds = time.perf_counter() - t0
-    report.unknown_buildings.sort()
-    log.info("%s", report.summary())
     return report
 
 

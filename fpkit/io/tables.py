@@ -10,16 +10,37 @@ Conventions
   are kept raw beside them; ``t_ms = device_boot_ms + t_boot_us / 1000`` (float64, which keeps
   microsecond resolution for present-day Unix times).
 - Angles are degrees (``*_deg``, WGS 84), RSS is dBm (``rss_dbm``), frequencies MHz.
-- ``building_id`` and ``floor`` are hive partition keys of the tables that carry them: on disk
-  ``<table>/building_id=<id>/floor=<n>/part-*.parquet`` (values percent-encoded, null as
-  ``__HIVE_DEFAULT_PARTITION__``). ``read_table`` returns them as ordinary columns.
+- ``building_id`` and ``floor`` partition the tables that carry them: on disk
+  ``<table>/<building_id>/<floor>/part-*.parquet`` (folder names percent-encoded, a missing
+  value as ``@none``). The two columns are also stored in every file, with their own types, so
+  ``pandas.read_parquet``, pyarrow, Polars and DuckDB all read them as the documented columns
+  (``floor`` an integer, missing as null) without parsing folder names.
 """
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass
 
+import pandas as pd
 import pyarrow as pa
+
+
+#: The RSS a phone can report, dBm. Chipsets hear down to about -100 dBm (UJIIndoorLoc: -104;
+#: the real campaign: -100) and Android reports the strongest as 0 (UJIIndoorLoc has 0 dBm); a
+#: level above 0 or below -120 is no measurement (a placeholder, an overflow, a unit mix-up).
+RSS_MIN_DBM = -120
+RSS_MAX_DBM = 0
+
+
+def _pandas_metadata(columns: tuple[Column, ...]) -> bytes:
+    """The ``pandas`` schema metadata that pyarrow reads back in ``to_pandas``: nullable integer
+    columns are declared as pandas' nullable integer dtypes; the rest keep pyarrow's default."""
+    cols = [{"name": c.name, "field_name": c.name, "pandas_type": str(c.type),
+             "numpy_type": f"Int{c.type.bit_width}", "metadata": None}
+            for c in columns if c.nullable and pa.types.is_integer(c.type)]
+    return json.dumps({"index_columns": [], "column_indexes": [], "columns": cols,
+                       "creator": {"library": "fpkit"}}).encode()
 
 
 @dataclass(frozen=True)
@@ -44,16 +65,21 @@ class Table:
 
     @property
     def schema(self) -> pa.Schema:
-        """Arrow schema of the stored files (partition keys excluded)."""
-        return pa.schema(
-            [pa.field(c.name, c.type, nullable=c.nullable) for c in self.columns
-             if c.name not in self.partition_by]
-        )
+        """Arrow schema of the stored files: every column, partition keys included, with pandas
+        metadata that makes ``pandas.read_parquet`` return nullable integer columns (``floor``
+        among them) as pandas' ``Int32`` / ``Int64`` with ``<NA>``, not as float64."""
+        return self.full_schema.with_metadata({b"pandas": _pandas_metadata(self.columns)})
 
     @property
     def full_schema(self) -> pa.Schema:
-        """Arrow schema including the partition keys, as :func:`fpkit.io.read_table` returns it."""
+        """Arrow schema of every column, as :func:`fpkit.io.read_table` returns it."""
         return pa.schema([pa.field(c.name, c.type, nullable=c.nullable) for c in self.columns])
+
+    @property
+    def v1_file_schema(self) -> pa.Schema:
+        """Schema of the files of a format-1 dataset (partition keys only in hive folder names)."""
+        return pa.schema([pa.field(c.name, c.type, nullable=c.nullable) for c in self.columns
+                          if c.name not in self.partition_by])
 
     def column(self, name: str) -> Column:
         for c in self.columns:
@@ -138,7 +164,9 @@ WIFI = Table(
                nullable=False),
         Column("bssid", pa.string(), "", "access point MAC address as uploaded", nullable=False),
         Column("ssid", pa.string(), "", "network name (null when not uploaded)"),
-        Column("rss_dbm", pa.int16(), "dBm", "received signal strength (`level`)", nullable=False),
+        Column("rss_dbm", pa.int16(), "dBm", "received signal strength (`level`), within "
+               "[RSS_MIN_DBM, RSS_MAX_DBM] = [-120, 0] (readings outside it are left out and the "
+               "upload noted in `quarantine`)", nullable=False),
         Column("freq_mhz", pa.int32(), "MHz", "channel centre frequency (null when not uploaded)"),
         Column("lat_deg", pa.float64(), "deg", "per-reading location label, when uploaded"),
         Column("lon_deg", pa.float64(), "deg", "per-reading location label, when uploaded"),
@@ -402,13 +430,28 @@ def arrow_table(table: Table, columns: dict, n_rows: int | None = None) -> pa.Ta
     return pa.Table.from_arrays(arrays, schema=table.full_schema)
 
 
+def empty_frame(table: Table, columns: list[str] | None = None,
+                extra: dict[str, str] | None = None) -> pd.DataFrame:
+    """A table with no rows, as pandas: the documented columns (or ``columns``) with the dtypes
+    :func:`fpkit.io.read_table` gives, so an empty stage output behaves like a full one
+    (string ids stay strings, integers integers). ``extra`` adds columns by pandas dtype."""
+    df = table.schema.empty_table().to_pandas()
+    if columns is not None:
+        df = df[columns]
+    for name, dtype in (extra or {}).items():
+        df[name] = pd.Series([], dtype=dtype)
+    return df
+
+
 def describe(table: str | None = None) -> str:
     """Markdown description of one table (or all), with column types, units and meanings."""
     out = []
     for t in ([TABLES[table]] if table else TABLES.values()):
         out.append(f"### `{t.name}`\n{t.doc}."
-                   + (f" Partitioned by {', '.join(f'`{p}`' for p in t.partition_by)}."
-                      if t.partition_by else "") + "\n")
+                   + (" Files grouped in folders by "
+                      + ", ".join(f"`{p}`" for p in t.partition_by)
+                      + " (the columns are in every file too)." if t.partition_by else "")
+                   + "\n")
         out.append("| column | type | unit | meaning |\n|---|---|---|---|")
         for c in t.columns:
             null = "" if c.nullable else " (never null)"

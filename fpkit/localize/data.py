@@ -23,6 +23,7 @@ import pandas as pd
 
 from fpkit.buildings import Building, load_buildings
 from fpkit.io import dataset as dsio
+from fpkit.io.tables import RSS_MAX_DBM, RSS_MIN_DBM
 
 
 class LocalizeError(ValueError):
@@ -123,6 +124,12 @@ def read_test(path: str | os.PathLike, buildings: dict[str, Building] | None = N
         rows = np.flatnonzero(bad.to_numpy())[:5].tolist()
         raise LocalizeError(f"{path}: rss_dbm not a finite number in {int(bad.sum())} row(s), "
                             f"e.g. rows {rows}")
+    out = (rss < RSS_MIN_DBM) | (rss > RSS_MAX_DBM)
+    if out.any():
+        rows = np.flatnonzero(out.to_numpy())[:5].tolist()
+        raise LocalizeError(f"{path}: rss_dbm outside [{RSS_MIN_DBM}, {RSS_MAX_DBM}] dBm, which no "
+                            f"phone reports, in {int(out.sum())} row(s), e.g. rows {rows} "
+                            f"(values {rss.to_numpy()[rows].tolist()})")
     df = df.assign(rss_dbm=rss.astype(float), fp_id=df["fp_id"].astype(str),
                    bssid=df["bssid"].astype(str).str.lower())
     first = df.groupby("fp_id", sort=False).first()
