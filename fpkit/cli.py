@@ -1,8 +1,9 @@
 """The ``fpkit`` command line: argument parsing only; the work is done by library functions.
 
-Exit codes: 0 success, 2 usage error (bad arguments, unusable input or output), 3 finished but
-some records were quarantined, 1 an unexpected internal error (run with ``--debug`` for the
-traceback), 130 interrupted.
+Exit codes (the README's table): 0 success; 1 an unexpected internal error (run with
+``--debug`` for the traceback); 2 usage error (bad arguments, unusable input or output, a busy
+dataset with ``--no-wait``); 3 done in part (records quarantined, traces skipped, fingerprints
+not located); 4 nothing to work on; 130 interrupted.
 """
 
 from __future__ import annotations
@@ -14,10 +15,15 @@ import sys
 from pathlib import Path
 
 from fpkit import __version__
+from fpkit.errors import NoDataError
 
 log = logging.getLogger("fpkit")
 
-EXIT_OK, EXIT_INTERNAL, EXIT_USAGE, EXIT_QUARANTINED = 0, 1, 2, 3
+#: Exit statuses: 0 done; 1 internal error (a bug: please report it); 2 usage error (bad
+#: arguments or unusable input files, or a dataset busy with another writer and --no-wait);
+#: 3 done in part (records quarantined, traces skipped, fingerprints not located: the output
+#: says which); 4 nothing to work on (the input holds no data this stage can use).
+EXIT_OK, EXIT_INTERNAL, EXIT_USAGE, EXIT_PARTIAL, EXIT_NO_DATA = 0, 1, 2, 3, 4
 
 
 class UsageError(Exception):
@@ -171,7 +177,7 @@ def _cmd_import_traces(args) -> int:
     print(f"imported {r['traces']} traces into {Path(args.out).resolve()}")
     for f, why in r["skipped"]:
         print(f"  skipped {f}: {why}")
-    return EXIT_QUARANTINED if r["skipped"] else EXIT_OK
+    return EXIT_PARTIAL if r["skipped"] else EXIT_OK
 
 
 def _add_localize(sub) -> None:
@@ -217,10 +223,12 @@ def _cmd_localize(args) -> int:
                      method=args.method, calibrate=not args.no_calibrate,
                      save_model=args.save_model, overwrite=args.overwrite,
                      valid_only=not args.all_fingerprints)
+    except NoDataError:
+        raise
     except LocalizeError as e:
         raise UsageError(str(e)) from None
     print(r.summary())
-    return EXIT_QUARANTINED if r.predictions["x_m"].isna().any() else EXIT_OK
+    return EXIT_PARTIAL if r.predictions["x_m"].isna().any() else EXIT_OK
 
 
 def _add_import_fingerprints(sub) -> None:
@@ -503,6 +511,9 @@ def main(argv: list[str] | None = None) -> int:
     except UsageError as e:
         print(f"fpkit {args.command}: error: {e}", file=sys.stderr)
         return EXIT_USAGE
+    except NoDataError as e:
+        print(f"fpkit {args.command}: nothing to do: {e}", file=sys.stderr)
+        return EXIT_NO_DATA
     except KeyboardInterrupt:
         print("fpkit: interrupted", file=sys.stderr)
         return 130

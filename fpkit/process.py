@@ -328,7 +328,7 @@ def check_validity(subs: pd.DataFrame, xy: pd.DataFrame, wifi: pd.DataFrame,
     if campus_ssids:
         has = wifi.assign(c=wifi["ssid"].isin(list(campus_ssids))).groupby("submission_id")["c"] \
             .any()
-        campus = d["submission_id"].map(has).fillna(False).to_numpy(bool)
+        campus = d["submission_id"].isin(has.index[has.to_numpy(bool)]).to_numpy()
         for i in np.flatnonzero((n_read > 0) & ~campus):
             fraud[i] = True
             reasons[i].append(f"no campus SSID among its {n_read[i]} readings")

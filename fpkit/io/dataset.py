@@ -621,7 +621,8 @@ def read_table(dataset: str | os.PathLike, name: str, *, columns: list[str] | No
     columns : list of str, optional
         Only these columns.
     filter : pyarrow.compute.Expression, optional
-        Row filter, e.g. ``pc.field("building_id") == "ITB"`` (files and row groups are skipped by their statistics).
+        Row filter, e.g. ``pc.field("building_id") == "ITB"`` (files and row groups are
+        skipped by their statistics).
 
     Returns
     -------

@@ -22,12 +22,17 @@ import numpy as np
 import pandas as pd
 
 from fpkit.buildings import Building, load_buildings
+from fpkit.errors import FpkitError, NoDataError
 from fpkit.io import dataset as dsio
 from fpkit.io.tables import RSS_MAX_DBM, RSS_MIN_DBM
 
 
-class LocalizeError(ValueError):
+class LocalizeError(ValueError, FpkitError):
     """Unusable training or test data (the message names the file and the reason)."""
+
+
+class NoTrainingDataError(LocalizeError, NoDataError):
+    """The training set holds nothing a localizer can be fitted on (command line: exit 4)."""
 
 
 @dataclass
@@ -70,9 +75,12 @@ def load_training(dataset: str | os.PathLike, *, valid_only: bool = True,
     path = Path(dataset)
     if not dsio.is_dataset(path):
         raise LocalizeError(f"{path} is not an fpkit dataset")
+    if "fingerprints" not in dsio.read_manifest(path).get("tables", []):
+        raise LocalizeError(f"{path} has no fingerprints table (run fpkit process {path} first)")
     fp = dsio.read_table(path, "fingerprints")
     if fp.empty:
-        raise LocalizeError(f"{path} has no fingerprints (run fpkit process {path} first)")
+        raise NoTrainingDataError(f"no fingerprints to train on: none of {path}'s submissions "
+                                  "gave a located fingerprint (see its validity table)")
     keep = fp["x_m"].notna() & fp["y_m"].notna()
     if valid_only:
         keep &= fp["valid"].astype(bool)
@@ -80,8 +88,10 @@ def load_training(dataset: str | os.PathLike, *, valid_only: bool = True,
         keep &= fp["mode"].isin(modes)
     fp = fp[keep]
     if fp.empty:
-        raise LocalizeError(f"{path}: no located fingerprints left after filtering "
-                            f"(valid_only={valid_only}, modes={modes})")
+        raise NoTrainingDataError(
+            f"no fingerprints to train on: {path} has no located fingerprint"
+            + (" of a valid submission (--all-fingerprints trains on every one)" if valid_only
+               else "") + (f" in modes {', '.join(modes)}" if modes else ""))
     rss = dsio.read_table(path, "fingerprint_rss")
     rss = rss[rss["fp_id"].isin(fp["fp_id"])]
     meta = fp[["fp_id", "building_id", "floor", "device_model", "x_m", "y_m"]] \

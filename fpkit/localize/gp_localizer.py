@@ -51,7 +51,7 @@ from fpkit import gp
 from fpkit.buildings import Building
 from fpkit.localize.base import assemble
 from fpkit.localize.calibration import loglik_grid
-from fpkit.localize.data import FingerprintSet, LocalizeError
+from fpkit.localize.data import FingerprintSet, LocalizeError, NoTrainingDataError
 from fpkit.localize.floors import FloorClassifier, floor_keys, reference_grid, resolve_floors
 
 log = logging.getLogger(__name__)
@@ -206,9 +206,10 @@ class GPLocalizer:
             xy = part.meta[["x_m", "y_m"]].to_numpy(float)
             jobs.append((key, xy, part.matrix(bssids, self.unheard_dbm), bssids, b))
         if not jobs:
-            raise LocalizeError("no floor could be fitted: " + "; ".join(
-                f"{k[0]}/{k[1]}: {v}" for k, v in skipped.items()) if skipped else
-                "no training fingerprint has a building and floor")
+            why = ("; ".join(f"{k[0]}/{k[1]}: {v}" for k, v in skipped.items()) if skipped
+                   else "no training fingerprint has a building and floor")
+            raise NoTrainingDataError(f"no fingerprints to train on: no floor could be fitted "
+                                      f"({why})")
         params = self.get_params()
         t0 = time.perf_counter()
         if self.n_jobs != 1 and len(jobs) > 1:

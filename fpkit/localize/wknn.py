@@ -15,7 +15,7 @@ import pandas as pd
 
 from fpkit.buildings import Building
 from fpkit.localize.base import assemble
-from fpkit.localize.data import FingerprintSet, LocalizeError
+from fpkit.localize.data import FingerprintSet, LocalizeError, NoTrainingDataError
 from fpkit.localize.floors import FloorClassifier, floor_keys, resolve_floors
 
 
@@ -67,7 +67,9 @@ class WKNNLocalizer:
                                  part.meta[["x_m", "y_m"]].to_numpy(float),
                                  part.meta["device_model"].to_numpy(object))
         if not self.floors_:
-            raise LocalizeError("no floor has training fingerprints with building and floor")
+            raise NoTrainingDataError(f"no fingerprints to train on: no floor has "
+                                      f"{self.min_train}+ training fingerprints with building "
+                                      "and floor")
         self.buildings_ = {k[0]: buildings.get(k[0]) for k in self.floors_}
         self.buildings_ = {k: v for k, v in self.buildings_.items() if v is not None}
         self.floor_classifier_ = FloorClassifier().fit(train)

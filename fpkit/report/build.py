@@ -364,10 +364,12 @@ def build_report(dataset: str | os.PathLike, out: str | os.PathLike, *,
                              [lab.iloc[0]["end_x_m"], lab.iloc[0]["end_y_m"]]])
         st = steps[(steps["submission_id"] == sid)].dropna(subset=["x_m"])
         f = fpv[fpv["submission_id"] == sid]
+        floor = None if pd.isna(r["floor"]) else int(r["floor"])
+        where = "no floor named" if floor is None else f"floor {floor}"
         p = save_fig("fig_6_7_path", F.path_positions_figure(
-            b, int(r["floor"]), np.asarray(poly, float), st[["x_m", "y_m"]].to_numpy(float),
+            b, floor, np.asarray(poly, float), st[["x_m", "y_m"]].to_numpy(float),
             f[["x_m", "y_m"]].to_numpy(float),
-            title=f"{b.name}, floor {int(r['floor'])}: scan positions of path upload {sid}"))
+            title=f"{b.name}, {where}: scan positions of path upload {sid}"))
         page.figure(p, f"Fig. 6.7: the valid path upload with the most fingerprints ({len(f)}),"
                        " its step events and its scan positions (from the step clock).",
                     "a path upload's scan positions")

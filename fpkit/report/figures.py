@@ -179,7 +179,7 @@ def buildings_figure(fp: pd.DataFrame):
     return fig
 
 
-def path_positions_figure(building: Building, floor: int, label_xy: np.ndarray,
+def path_positions_figure(building: Building, floor: int | None, label_xy: np.ndarray,
                           steps_xy: np.ndarray, fp_xy: np.ndarray, title: str = ""):
     """Fig. 6.7: one path upload on its floor: the labelled path (start to end), where its steps
     were taken and where its scans (fingerprints) were placed."""
@@ -196,6 +196,7 @@ def path_positions_figure(building: Building, floor: int, label_xy: np.ndarray,
     if len(fp_xy):
         ax.scatter(fp_xy[:, 0], fp_xy[:, 1], s=40, marker="x", color=PATH_COLOR,
                    label=f"scan positions ({len(fp_xy)})", zorder=4)
-    ax.set_title(title or f"{building.name}, floor {floor}: a path upload's scan positions")
+    where = "no floor named" if floor is None else f"floor {floor}"
+    ax.set_title(title or f"{building.name}, {where}: a path upload's scan positions")
     fig.legend(loc="outside lower center", ncol=5, frameon=False)
     return fig
