@@ -42,7 +42,7 @@ from fpkit.localize import GPLocalizer, WKNNLocalizer, load_training  # noqa: E4
 from fpkit.localize.evaluate import summarize  # noqa: E402
 
 SHARED = Path(os.environ.get("FPKIT_SHARED_DATA", ROOT.parent / "shared" / "data"))
-METHODS = ("GP calibrated", "GP uncalibrated", "WKNN (tuned)")
+METHODS = ("GP calibrated", "GP uncalibrated", "WKNN (tuned)", "WKNN k=3 (untuned)")
 
 
 def run_methods(train, buildings, test) -> dict[str, tuple[np.ndarray, float]]:
@@ -58,6 +58,14 @@ def run_methods(train, buildings, test) -> dict[str, tuple[np.ndarray, float]]:
     t3 = time.perf_counter()
     wk = WKNNLocalizer().fit(train, buildings)
     out["WKNN (tuned)"] = (wk.predict(test)["error_m"].to_numpy(), time.perf_counter() - t3)
+    print(f"    tuned WKNN chose {wk.representation_}, k = {wk.k_}, {wk.weights_}, unheard "
+          f"{wk.unheard_dbm_:g} dBm "
+          f"(cross-validated {wk.cv_error_:.2f} m)", flush=True)
+    t4 = time.perf_counter()
+    k3 = WKNNLocalizer(k=3, weights="distance", representation="raw", unheard_dbm=-105.0).fit(
+        train, buildings)
+    out["WKNN k=3 (untuned)"] = (k3.predict(test)["error_m"].to_numpy(),
+                                 time.perf_counter() - t4)
     return out
 
 
@@ -109,10 +117,12 @@ def part_mdcc() -> None:
     n_floors = len({p[0] for p in per_floor})
     table(res, f"Real campaign (mdcc): leave one device out on {n_floors} floors, "
                f"{len(per_floor)} folds", {"WKNN k=3, point fingerprints only": ref})
-    print("\n| floor | held-out device | test fps | GP cal. mean | GP uncal. mean | WKNN mean |")
-    print("|---|---|---|---|---|---|")
+    print("\n| floor | held-out device | test fps | GP cal. mean | GP uncal. mean | WKNN mean | "
+          "WKNN k=3 mean |")
+    print("|---|---|---|---|---|---|---|")
     for row in per_floor:
-        print(f"| {row[0]} | {row[1]} | {row[2]} | {row[3]:.1f} | {row[4]:.1f} | {row[5]:.1f} |")
+        print(f"| {row[0]} | {row[1]} | {row[2]} | {row[3]:.1f} | {row[4]:.1f} | {row[5]:.1f} | "
+              f"{row[6]:.1f} |")
 
 
 def part_uji() -> None:

@@ -19,6 +19,7 @@ from fpkit.io.fingerprint_sets import (FingerprintFormatError, import_fingerprin
 from fpkit.localize import (FingerprintSet, GPLocalizer, LocalizeError, WKNNLocalizer,
                             load_training, read_test)
 from fpkit.localize.calibration import loglik_grid
+from fpkit.localize.wknn import REPRESENTATIONS, represent
 from fpkit.localize.run import localize, write_predictions
 from tests.conftest import real_data
 
@@ -209,11 +210,25 @@ def test_wknn_hand_case():
     train = FingerprintSet(meta, rss)
     test = FingerprintSet(meta.iloc[:1].assign(fp_id="t"),
                           pd.DataFrame({"fp_id": ["t"], "bssid": ["a"], "rss_dbm": [-55.0]}))
-    p = WKNNLocalizer(k=2, weights="distance").fit(train, {"B": b}).predict(test)
+    p = WKNNLocalizer(k=2, weights="distance", representation="raw").fit(
+        train, {"B": b}).predict(test)
     # neighbours q (5 dB away, 4 m) and p (15 dB, 0 m): weights 1/5 and 1/15
     assert p.at[0, "x_m"] == pytest.approx((4 / 5 + 0 / 15) / (1 / 5 + 1 / 15))
     w = WKNNLocalizer().fit(train, {"B": b})
     assert w.k_ in w.k_grid and w.weights_ in ("distance", "uniform")
+    assert w.representation_ in REPRESENTATIONS and np.isfinite(w.cv_error_)
+    with pytest.raises(LocalizeError, match="unknown RSS representation 'log'"):
+        WKNNLocalizer(representation="log").fit(train, {"B": b})
+
+
+def test_wknn_representations_by_hand():
+    X = np.array([[-105.0, -81.0, -57.0]])
+    np.testing.assert_allclose(represent(X, "positive", -105.0), [[0, 24, 48]])
+    np.testing.assert_allclose(represent(X, "exponential", -105.0),
+                               [[1, np.e, np.e ** 2]] / np.exp(105 / 24))
+    np.testing.assert_allclose(represent(X, "powed", -105.0),
+                               [[0, (24 / 105) ** np.e, (48 / 105) ** np.e]])
+    np.testing.assert_array_equal(represent(X, "raw", -105.0), X)
 
 
 def test_model_file_round_trip_and_refusals(tmp_path):
