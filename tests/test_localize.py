@@ -199,6 +199,35 @@ def test_unknown_floor_and_no_common_ap_get_a_reason_and_the_rest_are_located():
         assert "no AP in common" in p.at["z", "reason"] and np.isnan(p.at["z", "x_m"])
 
 
+def test_a_predicted_floor_sharing_no_ap_falls_back_to_the_next_that_does():
+    """Floor 1 hears AP a weakly, floor 2 AP b strongly. A fingerprint hearing only b, weakly,
+    is nearest to floor 1 in RSS space (all of it near the unheard level), so the classifier
+    says floor 1; floor 1's model has no AP it heard, so it is located on floor 2."""
+    ring = np.array([[0, 0], [30, 0], [30, 20], [0, 20], [0, 0]], float)
+    b = Building("B", "b", (1, 2), None, ring)
+    rng = np.random.default_rng(1)
+    xy = rng.uniform([2, 2], [28, 18], (24, 2))
+    floors = np.repeat([1, 2], 12)
+    meta = pd.DataFrame({"fp_id": [f"t{i}" for i in range(24)], "building_id": "B",
+                         "floor": pd.array(floors, dtype="Int32"), "device_model": "d",
+                         "x_m": xy[:, 0], "y_m": xy[:, 1]})
+    level = np.where(floors == 1, -99.0, -40.0) + rng.normal(0, 0.3, 24)
+    rss = pd.DataFrame({"fp_id": meta["fp_id"], "bssid": np.where(floors == 1, "a", "b"),
+                        "rss_dbm": level})
+    train = FingerprintSet(meta, rss)
+    test = FingerprintSet(
+        pd.DataFrame({"fp_id": ["q"], "building_id": [None], "floor": pd.array([pd.NA],
+                      dtype="Int32"), "device_model": "d", "x_m": [5.0], "y_m": [5.0]}),
+        pd.DataFrame({"fp_id": ["q"], "bssid": ["b"], "rss_dbm": [-99.0]}))
+    for loc in (GPLocalizer(grid_m=2.0, min_heard=3).fit(train, {"B": b}),
+                WKNNLocalizer(k=3).fit(train, {"B": b})):
+        assert loc.floor_classifier_.predict(test) == [("B", 1)]
+        assert loc.floor_classifier_.rank(test)[0] == [("B", 1), ("B", 2)]
+        p = loc.predict(test).set_index("fp_id")
+        assert p.at["q", "floor"] == 2 and p.at["q", "floor_source"] == "predicted"
+        assert np.isfinite(p.at["q", "x_m"]) and pd.isna(p.at["q", "reason"])
+
+
 def test_wknn_hand_case():
     ring = np.array([[0, 0], [10, 0], [10, 10], [0, 10], [0, 0]], float)
     b = Building("B", "b", (1,), None, ring)

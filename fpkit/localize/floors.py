@@ -54,6 +54,7 @@ class FloorClassifier:
         self.bssids_ = sorted(t.rss["bssid"].unique())
         self.labels_ = sorted({k for k in keys if k is not None})
         y = np.array([self.labels_.index(k) for k in keys if k is not None])
+        self.y_ = y                                  # label index of each training fingerprint
         self.clf_ = KNeighborsClassifier(n_neighbors=min(self.k, len(y)))
         self.clf_.fit(t.matrix(self.bssids_, self.fill_dbm), y)
         return self
@@ -62,20 +63,46 @@ class FloorClassifier:
         m = test.matrix(self.bssids_, self.fill_dbm)
         return [self.labels_[i] for i in self.clf_.predict(m)]
 
+    def rank(self, test: FingerprintSet, n_neighbours: int = 50) -> list[list[FloorKey]]:
+        """Every floor, most likely first, per test fingerprint: the k-NN vote's floor (as
+        :meth:`predict`), then the floors of the next nearest training fingerprints in order
+        of distance, then the rest (in label order)."""
+        m = test.matrix(self.bssids_, self.fill_dbm)
+        first = self.clf_.predict(m)
+        n = min(n_neighbours, len(self.y_))
+        near = self.y_[self.clf_.kneighbors(m, n_neighbors=n, return_distance=False)]
+        out = []
+        for f, row in zip(first, near):
+            order = list(dict.fromkeys([int(f), *map(int, row), *range(len(self.labels_))]))
+            out.append([self.labels_[i] for i in order])
+        return out
 
-def resolve_floors(test: FingerprintSet, known: set, classifier: FloorClassifier | None
+
+def resolve_floors(test: FingerprintSet, known: set, classifier: FloorClassifier | None,
+                   aps: dict[FloorKey, set[str]] | None = None
                    ) -> tuple[list[FloorKey | None], list[str], list[str | None]]:
     """Which floor model locates each test fingerprint.
 
-    Returns per fingerprint: the floor key (None when it cannot be located), where it came from
-    (``"given"`` or ``"predicted"``), and the reason when it is None.
+    A fingerprint without building and floor gets the classifier's floor; when ``aps`` (the
+    APs of each floor's model) is given and that floor's model shares no AP with the
+    fingerprint, the next floor in the classifier's ranking that shares one
+    (:meth:`FloorClassifier.rank`), so that a fingerprint is located somewhere rather than
+    nowhere. Returns per fingerprint: the floor key (None when it cannot be located), where it
+    came from (``"given"`` or ``"predicted"``), and the reason when it is None.
     """
     given = floor_keys(test.meta)
     need = [i for i, k in enumerate(given) if k is None]
     predicted = {}
     if need and classifier is not None:
-        preds = classifier.predict(test.subset(np.isin(np.arange(len(test)), need)))
-        predicted = dict(zip(need, preds))
+        sub = test.subset(np.isin(np.arange(len(test)), need))
+        if aps is None:
+            predicted = dict(zip(need, classifier.predict(sub)))
+        else:
+            heard = sub.rss.groupby("fp_id")["bssid"].agg(set)
+            for i, fid, ranked in zip(need, sub.meta["fp_id"], classifier.rank(sub)):
+                mine = heard.get(fid, set())
+                shares = [k for k in ranked if k in known and mine & aps.get(k, set())]
+                predicted[i] = shares[0] if shares else ranked[0]
     keys, source, reason = [], [], []
     for i, k in enumerate(given):
         if k is None:

@@ -236,7 +236,8 @@ class GPLocalizer:
         floor's model) get null positions and a ``reason``; the others are located.
         """
         self._check_fitted()
-        keys, source, reason = resolve_floors(test, set(self.floors_), self.floor_classifier_)
+        keys, source, reason = resolve_floors(test, set(self.floors_), self.floor_classifier_,
+                                              aps={k: set(m.bssids) for k, m in self.floors_.items()})
         n = len(test)
         xy = np.full((n, 2), np.nan)
         a = np.full(n, np.nan)
@@ -356,6 +357,7 @@ class GPLocalizer:
             clf.bssids_, clf.labels_ = c["bssids"], [tuple(l) for l in c["labels"]]
             clf.clf_ = KNeighborsClassifier(n_neighbors=min(c["k"], len(z["clf_y"])))
             clf.clf_.fit(z["clf_X"], z["clf_y"])
+            clf.y_ = np.asarray(z["clf_y"])
             self.floor_classifier_ = clf
         self.buildings_ = {
             bid: Building(bid, v["name"], tuple(v["floors"]),

@@ -169,7 +169,8 @@ class WKNNLocalizer:
     def predict(self, test: FingerprintSet):
         if not hasattr(self, "floors_"):
             raise LocalizeError("this WKNNLocalizer is not fitted yet")
-        keys, source, reason = resolve_floors(test, set(self.floors_), self.floor_classifier_)
+        keys, source, reason = resolve_floors(test, set(self.floors_), self.floor_classifier_,
+                                              aps={k: set(v[0]) for k, v in self.floors_.items()})
         n = len(test)
         xy = np.full((n, 2), np.nan)
         n_common = np.zeros(n, np.int64)
