@@ -68,8 +68,16 @@ def test_tree_of_mutated_uploads(data):
         sha = set(subs.content_sha256)
         for i in intact:
             assert hashlib.sha256(GOOD[i]).hexdigest() in sha
-        q = read_table(tmp / "ds", "quarantine") if r.quarantined else None
-        accounted = sum(len(s) for s in subs.source_files) + (0 if q is None else len(q))
+        q = read_table(tmp / "ds", "quarantine")
+        # a quarantine row that notes readings left out of an ingested upload (an RSS no phone
+        # reports) is not a file set aside: the upload was kept and counts once, as a source.
+        # Every other row is a file set aside (a copy may share a kept submission's id).
+        notes = q[q.detail.str.contains("readings have an RSS no phone reports")]
+        assert (notes.reason == "invalid_value").all()
+        assert notes.submission_id.isin(subs.submission_id).all()
+        assert all(any(f == src for s in subs.source_files for src in s)
+                   for f in notes.source_file)
+        accounted = sum(len(s) for s in subs.source_files) + len(q) - len(notes)
         assert accounted == len(intact) + n_mut
     finally:
         shutil.rmtree(tmp)
