@@ -266,10 +266,11 @@ def prepare(path: Path) -> None:
     if not is_dataset(path):
         return
     m = read_manifest(path)
-    if m.get("format") != FORMAT or int(m.get("version", 0)) > FORMAT_VERSION:
+    version = int(m.get("version", 1))
+    if m.get("format") != FORMAT or version > FORMAT_VERSION:
         raise DatasetError(f"{path / MANIFEST} is not a dataset this fpkit can write "
                            f"(format {m.get('format')!r} version {m.get('version')!r})")
-    if int(m.get("version", 1)) < FORMAT_VERSION:
+    if version < FORMAT_VERSION:
         _upgrade(path, m)
 
 
@@ -280,14 +281,9 @@ def _upgrade(path: Path, manifest: dict) -> None:
     log.warning("%s: upgrading the dataset from format %s to %s (tables %s rewritten with "
                 "the same rows)", path, manifest.get("version", 1), FORMAT_VERSION,
                 ", ".join(names) or "none")
-    txn = Transaction(path)
-    try:
+    with Transaction(path) as txn:
         for n in names:
             txn.replace(TABLES[n], open_table(path, n).to_table())
-        txn.commit()
-    except BaseException:
-        txn.abort()
-        raise
 
 
 def recover(path: Path) -> None:
@@ -339,13 +335,8 @@ def transaction(path: str | os.PathLike, *, wait: bool = True,
     path = open_for_writing(path)
     with DatasetLock(path, wait=wait):
         prepare(path)
-        txn = Transaction(path)
-        try:
+        with Transaction(path) as txn:
             yield txn
-            txn.commit()
-        except BaseException:
-            txn.abort()
-            raise
 
 
 def _apply(path: Path, j: dict) -> None:
@@ -401,7 +392,6 @@ class TableWriter:
         self._files: list[str] = []
         self._buffered = 0
         self.touched: set[str] = set()  # tables given rows or an empty batch
-
 
     def write(self, table: Table, data: pa.Table) -> None:
         """Add rows (with partition columns) of ``table``."""
@@ -508,6 +498,17 @@ class Transaction:
         self.files: dict[str, bytes] = {}
         self._journal_written = False
 
+    def __enter__(self) -> Transaction:
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        """Commit when the block ends normally; discard what was staged when it raises. (The
+        caller holds the dataset's lock: see :func:`transaction`.)"""
+        if exc_type is None:
+            self.commit()
+        else:
+            self.abort()
+
     def append(self, table: Table, data: pa.Table) -> None:
         """Add rows to ``table`` (new files beside the existing ones)."""
         self.appends.write(table, data)
@@ -573,8 +574,7 @@ def _open(path: Path, name: str) -> pads.Dataset:
     folder = path / name
     files = sorted(str(p) for p in folder.rglob("*.parquet")) if folder.is_dir() else []
     if not files:
-        return pads.dataset(pa.table({c.name: pa.array([], c.type) for c in t.columns},
-                                     schema=t.full_schema))
+        return pads.dataset(t.full_schema.empty_table())
     if t.partition_by and format_version(path) < 2:
         fields = [t.full_schema.field(k) for k in t.partition_by]
         return pads.dataset(files, schema=t.full_schema, format="parquet",
@@ -590,11 +590,15 @@ def open_table(dataset: str | os.PathLike, name: str) -> pads.Dataset:
     commit cannot disturb, use :func:`read_table`.
     """
     path = Path(dataset)
+    _check_table(path, name)
+    return _open(path, name)
+
+
+def _check_table(path: Path, name: str) -> None:
     if not is_dataset(path):
         raise DatasetError(f"{path} is not an fpkit dataset (no {MANIFEST})")
     if name not in TABLES:
         raise DatasetError(f"unknown table {name!r}; tables: {', '.join(TABLES)}")
-    return _open(path, name)
 
 
 def _roll_forward(path: Path) -> None:
@@ -636,7 +640,7 @@ def read_table(dataset: str | os.PathLike, name: str, *, columns: list[str] | No
     >>> wifi = read_table("campaign-ds", "wifi", columns=["submission_id", "bssid", "rss_dbm"])
     """
     path = Path(dataset)
-    open_table(path, name)  # checks the dataset and the table's name
+    _check_table(path, name)
     if (path / JOURNAL).exists():
         _roll_forward(path)
     with _commit_lock(path, shared=True):

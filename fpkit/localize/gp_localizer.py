@@ -236,8 +236,9 @@ class GPLocalizer:
         floor's model) get null positions and a ``reason``; the others are located.
         """
         self._check_fitted()
+        aps = {k: set(m.bssids) for k, m in self.floors_.items()}
         keys, source, reason = resolve_floors(test, set(self.floors_), self.floor_classifier_,
-                                              aps={k: set(m.bssids) for k, m in self.floors_.items()})
+                                              aps=aps)
         n = len(test)
         xy = np.full((n, 2), np.nan)
         a = np.full(n, np.nan)

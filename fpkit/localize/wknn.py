@@ -13,10 +13,10 @@ systems"), with ``P = rss - unheard_dbm`` (0 for an unheard AP):
 A test fingerprint is placed at the (inverse-distance or uniformly) weighted mean position of
 its ``k`` nearest training fingerprints in Euclidean distance over that representation. What
 is not given (``k``, ``weights``, ``representation``, ``unheard_dbm``) is chosen by grouped
-cross-validation on
-the training data, minimising the mean error over all floors. Groups are devices when a floor
-has several (the error on a phone not trained on), else positions (fingerprints taken at one
-spot repeat it, and folds that split such repeats would reward k = 1 for memorising them).
+cross-validation on the training data, minimising the mean error over all floors. Groups are
+devices when a floor has several (the error on a phone not trained on), else positions
+(fingerprints taken at one spot repeat it, and folds that split such repeats would reward
+k = 1 for memorising them).
 """
 
 from __future__ import annotations
