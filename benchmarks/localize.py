@@ -13,8 +13,9 @@ Parts (``--parts``, default all):
     building/floor as given, plus the floor classifier's hit rate with building and floor hidden.
     Errors in the data set's Web-Mercator metres (about 1.3x ground metres).
 ``ujilt``
-    UJI long-term, month 25: train on the Galaxy S3's trn01, test on the Galaxy A5's
-    tst06-tst10 and on the S3's own tst01-tst05.
+    UJI long-term (the months in ``../shared``, 01 and 25): within a month (train the Galaxy
+    S3's trn01, test its tst01-05), the Galaxy A5's tst06-10 of month 25 against the S3's map,
+    and across time (month 01's map, month 25's tests).
 ``speed``
     One synthetic floor (200 APs, 2,000 reference points): prediction throughput with
     calibration on one core against a straightforward implementation (scikit-learn
@@ -42,19 +43,26 @@ from fpkit.localize import GPLocalizer, WKNNLocalizer, load_training  # noqa: E4
 from fpkit.localize.evaluate import summarize  # noqa: E402
 
 SHARED = Path(os.environ.get("FPKIT_SHARED_DATA", ROOT.parent / "shared" / "data"))
-METHODS = ("GP calibrated", "GP uncalibrated", "WKNN (tuned)", "WKNN k=3 (untuned)")
+METHODS = ("GP (default: censored, per-device calibration)", "GP, per-fingerprint calibration",
+           "GP uncalibrated", "GP, thesis observation model (fill, MAP)", "WKNN (tuned)",
+           "WKNN k=3 (untuned)")
 
 
-def run_methods(train, buildings, test) -> dict[str, tuple[np.ndarray, float]]:
+def run_methods(train, buildings, test, models: dict | None = None
+                ) -> dict[str, tuple[np.ndarray, float]]:
+    """Errors and times of every method; ``models`` (if given) receives the fitted ones."""
     out = {}
     t0 = time.perf_counter()
     gp = GPLocalizer().fit(train, buildings)
-    t1 = time.perf_counter()
-    out["GP calibrated"] = (gp.predict(test)["error_m"].to_numpy(), time.perf_counter() - t0)
-    t2 = time.perf_counter()
-    gp.calibrate = False
-    out["GP uncalibrated"] = (gp.predict(test)["error_m"].to_numpy(),
-                              (t1 - t0) + time.perf_counter() - t2)
+    t_fit = time.perf_counter() - t0
+    for name, change in ((METHODS[0], {}), (METHODS[1], {"calibration": "fingerprint"}),
+                         (METHODS[2], {"calibrate": False}),
+                         (METHODS[3], {"unheard": "fill", "estimate": "map",
+                                       "calibration": "fingerprint"})):
+        gp.set_params(**{"calibrate": True, "calibration": "device", "unheard": "censored",
+                         "estimate": "mean", **change})
+        t1 = time.perf_counter()
+        out[name] = (gp.predict(test)["error_m"].to_numpy(), t_fit + time.perf_counter() - t1)
     t3 = time.perf_counter()
     wk = WKNNLocalizer().fit(train, buildings)
     out["WKNN (tuned)"] = (wk.predict(test)["error_m"].to_numpy(), time.perf_counter() - t3)
@@ -66,6 +74,9 @@ def run_methods(train, buildings, test) -> dict[str, tuple[np.ndarray, float]]:
         train, buildings)
     out["WKNN k=3 (untuned)"] = (k3.predict(test)["error_m"].to_numpy(),
                                  time.perf_counter() - t4)
+    if models is not None:
+        gp.set_params(calibrate=True, calibration="device", unheard="censored", estimate="mean")
+        models.update(gp=gp, wknn=wk)
     return out
 
 
@@ -117,12 +128,11 @@ def part_mdcc() -> None:
     n_floors = len({p[0] for p in per_floor})
     table(res, f"Real campaign (mdcc): leave one device out on {n_floors} floors, "
                f"{len(per_floor)} folds", {"WKNN k=3, point fingerprints only": ref})
-    print("\n| floor | held-out device | test fps | GP cal. mean | GP uncal. mean | WKNN mean | "
-          "WKNN k=3 mean |")
-    print("|---|---|---|---|---|---|---|")
+    print("\n| floor | held-out device | test fps | " + " | ".join(METHODS) + " |")
+    print("|---|---|---|" + "---|" * len(METHODS))
     for row in per_floor:
-        print(f"| {row[0]} | {row[1]} | {row[2]} | {row[3]:.1f} | {row[4]:.1f} | {row[5]:.1f} | "
-              f"{row[6]:.1f} |")
+        print(f"| {row[0]} | {row[1]} | {row[2]} | " + " | ".join(f"{v:.1f}" for v in row[3:])
+              + " |")
 
 
 def part_uji() -> None:
@@ -131,43 +141,80 @@ def part_uji() -> None:
         import_fingerprints([SHARED / "ujiindoorloc" / "trainingData.csv.gz"], "ujiindoorloc",
                             Path(tmp) / "uji")
         train, buildings = load_training(Path(tmp) / "uji")
+    import pandas as pd
+
+    from fpkit.localize import FingerprintSet
     res = {m: [] for m in METHODS}
-    hits, total = 0, 0
+    floors = {"k-NN vote (k = 3)": [], "GP likelihood (default)": []}
+    buildings_hit = {k: [] for k in floors}
+    hidden_err = []
     for ph in sorted(train.meta["device_model"].unique()):
         te = (train.meta["device_model"] == ph).to_numpy()
         test = train.subset(te)
-        r = run_methods(train.subset(~te), buildings, test)
+        models: dict = {}
+        r = run_methods(train.subset(~te), buildings, test, models)
         for k, v in r.items():
             res[k].append(v)
-        gp = WKNNLocalizer(k=3).fit(train.subset(~te), buildings)
-        pred = gp.floor_classifier_.predict(test)
         truth = list(zip(test.meta["building_id"], test.meta["floor"].astype(int)))
-        hits += sum(p == t for p, t in zip(pred, truth))
-        total += len(truth)
+        gp = models["gp"]
+        hidden = FingerprintSet(test.meta.assign(
+            building_id=None, floor=pd.array([pd.NA] * len(test), dtype="Int32")), test.rss)
+        ph_pred = gp.predict(hidden)
+        for name, pred in (("k-NN vote (k = 3)", gp.floor_classifier_.predict(test)),
+                           ("GP likelihood (default)",
+                            list(zip(ph_pred["building_id"], ph_pred["floor"])))):
+            floors[name] += [p == t for p, t in zip(pred, truth)]
+            buildings_hit[name] += [p[0] == t[0] for p, t in zip(pred, truth)]
+        right = np.array([(b_, f_) == t for b_, f_, t in
+                          zip(ph_pred["building_id"], ph_pred["floor"], truth)])
+        hidden_err.append(np.where(right, np.hypot(ph_pred["x_m"] - test.meta["x_m"],
+                                                   ph_pred["y_m"] - test.meta["y_m"]), np.nan))
         print(f"  {ph}: {te.sum()} fps, " + ", ".join(
-            f"{k} {np.nanmean(v[0]):.2f}" for k, v in r.items()), flush=True)
-    table(res, "UJIIndoorLoc training set: leave one phone out (16 folds), Web-Mercator m")
-    print(f"\nbuilding+floor hit rate of the floor classifier (k-NN, k=3), building and floor "
-          f"hidden: {hits / total:.4f} ({hits} of {total})")
+            f"{k} {np.nanmean(v[0]):.2f}" for k, v in r.items())
+            + f"; floor hit, hidden: {right.mean():.3f}", flush=True)
+    table(res, "UJIIndoorLoc training set: leave one phone out (16 folds), building and floor "
+               "given, Web-Mercator m")
+    print("\nBuilding and floor hidden (same folds):\n")
+    print("| floor classifier | building hit | building+floor hit |")
+    print("|---|---|---|")
+    for name in floors:
+        print(f"| {name} | {np.mean(buildings_hit[name]):.4f} | {np.mean(floors[name]):.4f} |")
+    e = np.concatenate(hidden_err)
+    print(f"\nGP default with building and floor hidden: {np.isfinite(e).sum()} fingerprints on "
+          f"the right floor, mean error there {np.nanmean(e):.2f} m")
+
+
+def _lt(tmp: Path, month: str, sets: list[str], name: str):
+    from fpkit.io.fingerprint_sets import import_fingerprints
+    db = SHARED / "uji_longterm" / "db" / month
+    import_fingerprints([db / s for s in sets], "uji-longterm", tmp / name)
+    return load_training(tmp / name)
 
 
 def part_ujilt() -> None:
-    from fpkit.io.fingerprint_sets import import_fingerprints
-    db = SHARED / "uji_longterm" / "db" / "25"
+    s3 = [f"tst{i:02d}" for i in range(1, 6)]
+    a5 = [f"tst{i:02d}" for i in range(6, 11)]
     with tempfile.TemporaryDirectory() as tmp:
-        import_fingerprints([db / "trn01"], "uji-longterm", Path(tmp) / "trn")
-        import_fingerprints([db / f"tst{i:02d}" for i in range(6, 11)], "uji-longterm",
-                            Path(tmp) / "a5")
-        import_fingerprints([db / f"tst{i:02d}" for i in range(1, 6)], "uji-longterm",
-                            Path(tmp) / "s3")
-        train, buildings = load_training(Path(tmp) / "trn")
-        a5, _ = load_training(Path(tmp) / "a5")
-        s3, _ = load_training(Path(tmp) / "s3")
-    for name, test in (("Galaxy A5 (2017) tst06-10 (other device)", a5),
-                       ("Galaxy S3 tst01-05 (same device)", s3)):
-        r = run_methods(train, buildings, test)
-        table({k: [v] for k, v in r.items()}, f"UJI long-term month 25: train S3 trn01, test "
-                                              f"{name}")
+        tmp = Path(tmp)
+        tr01, b01 = _lt(tmp, "01", ["trn01"], "trn01")
+        tr25, b25 = _lt(tmp, "25", ["trn01"], "trn25")
+        t01, _ = _lt(tmp, "01", s3, "s3_01")
+        t25, _ = _lt(tmp, "25", s3, "s3_25")
+        a25, _ = _lt(tmp, "25", a5, "a5_25")
+    within = {}
+    for title, (tr, b, te) in (
+            ("month 01: train S3 trn01, test S3 tst01-05 (within a month)", (tr01, b01, t01)),
+            ("month 25: train S3 trn01, test S3 tst01-05 (within a month)", (tr25, b25, t25)),
+            ("month 25: train S3 trn01, test Galaxy A5 tst06-10 (other device)",
+             (tr25, b25, a25)),
+            ("across time: train month 01 S3 trn01, test month 25 S3 tst01-05",
+             (tr01, b01, t25))):
+        r = run_methods(tr, b, te)
+        if "within" in title:
+            for k, v in r.items():
+                within.setdefault(k, []).append(v)
+        table({k: [v] for k, v in r.items()}, f"UJI long-term {title}")
+    table(within, "UJI long-term, within a month: months 01 and 25 pooled")
 
 
 def part_speed() -> None:
@@ -204,6 +251,31 @@ def part_speed() -> None:
             L, A, B = loglik_grid(obs[s:s + 500], mu, np.maximum(s2, 25), heard=heard[s:s + 500])
             L.argmax(axis=1)
         t_pred = time.perf_counter() - t0
+        # end to end: GPLocalizer.predict on the same floor (2,000 fingerprints, one device)
+        import pandas as pd
+
+        from fpkit.buildings import Building
+        from fpkit.localize import FingerprintSet
+
+        def fpset(xy, Y, prefix):
+            ids = np.array([f"{prefix}{i}" for i in range(len(xy))])
+            r, c = np.nonzero(Y > -95)
+            return FingerprintSet(
+                pd.DataFrame({"fp_id": ids, "building_id": "S",
+                              "floor": pd.array([0] * len(xy), dtype="Int32"),
+                              "device_model": "phone", "x_m": xy[:, 0], "y_m": xy[:, 1]}),
+                pd.DataFrame({"fp_id": ids[r], "bssid": [f"ap{j:03d}" for j in c],
+                              "rss_dbm": Y[r, c]}))
+        ring = np.array([[0, 0], [100, 0], [100, 40], [0, 40], [0, 0]], float)
+        site = {"S": Building("S", "synthetic", (0,), None, ring)}
+        loc = GPLocalizer(support_m=None).fit(fpset(train_xy, y, "t"), site)
+        test_set = fpset(test_xy, obs, "q")
+        e2e = {}
+        for mode in ("device", "fingerprint"):
+            loc.calibration = mode
+            t0 = time.perf_counter()
+            loc.predict(test_set)
+            e2e[mode] = time.perf_counter() - t0
         # the straightforward way, on a small sample, same run
         t0 = time.perf_counter()
         k = ConstantKernel(50.0) * Matern(10.0, nu=0.5) + WhiteKernel(5.0)
@@ -237,6 +309,10 @@ def part_speed() -> None:
           f"({len(obs) / t_pred:,.0f} fingerprints/s) | {t_base_per_fp * 1e3:,.0f} ms "
           f"(scipy per point, extrapolated from {n_base_pts} points) | "
           f"{t_base_per_fp / (t_pred / len(obs)):,.0f}x |")
+    n_grid_used = len(loc.floors_[("S", 0)].grid_xy)
+    for mode, t in e2e.items():
+        print(f"| GPLocalizer.predict, calibration per {mode} ({n_grid_used:,} reference points, "
+              f"everything included) | {len(obs) / t:,.0f} fingerprints/s | | |")
     from fpkit.io.fingerprint_sets import import_fingerprints
     with tempfile.TemporaryDirectory() as tmp:
         import_fingerprints([SHARED / "ujiindoorloc" / "trainingData.csv.gz"], "ujiindoorloc",

@@ -184,7 +184,8 @@ def _add_localize(sub) -> None:
     p = sub.add_parser(
         "localize", help="locate test fingerprints (device-calibrated GP, or WKNN)",
         description="Locate the fingerprints of a test file with a device-calibrated GP model "
-        "(thesis Sec. 6.4.3) fitted on a processed dataset, or a saved model. test.parquet has "
+        "(thesis Sec. 6.4.3; unheard APs as censored readings, one transform per device) fitted "
+        "on a processed dataset, or a saved model. test.parquet has "
         "one row per reading: fp_id, bssid, rss_dbm, optionally building_id, floor, "
         "device_model and the truth as x_m, y_m or lat_deg, lon_deg. Writes one row per "
         "fingerprint (position, a, b, log-likelihood, error_m with truth) and, with truth, "
@@ -200,6 +201,9 @@ def _add_localize(sub) -> None:
     p.add_argument("--method", choices=["gp", "wknn"], default="gp")
     p.add_argument("--no-calibrate", action="store_true", help="GP without the device "
                    "transform (a = 1, b = 0)")
+    p.add_argument("--calibration", choices=["device", "fingerprint"], default=None,
+                   help="GP: one transform per device model in the test file (default), or one "
+                   "per fingerprint (thesis 6.4.5)")
     p.add_argument("--all-fingerprints", action="store_true", help="train on invalid "
                    "submissions' fingerprints too")
     p.add_argument("--save-model", metavar="FILE", help="write the fitted GP model (.npz)")
@@ -221,6 +225,7 @@ def _cmd_localize(args) -> int:
     try:
         r = localize(args.test, train=train, model=args.model, out=args.out,
                      method=args.method, calibrate=not args.no_calibrate,
+                     calibration=args.calibration,
                      save_model=args.save_model, overwrite=args.overwrite,
                      valid_only=not args.all_fingerprints)
     except NoDataError:

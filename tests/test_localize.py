@@ -18,7 +18,8 @@ from fpkit.io.fingerprint_sets import (FingerprintFormatError, import_fingerprin
                                        read_uji_longterm, read_ujiindoorloc)
 from fpkit.localize import (FingerprintSet, GPLocalizer, LocalizeError, WKNNLocalizer,
                             load_training, read_test)
-from fpkit.localize.calibration import loglik_grid
+from fpkit.localize.calibration import (fit_device_transform, loglik_fixed, loglik_grid,
+                                        unheard_logprob)
 from fpkit.localize.wknn import REPRESENTATIONS, represent
 from fpkit.localize.run import localize, write_predictions
 from tests.conftest import real_data
@@ -112,6 +113,59 @@ def test_calibration_is_the_exact_box_optimum():
     assert b[1, 5] == pytest.approx(-20)                      # the optimum on the b bound
 
 
+def test_censored_likelihood_by_brute_force():
+    """Heard APs: the Gaussian of the transformed map; unheard: ln(eps + (1 - eps) Phi)."""
+    from scipy.stats import norm
+    rng = np.random.default_rng(4)
+    M, G, T = 8, 12, 4
+    mu = rng.uniform(-98, -40, (G, M))
+    s2 = rng.uniform(10, 60, (G, M))
+    heard = rng.uniform(size=(T, M)) > 0.4
+    obs = np.where(heard, rng.uniform(-95, -35, (T, M)), -100.0)
+    transform = mu > -80
+    ulp = unheard_logprob(mu, s2, sensitivity_dbm=-97.0, miss_prob=0.1)
+    np.testing.assert_allclose(ulp, np.log(0.1 + 0.9 * norm.cdf((-97.0 - mu) / np.sqrt(s2))))
+    a = np.array([0.9, 1.0, 1.1, 1.2])
+    b = np.array([-5.0, 0.0, 3.0, 12.0])
+    ll = loglik_fixed(obs, mu, s2, a=a, b=b, heard=heard, transform=transform,
+                      unheard_logp=ulp)
+    best, ba, bb = loglik_grid(obs, mu, s2, heard=heard, transform=transform,
+                               unheard_logp=ulp)
+    for t in range(T):
+        for v in range(G):
+            tot = 0.0
+            for j in range(M):
+                if not heard[t, j]:
+                    tot += np.log(0.1 + 0.9 * norm.cdf(-97.0, mu[v, j], np.sqrt(s2[v, j])))
+                elif transform[v, j]:
+                    tot += norm.logpdf(obs[t, j], a[t] * mu[v, j] + b[t],
+                                       a[t] * np.sqrt(s2[v, j]))
+                else:
+                    tot += norm.logpdf(obs[t, j], mu[v, j], np.sqrt(s2[v, j]))
+            assert ll[t, v] == pytest.approx(tot, abs=1e-8)
+            # the box optimum is at least as good as this (a, b), and is the likelihood there
+            assert best[t, v] >= ll[t, v] - 1e-9
+            at = loglik_fixed(obs[t:t + 1], mu[v:v + 1], s2[v:v + 1], a=ba[t, v], b=bb[t, v],
+                              heard=heard[t:t + 1], transform=transform[v:v + 1],
+                              unheard_logp=ulp[v:v + 1])
+            assert at[0, 0] == pytest.approx(best[t, v], abs=1e-8)
+    # miss_prob bounds what a missing AP can cost
+    assert ulp.min() >= np.log(0.1) - 1e-12
+    with pytest.raises(ValueError, match="miss_prob"):
+        unheard_logprob(mu, s2, miss_prob=0.0)
+
+
+def test_device_transform_is_weighted_least_squares():
+    rng = np.random.default_rng(0)
+    m = rng.uniform(-90, -40, 200)
+    o = 0.9 * m - 7 + rng.normal(0, 0.5, 200)
+    a, b = fit_device_transform(o, m, np.full(200, 25.0))
+    assert a == pytest.approx(0.9, abs=0.01) and b == pytest.approx(-7, abs=0.6)
+    assert fit_device_transform(o[:5], m[:5], np.ones(5)) == (1.0, 0.0)     # too few
+    a, b = fit_device_transform(0.5 * m - 60, m, np.ones(200))              # off the box
+    assert a == 0.8 and b == -20.0
+
+
 # ------------------------------------------------------------------ a synthetic floor
 def _floor(seed=0, n_ap=30):
     rng = np.random.default_rng(seed)
@@ -160,10 +214,64 @@ def test_calibration_recovers_a_known_device_and_the_position():
     assert (q["a"] == 1).all() and (q["b"] == 0).all()
 
 
+def test_one_transform_per_device_and_each_calibration_mode():
+    """Two devices (0.9 y - 12 and 1.1 y + 6): one transform each, shared by its fingerprints,
+    near the truth over the readings' range; every mode locates them better than none."""
+    b, rss, fpset, train_xy = _floor(seed=1)
+    train = fpset(train_xy, rss(train_xy), "t")
+    model = GPLocalizer(grid_m=1.0, min_std_dbm=2.0).fit(train, {"B": b})
+    xy = train_xy[::3] + 0.5
+    d1 = fpset(xy, rss(xy, a=0.9, bb=-12.0, noise=1.0), "p", device="one")
+    d2 = fpset(xy, rss(xy, a=1.1, bb=6.0, noise=1.0), "q", device="two")
+    test = FingerprintSet(pd.concat([d1.meta, d2.meta], ignore_index=True),
+                          pd.concat([d1.rss, d2.rss]))
+    p = model.predict(test)
+    dev = test.meta["device_model"].to_numpy()
+    for name, (ta, tb) in (("one", (0.9, -12.0)), ("two", (1.1, 6.0))):
+        q = p[dev == name]
+        assert q["a"].nunique() == 1 and q["b"].nunique() == 1
+        for y in (-80.0, -60.0):
+            assert q["a"].iloc[0] * y + q["b"].iloc[0] == pytest.approx(ta * y + tb, abs=2.5)
+    errs = {}
+    for mode in ("device", "fingerprint"):
+        model.calibration = mode
+        errs[mode] = model.predict(test)["error_m"].mean()
+    model.calibrate = False
+    errs["none"] = model.predict(test)["error_m"].mean()
+    assert errs["device"] < 2.0 and errs["fingerprint"] < 2.5, errs
+    assert errs["none"] > 2 * errs["device"], errs
+    model.calibration = "neither"
+    with pytest.raises(LocalizeError, match="calibration must be one of"):
+        model.predict(test)
+
+
+def test_posterior_mean_and_map_estimates():
+    b, rss, fpset, train_xy = _floor(seed=2)
+    train = fpset(train_xy, rss(train_xy), "t")
+    xy = train_xy[::4] + 1.0
+    test = fpset(xy, rss(xy, noise=1.0), "q")
+    mean = GPLocalizer(grid_m=1.0).fit(train, {"B": b})
+    pm = mean.predict(test)
+    mean.estimate = "map"
+    pmap = mean.predict(test)
+    fm = mean.floors_[("B", 1)]
+    # the MAP estimate is a reference point; the mean is near it (at the floor's edge the
+    # mean is pulled inwards: points on one side only)
+    grid = {tuple(r) for r in fm.grid_xy}
+    assert all(tuple(r) in grid for r in pmap[["x_m", "y_m"]].to_numpy())
+    assert np.median(np.hypot(pm.x_m - pmap.x_m, pm.y_m - pmap.y_m)) < 2.0
+    assert pm["error_m"].mean() < 2.5 and pmap["error_m"].mean() < 2.5
+    # a hot posterior (temperature -> 0) is the MAP point
+    mean.estimate, mean.temperature = "mean", 1e-6
+    np.testing.assert_allclose(mean.predict(test)[["x_m", "y_m"]].to_numpy(),
+                               pmap[["x_m", "y_m"]].to_numpy(), atol=1e-6)
+
+
 def test_fingerprint_at_a_reference_point_is_located_there():
     b, rss, fpset, train_xy = _floor(seed=3)
     train = fpset(train_xy, rss(train_xy, noise=0.0), "t")
-    model = GPLocalizer(grid_m=2.0, calibrate=False, support_m=None).fit(train, {"B": b})
+    model = GPLocalizer(grid_m=2.0, calibrate=False, support_m=None, estimate="map").fit(
+        train, {"B": b})
     fm = model.floors_[("B", 1)]
     pts = fm.grid_xy[[10, 100, 200]]
     test = FingerprintSet(
@@ -228,6 +336,54 @@ def test_a_predicted_floor_sharing_no_ap_falls_back_to_the_next_that_does():
         assert np.isfinite(p.at["q", "x_m"]) and pd.isna(p.at["q", "reason"])
 
 
+def test_floors_by_likelihood_compare_every_floor_on_the_same_aps():
+    """Two floors over one building: floor 1 hears APs 0-14, floor 2 hears 10-29. A
+    fingerprint from either floor, its floor hidden, is scored on both models over all 30 APs
+    (an AP a floor never heard has a flat map at the unheard level there): its own floor wins,
+    where the k-NN vote and the likelihood agree, and the scores are log-likelihoods averaged
+    over the reference points (checked against a direct computation)."""
+    from scipy.special import logsumexp
+    b, rss, fpset, train_xy = _floor(seed=5)
+    b = Building("B", "test", (1, 2), None, b.perimeter_xy)
+    v1, v2 = rss(train_xy), rss(train_xy)
+    v1[:, 15:] = np.nan
+    v2[:, :10] = np.nan
+    t1, t2 = fpset(train_xy, v1, "a", floor=1), fpset(train_xy, v2, "b", floor=2)
+    train = FingerprintSet(pd.concat([t1.meta, t2.meta], ignore_index=True),
+                           pd.concat([t1.rss, t2.rss]))
+    model = GPLocalizer(grid_m=2.0).fit(train, {"B": b})
+    xy = train_xy[::9] + 1.0
+    q1, q2 = rss(xy), rss(xy)
+    q1[:, 15:] = np.nan
+    q2[:, :10] = np.nan
+    s1, s2 = fpset(xy, q1, "p", building=None, floor=pd.NA), \
+        fpset(xy, q2, "q", building=None, floor=pd.NA)
+    test = FingerprintSet(pd.concat([s1.meta, s2.meta], ignore_index=True),
+                          pd.concat([s1.rss, s2.rss]))
+    keys, scores = model.floor_scores(test)
+    assert keys == [("B", 1), ("B", 2)]
+    truth = np.repeat([0, 1], len(xy))
+    assert (scores.argmax(axis=1) == truth).all()
+    p = model.predict(test)
+    assert (p["floor"].to_numpy() == truth + 1).all()
+    assert (p["floor_source"] == "predicted").all() and p["x_m"].notna().all()
+    # direct: floor 1's map over all 30 APs, flat where floor 1 never heard the AP
+    fm = model.floors_[("B", 1)]
+    aps = [f"ap{j:02d}" for j in range(30)]
+    mu = np.full((len(fm.grid_xy), 30), -100.0)
+    s2 = np.full((len(fm.grid_xy), 30), 25.0)
+    cols = [aps.index(a) for a in fm.bssids]
+    mu[:, cols], s2[:, cols] = fm.mu, np.maximum(fm.s2, 25.0)
+    o = test.matrix(aps, np.nan)
+    h = np.isfinite(o)
+    ll = loglik_fixed(np.where(h, o, -100.0), mu, s2, a=1.0, b=0.0, heard=h,
+                      unheard_logp=unheard_logprob(mu, s2))
+    np.testing.assert_allclose(scores[:, 0], logsumexp(ll, axis=1) - np.log(len(mu)),
+                               rtol=1e-4)
+    model.floor_method = "knn"
+    assert (model.predict(test)["floor"].to_numpy() == truth + 1).all()
+
+
 def test_wknn_hand_case():
     ring = np.array([[0, 0], [10, 0], [10, 10], [0, 10], [0, 0]], float)
     b = Building("B", "b", (1,), None, ring)
@@ -278,6 +434,24 @@ def test_model_file_round_trip_and_refusals(tmp_path):
         GPLocalizer.load(other)
     with pytest.raises(LocalizeError, match="not fitted"):
         GPLocalizer().predict(test)
+    # a version-1 file (before the censored model) loads with the settings it was made with
+    with np.load(f, allow_pickle=False) as z:
+        arrays = dict(z)
+    h = json.loads(bytes(arrays["header"]).decode())
+    h["version"] = 1
+    h["params"] = {k: v for k, v in h["params"].items()
+                   if k not in ("unheard", "calibration", "estimate", "temperature",
+                                "sensitivity_dbm", "miss_prob", "device_iters")}
+    h["params"]["top_k"] = 1
+    arrays["header"] = np.frombuffer(json.dumps(h).encode(), dtype=np.uint8)
+    np.savez(tmp_path / "v1.npz", **arrays)
+    v1 = GPLocalizer.load(tmp_path / "v1.npz")
+    assert (v1.unheard, v1.calibration, v1.estimate) == ("fill", "fingerprint", "map")
+    h["version"] = 99
+    arrays["header"] = np.frombuffer(json.dumps(h).encode(), dtype=np.uint8)
+    np.savez(tmp_path / "v99.npz", **arrays)
+    with pytest.raises(LocalizeError, match="newer than this fpkit reads"):
+        GPLocalizer.load(tmp_path / "v99.npz")
 
 
 # ------------------------------------------------------------------ test files and the CLI
@@ -424,3 +598,25 @@ def test_real_public_sets_import():
     assert fp.groupby(["building_id", "floor"]).ngroups == 13
     fp2, _ = read_uji_longterm(real_data("uji_longterm", "db", "25", "trn01rss.csv.gz"))
     assert len(fp2) == 576 and set(fp2["floor"]) == {3, 5}
+
+
+def test_across_time_on_real_data_the_default_beats_knn(tmp_path):
+    """UJI long-term: the Galaxy S3's month-01 survey, its month-25 tests. By month 25 many of
+    month 01's APs are gone and new ones appear; the censored model and the per-device transform
+    keep the GP ahead of k-NN (k = 3, raw RSS, unheard -105 dBm) and of its own uncalibrated
+    form."""
+    db = real_data("uji_longterm", "db")
+    import_fingerprints([db / "01" / "trn01"], "uji-longterm", tmp_path / "trn")
+    import_fingerprints([db / "25" / f"tst{i:02d}" for i in range(1, 6)], "uji-longterm",
+                        tmp_path / "tst")
+    train, buildings = load_training(tmp_path / "trn")
+    test, _ = load_training(tmp_path / "tst")
+    gp_model = GPLocalizer().fit(train, buildings)
+    p = gp_model.predict(test)
+    assert p["x_m"].notna().all()
+    knn = WKNNLocalizer(k=3, weights="distance", representation="raw", unheard_dbm=-105.0)
+    e_knn = knn.fit(train, buildings).predict(test)["error_m"].mean()
+    gp_model.calibrate = False
+    e_uncal = gp_model.predict(test)["error_m"].mean()
+    assert p["error_m"].mean() < 0.85 * e_knn, (p["error_m"].mean(), e_knn)
+    assert p["error_m"].mean() <= e_uncal

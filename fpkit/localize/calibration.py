@@ -1,12 +1,36 @@
-"""Joint device calibration and reference-point likelihood (thesis (6.4.2)-(6.4.5)).
+"""The observation model of a test fingerprint at a reference point, with device calibration
+(thesis (6.4.2)-(6.4.5)).
 
-For a test fingerprint ``o`` (its readings of the model's APs) and
-a reference point ``v`` whose GP posterior for AP ``j`` is ``N(mu_vj, s2_vj)``, the device
-transform ``y* = a y + b`` gives ``N(a mu_vj + b, a^2 s2_vj)`` (6.4.3)-(6.4.4), and
+Readings
+--------
+For a test fingerprint ``o`` (its readings of the model's APs) and a reference point ``v``
+whose GP posterior for AP ``j`` is ``N(mu_vj, s2_vj)``, the device transform ``y* = a y + b``
+gives ``N(a mu_vj + b, a^2 s2_vj)`` (6.4.3)-(6.4.4), and a heard AP contributes
 
-    log L(v, a, b) = -1/2 sum_j [ (o_j - a mu_vj - b)^2 / (a^2 s2_vj) + ln(2 pi a^2 s2_vj) ].
+    -1/2 [ (o_j - a mu_vj - b)^2 / (a^2 s2_vj) + ln(2 pi a^2 s2_vj) ].
 
-It is maximised exactly over the box ``a in [a_lo, a_hi]``, ``b in [b_lo, b_hi]`` (6.4.5):
+The transform applies where ``transform[v, j]`` (the map holds a real signal there); other heard
+APs are compared untransformed.
+
+APs the device did not hear
+---------------------------
+Two models (``unheard_logp``):
+
+- *censored* (fpkit's default, :func:`unheard_logprob`): not hearing AP ``j`` is the event that
+  its signal is below the phone's sensitivity ``tau``, ``P = Phi((tau - mu_vj) / s_vj)``, mixed
+  with a probability ``eps`` that a receivable AP is missed anyway (a scan that skipped it, an AP
+  switched off or removed since the survey):
+  ``ln(eps + (1 - eps) Phi((tau - mu_vj) / s_vj))``. A missing AP costs at most ``-ln eps``,
+  so access points that disappeared since the survey cannot outvote the ones still heard;
+- *fill* (the thesis's convention): the unheard AP reads the fill value the map was trained
+  with, compared untransformed with the posterior (a Gaussian term).
+
+Neither depends on (a, b).
+
+Maximising over (a, b)
+----------------------
+Per fingerprint and point (:func:`loglik_grid`), exactly over the box ``a in [a_lo, a_hi]``,
+``b in [b_lo, b_hi]`` (6.4.5):
 
 - for fixed ``a`` the optimum ``b`` is the weighted mean residual
   ``b*(a) = sum_j (o_j - a mu_vj) / s2_vj / sum_j 1 / s2_vj``, clipped to the box (the objective
@@ -15,24 +39,49 @@ It is maximised exactly over the box ``a in [a_lo, a_hi]``, ``b in [b_lo, b_hi]`
   with ``Q(a) = A a^2 - 2 B a + C`` a sum of squares, whose only stationary point on a > 0 is the
   positive root of ``M a^2 + B a - C = 0``: the function is unimodal in ``a``.
 
-Model APs the device did not hear enter as the model's fill value compared with the
-untransformed posterior: a term that does not depend on (a, b).
-
 So the optimum over the box is at one of at most seven candidate values of ``a`` (the box ends,
 the stationary points with ``b`` free and at either bound, and the two values of ``a`` where
 ``b*(a)`` meets a bound), each with ``b = clip(b*(a))``. Where the profile's optimum (``b``
 free, ``a`` clipped to its box) has its ``b`` inside the box it is the answer (the profile is
 unimodal and bounds the constrained objective from above); the other six candidates are
 evaluated only where it does not.
+
+One transform per device (:func:`fit_device_transform`) is the alternative: the readings of all
+of a device's fingerprints, at their located points, regressed on the map.
+
 Everything is vectorised over test fingerprints and reference points: the sufficient statistics
-are seven (T, M) x (M, G) matrix products.
+are a handful of (T, M) x (M, G) matrix products.
 """
 
 from __future__ import annotations
 
 import numpy as np
+from scipy.special import log_ndtr
 
 LOG2PI = np.log(2 * np.pi)
+
+
+def unheard_logprob(mu: np.ndarray, s2: np.ndarray, *, sensitivity_dbm: float = -100.0,
+                    miss_prob: float = 0.05) -> np.ndarray:
+    """Log-probability that a phone does not report an AP, per reference point and AP.
+
+    ``ln(eps + (1 - eps) Phi((tau - mu) / s))``: the signal is below the sensitivity ``tau``
+    (censored), or the AP is missed with probability ``eps`` whatever its signal.
+
+    Parameters
+    ----------
+    mu, s2 : arrays (G, M)
+        Predictive means (dBm) and variances (dBm^2) of a reading.
+    sensitivity_dbm : float
+        ``tau``, dBm: the weakest signal a phone reports.
+    miss_prob : float
+        ``eps`` in (0, 1].
+    """
+    if not 0 < miss_prob <= 1:
+        raise ValueError(f"miss_prob must be in (0, 1], not {miss_prob}")
+    z = (sensitivity_dbm - np.asarray(mu, float)) / np.sqrt(np.asarray(s2, float))
+    return np.logaddexp(np.log(miss_prob), np.log1p(-miss_prob) + log_ndtr(z)) \
+        if miss_prob < 1 else np.zeros_like(z)
 
 
 def _stationary(A, B, C, M):
@@ -41,10 +90,126 @@ def _stationary(A, B, C, M):
     return (-B + np.sqrt(B * B + 4 * M * C)) / (2 * M)
 
 
+class _Stats:
+    """Sufficient statistics of every (fingerprint, point) pair for the transformed readings,
+    and the (a, b)-free rest of the log-likelihood (``const``)."""
+
+    def __init__(self, obs, mu, s2, heard, transform, unheard_logp):
+        obs = np.asarray(obs, float)
+        mu = np.asarray(mu, float)
+        W = 1.0 / np.asarray(s2, float)                   # (G, M)
+        H = np.ones_like(obs) if heard is None else np.asarray(heard, float)
+        S = np.ones_like(mu) if transform is None else np.asarray(transform, float)
+        x = obs                                           # readings, or the fill value
+        xh = x * H
+        muW = mu * W
+        logs2 = np.log(s2) + LOG2PI
+        SW, SmuW, Smu2W = S * W, S * muW, S * mu * muW
+        self.s1 = H @ SW.T
+        self.s_o = xh @ SW.T
+        self.s_oo = (xh * xh) @ SW.T
+        self.s_mu = H @ SmuW.T
+        self.s_mumu = H @ Smu2W.T
+        self.s_omu = xh @ SmuW.T
+        self.m_h = H @ S.T                                # (T, G) transformed readings
+        h_log = H @ (S * logs2).T
+        # untransformed terms: the sum over the APs that count minus the transformed ones
+        # (whose terms at a = 1, b = 0 are s_oo - 2 s_omu + s_mumu + h_log)
+        if unheard_logp is None:                          # fill: every AP is a Gaussian term
+            full = ((x * x) @ W.T - 2 * (x @ muW.T)
+                    + (mu * muW + logs2).sum(axis=1)[None, :])
+            extra = 0.0
+        else:                                             # censored: heard APs only
+            full = (xh * xh) @ W.T - 2 * (xh @ muW.T) + H @ (mu * muW + logs2).T
+            extra = (1.0 - H) @ np.asarray(unheard_logp, float).T
+        rest = full - self.s_oo + 2 * self.s_omu - self.s_mumu - h_log
+        self.const = -0.5 * h_log - 0.5 * rest + extra
+        self.M = np.maximum(self.m_h, 1.0)
+
+    def ll(self, a, b):
+        q = (self.s_oo - 2 * a * self.s_omu - 2 * b * self.s_o + a * a * self.s_mumu
+             + 2 * a * b * self.s_mu + b * b * self.s1)
+        return self.const - 0.5 * (np.maximum(q, 0.0) / (a * a) + 2 * self.M * np.log(a))
+
+
+class FixedTransformLikelihood:
+    """Log-likelihood of fingerprints at every reference point of one map, for a given device
+    transform per fingerprint (the map's side is built once, then reused for every batch).
+
+    With ``z = (o - b) / a`` a transformed reading contributes
+    ``-1/2 [W (z - mu)^2 + ln(2 pi s2) + 2 ln a]`` (``W = 1 / s2``); the whole sum is one
+    (T, K M) x (K M, G) matrix product (K = 4 to 6 stacked terms), evaluated in ``dtype``
+    (float32 halves the time; its rounding is about 1e-3 nats per 10 APs).
+    Where ``unheard_logp`` is None an unheard AP reads ``fill_dbm`` against the untransformed
+    map (the sum over unheard APs is the sum over all minus the heard ones). Parameters as in
+    :func:`loglik_grid`.
+    """
+
+    def __init__(self, mu: np.ndarray, s2: np.ndarray, *, transform: np.ndarray | None = None,
+                 unheard_logp: np.ndarray | None = None, fill_dbm: float = -100.0,
+                 dtype=np.float64):
+        mu = np.asarray(mu, float)
+        s2 = np.asarray(s2, float)
+        W = 1.0 / s2
+        base = mu * mu * W + np.log(s2) + LOG2PI              # (G, M)
+        self.fill, self.dtype = fill_dbm, dtype
+        self.censored = unheard_logp is not None
+        self.transformed = transform is not None
+        right = []
+        if self.censored:
+            ulp = np.asarray(unheard_logp, float)
+            base = base + 2.0 * ulp
+            self.const = (-2.0 * ulp.sum(axis=1))[None, :]
+        else:
+            right += [base, W, -2.0 * mu * W]
+            self.const = 0.0
+        if self.transformed:
+            S = np.asarray(transform, float)
+            U = 1.0 - S
+            right += [S * W, -2.0 * S * mu * W, U * W, -2.0 * U * mu * W, base, S]
+        else:
+            right += [W, -2.0 * mu * W, base, np.ones_like(mu)]
+        self.right_T = np.ascontiguousarray(np.concatenate(right, axis=1).T.astype(dtype))
+
+    def __call__(self, obs: np.ndarray, heard: np.ndarray | None = None, a=1.0, b=0.0
+                 ) -> np.ndarray:
+        obs = np.asarray(obs, float)
+        T, M = obs.shape
+        H = np.ones((T, M)) if heard is None else np.asarray(heard, float)
+        a = np.broadcast_to(np.asarray(a, float), (T,))[:, None]
+        b = np.broadcast_to(np.asarray(b, float), (T,))[:, None]
+        o = np.where(H > 0, obs, 0.0)
+        z = (o - b) / a * H                                   # transformed readings, 0 if unheard
+        left = []
+        if not self.censored:
+            u = (1.0 - H) * self.fill
+            left += [1.0 - H, u * u, u]
+        if self.transformed:
+            left += [z * z, z, o * o, o, H, 2.0 * np.log(a) * H]
+        else:
+            left += [z * z, z, H, 2.0 * np.log(a) * H]
+        Q = np.concatenate(left, axis=1).astype(self.dtype) @ self.right_T
+        return -0.5 * (Q + self.const.astype(self.dtype) if self.censored else Q)
+
+
+def loglik_fixed(obs: np.ndarray, mu: np.ndarray, s2: np.ndarray, *, a, b,
+                 heard: np.ndarray | None = None, transform: np.ndarray | None = None,
+                 unheard_logp: np.ndarray | None = None, fill_dbm: float = -100.0,
+                 dtype=np.float64) -> np.ndarray:
+    """Log-likelihood (T, G) of every fingerprint at every point for a given transform.
+
+    ``a``, ``b`` are scalars or arrays (T,): one transform per fingerprint (e.g. its device's).
+    See :class:`FixedTransformLikelihood`; other parameters as in :func:`loglik_grid`.
+    """
+    return FixedTransformLikelihood(mu, s2, transform=transform, unheard_logp=unheard_logp,
+                                    fill_dbm=fill_dbm, dtype=dtype)(obs, heard, a, b)
+
+
 def loglik_grid(obs: np.ndarray, mu: np.ndarray, s2: np.ndarray, *,
                 heard: np.ndarray | None = None, transform: np.ndarray | None = None,
                 calibrate: bool = True, a_bounds=(0.8, 1.2),
-                b_bounds=(-20.0, 20.0), min_readings: int = 1
+                b_bounds=(-20.0, 20.0), min_readings: int = 1,
+                unheard_logp: np.ndarray | None = None
                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Best log-likelihood, ``a`` and ``b`` of every test fingerprint at every reference point.
 
@@ -52,108 +217,112 @@ def loglik_grid(obs: np.ndarray, mu: np.ndarray, s2: np.ndarray, *,
     ----------
     obs : array (T, M)
         Test fingerprints over the model's M APs, dBm; where ``heard`` is False, the fill value
-        the model was trained with.
+        the model was trained with (read only by the fill model).
     mu, s2 : arrays (G, M)
         Posterior predictive means (dBm) and variances (dBm^2) at the G reference points.
     heard : bool array (T, M), optional
-        Which values are readings of the test device (default: all). The device transform
-        applies to readings only: an unheard AP is compared, untransformed, with the fill value
-        (it is a convention of the model, not a measurement on the device's scale), which adds
-        a term that does not depend on (a, b).
+        Which values are readings of the test device (default: all).
+    transform : bool array (G, M), optional
+        Where the device transform applies to a reading (default: everywhere).
     calibrate : bool
         Fit (a, b) in the box; ``False`` fixes a = 1, b = 0.
     min_readings : int
         Pairs with fewer transformable readings keep a = 1, b = 0 (two parameters need data).
+    unheard_logp : array (G, M), optional
+        Log-probability of not hearing each AP at each point (:func:`unheard_logprob`); None:
+        the fill model.
 
     Returns
     -------
     (loglik, a, b) : arrays (T, G)
         Log-likelihood (nats) at the best (a, b) of each pair.
     """
-    obs = np.asarray(obs, float)
-    mu = np.asarray(mu, float)
-    W = 1.0 / np.asarray(s2, float)                       # (G, M)
-    H = np.ones_like(obs) if heard is None else np.asarray(heard, float)
-    S = np.ones_like(mu) if transform is None else np.asarray(transform, float)
-    x = obs                                               # readings, or the fill value
-    xh = x * H
-    muW = mu * W
-    logs2 = np.log(s2) + LOG2PI
-    SW, SmuW, Smu2W = S * W, S * muW, S * mu * muW
-    # sufficient statistics over the transformed (heard, and transformable at v) APs
-    s1 = H @ SW.T
-    s_o = xh @ SW.T
-    s_oo = (xh * xh) @ SW.T
-    s_mu = H @ SmuW.T
-    s_mumu = H @ Smu2W.T
-    s_omu = xh @ SmuW.T
-    m_h = H @ S.T                                         # (T, G) transformed APs
-    h_log = H @ (S * logs2).T
-    const = -0.5 * h_log
-    # everything else is compared untransformed: the sum over all APs minus the transformed
-    # ones (whose terms at a = 1, b = 0 are s_oo - 2 s_omu + s_mumu + h_log)
-    rest = ((x * x) @ W.T - 2 * (x @ muW.T) + (mu * muW + logs2).sum(axis=1)[None, :]
-            - s_oo + 2 * s_omu - s_mumu - h_log)
-    const = const - 0.5 * rest
-    M = np.maximum(m_h, 1.0)
-
-    def ll(a, b, st):
-        s_oo, s_omu, s_o, s_mumu, s_mu, s1, const, M = st
-        q = s_oo - 2 * a * s_omu - 2 * b * s_o + a * a * s_mumu + 2 * a * b * s_mu + b * b * s1
-        return const - 0.5 * (np.maximum(q, 0.0) / (a * a) + 2 * M * np.log(a))
-
-    full = (s_oo, s_omu, s_o, s_mumu, s_mu, s1, const, M)
+    st = _Stats(obs, mu, s2, heard, transform, unheard_logp)
     if not calibrate:
-        one = np.ones_like(s_omu)
-        return ll(1.0, 0.0, full), one, 0.0 * one
+        one = np.ones_like(st.s_omu)
+        return st.ll(1.0, 0.0), one, 0.0 * one
 
     a_lo, a_hi = a_bounds
     b_lo, b_hi = b_bounds
-    s1 = np.maximum(s1, 1e-300)
-    M = np.broadcast_to(M, s_omu.shape)
-    const = np.broadcast_to(const, s_omu.shape)
-    s_mu = np.broadcast_to(s_mu, s_omu.shape)
-    s_mumu = np.broadcast_to(s_mumu, s_omu.shape)
-    s1 = np.broadcast_to(s1, s_omu.shape)
-    full = (s_oo, s_omu, s_o, s_mumu, s_mu, s1, const, M)
+    shape = st.s_omu.shape
+    st.s1 = np.broadcast_to(np.maximum(st.s1, 1e-300), shape)
+    st.M = np.broadcast_to(st.M, shape)
+    st.const = np.broadcast_to(st.const, shape)
+    st.s_mu = np.broadcast_to(st.s_mu, shape)
+    st.s_mumu = np.broadcast_to(st.s_mumu, shape)
+    s_oo, s_omu, s_o, s_mumu, s_mu, s1 = st.s_oo, st.s_omu, st.s_o, st.s_mumu, st.s_mu, st.s1
     # 1. b profiled out: the stationary a of the profile, clipped to the box; where the
     #    matching b lies inside its box this is the optimum (the profile is unimodal in a)
     A0 = s_mumu - s_mu * s_mu / s1
     B0 = s_omu - s_o * s_mu / s1
     C0 = s_oo - s_o * s_o / s1
-    a = np.clip(np.nan_to_num(_stationary(A0, B0, C0, M), nan=1.0), a_lo, a_hi)
+    a = np.clip(np.nan_to_num(_stationary(A0, B0, C0, st.M), nan=1.0), a_lo, a_hi)
     b_free = (s_o - a * s_mu) / s1
     b = np.clip(b_free, b_lo, b_hi)
-    best_ll, best_a, best_b = ll(a, b, full), a, b
+    best_ll, best_a, best_b = st.ll(a, b), a, b
     # 2. elsewhere the optimum has b on a bound (or at a crossing of b*(a) with it): evaluate
     #    the remaining candidates there only
     rest_idx = np.flatnonzero((b_free < b_lo) | (b_free > b_hi))
     if len(rest_idx):
-        st = tuple(np.asarray(v).ravel()[rest_idx] for v in full)
-        so, somu, s_o_, smumu, smu, s1_ = st[0], st[1], st[2], st[3], st[4], st[5]
+        sub = _Stats.__new__(_Stats)
+        for name in ("s_oo", "s_omu", "s_o", "s_mumu", "s_mu", "s1", "const", "M"):
+            setattr(sub, name, np.asarray(getattr(st, name)).ravel()[rest_idx])
         cands = [np.full(len(rest_idx), a_lo), np.full(len(rest_idx), a_hi)]
         for beta in (b_lo, b_hi):
-            cands.append(_stationary(smumu, somu - beta * smu,
-                                     so - 2 * beta * s_o_ + beta * beta * s1_, st[7]))
+            cands.append(_stationary(sub.s_mumu, sub.s_omu - beta * sub.s_mu,
+                                     sub.s_oo - 2 * beta * sub.s_o + beta * beta * sub.s1,
+                                     sub.M))
             with np.errstate(divide="ignore", invalid="ignore"):
-                cands.append((s_o_ - beta * s1_) / np.where(smu == 0, np.nan, smu))
+                cands.append((sub.s_o - beta * sub.s1) / np.where(sub.s_mu == 0, np.nan,
+                                                                  sub.s_mu))
         bl = best_ll.ravel()[rest_idx]
         ba = best_a.ravel()[rest_idx]
         bb = best_b.ravel()[rest_idx]
         for ac in cands:
             ac = np.clip(np.nan_to_num(ac, nan=a_lo), a_lo, a_hi)
-            bc = np.clip((s_o_ - ac * smu) / s1_, b_lo, b_hi)
-            v = ll(ac, bc, st)
+            bc = np.clip((sub.s_o - ac * sub.s_mu) / sub.s1, b_lo, b_hi)
+            v = sub.ll(ac, bc)
             better = v > bl
             bl, ba, bb = np.where(better, v, bl), np.where(better, ac, ba), \
                 np.where(better, bc, bb)
         best_ll, best_a, best_b = best_ll.copy(), best_a.copy(), best_b.copy()
         best_ll.ravel()[rest_idx], best_a.ravel()[rest_idx], best_b.ravel()[rest_idx] = \
             bl, ba, bb
-    few = m_h < min_readings
+    few = st.m_h < min_readings
     if few.any():
         few = np.broadcast_to(few, best_ll.shape)
-        best_ll = np.where(few, ll(1.0, 0.0, full), best_ll)
+        best_ll = np.where(few, st.ll(1.0, 0.0), best_ll)
         best_a = np.where(few, 1.0, best_a)
         best_b = np.where(few, 0.0, best_b)
     return best_ll, best_a, best_b
+
+
+def fit_device_transform(obs: np.ndarray, mu: np.ndarray, s2: np.ndarray, *,
+                         a_bounds=(0.8, 1.2), b_bounds=(-20.0, 20.0),
+                         min_readings: int = 20) -> tuple[float, float]:
+    """One device's (a, b): weighted least squares of its readings on the map.
+
+    Parameters
+    ----------
+    obs, mu, s2 : arrays (n,)
+        The device's transformable readings (dBm) and, at each reading's located point, the
+        map's mean (dBm) and variance (dBm^2).
+    min_readings : int
+        Fewer readings: the identity (1, 0).
+
+    Returns
+    -------
+    (a, b)
+        ``a`` clipped to its box, then ``b`` the weighted mean residual clipped to its box.
+    """
+    obs, mu = np.asarray(obs, float), np.asarray(mu, float)
+    if len(obs) < min_readings:
+        return 1.0, 0.0
+    w = 1.0 / np.asarray(s2, float)
+    sw = w.sum()
+    mx, my = (w @ mu) / sw, (w @ obs) / sw
+    vxx = w @ (mu - mx) ** 2
+    a = (w @ ((mu - mx) * (obs - my))) / vxx if vxx > 0 else 1.0
+    a = float(np.clip(a, *a_bounds))
+    b = float(np.clip(my - a * mx, *b_bounds))
+    return a, b

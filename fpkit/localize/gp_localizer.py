@@ -1,39 +1,52 @@
-"""Device-calibrated GP localization (SCIENCE.md sec. 1 and 8; thesis Sec. 6.4.3).
+"""Device-calibrated GP localization (thesis Sec. 6.4.3).
 
 Model, per floor
 ----------------
 - APs: those heard in at least ``min_heard`` of the floor's training fingerprints.
-- Unheard readings: a training fingerprint that did not hear an AP observes it at
-  ``unheard_dbm`` (-100 dBm, below what phones report), so the radio map falls towards that
-  floor away from the AP. A test fingerprint's unheard model APs are read the same way, but
-  compared with the untransformed map: the device transform applies to what the device
-  measured, not to the fill convention (on the demo campaign this took the calibrated mean
-  error from 4.15 m to 3.33 m).
-- One GP regression per AP (6.4.1): RSS on (x, y) with a constant mean (GLS), kernel selectable
-  (exponential (2.1.2) by default, squared exponential, Matern 3/2 and 5/2). Each AP's
-  length scale and noise ratio maximise its log marginal likelihood over a log-spaced grid
-  (16 x 10 cells, :func:`fpkit.gp.fit_per_output`; ``refine=True`` polishes them continuously),
-  its signal variance and mean are profiled in closed form; APs that chose the same cell
-  share a Cholesky factor, and repeated positions are merged exactly. ``hyper="shared"`` fits
-  one (l, r) for all APs of a floor instead.
+- The radio map: a training fingerprint that did not hear an AP observes it at ``unheard_dbm``
+  (-100 dBm, below what phones report), so the map falls towards that level away from the AP.
+  One GP regression per AP (6.4.1): RSS on (x, y) with a constant mean (GLS), kernel selectable
+  (exponential (2.1.2) by default, squared exponential, Matern 3/2 and 5/2). Each AP's length
+  scale and noise ratio maximise its log marginal likelihood over a log-spaced grid (16 x 10
+  cells, :func:`fpkit.gp.fit_per_output`; ``refine=True`` polishes them continuously), its
+  signal variance and mean are profiled in closed form; APs that chose the same cell share a
+  Cholesky factor, and repeated positions are merged exactly. ``hyper="shared"`` fits one
+  (l, r) for all APs of a floor instead.
 - Reference points: a ``grid_m`` grid inside the building's perimeter, kept within
-  ``support_m`` of a training fingerprint (where the data can tell places apart; None keeps the
-  whole floor); the posterior mean and predictive variance of every AP at every point are
-  stored. Predictive standard deviations are floored at ``min_std_dbm`` (a reading's fading and
-  quantisation: the fill value makes some APs' training data look noise-free).
+  ``support_m`` of a training fingerprint (``"auto"``: the median spacing of the distinct
+  training positions, at least ``grid_m``). Away from the data the GP's predictive variance
+  grows, and a broad Gaussian explains a mismatched fingerprint better than a sharp one: points
+  off the surveyed area would attract fingerprints they cannot tell apart. Predictive standard
+  deviations are floored at ``min_std_dbm`` (a reading's fading and quantisation).
 
-Prediction
-----------
-(6.4.5): the reference point of maximum likelihood of the observed fingerprint, jointly with the
-device transform ``a`` in ``a_bounds``, ``b`` in ``b_bounds`` (solved exactly per point,
-:mod:`fpkit.localize.calibration`); ``calibrate=False`` fixes a = 1, b = 0. The transform
-applies to the device's readings of APs whose radio map at the point is above
-``calib_min_dbm`` (a real signal, not the fill level): without that limit the free offset lets
-a far point whose map says "not heard" (-100 dBm) explain strong readings (a = 0.8, b = +20
-maps -100 to -60), which on UJIIndoorLoc doubled the mean error. With
-``top_k > 1`` the estimate is the likelihood-weighted mean of the ``top_k`` best points.
-Building and floor come from the test data, or from a k-NN classifier on the training
-fingerprints when absent.
+Observation model (:mod:`fpkit.localize.calibration`)
+-----------------------------------------------------
+- A heard AP: its reading, through the device transform ``a y + b``, against the map's
+  predictive Gaussian (6.4.3)-(6.4.4). The transform applies where the map is above
+  ``calib_min_dbm`` (a real signal, not the fill level).
+- An AP the phone did not report (``unheard="censored"``): the event that its signal is below
+  the phone's sensitivity (``sensitivity_dbm``), or that it was missed anyway (``miss_prob``:
+  scans that skip an AP, APs removed since the survey). ``unheard="fill"`` is the thesis's
+  convention: the unheard AP reads ``unheard_dbm`` against the untransformed map.
+- APs the model does not know are ignored (new since the survey, or from another floor).
+
+Calibration
+-----------
+``calibration="device"`` (default): one transform per device model in the test data, shared by
+its fingerprints: locate them (at most 200 per device, a seeded sample), regress the device's readings at the located points on the map
+(weighted least squares, ``a`` and ``b`` clipped to ``a_bounds`` / ``b_bounds``), relocate;
+``device_iters`` rounds. Fingerprints with no device model are each their own device.
+``calibration="fingerprint"``: the thesis's (6.4.5), the transform maximised with the position
+for every fingerprint and point (solved exactly). ``calibrate=False`` fixes a = 1, b = 0.
+
+Estimate
+--------
+``estimate="mean"`` (default): the posterior mean over the reference points under a uniform
+prior, with the log-likelihood divided by ``temperature`` (independent APs overcount the
+evidence; the tempered posterior spreads over the points that explain the fingerprint about as
+well). ``estimate="map"``: the single most likely point (6.4.5). Building and floor come from
+the test data or, when absent, from the floor whose model explains the fingerprint best
+(:meth:`GPLocalizer.floor_scores`; ``floor_method="knn"``: a k-NN vote).
 """
 
 from __future__ import annotations
@@ -46,16 +59,22 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 
 from fpkit import gp
 from fpkit.buildings import Building
 from fpkit.localize.base import assemble
-from fpkit.localize.calibration import loglik_grid
+from fpkit.localize.calibration import (FixedTransformLikelihood, fit_device_transform,
+                                        loglik_grid, unheard_logprob)
 from fpkit.localize.data import FingerprintSet, LocalizeError, NoTrainingDataError
 from fpkit.localize.floors import FloorClassifier, floor_keys, reference_grid, resolve_floors
 
 log = logging.getLogger(__name__)
 MODEL_FORMAT = "fpkit-gp-localizer"
+MODEL_VERSION = 2
+# a version-1 file (before the censored model) behaves as it did: these settings were implied
+_V1_PARAMS = {"unheard": "fill", "calibration": "fingerprint", "estimate": "map",
+              "floor_method": "knn"}
 
 
 @dataclass
@@ -75,6 +94,24 @@ class FloorModel:
     fit_s: float
 
 
+def support_radius(xy: np.ndarray, support_m, grid_m: float) -> float | None:
+    """The reference points' distance limit from a training position, m.
+
+    ``"auto"``: the median distance from each distinct training position to the nearest other
+    one (the survey's own spacing), at least ``grid_m``; a number is used as it is; None: no
+    limit.
+    """
+    if support_m is None:
+        return None
+    if support_m != "auto":
+        return float(support_m)
+    from scipy.spatial import cKDTree
+    u = np.unique(np.asarray(xy, float), axis=0)
+    if len(u) < 2:
+        return float(grid_m)
+    return max(float(grid_m), float(np.median(cKDTree(u).query(u, k=2)[0][:, 1])))
+
+
 def _fit_floor(key, xy, Y, bssids, building, params: dict, seed: int) -> FloorModel:
     t0 = time.perf_counter()
     rng = np.random.default_rng(seed)
@@ -92,9 +129,10 @@ def _fit_floor(key, xy, Y, bssids, building, params: dict, seed: int) -> FloorMo
     g = gp.IndependentGPs(xy, Y, lengthscale=ell, noise_ratio=ratio, kernel=params["kernel"],
                           mean=params["mean"])
     grid = reference_grid(building, params["grid_m"])
-    if params["support_m"] is not None:
+    support = support_radius(xy, params["support_m"], params["grid_m"])
+    if support is not None:
         from scipy.spatial import cKDTree
-        near = cKDTree(xy).query(grid)[0] <= params["support_m"]
+        near = cKDTree(xy).query(grid)[0] <= support
         if near.any():
             grid = grid[near]
     mu, s2 = g.predict(grid)
@@ -105,8 +143,17 @@ def _fit_floor(key, xy, Y, bssids, building, params: dict, seed: int) -> FloorMo
                       time.perf_counter() - t0)
 
 
+DEVICE_SAMPLE = 200
+PARAMS = ("kernel", "mean", "grid_m", "min_heard", "unheard_dbm", "unheard", "sensitivity_dbm",
+          "miss_prob", "calibrate", "calibration", "device_iters", "a_bounds", "b_bounds",
+          "estimate", "temperature", "max_fit_points", "min_train", "hyper", "refine",
+          "min_std_dbm", "calib_min_dbm", "min_calib_readings", "support_m", "floor_method",
+          "n_jobs", "seed")
+
+
 class GPLocalizer:
-    """Per-AP GP radio maps with joint device calibration; scikit-learn conventions.
+    """Per-AP GP radio maps, a censored model of unheard APs, device calibration;
+    scikit-learn conventions.
 
     Parameters
     ----------
@@ -119,15 +166,30 @@ class GPLocalizer:
     min_heard : int
         An AP enters a floor's model when heard in at least this many training fingerprints.
     unheard_dbm : float
-        RSS read for an AP a fingerprint did not hear, dBm.
+        RSS a training fingerprint reads for an AP it did not hear, dBm (the map's floor).
+    unheard : {"censored", "fill"}
+        How a test fingerprint's unheard model APs count: the probability of not hearing them
+        (below ``sensitivity_dbm`` or missed with ``miss_prob``), or a reading of
+        ``unheard_dbm`` (the thesis's convention).
+    sensitivity_dbm : float
+        The weakest signal a phone reports, dBm (censored model).
+    miss_prob : float
+        Probability that a phone misses an AP whatever its signal (censored model).
     calibrate : bool
-        Fit the device transform (a, b) jointly with the position.
+        Fit the device transform (a, b); False fixes a = 1, b = 0.
+    calibration : {"device", "fingerprint"}
+        One transform per device model in the test data, or per fingerprint (6.4.5).
+    device_iters : int
+        Locate-and-regress rounds of the per-device transform.
     a_bounds, b_bounds : (float, float)
         Box for a and b (dBm).
-    top_k : int
-        1: the best reference point; k > 1: likelihood-weighted mean of the k best.
+    estimate : {"mean", "map"}
+        Posterior mean over the reference points (likelihood tempered by ``temperature``) or
+        the most likely point.
+    temperature : float
+        Divisor of the log-likelihood in the posterior mean (1: the plain posterior).
     max_fit_points : int
-        Fingerprints used to fit the shared hyperparameters of a floor (a seeded random subset).
+        Fingerprints used to fit the hyperparameters of a floor (a seeded random subset).
     min_train : int
         Floors with fewer training fingerprints get no model.
     hyper : {"per_ap", "shared"}
@@ -139,41 +201,71 @@ class GPLocalizer:
     calib_min_dbm : float or None
         The device transform applies where the map is above this, dBm (None: everywhere).
     min_calib_readings : int
-        Fewer transformable readings than this at a point: no transform there (a = 1, b = 0).
-    support_m : float or None
+        Per-fingerprint calibration: fewer transformable readings than this at a point, no
+        transform there. Per-device: the device needs 20 readings at its located points.
+    support_m : "auto", float or None
         Reference points within this distance of a training fingerprint, m (None: all).
+    floor_method : {"likelihood", "knn"}
+        For fingerprints without building and floor: the floor whose model explains the
+        fingerprint best (:meth:`floor_scores`; with ``unheard="censored"``), or a k-NN vote
+        of the training fingerprints.
     n_jobs : int
         Floors fitted in parallel (joblib threads).
     seed : int
         For the hyperparameter subsets.
+
+    The defaults were chosen on validation splits of public data (UJI long-term months 01 and
+    25 within a month, the Galaxy A5 against the S3's map, month 01 -> 25; the real campaign
+    leave one device out; UJIIndoorLoc leave one phone out): see ``benchmarks/localize.py``.
     """
 
     def __init__(self, kernel: str = "exponential", mean: str = "constant", grid_m: float = 1.0,
-                 min_heard: int = 3, unheard_dbm: float = -100.0, calibrate: bool = True,
+                 min_heard: int = 3, unheard_dbm: float = -100.0, unheard: str = "censored",
+                 sensitivity_dbm: float = -100.0, miss_prob: float = 0.05,
+                 calibrate: bool = True, calibration: str = "device", device_iters: int = 3,
                  a_bounds: tuple[float, float] = (0.8, 1.2),
-                 b_bounds: tuple[float, float] = (-20.0, 20.0), top_k: int = 1,
-                 max_fit_points: int = 800, min_train: int = 10, hyper: str = "per_ap",
-                 refine: bool = False, min_std_dbm: float = 5.0,
+                 b_bounds: tuple[float, float] = (-20.0, 20.0), estimate: str = "mean",
+                 temperature: float = 3.0, max_fit_points: int = 800, min_train: int = 10,
+                 hyper: str = "per_ap", refine: bool = False, min_std_dbm: float = 5.0,
                  calib_min_dbm: float | None = -95.0, min_calib_readings: int = 8,
-                 support_m: float | None = 5.0,
+                 support_m: float | str | None = "auto", floor_method: str = "likelihood",
                  n_jobs: int = 1, seed: int = 0):
         self.kernel, self.mean, self.grid_m = kernel, mean, grid_m
-        self.min_heard, self.unheard_dbm, self.calibrate = min_heard, unheard_dbm, calibrate
-        self.a_bounds, self.b_bounds, self.top_k = a_bounds, b_bounds, top_k
+        self.min_heard, self.unheard_dbm, self.unheard = min_heard, unheard_dbm, unheard
+        self.sensitivity_dbm, self.miss_prob = sensitivity_dbm, miss_prob
+        self.calibrate, self.calibration, self.device_iters = calibrate, calibration, \
+            device_iters
+        self.a_bounds, self.b_bounds = a_bounds, b_bounds
+        self.estimate, self.temperature = estimate, temperature
         self.max_fit_points, self.min_train, self.n_jobs, self.seed = \
             max_fit_points, min_train, n_jobs, seed
         self.hyper, self.refine, self.min_std_dbm = hyper, refine, min_std_dbm
         self.calib_min_dbm, self.support_m = calib_min_dbm, support_m
         self.min_calib_readings = min_calib_readings
+        self.floor_method = floor_method
 
-    def get_params(self) -> dict:
-        return {k: getattr(self, k) for k in ("kernel", "mean", "grid_m", "min_heard",
-                                              "unheard_dbm", "calibrate", "a_bounds",
-                                              "b_bounds", "top_k", "max_fit_points",
-                                              "min_train", "hyper", "refine",
-                                              "min_std_dbm", "calib_min_dbm",
-                                              "min_calib_readings", "support_m", "n_jobs",
-                                              "seed")}
+    def get_params(self, deep: bool = True) -> dict:
+        return {k: getattr(self, k) for k in PARAMS}
+
+    def set_params(self, **params) -> "GPLocalizer":
+        for k, v in params.items():
+            if k not in PARAMS:
+                raise ValueError(f"GPLocalizer has no parameter {k!r}")
+            setattr(self, k, v)
+        return self
+
+    def _check_params(self) -> None:
+        for name, allowed in (("unheard", ("censored", "fill")),
+                              ("calibration", ("device", "fingerprint")),
+                              ("estimate", ("mean", "map")),
+                              ("floor_method", ("likelihood", "knn"))):
+            if getattr(self, name) not in allowed:
+                raise LocalizeError(f"{name} must be one of {', '.join(allowed)}, not "
+                                    f"{getattr(self, name)!r}")
+        if not self.temperature > 0:
+            raise LocalizeError(f"temperature must be positive, not {self.temperature}")
+        if not 0 < self.miss_prob <= 1:
+            raise LocalizeError(f"miss_prob must be in (0, 1], not {self.miss_prob}")
 
     # ------------------------------------------------------------------ fit
     def fit(self, train: FingerprintSet, buildings: dict[str, Building]) -> "GPLocalizer":
@@ -184,6 +276,7 @@ class GPLocalizer:
         LocalizeError
             No floor could be fitted (the message says why for each).
         """
+        self._check_params()
         gp.kernel_matrix(np.zeros((1, 2)), np.zeros((1, 2)), variance=1, lengthscale=1,
                          kernel=self.kernel)                       # validates the name
         keys = floor_keys(train.meta)
@@ -234,51 +327,201 @@ class GPLocalizer:
 
         Fingerprints that cannot be located (unknown building/floor, no AP in common with the
         floor's model) get null positions and a ``reason``; the others are located.
+        ``chunk_cells`` bounds the (fingerprints x reference points) block held at once.
         """
         self._check_fitted()
+        self._check_params()
+        self._terms_cache = {}
+        try:
+            return self._predict(test, chunk_cells)
+        finally:
+            del self._terms_cache
+
+    def _predict(self, test: FingerprintSet, chunk_cells: int):
         aps = {k: set(m.bssids) for k, m in self.floors_.items()}
-        keys, source, reason = resolve_floors(test, set(self.floors_), self.floor_classifier_,
-                                              aps=aps)
+        ranker = _LikelihoodRanker(self, chunk_cells) if (
+            self.floor_method == "likelihood" and self.unheard == "censored") \
+            else self.floor_classifier_
+        keys, source, reason = resolve_floors(test, set(self.floors_), ranker, aps=aps)
         n = len(test)
         xy = np.full((n, 2), np.nan)
         a = np.full(n, np.nan)
         b = np.full(n, np.nan)
         ll = np.full(n, np.nan)
         n_common = np.zeros(n, np.int64)
+        parts = []                                   # (key, rows, readings, heard)
         for key in sorted({k for k in keys if k is not None}):
             idx = np.array([i for i, k in enumerate(keys) if k == key])
             fm = self.floors_[key]
             obs = test.subset(np.isin(np.arange(n), idx)).matrix(fm.bssids, np.nan)
-            common = np.isfinite(obs).sum(axis=1)
-            n_common[idx] = common
             heard = np.isfinite(obs)
-            obs = np.where(heard, obs, self.unheard_dbm)
-            ok = common > 0
-            for i in idx[~ok]:
+            common = heard.sum(axis=1)
+            n_common[idx] = common
+            for i in idx[common == 0]:
                 reason[i] = f"no AP in common with the {key[0]}/{key[1]} model"
-            rows = np.flatnonzero(ok)
-            transform = None if self.calib_min_dbm is None else fm.mu > self.calib_min_dbm
-            step = max(1, chunk_cells // max(len(fm.grid_xy), 1))
-            for s in range(0, len(rows), step):
-                r = rows[s:s + step]
-                L, A, B = loglik_grid(obs[r], fm.mu, np.maximum(fm.s2, self.min_std_dbm ** 2),
-                                      heard=heard[r], transform=transform,
-                                      min_readings=self.min_calib_readings, calibrate=self.calibrate, a_bounds=self.a_bounds,
-                                      b_bounds=self.b_bounds)
-                best = L.argmax(axis=1)
-                ar = np.arange(len(r))
-                ll[idx[r]] = L[ar, best]
-                a[idx[r]], b[idx[r]] = A[ar, best], B[ar, best]
-                if self.top_k > 1:
-                    k = min(self.top_k, L.shape[1])
-                    top = np.argpartition(-L, k - 1, axis=1)[:, :k]
-                    lt = np.take_along_axis(L, top, axis=1)
-                    w = np.exp(lt - lt.max(axis=1, keepdims=True))
-                    w /= w.sum(axis=1, keepdims=True)
-                    xy[idx[r]] = np.einsum("tk,tkd->td", w, fm.grid_xy[top])
-                else:
-                    xy[idx[r]] = fm.grid_xy[best]
+            ok = common > 0
+            if ok.any():
+                parts.append((key, idx[ok], np.where(heard[ok], obs[ok], self.unheard_dbm),
+                              heard[ok]))
+        if self.calibrate and self.calibration == "device":
+            a_dev, b_dev = self._device_transforms(test, parts, chunk_cells)
+        for key, rows, obs, heard in parts:
+            fm = self.floors_[key]
+            fixed = None if not self.calibrate or self.calibration == "fingerprint" else \
+                (a_dev[rows], b_dev[rows])
+            est, _, la, lb, lbest = self._locate(fm, obs, heard, fixed, chunk_cells)
+            xy[rows], a[rows], b[rows], ll[rows] = est, la, lb, lbest
         return assemble(test, keys, source, reason, xy, a, b, ll, n_common, self.buildings_)
+
+    def floor_scores(self, test: FingerprintSet, *, chunk_cells: int = 4_000_000
+                     ) -> tuple[list[tuple[str, int]], np.ndarray]:
+        """How well each floor model explains each fingerprint: ``ln p(o | floor)``, the
+        likelihood (uncalibrated, censored model) averaged over the floor's reference points
+        (a uniform prior), nats.
+
+        The floors are compared on the same APs, all the model knows: an AP that a floor's
+        survey did not hear (in ``min_heard`` fingerprints) has a flat map on that floor, at
+        ``unheard_dbm`` with ``min_std_dbm``. A strong reading of it is strong evidence against
+        the floor, and not hearing it costs what not hearing an AP at that level costs. (On
+        UJIIndoorLoc, leave one phone out with building and floor hidden: 91.1% floors right
+        against 86.4% for the k-NN vote; leaving the unheard ones out gave 83.8%.)
+
+        Returns
+        -------
+        (floors, scores)
+            The fitted floors (sorted) and a (n_test, n_floors) array.
+        """
+        from scipy.special import logsumexp
+        self._check_fitted()
+        keys = sorted(self.floors_)
+        universe = set().union(*(f.bssids for f in self.floors_.values()))
+        heard_aps = sorted(set(test.rss["bssid"]) & universe)
+        flat = (self.unheard_dbm, self.min_std_dbm ** 2)
+        flat_unheard = float(unheard_logprob(np.array(flat[0]), np.array(flat[1]),
+                                             sensitivity_dbm=self.sensitivity_dbm,
+                                             miss_prob=self.miss_prob))
+        out = np.full((len(test), len(keys)), -np.inf)
+        for fi, key in enumerate(keys):
+            fm = self.floors_[key]
+            known = set(fm.bssids)
+            extra = [ap for ap in heard_aps if ap not in known]
+            mu, s2, _, ulp, _ = self._floor_terms(fm)
+            g = len(mu)
+            pad = (g, len(extra))
+            ulp = unheard_logprob(mu, s2, sensitivity_dbm=self.sensitivity_dbm,
+                                  miss_prob=self.miss_prob) if ulp is None else ulp
+            lik = FixedTransformLikelihood(
+                np.concatenate([mu, np.full(pad, flat[0])], axis=1),
+                np.concatenate([s2, np.full(pad, flat[1])], axis=1),
+                unheard_logp=np.concatenate([ulp, np.full(pad, flat_unheard)], axis=1),
+                dtype=np.float32)
+            # the floor's flat APs that no test fingerprint heard: each costs flat_unheard
+            rest = flat_unheard * (len(universe) - len(known) - len(extra))
+            obs = test.matrix(fm.bssids + extra, np.nan)
+            heard = np.isfinite(obs)
+            step = max(1, chunk_cells // max(g, 1))
+            for s in range(0, len(test), step):
+                r = slice(s, s + step)
+                out[r, fi] = logsumexp(lik(obs[r], heard[r]).astype(float), axis=1) \
+                    - np.log(g) + rest
+        return keys, out
+
+    # the observation model of one floor
+    def _floor_terms(self, fm: FloorModel):
+        """The map's side of the observation model, built once per floor and predict call:
+        (mu, s2, transform mask, unheard log-probabilities, fixed-transform likelihood)."""
+        cache = getattr(self, "_terms_cache", None)
+        if cache is not None and id(fm) in cache:
+            return cache[id(fm)]
+        s2 = np.maximum(fm.s2.astype(float), self.min_std_dbm ** 2)
+        mu = fm.mu.astype(float)
+        transform = None if self.calib_min_dbm is None else mu > self.calib_min_dbm
+        ulp = unheard_logprob(mu, s2, sensitivity_dbm=self.sensitivity_dbm,
+                              miss_prob=self.miss_prob) if self.unheard == "censored" else None
+        fixed = FixedTransformLikelihood(mu, s2, transform=transform, unheard_logp=ulp,
+                                         fill_dbm=self.unheard_dbm, dtype=np.float32)
+        terms = (mu, s2, transform, ulp, fixed)
+        if cache is not None:
+            cache[id(fm)] = terms
+        return terms
+
+    def _locate(self, fm: FloorModel, obs, heard, fixed, chunk_cells):
+        """Estimates (n, 2), most likely point (n,), a, b (n,) and the log-likelihood at the
+        most likely point (n,) of one floor's fingerprints; ``fixed`` = (a, b) per row or None
+        (per-fingerprint calibration when ``calibrate``)."""
+        mu, s2, transform, ulp, fixed_ll = self._floor_terms(fm)
+        n = len(obs)
+        est = np.empty((n, 2))
+        best = np.empty(n, np.int64)
+        out_a, out_b, out_ll = np.ones(n), np.zeros(n), np.empty(n)
+        step = max(1, chunk_cells // max(len(fm.grid_xy), 1))
+        for s in range(0, n, step):
+            r = slice(s, s + step)
+            if fixed is None and self.calibrate:
+                L, A, B = loglik_grid(obs[r], mu, s2, heard=heard[r], transform=transform,
+                                      min_readings=self.min_calib_readings,
+                                      a_bounds=self.a_bounds, b_bounds=self.b_bounds,
+                                      unheard_logp=ulp)
+            else:
+                fa, fb = (1.0, 0.0) if fixed is None else (fixed[0][r], fixed[1][r])
+                L = fixed_ll(obs[r], heard[r], fa, fb)
+                A = B = None
+            k = L.argmax(axis=1)
+            ar = np.arange(len(k))
+            best[r], out_ll[r] = k, L[ar, k]
+            if A is not None:
+                out_a[r], out_b[r] = A[ar, k], B[ar, k]
+            elif fixed is not None:
+                out_a[r], out_b[r] = fixed[0][r], fixed[1][r]
+            if self.estimate == "mean":
+                w = np.exp((L - L[ar, k][:, None]) / self.temperature)
+                est[r] = (w @ fm.grid_xy) / w.sum(axis=1, keepdims=True)
+            else:
+                est[r] = fm.grid_xy[k]
+        return est, best, out_a, out_b, out_ll
+
+    def _device_transforms(self, test: FingerprintSet, parts, chunk_cells):
+        """One (a, b) per device model (fingerprints without one: each its own), by
+        ``device_iters`` rounds of locating with the current transforms and regressing the
+        device's transformable readings on the map at the most likely points."""
+        n = len(test)
+        dev = test.meta["device_model"] if "device_model" in test.meta else pd.Series([None] * n)
+        group = np.array([f"device:{d}" if d is not None and not pd.isna(d) else f"fp:{i}"
+                          for i, d in enumerate(dev)], dtype=object)
+        # a device's transform is estimated from at most DEVICE_SAMPLE of its fingerprints
+        # (seeded): plenty of readings for two parameters, and the cost of the rounds stays
+        # bounded whatever the size of the test set
+        rng = np.random.default_rng(self.seed)
+        sample = np.zeros(n, bool)
+        for g in np.unique(group):
+            members = np.flatnonzero(group == g)
+            if len(members) > DEVICE_SAMPLE:
+                members = rng.choice(members, DEVICE_SAMPLE, replace=False)
+            sample[members] = True
+        parts = [(key, rows[sample[rows]], obs[sample[rows]], heard[sample[rows]])
+                 for key, rows, obs, heard in parts if sample[rows].any()]
+        a_dev, b_dev = np.ones(n), np.zeros(n)
+        for _ in range(max(1, self.device_iters)):
+            pooled: dict[str, list] = {}
+            for key, rows, obs, heard in parts:
+                fm = self.floors_[key]
+                mu, s2, transform, *_ = self._floor_terms(fm)
+                _, best, *_ = self._locate(fm, obs, heard, (a_dev[rows], b_dev[rows]),
+                                           chunk_cells)
+                use = heard & (True if transform is None else transform[best])
+                for g in np.unique(group[rows]):
+                    sel = group[rows] == g
+                    u = use[sel]
+                    bi = np.broadcast_to(best[sel][:, None], u.shape)[u]
+                    ji = np.nonzero(u)[1]
+                    pooled.setdefault(g, []).append((obs[sel][u], mu[bi, ji], s2[bi, ji]))
+            for g, chunks in pooled.items():
+                o, m, v = (np.concatenate(c) for c in zip(*chunks))
+                ga, gb = fit_device_transform(o, m, v, a_bounds=self.a_bounds,
+                                              b_bounds=self.b_bounds)
+                sel = group == g
+                a_dev[sel], b_dev[sel] = ga, gb
+        return a_dev, b_dev
 
     def _check_fitted(self):
         if not hasattr(self, "floors_"):
@@ -312,7 +555,7 @@ class GPLocalizer:
                            [b.frame.lat0_deg, b.frame.lon0_deg],
                            "perimeter_xy": b.perimeter_xy.tolist()}
                      for bid, b in self.buildings_.items()}
-        header = {"format": MODEL_FORMAT, "version": 1, "params": self.get_params(),
+        header = {"format": MODEL_FORMAT, "version": MODEL_VERSION, "params": self.get_params(),
                   "floors": floors, "buildings": buildings,
                   "classifier": {"k": clf.k, "fill_dbm": clf.fill_dbm, "bssids": clf.bssids_,
                                  "labels": [list(l) for l in clf.labels_]}}
@@ -344,6 +587,11 @@ class GPLocalizer:
             raise LocalizeError(f"{path}: no such model file")
         h = cls._header(path)
         p = dict(h["params"])
+        if h.get("version", 1) > MODEL_VERSION:
+            raise LocalizeError(f"{path}: model format version {h['version']} is newer than "
+                                f"this fpkit reads ({MODEL_VERSION}); upgrade fpkit")
+        if h.get("version", 1) == 1:
+            p = {**_V1_PARAMS, **{k: v for k, v in p.items() if k != "top_k"}}
         p["a_bounds"], p["b_bounds"] = tuple(p["a_bounds"]), tuple(p["b_bounds"])
         self = cls(**p)
         with np.load(path, allow_pickle=False) as z:
@@ -367,3 +615,19 @@ class GPLocalizer:
             for bid, v in h["buildings"].items()}
         self.skipped_ = {}
         return self
+
+
+class _LikelihoodRanker:
+    """Floors ranked by :meth:`GPLocalizer.floor_scores` (the interface of
+    :meth:`fpkit.localize.floors.FloorClassifier.rank` for :func:`resolve_floors`)."""
+
+    def __init__(self, model: GPLocalizer, chunk_cells: int):
+        self.model, self.chunk_cells = model, chunk_cells
+
+    def rank(self, test: FingerprintSet) -> list[list[tuple[str, int]]]:
+        keys, scores = self.model.floor_scores(test, chunk_cells=self.chunk_cells)
+        order = np.argsort(-scores, axis=1, kind="stable")
+        return [[keys[j] for j in row] for row in order]
+
+    def predict(self, test: FingerprintSet) -> list[tuple[str, int]]:
+        return [r[0] for r in self.rank(test)]

@@ -76,13 +76,15 @@ def write_predictions(pred: pd.DataFrame, out: Path, *, overwrite: bool = False)
 
 def localize(test: str | os.PathLike, *, train: str | os.PathLike | None = None,
              model: str | os.PathLike | None = None, out: str | os.PathLike | None = None,
-             method: str = "gp", calibrate: bool = True, save_model: str | os.PathLike | None
-             = None, overwrite: bool = False, figure: bool = True,
-             valid_only: bool = True) -> LocalizeResult:
+             method: str = "gp", calibrate: bool = True, calibration: str | None = None,
+             save_model: str | os.PathLike | None = None, overwrite: bool = False,
+             figure: bool = True, valid_only: bool = True) -> LocalizeResult:
     """Locate the fingerprints of ``test`` (see :func:`fpkit.localize.read_test`).
 
     Either ``model`` (a file from ``GPLocalizer.save``) or ``train`` (a processed dataset) gives
     the model. Writes ``out`` (parquet) and, when the test has truth, ``<out>-cdf.png``.
+    ``calibration`` (``"device"`` or ``"fingerprint"``; None: the model's own, ``"device"`` for
+    a new one) chooses how the GP's device transform is shared.
     """
     import time
     if model is None and train is None:
@@ -93,11 +95,14 @@ def localize(test: str | os.PathLike, *, train: str | os.PathLike | None = None,
             raise LocalizeError("--model holds a GP model; --method wknn needs --train")
         loc = GPLocalizer.load(model)
         loc.calibrate = calibrate
+        if calibration is not None:
+            loc.calibration = calibration
         buildings = loc.buildings_
     else:
         tr, buildings = load_training(train, valid_only=valid_only)
         if method == "gp":
-            loc = GPLocalizer(calibrate=calibrate).fit(tr, buildings)
+            loc = GPLocalizer(calibrate=calibrate,
+                              calibration=calibration or "device").fit(tr, buildings)
         elif method == "wknn":
             loc = WKNNLocalizer().fit(tr, buildings)
         else:
@@ -120,5 +125,6 @@ def localize(test: str | os.PathLike, *, train: str | os.PathLike | None = None,
             fig = outp.with_name(outp.stem + "-cdf.png")
             error_cdf_figure({f"{method}{'' if calibrate or method != 'gp' else ' (uncal.)'}":
                               pred["error_m"].to_numpy()}, fig)
-    name = method if method != "gp" else ("gp, calibrated" if calibrate else "gp, uncalibrated")
+    name = method if method != "gp" else (f"gp, calibrated per {loc.calibration}" if calibrate
+                                          else "gp, uncalibrated")
     return LocalizeResult(pred, outp, fig, table, {"fit": t1 - t0, "predict": t2 - t1}, name)
