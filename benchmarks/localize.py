@@ -2,6 +2,9 @@
 
 Parts (``--parts``, default all):
 
+``demo``
+    The bundled simulated campaign (``datasets/demo-campaign``): train on its valid
+    fingerprints, test its ``test.parquet`` (three phones that took no part in the survey).
 ``mdcc``
     The real campaign (``../shared/data/mdcc``, ingested and processed with
     ``datasets/mdcc-campaign.toml``): per floor with 20+ valid point fingerprints from 2+
@@ -22,7 +25,7 @@ Parts (``--parts``, default all):
     ``GaussianProcessRegressor`` per AP, ``scipy.optimize.minimize`` per reference point for
     (a, b)) in the same run; and the fit time of all UJIIndoorLoc floors.
 
-Usage: ``python benchmarks/localize.py [--parts mdcc,uji,ujilt,speed]``.
+Usage: ``python benchmarks/localize.py [--parts demo,mdcc,uji,ujilt,speed]``.
 """
 
 from __future__ import annotations
@@ -89,6 +92,23 @@ def table(results: dict[str, list], title: str, extra: dict | None = None) -> No
         s = summarize(e)
         print(f"| {name} | {s['n']} | {s['mean_m']:.2f} | {s['median_m']:.2f} | "
               f"{s['p80_m']:.2f} | {sum(p[1] for p in parts):.1f} |")
+
+
+def part_demo() -> None:
+    from fpkit.io import ingest
+    from fpkit.localize import read_test
+    from fpkit.process import process
+    demo = ROOT / "datasets" / "demo-campaign"
+    with tempfile.TemporaryDirectory() as tmp:
+        ds = Path(tmp) / "ds"
+        ingest([demo / "uploads"], ds, site=demo / "site.geojson",
+               config=demo / "campaign.toml", progress=False)
+        process(ds, progress=False)
+        train, buildings = load_training(ds)
+    test = read_test(demo / "test.parquet", buildings)
+    r = run_methods(train, buildings, test)
+    table({k: [v] for k, v in r.items()}, "Demo campaign (simulated): train on its valid "
+          "fingerprints, test test.parquet (three phones not in the survey)")
 
 
 def part_mdcc() -> None:
@@ -329,11 +349,11 @@ def part_speed() -> None:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--parts", default="mdcc,uji,ujilt,speed")
+    ap.add_argument("--parts", default="demo,mdcc,uji,ujilt,speed")
     args = ap.parse_args()
     for part in args.parts.split(","):
         t0 = time.perf_counter()
-        {"mdcc": part_mdcc, "uji": part_uji, "ujilt": part_ujilt, "speed": part_speed}[part]()
+        {"demo": part_demo, "mdcc": part_mdcc, "uji": part_uji, "ujilt": part_ujilt, "speed": part_speed}[part]()
         print(f"\n({part}: {time.perf_counter() - t0:.0f} s)", flush=True)
 
 
