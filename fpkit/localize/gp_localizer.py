@@ -397,19 +397,16 @@ class GPLocalizer:
         universe = set().union(*(f.bssids for f in self.floors_.values()))
         heard_aps = sorted(set(test.rss["bssid"]) & universe)
         flat = (self.unheard_dbm, self.min_std_dbm ** 2)
-        flat_unheard = float(unheard_logprob(np.array(flat[0]), np.array(flat[1]),
-                                             sensitivity_dbm=self.sensitivity_dbm,
-                                             miss_prob=self.miss_prob))
+        flat_unheard = float(self._unheard_logp(np.array(flat[0]), np.array(flat[1])))
         out = np.full((len(test), len(keys)), -np.inf)
         for fi, key in enumerate(keys):
             fm = self.floors_[key]
             known = set(fm.bssids)
             extra = [ap for ap in heard_aps if ap not in known]
-            mu, s2, _, ulp, _ = self._floor_terms(fm)
+            mu, s2, _, ulp = self._floor_terms(fm)
             g = len(mu)
             pad = (g, len(extra))
-            ulp = unheard_logprob(mu, s2, sensitivity_dbm=self.sensitivity_dbm,
-                                  miss_prob=self.miss_prob) if ulp is None else ulp
+            ulp = self._unheard_logp(mu, s2) if ulp is None else ulp
             lik = FixedTransformLikelihood(
                 np.concatenate([mu, np.full(pad, flat[0])], axis=1),
                 np.concatenate([s2, np.full(pad, flat[1])], axis=1),
@@ -427,29 +424,43 @@ class GPLocalizer:
         return keys, out
 
     # the observation model of one floor
+    def _unheard_logp(self, mu, s2):
+        return unheard_logprob(mu, s2, sensitivity_dbm=self.sensitivity_dbm,
+                               miss_prob=self.miss_prob)
+
     def _floor_terms(self, fm: FloorModel):
         """The map's side of the observation model, built once per floor and predict call:
-        (mu, s2, transform mask, unheard log-probabilities, fixed-transform likelihood)."""
+        (mu, s2, transform mask, unheard log-probabilities or None for the fill model)."""
         cache = getattr(self, "_terms_cache", None)
         if cache is not None and id(fm) in cache:
             return cache[id(fm)]
         s2 = np.maximum(fm.s2.astype(float), self.min_std_dbm ** 2)
         mu = fm.mu.astype(float)
         transform = None if self.calib_min_dbm is None else mu > self.calib_min_dbm
-        ulp = unheard_logprob(mu, s2, sensitivity_dbm=self.sensitivity_dbm,
-                              miss_prob=self.miss_prob) if self.unheard == "censored" else None
-        fixed = FixedTransformLikelihood(mu, s2, transform=transform, unheard_logp=ulp,
-                                         fill_dbm=self.unheard_dbm, dtype=np.float32)
-        terms = (mu, s2, transform, ulp, fixed)
+        ulp = self._unheard_logp(mu, s2) if self.unheard == "censored" else None
+        terms = (mu, s2, transform, ulp)
         if cache is not None:
             cache[id(fm)] = terms
         return terms
+
+    def _fixed_likelihood(self, fm: FloorModel) -> FixedTransformLikelihood:
+        """The fixed-transform likelihood of one floor (built on first use per predict call:
+        per-fingerprint calibration never needs it)."""
+        cache = getattr(self, "_terms_cache", None)
+        if cache is not None and ("fixed", id(fm)) in cache:
+            return cache[("fixed", id(fm))]
+        mu, s2, transform, ulp = self._floor_terms(fm)
+        lik = FixedTransformLikelihood(mu, s2, transform=transform, unheard_logp=ulp,
+                                       fill_dbm=self.unheard_dbm, dtype=np.float32)
+        if cache is not None:
+            cache[("fixed", id(fm))] = lik
+        return lik
 
     def _locate(self, fm: FloorModel, obs, heard, fixed, chunk_cells):
         """Estimates (n, 2), most likely point (n,), a, b (n,) and the log-likelihood at the
         most likely point (n,) of one floor's fingerprints; ``fixed`` = (a, b) per row or None
         (per-fingerprint calibration when ``calibrate``)."""
-        mu, s2, transform, ulp, fixed_ll = self._floor_terms(fm)
+        mu, s2, transform, ulp = self._floor_terms(fm)
         n = len(obs)
         est = np.empty((n, 2))
         best = np.empty(n, np.int64)
@@ -464,7 +475,7 @@ class GPLocalizer:
                                       unheard_logp=ulp)
             else:
                 fa, fb = (1.0, 0.0) if fixed is None else (fixed[0][r], fixed[1][r])
-                L = fixed_ll(obs[r], heard[r], fa, fb)
+                L = self._fixed_likelihood(fm)(obs[r], heard[r], fa, fb)
                 A = B = None
             k = L.argmax(axis=1)
             ar = np.arange(len(k))
@@ -498,14 +509,15 @@ class GPLocalizer:
             if len(members) > DEVICE_SAMPLE:
                 members = rng.choice(members, DEVICE_SAMPLE, replace=False)
             sample[members] = True
-        parts = [(key, rows[sample[rows]], obs[sample[rows]], heard[sample[rows]])
-                 for key, rows, obs, heard in parts if sample[rows].any()]
+        masks = [sample[rows] for _, rows, _, _ in parts]
+        parts = [(key, rows[m], obs[m], heard[m])
+                 for (key, rows, obs, heard), m in zip(parts, masks) if m.any()]
         a_dev, b_dev = np.ones(n), np.zeros(n)
         for _ in range(max(1, self.device_iters)):
             pooled: dict[str, list] = {}
             for key, rows, obs, heard in parts:
                 fm = self.floors_[key]
-                mu, s2, transform, *_ = self._floor_terms(fm)
+                mu, s2, transform, _ = self._floor_terms(fm)
                 _, best, *_ = self._locate(fm, obs, heard, (a_dev[rows], b_dev[rows]),
                                            chunk_cells)
                 use = heard & (True if transform is None else transform[best])

@@ -94,19 +94,20 @@ def localize(test: str | os.PathLike, *, train: str | os.PathLike | None = None,
         if method != "gp":
             raise LocalizeError("--model holds a GP model; --method wknn needs --train")
         loc = GPLocalizer.load(model)
-        loc.calibrate = calibrate
-        if calibration is not None:
-            loc.calibration = calibration
         buildings = loc.buildings_
     else:
         tr, buildings = load_training(train, valid_only=valid_only)
         if method == "gp":
-            loc = GPLocalizer(calibrate=calibrate,
-                              calibration=calibration or "device").fit(tr, buildings)
+            loc = GPLocalizer().fit(tr, buildings)
         elif method == "wknn":
             loc = WKNNLocalizer().fit(tr, buildings)
         else:
             raise LocalizeError(f"unknown method {method!r} (gp, wknn)")
+    if method == "gp":
+        # prediction-time settings: the same for a fitted and a loaded model
+        loc.calibrate = calibrate
+        if calibration is not None:
+            loc.calibration = calibration
     t1 = time.perf_counter()
     ts = read_test(test, buildings)
     pred = loc.predict(ts)
