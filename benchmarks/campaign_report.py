@@ -32,11 +32,17 @@ import pandas as pd
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from fpkit.analytics import participant_summary, score_group_table, select_uploads  # noqa: E402
+from fpkit.analytics import (  # noqa: E402  # noqa: E402
+    participant_summary,
+    score_group_table,
+    select_uploads,
+    table_6_2,
+    validity_summary,
+)
 from fpkit.buildings import load_buildings  # noqa: E402
 from fpkit.io import ingest, read_table  # noqa: E402
 from fpkit.io.config import read_campaign_toml  # noqa: E402
-from fpkit.process import process, table_6_2, validity_summary  # noqa: E402
+from fpkit.processing import process  # noqa: E402
 from fpkit.report import build_report  # noqa: E402
 from fpkit.scores import score_submissions, survey_locations  # noqa: E402
 

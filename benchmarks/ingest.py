@@ -110,7 +110,8 @@ def run_fpkit(src: Path, out: Path, one_core: bool) -> dict:
         "t = time.perf_counter()\n"
         "r = ingest([sys.argv[1]], sys.argv[2], progress=False)\n"
         "dt = time.perf_counter() - t\n"
-        "print(json.dumps({'seconds': dt, 'startup_s': startup, 'wifi': r.rows['wifi'], 'imu': r.rows['imu'],\n"
+        "print(json.dumps({'seconds': dt, 'startup_s': startup, 'wifi': r.rows['wifi'],\n"
+        "  'imu': r.rows['imu'],\n"
         "  'files': r.files, 'maxrss_kb': resource.getrusage(resource.RUSAGE_SELF).ru_maxrss}))\n"
     )
     cmd = [sys.executable, "-c", code, str(src), str(out)]
@@ -187,7 +188,8 @@ def bench_mix(work: Path, label: str, n_uploads: int, per_upload: int, imu_hz: f
         row("fpkit ingest, 1 core, 1/4 of the files", parts[4]),
         f"| {label} | naive MessageToDict + pandas | {len(sample):,} | {nrows:,} | - | {nt:.1f} "
         f"| {nv_rate:,.0f} | - | - |",
-        f"| {label} | **fpkit / naive** | | | | | **{full['wifi'] / full['seconds'] / nv_rate:.1f}x**"
+        f"| {label} | **fpkit / naive** | | | | | "
+        f"**{full['wifi'] / full['seconds'] / nv_rate:.1f}x**"
         f" | | peak RSS 1/4 : 1/2 : all = " + " : ".join(f"{m / 1024:,.0f}" for m in mem) + " |",
     ]
 

@@ -78,7 +78,7 @@ def area_two() -> tuple[FloorGraph, np.ndarray]:
 def real_floor(tmp: Path):
     from fpkit.buildings import load_buildings
     from fpkit.io import ingest
-    from fpkit.process import process
+    from fpkit.processing import process
     from fpkit.survey.graph import grid_graph
     from fpkit.survey.run import _dataset_pilots, pilot_hyperparameters
     ds = tmp / "mdcc"
@@ -206,7 +206,8 @@ def run_walkers(seeds=(0, 1, 2)) -> None:
                 vals.append(p.gain_nats)
             res[method] = (np.mean(vals), np.mean(secs))
         gain = 100 * (res["joint-ga"][0] / res["seq-ga"][0] - 1)
-        print(f"| {', '.join(map(str, budgets))} | {res['seq-ga'][0]:.4f} ({res['seq-ga'][1]:.1f} s)"
+        print(f"| {', '.join(map(str, budgets))} | {res['seq-ga'][0]:.4f} "
+              f"({res['seq-ga'][1]:.1f} s)"
               f" | {res['joint-ga'][0]:.4f} ({res['joint-ga'][1]:.1f} s) | {gain:+.2f}% |",
               flush=True)
 

@@ -97,7 +97,7 @@ def table(results: dict[str, list], title: str, extra: dict | None = None) -> No
 def part_demo() -> None:
     from fpkit.io import ingest
     from fpkit.localize import read_test
-    from fpkit.process import process
+    from fpkit.processing import process
     demo = ROOT / "datasets" / "demo-campaign"
     with tempfile.TemporaryDirectory() as tmp:
         ds = Path(tmp) / "ds"
@@ -113,7 +113,7 @@ def part_demo() -> None:
 
 def part_mdcc() -> None:
     from fpkit.io import ingest
-    from fpkit.process import process
+    from fpkit.processing import process
     with tempfile.TemporaryDirectory() as tmp:
         ds = Path(tmp) / "ds"
         ingest([SHARED / "mdcc" / "FpData"], ds, site=SHARED / "mdcc" / "building_dict.json",
@@ -263,7 +263,7 @@ def part_speed() -> None:
     with threadpoolctl.threadpool_limits(1):
         t0 = time.perf_counter()
         ell, ratio, _ = G.fit_per_output(train_xy, y)
-        model = G.IndependentGPs(train_xy, y, lengthscale=ell, noise_ratio=ratio)
+        model = G.IndependentGPs(lengthscale=ell, noise_ratio=ratio).fit(train_xy, y)
         mu, s2 = model.predict(grid)
         t_fit = time.perf_counter() - t0
         t0 = time.perf_counter()
@@ -353,7 +353,9 @@ def main() -> None:
     args = ap.parse_args()
     for part in args.parts.split(","):
         t0 = time.perf_counter()
-        {"demo": part_demo, "mdcc": part_mdcc, "uji": part_uji, "ujilt": part_ujilt, "speed": part_speed}[part]()
+        parts = {"demo": part_demo, "mdcc": part_mdcc, "uji": part_uji, "ujilt": part_ujilt,
+                 "speed": part_speed}
+        parts[part]()
         print(f"\n({part}: {time.perf_counter() - t0:.0f} s)", flush=True)
 
 

@@ -6,11 +6,12 @@
    along the segment between the neighbours (passed at known times):
    - constant speed between the two neighbours' times;
    - crude steps: the share of the steps counted up to the hidden time;
-   - fpkit: the step clock of :mod:`fpkit.labels` (timing within a step, cadence, pauses),
-   with steps from :func:`fpkit.steps.detect_steps` on the trace's accelerometer.
+   - fpkit: the step clock (:mod:`fpkit.processing.labels`: timing within a step, cadence, pauses),
+   with steps from :func:`fpkit.processing.steps.detect_steps` on the trace's accelerometer.
 2. Simulated walks with pauses and pace changes: the demo campaign's path uploads
    (``datasets/demo-campaign``), each reading placed along the true route from the detected steps
-   (:func:`fpkit.labels.positions_along_path`) or at constant speed from start to end, against
+   (:func:`~fpkit.processing.labels.positions_along_path`) or at constant speed from start
+   to end, against
    the reading's true position.
 
 Usage: ``python benchmarks/path_labels.py [--near M]``.
@@ -31,9 +32,9 @@ import pandas as pd
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from fpkit import labels  # noqa: E402
 from fpkit.io.ilc import read_trace  # noqa: E402
-from fpkit.steps import detect_steps  # noqa: E402
+from fpkit.processing import labels  # noqa: E402
+from fpkit.processing.steps import detect_steps  # noqa: E402
 
 SHARED = Path(os.environ.get("FPKIT_SHARED_DATA", ROOT.parent / "shared" / "data"))
 
@@ -57,8 +58,9 @@ def summary(df: pd.DataFrame, cols) -> str:
 
 
 def simulated(demo: Path) -> pd.DataFrame:
-    from fpkit.io import ingest, read_table
     import pyarrow.compute as pc
+
+    from fpkit.io import ingest, read_table
     truth = pd.read_parquet(demo / "truth" / "submissions.parquet").set_index("submission_id")
     readings = pd.read_parquet(demo / "truth" / "readings.parquet")
     with tempfile.TemporaryDirectory() as tmp:

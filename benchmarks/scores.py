@@ -28,7 +28,7 @@ from fpkit import gp  # noqa: E402
 from fpkit.buildings import load_buildings  # noqa: E402
 from fpkit.io import ingest, read_table  # noqa: E402
 from fpkit.io.config import ScoringParams  # noqa: E402
-from fpkit.process import process  # noqa: E402
+from fpkit.processing import process  # noqa: E402
 from fpkit.scores import FloorPosterior, floor_grid, leaderboard, survey_locations  # noqa: E402
 
 SHARED = Path(os.environ.get("FPKIT_SHARED_DATA", ROOT.parent / "shared" / "data"))
@@ -60,7 +60,7 @@ def main() -> None:
     inc_s, dense_s, rel = [], [], []
     scores = []
     n_floors = 0
-    for (bid, floor), g in subs.groupby(["building_id", "floor"]):
+    for (bid, _floor), g in subs.groupby(["building_id", "floor"]):
         b = buildings.get(str(bid))
         if b is None:
             continue

@@ -1,7 +1,7 @@
 """Step-counter accuracy on real data.
 
 1. The Oxford step-counter validation set (``../shared/data/oxford_step_counter/validation``):
-   the count error of :func:`fpkit.steps.detect_steps` per recording against the ground-truth
+   the count error of :func:`~fpkit.processing.steps.detect_steps` per recording against the truth
    device, at the recordings' own rate (~100 Hz) and resampled to 100, 50, 25, 19 and 15 Hz
    (jittered sample times, 3 seeds), beside the authors' published algorithm and the phone's
    hardware counter; mean absolute percentage error (MAPE) overall and per phone position.
@@ -26,7 +26,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from fpkit.io.oxford import read_validation_set  # noqa: E402
-from fpkit.steps import detect_steps  # noqa: E402
+from fpkit.processing.steps import detect_steps  # noqa: E402
 
 SHARED = Path(os.environ.get("FPKIT_SHARED_DATA", ROOT.parent / "shared" / "data"))
 RATES = (None, 100, 50, 25, 19, 15)
@@ -88,8 +88,9 @@ def main() -> None:
     mdcc = SHARED / "mdcc" / "FpData"
     if not mdcc.exists():
         return
-    from fpkit.io import ingest, read_table
     import pyarrow.compute as pc
+
+    from fpkit.io import ingest, read_table
     with tempfile.TemporaryDirectory() as tmp:
         ingest([mdcc], Path(tmp) / "ds", progress=False)
         subs = read_table(Path(tmp) / "ds", "submissions").set_index("submission_id")

@@ -2,7 +2,7 @@
 fpkit's verdicts against the server's ``erroneous/`` folder.
 
 Ingests ``../shared/data/mdcc`` (all 1,118 files, with ``building_dict.json`` and
-``datasets/mdcc-campaign.toml``), runs :func:`fpkit.process.process` and prints:
+``datasets/mdcc-campaign.toml``), runs :func:`fpkit.processing.process` and prints:
 
 1. Table 6.2's figures for all uploads, for the campaign window (2019-09-01 to 2020-01-31,
    America/Toronto), and for the window's uploads the server accepted, beside the thesis's;
@@ -26,9 +26,10 @@ import pandas as pd
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from fpkit.analytics import table_6_2  # noqa: E402
 from fpkit.io import ingest, read_table  # noqa: E402
 from fpkit.io.config import read_campaign_toml  # noqa: E402
-from fpkit.process import process, table_6_2  # noqa: E402
+from fpkit.processing import process  # noqa: E402
 
 SHARED = Path(os.environ.get("FPKIT_SHARED_DATA", ROOT.parent / "shared" / "data"))
 THESIS_62 = {"scans": 4856, "fingerprints": 1404, "scan time (h)": 13.16,

@@ -1,22 +1,134 @@
 """fpkit: offline data analysis and localization for crowdsourced Wi-Fi fingerprints.
 
-Modules (see the README), in data-flow order: ``fpkit.io`` ingests campaign uploads (and public
-traces and fingerprint sets) into parquet datasets and reads them back (``fpkit.io.ingest``,
-``fpkit.io.read_table``); ``fpkit.steps``, ``fpkit.labels`` and ``fpkit.process`` detect steps,
-place path readings and judge validity into located fingerprints; ``fpkit.localize`` fits
-device-calibrated GP radio maps (and WKNN); ``fpkit.scores`` scores contributions (6.1.1); ``fpkit.analytics`` summarises participants'
-behaviour and ``fpkit.report`` writes the campaign report; ``fpkit.survey`` plans survey
-walks (floor graphs, path utility (3.1.8), greedy, GA and exact planners).
-``fpkit.sim`` simulates campaigns with their ground truth; ``fpkit.geo`` and
-``fpkit.buildings`` hold local metric frames and perimeters, and ``fpkit.gp`` the GP maths
-(kernels, regression, posterior covariance, entropy, mutual information).
+The stages, by name (each imported on first use, so ``import fpkit`` stays fast)::
+
+    import fpkit
+    fpkit.ingest(["uploads/"], "ds", site="site.geojson")     # campaign uploads -> dataset
+    fpkit.process("ds")                                      # steps, labels, validity, fps
+    train, buildings = fpkit.load_training("ds")
+    model = fpkit.GPLocalizer().fit(train, buildings)        # device-calibrated GP (6.4)
+    pred = model.predict(fpkit.read_test("test.parquet", buildings))
+    fpkit.score("ds", write=True)                            # contribution scores (6.1.1)
+    fpkit.build_report("ds", "reports/ds")                   # the campaign report
+    fpkit.read_table("ds", "fingerprints")                   # any table as a DataFrame
+
+Names (``help(fpkit.<name>)`` for each):
+
+- ingest and datasets: ``ingest``, ``read_table``, ``open_table``, ``transaction``, ``read_site``,
+  ``describe`` (the tables' columns, units and dtypes), ``import_fingerprints``, ``ingest_ilc``;
+- processing: ``process``, ``detect_steps``, ``check_validity``, ``fingerprint_matrix``;
+- localization: ``GPLocalizer``, ``WKNNLocalizer``, ``FloorClassifier``, ``load_training``,
+  ``read_test``, ``localize_file`` (what ``fpkit localize`` runs);
+- analytics and reports: ``score`` (= ``score_dataset``), ``leaderboard``,
+  ``participant_summary``, ``table_6_2``, ``build_report``, ``plotting`` (every figure);
+- survey planning: ``plan``, ``plan_survey``, ``SurveyProblem``, ``PathUtility``, ``FloorGraph``;
+- simulation and the demo: ``simulate``, ``SimConfig``, ``run_demo``;
+- errors: ``FpkitError`` (the base of every error fpkit raises on bad input) and its children;
+- subpackages: ``io``, ``processing``, ``localize``, ``gp``, ``scores``, ``analytics``,
+  ``report``, ``survey``, ``sim``, ``geo``, ``buildings``, ``plotting``.
+
+The command line (``fpkit --help``) runs the same functions.
 """
 
+from __future__ import annotations
+
+import importlib
 import logging
 
-from fpkit import io
+from fpkit.errors import (  # noqa: F401
+    ConfigError,
+    DatasetBusy,
+    DatasetError,
+    DemoError,
+    FingerprintFormatError,
+    FpkitError,
+    GraphError,
+    IlcFormatError,
+    IngestError,
+    LocalizeError,
+    NoDataError,
+    NoTrainingDataError,
+    PlanError,
+    ReportError,
+    SimError,
+    SiteError,
+    SurveyError,
+)
 
 __version__ = "0.1.0"
-__all__ = ["io", "__version__"]
+
+#: public name -> (module, attribute); attribute None means the module itself
+_LAZY: dict[str, tuple[str, str | None]] = {
+    # ingest and datasets
+    "ingest": ("fpkit.io.ingestion", "ingest"),
+    "IngestReport": ("fpkit.io.ingestion", "IngestReport"),
+    "read_table": ("fpkit.io.dataset", "read_table"),
+    "open_table": ("fpkit.io.dataset", "open_table"),
+    "transaction": ("fpkit.io.dataset", "transaction"),
+    "read_site": ("fpkit.io.site", "read_site"),
+    "describe": ("fpkit.io.tables", "describe"),
+    "import_fingerprints": ("fpkit.io.fingerprint_sets", "import_fingerprints"),
+    "ingest_ilc": ("fpkit.io.ilc", "ingest_ilc"),
+    "CampaignConfig": ("fpkit.io.config", "CampaignConfig"),
+    "read_campaign_toml": ("fpkit.io.config", "read_campaign_toml"),
+    # processing
+    "process": ("fpkit.processing.pipeline", "process"),
+    "ProcessResult": ("fpkit.processing.pipeline", "ProcessResult"),
+    "detect_steps": ("fpkit.processing.steps", "detect_steps"),
+    "check_validity": ("fpkit.processing.validity", "check_validity"),
+    "fingerprint_matrix": ("fpkit.processing.fingerprints", "fingerprint_matrix"),
+    # localization
+    "GPLocalizer": ("fpkit.localize.gp_localizer", "GPLocalizer"),
+    "WKNNLocalizer": ("fpkit.localize.wknn", "WKNNLocalizer"),
+    "FloorClassifier": ("fpkit.localize.floors", "FloorClassifier"),
+    "FingerprintSet": ("fpkit.localize.data", "FingerprintSet"),
+    "load_training": ("fpkit.localize.data", "load_training"),
+    "read_test": ("fpkit.localize.data", "read_test"),
+    "localize_file": ("fpkit.localize.run", "localize"),
+    # analytics and reports
+    "score": ("fpkit.scores", "score_dataset"),
+    "score_dataset": ("fpkit.scores", "score_dataset"),
+    "score_submissions": ("fpkit.scores", "score_submissions"),
+    "leaderboard": ("fpkit.scores", "leaderboard"),
+    "participant_summary": ("fpkit.analytics", "participant_summary"),
+    "table_6_2": ("fpkit.analytics", "table_6_2"),
+    "build_report": ("fpkit.report.build", "build_report"),
+    # survey planning
+    "plan": ("fpkit.survey.planners", "plan"),
+    "SurveyProblem": ("fpkit.survey.planners", "SurveyProblem"),
+    "plan_survey": ("fpkit.survey.run", "plan_survey"),
+    "PathUtility": ("fpkit.survey.utility", "PathUtility"),
+    "FloorGraph": ("fpkit.survey.graph", "FloorGraph"),
+    # simulation and the demo
+    "simulate": ("fpkit.sim.campaign", "simulate"),
+    "SimConfig": ("fpkit.sim.campaign", "SimConfig"),
+    "run_demo": ("fpkit.demo", "run_demo"),
+}
+_SUBMODULES = ("io", "processing", "localize", "gp", "scores", "analytics", "report", "survey",
+               "sim", "geo", "buildings", "plotting", "errors", "cli", "demo",
+               "progress", "schema")
+
+__all__ = sorted(set(_LAZY) | {n for n in _SUBMODULES if n != "cli"} | {
+    "__version__", "FpkitError", "NoDataError", "ConfigError", "DatasetBusy", "DatasetError",
+    "DemoError", "FingerprintFormatError", "GraphError", "IlcFormatError", "IngestError",
+    "LocalizeError", "NoTrainingDataError", "PlanError", "ReportError", "SimError",
+    "SiteError", "SurveyError"})
+
+
+def __getattr__(name: str):
+    if name in _LAZY:
+        module, attr = _LAZY[name]
+        value = getattr(importlib.import_module(module), attr)
+    elif name in _SUBMODULES:
+        value = importlib.import_module(f"{__name__}.{name}")
+    else:
+        raise AttributeError(f"module 'fpkit' has no attribute {name!r}")
+    globals()[name] = value   # later look-ups skip __getattr__
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))
+
 
 logging.getLogger(__name__).addHandler(logging.NullHandler())

@@ -176,3 +176,59 @@ def score_group_table(summary: pd.DataFrame) -> pd.DataFrame:
 def recruitment_table(summary: pd.DataFrame) -> pd.DataFrame:
     """Table 6.4: behaviour by recruitment (needs ``participants.csv``)."""
     return group_table(summary, "recruitment")
+
+
+# ---- campaign tables (thesis Tables 6.2 and 6.5) ---------------------------------------
+
+
+def validity_summary(validity: pd.DataFrame) -> pd.DataFrame:
+    """Table 6.5-style counts: uploads flagged by each filter (an upload can have several)."""
+    n = len(validity)
+    rows = []
+    for k, label in (("unlabeled", "no location label"), ("no_readings", "no Wi-Fi readings"),
+                     ("outside_building", "labels outside buildings"),
+                     ("location_fraud", "location fraud"),
+                     ("abnormal_walking", "abnormal walking (path)"),
+                     ("moving_point", "motion during point collection"),
+                     ("valid", "valid")):
+        c = int(validity[k].sum())
+        rows.append({"check": label, "uploads": c, "share": c / n if n else np.nan})
+    return pd.DataFrame(rows)
+
+
+def server_agreement(validity: pd.DataFrame) -> pd.DataFrame:
+    """Confusion table of fpkit's ``valid`` against the server's ``server_flag``."""
+    server = np.where(validity["server_flag"].fillna("") == "erroneous", "server: erroneous",
+                      "server: accepted")
+    ours = np.where(validity["valid"], "fpkit: valid", "fpkit: invalid")
+    return pd.crosstab(pd.Series(ours, name="fpkit"), pd.Series(server, name="server"))
+
+
+def table_6_2(subs: pd.DataFrame, validity: pd.DataFrame, fingerprints: pd.DataFrame) -> dict:
+    """Table 6.2's figures of a set of submissions: uploads, scans, fingerprints, scan time,
+    buildings/floors, point and path rounds, km walked (their labelled path lengths).
+
+    ``subs`` is any selection of ``submissions`` rows; ``validity`` and ``fingerprints`` may
+    cover more submissions than it.
+    """
+    ids = subs["submission_id"]
+    v = validity.set_index("submission_id").loc[ids]
+    return {
+        "uploads": len(subs),
+        "scans": int(subs["n_scans"].sum()),
+        "fingerprints": int(fingerprints["submission_id"].isin(ids).sum()),
+        "scan_time_h": float((subs["end_ms"] - subs["start_ms"]).clip(lower=0).sum() / 3.6e6),
+        "buildings": int(subs["building_id"].nunique()),
+        "floors": int(subs[["building_id", "floor"]].drop_duplicates().shape[0]),
+        "point_rounds": int((subs["mode"] == "point").sum()),
+        "path_rounds": int((subs["mode"] == "path").sum()),
+        "km_walked": float(v.loc[v["mode"] == "path", "path_length_m"].sum() / 1000),
+    }
+
+
+def campaign_figures(subs: pd.DataFrame, validity: pd.DataFrame,
+                     fingerprints: pd.DataFrame) -> dict:
+    """:func:`table_6_2` of all uploads and of the valid ones."""
+    valid = subs["submission_id"].isin(validity.loc[validity["valid"], "submission_id"])
+    return {"all": table_6_2(subs, validity, fingerprints),
+            "valid": table_6_2(subs[valid], validity, fingerprints)}

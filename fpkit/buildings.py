@@ -18,12 +18,31 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from matplotlib.path import Path as _MplPath
 
 from fpkit.geo import LocalFrame
 from fpkit.io import site as siteio
 
 FRAMES_FILE = "frames.json"
+
+
+def points_in_polygon(pts: np.ndarray, poly: np.ndarray) -> np.ndarray:
+    """Whether each point of ``pts`` (n, 2) lies inside the polygon ``poly`` (m, 2; closed
+    implicitly), by the even-odd crossing rule: a ray from the point towards +x crosses the
+    boundary an odd number of times. Points on an edge follow the half-open convention of
+    the crossing test, as in matplotlib's ``Path.contains_points``. Vectorised over points,
+    one pass per edge."""
+    pts = np.asarray(pts, float)
+    poly = np.asarray(poly, float)
+    tx, ty = pts[:, 0], pts[:, 1]
+    inside = np.zeros(len(pts), dtype=bool)
+    x0, y0 = poly[-1]
+    yflag0 = y0 >= ty
+    for x1, y1 in poly:
+        yflag1 = y1 >= ty
+        cross = (yflag0 != yflag1) & (((y1 - ty) * (x0 - x1) >= (x1 - tx) * (y0 - y1)) == yflag1)
+        inside ^= cross
+        x0, y0, yflag0 = x1, y1, yflag1
+    return inside
 
 
 @dataclass(frozen=True)
@@ -43,7 +62,7 @@ class Building:
         ok = np.isfinite(pts).all(axis=1)
         inside = np.zeros(len(pts), dtype=bool)
         if ok.any():
-            inside[ok] = _MplPath(self.perimeter_xy).contains_points(pts[ok])
+            inside[ok] = points_in_polygon(pts[ok], self.perimeter_xy)
         return inside.reshape(x.shape)
 
     def distance_to(self, x_m, y_m) -> np.ndarray:

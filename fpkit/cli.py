@@ -1,9 +1,12 @@
 """The ``fpkit`` command line: argument parsing only; the work is done by library functions.
 
-Exit codes (the README's table): 0 success; 1 an unexpected internal error (run with
-``--debug`` for the traceback); 2 usage error (bad arguments, unusable input or output, a busy
-dataset with ``--no-wait``); 3 done in part (records quarantined, traces skipped, fingerprints
-not located); 4 nothing to work on; 130 interrupted.
+Conventions, the same for every command: the main input is positional (``fpkit localize
+TEST``); ``--out`` names the output; ``--config FILE`` replaces the dataset's campaign.toml;
+``--overwrite`` replaces an output fpkit wrote earlier (anything else is never touched);
+``--seed`` makes random choices repeatable; ``-q/--quiet`` drops progress bars and log
+messages below warnings, ``-v/--verbose`` adds them. Each ``--help`` ends with an example.
+
+Exit statuses (:data:`EXIT_STATUSES`, the README's table): each means one thing.
 """
 
 from __future__ import annotations
@@ -15,19 +18,80 @@ import sys
 from pathlib import Path
 
 from fpkit import __version__
-from fpkit.errors import NoDataError
+from fpkit.errors import DatasetBusy, FpkitError, NoDataError
 
 log = logging.getLogger("fpkit")
 
-#: Exit statuses: 0 done; 1 internal error (a bug: please report it); 2 usage error (bad
-#: arguments or unusable input files, or a dataset busy with another writer and --no-wait);
-#: 3 done in part (records quarantined, traces skipped, fingerprints not located: the output
-#: says which); 4 nothing to work on (the input holds no data this stage can use).
-EXIT_OK, EXIT_INTERNAL, EXIT_USAGE, EXIT_PARTIAL, EXIT_NO_DATA = 0, 1, 2, 3, 4
+EXIT_OK, EXIT_INTERNAL, EXIT_USAGE, EXIT_PARTIAL, EXIT_NO_DATA, EXIT_INCOMPLETE, EXIT_BUSY = \
+    0, 1, 2, 3, 4, 5, 6
+EXIT_INTERRUPTED = 130
+#: Every exit status and its one meaning (printed by ``fpkit --help``).
+EXIT_STATUSES = {
+    EXIT_OK: "done",
+    EXIT_INTERNAL: "internal error: a bug in fpkit (run with --debug for the traceback and "
+                   "please report it)",
+    EXIT_USAGE: "usage error: bad arguments, or an input or output fpkit cannot use (the "
+                "message says which and why)",
+    EXIT_PARTIAL: "done, but some input records were set aside (quarantined uploads, skipped "
+                  "traces: the output names them)",
+    EXIT_NO_DATA: "nothing to work on: the input holds no data this stage can use",
+    EXIT_INCOMPLETE: "done, but some results are missing (fingerprints not located: their "
+                     "reason is in the output)",
+    EXIT_BUSY: "the dataset is busy: another process is writing it (with --no-wait)",
+    EXIT_INTERRUPTED: "interrupted (Ctrl-C)",
+}
 
 
-class UsageError(Exception):
+class UsageError(FpkitError):
     """Raised by command handlers for a problem the user can fix; printed as one line."""
+
+
+class _Formatter(argparse.HelpFormatter):
+    """Wraps descriptions as usual; keeps multi-line texts (the examples) as written."""
+
+    def _fill_text(self, text, width, indent):
+        if "\n" in text:
+            return "".join(indent + line for line in text.splitlines(keepends=True))
+        return super()._fill_text(text, width, indent)
+
+
+def _common() -> argparse.ArgumentParser:
+    """The options every command takes (also accepted before the command)."""
+    p = argparse.ArgumentParser(add_help=False)
+    g = p.add_argument_group("output")
+    g.add_argument("-q", "--quiet", action="store_true", default=argparse.SUPPRESS,
+                   help="no progress bars, no log messages below warnings")
+    g.add_argument("-v", "--verbose", action="store_true", default=argparse.SUPPRESS,
+                   help="log progress details")
+    g.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
+                   help="show the traceback of an internal error")
+    return p
+
+
+def _parser(sub, name: str, example: str, **kw) -> argparse.ArgumentParser:
+    return sub.add_parser(name, parents=[_common()], formatter_class=_Formatter,
+                          epilog="example:\n  " + example.strip().replace("\n", "\n  ") + "\n",
+                          **kw)
+
+
+def _progress(args) -> bool | None:
+    """Progress bars: off with --quiet, else on when the output is a terminal (tqdm decides)."""
+    return False if getattr(args, "quiet", False) or getattr(args, "no_progress", False) \
+        else None
+
+
+def _no_wait(p) -> None:
+    p.add_argument("--no-wait", action="store_true", help="exit (status 6) instead of waiting "
+                   "when another process is writing the dataset")
+
+
+def _config(p, what: str = "the dataset's own") -> None:
+    p.add_argument("--config", metavar="FILE", help=f"campaign.toml to use instead of {what}")
+
+
+def _read_config(args):
+    from fpkit.io.config import read_campaign_toml
+    return read_campaign_toml(args.config) if getattr(args, "config", None) else None
 
 
 def _bytes(text: str) -> int:
@@ -42,14 +106,16 @@ def _bytes(text: str) -> int:
 
 
 def _add_ingest(sub) -> None:
-    p = sub.add_parser(
-        "ingest", help="decode campaign uploads into a parquet dataset",
+    p = _parser(
+        sub, "ingest",
+        "fpkit ingest campaign/uploads --out ds --site site.geojson --config campaign.toml",
+        help="decode campaign uploads into a parquet dataset",
         description="Decode campaign uploads (a campaign tree of .pbf/.pbf.err files, or "
         ".pbs/.pbs.gz streams of length-delimited DataPack messages) into a dataset directory "
         "of parquet tables: submissions, wifi, imu, phone_steps (and participants). Records that "
         "cannot be ingested go to DATASET/quarantine with their file, offset, reason and bytes. "
         "Re-running on the same or new uploads never duplicates a submission. "
-        "Exit status: 0 all ingested, 3 some records quarantined, 2 usage error.")
+        "Exit status 3 when some records were quarantined.")
     p.add_argument("sources", nargs="+", metavar="SOURCE",
                    help="campaign tree folder, upload file or stream file")
     p.add_argument("--out", required=True, metavar="DATASET", help="dataset directory "
@@ -63,30 +129,28 @@ def _add_ingest(sub) -> None:
     p.add_argument("--max-record-bytes", type=_bytes, default="64MiB", metavar="SIZE",
                    help="largest accepted message (default 64MiB)")
     p.add_argument("--max-gzip-ratio", type=float, default=100.0, metavar="R",
-                   help="inflate ratio above which a .gz input is a bomb (default 100; real uploads inflate about 2x)")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
-    p.add_argument("--no-wait", action="store_true", help="exit (status 2) instead of waiting "
-                   "when another process is writing the dataset")
+                   help="inflate ratio above which a .gz input is a bomb (default 100; real "
+                   "uploads inflate about 2x)")
+    p.add_argument("--no-progress", action="store_true", help=argparse.SUPPRESS)  # = --quiet
+    _no_wait(p)
     p.set_defaults(func=_cmd_ingest)
 
 
 def _cmd_ingest(args) -> int:
-    from fpkit.io import DatasetError, IngestError, Limits, ingest
+    from fpkit.io import Limits, ingest
 
     limits = Limits(max_record_bytes=args.max_record_bytes, max_gzip_ratio=args.max_gzip_ratio)
-    try:
-        report = ingest(args.sources, args.out, site=args.site, participants=args.participants,
-                        config=args.config, limits=limits,
-                        progress=False if args.no_progress else None, wait=not args.no_wait)
-    except (IngestError, DatasetError) as e:
-        raise UsageError(str(e)) from None
+    report = ingest(args.sources, args.out, site=args.site, participants=args.participants,
+                    config=args.config, limits=limits, progress=_progress(args),
+                    wait=not args.no_wait)
     print(report.summary())
     return report.exit_code
 
 
 def _add_simulate(sub) -> None:
-    p = sub.add_parser(
-        "simulate", help="write a simulated campaign with its ground truth",
+    p = _parser(
+        sub, "simulate", 'fpkit simulate --out my-campaign --seed 7',
+        help="write a simulated campaign with its ground truth",
         description="Write a simulated crowdsourcing campaign: a campaign tree of DataPack "
         "uploads in the server's layout (erroneous/ folder included), site.geojson, "
         "participants.csv, campaign.toml, test.parquet (a localization test set) and truth/ "
@@ -103,15 +167,12 @@ def _add_simulate(sub) -> None:
 def _cmd_simulate(args) -> int:
     import dataclasses
 
-    from fpkit.sim import SimConfig, SimError, simulate
+    from fpkit.sim import SimConfig, simulate
 
-    try:
-        cfg = SimConfig.from_toml(args.config) if args.config else SimConfig()
-        if args.seed is not None:
-            cfg = dataclasses.replace(cfg, seed=args.seed)
-        summary = simulate(args.out, cfg, overwrite=args.overwrite)
-    except SimError as e:
-        raise UsageError(str(e)) from None
+    cfg = SimConfig.from_toml(args.config) if args.config else SimConfig()
+    if args.seed is not None:
+        cfg = dataclasses.replace(cfg, seed=args.seed)
+    summary = simulate(args.out, cfg, overwrite=args.overwrite)
     print(f"simulated {summary['uploads']} uploads ({summary['submissions']} submissions) of "
           f"{summary['participants']} participants and {summary['test_fingerprints']} test "
           f"fingerprints in {summary['seconds']} s\n  campaign: {Path(args.out).resolve()}")
@@ -119,40 +180,34 @@ def _cmd_simulate(args) -> int:
 
 
 def _add_process(sub) -> None:
-    p = sub.add_parser(
-        "process", help="steps, path labels, validity filters and fingerprints",
+    p = _parser(
+        sub, "process", 'fpkit process ds',
+        help="steps, path labels, validity filters and fingerprints",
         description="Add the derived tables to an ingested dataset: steps (from the "
         "accelerometer, else the phone's step events), reading_labels (path uploads' readings "
-        "placed along the path from the steps), validity (SCIENCE.md sec. 7 filters, thresholds "
+        "placed along the path from the steps), validity (thesis Sec. 6.3 filters, thresholds "
         "from campaign.toml), fingerprints and fingerprint_rss, and frames.json (each building's "
         "local metric frame). Re-running replaces them; the raw tables are never touched.")
     p.add_argument("dataset", metavar="DATASET", help="dataset written by fpkit ingest")
-    p.add_argument("--config", metavar="FILE", help="campaign.toml to use instead of the "
-                   "dataset's own (campus_ssids, [validity] thresholds)")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
-    p.add_argument("--no-wait", action="store_true", help="exit (status 2) instead of waiting "
-                   "when another process is writing the dataset")
+    _config(p, "the dataset's own (campus_ssids, [validity] thresholds)")
+    p.add_argument("--no-progress", action="store_true", help=argparse.SUPPRESS)  # = --quiet
+    _no_wait(p)
     p.set_defaults(func=_cmd_process)
 
 
 def _cmd_process(args) -> int:
-    from fpkit.io import DatasetError
-    from fpkit.io.config import ConfigError, read_campaign_toml
-    from fpkit.process import format_summary, process
+    from fpkit.processing import format_summary, process
 
-    try:
-        cfg = read_campaign_toml(args.config) if args.config else None
-        result = process(args.dataset, config=cfg, progress=not args.no_progress,
-                         wait=not args.no_wait)
-    except (DatasetError, ConfigError, FileNotFoundError) as e:
-        raise UsageError(str(e)) from None
+    result = process(args.dataset, config=_read_config(args), progress=_progress(args),
+                     wait=not args.no_wait)
     print(format_summary(result))
     return EXIT_OK
 
 
 def _add_import_traces(sub) -> None:
-    p = sub.add_parser(
-        "import-traces", help="import ILC 2020 walking traces with ground-truth waypoints",
+    p = _parser(
+        sub, "import-traces", 'fpkit import-traces site2/F3 site2/F4 --out ilc-ds',
+        help="import ILC 2020 walking traces with ground-truth waypoints",
         description="Write Indoor Location Competition 2.0 floor folders (floor_info.json, "
         "geojson_map.json, path_data_files/*.txt[.gz]) as a new dataset: one path submission "
         "per trace (start and end labels the first and last waypoints), its Wi-Fi readings and "
@@ -161,19 +216,14 @@ def _add_import_traces(sub) -> None:
     p.add_argument("--out", required=True, metavar="DATASET", help="new or empty folder")
     p.add_argument("--building", metavar="ID", help="building id (default: the folder above "
                    "each floor folder)")
-    p.add_argument("--no-wait", action="store_true", help="exit (status 2) instead of waiting "
-                   "when another process is writing the dataset")
+    _no_wait(p)
     p.set_defaults(func=_cmd_import_traces)
 
 
 def _cmd_import_traces(args) -> int:
-    from fpkit.io import DatasetError
-    from fpkit.io.ilc import IlcFormatError, ingest_ilc
+    from fpkit.io.ilc import ingest_ilc
 
-    try:
-        r = ingest_ilc(args.floors, args.out, building_id=args.building, wait=not args.no_wait)
-    except (DatasetError, IlcFormatError) as e:
-        raise UsageError(str(e)) from None
+    r = ingest_ilc(args.floors, args.out, building_id=args.building, wait=not args.no_wait)
     print(f"imported {r['traces']} traces into {Path(args.out).resolve()}")
     for f, why in r["skipped"]:
         print(f"  skipped {f}: {why}")
@@ -181,17 +231,19 @@ def _cmd_import_traces(args) -> int:
 
 
 def _add_localize(sub) -> None:
-    p = sub.add_parser(
-        "localize", help="locate test fingerprints (device-calibrated GP, or WKNN)",
+    p = _parser(
+        sub, "localize", 'fpkit localize test.parquet --train ds --out predictions.parquet',
+        help="locate test fingerprints (device-calibrated GP, or WKNN)",
         description="Locate the fingerprints of a test file with a device-calibrated GP model "
         "(thesis Sec. 6.4.3; unheard APs as censored readings, one transform per device) fitted "
         "on a processed dataset, or a saved model. test.parquet has "
         "one row per reading: fp_id, bssid, rss_dbm, optionally building_id, floor, "
         "device_model and the truth as x_m, y_m or lat_deg, lon_deg. Writes one row per "
         "fingerprint (position, a, b, log-likelihood, error_m with truth) and, with truth, "
-        "prints Table 6.7 and writes an error CDF figure. Exit status 3 when some fingerprints "
+        "prints Table 6.7 and writes an error CDF figure. Exit status 5 when some fingerprints "
         "could not be located (their reason is in the output).")
-    p.add_argument("--test", required=True, metavar="FILE", help="test.parquet")
+    p.add_argument("test", nargs="?", metavar="TEST", help="test.parquet")
+    p.add_argument("--test", dest="test_option", metavar="TEST", help=argparse.SUPPRESS)
     src = p.add_mutually_exclusive_group()
     src.add_argument("--train", metavar="DATASET", help="processed dataset to fit on (default: "
                      "./fpkit-demo/dataset, what fpkit demo wrote)")
@@ -209,36 +261,39 @@ def _add_localize(sub) -> None:
     p.add_argument("--save-model", metavar="FILE", help="write the fitted GP model (.npz)")
     p.add_argument("--overwrite", action="store_true",
                    help="replace --out if it is an earlier fpkit localize result")
+    p.add_argument("--seed", type=int, default=0, help="random seed of the GP's fit and "
+                   "device-calibration samples (default 0)")
     p.set_defaults(func=_cmd_localize)
 
 
 def _cmd_localize(args) -> int:
-    from fpkit.localize.data import LocalizeError
     from fpkit.localize.run import localize
 
+    if args.test and args.test_option and args.test != args.test_option:
+        raise UsageError("give the test file once (TEST, or the older --test TEST)")
+    test = args.test or args.test_option
+    if not test:
+        raise UsageError("give the test file: fpkit localize TEST [--train DATASET]")
     train = args.train
     if train is None and args.model is None:
         train = "fpkit-demo/dataset"
         if not Path(train).exists():
             raise UsageError("no --train or --model given and ./fpkit-demo/dataset does not "
                              "exist (run fpkit demo first, or pass --train DATASET)")
-    try:
-        r = localize(args.test, train=train, model=args.model, out=args.out,
-                     method=args.method, calibrate=not args.no_calibrate,
-                     calibration=args.calibration,
-                     save_model=args.save_model, overwrite=args.overwrite,
-                     valid_only=not args.all_fingerprints)
-    except NoDataError:
-        raise
-    except LocalizeError as e:
-        raise UsageError(str(e)) from None
+    r = localize(test, train=train, model=args.model, out=args.out, method=args.method,
+                 calibrate=not args.no_calibrate, calibration=args.calibration,
+                 save_model=args.save_model, overwrite=args.overwrite,
+                 valid_only=not args.all_fingerprints, seed=args.seed,
+                 progress=_progress(args))
     print(r.summary())
-    return EXIT_PARTIAL if r.predictions["x_m"].isna().any() else EXIT_OK
+    return EXIT_INCOMPLETE if r.predictions["x_m"].isna().any() else EXIT_OK
 
 
 def _add_import_fingerprints(sub) -> None:
-    p = sub.add_parser(
-        "import-fingerprints", help="import a public fingerprint data set as a dataset",
+    p = _parser(
+        sub, "import-fingerprints",
+        "fpkit import-fingerprints trainingData.csv --format ujiindoorloc --out uji",
+        help="import a public fingerprint data set as a dataset",
         description="Write fingerprint files of a public data set (ujiindoorloc: "
         "trainingData.csv/validationData.csv; uji-longterm: a set's rss/crd/tms files or "
         "prefix, e.g. db/25/trn01) as a new dataset with fingerprints, fingerprint_rss and a "
@@ -249,20 +304,15 @@ def _add_import_fingerprints(sub) -> None:
     p.add_argument("--out", required=True, metavar="DATASET", help="new or empty folder")
     p.add_argument("--pad", type=float, default=5.0, metavar="M",
                    help="footprint padding, m (default 5)")
-    p.add_argument("--no-wait", action="store_true", help="exit (status 2) instead of waiting "
-                   "when another process is writing the dataset")
+    _no_wait(p)
     p.set_defaults(func=_cmd_import_fingerprints)
 
 
 def _cmd_import_fingerprints(args) -> int:
-    from fpkit.io import DatasetError
-    from fpkit.io.fingerprint_sets import FingerprintFormatError, import_fingerprints
+    from fpkit.io.fingerprint_sets import import_fingerprints
 
-    try:
-        r = import_fingerprints(args.files, args.format, args.out, pad_m=args.pad,
-                                wait=not args.no_wait)
-    except (DatasetError, FingerprintFormatError) as e:
-        raise UsageError(str(e)) from None
+    r = import_fingerprints(args.files, args.format, args.out, pad_m=args.pad,
+                            wait=not args.no_wait)
     print(f"imported {r['fingerprints']:,} fingerprints ({r['readings']:,} readings) into "
           f"{Path(args.out).resolve()}; buildings: "
           + ", ".join(f"{b} ({n:,})" for b, n in r["buildings"].items()))
@@ -270,50 +320,47 @@ def _cmd_import_fingerprints(args) -> int:
 
 
 def _add_score(sub) -> None:
-    p = sub.add_parser(
-        "score", help="contribution scores (6.1.1) and the leaderboard",
+    p = _parser(
+        sub, "score", 'fpkit score ds --heatmaps heatmaps/',
+        help="contribution scores (6.1.1) and the leaderboard",
         description="Score every (valid) submission of a processed dataset by (6.1.1): beta "
         "times the mutual information between the floor grid's radio field and observations at "
         "its locations (the point, or a path's step events), given everything surveyed on the "
         "floor before it, with campaign.toml's [scoring] parameters (Table 6.1 by default). "
         "Writes the scores table and prints the leaderboard with the reward threshold.")
-    p.add_argument("dataset", metavar="DATASET")
+    p.add_argument("dataset", metavar="DATASET", help="a processed dataset")
+    _config(p, "the dataset's own ([scoring] parameters)")
     p.add_argument("--all-submissions", action="store_true",
                    help="score invalid submissions too")
     p.add_argument("--top", type=int, default=15, help="leaderboard rows to print")
     p.add_argument("--heatmaps", metavar="DIR", help="write each floor's heatmap (posterior "
                    "variance given every survey location) as heatmap_<building>_<floor>.png "
                    "and .geojson into DIR")
-    p.add_argument("--no-wait", action="store_true", help="exit (status 2) instead of waiting "
-                   "when another process is writing the dataset")
+    _no_wait(p)
     p.set_defaults(func=_cmd_score)
 
 
 def _cmd_score(args) -> int:
-    from fpkit.io import DatasetError
-    from fpkit.io.config import CampaignConfig, ConfigError, read_campaign_toml
+    from fpkit.io.config import dataset_config
     from fpkit.scores import leaderboard, score_dataset
 
-    try:
-        toml = Path(args.dataset) / "campaign.toml"
-        cfg = read_campaign_toml(toml) if toml.exists() else CampaignConfig()
-        r = score_dataset(args.dataset, valid_only=not args.all_submissions,
-                          params=cfg.scoring, write=True, wait=not args.no_wait)
-    except (DatasetError, ConfigError) as e:
-        raise UsageError(str(e)) from None
+    cfg = dataset_config(args.dataset, _read_config(args))
+    r = score_dataset(args.dataset, valid_only=not args.all_submissions, params=cfg.scoring,
+                      write=True, wait=not args.no_wait, progress=_progress(args))
     if args.heatmaps:
         import json
 
+        from fpkit import plotting
         from fpkit.buildings import load_buildings
-        from fpkit.scores import heatmap_figure, heatmap_geojson
+        from fpkit.scores import heatmap_geojson
         out = Path(args.heatmaps)
         out.mkdir(parents=True, exist_ok=True)
         buildings = load_buildings(args.dataset)
         for (bid, floor), (grid, var) in sorted(r.heatmaps.items()):
             stem = out / f"heatmap_{bid}_{floor}"
-            heatmap_figure(grid, var, buildings[bid], floor, stem.with_suffix(".png"),
-                           prior_variance=cfg.scoring.variance,
-                           locations=r.locations.get((bid, floor)))
+            plotting.save(plotting.heatmap_plot(
+                grid, var, buildings[bid], floor, prior_variance=cfg.scoring.variance,
+                locations=r.locations.get((bid, floor))), stem.with_suffix(".png"))
             if buildings[bid].frame is not None:
                 stem.with_suffix(".geojson").write_text(json.dumps(heatmap_geojson(
                     grid, var, buildings[bid], floor, cfg.scoring.grid_m)))
@@ -331,19 +378,22 @@ def _cmd_score(args) -> int:
 
 
 def _add_report(sub) -> None:
-    p = sub.add_parser(
-        "report", help="the campaign report (HTML, PNG figures, CSV tables)",
+    p = _parser(
+        sub, "report", 'fpkit report ds              # writes reports/ds/index.html',
+        help="the campaign report (HTML, PNG figures, CSV tables)",
         description="Write the campaign report of a processed dataset: DIR/index.html (one "
         "self-contained page, readable offline) with the summary, Tables 6.2-6.5, the "
         "leaderboard, participant behaviour, Figs. 6.5-6.10 and heatmaps (and Table 6.7 with "
         "the error CDF given --predictions), the figures as DIR/figures/*.png and the tables "
         "as DIR/tables/*.csv. Covers the campaign window of campaign.toml without its test "
-        "uploads unless told otherwise. An earlier report in DIR is replaced; any other "
-        "non-empty DIR is refused.")
+        "uploads unless told otherwise. An earlier report in DIR is replaced with --overwrite; "
+        "any other non-empty DIR is refused.")
     p.add_argument("dataset", metavar="DATASET", help="a processed dataset")
-    p.add_argument("--out", required=True, metavar="DIR", help="output folder")
-    p.add_argument("--config", metavar="FILE", help="campaign.toml to use instead of the "
-                   "dataset's")
+    p.add_argument("--out", metavar="DIR", help="output folder (default "
+                   "reports/<dataset folder name>/)")
+    p.add_argument("--overwrite", action="store_true", help="replace an earlier fpkit report "
+                   "in DIR")
+    _config(p)
     p.add_argument("--start", metavar="YYYY-MM-DD", help="first day covered (campaign time "
                    "zone; default [campaign] start_date)")
     p.add_argument("--end", metavar="YYYY-MM-DD", help="last day covered (default [campaign] "
@@ -358,17 +408,13 @@ def _add_report(sub) -> None:
 
 
 def _cmd_report(args) -> int:
-    from fpkit.io import DatasetError
-    from fpkit.io.config import ConfigError, read_campaign_toml
-    from fpkit.report import ReportError, build_report
+    from fpkit.report import build_report
 
-    try:
-        cfg = read_campaign_toml(args.config) if args.config else None
-        r = build_report(args.dataset, args.out, config=cfg, start_date=args.start,
-                         end_date=args.end, include_tests=args.include_tests,
-                         predictions=args.predictions, max_heatmaps=args.max_heatmaps)
-    except (ReportError, DatasetError, ConfigError) as e:
-        raise UsageError(str(e)) from None
+    out = args.out or Path("reports") / Path(args.dataset).resolve().name
+    r = build_report(args.dataset, out, config=_read_config(args), start_date=args.start,
+                     end_date=args.end, include_tests=args.include_tests,
+                     predictions=args.predictions, max_heatmaps=args.max_heatmaps,
+                     overwrite=args.overwrite, progress=_progress(args))
     print(r.text())
     return EXIT_OK
 
@@ -382,8 +428,10 @@ def _floats(text: str) -> list[float]:
 
 
 def _add_plan_survey(sub) -> None:
-    p = sub.add_parser(
-        "plan-survey", help="plan informative survey walks under a length budget",
+    p = _parser(
+        sub, "plan-survey",
+        "fpkit plan-survey ds --building LIB --floor 2 --budget 120 --out plan/",
+        help="plan informative survey walks under a length budget",
         description="Plan where surveyors should walk next: walks on a floor graph (a grid "
         "over the floor's perimeter, or --graph) that maximise the mutual information (3.1.8) "
         "between the radio field at the graph's vertices and samples every --sample-spacing m "
@@ -394,6 +442,7 @@ def _add_plan_survey(sub) -> None:
         "the run time. Without a dataset: --graph graph.json [--pilot pilot.csv] --variance V "
         "--lengthscale L --noise N.")
     p.add_argument("dataset", nargs="?", metavar="DATASET", help="a (processed) dataset")
+    _config(p, "the dataset's own ([scoring] kernel defaults)")
     p.add_argument("--site", metavar="FILE", help="a bare site file (building_dict.json or "
                    "GeoJSON) instead of a dataset")
     p.add_argument("--building", metavar="B", help="building id")
@@ -406,12 +455,14 @@ def _add_plan_survey(sub) -> None:
                    "Table 6.1)")
     p.add_argument("--lengthscale", type=float, metavar="L", help="kernel length scale, m")
     p.add_argument("--noise", type=float, metavar="N", help="noise variance sn2, dBm^2")
-    p.add_argument("--budget", type=float, metavar="METRES", help="walk length budget, m")
+    p.add_argument("--budget", type=float, metavar="METRES", help="walk length budget, m "
+                   "(required, unless --budgets gives each walker's or --score a walk)")
     p.add_argument("--start", metavar="ID|LAT,LON", help="start vertex (default the first)")
     p.add_argument("--end", metavar="ID|LAT,LON", help="end vertex (default the start: a tour)")
     p.add_argument("--method", default="ga", choices=["ga", "greedy", "exact", "seq-ga"],
-                   help="planner (default ga; several walkers: ga = joint, seq-ga = "
-                   "SEQ-ALLOC-GA)")
+                   help="planner (default ga). With --walkers N > 1: ga plans all walkers' "
+                   "walks jointly, seq-ga walker by walker (SEQ-ALLOC-GA); greedy and exact "
+                   "plan one walker")
     p.add_argument("--walkers", type=int, default=1, metavar="N", help="number of surveyors")
     p.add_argument("--budgets", type=_floats, metavar="B1,B2,...", help="each walker's budget")
     p.add_argument("--depots", metavar="ID,ID,...", help="depots walkers start from and may "
@@ -428,36 +479,39 @@ def _add_plan_survey(sub) -> None:
                    "JSON vertex ids) instead of planning")
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     p.add_argument("--out", metavar="DIR", required=True, help="output folder")
+    p.add_argument("--overwrite", action="store_true", help="replace an earlier fpkit plan in "
+                   "DIR")
     p.set_defaults(func=_cmd_plan_survey)
 
 
 def _cmd_plan_survey(args) -> int:
-    from fpkit.io.config import ConfigError
-    from fpkit.io.site import SiteError
-    from fpkit.survey.graph import GraphError
-    from fpkit.survey.planners import PlanError
-    from fpkit.survey.run import SurveyError, plan_survey
+    from fpkit.survey.run import plan_survey
 
-    try:
-        r = plan_survey(budget_m=args.budget, out=args.out, dataset=args.dataset,
-                        site=args.site, building=args.building, floor=args.floor,
-                        graph_file=args.graph, pilot_file=args.pilot,
-                        variance=args.variance, lengthscale=args.lengthscale,
-                        noise=args.noise, start=args.start, end=args.end,
-                        method=args.method, walkers=args.walkers, budgets=args.budgets,
-                        depots=args.depots.split(",") if args.depots else None,
-                        spacing_m=args.spacing, sample_m=args.sample_spacing, seed=args.seed,
-                        population=args.population, generations=args.generations,
-                        time_limit_s=args.time_limit, score_file=args.score)
-    except (SurveyError, PlanError, GraphError, ConfigError, SiteError) as e:
-        raise UsageError(str(e)) from None
+    if args.budget is None and not args.budgets and not args.score:
+        raise UsageError("give --budget METRES (or --budgets B1,B2,... for several walkers)")
+    if args.walkers > 1 and args.method in ("greedy", "exact"):
+        raise UsageError(f"--method {args.method} plans one walker; for --walkers "
+                         f"{args.walkers} use ga (joint) or seq-ga")
+    r = plan_survey(budget_m=args.budget, out=args.out, dataset=args.dataset,
+                    site=args.site, building=args.building, floor=args.floor,
+                    graph_file=args.graph, pilot_file=args.pilot,
+                    variance=args.variance, lengthscale=args.lengthscale,
+                    noise=args.noise, start=args.start, end=args.end,
+                    method=args.method, walkers=args.walkers, budgets=args.budgets,
+                    depots=args.depots.split(",") if args.depots else None,
+                    spacing_m=args.spacing, sample_m=args.sample_spacing, seed=args.seed,
+                    population=args.population, generations=args.generations,
+                    time_limit_s=args.time_limit, score_file=args.score,
+                    config=_read_config(args), overwrite=args.overwrite,
+                    progress=_progress(args))
     print(r.text())
     return EXIT_OK
 
 
 def _add_demo(sub) -> None:
-    p = sub.add_parser(
-        "demo", help="run every stage on the bundled demo campaign",
+    p = _parser(
+        sub, "demo", 'fpkit demo --out fpkit-demo',
+        help="run every stage on the bundled demo campaign",
         description="Run the stages that exist on the bundled demo campaign (datasets/): "
         "ingest, process, localize, score and report, writing everything under --out, and "
         "print where the results are.")
@@ -468,27 +522,23 @@ def _add_demo(sub) -> None:
 
 
 def _cmd_demo(args) -> int:
-    from fpkit.demo import DemoError, run_demo
+    from fpkit.demo import run_demo
 
-    try:
-        result = run_demo(Path(args.out))
-    except DemoError as e:
-        raise UsageError(str(e)) from None
+    result = run_demo(Path(args.out), progress=_progress(args))
     print(result.summary())
     return EXIT_OK
 
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
-        prog="fpkit",
+        prog="fpkit", formatter_class=_Formatter, parents=[_common()],
         description="Offline data analysis and localization for crowdsourced Wi-Fi "
         "fingerprints. Run 'fpkit COMMAND --help' for a command's options.",
-        epilog="Every stage: ingest, process, localize, score, report, plan-survey (and demo "
-        "runs the first five on the bundled demo campaign).")
+        epilog="the stages, in order: ingest, process, localize, score, report, plan-survey "
+        "(fpkit demo runs the first five on the bundled demo campaign)\n\nexit statuses:\n"
+        + "".join(f"  {k:>3}  {v}\n" for k, v in EXIT_STATUSES.items())
+        + "\nexample:\n  fpkit demo && fpkit report fpkit-demo/dataset --overwrite\n")
     parser.add_argument("--version", action="version", version=f"fpkit {__version__}")
-    parser.add_argument("-v", "--verbose", action="store_true", help="log progress details")
-    parser.add_argument("--debug", action="store_true",
-                        help="show tracebacks of internal errors")
     sub = parser.add_subparsers(title="commands", dest="command", metavar="COMMAND")
     _add_ingest(sub)
     _add_process(sub)
@@ -506,6 +556,9 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    args.quiet = getattr(args, "quiet", False)
+    args.verbose = getattr(args, "verbose", False) and not args.quiet
+    args.debug = getattr(args, "debug", False)
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
                         format="%(levelname)s %(name)s: %(message)s")
     if not getattr(args, "func", None):
@@ -513,15 +566,21 @@ def main(argv: list[str] | None = None) -> int:
         return EXIT_USAGE
     try:
         return args.func(args)
-    except UsageError as e:
-        print(f"fpkit {args.command}: error: {e}", file=sys.stderr)
-        return EXIT_USAGE
+    except DatasetBusy as e:
+        print(f"fpkit {args.command}: busy: {e}", file=sys.stderr)
+        return EXIT_BUSY
     except NoDataError as e:
         print(f"fpkit {args.command}: nothing to do: {e}", file=sys.stderr)
         return EXIT_NO_DATA
+    except FpkitError as e:            # every error about the user's input, UsageError too
+        print(f"fpkit {args.command}: error: {e}", file=sys.stderr)
+        return EXIT_USAGE
+    except (FileNotFoundError, IsADirectoryError, NotADirectoryError, PermissionError) as e:
+        print(f"fpkit {args.command}: error: {e.strerror or e}: {e.filename}", file=sys.stderr)
+        return EXIT_USAGE
     except KeyboardInterrupt:
         print("fpkit: interrupted", file=sys.stderr)
-        return 130
+        return EXIT_INTERRUPTED
     except BrokenPipeError:
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return EXIT_OK

@@ -13,9 +13,10 @@ import shutil
 from dataclasses import dataclass
 from pathlib import Path
 
+from fpkit.errors import DemoError  # noqa: F401 (re-exported)
 from fpkit.io import IngestReport, ingest
 from fpkit.localize.run import LocalizeResult, localize
-from fpkit.process import ProcessResult, format_summary, process
+from fpkit.processing import ProcessResult, format_summary, process
 from fpkit.report import ReportResult, build_report
 from fpkit.scores import ScoreResult, leaderboard, score_dataset
 
@@ -23,16 +24,16 @@ DEMO_MARKER = ".fpkit-demo"
 DEMO_DIR = "demo-campaign"
 
 
-class DemoError(Exception):
-    """The demo cannot run (missing bundled data, unusable output folder)."""
-
-
-def find_datasets() -> Path:
-    """The ``datasets/`` folder: ./datasets, else the source tree's."""
-    for cand in (Path.cwd() / "datasets", Path(__file__).resolve().parents[1] / "datasets"):
-        if (cand / DEMO_DIR).is_dir():
+def find_demo_campaign() -> Path:
+    """The bundled demo campaign: the source tree's ``datasets/demo-campaign/`` (a clone or an
+    editable install), else the copy installed with the package (``fpkit/_demo_campaign/``,
+    shipped in the wheel). Never the current folder: the demo is the same wherever it runs."""
+    here = Path(__file__).resolve().parent
+    for cand in (here.parent / "datasets" / DEMO_DIR, here / "_demo_campaign"):
+        if (cand / "uploads").is_dir() and (cand / "test.parquet").is_file():
             return cand
-    raise DemoError("cannot find the bundled datasets/ folder (run from the fpkit source tree)")
+    raise DemoError(f"the bundled demo campaign is missing: neither {here.parent / 'datasets'}"
+                    f"/{DEMO_DIR} nor {here / '_demo_campaign'} holds it (reinstall fpkit)")
 
 
 @dataclass
@@ -58,9 +59,10 @@ class DemoResult:
                 f"  report:  {self.report.index.resolve()} (open it in a browser)")
 
 
-def run_demo(out: Path) -> DemoResult:
-    """Run the existing stages on the bundled demo campaign; return what was produced."""
-    src = find_datasets() / DEMO_DIR
+def run_demo(out: Path, *, progress: bool | None = False) -> DemoResult:
+    """Run every stage on the bundled demo campaign into ``out`` (an earlier demo output there
+    is replaced; any other non-empty folder is refused); return what was produced."""
+    src = find_demo_campaign()
     out = Path(out)
     if (out / DEMO_MARKER).exists():
         shutil.rmtree(out)
@@ -70,10 +72,12 @@ def run_demo(out: Path) -> DemoResult:
     (out / DEMO_MARKER).write_text("written by fpkit demo; replaced on the next run\n")
     report = ingest([src / "uploads"], out / "dataset",
                     site=src / "site.geojson", participants=src / "participants.csv",
-                    config=src / "campaign.toml")
-    processed = process(out / "dataset")
+                    config=src / "campaign.toml", progress=progress)
+    processed = process(out / "dataset", progress=progress)
     located = localize(src / "test.parquet", train=out / "dataset",
-                       out=out / "predictions.parquet", save_model=out / "model.npz")
-    scored = score_dataset(out / "dataset", write=True)
-    rep = build_report(out / "dataset", out / "report", predictions=out / "predictions.parquet")
+                       out=out / "predictions.parquet", save_model=out / "model.npz",
+                       progress=progress)
+    scored = score_dataset(out / "dataset", write=True, progress=progress)
+    rep = build_report(out / "dataset", out / "report", predictions=out / "predictions.parquet",
+                       progress=progress)
     return DemoResult(out, report, processed, located, scored, rep)

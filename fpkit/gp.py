@@ -266,40 +266,46 @@ def fit_hyperparameters(x_xy, y, *, kernel: str = "exponential", mean: str = "co
 
 
 class SharedGP:
-    """GP regressions of many outputs observed at the same points, sharing l and r.
+    """GP regressions of many outputs observed at the same points, sharing l and r
+    (scikit-learn conventions: parameters in ``__init__``, the work in :meth:`fit`).
 
-    Fitted state (all arrays): ``ux`` (g, 2) distinct positions with ``counts``, ``chol``
-    (g, g), ``alpha`` (g, m), ``mean`` (m,),
-    ``variance`` (m,) signal variances sf2, ``lengthscale``, ``noise_ratio``; noise variances are
-    ``noise_ratio * variance``.
+    Fitted state (all arrays): ``ux_`` (g, 2) distinct positions with ``counts_``, ``chol_``
+    (g, g), ``alpha_`` (g, m), ``mean_`` (m,), ``variance_`` (m,) signal variances sf2 (dBm^2)
+    and ``loglik_`` (m,); noise variances are ``noise_ratio * variance_``.
     """
 
-    def __init__(self, x_xy, y, *, lengthscale: float, noise_ratio: float,
-                 kernel: str = "exponential", mean: str = "constant"):
-        self.kernel, self.lengthscale, self.noise_ratio = kernel, float(lengthscale), \
-            float(noise_ratio)
-        ll, self.variance, self.mean, self.chol, self.alpha, self.ux, self.counts = \
-            profile_loglik(np.asarray(x_xy, float), y, lengthscale=lengthscale, noise_ratio=noise_ratio,
-                           kernel=kernel, mean=mean)
-        self.loglik = ll
+    def __init__(self, *, lengthscale: float, noise_ratio: float, kernel: str = "exponential",
+                 mean: str = "constant"):
+        self.lengthscale, self.noise_ratio = lengthscale, noise_ratio
+        self.kernel, self.mean = kernel, mean
+
+    def fit(self, x_xy, y) -> "SharedGP":
+        """Fit every column of ``y`` (n, m) observed at ``x_xy`` (n, 2), m."""
+        (self.loglik_, self.variance_, self.mean_, self.chol_, self.alpha_, self.ux_,
+         self.counts_) = profile_loglik(np.asarray(x_xy, float), y,
+                                        lengthscale=float(self.lengthscale),
+                                        noise_ratio=float(self.noise_ratio),
+                                        kernel=self.kernel, mean=self.mean)
+        return self
 
     def predict(self, xs_xy, *, chunk: int = 4096) -> tuple[np.ndarray, np.ndarray]:
         """Posterior mean (g, m) and the shared variance factor c (g,) at points ``xs_xy``.
 
         The predictive variance of a new noisy observation of output j at point v is
-        ``variance[j] * c[v]`` with ``c = 1 + r - k' R^-1 k`` (the noise-free process:
+        ``variance_[j] * c[v]`` with ``c = 1 + r - k' R^-1 k`` (the noise-free process:
         ``c - r``).
         """
         xs = np.asarray(xs_xy, float).reshape(-1, 2)
-        mu = np.empty((len(xs), self.alpha.shape[1]))
+        r = float(self.noise_ratio)
+        mu = np.empty((len(xs), self.alpha_.shape[1]))
         c = np.empty(len(xs))
         for s in range(0, len(xs), chunk):
-            k = correlation_matrix(self.ux, xs[s:s + chunk], lengthscale=self.lengthscale,
+            k = correlation_matrix(self.ux_, xs[s:s + chunk], lengthscale=float(self.lengthscale),
                                    kernel=self.kernel)
-            mu[s:s + chunk] = self.mean + k.T @ self.alpha
-            w = solve_triangular(self.chol, k, lower=True, check_finite=False)
-            c[s:s + chunk] = 1.0 + self.noise_ratio - (w * w).sum(axis=0)
-        return mu, np.maximum(c, self.noise_ratio)
+            mu[s:s + chunk] = self.mean_ + k.T @ self.alpha_
+            w = solve_triangular(self.chol_, k, lower=True, check_finite=False)
+            c[s:s + chunk] = 1.0 + r - (w * w).sum(axis=0)
+        return mu, np.maximum(c, r)
 
 
 LENGTHSCALE_GRID = tuple(float(v) for v in np.geomspace(1.0, 200.0, 16))
@@ -356,39 +362,47 @@ def fit_per_output(x_xy, y, *, kernel: str = "exponential", mean: str = "constan
 
 
 class IndependentGPs:
-    """One GP per column of ``y``, each with its own (l, r); columns with equal (l, r) share
-    their Cholesky factor (:class:`SharedGP`)."""
+    """One GP per column of ``y``, each with its own (l, r) (``lengthscale`` and
+    ``noise_ratio``: scalars or one per column); columns with equal (l, r) share their
+    Cholesky factor (:class:`SharedGP`). Fitted: ``variance_``, ``mean_``, ``loglik_`` (m,)
+    and ``groups_`` (column indices, :class:`SharedGP`)."""
 
-    def __init__(self, x_xy, y, *, lengthscale, noise_ratio, kernel: str = "exponential",
+    def __init__(self, *, lengthscale, noise_ratio, kernel: str = "exponential",
                  mean: str = "constant"):
+        self.lengthscale, self.noise_ratio = lengthscale, noise_ratio
+        self.kernel, self.mean = kernel, mean
+
+    def fit(self, x_xy, y) -> "IndependentGPs":
+        """Fit every column of ``y`` (n, m) observed at ``x_xy`` (n, 2), m."""
         y2 = np.asarray(y, float).reshape(len(x_xy), -1)
         m = y2.shape[1]
-        self.lengthscale = np.broadcast_to(np.asarray(lengthscale, float), m).copy()
-        self.noise_ratio = np.broadcast_to(np.asarray(noise_ratio, float), m).copy()
-        self.groups = []
-        keys = list(zip(self.lengthscale, self.noise_ratio))
+        ell = np.broadcast_to(np.asarray(self.lengthscale, float), m)
+        ratio = np.broadcast_to(np.asarray(self.noise_ratio, float), m)
+        self.groups_ = []
+        keys = list(zip(ell, ratio))
         for key in sorted(set(keys)):
             cols = np.array([i for i, k in enumerate(keys) if k == key])
-            self.groups.append((cols, SharedGP(x_xy, y2[:, cols], lengthscale=key[0],
-                                               noise_ratio=key[1], kernel=kernel,
-                                               mean=mean)))
-        self.variance = np.empty(m)
-        self.mean = np.empty(m)
-        self.loglik = np.empty(m)
-        for cols, g in self.groups:
-            self.variance[cols], self.mean[cols], self.loglik[cols] = g.variance, g.mean, \
-                g.loglik
+            self.groups_.append((cols, SharedGP(lengthscale=key[0], noise_ratio=key[1],
+                                                kernel=self.kernel, mean=self.mean)
+                                 .fit(x_xy, y2[:, cols])))
+        self.variance_ = np.empty(m)
+        self.mean_ = np.empty(m)
+        self.loglik_ = np.empty(m)
+        for cols, g in self.groups_:
+            self.variance_[cols], self.mean_[cols], self.loglik_[cols] = g.variance_, \
+                g.mean_, g.loglik_
+        return self
 
     def predict(self, xs_xy) -> tuple[np.ndarray, np.ndarray]:
         """Posterior mean (g, m) and predictive variance of a new noisy observation (g, m)."""
         xs = np.asarray(xs_xy, float).reshape(-1, 2)
-        m = len(self.variance)
+        m = len(self.variance_)
         mu = np.empty((len(xs), m))
         var = np.empty((len(xs), m))
-        for cols, g in self.groups:
+        for cols, g in self.groups_:
             mu_g, c = g.predict(xs)
             mu[:, cols] = mu_g
-            var[:, cols] = c[:, None] * g.variance[None, :]
+            var[:, cols] = c[:, None] * g.variance_[None, :]
         return mu, var
 
 

@@ -6,7 +6,8 @@ field on its floor's grid ``V`` (``grid_m`` spacing inside the perimeter), given
 ``D`` surveyed on that floor before it (upload order); ``beta`` is 1 for point and 3 for path
 uploads (Table 6.1). Only the locations matter, never the RSS values.
 
-:class:`fpkit.gp.FloorPosterior` (the GP maths lives in :mod:`fpkit.gp`) keeps each floor's posterior and updates it per submission, never
+:class:`fpkit.gp.FloorPosterior` (the GP maths lives in :mod:`fpkit.gp`) keeps each floor's
+posterior and updates it per submission, never
 refitting from scratch:
 
 - ``MI(f_V; y_S | y_D) = H(y_S | y_D) - H(y_S | f_V, y_D)``
@@ -37,9 +38,10 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from fpkit.gp import FloorPosterior  # noqa: F401 - re-exported: the scoring posterior
 from fpkit.buildings import Building, load_buildings
+from fpkit.gp import FloorPosterior  # noqa: F401 - re-exported: the scoring posterior
 from fpkit.io.config import ScoringParams
+from fpkit.progress import progress_bar
 
 log = logging.getLogger(__name__)
 
@@ -81,7 +83,7 @@ def survey_locations(validity: pd.DataFrame, steps: pd.DataFrame,
 
 def score_submissions(subs: pd.DataFrame, locations: dict[str, np.ndarray],
                       buildings: dict[str, Building], params: ScoringParams = ScoringParams(),
-                      *, kernel: str = "exponential", progress: bool = False) -> ScoreResult:
+                      *, kernel: str = "exponential", progress: bool | None = False) -> ScoreResult:
     """Score submissions in upload order (``start_ms``), floor by floor (6.1.1).
 
     Submissions without locations, or on a building without a perimeter, get no row.
@@ -91,11 +93,7 @@ def score_submissions(subs: pd.DataFrame, locations: dict[str, np.ndarray],
     locs_by_floor = {}
     subs = subs.sort_values(["start_ms", "submission_id"], kind="stable")
     groups = list(subs.groupby(["building_id", "floor"], sort=True))
-    it = groups
-    if progress:
-        from tqdm.auto import tqdm
-        it = tqdm(groups, desc="scores", unit="floor", leave=False)
-    for (bid, floor), g in it:
+    for (bid, floor), g in progress_bar(groups, desc="scores", unit="floor", enabled=progress):
         b = buildings.get(str(bid))
         todo = [r for r in g.itertuples(index=False) if r.submission_id in locations]
         if b is None or not todo:
@@ -132,18 +130,17 @@ def leaderboard(scores: pd.DataFrame, threshold: float = 30.0) -> pd.DataFrame:
 
 
 def score_dataset(dataset: str | os.PathLike, *, valid_only: bool = True,
-                  params: ScoringParams | None = None, progress: bool = False,
+                  params: ScoringParams | None = None, progress: bool | None = False,
                   write: bool = False, wait: bool = True) -> ScoreResult:
     """Scores of a processed dataset's submissions (valid ones by default); ``write`` stores
     them as the ``scores`` table (replacing an earlier one), reading and writing under the
     dataset's writer lock (``wait``: queue behind another writer, else
     :class:`~fpkit.io.dataset.DatasetBusy`)."""
     from fpkit.io import dataset as dsio
-    from fpkit.io.config import read_campaign_toml
+    from fpkit.io.config import dataset_config
     path = Path(dataset)
     if params is None:
-        toml = path / "campaign.toml"
-        params = read_campaign_toml(toml).scoring if toml.exists() else ScoringParams()
+        params = dataset_config(path).scoring
     with (dsio.transaction(path, wait=wait) if write else contextlib.nullcontext()) as txn:
         v = dsio.read_table(path, "validity")
         if v.empty:
@@ -185,70 +182,3 @@ def heatmap_geojson(grid_xy: np.ndarray, variance: np.ndarray, building: Buildin
                                      "x_m": float(grid_xy[i, 0]), "y_m": float(grid_xy[i, 1]),
                                      "variance": float(variance[i])}})
     return {"type": "FeatureCollection", "features": feats}
-
-
-def floor_figsize(building: Building, width_in: float = 8.0) -> tuple[float, float]:
-    """A figure size (inches) that fits a floor plan of ``building`` at ``width_in`` wide."""
-    x0, y0, x1, y1 = building.bounds()
-    aspect = (y1 - y0) / max(x1 - x0, 1e-9)
-    return width_in, float(np.clip(width_in * aspect * 0.85 + 1.3, 2.8, 9.0))
-
-
-def floor_outline(ax, building: Building) -> None:
-    """Draw a building's perimeter on ``ax`` in its frame: equal axes, metres east/north."""
-    ax.plot(*np.vstack([building.perimeter_xy, building.perimeter_xy[:1]]).T, color="k", lw=1)
-    ax.set_aspect("equal")
-    ax.set(xlabel="x (m, east)", ylabel="y (m, north)")
-
-
-def grid_image(grid_xy: np.ndarray, values: np.ndarray) -> tuple[np.ndarray, tuple]:
-    """Values on a regular grid of points as an image (NaN where there is no point) and its
-    ``extent`` for ``imshow``; the spacing is the smallest step between grid coordinates."""
-    def step(v):
-        d = np.diff(np.unique(np.round(v, 6)))
-        return float(d[d > 1e-6].min()) if (d > 1e-6).any() else 1.0
-    g = min(step(grid_xy[:, 0]), step(grid_xy[:, 1]))
-    lo = grid_xy.min(axis=0)
-    ij = np.rint((grid_xy - lo) / g).astype(int)
-    img = np.full((ij[:, 1].max() + 1, ij[:, 0].max() + 1), np.nan)
-    img[ij[:, 1], ij[:, 0]] = values
-    ext = (lo[0] - g / 2, lo[0] + g * (img.shape[1] - 0.5), lo[1] - g / 2,
-           lo[1] + g * (img.shape[0] - 0.5))
-    return img, ext
-
-
-def heatmap_plot(grid_xy: np.ndarray, variance: np.ndarray, building: Building, floor: int, *,
-                 prior_variance: float, locations: np.ndarray | None = None, ax=None,
-                 title: str | None = None):
-    """A floor's heatmap: posterior standard deviation (dB) of the radio field on the grid, over
-    the outline, with the survey locations. Returns the figure."""
-    import matplotlib
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
-
-    if ax is None:
-        fig, ax = plt.subplots(figsize=floor_figsize(building), dpi=120, layout="constrained")
-    else:
-        fig = ax.figure
-    img, ext = grid_image(grid_xy, np.sqrt(np.maximum(variance, 0)))
-    im = ax.imshow(img, origin="lower", extent=ext, cmap="magma", vmin=0,
-                   vmax=np.sqrt(prior_variance), interpolation="nearest")
-    floor_outline(ax, building)
-    if locations is not None and len(locations):
-        ax.scatter(locations[:, 0], locations[:, 1], s=3, color="c", label="survey locations")
-        ax.legend(loc="upper right", fontsize=8, framealpha=0.85)
-    ax.set_title(title or f"{building.name}, floor {floor}: posterior std of the radio field "
-                          "(dB)")
-    fig.colorbar(im, ax=ax, label="posterior std (dB)", shrink=0.9)
-    return fig
-
-
-def heatmap_figure(grid_xy, variance, building: Building, floor: int, path, *,
-                   prior_variance: float, locations: np.ndarray | None = None) -> None:
-    """Save a floor's heatmap (:func:`heatmap_plot`) as a PNG."""
-    import matplotlib.pyplot as plt
-
-    fig = heatmap_plot(grid_xy, variance, building, floor, prior_variance=prior_variance,
-                       locations=locations)
-    fig.savefig(path)
-    plt.close(fig)

@@ -5,8 +5,12 @@ from __future__ import annotations
 import pandas as pd
 import pytest
 
-from fpkit.analytics import (participant_summary, recruitment_table, score_group_table,
-                             select_uploads)
+from fpkit.analytics import (
+    participant_summary,
+    recruitment_table,
+    score_group_table,
+    select_uploads,
+)
 from fpkit.io.config import CampaignInfo
 
 H = 3_600_000  # ms

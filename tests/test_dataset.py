@@ -68,7 +68,7 @@ def read_four_ways(ds: Path) -> dict[str, dict[str, int]]:
 @pytest.mark.realdata
 def test_real_campaign_tables_read_four_ways(tmp_path):
     """The real campaign (70 uploads with no floor among them): ingest, process, score."""
-    from fpkit.process import process
+    from fpkit.processing import process
     from fpkit.scores import score_dataset
     ds = tmp_path / "mdcc"
     ingest([real_data("mdcc", "FpData")], ds, site=real_data("mdcc", "building_dict.json"))
@@ -90,7 +90,7 @@ def test_real_campaign_tables_read_four_ways(tmp_path):
 def test_imported_public_sets_read_four_ways(tmp_path):
     from fpkit.io.fingerprint_sets import import_fingerprints
     from fpkit.io.ilc import ingest_ilc
-    from fpkit.process import process
+    from fpkit.processing import process
     ilc = tmp_path / "ilc"
     ingest_ilc([real_data("ilc2020", "site2", "F4")], ilc)
     process(ilc, progress=False)
@@ -225,7 +225,7 @@ def test_a_writer_queues_behind_the_holder_and_says_so_once(tmp_path):
     _assert_complete(ds, 40, 40 * 100)
 
 
-def test_no_wait_exits_2_naming_the_holder(tmp_path):
+def test_no_wait_exits_6_naming_the_holder(tmp_path):
     a, b = _trees(tmp_path, 3)
     ds = tmp_path / "ds"
     ingest([a], ds)
@@ -234,10 +234,10 @@ def test_no_wait_exits_2_naming_the_holder(tmp_path):
                     ["score", str(ds)]):
             p = _fpkit(*cmd, "--no-wait")
             out, err = p.communicate(timeout=120)
-            assert p.returncode == 2, (cmd, err)
+            assert p.returncode == 6, (cmd, err)
             line = err.strip()
             assert "\n" not in line and f"is being written by process {os.getpid()}" in line
-            assert line.startswith(f"fpkit {cmd[0]}: error: {ds}")
+            assert line.startswith(f"fpkit {cmd[0]}: busy: {ds}")
         with pytest.raises(DatasetBusy, match="is being written by"):
             ingest([b], ds, wait=False)
     _assert_complete(ds, 3, 3 * 100)  # nothing of the refused runs arrived
@@ -285,7 +285,7 @@ _SLOW_COMMIT = """
 def test_readers_and_process_see_one_committed_state(tmp_path):
     """While an ingest is half-way through its commit (new wifi files moved in, submissions not
     yet replaced), read_table and process wait for it and then see the new state whole."""
-    from fpkit.process import process
+    from fpkit.processing import process
     a, b = _trees(tmp_path, 10)
     ds = tmp_path / "ds"
     ingest([a], ds)

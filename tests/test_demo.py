@@ -1,28 +1,50 @@
-"""The bundled demo campaign is what `fpkit simulate` makes, and `fpkit demo` runs on it."""
+"""The bundled demo campaign is what `fpkit simulate` makes, `fpkit demo` runs on it, and the
+committed report in reports/demo-campaign/ is what the demo makes today."""
 
+import re
 from pathlib import Path
 
+import pandas as pd
 import pytest
 
 from fpkit.cli import main
-from fpkit.demo import DEMO_DIR, DemoError, find_datasets, run_demo
+from fpkit.demo import DemoError, find_demo_campaign, run_demo
 from fpkit.io import read_table
 from fpkit.sim import SimConfig, simulate
 
-BUNDLED = Path(__file__).resolve().parents[1] / "datasets" / DEMO_DIR
+BUNDLED = Path(__file__).resolve().parents[1] / "datasets" / "demo-campaign"
 
 
-def _files(root: Path) -> dict[str, bytes]:
-    return {str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*"))
-            if p.is_file()}
+def _files(root: Path) -> list[str]:
+    return sorted(str(p.relative_to(root)) for p in root.rglob("*") if p.is_file())
+
+
+def _same(a: Path, b: Path) -> bool:
+    """Same content: parquet files as tables (their bytes depend on the pyarrow that wrote
+    them), every other file byte for byte."""
+    if a.suffix == ".parquet":
+        try:
+            pd.testing.assert_frame_equal(pd.read_parquet(a), pd.read_parquet(b))
+        except AssertionError:
+            return False
+        return True
+    return a.read_bytes() == b.read_bytes()
 
 
 def test_bundled_demo_campaign_is_what_the_simulator_makes(tmp_path):
     simulate(tmp_path / "s", SimConfig())
-    fresh, committed = _files(tmp_path / "s"), _files(BUNDLED)
-    assert sorted(fresh) == sorted(committed)
-    stale = [k for k in fresh if fresh[k] != committed[k]]
-    assert not stale, f"datasets/{DEMO_DIR} is stale; rebuild it with fpkit simulate: {stale[:5]}"
+    assert _files(tmp_path / "s") == _files(BUNDLED)
+    stale = [k for k in _files(BUNDLED) if not _same(tmp_path / "s" / k, BUNDLED / k)]
+    assert not stale, f"datasets/demo-campaign is stale; rebuild it (fpkit simulate): {stale[:5]}"
+
+
+def test_content_comparison_sees_a_changed_table(tmp_path):
+    df = pd.read_parquet(BUNDLED / "test.parquet")
+    df.to_parquet(tmp_path / "same.parquet")
+    assert _same(BUNDLED / "test.parquet", tmp_path / "same.parquet")
+    df.loc[0, "rss_dbm"] += 1
+    df.to_parquet(tmp_path / "changed.parquet")
+    assert not _same(BUNDLED / "test.parquet", tmp_path / "changed.parquet")
 
 
 def test_demo_runs_and_prints_where_the_results_are(tmp_path, capsys):
@@ -34,8 +56,41 @@ def test_demo_runs_and_prints_where_the_results_are(tmp_path, capsys):
     assert 350 <= len(subs) <= 500
     assert len(read_table(ds, "participants")) == 97
     assert (ds / "site.geojson").exists()
+    _same_report(tmp_path / "demo" / "report", REPORT)
     # running again replaces the earlier demo output
     assert main(["demo", "--out", str(tmp_path / "demo")]) == 0
+
+
+REPORT = Path(__file__).resolve().parents[1] / "reports" / "demo-campaign"
+
+
+def _page_text(index: Path) -> str:
+    """The report page without what changes from run to run or machine to machine: the
+    generation time, where the dataset was, and the rendered images."""
+    t = index.read_text(encoding="utf-8")
+    t = re.sub(r"data:image/png;base64,[A-Za-z0-9+/=]+", "IMAGE", t)
+    t = re.sub(r"generated \d{4}-\d\d-\d\d \d\d:\d\d UTC", "generated", t)
+    return re.sub(r"dataset \S+ ·", "dataset ·", t)
+
+
+def _same_report(fresh: Path, committed: Path) -> None:
+    stale = "reports/demo-campaign is stale: run python notebooks/refresh.py --report"
+    assert sorted(p.name for p in (fresh / "figures").iterdir()) == \
+        sorted(p.name for p in (committed / "figures").iterdir()), stale
+    for t in sorted((committed / "tables").iterdir()):
+        assert (fresh / "tables" / t.name).read_text() == t.read_text(), (t.name, stale)
+    assert _page_text(fresh / "index.html") == _page_text(committed / "index.html"), stale
+
+
+def test_report_comparison_sees_a_changed_page(tmp_path):
+    import shutil
+    shutil.copytree(REPORT, tmp_path / "r")
+    _same_report(tmp_path / "r", REPORT)
+    page = tmp_path / "r" / "index.html"
+    page.write_text(page.read_text(encoding="utf-8").replace("Campaign report", "Report"),
+                    encoding="utf-8")
+    with pytest.raises(AssertionError, match="stale"):
+        _same_report(tmp_path / "r", REPORT)
 
 
 def test_demo_refuses_a_foreign_folder(tmp_path):
@@ -46,5 +101,6 @@ def test_demo_refuses_a_foreign_folder(tmp_path):
     assert (tmp_path / "x" / "mine.txt").read_text() == "keep"
 
 
-def test_find_datasets():
-    assert (find_datasets() / DEMO_DIR).is_dir()
+def test_demo_campaign_is_found_wherever_the_demo_runs(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)      # an empty folder: the campaign comes with the package
+    assert find_demo_campaign() == BUNDLED

@@ -63,7 +63,7 @@ def test_tree_of_mutated_uploads(data):
         for k in range(n_mut):
             src = GOOD[data.draw(st.integers(0, 5))]
             write_upload(root, f"B/1/z{k}.pbf", data.draw(mutation(src)))
-        r = ingest([root], tmp / "ds", progress=False)
+        ingest([root], tmp / "ds", progress=False)
         subs = read_table(tmp / "ds", "submissions")
         sha = set(subs.content_sha256)
         for i in intact:

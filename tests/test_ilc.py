@@ -7,12 +7,11 @@ import gzip
 import numpy as np
 import pytest
 
-from fpkit import labels
 from fpkit.cli import main
 from fpkit.io import read_table
 from fpkit.io.ilc import IlcFormatError, floor_georef, floor_number, ingest_ilc, read_trace
-from fpkit.process import process
-from fpkit.steps import detect_steps
+from fpkit.processing import labels, process
+from fpkit.processing.steps import detect_steps
 from tests.conftest import real_data
 
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from fpkit import labels
+from fpkit.processing import labels
 
 
 def test_equal_steps_split_the_path_and_ends_clamp():

@@ -14,14 +14,28 @@ from scipy.optimize import minimize
 from fpkit import gp
 from fpkit.buildings import Building
 from fpkit.cli import main
-from fpkit.io.fingerprint_sets import (FingerprintFormatError, import_fingerprints,
-                                       read_uji_longterm, read_ujiindoorloc)
-from fpkit.localize import (FingerprintSet, GPLocalizer, LocalizeError, WKNNLocalizer,
-                            load_training, read_test)
-from fpkit.localize.calibration import (fit_device_transform, loglik_fixed, loglik_grid,
-                                        unheard_logprob)
-from fpkit.localize.wknn import REPRESENTATIONS, represent
+from fpkit.io.fingerprint_sets import (
+    FingerprintFormatError,
+    import_fingerprints,
+    read_uji_longterm,
+    read_ujiindoorloc,
+)
+from fpkit.localize import (
+    FingerprintSet,
+    GPLocalizer,
+    LocalizeError,
+    WKNNLocalizer,
+    load_training,
+    read_test,
+)
+from fpkit.localize.calibration import (
+    fit_device_transform,
+    loglik_fixed,
+    loglik_grid,
+    unheard_logprob,
+)
 from fpkit.localize.run import localize, write_predictions
+from fpkit.localize.wknn import REPRESENTATIONS, represent
 from tests.conftest import real_data
 
 
@@ -38,8 +52,8 @@ def test_gp_matches_scikit_learn():
     from sklearn.gaussian_process.kernels import ConstantKernel, Matern, WhiteKernel
     x, y = _data()
     ell, ratio, ll = gp.fit_per_output(x, y, mean="zero", refine=True)
-    g = gp.IndependentGPs(x, y, lengthscale=ell, noise_ratio=ratio, mean="zero")
-    sf2 = g.variance[0]
+    g = gp.IndependentGPs(lengthscale=ell, noise_ratio=ratio, mean="zero").fit(x, y)
+    sf2 = g.variance_[0]
     kernel = ConstantKernel(50, (1e-3, 1e5)) * Matern(10, (0.5, 500), nu=0.5) \
         + WhiteKernel(5, (1e-6, 1e4))
     sk = GaussianProcessRegressor(kernel, n_restarts_optimizer=4, random_state=0).fit(x, y)
@@ -51,7 +65,7 @@ def test_gp_matches_scikit_learn():
     assert sk.log_marginal_likelihood_value_ == pytest.approx(ll[0], abs=1e-5)
     # at the same hyperparameters: log-likelihood, posterior mean and variance to 1e-6
     theta = np.log([sf2, ell[0], ratio[0] * sf2])
-    assert sk.log_marginal_likelihood(theta) == pytest.approx(g.loglik[0], abs=1e-6)
+    assert sk.log_marginal_likelihood(theta) == pytest.approx(g.loglik_[0], abs=1e-6)
     fixed = GaussianProcessRegressor(ConstantKernel(sf2, "fixed") * Matern(ell[0], "fixed",
                                                                            nu=0.5)
                                      + WhiteKernel(ratio[0] * sf2, "fixed"),
@@ -488,7 +502,7 @@ def demo_dataset(tmp_path_factory):
     from pathlib import Path
 
     from fpkit.io import ingest
-    from fpkit.process import process
+    from fpkit.processing import process
     demo = Path(__file__).resolve().parents[1] / "datasets" / "demo-campaign"
     ds = tmp_path_factory.mktemp("loc") / "ds"
     ingest([demo / "uploads"], ds, site=demo / "site.geojson", config=demo / "campaign.toml",
@@ -534,12 +548,12 @@ def test_cli_localize(demo_dataset, tmp_path, capsys, monkeypatch):
     assert main(["localize", "--test", str(test)]) == 2
     err = capsys.readouterr().err
     assert "run fpkit demo first" in err and len(err.strip().splitlines()) == 1
-    # an unknown floor: exit 3, the rest located
+    # an unknown floor: exit 5 (results missing), the rest located
     df = pd.read_parquet(test)
     df.loc[df.fp_id == df.fp_id.iloc[0], "floor"] = 9
     f = _test_file(tmp_path, df, "t9.parquet")
     assert main(["localize", "--test", str(f), "--train", str(ds), "--out",
-                 str(tmp_path / "t9-pred.parquet")]) == 3
+                 str(tmp_path / "t9-pred.parquet")]) == 5
     assert "not located (1): unknown building/floor 'ENG'/9" in capsys.readouterr().out
 
 

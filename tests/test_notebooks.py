@@ -1,20 +1,63 @@
-"""Every notebook in notebooks/ runs from top to bottom (so none goes stale)."""
+"""Every notebook in notebooks/ runs from top to bottom in a plain kernel (inline backend, no
+MPLBACKEND) and every cell that draws shows its figure; the committed notebooks carry their
+outputs (``python notebooks/refresh.py`` re-executes them)."""
 
+import re
+import sys
 from pathlib import Path
 
 import pytest
 
-NOTEBOOKS = sorted((Path(__file__).resolve().parents[1] / "notebooks").glob("*.ipynb"))
+ROOT = Path(__file__).resolve().parents[1]
+NOTEBOOKS = sorted((ROOT / "notebooks").glob("*.ipynb"))
+DRAWS = re.compile(r"plt\.subplots|plt\.figure|plotting\.\w+\(|_figure\(|_plot\(")
+MAX_BYTES = 1_500_000          # per notebook: outputs kept small
 
 
+def _drawing_cells(nb) -> list[int]:
+    return [i for i, c in enumerate(nb.cells) if c.cell_type == "code" and DRAWS.search(c.source)]
+
+
+def _shows_image(cell) -> bool:
+    return any("image/png" in o.get("data", {}) for o in cell.get("outputs", []))
+
+
+@pytest.mark.slow
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.name for p in NOTEBOOKS])
-def test_notebook_runs(path):
-    nbformat = pytest.importorskip("nbformat")
-    nbclient = pytest.importorskip("nbclient")
-    nb = nbformat.read(path, as_version=4)
-    client = nbclient.NotebookClient(nb, timeout=600, kernel_name="python3",
-                                     resources={"metadata": {"path": str(path.parent)}})
-    client.execute()
+def test_notebook_runs_and_shows_its_figures(path):
+    pytest.importorskip("nbclient")
+    sys.path.insert(0, str(ROOT / "notebooks"))
+    try:
+        from refresh import execute
+    finally:
+        sys.path.pop(0)
+    nb = execute(path, timeout=600)
     errors = [o for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", [])
               if o.get("output_type") == "error"]
     assert not errors
+    drawing = _drawing_cells(nb)
+    assert drawing, "a notebook without a figure?"
+    blank = [i for i in drawing if not _shows_image(nb.cells[i])]
+    assert not blank, f"cells {blank} draw but show no image in an inline kernel"
+
+
+@pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.name for p in NOTEBOOKS])
+def test_committed_notebook_carries_its_outputs(path):
+    nbformat = pytest.importorskip("nbformat")
+    nb = nbformat.read(path, as_version=4)
+    code = [c for c in nb.cells if c.cell_type == "code"]
+    assert all(c.get("execution_count") for c in code), \
+        f"{path.name} is not executed: run python notebooks/refresh.py --notebooks"
+    blank = [i for i in _drawing_cells(nb) if not _shows_image(nb.cells[i])]
+    assert not blank, f"{path.name}: drawing cells {blank} have no image"
+    assert path.stat().st_size < MAX_BYTES
+
+
+def test_drawing_cells_are_recognised():
+    nbformat = pytest.importorskip("nbformat")
+    nb = nbformat.v4.new_notebook(cells=[nbformat.v4.new_code_cell("x = 1"),
+                                         nbformat.v4.new_code_cell("fig, ax = plt.subplots()")])
+    assert _drawing_cells(nb) == [1]
+    assert not _shows_image(nb.cells[1])
+    nb.cells[1].outputs = [nbformat.v4.new_output("display_data", {"image/png": "iVBOR"})]
+    assert _shows_image(nb.cells[1])

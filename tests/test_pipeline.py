@@ -25,7 +25,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from fpkit.cli import EXIT_NO_DATA, EXIT_OK, EXIT_PARTIAL, EXIT_USAGE, main
+from fpkit.cli import EXIT_INCOMPLETE, EXIT_NO_DATA, EXIT_OK, EXIT_PARTIAL, EXIT_USAGE, main
 from fpkit.io.uploads import make_datapack, write_tree
 from fpkit.localize import GPLocalizer
 
@@ -120,7 +120,7 @@ def run(capsys, *argv: str) -> tuple[int, str, str]:
     """Run the CLI with --debug (an internal error raises); return status, stdout, stderr."""
     rc = main(["--debug", *argv])
     out, err = capsys.readouterr()
-    assert rc in (EXIT_OK, EXIT_USAGE, EXIT_PARTIAL, EXIT_NO_DATA), (argv, rc, err)
+    assert rc in (EXIT_OK, EXIT_USAGE, EXIT_PARTIAL, EXIT_NO_DATA, EXIT_INCOMPLETE), (argv, rc, err)
     if rc in (EXIT_USAGE, EXIT_NO_DATA):  # one line says why (EXIT_PARTIAL: the output does)
         lines = [ln for ln in err.splitlines() if ln.startswith("fpkit ")]
         assert len(lines) == 1, err
@@ -181,7 +181,7 @@ def test_every_campaign_shape_runs_every_stage(campaign, tmp_path_factory, capsy
     if not has_fp or (per_floor.max() if len(per_floor) else 0) < GPLocalizer().min_train:
         assert rc == EXIT_NO_DATA and "no fingerprints to train on" in err
     else:
-        assert rc in (EXIT_OK, EXIT_PARTIAL), err
+        assert rc in (EXIT_OK, EXIT_PARTIAL, EXIT_INCOMPLETE), err
         pred = pd.read_parquet(tmp / "pred.parquet")
         assert len(pred) == pd.read_parquet(test)["fp_id"].nunique()
 

@@ -15,7 +15,7 @@ from fpkit.cli import main
 from fpkit.geo import LocalFrame
 from fpkit.io import DatasetError, ingest, read_table
 from fpkit.io.uploads import make_datapack, upload_path, write_tree, write_upload
-from fpkit.process import fingerprint_matrix, process
+from fpkit.processing import fingerprint_matrix, process
 
 FRAME = LocalFrame(43.26, -79.92)
 BOOT = 1_568_000_000_000
@@ -304,7 +304,7 @@ def test_demo_validity_finds_the_injected_errors(demo):
 def test_sensor_clock_on_another_time_base_is_realigned(caplog):
     """Two real uploads (Galaxy S8) stamp the accelerometer 2^17 s late; their steps must still
     fall inside the collection."""
-    from fpkit.process import submission_steps
+    from fpkit.processing import submission_steps
     start = 1_570_470_073_732.0
     t = np.arange(0, 20_000, 10.0)
     az = 9.81 + 2 * np.sin(2 * np.pi * 1.8 * t / 1000)

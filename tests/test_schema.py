@@ -1,12 +1,9 @@
 """The wire format: the .proto matches the app's DataPack, and the committed module matches it."""
 
-import re
-import subprocess
-import sys
 
 import pytest
 
-from fpkit.schema import PROTO_PATH, DataPack
+from fpkit.schema import DataPack
 
 # the field table of ../shared/data/README.md: message -> {name: (number, label, type)}
 EXPECTED = {
@@ -57,21 +54,23 @@ def test_descriptor_matches_the_apps_field_table():
     assert not step.options.packed
 
 
-def _normalise(text: str) -> str:
-    # the protoc version appears in a comment and a runtime check; the rest must be identical
-    text = re.sub(r"# Protobuf Python Version: .*\n", "", text)
-    return re.sub(r"ValidateProtobufRuntimeVersion\([^)]*\)", "ValidateProtobufRuntimeVersion()",
-                  text)
-
-
-def test_committed_module_is_what_protoc_generates(tmp_path):
+def test_committed_descriptor_is_what_protoc_compiles():
     pytest.importorskip("grpc_tools")
-    subprocess.run([sys.executable, "-m", "grpc_tools.protoc", f"-I{PROTO_PATH.parent}",
-                    f"--python_out={tmp_path}", str(PROTO_PATH)], check=True)
-    fresh = (tmp_path / "ifcs_pb2.py").read_text()
-    committed = (PROTO_PATH.parent / "ifcs_pb2.py").read_text()
-    assert _normalise(fresh) == _normalise(committed), (
-        "fpkit/schema/ifcs_pb2.py is stale: regenerate it (see ifcs.proto)")
+    from fpkit.schema.__main__ import compiled
+    from fpkit.schema._ifcs_descriptor import SERIALIZED
+    assert compiled() == SERIALIZED, (
+        "fpkit/schema/_ifcs_descriptor.py is stale: run python -m fpkit.schema --write")
+
+
+def test_messages_work_without_generated_code():
+    import google.protobuf
+
+    from fpkit import schema
+    # the classes come from the descriptor pool of this runtime, whatever its version
+    assert schema.DataPack.DESCRIPTOR.full_name == "ca.mcmaster.ilos.protobuf.DataPack"
+    assert int(google.protobuf.__version__.split(".")[0]) >= 4
+    m = schema.DataPack(macID="x", collectMode=1)
+    assert schema.DataPack.FromString(m.SerializePartialToString()).macID == "x"
 
 
 def test_round_trip_of_a_full_message():

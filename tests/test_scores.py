@@ -73,7 +73,7 @@ def test_cli_score(tmp_path, capsys):
     from pathlib import Path
 
     from fpkit.io import ingest
-    from fpkit.process import process
+    from fpkit.processing import process
     demo = Path(__file__).resolve().parents[1] / "datasets" / "demo-campaign"
     ds = tmp_path / "ds"
     ingest([demo / "uploads"], ds, site=demo / "site.geojson", config=demo / "campaign.toml",

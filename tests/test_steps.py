@@ -7,7 +7,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from fpkit.io.oxford import read_recording, read_validation_set
-from fpkit.steps import detect_steps, walking_runs
+from fpkit.processing.steps import detect_steps, walking_runs
 from tests.conftest import real_data
 
 G = 9.81

@@ -14,8 +14,17 @@ from fpkit import gp
 from fpkit.buildings import Building
 from fpkit.cli import main
 from fpkit.survey.graph import FloorGraph, GraphError, graph_from_json, grid_graph
-from fpkit.survey.planners import (GAParams, PlanError, SurveyProblem, check_walk, crossover,
-                                   held_karp, mutate, plan, plan_walkers)
+from fpkit.survey.planners import (
+    GAParams,
+    PlanError,
+    SurveyProblem,
+    check_walk,
+    crossover,
+    held_karp,
+    mutate,
+    plan,
+    plan_walkers,
+)
 from fpkit.survey.utility import PathUtility, walk_samples
 
 KW = dict(variance=50.0, lengthscale=8.0, noise=10.0)
@@ -322,7 +331,7 @@ def test_cli_plan_survey_on_a_dataset_floor(tmp_path, capsys):
     from pathlib import Path
 
     from fpkit.io import ingest
-    from fpkit.process import process
+    from fpkit.processing import process
     demo = Path(__file__).resolve().parents[1] / "datasets" / "demo-campaign"
     ds = tmp_path / "ds"
     ingest([demo / "uploads" / "LIB"], ds, site=demo / "site.geojson",

@@ -29,9 +29,9 @@ def test_every_column_documented_and_partition_keys_declared():
 def test_read_table_errors_and_empty_tables(tmp_path):
     with pytest.raises(DatasetError, match="not an fpkit dataset"):
         read_table(tmp_path, "wifi")
-    from tests.conftest import pack
     from fpkit.io import ingest
     from fpkit.io.uploads import write_tree
+    from tests.conftest import pack
     write_tree(tmp_path / "t", [pack(0, n_steps=0)])
     ingest([tmp_path / "t"], tmp_path / "ds")
     with pytest.raises(DatasetError, match="unknown table 'wify'"):

@@ -37,11 +37,10 @@ import math
 import os
 import tomllib
 from dataclasses import asdict, dataclass, field, fields
+from pathlib import Path
 from zoneinfo import ZoneInfo, ZoneInfoNotFoundError
 
-
-class ConfigError(ValueError):
-    """A configuration or participants file is invalid (message names file, line and field)."""
+from fpkit.errors import ConfigError  # noqa: F401 (re-exported)
 
 
 @dataclass(frozen=True)
@@ -147,7 +146,8 @@ def parse_campaign_toml(text: str, src: str = "campaign.toml") -> CampaignConfig
     try:
         ZoneInfo(cfg.campaign.timezone)
     except (ZoneInfoNotFoundError, ValueError):
-        raise ConfigError(f"{src} [campaign]: unknown time zone {cfg.campaign.timezone!r}") from None
+        raise ConfigError(f"{src} [campaign]: unknown time zone "
+                          f"{cfg.campaign.timezone!r}") from None
     if cfg.scoring.path_locations not in ("steps", "scans"):
         raise ConfigError(f"{src} [scoring]: path_locations = {cfg.scoring.path_locations!r} "
                           "is not \"steps\" or \"scans\"")
@@ -249,3 +249,14 @@ def read_participants(path: str | os.PathLike, tz: ZoneInfo | None = None) -> li
             rows.append({"participant_id": pid, "registered_at_ms": reg_ms,
                          "recruitment": rec, "department": dep})
     return rows
+
+
+def dataset_config(dataset: str | os.PathLike, config: CampaignConfig | None = None
+                   ) -> CampaignConfig:
+    """The campaign configuration a stage uses on ``dataset``: ``config`` when given, else the
+    dataset's own ``campaign.toml`` (copied there by ``fpkit ingest --config``), else the
+    thesis's defaults (:class:`CampaignConfig`)."""
+    if config is not None:
+        return config
+    toml = Path(dataset) / "campaign.toml"
+    return read_campaign_toml(toml) if toml.exists() else CampaignConfig()

@@ -56,6 +56,7 @@ import pyarrow.compute as pc
 import pyarrow.dataset as pads
 import pyarrow.parquet as pq
 
+from fpkit.errors import DatasetBusy, DatasetError  # noqa: F401 (re-exported)
 from fpkit.io.tables import TABLES, Table
 
 try:
@@ -74,14 +75,6 @@ COMMIT_LOCK = ".fpkit.commit.lock"
 NULL_SEGMENT = "@none"
 HIVE_NULL = "__HIVE_DEFAULT_PARTITION__"  # format 1's folder name for a missing value
 _OWN = (LOCK, COMMIT_LOCK, JOURNAL)
-
-
-class DatasetError(Exception):
-    """The dataset directory cannot be used as asked (message says why)."""
-
-
-class DatasetBusy(DatasetError):
-    """Another process is writing the dataset and the caller chose not to wait."""
 
 
 def _fsync_dir(path: Path) -> None:

@@ -34,13 +34,11 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from fpkit.errors import FingerprintFormatError  # noqa: F401 (re-exported)
+
 NOT_DETECTED = 100
 FORMATS = ("ujiindoorloc", "uji-longterm")
 _A5_SETS = {"trn02", "tst06", "tst07", "tst08", "tst09", "tst10"}
-
-
-class FingerprintFormatError(ValueError):
-    """A fingerprint file is not in the stated format (the message names file and reason)."""
 
 
 def _read_csv(path: Path, **kw) -> pd.DataFrame:

@@ -28,9 +28,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-
-class IlcFormatError(ValueError):
-    """An ILC trace or floor file cannot be read (the message names the file and line)."""
+from fpkit.errors import IlcFormatError  # noqa: F401 (re-exported)
 
 
 @dataclass

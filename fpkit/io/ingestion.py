@@ -21,23 +21,40 @@ from pathlib import Path
 import pyarrow as pa
 from tqdm.auto import tqdm
 
+from fpkit.errors import IngestError  # noqa: F401 (re-exported)
 from fpkit.io import dataset as dsio
 from fpkit.io import site as siteio
-from fpkit.io.config import (CampaignConfig, ConfigError, dump_campaign_toml, parse_campaign_toml,
-                             read_campaign_toml, read_participants)
-from fpkit.io.decode import (Accepted, accept, check_message, decode_columns, identity_id,
-                             submission_row)
+from fpkit.io.config import (
+    CampaignConfig,
+    ConfigError,
+    dump_campaign_toml,
+    parse_campaign_toml,
+    read_campaign_toml,
+    read_participants,
+)
+from fpkit.io.decode import (
+    Accepted,
+    accept,
+    check_message,
+    decode_columns,
+    identity_id,
+    submission_row,
+)
 from fpkit.io.sources import Bad, Limits, Record, discover, iter_records, parse_header
-from fpkit.io.tables import (IMU, PARTICIPANTS, PHONE_STEPS, QUARANTINE, RSS_MAX_DBM, RSS_MIN_DBM,
-                             SUBMISSIONS, WIFI)
+from fpkit.io.tables import (
+    IMU,
+    PARTICIPANTS,
+    PHONE_STEPS,
+    QUARANTINE,
+    RSS_MAX_DBM,
+    RSS_MIN_DBM,
+    SUBMISSIONS,
+    WIFI,
+)
 
 log = logging.getLogger(__name__)
 
 BATCH_BYTES = 8 * 2**20
-
-
-class IngestError(Exception):
-    """Ingest cannot start (bad arguments, unusable output folder, invalid side files)."""
 
 
 @dataclass

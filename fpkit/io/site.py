@@ -20,9 +20,7 @@ import math
 import os
 from pathlib import Path
 
-
-class SiteError(ValueError):
-    """A site file cannot be read; the message names the file, the building and the reason."""
+from fpkit.errors import SiteError  # noqa: F401 (re-exported)
 
 
 def _ring(coords, where: str) -> list[list[float]]:

@@ -25,7 +25,6 @@ from dataclasses import dataclass
 import pandas as pd
 import pyarrow as pa
 
-
 #: The RSS a phone can report, dBm. Chipsets hear down to about -100 dBm (UJIIndoorLoc: -104;
 #: the real campaign: -100) and Android reports the strongest as 0 (UJIIndoorLoc has 0 dBm); a
 #: level above 0 or below -120 is no measurement (a placeholder, an overflow, a unit mix-up).
@@ -107,7 +106,8 @@ SUBMISSIONS = Table(
                nullable=False),
         *_PARTITION,
         Column("room", pa.string(), "", "the upload's `room` (null when empty)"),
-        Column("device_manufacturer", pa.string(), "", "from `deviceInfo` (null for a placeholder)"),
+        Column("device_manufacturer", pa.string(), "",
+               "from `deviceInfo` (null for a placeholder)"),
         Column("device_model", pa.string(), "", "from `deviceInfo`"),
         Column("device_brand", pa.string(), "", "from `deviceInfo`"),
         Column("api_level", pa.int32(), "", "Android API level from `deviceInfo`"),
@@ -266,7 +266,7 @@ _BF = (
 STEPS = Table(
     "steps",
     "one row per step event used by later stages: detected from the accelerometer "
-    "(`fpkit.steps.detect_steps`), or the phone's own events for uploads without one",
+    "(`fpkit.processing.steps.detect_steps`), or the phone's own events for uploads without one",
     (
         Column("submission_id", pa.string(), "", "the upload", nullable=False),
         Column("t_ms", pa.float64(), "ms", "step time (start of the swing phase), Unix ms",
@@ -425,7 +425,8 @@ def arrow_table(table: Table, columns: dict, n_rows: int | None = None) -> pa.Ta
         if len(arr) != n_rows:
             raise ValueError(f"{table.name}.{c.name}: {len(arr)} values for {n_rows} rows")
         if not c.nullable and arr.null_count:
-            raise ValueError(f"{table.name}.{c.name}: {arr.null_count} nulls in a never-null column")
+            raise ValueError(f"{table.name}.{c.name}: {arr.null_count} nulls in a never-null "
+                             "column")
         arrays.append(arr)
     return pa.Table.from_arrays(arrays, schema=table.full_schema)
 

@@ -106,7 +106,7 @@ def make_datapack(*, participant: str, mode: str, device_info: str, boot_ms: int
     return m
 
 
-def upload_path(m: DataPack, *, tz: dt.tzinfo = dt.timezone.utc, erroneous: bool = False,
+def upload_path(m: DataPack, *, tz: dt.tzinfo = dt.UTC, erroneous: bool = False,
                 err_suffix: bool = False) -> str:
     """Relative path the server would store ``m`` at (the name's time in ``tz``)."""
     start = dt.datetime.fromtimestamp(m.startTime / 1000, tz)
@@ -128,7 +128,7 @@ def write_upload(root: str | os.PathLike, rel: str, data: bytes) -> Path:
 
 
 def write_tree(root: str | os.PathLike, packs: Iterable[DataPack], *,
-               tz: dt.tzinfo = dt.timezone.utc) -> list[Path]:
+               tz: dt.tzinfo = dt.UTC) -> list[Path]:
     """Write messages as a campaign tree under ``root`` (server layout)."""
     return [write_upload(root, upload_path(m, tz=tz), m.SerializeToString()) for m in packs]
 

@@ -22,17 +22,9 @@ import numpy as np
 import pandas as pd
 
 from fpkit.buildings import Building, load_buildings
-from fpkit.errors import FpkitError, NoDataError
+from fpkit.errors import LocalizeError, NoTrainingDataError  # noqa: F401 (re-exported)
 from fpkit.io import dataset as dsio
 from fpkit.io.tables import RSS_MAX_DBM, RSS_MIN_DBM
-
-
-class LocalizeError(ValueError, FpkitError):
-    """Unusable training or test data (the message names the file and the reason)."""
-
-
-class NoTrainingDataError(LocalizeError, NoDataError):
-    """The training set holds nothing a localizer can be fitted on (command line: exit 4)."""
 
 
 @dataclass
@@ -49,8 +41,8 @@ class FingerprintSet:
 
     def matrix(self, bssids: list[str], fill_dbm: float) -> np.ndarray:
         """(n, len(bssids)) RSS matrix in ``meta`` order, unheard at ``fill_dbm``
-        (:func:`fpkit.process.fingerprint_matrix`)."""
-        from fpkit.process import fingerprint_matrix
+        (:func:`fpkit.processing.fingerprint_matrix`)."""
+        from fpkit.processing import fingerprint_matrix
         return fingerprint_matrix(self.meta, self.rss, fill_dbm=fill_dbm, bssids=bssids)[0]
 
 
@@ -144,7 +136,7 @@ def read_test(path: str | os.PathLike, buildings: dict[str, Building] | None = N
                    bssid=df["bssid"].astype(str).str.lower())
     first = df.groupby("fp_id", sort=False).first()
     meta = pd.DataFrame({"fp_id": first.index.to_numpy()})
-    for col, dtype in (("building_id", object), ("device_model", object)):
+    for col, _dtype in (("building_id", object), ("device_model", object)):
         meta[col] = first[col].astype(object).where(first[col].notna(), None).to_numpy() \
             if col in first else None
     meta["building_id"] = [None if v is None else str(v) for v in meta["building_id"]]

@@ -3,8 +3,6 @@ device) and error CDF figures."""
 
 from __future__ import annotations
 
-import os
-
 import numpy as np
 import pandas as pd
 
@@ -72,24 +70,3 @@ def format_error_table(table: pd.DataFrame) -> str:
                          f"{r[(d, 'mean_m')]:>8.2f}{r[(d, 'p80_m')]:>7.2f}{int(n):>7d}")
         lines.append(f"{idx:<16}" + "".join(cells))
     return "\n".join(lines)
-
-
-def error_cdf_figure(errors: dict[str, np.ndarray], path: str | os.PathLike,
-                     title: str = "Localization error CDF") -> None:
-    """Save the empirical CDFs of several error sets (label -> errors in m) as a PNG."""
-    import matplotlib
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(6.4, 4.2), dpi=120)
-    for label, e in errors.items():
-        e = np.sort(np.asarray(e, float)[np.isfinite(e)])
-        if len(e):
-            ax.step(e, np.arange(1, len(e) + 1) / len(e), where="post",
-                    label=f"{label} (mean {e.mean():.1f} m, n={len(e)})")
-    ax.set(xlabel="error (m)", ylabel="fraction of test fingerprints", title=title, ylim=(0, 1))
-    ax.grid(alpha=0.3)
-    ax.legend(loc="lower right", fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)

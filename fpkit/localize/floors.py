@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pandas as pd
+from sklearn.base import BaseEstimator
 
 from fpkit.buildings import Building
 from fpkit.localize.data import FingerprintSet, LocalizeError
@@ -37,26 +38,39 @@ def floor_keys(meta: pd.DataFrame) -> list[FloorKey | None]:
     return out
 
 
-class FloorClassifier:
+class FloorClassifier(BaseEstimator):
     """Building and floor of a fingerprint: k nearest training fingerprints in RSS space
-    (Euclidean over the union of training APs, unheard at ``fill_dbm``), majority vote."""
+    (Euclidean over the union of training APs, unheard at ``fill_dbm``), majority vote.
+
+    Fitted: ``bssids_`` (the APs, columns of ``X_``), ``labels_`` (the floors), ``X_``
+    (training fingerprints x APs, dBm), ``y_`` (each training fingerprint's index into
+    ``labels_``); the neighbour search is rebuilt from them (:meth:`fit_arrays`), so a saved
+    model holds only these arrays."""
 
     def __init__(self, k: int = 3, fill_dbm: float = -100.0):
         self.k, self.fill_dbm = k, fill_dbm
 
     def fit(self, train: FingerprintSet) -> "FloorClassifier":
-        from sklearn.neighbors import KNeighborsClassifier
         keys = floor_keys(train.meta)
         ok = np.array([k is not None for k in keys])
         if not ok.any():
             raise LocalizeError("no training fingerprint has a building and floor")
         t = train.subset(ok)
-        self.bssids_ = sorted(t.rss["bssid"].unique())
-        self.labels_ = sorted({k for k in keys if k is not None})
-        y = np.array([self.labels_.index(k) for k in keys if k is not None])
-        self.y_ = y                                  # label index of each training fingerprint
-        self.clf_ = KNeighborsClassifier(n_neighbors=min(self.k, len(y)))
-        self.clf_.fit(t.matrix(self.bssids_, self.fill_dbm), y)
+        bssids = sorted(t.rss["bssid"].unique())
+        labels = sorted({k for k in keys if k is not None})
+        y = np.array([labels.index(k) for k in keys if k is not None])
+        return self.fit_arrays(t.matrix(bssids, self.fill_dbm), y, labels, bssids)
+
+    def fit_arrays(self, X: np.ndarray, y: np.ndarray, labels: list[FloorKey],
+                   bssids: list[str]) -> "FloorClassifier":
+        """Fit on a training matrix ``X`` (fingerprints x ``bssids``, dBm, unheard at
+        ``fill_dbm``) and label indices ``y`` into ``labels``."""
+        from sklearn.neighbors import KNeighborsClassifier
+        self.X_, self.y_ = np.asarray(X), np.asarray(y)
+        self.labels_ = [tuple(k) for k in labels]
+        self.bssids_ = list(bssids)
+        self.clf_ = KNeighborsClassifier(n_neighbors=min(self.k, len(self.y_)))
+        self.clf_.fit(self.X_, self.y_)
         return self
 
     def predict(self, test: FingerprintSet) -> list[FloorKey]:

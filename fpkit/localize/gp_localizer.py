@@ -33,7 +33,8 @@ Observation model (:mod:`fpkit.localize.calibration`)
 Calibration
 -----------
 ``calibration="device"`` (default): one transform per device model in the test data, shared by
-its fingerprints: locate them (at most 200 per device, a seeded sample), regress the device's readings at the located points on the map
+its fingerprints: locate them (at most 200 per device, a seeded sample), regress the device's
+readings at the located points on the map
 (weighted least squares, ``a`` and ``b`` clipped to ``a_bounds`` / ``b_bounds``), relocate;
 ``device_iters`` rounds. Fingerprints with no device model are each their own device.
 ``calibration="fingerprint"``: the thesis's (6.4.5), the transform maximised with the position
@@ -60,14 +61,20 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+from sklearn.base import BaseEstimator
 
 from fpkit import gp
 from fpkit.buildings import Building
 from fpkit.localize.base import assemble
-from fpkit.localize.calibration import (FixedTransformLikelihood, fit_device_transform,
-                                        loglik_grid, unheard_logprob)
+from fpkit.localize.calibration import (
+    FixedTransformLikelihood,
+    fit_device_transform,
+    loglik_grid,
+    unheard_logprob,
+)
 from fpkit.localize.data import FingerprintSet, LocalizeError, NoTrainingDataError
 from fpkit.localize.floors import FloorClassifier, floor_keys, reference_grid, resolve_floors
+from fpkit.progress import progress_bar
 
 log = logging.getLogger(__name__)
 MODEL_FORMAT = "fpkit-gp-localizer"
@@ -126,8 +133,8 @@ def _fit_floor(key, xy, Y, bssids, building, params: dict, seed: int) -> FloorMo
                                           mean=params["mean"], refine=params["refine"])
     else:
         raise LocalizeError(f"hyper must be 'per_ap' or 'shared', not {params['hyper']!r}")
-    g = gp.IndependentGPs(xy, Y, lengthscale=ell, noise_ratio=ratio, kernel=params["kernel"],
-                          mean=params["mean"])
+    g = gp.IndependentGPs(lengthscale=ell, noise_ratio=ratio, kernel=params["kernel"],
+                          mean=params["mean"]).fit(xy, Y)
     grid = reference_grid(building, params["grid_m"])
     support = support_radius(xy, params["support_m"], params["grid_m"])
     if support is not None:
@@ -138,20 +145,13 @@ def _fit_floor(key, xy, Y, bssids, building, params: dict, seed: int) -> FloorMo
     mu, s2 = g.predict(grid)
     m = len(bssids)
     return FloorModel(list(bssids), grid, mu.astype(np.float32), s2.astype(np.float32),
-                      g.variance, g.mean, np.broadcast_to(ell, m).astype(float),
-                      np.broadcast_to(ratio, m).astype(float), n, float(g.loglik.sum()),
+                      g.variance_, g.mean_, np.broadcast_to(ell, m).astype(float),
+                      np.broadcast_to(ratio, m).astype(float), n, float(g.loglik_.sum()),
                       time.perf_counter() - t0)
 
 
 DEVICE_SAMPLE = 200
-PARAMS = ("kernel", "mean", "grid_m", "min_heard", "unheard_dbm", "unheard", "sensitivity_dbm",
-          "miss_prob", "calibrate", "calibration", "device_iters", "a_bounds", "b_bounds",
-          "estimate", "temperature", "max_fit_points", "min_train", "hyper", "refine",
-          "min_std_dbm", "calib_min_dbm", "min_calib_readings", "support_m", "floor_method",
-          "n_jobs", "seed")
-
-
-class GPLocalizer:
+class GPLocalizer(BaseEstimator):
     """Per-AP GP radio maps, a censored model of unheard APs, device calibration;
     scikit-learn conventions.
 
@@ -244,16 +244,6 @@ class GPLocalizer:
         self.min_calib_readings = min_calib_readings
         self.floor_method = floor_method
 
-    def get_params(self, deep: bool = True) -> dict:
-        return {k: getattr(self, k) for k in PARAMS}
-
-    def set_params(self, **params) -> "GPLocalizer":
-        for k, v in params.items():
-            if k not in PARAMS:
-                raise ValueError(f"GPLocalizer has no parameter {k!r}")
-            setattr(self, k, v)
-        return self
-
     def _check_params(self) -> None:
         for name, allowed in (("unheard", ("censored", "fill")),
                               ("calibration", ("device", "fingerprint")),
@@ -268,7 +258,8 @@ class GPLocalizer:
             raise LocalizeError(f"miss_prob must be in (0, 1], not {self.miss_prob}")
 
     # ------------------------------------------------------------------ fit
-    def fit(self, train: FingerprintSet, buildings: dict[str, Building]) -> "GPLocalizer":
+    def fit(self, train: FingerprintSet, buildings: dict[str, Building], *,
+            progress: bool | None = False) -> "GPLocalizer":
         """Fit every floor with at least ``min_train`` located training fingerprints.
 
         Raises
@@ -310,7 +301,8 @@ class GPLocalizer:
             models = Parallel(n_jobs=self.n_jobs, prefer="threads")(
                 delayed(_fit_floor)(*j, params, self.seed + i) for i, j in enumerate(jobs))
         else:
-            models = [_fit_floor(*j, params, self.seed + i) for i, j in enumerate(jobs)]
+            models = [_fit_floor(*j, params, self.seed + i) for i, j in progress_bar(
+                list(enumerate(jobs)), desc="fitting floors", unit="floor", enabled=progress)]
         self.floors_ = {j[0]: m for j, m in zip(jobs, models)}
         self.skipped_ = skipped
         self.buildings_ = {k[0]: buildings[k[0]] for k in self.floors_}
@@ -322,20 +314,23 @@ class GPLocalizer:
         return self
 
     # ------------------------------------------------------------------ predict
-    def predict(self, test: FingerprintSet, *, chunk_cells: int = 4_000_000):
+    def predict(self, test: FingerprintSet, *, chunk_cells: int = 4_000_000,
+                progress: bool | None = False):
         """Locate every test fingerprint (see :data:`fpkit.localize.base.PREDICTION_COLUMNS`).
 
         Fingerprints that cannot be located (unknown building/floor, no AP in common with the
         floor's model) get null positions and a ``reason``; the others are located.
-        ``chunk_cells`` bounds the (fingerprints x reference points) block held at once.
+        ``chunk_cells`` bounds the (fingerprints x reference points) block held at once;
+        ``progress`` shows a bar over the floors.
         """
         self._check_fitted()
         self._check_params()
         self._terms_cache = {}
+        self._progress = progress
         try:
             return self._predict(test, chunk_cells)
         finally:
-            del self._terms_cache
+            del self._terms_cache, self._progress
 
     def _predict(self, test: FingerprintSet, chunk_cells: int):
         aps = {k: set(m.bssids) for k, m in self.floors_.items()}
@@ -350,7 +345,8 @@ class GPLocalizer:
         ll = np.full(n, np.nan)
         n_common = np.zeros(n, np.int64)
         parts = []                                   # (key, rows, readings, heard)
-        for key in sorted({k for k in keys if k is not None}):
+        for key in progress_bar(sorted({k for k in keys if k is not None}), desc="locating",
+                                unit="floor", enabled=getattr(self, "_progress", False)):
             idx = np.array([i for i, k in enumerate(keys) if k == key])
             fm = self.floors_[key]
             obs = test.subset(np.isin(np.arange(n), idx)).matrix(fm.bssids, np.nan)
@@ -560,8 +556,8 @@ class GPLocalizer:
             for name in ("grid_xy", "mu", "s2", "sf2", "mean", "lengthscale", "noise_ratio"):
                 arrays[f"f{i}_{name}"] = getattr(m, name)
         clf = self.floor_classifier_
-        arrays["clf_X"] = clf.clf_._fit_X
-        arrays["clf_y"] = clf.clf_._y
+        arrays["clf_X"] = clf.X_
+        arrays["clf_y"] = clf.y_
         buildings = {bid: {"name": b.name, "floors": list(b.floors),
                            "frame": None if b.frame is None else
                            [b.frame.lat0_deg, b.frame.lon0_deg],
@@ -591,8 +587,6 @@ class GPLocalizer:
     @classmethod
     def load(cls, path: str | os.PathLike) -> "GPLocalizer":
         """Read a model written by :meth:`save`."""
-        from sklearn.neighbors import KNeighborsClassifier
-
         from fpkit.geo import LocalFrame
         path = Path(path)
         if not path.exists():
@@ -614,12 +608,8 @@ class GPLocalizer:
                     z[f"f{i}_sf2"], z[f"f{i}_mean"], z[f"f{i}_lengthscale"],
                     z[f"f{i}_noise_ratio"], f["n_train"], f["loglik"], f["fit_s"])
             c = h["classifier"]
-            clf = FloorClassifier(c["k"], c["fill_dbm"])
-            clf.bssids_, clf.labels_ = c["bssids"], [tuple(l) for l in c["labels"]]
-            clf.clf_ = KNeighborsClassifier(n_neighbors=min(c["k"], len(z["clf_y"])))
-            clf.clf_.fit(z["clf_X"], z["clf_y"])
-            clf.y_ = np.asarray(z["clf_y"])
-            self.floor_classifier_ = clf
+            self.floor_classifier_ = FloorClassifier(c["k"], c["fill_dbm"]).fit_arrays(
+                z["clf_X"], z["clf_y"], [tuple(l) for l in c["labels"]], c["bssids"])
         self.buildings_ = {
             bid: Building(bid, v["name"], tuple(v["floors"]),
                           None if v["frame"] is None else LocalFrame(*v["frame"]),

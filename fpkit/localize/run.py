@@ -11,7 +11,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from fpkit.localize.data import LocalizeError, load_training, read_test
-from fpkit.localize.evaluate import error_cdf_figure, error_table, format_error_table, summarize
+from fpkit.localize.evaluate import error_table, format_error_table, summarize
 from fpkit.localize.gp_localizer import GPLocalizer
 from fpkit.localize.wknn import WKNNLocalizer
 
@@ -78,7 +78,8 @@ def localize(test: str | os.PathLike, *, train: str | os.PathLike | None = None,
              model: str | os.PathLike | None = None, out: str | os.PathLike | None = None,
              method: str = "gp", calibrate: bool = True, calibration: str | None = None,
              save_model: str | os.PathLike | None = None, overwrite: bool = False,
-             figure: bool = True, valid_only: bool = True) -> LocalizeResult:
+             figure: bool = True, valid_only: bool = True, seed: int = 0,
+             progress: bool | None = False) -> LocalizeResult:
     """Locate the fingerprints of ``test`` (see :func:`fpkit.localize.read_test`).
 
     Either ``model`` (a file from ``GPLocalizer.save``) or ``train`` (a processed dataset) gives
@@ -98,7 +99,7 @@ def localize(test: str | os.PathLike, *, train: str | os.PathLike | None = None,
     else:
         tr, buildings = load_training(train, valid_only=valid_only)
         if method == "gp":
-            loc = GPLocalizer().fit(tr, buildings)
+            loc = GPLocalizer(seed=seed).fit(tr, buildings, progress=progress)
         elif method == "wknn":
             loc = WKNNLocalizer().fit(tr, buildings)
         else:
@@ -110,7 +111,7 @@ def localize(test: str | os.PathLike, *, train: str | os.PathLike | None = None,
             loc.calibration = calibration
     t1 = time.perf_counter()
     ts = read_test(test, buildings)
-    pred = loc.predict(ts)
+    pred = loc.predict(ts, progress=progress) if method == "gp" else loc.predict(ts)
     if "device_model" in ts.meta:
         pred["device_model"] = ts.meta["device_model"].to_numpy()
     t2 = time.perf_counter()
@@ -124,8 +125,10 @@ def localize(test: str | os.PathLike, *, train: str | os.PathLike | None = None,
         table = error_table(pred, ts.meta["device_model"].fillna("unknown").to_numpy())
         if figure and outp is not None:
             fig = outp.with_name(outp.stem + "-cdf.png")
-            error_cdf_figure({f"{method}{'' if calibrate or method != 'gp' else ' (uncal.)'}":
-                              pred["error_m"].to_numpy()}, fig)
+            from fpkit import plotting
+            plotting.save(plotting.error_cdf_plot(
+                {f"{method}{'' if calibrate or method != 'gp' else ' (uncal.)'}":
+                 pred["error_m"].to_numpy()}), fig)
     name = method if method != "gp" else (f"gp, calibrated per {loc.calibration}" if calibrate
                                           else "gp, uncalibrated")
     return LocalizeResult(pred, outp, fig, table, {"fit": t1 - t0, "predict": t2 - t1}, name)

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import numpy as np
 import pandas as pd
+from sklearn.base import BaseEstimator
 
 from fpkit.buildings import Building
 from fpkit.localize.base import assemble
@@ -68,7 +69,7 @@ def _positions(nn: np.ndarray, dist: np.ndarray, xytr: np.ndarray, k: int,
     return np.einsum("tk,tkd->td", w, xytr[nn])
 
 
-class WKNNLocalizer:
+class WKNNLocalizer(BaseEstimator):
     """WKNN over RSS vectors.
 
     Parameters
@@ -139,7 +140,7 @@ class WKNNLocalizer:
             return self
         rng = np.random.default_rng(self.seed)
         errs = {(f, r, k, w): [] for f in fills for r in reps for k in ks for w in ws}
-        for bssids, X, xy, dev in self.floors_.values():
+        for _bssids, X, xy, dev in self.floors_.values():
             devices = pd.unique(dev[pd.notna(dev)])
             if len(devices) >= 2:
                 groups = pd.factorize(dev)[0]

@@ -30,16 +30,22 @@ import numpy as np
 import pandas as pd
 
 from fpkit import __version__
-from fpkit.analytics import (participant_summary, recruitment_table, score_group_table,
-                             select_uploads)
+from fpkit import plotting as F
+from fpkit.analytics import (
+    participant_summary,
+    recruitment_table,
+    score_group_table,
+    select_uploads,
+    table_6_2,
+    validity_summary,
+)
 from fpkit.buildings import load_buildings
+from fpkit.errors import ReportError  # noqa: F401 (re-exported)
 from fpkit.io import dataset as dsio
-from fpkit.io.config import CampaignConfig, read_campaign_toml
-from fpkit.localize.evaluate import error_cdf_figure, error_table, summarize
-from fpkit.process import table_6_2, validity_summary
-from fpkit.report import figures as F
+from fpkit.io.config import CampaignConfig, dataset_config
+from fpkit.localize.evaluate import error_table, summarize
 from fpkit.report.html import Page
-from fpkit.scores import heatmap_plot, leaderboard, score_submissions, survey_locations
+from fpkit.scores import leaderboard, score_submissions, survey_locations
 
 log = logging.getLogger(__name__)
 MARKER = ".fpkit-report"
@@ -48,10 +54,6 @@ TABLE_62_ROWS = (("uploads", "uploads"), ("scans", "scans"), ("fingerprints", "f
                  ("scan_time_h", "scan time (h)"), ("buildings", "buildings"),
                  ("floors", "building floors"), ("point_rounds", "point rounds"),
                  ("path_rounds", "path rounds"), ("km_walked", "km walked (paths)"))
-
-
-class ReportError(Exception):
-    """The report cannot be made (not a processed dataset, unusable output folder)."""
 
 
 @dataclass
@@ -71,13 +73,25 @@ class ReportResult:
                 f"{len(self.tables)} tables")
 
 
-def _prepare_out(out: Path) -> None:
+def _shown(path: Path) -> str:
+    """A path as the page shows it: relative to the working folder when inside it."""
+    full = path.resolve()
+    try:
+        return str(full.relative_to(Path.cwd().resolve()))
+    except ValueError:
+        return str(full)
+
+
+def _prepare_out(out: Path, overwrite: bool) -> None:
     if out.exists() and not out.is_dir():
         raise ReportError(f"{out} exists and is not a folder")
     if out.is_dir() and any(out.iterdir()):
         if not (out / MARKER).exists():
             raise ReportError(f"{out} is not empty and not an earlier fpkit report; not "
                               f"touching it (choose another --out)")
+        if not overwrite:
+            raise ReportError(f"{out} holds an earlier fpkit report; pass --overwrite "
+                              f"(overwrite=True) to replace it")
         for name in ("index.html", "figures", "tables"):
             p = out / name
             if p.is_dir():
@@ -141,7 +155,7 @@ def build_report(dataset: str | os.PathLike, out: str | os.PathLike, *,
                  config: CampaignConfig | None = None, start_date: str | None = None,
                  end_date: str | None = None, include_tests: bool = False,
                  predictions: str | os.PathLike | None = None, max_heatmaps: int = 6,
-                 progress: bool = False) -> ReportResult:
+                 overwrite: bool = False, progress: bool = False) -> ReportResult:
     """Write the campaign report of a processed dataset into ``out`` (see the module docstring).
 
     Parameters
@@ -169,9 +183,7 @@ def build_report(dataset: str | os.PathLike, out: str | os.PathLike, *,
     path, out = Path(dataset), Path(out)
     if not dsio.is_dataset(path):
         raise ReportError(f"{path} is not an fpkit dataset (run fpkit ingest first)")
-    if config is None:
-        toml = path / "campaign.toml"
-        config = read_campaign_toml(toml) if toml.exists() else CampaignConfig()
+    config = dataset_config(path, config)
     for d in (start_date, end_date):
         if d is not None:
             try:
@@ -212,18 +224,16 @@ def build_report(dataset: str | os.PathLike, out: str | os.PathLike, *,
     psum, no_subs = participant_summary(sel, sc, participants if len(participants) else None,
                                         tz=tz)
 
-    _prepare_out(out)
+    _prepare_out(out, overwrite)
     figs, tabs = {}, {}
     page = Page(f"Campaign report: {info.name}",
-                f"dataset {path.resolve()} · window {_window_text(config, start_date, end_date)}"
-                f" · generated {dt.datetime.now(dt.timezone.utc):%Y-%m-%d %H:%M} UTC by fpkit "
+                f"dataset {_shown(path)} · window {_window_text(config, start_date, end_date)}"
+                f" · generated {dt.datetime.now(dt.UTC):%Y-%m-%d %H:%M} UTC by fpkit "
                 f"{__version__}")
 
     def save_fig(name: str, fig) -> Path:
-        import matplotlib.pyplot as plt
         p = out / "figures" / f"{name}.png"
-        fig.savefig(p)
-        plt.close(fig)
+        F.save(fig, p)
         figs[name] = p
         return p
 
@@ -242,7 +252,8 @@ def build_report(dataset: str | os.PathLike, out: str | os.PathLike, *,
     cards = [("participants with uploads", f"{summary['participants']}"),
              ("uploads", f"{len(sel):,} ({int((sel['mode'] == 'path').sum())} path / "
                          f"{int((sel['mode'] == 'point').sum())} point)"),
-             ("valid uploads", f"{len(valid_sel):,} ({100 * len(valid_sel) / max(len(sel), 1):.1f}%)"),
+             ("valid uploads",
+              f"{len(valid_sel):,} ({100 * len(valid_sel) / max(len(sel), 1):.1f}%)"),
              ("fingerprints (valid uploads)", f"{len(fpv):,}"),
              ("km walked (valid paths)", f"{km:.2f}"),
              ("participants reaching the reward", f"{summary['rewarded']} of {len(lb)}")]
@@ -291,10 +302,12 @@ def build_report(dataset: str | os.PathLike, out: str | os.PathLike, *,
                    f"located uploads, with the reward threshold {threshold:g}.", "scores")
     sp = config.scoring
     med = sc.groupby("mode")["score"].median()
-    page.text(f"Each upload is scored given every earlier scored upload on its floor: a {sp.grid_m:g} m "
+    where = 'step events' if sp.path_locations == 'steps' else 'scan positions'
+    page.text(f"Each upload is scored given every earlier scored upload on its floor: a "
+              f"{sp.grid_m:g} m "
               f"grid, sf2 = {sp.variance:g} dBm^2, length scale {sp.lengthscale_m:g} m, sn2 = "
               f"{sp.noise:g} dBm^2, beta {sp.beta_point:g} (point) / {sp.beta_path:g} (path); a "
-              f"path's locations are its {'step events' if sp.path_locations == 'steps' else 'scan positions'}. "
+              f"path's locations are its {where}. "
               f"Median score of a path {med.get('path', float('nan')):.2f}, of a point "
               f"{med.get('point', float('nan')):.2f}.", "note")
     lbv = lb.copy()
@@ -355,7 +368,7 @@ def build_report(dataset: str | os.PathLike, out: str | os.PathLike, *,
     if sid is not None:
         r = valid_sel.set_index("submission_id").loc[sid]
         b = buildings[str(r["building_id"])]
-        from fpkit.process import label_xy
+        from fpkit.processing import label_xy
         lab = label_xy(valid_sel[valid_sel["submission_id"] == sid], buildings,
                        dsio.read_table(path, "waypoints"))
         poly = lab.iloc[0]["path_xy"] if "path_xy" in lab else None
@@ -380,7 +393,7 @@ def build_report(dataset: str | os.PathLike, out: str | os.PathLike, *,
         grid, var = scored.heatmaps[(bid, floor)]
         b = buildings[bid]
         name = f"heatmap_{bid}_{floor}".replace("/", "_")
-        p = save_fig(name, heatmap_plot(grid, var, b, floor,
+        p = save_fig(name, F.heatmap_plot(grid, var, b, floor,
                                         prior_variance=config.scoring.variance,
                                         locations=scored.locations[(bid, floor)]))
         page.figure(p, f"Heatmap, {b.name} floor {floor}: posterior standard deviation of the "
@@ -402,9 +415,8 @@ def build_report(dataset: str | os.PathLike, out: str | os.PathLike, *,
             t67.index.name = "building/floor"
             page.table(t67.round(2))
             save_table("table_6_7", t67)
-            p = out / "figures" / "localization_cdf.png"
-            error_cdf_figure({"predictions": pred["error_m"].to_numpy()}, p)
-            figs["localization_cdf"] = p
+            p = save_fig("localization_cdf",
+                         F.error_cdf_plot({"predictions": pred["error_m"].to_numpy()}))
             page.figure(p, f"Localization error CDF of {Path(predictions).name}.",
                         "localization error CDF")
         else:

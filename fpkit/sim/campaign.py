@@ -34,6 +34,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from fpkit.errors import SimError  # noqa: F401 (re-exported)
 from fpkit.gp import kernel_matrix, logdet_psd
 from fpkit.io.config import ConfigError, dataclass_from_table
 from fpkit.io.decode import check_message, submission_id
@@ -42,10 +43,6 @@ from fpkit.io.uploads import make_datapack, upload_path, write_upload
 from fpkit.sim import motion, phones, radio, site
 
 log = logging.getLogger(__name__)
-
-
-class SimError(ValueError):
-    """A simulation configuration is invalid (the message names the key)."""
 
 
 @dataclass(frozen=True)

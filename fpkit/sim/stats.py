@@ -61,8 +61,8 @@ def campaign_statistics(dataset) -> pd.DataFrame:
     add("readings per scan, p10 / p50 / p90", _q(scans.n))
     add("RSS (dBm), p10 / p50 / p90", _q(w.rss_dbm))
     add("share of readings at 5 GHz", f"{(w.freq_mhz > 4000).mean():.2f}")
-    add("uploads with a stale scan before the start",
-        f"{scans.assign(stale=scans.t < scans.start_ms).groupby('submission_id').stale.any().mean():.3f}")
+    stale = scans.assign(stale=scans.t < scans.start_ms).groupby("submission_id").stale.any()
+    add("uploads with a stale scan before the start", f"{stale.mean():.3f}")
     acc = imu[imu.sensor == "accelerometer"]
     if len(acc):
         g = acc.groupby("submission_id")

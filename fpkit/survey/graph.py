@@ -19,10 +19,7 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import shortest_path
 
 from fpkit.buildings import Building
-
-
-class GraphError(ValueError):
-    """A graph that cannot be used (bad file, unknown vertex, no edges)."""
+from fpkit.errors import GraphError  # noqa: F401 (re-exported)
 
 
 @dataclass

@@ -36,15 +36,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from fpkit.errors import PlanError  # noqa: F401 (re-exported)
+from fpkit.progress import progress_bar
 from fpkit.survey.graph import FloorGraph
 from fpkit.survey.utility import PathUtility
 
 EXACT_ORDER_MAX = 9
 EPS = 1e-9
-
-
-class PlanError(ValueError):
-    """A planning problem without a solution (unreachable end, budget too small)."""
 
 
 @dataclass
@@ -348,9 +346,10 @@ def mutate(g: FloorGraph, walk: list[int], rng: np.random.Generator) -> list[int
 
 
 def ga(problem: SurveyProblem, params: GAParams = GAParams(), seed: int | None = 0,
-       initial: list[list[int]] | None = None, given=()) -> Plan:
+       initial: list[list[int]] | None = None, given=(), progress: bool | None = False) -> Plan:
     """Sec. 3.2.2; ``initial`` walks join the first population; ``given`` walks (other
-    surveyors') are observed too (the gain is of the walk together with them)."""
+    surveyors') are observed too (the gain is of the walk together with them); ``progress``
+    shows a bar over the generations."""
     g, u, B = problem.graph, problem.utility, problem.budget_m
     t0 = time.perf_counter()
     rng = np.random.default_rng(seed)
@@ -361,7 +360,8 @@ def ga(problem: SurveyProblem, params: GAParams = GAParams(), seed: int | None =
     base = u.joint_gain(list(given)) if given else 0.0
     fit = list(u.gains(pop, given=given))
     history = [max(fit) - base]
-    for _ in range(params.generations):
+    for _ in progress_bar(range(params.generations), desc="GA", unit="generation",
+                          enabled=progress):
         kids = []
         for _ in range(params.pairs or params.population):
             parents = []
@@ -483,13 +483,15 @@ METHODS = ("greedy", "ga", "exact")
 def plan(problem: SurveyProblem, method: str = "ga", seed: int | None = 0, **options) -> Plan:
     """Plan one walk for ``problem`` with ``method`` (``greedy``, ``ga``, ``exact``).
 
-    Options: ``ga``: ``population``, ``generations``, ``tournament``, ``mutation_share``;
+    Options: ``progress`` (a bar over the GA's generations); ``ga``: ``population``,
+    ``generations``, ``tournament``, ``mutation_share``;
     ``exact``: ``time_limit_s``, ``node_limit``, ``incumbent`` (a walk to start from).
     """
+    progress = options.pop("progress", False)
     if method == "greedy":
         return greedy(problem)
     if method == "ga":
-        return ga(problem, GAParams(**options), seed=seed)
+        return ga(problem, GAParams(**options), seed=seed, progress=progress)
     if method == "exact":
         from fpkit.survey.exact import branch_and_bound
         return branch_and_bound(problem, seed=seed, **options)

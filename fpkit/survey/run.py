@@ -21,20 +21,31 @@ from pathlib import Path
 
 import numpy as np
 
+from fpkit import plotting
 from fpkit.buildings import Building, buildings_of, load_buildings
-from fpkit.io.config import CampaignConfig, ScoringParams, read_campaign_toml
-from fpkit.survey.graph import (FloorGraph, GraphError, graph_from_geojson, graph_from_json,
-                                grid_graph, read_json)
-from fpkit.survey.planners import (GAParams, Plan, PlanError, SurveyProblem, check_walk, plan,
-                                   plan_walkers)
+from fpkit.errors import SurveyError  # noqa: F401 (re-exported)
+from fpkit.io.config import CampaignConfig, ScoringParams, dataset_config
+from fpkit.survey.graph import (
+    FloorGraph,
+    GraphError,
+    graph_from_geojson,
+    graph_from_json,
+    grid_graph,
+    read_json,
+)
+from fpkit.survey.planners import (
+    GAParams,
+    Plan,
+    PlanError,
+    SurveyProblem,
+    check_walk,
+    plan,
+    plan_walkers,
+)
 from fpkit.survey.utility import PathUtility, walk_samples
 
 log = logging.getLogger(__name__)
 MARKER = ".fpkit-plan"
-
-
-class SurveyError(Exception):
-    """A plan-survey run that cannot proceed (bad input, unknown building or floor)."""
 
 
 @dataclass
@@ -126,9 +137,11 @@ def pilot_hyperparameters(x_xy: np.ndarray, rss: np.ndarray, min_heard: int = 5
                  f"fitted to {len(x_xy)} pilot fingerprints, median of {int(heard.sum())} APs")
 
 
-def _dataset_pilots(dataset: Path, bid: str, floor: int):
+def dataset_pilots(dataset: Path, bid: str, floor: int) -> tuple[np.ndarray, np.ndarray | None]:
+    """The pilot survey of a floor from a processed dataset: its located fingerprints'
+    positions (n, 2), m, and their RSS matrix (n, APs), dBm (None when there are none)."""
     from fpkit.io import dataset as dsio
-    from fpkit.process import fingerprint_matrix
+    from fpkit.processing import fingerprint_matrix
     fp = dsio.read_table(dataset, "fingerprints")
     if fp.empty:
         return np.zeros((0, 2)), None
@@ -193,12 +206,16 @@ def read_walk(graph: FloorGraph, path: str | os.PathLike) -> list[int]:
 # ---- outputs -----------------------------------------------------------------------------
 
 
-def _prepare_out(out: Path) -> None:
+def _prepare_out(out: Path, overwrite: bool) -> None:
     if out.exists() and not out.is_dir():
         raise SurveyError(f"{out} exists and is not a folder")
-    if out.is_dir() and any(out.iterdir()) and not (out / MARKER).exists():
-        raise SurveyError(f"{out} is not empty and not an earlier fpkit plan; not touching it "
-                          "(choose another --out)")
+    if out.is_dir() and any(out.iterdir()):
+        if not (out / MARKER).exists():
+            raise SurveyError(f"{out} is not empty and not an earlier fpkit plan; not touching "
+                              "it (choose another --out)")
+        if not overwrite:
+            raise SurveyError(f"{out} holds an earlier fpkit plan; pass --overwrite "
+                              "(overwrite=True) to replace it")
     out.mkdir(parents=True, exist_ok=True)
     (out / MARKER).write_text("written by fpkit plan-survey; replaced by the next plan here\n")
 
@@ -231,61 +248,6 @@ def plan_geojson(result: SurveyResult) -> dict:
     return {"type": "FeatureCollection", "features": feats}
 
 
-def plan_figure(result: SurveyResult, path: Path) -> None:
-    """Floor outline, the uncertainty heatmap given the pilots (what is surveyed), the planned
-    walks numbered."""
-    import matplotlib
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
-
-    from fpkit.scores import floor_figsize, floor_outline, grid_image
-    g, u, p = result.graph, result.utility, result.plan
-    b = g.building
-    lo, hi = g.xy.min(axis=0) - 2, g.xy.max(axis=0) + 2
-    if b is not None:
-        x0, y0, x1, y1 = b.bounds()
-        lo, hi = np.minimum(lo, [x0, y0]), np.maximum(hi, [x1, y1])
-    step = max(0.5, float(min(hi - lo)) / 60)
-    gx, gy = np.meshgrid(np.arange(lo[0], hi[0] + step / 2, step),
-                         np.arange(lo[1], hi[1] + step / 2, step))
-    pts = np.column_stack([gx.ravel(), gy.ravel()])
-    if b is not None:
-        pts = pts[b.contains(pts[:, 0], pts[:, 1])]
-    var = u.variance_after([], pts)
-    size = floor_figsize(b) if b is not None else (8.0, max(3.0, 8.0 * (hi[1] - lo[1]) /
-                                                           max(hi[0] - lo[0], 1) + 1.0))
-    fig, ax = plt.subplots(figsize=size, dpi=120, layout="constrained")
-    img, ext = grid_image(pts, np.sqrt(np.maximum(var, 0)))
-    im = ax.imshow(img, origin="lower", extent=ext, cmap="magma", vmin=0,
-                   vmax=np.sqrt(u.kw["variance"]), interpolation="nearest", alpha=0.9)
-    fig.colorbar(im, ax=ax, label="posterior std given the pilots (dB)", shrink=0.85)
-    if b is not None:
-        floor_outline(ax, b)
-    for a, c in g.edges:
-        ax.plot(*g.xy[[a, c]].T, color="0.75", lw=0.6, zorder=1)
-    ax.scatter(*g.xy.T, s=6, color="0.6", zorder=2)
-    if len(u.pilot_xy):
-        ax.scatter(*u.pilot_xy.T, s=14, marker="s", color="c", label="pilot locations",
-                   zorder=3)
-    colors = plt.get_cmap("tab10")
-    for i, w in enumerate(p.walks):
-        xy = g.xy[w]
-        ax.plot(*xy.T, color=colors(i % 10), lw=2.2, zorder=4,
-                label=f"walk {i + 1} ({p.lengths_m[i]:.0f} m)")
-        ax.scatter(*xy[0], s=70, marker="o", color=colors(i % 10), edgecolor="k", zorder=5)
-        mid = xy[len(xy) // 2]
-        ax.annotate(str(i + 1), mid, color="w", fontsize=10, weight="bold", ha="center",
-                    va="center", bbox=dict(boxstyle="circle", fc=colors(i % 10), ec="k"),
-                    zorder=6)
-    ax.set_aspect("equal")
-    ax.set(xlabel="x (m, east)", ylabel="y (m, north)",
-           title=f"{p.method}: utility {p.utility_nats:.2f} nats (gain {p.gain_nats:.2f}), "
-                 f"{sum(p.lengths_m):.0f} m")
-    fig.legend(loc="outside lower center", ncol=4, frameon=False, fontsize=8)
-    fig.savefig(path)
-    plt.close(fig)
-
-
 # ---- the run -----------------------------------------------------------------------------
 
 
@@ -300,18 +262,18 @@ def plan_survey(*, budget_m: float | None, out: str | os.PathLike | None,
                 depots: list[str] | None = None, spacing_m: float = 2.5,
                 sample_m: float = 0.5, seed: int = 0, population: int = 100,
                 generations: int = 50, time_limit_s: float = 600.0,
-                score_file: str | os.PathLike | None = None) -> SurveyResult:
+                score_file: str | os.PathLike | None = None,
+                config: CampaignConfig | None = None, overwrite: bool = False,
+                progress: bool | None = False) -> SurveyResult:
     """Plan survey walks (or score a given one) and write the outputs (module docstring)."""
     t_start = time.perf_counter()
-    cfg = CampaignConfig()
+    cfg = config if config is not None else CampaignConfig()
     b: Building | None = None
     if dataset is not None:
         from fpkit.io import dataset as dsio
         if not dsio.is_dataset(dataset):
             raise SurveyError(f"{dataset} is not an fpkit dataset")
-        toml = Path(dataset) / "campaign.toml"
-        if toml.exists():
-            cfg = read_campaign_toml(toml)
+        cfg = dataset_config(dataset, config)
         buildings = load_buildings(dataset)
     elif site is not None:
         from fpkit.io.site import read_site
@@ -347,7 +309,7 @@ def plan_survey(*, budget_m: float | None, out: str | os.PathLike | None,
     if pilot_file is not None:
         pilot_xy = read_pilot_csv(pilot_file)
     elif dataset is not None and b is not None:
-        pilot_xy, pilot_rss = _dataset_pilots(Path(dataset), b.building_id, int(floor))
+        pilot_xy, pilot_rss = dataset_pilots(Path(dataset), b.building_id, int(floor))
     hyper = None
     if variance is not None and lengthscale is not None and noise is not None:
         hyper = Hyper(variance, lengthscale, noise, "given")
@@ -400,7 +362,9 @@ def plan_survey(*, budget_m: float | None, out: str | os.PathLike | None,
                 "exact": dict(time_limit_s=time_limit_s), "greedy": {}}.get(method)
         if opts is None:
             raise SurveyError(f"unknown --method {method!r} (ga, greedy, exact, seq-ga)")
-        result = plan(problem, method, seed=seed, **opts)
+        if method == "exact" and progress is not False:
+            log.warning("exact planning: searching for up to %g s (--time-limit)", time_limit_s)
+        result = plan(problem, method, seed=seed, progress=progress, **opts)
         check_walk(problem, result.walk)
     targets = u.target_xy
     vb = float(u.variance_after([], targets).mean())
@@ -409,7 +373,7 @@ def plan_survey(*, budget_m: float | None, out: str | os.PathLike | None,
                        variance_before=vb, variance_after=va)
     if out is not None:
         outp = Path(out)
-        _prepare_out(outp)
+        _prepare_out(outp, overwrite)
         doc = {"method": result.method, "seconds": round(result.seconds, 4),
                "walks": [{"vertices": [graph.ids[v] for v in w], "length_m": round(L, 4),
                           "utility_nats": round(u.base_nats + g, 6), "gain_nats": round(g, 6)}
@@ -428,7 +392,7 @@ def plan_survey(*, budget_m: float | None, out: str | os.PathLike | None,
         (outp / "plan.json").write_text(json.dumps(doc, indent=2) + "\n")
         (outp / "plan.geojson").write_text(json.dumps(plan_geojson(res)) + "\n")
         (outp / "graph.json").write_text(json.dumps(graph.to_json()) + "\n")
-        plan_figure(res, outp / "plan.png")
+        plotting.save(plotting.plan_plot(res), outp / "plan.png")
         res.files = {"plan": outp / "plan.json", "geojson": outp / "plan.geojson",
                      "figure": outp / "plan.png", "graph": outp / "graph.json"}
     log.info("plan-survey done in %.1f s", time.perf_counter() - t_start)

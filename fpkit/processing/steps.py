@@ -21,8 +21,15 @@ step marks (0 ms for one back-pocket recording).
 
 from __future__ import annotations
 
+import logging
+
 import numpy as np
+import pandas as pd
 from scipy import ndimage, signal
+
+from fpkit.progress import progress_bar
+
+log = logging.getLogger(__name__)
 
 GRID_HZ = 50.0
 
@@ -146,3 +153,83 @@ def detect_steps(t_ms, ax, ay, az, *, cutoff_hz: float = 2.5, min_period_s: floa
     cand = np.concatenate(cand) if cand else np.empty(0)
     return cand[walking_runs(cand, stride_ratio=stride_ratio, min_run=min_run,
                              max_step_s=max_step_s)]
+
+
+# ---- steps of a campaign's uploads ---------------------------------------------------
+
+MIN_ACCEL_SAMPLES = 20
+
+
+def submission_steps(subs: pd.DataFrame, accel: pd.DataFrame, phone_steps: pd.DataFrame, *,
+                     progress: bool = False, **detect_kw) -> pd.DataFrame:
+    """Step events per submission.
+
+    Parameters
+    ----------
+    subs : DataFrame
+        ``submissions`` rows (``submission_id``).
+    accel : DataFrame
+        Accelerometer rows of ``imu`` (``submission_id, t_ms, x, y, z``).
+    phone_steps : DataFrame
+        ``phone_steps`` rows (``submission_id, t_ms``).
+    **detect_kw
+        Passed to :func:`fpkit.processing.steps.detect_steps`.
+
+    Returns
+    -------
+    DataFrame
+        ``submission_id, t_ms, source``: detected steps for uploads with at least
+        ``MIN_ACCEL_SAMPLES`` accelerometer samples, the phone's events for the others.
+    """
+    parts = []
+    acc_groups = accel.groupby("submission_id", sort=False).indices if len(accel) else {}
+    t_all = accel["t_ms"].to_numpy(float) if len(accel) else np.empty(0)
+    xyz = accel[["x", "y", "z"]].to_numpy(float) if len(accel) else np.empty((0, 3))
+    ph_groups = phone_steps.groupby("submission_id", sort=False).indices if len(phone_steps) else {}
+    ph_t = phone_steps["t_ms"].to_numpy(float) if len(phone_steps) else np.empty(0)
+    sids = subs["submission_id"].tolist()
+    start = dict(zip(sids, subs["start_ms"].to_numpy(float)))
+    end = dict(zip(sids, subs["end_ms"].to_numpy(float)))
+    realigned: list[tuple[str, float]] = []
+    for sid in progress_bar(sids, desc="steps", unit="upload", enabled=progress):
+        idx = acc_groups.get(sid)
+        if idx is not None and len(idx) >= MIN_ACCEL_SAMPLES:
+            a = xyz[idx]
+            ta = t_all[idx]
+            shift = _clock_shift(ta, start[sid], end[sid])
+            if shift:
+                realigned.append((sid, shift / 1000))
+            t = detect_steps(ta - shift, a[:, 0], a[:, 1], a[:, 2], **detect_kw)
+            src = "accelerometer"
+        elif sid in ph_groups:
+            t = np.sort(ph_t[ph_groups[sid]])
+            src = "phone"
+        else:
+            continue
+        if len(t):
+            parts.append(pd.DataFrame({"submission_id": sid, "t_ms": t, "source": src}))
+    if realigned:
+        log.warning("accelerometer clock realigned to the collection for %d upload(s) whose "
+                    "samples lie wholly outside it: %s", len(realigned),
+                    ", ".join(f"{k} ({v:+.3f} s)" for k, v in realigned))
+    if not parts:
+        return pd.DataFrame({"submission_id": pd.Series([], dtype=object),
+                             "t_ms": pd.Series([], dtype=float),
+                             "source": pd.Series([], dtype=object)})
+    return pd.concat(parts, ignore_index=True)
+
+
+def _clock_shift(t_ms: np.ndarray, start_ms: float, end_ms: float) -> float:
+    """Offset (ms) to subtract from sensor times that lie wholly outside the collection.
+
+    Some phones stamp sensor events on another clock (two real uploads from a Galaxy S8 are
+    exactly 131,072 s = 2^17 s late). When every sample is more than a minute outside
+    [start, end] but the samples span the collection's duration to within 10% (or 5 s), the
+    first sample is aligned with the start. Otherwise 0.
+    """
+    lo, hi = float(t_ms.min()), float(t_ms.max())
+    dur = end_ms - start_ms
+    outside = lo > end_ms + 60_000 or hi < start_ms - 60_000
+    if outside and abs((hi - lo) - dur) <= max(0.1 * dur, 5000.0):
+        return lo - start_ms
+    return 0.0

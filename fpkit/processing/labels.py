@@ -21,7 +21,11 @@ pauses, which constant-speed interpolation between the start and end times canno
 from __future__ import annotations
 
 import numpy as np
+import pandas as pd
 from scipy import ndimage
+
+from fpkit.buildings import Building
+from fpkit.io import tables as T
 
 PAUSE_FACTOR = 1.5
 
@@ -177,3 +181,141 @@ def hidden_waypoint_errors(wp_t_ms, wp_xy, step_t_ms, *, near_m: float = 1.0) ->
         ours = positions_between(path, steps, [t[i]], t[i - 1], t[i + 1])[0]
         out.append([length, *(float(np.hypot(*(p - q))) for p in (const, crude, ours))])
     return np.array(out).reshape(-1, 4)
+
+
+# ---- labels of a campaign's uploads ---------------------------------------------------
+
+
+def label_xy(subs: pd.DataFrame, buildings: dict[str, Building],
+             waypoints: pd.DataFrame | None = None) -> pd.DataFrame:
+    """Labels of submissions in their building's frame, and each path upload's polyline.
+
+    Parameters
+    ----------
+    subs : DataFrame
+        ``submissions`` rows.
+    buildings : dict
+        :func:`fpkit.buildings.load_buildings`.
+    waypoints : DataFrame, optional
+        ``waypoints`` rows (``submission_id, t_ms, lat_deg, lon_deg``): a submission that has
+        them walks through them in time order (its turn points); others walk start -> end.
+
+    Returns
+    -------
+    DataFrame
+        ``submission_id, start_x_m, start_y_m, end_x_m, end_y_m`` (NaN when the label is missing
+        or the building has no perimeter, hence no frame) and ``path_xy`` (the polyline as a
+        (k, 2) array in metres for path uploads with a complete label, else None).
+    """
+    out = pd.DataFrame({"submission_id": subs["submission_id"].to_numpy()})
+    for k in ("start_x_m", "start_y_m", "end_x_m", "end_y_m"):
+        out[k] = np.nan
+    wp = waypoints.groupby("submission_id") if waypoints is not None and len(waypoints) else None
+    paths = np.full(len(subs), None, dtype=object)
+    mode = subs["mode"].to_numpy()
+    sids = subs["submission_id"].to_numpy()
+    for bid, idx in subs.groupby("building_id", dropna=True).indices.items():
+        b = buildings.get(str(bid))
+        if b is None or b.frame is None:
+            continue
+        for end in ("start", "end"):
+            lat = subs[f"{end}_lat_deg"].to_numpy(float)[idx]
+            lon = subs[f"{end}_lon_deg"].to_numpy(float)[idx]
+            x, y = b.frame.to_xy(lat, lon)
+            out.loc[out.index[idx], f"{end}_x_m"] = x
+            out.loc[out.index[idx], f"{end}_y_m"] = y
+        for i in idx:
+            if mode[i] != "path":
+                continue
+            r = out.iloc[i]
+            p = np.array([[r.start_x_m, r.start_y_m], [r.end_x_m, r.end_y_m]], dtype=float)
+            if wp is not None and sids[i] in wp.groups:
+                g = wp.get_group(sids[i]).sort_values("t_ms", kind="stable")
+                p = np.column_stack(b.frame.to_xy(g["lat_deg"].to_numpy(float),
+                                                  g["lon_deg"].to_numpy(float)))
+            if np.isfinite(p).all():
+                paths[i] = p
+    out["path_xy"] = paths
+    return out
+
+
+
+
+def steps_in_window(steps_t: np.ndarray, start_ms: float, end_ms: float) -> np.ndarray:
+    return steps_t[(steps_t >= start_ms) & (steps_t <= end_ms)]
+
+
+def place_along_path(path_xy: np.ndarray, steps_t: np.ndarray | None, start_ms: float,
+                     end_ms: float, t: np.ndarray) -> tuple[np.ndarray, str]:
+    """Positions along a path upload's path at times ``t``: step-based from the steps during
+    the collection, constant speed from start to end when there are none."""
+    s = steps_in_window(steps_t, start_ms, end_ms) if steps_t is not None else np.empty(0)
+    if len(s):
+        return positions_along_path(path_xy, s, t), "steps"
+    return positions_constant_speed(path_xy, start_ms, end_ms, t), "constant_speed"
+
+
+def steps_by_submission(steps: pd.DataFrame) -> dict[str, np.ndarray]:
+    t = steps["t_ms"].to_numpy(float)
+    return {k: np.sort(t[v]) for k, v in steps.groupby("submission_id").indices.items()}
+
+
+
+
+def label_readings(subs: pd.DataFrame, xy: pd.DataFrame, wifi: pd.DataFrame,
+                   steps: pd.DataFrame) -> pd.DataFrame:
+    """Positions of path uploads' readings along their paths (see the model above).
+
+    Returns the ``reading_labels`` table (without lat/lon), plus ``label_method`` per row
+    (``"steps"``, or ``"constant_speed"`` when the upload has no step during its collection).
+    Readings of uploads without a complete label are left out.
+    """
+    path = subs[subs["mode"] == "path"].merge(xy, on="submission_id")
+    st = steps_by_submission(steps)
+    w_idx = wifi.groupby("submission_id", sort=False).indices
+    cols = {k: [] for k in ("submission_id", "scan_num", "bssid", "t_ms", "stale", "x_m", "y_m",
+                            "label_method")}
+    for row in path.itertuples(index=False):
+        p = row.path_xy
+        idx = w_idx.get(row.submission_id)
+        if p is None or idx is None:
+            continue
+        w = wifi.iloc[idx]
+        t = w["t_ms"].to_numpy(float)
+        stale = (t < row.start_ms) | (t > row.end_ms)
+        pos, method = place_along_path(p, st.get(row.submission_id), row.start_ms, row.end_ms, t)
+        pos[stale] = np.nan
+        n = len(t)
+        cols["submission_id"].append(np.full(n, row.submission_id, dtype=object))
+        cols["scan_num"].append(w["scan_num"].to_numpy())
+        cols["bssid"].append(w["bssid"].to_numpy())
+        cols["t_ms"].append(t)
+        cols["stale"].append(stale)
+        cols["x_m"].append(pos[:, 0])
+        cols["y_m"].append(pos[:, 1])
+        cols["label_method"].append(np.full(n, method, dtype=object))
+    if not cols["t_ms"]:
+        return T.empty_frame(T.READING_LABELS, [k for k in cols if k != "label_method"],
+                             extra={"label_method": "str"})
+    return pd.DataFrame({k: np.concatenate(v) for k, v in cols.items()})
+
+
+def step_positions(subs: pd.DataFrame, xy: pd.DataFrame, steps: pd.DataFrame) -> pd.DataFrame:
+    """``steps`` with ``x_m, y_m``: along the path (path uploads) or at the point."""
+    out = steps.merge(subs[["submission_id", "mode", "start_ms", "end_ms", "building_id",
+                            "floor"]], on="submission_id").merge(xy, on="submission_id")
+    x = np.full(len(out), np.nan)
+    y = np.full(len(out), np.nan)
+    for _sid, idx in out.groupby("submission_id").indices.items():
+        r = out.iloc[idx[0]]
+        if r["mode"] == "point":
+            x[idx], y[idx] = r.start_x_m, r.start_y_m
+            continue
+        p = r.path_xy
+        if p is None:
+            continue
+        t = out["t_ms"].to_numpy(float)[idx]
+        pos, _ = place_along_path(p, np.sort(t), r.start_ms, r.end_ms, t)
+        x[idx], y[idx] = pos[:, 0], pos[:, 1]
+    out["x_m"], out["y_m"] = x, y
+    return out[["submission_id", "t_ms", "source", "building_id", "floor", "x_m", "y_m"]]
