@@ -286,12 +286,15 @@ def test_cli_plan_survey_without_a_dataset(tmp_path, capsys):
                              str(tmp_path / "scored")]) == 0
     scored = json.loads((tmp_path / "scored" / "plan.json").read_text())
     assert scored["walks"][0]["gain_nats"] == pytest.approx(w["gain_nats"], rel=1e-9)
-    # GA and greedy with a seed are deterministic; an earlier plan is replaced
+    # GA and greedy with a seed are deterministic; an earlier plan is replaced only when told
     ga = args[:-4] + ["--method", "ga", "--seed", "3", "--population", "20",
                       "--generations", "5", "--out", str(out)]
-    assert main(ga) == 0
+    assert main(ga) == 2
+    assert "pass --overwrite" in capsys.readouterr().err
+    assert json.loads((out / "plan.json").read_text())["method"] == "exact"   # untouched
+    assert main(ga + ["--overwrite"]) == 0
     first = json.loads((out / "plan.json").read_text())["walks"]
-    assert main(ga) == 0
+    assert main(ga + ["--overwrite"]) == 0
     assert json.loads((out / "plan.json").read_text())["walks"] == first
 
 
