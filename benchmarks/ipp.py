@@ -40,8 +40,9 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from fpkit.survey import plan  # noqa: E402
 from fpkit.survey.graph import FloorGraph  # noqa: E402
-from fpkit.survey.planners import GAParams, SurveyProblem, plan, plan_walkers  # noqa: E402
+from fpkit.survey.planners import GAParams, SurveyProblem, plan_walkers  # noqa: E402
 from fpkit.survey.utility import PathUtility  # noqa: E402
 
 SHARED = Path(os.environ.get("FPKIT_SHARED_DATA", ROOT.parent / "shared" / "data"))

@@ -156,7 +156,7 @@ def part_mdcc() -> None:
 
 
 def part_uji() -> None:
-    from fpkit.io.fingerprint_sets import import_fingerprints
+    from fpkit.importers.fingerprint_sets import import_fingerprints
     with tempfile.TemporaryDirectory() as tmp:
         import_fingerprints([SHARED / "ujiindoorloc" / "trainingData.csv.gz"], "ujiindoorloc",
                             Path(tmp) / "uji")
@@ -205,7 +205,7 @@ def part_uji() -> None:
 
 
 def _lt(tmp: Path, month: str, sets: list[str], name: str):
-    from fpkit.io.fingerprint_sets import import_fingerprints
+    from fpkit.importers.fingerprint_sets import import_fingerprints
     db = SHARED / "uji_longterm" / "db" / month
     import_fingerprints([db / s for s in sets], "uji-longterm", tmp / name)
     return load_training(tmp / name)
@@ -333,7 +333,7 @@ def part_speed() -> None:
     for mode, t in e2e.items():
         print(f"| GPLocalizer.predict, calibration per {mode} ({n_grid_used:,} reference points, "
               f"everything included) | {len(obs) / t:,.0f} fingerprints/s | | |")
-    from fpkit.io.fingerprint_sets import import_fingerprints
+    from fpkit.importers.fingerprint_sets import import_fingerprints
     with tempfile.TemporaryDirectory() as tmp:
         import_fingerprints([SHARED / "ujiindoorloc" / "trainingData.csv.gz"], "ujiindoorloc",
                             Path(tmp) / "uji")

@@ -32,7 +32,7 @@ import pandas as pd
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from fpkit.io.ilc import read_trace  # noqa: E402
+from fpkit.importers.ilc import read_trace  # noqa: E402
 from fpkit.processing import labels  # noqa: E402
 from fpkit.processing.steps import detect_steps  # noqa: E402
 

@@ -2,7 +2,7 @@
 
 Ingests ``../shared/data/mdcc/FpData`` (the real McMaster campaign) and
 ``datasets/demo-campaign/uploads`` (``fpkit simulate``, default configuration) and prints
-:func:`fpkit.sim.stats.campaign_statistics` of both as one Markdown table (its output is in
+:func:`fpkit.analytics.campaign_statistics` of both as one Markdown table (its output is in
 ``datasets/README.md``). Usage: ``python benchmarks/sim_vs_real.py [--real DIR]``.
 """
 
@@ -17,8 +17,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from fpkit.analytics import campaign_statistics  # noqa: E402
 from fpkit.io import ingest  # noqa: E402
-from fpkit.sim.stats import campaign_statistics  # noqa: E402
 
 
 def main() -> None:

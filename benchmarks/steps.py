@@ -25,7 +25,7 @@ import pandas as pd
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from fpkit.io.oxford import read_validation_set  # noqa: E402
+from fpkit.importers.oxford import read_validation_set  # noqa: E402
 from fpkit.processing.steps import detect_steps  # noqa: E402
 
 SHARED = Path(os.environ.get("FPKIT_SHARED_DATA", ROOT.parent / "shared" / "data"))

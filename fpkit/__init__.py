@@ -24,8 +24,8 @@ Names (``help(fpkit.<name>)`` for each):
 - survey planning: ``plan``, ``plan_survey``, ``SurveyProblem``, ``PathUtility``, ``FloorGraph``;
 - simulation and the demo: ``simulate``, ``SimConfig``, ``run_demo``;
 - errors: ``FpkitError`` (the base of every error fpkit raises on bad input) and its children;
-- subpackages: ``io``, ``processing``, ``localize``, ``gp``, ``scores``, ``analytics``,
-  ``report``, ``survey``, ``sim``, ``geo``, ``buildings``, ``plotting``.
+- subpackages: ``io``, ``importers``, ``processing``, ``localize``, ``gp``, ``scores``,
+  ``analytics``, ``report``, ``survey``, ``sim``, ``geo``, ``buildings``, ``plotting``.
 
 The command line (``fpkit --help``) runs the same functions.
 """
@@ -67,8 +67,8 @@ _LAZY: dict[str, tuple[str, str | None]] = {
     "transaction": ("fpkit.io.dataset", "transaction"),
     "read_site": ("fpkit.io.site", "read_site"),
     "describe": ("fpkit.io.tables", "describe"),
-    "import_fingerprints": ("fpkit.io.fingerprint_sets", "import_fingerprints"),
-    "ingest_ilc": ("fpkit.io.ilc", "ingest_ilc"),
+    "import_fingerprints": ("fpkit.importers.fingerprint_sets", "import_fingerprints"),
+    "ingest_ilc": ("fpkit.importers.ilc", "ingest_ilc"),
     "CampaignConfig": ("fpkit.io.config", "CampaignConfig"),
     "read_campaign_toml": ("fpkit.io.config", "read_campaign_toml"),
     # processing
@@ -94,7 +94,7 @@ _LAZY: dict[str, tuple[str, str | None]] = {
     "table_6_2": ("fpkit.analytics", "table_6_2"),
     "build_report": ("fpkit.report.build", "build_report"),
     # survey planning
-    "plan": ("fpkit.survey.planners", "plan"),
+    "plan": ("fpkit.survey", "plan"),
     "SurveyProblem": ("fpkit.survey.planners", "SurveyProblem"),
     "plan_survey": ("fpkit.survey.run", "plan_survey"),
     "PathUtility": ("fpkit.survey.utility", "PathUtility"),
@@ -104,9 +104,9 @@ _LAZY: dict[str, tuple[str, str | None]] = {
     "SimConfig": ("fpkit.sim.campaign", "SimConfig"),
     "run_demo": ("fpkit.demo", "run_demo"),
 }
-_SUBMODULES = ("io", "processing", "localize", "gp", "scores", "analytics", "report", "survey",
-               "sim", "geo", "buildings", "plotting", "errors", "cli", "demo",
-               "progress", "schema")
+_SUBMODULES = ("io", "importers", "processing", "localize", "gp", "scores", "analytics",
+               "report", "survey", "sim", "geo", "buildings", "plotting", "errors", "cli",
+               "demo", "progress", "outputs", "schema")
 
 __all__ = sorted(set(_LAZY) | {n for n in _SUBMODULES if n != "cli"} | {
     "__version__", "FpkitError", "NoDataError", "ConfigError", "DatasetBusy", "DatasetError",

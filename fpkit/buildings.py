@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
+from fpkit.errors import SiteError
 from fpkit.geo import LocalFrame
 from fpkit.io import site as siteio
 
@@ -79,6 +80,26 @@ class Building:
         """(xmin, ymin, xmax, ymax) of the perimeter, m."""
         (x0, y0), (x1, y1) = self.perimeter_xy.min(axis=0), self.perimeter_xy.max(axis=0)
         return float(x0), float(y0), float(x1), float(y1)
+
+
+def reference_grid(building: Building, spacing_m: float = 1.0) -> np.ndarray:
+    """Points every ``spacing_m`` metres inside the building's perimeter, shape (g, 2), m: the
+    reference points of localization and the scoring grid of (6.1.1).
+
+    The lattice is anchored at the perimeter's bounding-box corner plus half a spacing.
+    """
+    if spacing_m <= 0:
+        raise ValueError(f"grid spacing must be positive, not {spacing_m}")
+    x0, y0, x1, y1 = building.bounds()
+    xs = np.arange(x0 + spacing_m / 2, x1, spacing_m)
+    ys = np.arange(y0 + spacing_m / 2, y1, spacing_m)
+    gx, gy = np.meshgrid(xs, ys)
+    pts = np.column_stack([gx.ravel(), gy.ravel()])
+    inside = building.contains(pts[:, 0], pts[:, 1])
+    if not inside.any():
+        raise SiteError(f"building {building.building_id!r}: no {spacing_m} m grid point "
+                        f"inside its perimeter")
+    return pts[inside]
 
 
 def add_latlon(df, buildings: dict[str, Building]):

@@ -221,7 +221,7 @@ def _add_import_traces(sub) -> None:
 
 
 def _cmd_import_traces(args) -> int:
-    from fpkit.io.ilc import ingest_ilc
+    from fpkit.importers.ilc import ingest_ilc
 
     r = ingest_ilc(args.floors, args.out, building_id=args.building, wait=not args.no_wait)
     print(f"imported {r['traces']} traces into {Path(args.out).resolve()}")
@@ -309,7 +309,7 @@ def _add_import_fingerprints(sub) -> None:
 
 
 def _cmd_import_fingerprints(args) -> int:
-    from fpkit.io.fingerprint_sets import import_fingerprints
+    from fpkit.importers.fingerprint_sets import import_fingerprints
 
     r = import_fingerprints(args.files, args.format, args.out, pad_m=args.pad,
                             wait=not args.no_wait)
@@ -459,7 +459,8 @@ def _add_plan_survey(sub) -> None:
                    "(required, unless --budgets gives each walker's or --score a walk)")
     p.add_argument("--start", metavar="ID|LAT,LON", help="start vertex (default the first)")
     p.add_argument("--end", metavar="ID|LAT,LON", help="end vertex (default the start: a tour)")
-    p.add_argument("--method", default="ga", choices=["ga", "greedy", "exact", "seq-ga"],
+    from fpkit.survey.methods import SURVEY_METHODS
+    p.add_argument("--method", default="ga", choices=list(SURVEY_METHODS),
                    help="planner (default ga). With --walkers N > 1: ga plans all walkers' "
                    "walks jointly, seq-ga walker by walker (SEQ-ALLOC-GA); greedy and exact "
                    "plan one walker")
@@ -489,9 +490,11 @@ def _cmd_plan_survey(args) -> int:
 
     if args.budget is None and not args.budgets and not args.score:
         raise UsageError("give --budget METRES (or --budgets B1,B2,... for several walkers)")
-    if args.walkers > 1 and args.method in ("greedy", "exact"):
-        raise UsageError(f"--method {args.method} plans one walker; for --walkers "
-                         f"{args.walkers} use ga (joint) or seq-ga")
+    from fpkit.survey.methods import survey_method
+    try:
+        survey_method(args.method, args.walkers)
+    except ValueError as e:
+        raise UsageError(str(e)) from None
     r = plan_survey(budget_m=args.budget, out=args.out, dataset=args.dataset,
                     site=args.site, building=args.building, floor=args.floor,
                     graph_file=args.graph, pilot_file=args.pilot,

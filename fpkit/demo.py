@@ -9,18 +9,17 @@ buildings, with its ground truth and a localization test set.
 
 from __future__ import annotations
 
-import shutil
 from dataclasses import dataclass
 from pathlib import Path
 
 from fpkit.errors import DemoError  # noqa: F401 (re-exported)
 from fpkit.io import IngestReport, ingest
 from fpkit.localize.run import LocalizeResult, localize
+from fpkit.outputs import prepare_output_dir
 from fpkit.processing import ProcessResult, format_summary, process
 from fpkit.report import ReportResult, build_report
 from fpkit.scores import ScoreResult, leaderboard, score_dataset
 
-DEMO_MARKER = ".fpkit-demo"
 DEMO_DIR = "demo-campaign"
 
 
@@ -64,12 +63,8 @@ def run_demo(out: Path, *, progress: bool | None = False) -> DemoResult:
     is replaced; any other non-empty folder is refused); return what was produced."""
     src = find_demo_campaign()
     out = Path(out)
-    if (out / DEMO_MARKER).exists():
-        shutil.rmtree(out)
-    elif out.exists() and (not out.is_dir() or any(out.iterdir())):
-        raise DemoError(f"{out} exists and is not an earlier demo output; choose another --out")
-    out.mkdir(parents=True, exist_ok=True)
-    (out / DEMO_MARKER).write_text("written by fpkit demo; replaced on the next run\n")
+    # the demo always replaces its own earlier output (nothing in it is the user's)
+    prepare_output_dir(out, command="demo", overwrite=True, error=DemoError)
     report = ingest([src / "uploads"], out / "dataset",
                     site=src / "site.geojson", participants=src / "participants.csv",
                     config=src / "campaign.toml", progress=progress)

@@ -90,9 +90,26 @@ def posterior_covariance(target_xy, obs_xy, *, variance: float, lengthscale: flo
     return kvv - w.T @ w
 
 
+def chol_logdet(chol: np.ndarray):
+    """ln|m| of a positive-definite ``m`` from its lower Cholesky factor ``chol`` (k, k), or of
+    a stack of them (..., k, k): ``2 sum ln diag(chol)``. The one log-determinant of fpkit's
+    GP maths (the exact planner's compiled kernels aside): every other form calls it."""
+    d = np.diagonal(chol, axis1=-2, axis2=-1)
+    out = 2.0 * np.log(d).sum(axis=-1)
+    return float(out) if np.ndim(out) == 0 else out
+
+
 def logdet_psd(m: np.ndarray) -> float:
     """ln|m| of a symmetric positive-definite matrix, from its Cholesky factor."""
-    return 2.0 * float(np.log(np.diag(_chol_lower(m))).sum())
+    return chol_logdet(_chol_lower(m))
+
+
+def gaussian_mi(p: np.ndarray, q: np.ndarray):
+    """``1/2 (ln|p| - ln|q|)`` (nats) for positive-definite ``p`` and ``q`` (k, k), or stacks of
+    them (b, k, k): the mutual information between noisy samples and the field, with ``p``
+    the samples' covariance not given the field and ``q`` given it, as in (6.1.1) and
+    (3.1.8)."""
+    return 0.5 * (chol_logdet(np.linalg.cholesky(p)) - chol_logdet(np.linalg.cholesky(q)))
 
 
 def gaussian_entropy(cov: np.ndarray) -> float:
@@ -224,8 +241,7 @@ def profile_loglik(x_xy, y, *, lengthscale: float, noise_ratio: float,
         raise ValueError(f"mean must be 'constant' or 'zero', not {mean!r}")
     quad = (z * z).sum(axis=0) + scatter / noise_ratio
     sf2 = np.maximum(quad / n, 1e-12)
-    logdet = 2.0 * np.log(np.diag(chol)).sum() + (n - g) * np.log(noise_ratio) \
-        + np.log(counts).sum()
+    logdet = chol_logdet(chol) + (n - g) * np.log(noise_ratio) + np.log(counts).sum()
     ll = -0.5 * (n * np.log(sf2) + logdet + n + n * np.log(2 * np.pi))
     alpha = solve_triangular(chol.T, z, lower=False, check_finite=False)
     return ll, sf2, m, chol, alpha, ux, counts
@@ -476,7 +492,7 @@ class FloorPosterior:
         q[np.diag_indices_from(q)] += self.noise
         l_p = cholesky(p, lower=True, check_finite=False)
         l_q = cholesky(q, lower=True, check_finite=False)
-        mi = float(np.log(np.diag(l_p)).sum() - np.log(np.diag(l_q)).sum())
+        mi = 0.5 * (chol_logdet(l_p) - chol_logdet(l_q))
         return mi, k_vs, e_s, c, l_p, f, l_q
 
     def gain(self, s_xy) -> float:

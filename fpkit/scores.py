@@ -1,4 +1,4 @@
-"""Contribution scores (thesis (6.1.1), SCIENCE.md sec. 5) and the uncertainty heatmap.
+"""Contribution scores (thesis (6.1.1), docs/science.md sec. 5) and the uncertainty heatmap.
 
 A submission's score is ``beta * MI(f_V; y_S | y_D)`` in nats: the information its survey
 locations ``S`` (the point, or a path's step-event positions) give about the noise-free radio
@@ -38,7 +38,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from fpkit.buildings import Building, load_buildings
+from fpkit.buildings import Building, load_buildings, reference_grid
 from fpkit.gp import FloorPosterior  # noqa: F401 - re-exported: the scoring posterior
 from fpkit.io.config import ScoringParams
 from fpkit.progress import progress_bar
@@ -48,7 +48,6 @@ log = logging.getLogger(__name__)
 
 def floor_grid(building: Building, grid_m: float) -> np.ndarray:
     """The scoring grid: points every ``grid_m`` inside the perimeter (Table 6.1: 2 m)."""
-    from fpkit.localize.floors import reference_grid
     return reference_grid(building, grid_m)
 
 
@@ -63,7 +62,7 @@ def survey_locations(validity: pd.DataFrame, steps: pd.DataFrame,
                      fingerprints: pd.DataFrame, path_locations: str = "steps"
                      ) -> dict[str, np.ndarray]:
     """Each submission's S: the point (point uploads); for path uploads the step-event
-    positions (``path_locations="steps"``, SCIENCE.md sec. 5; its scan positions when it has
+    positions (``path_locations="steps"``, docs/science.md sec. 5; its scan positions when it has
     no placed step) or its scan (fingerprint) positions (``"scans"``)."""
     if path_locations not in ("steps", "scans"):
         raise ValueError(f"path_locations must be 'steps' or 'scans', not {path_locations!r}")

@@ -1,8 +1,11 @@
-"""Shared fixtures: real data location, small uploads built with fpkit.io.uploads."""
+"""Shared fixtures: real data location, small uploads built with fpkit.io.uploads, and the demo
+campaign ingested and processed once per session (read-only; a test that writes copies it)."""
 
 from __future__ import annotations
 
 import os
+import shutil
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -13,6 +16,7 @@ from fpkit.io.uploads import make_datapack
 ROOT = Path(__file__).resolve().parents[1]
 SHARED_DATA = Path(os.environ.get("FPKIT_SHARED_DATA", ROOT.parent / "shared" / "data"))
 REQUIRE_REAL = os.environ.get("FPKIT_REQUIRE_REAL_DATA") == "1"
+DEMO = ROOT / "datasets" / "demo-campaign"
 
 
 def real_data(*parts: str) -> Path:
@@ -60,3 +64,41 @@ def pack(i: int = 0, *, n_scans: int = 3, n_aps: int = 4, mode: str = "point",
 @pytest.fixture
 def packs():
     return [pack(i) for i in range(5)]
+
+
+@dataclass
+class DemoDataset:
+    src: Path        # datasets/demo-campaign
+    ds: Path         # the ingested and processed dataset (do not write to it)
+    ingest: object   # IngestReport
+    processed: object  # ProcessResult
+
+    @property
+    def test(self) -> Path:
+        return self.src / "test.parquet"
+
+
+@pytest.fixture(scope="session")
+def demo_dataset(tmp_path_factory) -> DemoDataset:
+    """The bundled demo campaign, ingested (with participants and campaign.toml) and
+    processed once for the whole session."""
+    from fpkit.io import ingest
+    from fpkit.processing import process
+    ds = tmp_path_factory.mktemp("demo-dataset") / "ds"
+    r = ingest([DEMO / "uploads"], ds, site=DEMO / "site.geojson",
+               participants=DEMO / "participants.csv", config=DEMO / "campaign.toml",
+               progress=False)
+    return DemoDataset(DEMO, ds, r, process(ds, progress=False))
+
+
+@pytest.fixture
+def demo_copy(demo_dataset, tmp_path) -> Path:
+    """A private copy of the processed demo dataset, for a test that writes to it."""
+    return Path(shutil.copytree(demo_dataset.ds, tmp_path / "ds"))
+
+
+@pytest.fixture(scope="session")
+def demo_run(tmp_path_factory):
+    """``fpkit demo``'s result (every stage on the demo campaign), once for the session."""
+    from fpkit.demo import run_demo
+    return run_demo(tmp_path_factory.mktemp("demo-run") / "fpkit-demo")

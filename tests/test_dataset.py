@@ -88,8 +88,8 @@ def test_real_campaign_tables_read_four_ways(tmp_path):
 
 @pytest.mark.realdata
 def test_imported_public_sets_read_four_ways(tmp_path):
-    from fpkit.io.fingerprint_sets import import_fingerprints
-    from fpkit.io.ilc import ingest_ilc
+    from fpkit.importers.fingerprint_sets import import_fingerprints
+    from fpkit.importers.ilc import ingest_ilc
     from fpkit.processing import process
     ilc = tmp_path / "ilc"
     ingest_ilc([real_data("ilc2020", "site2", "F4")], ilc)

@@ -47,18 +47,20 @@ def test_content_comparison_sees_a_changed_table(tmp_path):
     assert not _same(BUNDLED / "test.parquet", tmp_path / "changed.parquet")
 
 
-def test_demo_runs_and_prints_where_the_results_are(tmp_path, capsys):
-    assert main(["demo", "--out", str(tmp_path / "demo")]) == 0
-    out = capsys.readouterr().out
-    assert "demo finished" in out and str((tmp_path / "demo").resolve()) in out
-    ds = tmp_path / "demo" / "dataset"
+def test_demo_runs_and_prints_where_the_results_are(demo_run, capsys):
+    ds = demo_run.out / "dataset"
     subs = read_table(ds, "submissions")
-    assert 350 <= len(subs) <= 500
+    assert 400 <= len(subs) <= 650
     assert len(read_table(ds, "participants")) == 97
     assert (ds / "site.geojson").exists()
-    _same_report(tmp_path / "demo" / "report", REPORT)
-    # running again replaces the earlier demo output
-    assert main(["demo", "--out", str(tmp_path / "demo")]) == 0
+    _same_report(demo_run.out / "report", REPORT)
+    # the command line, run again on the same folder, replaces the earlier demo output
+    (demo_run.out / "report" / "figures" / "stale.png").write_bytes(b"x")
+    assert main(["demo", "--out", str(demo_run.out)]) == 0
+    out = capsys.readouterr().out
+    assert "demo finished" in out and str(demo_run.out.resolve()) in out
+    assert not (demo_run.out / "report" / "figures" / "stale.png").exists()
+    _same_report(demo_run.out / "report", REPORT)
 
 
 REPORT = Path(__file__).resolve().parents[1] / "reports" / "demo-campaign"
@@ -96,7 +98,7 @@ def test_report_comparison_sees_a_changed_page(tmp_path):
 def test_demo_refuses_a_foreign_folder(tmp_path):
     (tmp_path / "x").mkdir()
     (tmp_path / "x" / "mine.txt").write_text("keep")
-    with pytest.raises(DemoError, match="not an earlier demo output"):
+    with pytest.raises(DemoError, match="not an earlier fpkit demo output"):
         run_demo(tmp_path / "x")
     assert (tmp_path / "x" / "mine.txt").read_text() == "keep"
 

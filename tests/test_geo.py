@@ -15,4 +15,4 @@ def test_round_trip_and_distances():
     # 0.001 degree of latitude here is 111.1 m (WGS 84 meridian arc)
     xx, yy = f.to_xy(43.2619, -79.9192)
     assert abs(xx) < 1e-3 and abs(yy - 111.08) < 0.05
-    assert f.to_xy(43.2609, -79.9192) == (0.0, 0.0) or np.allclose(f.to_xy(43.2609, -79.9192), 0)
+    np.testing.assert_allclose(f.to_xy(43.2609, -79.9192), (0.0, 0.0), atol=1e-9)

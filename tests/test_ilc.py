@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from fpkit.cli import main
+from fpkit.importers.ilc import IlcFormatError, floor_georef, floor_number, ingest_ilc, read_trace
 from fpkit.io import read_table
-from fpkit.io.ilc import IlcFormatError, floor_georef, floor_number, ingest_ilc, read_trace
 from fpkit.processing import labels, process
 from fpkit.processing.steps import detect_steps
 from tests.conftest import real_data

@@ -14,7 +14,7 @@ from scipy.optimize import minimize
 from fpkit import gp
 from fpkit.buildings import Building
 from fpkit.cli import main
-from fpkit.io.fingerprint_sets import (
+from fpkit.importers.fingerprint_sets import (
     FingerprintFormatError,
     import_fingerprints,
     read_uji_longterm,
@@ -497,22 +497,8 @@ def test_read_test_errors(tmp_path):
     assert t.meta["building_id"].isna().all() and np.isnan(t.meta.at[0, "x_m"])
 
 
-@pytest.fixture(scope="module")
-def demo_dataset(tmp_path_factory):
-    from pathlib import Path
-
-    from fpkit.io import ingest
-    from fpkit.processing import process
-    demo = Path(__file__).resolve().parents[1] / "datasets" / "demo-campaign"
-    ds = tmp_path_factory.mktemp("loc") / "ds"
-    ingest([demo / "uploads"], ds, site=demo / "site.geojson", config=demo / "campaign.toml",
-           progress=False)
-    process(ds, progress=False)
-    return ds, demo / "test.parquet"
-
-
 def test_demo_localization_calibrated_beats_uncalibrated(demo_dataset, tmp_path):
-    ds, test = demo_dataset
+    ds, test = demo_dataset.ds, demo_dataset.test
     cal = localize(test, train=ds, out=tmp_path / "p.parquet")
     unc = localize(test, train=ds, out=tmp_path / "q.parquet", calibrate=False)
     e1, e0 = cal.predictions["error_m"], unc.predictions["error_m"]
@@ -525,7 +511,7 @@ def test_demo_localization_calibrated_beats_uncalibrated(demo_dataset, tmp_path)
 
 
 def test_cli_localize(demo_dataset, tmp_path, capsys, monkeypatch):
-    ds, test = demo_dataset
+    ds, test = demo_dataset.ds, demo_dataset.test
     out = tmp_path / "pred.parquet"
     assert main(["localize", "--test", str(test), "--train", str(ds), "--out", str(out),
                  "--save-model", str(tmp_path / "m.npz")]) == 0

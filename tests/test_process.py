@@ -259,12 +259,9 @@ def test_empty_dataset_is_an_error(tmp_path):
 DEMO = Path(__file__).resolve().parents[1] / "datasets" / "demo-campaign"
 
 
-@pytest.fixture(scope="module")
-def demo(tmp_path_factory):
-    ds = tmp_path_factory.mktemp("demo") / "ds"
-    ingest([DEMO / "uploads"], ds, site=DEMO / "site.geojson", config=DEMO / "campaign.toml",
-           progress=False)
-    return ds, process(ds, progress=False)
+@pytest.fixture
+def demo(demo_dataset):
+    return demo_dataset.ds, demo_dataset.processed
 
 
 def test_demo_steps_and_reading_positions_recover_the_truth(demo):

@@ -8,6 +8,7 @@ Counts from ../shared/data/README.md: 1,118 files decode, 18 are copies (1,100 s
 import glob
 import os
 from collections import Counter
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -98,7 +99,9 @@ def test_every_submission_equals_a_direct_parse(campaign):
         # labels and partitions
         if m.HasField("startLocation"):
             assert s.start_lat_deg == m.startLocation.latitude
-        assert s.building_id == (m.buildingName or s.building_id)
+        # the message's building, else its folder's (<building>/<floor>/...)
+        folder = Path(os.path.relpath(f, root)).parts[0]
+        assert s.building_id == (m.buildingName or folder), f
 
 
 def test_folder_disagreements_are_kept(campaign):

@@ -14,7 +14,6 @@ import pandas as pd
 import pytest
 
 from fpkit.cli import main
-from fpkit.demo import run_demo
 from fpkit.io import read_table
 from fpkit.report import ReportError, build_report
 
@@ -36,9 +35,9 @@ document.body.setAttribute('data-check',JSON.stringify({images:im.length,shown:s
 tables:document.querySelectorAll('table').length,errors:window.__errors}));});</script>"""
 
 
-@pytest.fixture(scope="module")
-def demo(tmp_path_factory):
-    return run_demo(tmp_path_factory.mktemp("report") / "demo")
+@pytest.fixture
+def demo(demo_run):
+    return demo_run
 
 
 def test_demo_report_has_every_section_figure_and_table(demo):

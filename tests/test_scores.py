@@ -69,18 +69,13 @@ def test_scores_follow_upload_order_floors_and_weights():
                                        lb["total_score"].iloc[1] >= 30]
 
 
-def test_cli_score(tmp_path, capsys):
-    from pathlib import Path
-
+def test_cli_score(demo_dataset, demo_copy, tmp_path, capsys):
     from fpkit.io import ingest
-    from fpkit.processing import process
-    demo = Path(__file__).resolve().parents[1] / "datasets" / "demo-campaign"
-    ds = tmp_path / "ds"
-    ingest([demo / "uploads"], ds, site=demo / "site.geojson", config=demo / "campaign.toml",
-           progress=False)
-    assert main(["score", str(ds)]) == 2                    # not processed yet
+    raw = tmp_path / "raw"
+    ingest([demo_dataset.src / "uploads" / "LIB" / "1"], raw, progress=False)
+    assert main(["score", str(raw)]) == 2                   # not processed yet
     assert "run fpkit process first" in capsys.readouterr().err
-    process(ds, progress=False)
+    ds = demo_copy
     assert main(["score", str(ds), "--top", "3"]) == 0
     out = capsys.readouterr().out
     assert "participants reached 30" in out

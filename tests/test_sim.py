@@ -10,7 +10,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from fpkit.cli import main
-from fpkit.io import ingest, read_table
+from fpkit.io import read_table
 from fpkit.sim import SimConfig, SimError, simulate
 from fpkit.sim.phones import THROTTLE_N, THROTTLE_WINDOW_S
 
@@ -23,12 +23,9 @@ def truth(name: str) -> pd.DataFrame:
     return pq.read_table(DEMO / "truth" / f"{name}.parquet").to_pandas()
 
 
-@pytest.fixture(scope="module")
-def demo_ds(tmp_path_factory):
-    out = tmp_path_factory.mktemp("demo") / "ds"
-    r = ingest([DEMO / "uploads"], out, site=DEMO / "site.geojson",
-               participants=DEMO / "participants.csv", config=DEMO / "campaign.toml")
-    return out, r
+@pytest.fixture
+def demo_ds(demo_dataset):
+    return demo_dataset.ds, demo_dataset.ingest
 
 
 def _files(root: Path) -> dict[str, bytes]:
@@ -149,7 +146,9 @@ def test_test_set_shape():
 def test_thesis_sized_and_participant_groups():
     s = truth("submissions")
     ph = truth("phones")
-    assert 350 <= len(s) <= 500
+    # the thesis's campaign: 415 collection rounds (Table 6.2); simulated participants score
+    # with fpkit's own scorer and need somewhat more uploads to reach the threshold (557)
+    assert 400 <= len(s) <= 650
     parts = pd.read_csv(DEMO / "participants.csv")
     assert len(parts) == 97 and (parts.recruitment == "teaching").sum() == 17
     uploaded = s.groupby("participant_id").size()
@@ -167,7 +166,7 @@ def test_cli_simulate_and_errors(tmp_path, capsys):
     assert main(["simulate", "--out", str(tmp_path / "c"), "--config", str(cfg)]) == 0
     assert "simulated" in capsys.readouterr().out
     assert main(["simulate", "--out", str(tmp_path / "c"), "--config", str(cfg)]) == 2
-    assert "exists and is not empty" in capsys.readouterr().err
+    assert "holds an earlier fpkit simulate output; pass --overwrite" in capsys.readouterr().err
     assert main(["simulate", "--out", str(tmp_path / "c"), "--config", str(cfg),
                  "--overwrite"]) == 0
     bad = tmp_path / "bad.toml"
@@ -177,3 +176,26 @@ def test_cli_simulate_and_errors(tmp_path, capsys):
     with pytest.raises(SimError, match="n_buildings = 'two' is not of the expected kind"):
         bad.write_text("n_buildings = 'two'\n")
         SimConfig.from_toml(bad)
+
+
+def test_simulated_scores_are_the_library_scores():
+    """The simulated server scores with fpkit's scorer: the same numbers as
+    ``score_submissions`` on the same locations, in the same order."""
+    from fpkit.buildings import Building
+    from fpkit.geo import LocalFrame
+    from fpkit.scores import score_submissions
+    from fpkit.sim.campaign import _Scorer
+    from fpkit.sim.site import Building as SimBuilding
+    frame = LocalFrame(43.26, -79.92)
+    sb = SimBuilding("B", "Hall", frame, 40.0, 20.0, [1])
+    rng = np.random.default_rng(3)
+    locs = {f"s{i}": rng.uniform([0, 0], [40, 20], (int(rng.integers(1, 6)), 2))
+            for i in range(8)}
+    scorer = _Scorer()
+    sim = [scorer.score(sb, 1, locs[f"s{i}"], 1.0) for i in range(8)]
+    b = Building("B", "Hall", (1,), frame, np.array([[0, 0], [40, 0], [40, 20], [0, 20.0]]))
+    subs = pd.DataFrame({"submission_id": list(locs), "participant_id": "p", "building_id": "B",
+                         "floor": 1, "mode": "point", "start_ms": np.arange(8.0)})
+    lib = score_submissions(subs, locs, {"B": b}).scores.set_index("submission_id")
+    np.testing.assert_allclose(sim, lib.loc[list(locs), "score"].to_numpy(), rtol=1e-10)
+    assert sim[0] > 0

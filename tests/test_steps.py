@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from fpkit.io.oxford import read_recording, read_validation_set
+from fpkit.importers.oxford import read_recording, read_validation_set
 from fpkit.processing.steps import detect_steps, walking_runs
 from tests.conftest import real_data
 

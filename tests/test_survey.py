@@ -13,6 +13,7 @@ import pytest
 from fpkit import gp
 from fpkit.buildings import Building
 from fpkit.cli import main
+from fpkit.survey import plan
 from fpkit.survey.graph import FloorGraph, GraphError, graph_from_json, grid_graph
 from fpkit.survey.planners import (
     GAParams,
@@ -22,7 +23,6 @@ from fpkit.survey.planners import (
     crossover,
     held_karp,
     mutate,
-    plan,
     plan_walkers,
 )
 from fpkit.survey.utility import PathUtility, walk_samples
@@ -204,8 +204,39 @@ def test_every_planner_keeps_the_constraints_and_seeds_repeat():
             assert q.walk == p.walk
     ex = plan(pr, "exact")
     ga = plan(pr, "ga", seed=1, population=60, generations=40)
-    gr = plan(pr, "greedy")
-    assert ex.optimal and ex.gain_nats >= max(ga.gain_nats, gr.gain_nats) - 1e-9
+    assert ex.optimal and ex.gain_nats >= ga.gain_nats - 1e-9
+
+
+def _all_walks(g: FloorGraph, s: int, t: int, budget: float) -> list[list[int]]:
+    """Every walk s -> t of length <= budget (vertices may repeat), by depth-first search."""
+    nbrs = {v: [] for v in range(g.n)}
+    for (a, b), w in zip(g.edges.tolist(), g.length_m.tolist()):
+        nbrs[a].append((b, w))
+        nbrs[b].append((a, w))
+    out, stack = [], [([s], 0.0)]
+    while stack:
+        walk, length = stack.pop()
+        if walk[-1] == t and len(walk) > 1:
+            out.append(walk)
+        for v, w in nbrs[walk[-1]]:
+            if length + w <= budget + 1e-9:
+                stack.append((walk + [v], length + w))
+    return out
+
+
+def test_exact_planner_finds_the_best_of_every_walk():
+    """On a graph small enough to enumerate every walk within the budget, the exact planner's
+    walk has the largest gain of all of them (not only of the heuristics' walks)."""
+    g = grid(3, 3)
+    u = PathUtility(g, pilot_xy=np.array([[5.0, 0.0]]), **KW)
+    pr = SurveyProblem(g, 0, 0, 15.0, u)
+    walks = _all_walks(g, 0, 0, 15.0)
+    assert len(walks) > 50
+    best = max(u.gains(walks))
+    ex = plan(pr, "exact")
+    assert ex.optimal
+    assert ex.gain_nats == pytest.approx(best, rel=1e-9)
+    assert plan(pr, "greedy").gain_nats <= best + 1e-9
 
 
 def test_ga_operators():
@@ -247,6 +278,11 @@ def test_several_walkers_from_depots():
             assert g.walk_length(w) <= b + 1e-9
         assert p.gain_nats == pytest.approx(u.joint_gain(p.walks))
         assert sum(p.walk_gains) == pytest.approx(p.gain_nats)
+        # the gain of both walks, from the dense GP formula instead of the planner's utility
+        samples = np.vstack([walk_samples(g, w, u.spacing_m) for w in p.walks])
+        dense = gp.mutual_information(u.target_xy, samples, **KW, given_xy=u.pilot_xy
+                                      if len(u.pilot_xy) else None)
+        assert p.gain_nats == pytest.approx(dense, rel=1e-6)
     again = plan_walkers(g, u, [0, 17], budgets, depots, method="joint-ga", params=params,
                          seed=2)
     assert again.walks == joint.walks
@@ -330,16 +366,8 @@ def test_cli_plan_survey_errors(tmp_path, capsys):
     assert "walk.json: not valid JSON" in capsys.readouterr().err
 
 
-def test_cli_plan_survey_on_a_dataset_floor(tmp_path, capsys):
-    from pathlib import Path
-
-    from fpkit.io import ingest
-    from fpkit.processing import process
-    demo = Path(__file__).resolve().parents[1] / "datasets" / "demo-campaign"
-    ds = tmp_path / "ds"
-    ingest([demo / "uploads" / "LIB"], ds, site=demo / "site.geojson",
-           config=demo / "campaign.toml", progress=False)
-    process(ds, progress=False)
+def test_cli_plan_survey_on_a_dataset_floor(demo_dataset, tmp_path, capsys):
+    ds, demo = demo_dataset.ds, demo_dataset.src
     out = tmp_path / "plan"
     assert main(["plan-survey", str(ds), "--building", "LIB", "--floor", "2", "--budget", "40",
                  "--spacing", "5", "--method", "greedy", "--out", str(out)]) == 0

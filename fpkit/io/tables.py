@@ -296,7 +296,7 @@ READING_LABELS = Table(
 
 VALIDITY = Table(
     "validity",
-    "one row per submission: the validity filters of SCIENCE.md sec. 7 and what they measured",
+    "one row per submission: the validity filters of docs/science.md sec. 7 and what they measured",
     (
         Column("submission_id", pa.string(), "", "the upload", nullable=False),
         Column("participant_id", pa.string(), "", "the participant", nullable=False),
@@ -332,7 +332,7 @@ VALIDITY = Table(
 FINGERPRINTS = Table(
     "fingerprints",
     "one row per located fingerprint: a point upload's scans averaged, or one scan of a path "
-    "upload placed at its readings' mean arrival time (SCIENCE.md sec. 4)",
+    "upload placed at its readings' mean arrival time (docs/science.md sec. 4)",
     (
         Column("fp_id", pa.string(), "", "`<submission_id>-p` (point) or "
                "`<submission_id>-<scan_num>` (path)", nullable=False),

@@ -1,4 +1,5 @@
-"""Reference grids, the building/floor classifier and the shared prediction bookkeeping."""
+"""The building/floor classifier and the shared prediction bookkeeping (reference grids:
+:func:`fpkit.buildings.reference_grid`)."""
 
 from __future__ import annotations
 
@@ -6,29 +7,9 @@ import numpy as np
 import pandas as pd
 from sklearn.base import BaseEstimator
 
-from fpkit.buildings import Building
 from fpkit.localize.data import FingerprintSet, LocalizeError
 
 FloorKey = tuple[str, int]
-
-
-def reference_grid(building: Building, spacing_m: float = 1.0) -> np.ndarray:
-    """Points every ``spacing_m`` metres inside the building's perimeter, shape (g, 2).
-
-    The lattice is anchored at the perimeter's bounding-box corner plus half a spacing.
-    """
-    if spacing_m <= 0:
-        raise ValueError("grid spacing must be positive")
-    x0, y0, x1, y1 = building.bounds()
-    xs = np.arange(x0 + spacing_m / 2, x1, spacing_m)
-    ys = np.arange(y0 + spacing_m / 2, y1, spacing_m)
-    gx, gy = np.meshgrid(xs, ys)
-    pts = np.column_stack([gx.ravel(), gy.ravel()])
-    inside = building.contains(pts[:, 0], pts[:, 1])
-    if not inside.any():
-        raise LocalizeError(f"building {building.building_id!r}: no {spacing_m} m grid point "
-                            f"inside its perimeter")
-    return pts[inside]
 
 
 def floor_keys(meta: pd.DataFrame) -> list[FloorKey | None]:

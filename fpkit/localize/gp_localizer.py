@@ -64,7 +64,7 @@ import pandas as pd
 from sklearn.base import BaseEstimator
 
 from fpkit import gp
-from fpkit.buildings import Building
+from fpkit.buildings import Building, reference_grid
 from fpkit.localize.base import assemble
 from fpkit.localize.calibration import (
     FixedTransformLikelihood,
@@ -73,7 +73,7 @@ from fpkit.localize.calibration import (
     unheard_logprob,
 )
 from fpkit.localize.data import FingerprintSet, LocalizeError, NoTrainingDataError
-from fpkit.localize.floors import FloorClassifier, floor_keys, reference_grid, resolve_floors
+from fpkit.localize.floors import FloorClassifier, floor_keys, resolve_floors
 from fpkit.progress import progress_bar
 
 log = logging.getLogger(__name__)

@@ -17,7 +17,7 @@ log = logging.getLogger(__name__)
 def build_fingerprints(subs: pd.DataFrame, xy: pd.DataFrame, wifi: pd.DataFrame,
                        reading_labels: pd.DataFrame, validity: pd.DataFrame,
                        steps: pd.DataFrame) -> tuple[pd.DataFrame, pd.DataFrame]:
-    """Fingerprints and their RSS (SCIENCE.md sec. 4).
+    """Fingerprints and their RSS (docs/science.md sec. 4).
 
     Point uploads: every reading between the start and the end of the collection, averaged per
     access point (mean dBm over the scans that heard it) into one fingerprint at the point label.

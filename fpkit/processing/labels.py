@@ -1,5 +1,5 @@
 """Path-label inference: where a walker was along a marked path, from its step times
-(SCIENCE.md sec. 4, thesis Sec. 6.1.4 and 6.3.2).
+(docs/science.md sec. 4, thesis Sec. 6.1.4 and 6.3.2).
 
 Model
 -----

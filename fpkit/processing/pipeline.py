@@ -5,11 +5,11 @@ Adds (or replaces, on a re-run) the derived tables ``steps``, ``reading_labels``
 touched. Column meanings: :mod:`fpkit.io.tables`. Each stage is a function of DataFrames that a
 notebook can call on its own:
 
-- :func:`submission_steps` (SCIENCE.md sec. 4): steps from the accelerometer where an upload has
-  one (:func:`fpkit.processing.steps.detect_steps`), else the phone's own step events;
+- :func:`submission_steps` (docs/science.md sec. 4): steps from the accelerometer where an
+  upload has one (:func:`fpkit.processing.steps.detect_steps`), else the phone's own step events;
 - :func:`label_readings`: positions of a path upload's readings along its path from the steps
   (:func:`fpkit.positions_along_path`); stale readings marked;
-- :func:`check_validity` (SCIENCE.md sec. 7);
+- :func:`check_validity` (docs/science.md sec. 7);
 - :func:`build_fingerprints`: point uploads' scans averaged into one fingerprint, path uploads
   one fingerprint per scan at its readings' mean arrival time.
 """

@@ -1,4 +1,4 @@
-"""Step detection from the accelerometer (SCIENCE.md sec. 4).
+"""Step detection from the accelerometer (docs/science.md sec. 4).
 
 A step event is the start of the swing phase of either foot. The detector works on the magnitude
 of the acceleration (so the phone's orientation does not matter), resampled onto a uniform
@@ -12,11 +12,9 @@ stride times (two steps, left + right, which need not be equal: a phone in a bac
 keeps a phone being picked up, shaken or put in a pocket from counting, and a still phone gives
 no peak above ``min_prominence``.
 
-Measured on the Oxford step-counter validation set (``benchmarks/steps.py``): 0.37% mean absolute
-count error at the recordings' 100 Hz and at most 0.75% at every rate from 15 to 100 Hz, no phone
-position above 2.0% (published algorithm on the same recordings: 6.67%; the phone's hardware
-counter: 0.97%). The detected events come a median 40-110 ms before the ground-truth device's
-step marks (0 ms for one back-pocket recording).
+``benchmarks/steps.py`` measures the count error and the timing of the detected events against
+the Oxford step-counter validation set's ground truth, at the recordings' own rate and
+resampled down to 15 Hz (the README quotes the figures).
 """
 
 from __future__ import annotations

@@ -20,7 +20,7 @@ def check_validity(subs: pd.DataFrame, xy: pd.DataFrame, wifi: pd.DataFrame,
                    steps: pd.DataFrame, buildings: dict[str, Building], *,
                    params: ValidityParams = ValidityParams(),
                    campus_ssids: tuple[str, ...] = ()) -> pd.DataFrame:
-    """The validity filters of SCIENCE.md sec. 7 (thesis Sec. 6.4.1), one row per submission.
+    """The validity filters of docs/science.md sec. 7 (thesis Sec. 6.4.1), one row per submission.
 
     - ``outside_building``: the point, start or end label lies more than
       ``params.outside_tolerance_m`` outside the building's perimeter (or the building has none

@@ -22,7 +22,6 @@ from __future__ import annotations
 import datetime as dt
 import logging
 import os
-import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -44,11 +43,11 @@ from fpkit.errors import ReportError  # noqa: F401 (re-exported)
 from fpkit.io import dataset as dsio
 from fpkit.io.config import CampaignConfig, dataset_config
 from fpkit.localize.evaluate import error_table, summarize
+from fpkit.outputs import prepare_output_dir
 from fpkit.report.html import Page
 from fpkit.scores import leaderboard, score_submissions, survey_locations
 
 log = logging.getLogger(__name__)
-MARKER = ".fpkit-report"
 
 TABLE_62_ROWS = (("uploads", "uploads"), ("scans", "scans"), ("fingerprints", "fingerprints"),
                  ("scan_time_h", "scan time (h)"), ("buildings", "buildings"),
@@ -83,24 +82,10 @@ def _shown(path: Path) -> str:
 
 
 def _prepare_out(out: Path, overwrite: bool) -> None:
-    if out.exists() and not out.is_dir():
-        raise ReportError(f"{out} exists and is not a folder")
-    if out.is_dir() and any(out.iterdir()):
-        if not (out / MARKER).exists():
-            raise ReportError(f"{out} is not empty and not an earlier fpkit report; not "
-                              f"touching it (choose another --out)")
-        if not overwrite:
-            raise ReportError(f"{out} holds an earlier fpkit report; pass --overwrite "
-                              f"(overwrite=True) to replace it")
-        for name in ("index.html", "figures", "tables"):
-            p = out / name
-            if p.is_dir():
-                shutil.rmtree(p)
-            elif p.exists():
-                p.unlink()
+    prepare_output_dir(out, command="report", overwrite=overwrite, error=ReportError,
+                       clear=("index.html", "figures", "tables"))
     (out / "figures").mkdir(parents=True, exist_ok=True)
     (out / "tables").mkdir(parents=True, exist_ok=True)
-    (out / MARKER).write_text("written by fpkit report; replaced by the next report here\n")
 
 
 def _window_text(cfg: CampaignConfig, start: str | None, end: str | None) -> str:
@@ -149,6 +134,280 @@ def _choose_path(valid_sel: pd.DataFrame, fp: pd.DataFrame, buildings) -> str | 
         return None
     n = fp[fp["submission_id"].isin(paths["submission_id"])].groupby("submission_id").size()
     return None if n.empty else str(n.sort_values(ascending=False, kind="stable").index[0])
+
+
+@dataclass
+class _Campaign:
+    """What the report covers, selected and scored once; each section reads from it."""
+
+    path: Path
+    config: CampaignConfig
+    tz: str
+    sel: pd.DataFrame            # covered uploads (submissions rows)
+    excluded: pd.DataFrame       # uploads left out, with their reason
+    val: pd.DataFrame            # validity of the covered uploads
+    validity: pd.DataFrame       # validity of every upload
+    valid_sel: pd.DataFrame      # covered valid uploads
+    fp: pd.DataFrame             # fingerprints of covered uploads
+    fpv: pd.DataFrame            # fingerprints of covered valid uploads
+    steps: pd.DataFrame
+    participants: pd.DataFrame
+    buildings: dict
+    scored: object               # fpkit.scores.ScoreResult of the covered valid uploads
+    sc: pd.DataFrame             # its scores
+    lb: pd.DataFrame             # leaderboard
+    threshold: float
+    psum: pd.DataFrame           # participant summary
+    no_subs: pd.DataFrame        # registered participants without an upload
+    pred: pd.DataFrame | None    # localization predictions
+    predictions: str | os.PathLike | None
+    max_heatmaps: int
+    summary: dict = field(default_factory=dict)
+
+
+class _Writer:
+    """The page being built and the figure (PNG) and table (CSV) files beside it."""
+
+    def __init__(self, out: Path, page: Page):
+        self.out, self.page = out, page
+        self.figs: dict[str, Path] = {}
+        self.tables: dict[str, Path] = {}
+
+    def fig(self, name: str, fig) -> Path:
+        p = self.out / "figures" / f"{name}.png"
+        F.save(fig, p)
+        self.figs[name] = p
+        return p
+
+    def table(self, name: str, df: pd.DataFrame, index: bool = True) -> None:
+        p = self.out / "tables" / f"{name}.csv"
+        df.to_csv(p, index=index)
+        self.tables[name] = p
+
+
+def _section_summary(c: _Campaign, w: _Writer) -> dict:
+    """Summary."""
+    page, save_table = w.page, w.table
+    sel = c.sel
+    excluded = c.excluded
+    val = c.val
+    valid_sel = c.valid_sel
+    fpv = c.fpv
+    sc = c.sc
+    lb = c.lb
+    no_subs = c.no_subs
+    pred = c.pred
+    km = float(val.loc[val["valid"] & (val["mode"] == "path"), "path_length_m"].sum() / 1000)
+    summary = {"participants": int(sel["participant_id"].nunique()), "uploads": len(sel),
+               "valid": len(valid_sel), "fingerprints": len(fpv), "km_walked": km,
+               "excluded": len(excluded), "scored": len(sc),
+               "rewarded": int(lb["rewarded"].sum()) if len(lb) else 0}
+    page.section("Summary", "summary")
+    cards = [("participants with uploads", f"{summary['participants']}"),
+             ("uploads", f"{len(sel):,} ({int((sel['mode'] == 'path').sum())} path / "
+                         f"{int((sel['mode'] == 'point').sum())} point)"),
+             ("valid uploads",
+              f"{len(valid_sel):,} ({100 * len(valid_sel) / max(len(sel), 1):.1f}%)"),
+             ("fingerprints (valid uploads)", f"{len(fpv):,}"),
+             ("km walked (valid paths)", f"{km:.2f}"),
+             ("participants reaching the reward", f"{summary['rewarded']} of {len(lb)}")]
+    if pred is not None and "error_m" in pred and pred["error_m"].notna().any():
+        s = summarize(pred["error_m"])
+        cards.append(("localization mean / 80th pct error", f"{s['mean_m']:.2f} / "
+                                                           f"{s['p80_m']:.2f} m"))
+    page.cards(cards)
+    lines = [f"{len(sel):,} uploads from {summary['participants']} participants in "
+             f"{sel['building_id'].nunique()} buildings are covered"]
+    if len(excluded):
+        why = excluded["reason"].value_counts()
+        lines.append("left out: " + ", ".join(f"{n} {r}" for r, n in why.items()))
+    if len(no_subs):
+        lines.append(f"{len(no_subs)} registered participants have no upload in this window "
+                     "(reported apart, not averaged in)")
+    page.text("; ".join(lines) + ".")
+    if len(excluded):
+        ex = excluded.groupby("reason").agg(uploads=("submission_id", "size"),
+                                            participants=("participant_id", "nunique"))
+        save_table("excluded_uploads", ex)
+    return summary
+
+
+def _section_tables(c: _Campaign, w: _Writer) -> None:
+    """Tables 6.2 (data collected) and 6.5 (validity)."""
+    page, save_table = w.page, w.table
+    sel, val, validity, fp = c.sel, c.val, c.validity, c.fp
+    page.section("Data collected (Table 6.2)", "table-6-2")
+    t62 = _table_62(sel, validity, fp)
+    page.table(t62)
+    save_table("table_6_2", t62)
+    page.text("Scans and scan time count every covered upload; fingerprints are one per point "
+              "upload and one per scan of a path upload; km walked sums the labelled path "
+              "lengths (start to end, through any turn points).", "note")
+
+    page.section("Validity (Table 6.5)", "table-6-5")
+    t65 = validity_summary(val).set_index("check")
+    t65["share"] = (100 * t65["share"]).round(1).astype(str) + "%"
+    n_paths, n_points = int((val["mode"] == "path").sum()), int((val["mode"] == "point").sum())
+    page.table(t65)
+    page.text(f"An upload can fail several checks. Shares are of all {len(val)} covered uploads "
+              f"({n_paths} paths, {n_points} points): abnormal walking applies to paths, "
+              "motion during collection to points.", "note")
+    save_table("table_6_5", t65)
+
+
+def _section_scores(c: _Campaign, w: _Writer) -> None:
+    """Contribution scores, Fig. 6.6 and the leaderboard."""
+    page, save_fig, save_table = w.page, w.fig, w.table
+    config, sc, lb, threshold = c.config, c.sc, c.lb, c.threshold
+    page.section("Contribution scores", "scores")
+    p = save_fig("fig_6_6_scores", F.scores_figure(lb, threshold))
+    page.figure(p, f"Fig. 6.6: total score (6.1.1) per participant over the {len(sc)} valid, "
+                   f"located uploads, with the reward threshold {threshold:g}.", "scores")
+    sp = config.scoring
+    med = sc.groupby("mode")["score"].median()
+    where = 'step events' if sp.path_locations == 'steps' else 'scan positions'
+    page.text(f"Each upload is scored given every earlier scored upload on its floor: a "
+              f"{sp.grid_m:g} m "
+              f"grid, sf2 = {sp.variance:g} dBm^2, length scale {sp.lengthscale_m:g} m, sn2 = "
+              f"{sp.noise:g} dBm^2, beta {sp.beta_point:g} (point) / {sp.beta_path:g} (path); a "
+              f"path's locations are its {where}. "
+              f"Median score of a path {med.get('path', float('nan')):.2f}, of a point "
+              f"{med.get('point', float('nan')):.2f}.", "note")
+    lbv = lb.copy()
+    lbv.index = np.arange(1, len(lbv) + 1)
+    lbv.index.name = "rank"
+    lbv["total_score"] = lbv["total_score"].round(2)
+    page.heading("Leaderboard")
+    page.table(lbv, sortable=True, scroll=True)
+    save_table("leaderboard", lbv)
+    save_table("scores", sc, index=False)
+
+
+def _section_behaviour(c: _Campaign, w: _Writer) -> None:
+    """Participant behaviour: Tables 6.3, 6.4, the participants, Fig. 6.5."""
+    page, save_fig, save_table = w.page, w.fig, w.table
+    tz, sel, participants, psum, no_subs = c.tz, c.sel, c.participants, c.psum, c.no_subs
+    page.section("Participant behaviour (Tables 6.3, 6.4)", "behaviour")
+    t63 = score_group_table(psum)
+    t63.index.name = "Table 6.3"
+    page.heading("By score group (Low 0 < s < 10, Borderline 30-35, High > 45)")
+    page.table(t63)
+    save_table("table_6_3", t63)
+    if psum["recruitment"].notna().any():
+        t64 = recruitment_table(psum)
+        t64.index.name = "Table 6.4"
+        page.heading("By recruitment")
+        page.table(t64)
+        save_table("table_6_4", t64)
+    else:
+        page.text("Table 6.4 (by recruitment) needs participants.csv with a recruitment column; "
+                  "this dataset has none.", "note")
+    if psum["registered_at_ms"].isna().all():
+        page.text("No registration times are known, so T_r2fs (registration to first upload) "
+                  "is not available.", "note")
+    page.heading("Participants")
+    pv = _participants_view(psum, tz)
+    page.table(pv, sortable=True, scroll=True)
+    save_table("participants", psum, index=False)
+    if len(no_subs):
+        save_table("participants_without_uploads", no_subs, index=False)
+    p = save_fig("fig_6_5_registrations", F.registrations_figure(
+        sel, participants if len(participants) else None, tz))
+    page.figure(p, "Fig. 6.5: participants over time.", "registrations over time")
+
+
+def _section_fingerprints(c: _Campaign, w: _Writer) -> None:
+    """Fingerprints: Figs. 6.8-6.10."""
+    page, save_fig, save_table = w.page, w.fig, w.table
+    tz, sel, fpv = c.tz, c.sel, c.fpv
+    page.section("Fingerprints (Figs. 6.8-6.10)", "fingerprints")
+    p = save_fig("fig_6_8_fingerprints", F.fingerprints_figure(fpv, tz))
+    page.figure(p, "Fig. 6.8: fingerprints of valid uploads over time and per participant.",
+                "fingerprints over time and per participant")
+    p = save_fig("fig_6_9_devices", F.devices_figure(fpv, sel))
+    page.figure(p, "Fig. 6.9: fingerprints by device model and Android API level (API 28 "
+                   "throttles Wi-Fi scans to 4 per 2 minutes).", "devices")
+    p = save_fig("fig_6_10_buildings", F.buildings_figure(fpv))
+    page.figure(p, "Fig. 6.10: fingerprints by building.", "fingerprints by building")
+    by_b = fpv.groupby([fpv["building_id"].astype(str), "mode"]).size().unstack(fill_value=0)
+    by_b.index.name = "building"
+    save_table("fingerprints_by_building", by_b)
+
+
+def _section_heatmaps(c: _Campaign, w: _Writer) -> None:
+    """Survey locations: Fig. 6.7 and the heatmaps."""
+    page, save_fig = w.page, w.fig
+    path = c.path
+    config = c.config
+    valid_sel = c.valid_sel
+    fpv = c.fpv
+    steps = c.steps
+    buildings = c.buildings
+    scored = c.scored
+    sc = c.sc
+    max_heatmaps = c.max_heatmaps
+    page.section("Survey locations and heatmaps", "heatmaps")
+    sid = _choose_path(valid_sel, fpv, buildings)
+    if sid is not None:
+        r = valid_sel.set_index("submission_id").loc[sid]
+        b = buildings[str(r["building_id"])]
+        from fpkit.processing import label_xy
+        lab = label_xy(valid_sel[valid_sel["submission_id"] == sid], buildings,
+                       dsio.read_table(path, "waypoints"))
+        poly = lab.iloc[0]["path_xy"] if "path_xy" in lab else None
+        if poly is None or len(poly) < 2:
+            poly = np.array([[lab.iloc[0]["start_x_m"], lab.iloc[0]["start_y_m"]],
+                             [lab.iloc[0]["end_x_m"], lab.iloc[0]["end_y_m"]]])
+        st = steps[(steps["submission_id"] == sid)].dropna(subset=["x_m"])
+        f = fpv[fpv["submission_id"] == sid]
+        floor = None if pd.isna(r["floor"]) else int(r["floor"])
+        where = "no floor named" if floor is None else f"floor {floor}"
+        p = save_fig("fig_6_7_path", F.path_positions_figure(
+            b, floor, np.asarray(poly, float), st[["x_m", "y_m"]].to_numpy(float),
+            f[["x_m", "y_m"]].to_numpy(float),
+            title=f"{b.name}, {where}: scan positions of path upload {sid}"))
+        page.figure(p, f"Fig. 6.7: the valid path upload with the most fingerprints ({len(f)}),"
+                       " its step events and its scan positions (from the step clock).",
+                    "a path upload's scan positions")
+    counts = sc.groupby(["building_id", "floor"]).size().sort_values(ascending=False,
+                                                                      kind="stable")
+    shown = list(counts.index[:max_heatmaps])
+    for bid, floor in shown:
+        grid, var = scored.heatmaps[(bid, floor)]
+        b = buildings[bid]
+        name = f"heatmap_{bid}_{floor}".replace("/", "_")
+        p = save_fig(name, F.heatmap_plot(grid, var, b, floor,
+                                        prior_variance=config.scoring.variance,
+                                        locations=scored.locations[(bid, floor)]))
+        page.figure(p, f"Heatmap, {b.name} floor {floor}: posterior standard deviation of the "
+                       f"radio field given the {int(counts[(bid, floor)])} scored uploads' "
+                       f"survey locations (prior {np.sqrt(config.scoring.variance):.2f} dB).",
+                    f"heatmap {bid} {floor}")
+    if len(counts) > len(shown):
+        page.text(f"Heatmaps of the {len(shown)} floors with the most scored uploads are shown, "
+                  f"of {len(counts)}; fpkit score --heatmaps DIR writes them all.", "note")
+    if len(counts) == 0:
+        page.text("No valid, located upload to draw a heatmap from.", "note")
+
+
+def _section_localization(c: _Campaign, w: _Writer) -> None:
+    """Localization: Table 6.7 and the error CDF (with predictions)."""
+    page, save_fig, save_table = w.page, w.fig, w.table
+    pred, predictions = c.pred, c.predictions
+    if pred is not None:
+        page.section("Localization (Table 6.7)", "localization")
+        if "error_m" in pred and pred["error_m"].notna().any():
+            dev = pred["device_model"] if "device_model" in pred else None
+            t67 = error_table(pred, dev)
+            t67.index.name = "building/floor"
+            page.table(t67.round(2))
+            save_table("table_6_7", t67)
+            p = save_fig("localization_cdf",
+                         F.error_cdf_plot({"predictions": pred["error_m"].to_numpy()}))
+            page.figure(p, f"Localization error CDF of {Path(predictions).name}.",
+                        "localization error CDF")
+        else:
+            page.text(f"{predictions} has no truth (error_m), so no errors to report.", "note")
 
 
 def build_report(dataset: str | os.PathLike, out: str | os.PathLike, *,
@@ -225,206 +484,25 @@ def build_report(dataset: str | os.PathLike, out: str | os.PathLike, *,
                                         tz=tz)
 
     _prepare_out(out, overwrite)
-    figs, tabs = {}, {}
     page = Page(f"Campaign report: {info.name}",
                 f"dataset {_shown(path)} · window {_window_text(config, start_date, end_date)}"
                 f" · generated {dt.datetime.now(dt.UTC):%Y-%m-%d %H:%M} UTC by fpkit "
                 f"{__version__}")
-
-    def save_fig(name: str, fig) -> Path:
-        p = out / "figures" / f"{name}.png"
-        F.save(fig, p)
-        figs[name] = p
-        return p
-
-    def save_table(name: str, df: pd.DataFrame, index: bool = True) -> None:
-        p = out / "tables" / f"{name}.csv"
-        df.to_csv(p, index=index)
-        tabs[name] = p
-
-    # ---- summary -------------------------------------------------------------------------
-    km = float(val.loc[val["valid"] & (val["mode"] == "path"), "path_length_m"].sum() / 1000)
-    summary = {"participants": int(sel["participant_id"].nunique()), "uploads": len(sel),
-               "valid": len(valid_sel), "fingerprints": len(fpv), "km_walked": km,
-               "excluded": len(excluded), "scored": len(sc),
-               "rewarded": int(lb["rewarded"].sum()) if len(lb) else 0}
-    page.section("Summary", "summary")
-    cards = [("participants with uploads", f"{summary['participants']}"),
-             ("uploads", f"{len(sel):,} ({int((sel['mode'] == 'path').sum())} path / "
-                         f"{int((sel['mode'] == 'point').sum())} point)"),
-             ("valid uploads",
-              f"{len(valid_sel):,} ({100 * len(valid_sel) / max(len(sel), 1):.1f}%)"),
-             ("fingerprints (valid uploads)", f"{len(fpv):,}"),
-             ("km walked (valid paths)", f"{km:.2f}"),
-             ("participants reaching the reward", f"{summary['rewarded']} of {len(lb)}")]
-    if pred is not None and "error_m" in pred and pred["error_m"].notna().any():
-        s = summarize(pred["error_m"])
-        cards.append(("localization mean / 80th pct error", f"{s['mean_m']:.2f} / "
-                                                           f"{s['p80_m']:.2f} m"))
-    page.cards(cards)
-    lines = [f"{len(sel):,} uploads from {summary['participants']} participants in "
-             f"{sel['building_id'].nunique()} buildings are covered"]
-    if len(excluded):
-        why = excluded["reason"].value_counts()
-        lines.append("left out: " + ", ".join(f"{n} {r}" for r, n in why.items()))
-    if len(no_subs):
-        lines.append(f"{len(no_subs)} registered participants have no upload in this window "
-                     "(reported apart, not averaged in)")
-    page.text("; ".join(lines) + ".")
-    if len(excluded):
-        ex = excluded.groupby("reason").agg(uploads=("submission_id", "size"),
-                                            participants=("participant_id", "nunique"))
-        save_table("excluded_uploads", ex)
-
-    # ---- Tables 6.2, 6.5 ----------------------------------------------------------------
-    page.section("Data collected (Table 6.2)", "table-6-2")
-    t62 = _table_62(sel, validity, fp)
-    page.table(t62)
-    save_table("table_6_2", t62)
-    page.text("Scans and scan time count every covered upload; fingerprints are one per point "
-              "upload and one per scan of a path upload; km walked sums the labelled path "
-              "lengths (start to end, through any turn points).", "note")
-
-    page.section("Validity (Table 6.5)", "table-6-5")
-    t65 = validity_summary(val).set_index("check")
-    t65["share"] = (100 * t65["share"]).round(1).astype(str) + "%"
-    n_paths, n_points = int((val["mode"] == "path").sum()), int((val["mode"] == "point").sum())
-    page.table(t65)
-    page.text(f"An upload can fail several checks. Shares are of all {len(val)} covered uploads "
-              f"({n_paths} paths, {n_points} points): abnormal walking applies to paths, "
-              "motion during collection to points.", "note")
-    save_table("table_6_5", t65)
-
-    # ---- scores ---------------------------------------------------------------------------
-    page.section("Contribution scores", "scores")
-    p = save_fig("fig_6_6_scores", F.scores_figure(lb, threshold))
-    page.figure(p, f"Fig. 6.6: total score (6.1.1) per participant over the {len(sc)} valid, "
-                   f"located uploads, with the reward threshold {threshold:g}.", "scores")
-    sp = config.scoring
-    med = sc.groupby("mode")["score"].median()
-    where = 'step events' if sp.path_locations == 'steps' else 'scan positions'
-    page.text(f"Each upload is scored given every earlier scored upload on its floor: a "
-              f"{sp.grid_m:g} m "
-              f"grid, sf2 = {sp.variance:g} dBm^2, length scale {sp.lengthscale_m:g} m, sn2 = "
-              f"{sp.noise:g} dBm^2, beta {sp.beta_point:g} (point) / {sp.beta_path:g} (path); a "
-              f"path's locations are its {where}. "
-              f"Median score of a path {med.get('path', float('nan')):.2f}, of a point "
-              f"{med.get('point', float('nan')):.2f}.", "note")
-    lbv = lb.copy()
-    lbv.index = np.arange(1, len(lbv) + 1)
-    lbv.index.name = "rank"
-    lbv["total_score"] = lbv["total_score"].round(2)
-    page.heading("Leaderboard")
-    page.table(lbv, sortable=True, scroll=True)
-    save_table("leaderboard", lbv)
-    save_table("scores", sc, index=False)
-
-    # ---- behaviour ------------------------------------------------------------------------
-    page.section("Participant behaviour (Tables 6.3, 6.4)", "behaviour")
-    t63 = score_group_table(psum)
-    t63.index.name = "Table 6.3"
-    page.heading("By score group (Low 0 < s < 10, Borderline 30-35, High > 45)")
-    page.table(t63)
-    save_table("table_6_3", t63)
-    if psum["recruitment"].notna().any():
-        t64 = recruitment_table(psum)
-        t64.index.name = "Table 6.4"
-        page.heading("By recruitment")
-        page.table(t64)
-        save_table("table_6_4", t64)
-    else:
-        page.text("Table 6.4 (by recruitment) needs participants.csv with a recruitment column; "
-                  "this dataset has none.", "note")
-    if psum["registered_at_ms"].isna().all():
-        page.text("No registration times are known, so T_r2fs (registration to first upload) "
-                  "is not available.", "note")
-    page.heading("Participants")
-    pv = _participants_view(psum, tz)
-    page.table(pv, sortable=True, scroll=True)
-    save_table("participants", psum, index=False)
-    if len(no_subs):
-        save_table("participants_without_uploads", no_subs, index=False)
-    p = save_fig("fig_6_5_registrations", F.registrations_figure(
-        sel, participants if len(participants) else None, tz))
-    page.figure(p, "Fig. 6.5: participants over time.", "registrations over time")
-
-    # ---- fingerprints ---------------------------------------------------------------------
-    page.section("Fingerprints (Figs. 6.8-6.10)", "fingerprints")
-    p = save_fig("fig_6_8_fingerprints", F.fingerprints_figure(fpv, tz))
-    page.figure(p, "Fig. 6.8: fingerprints of valid uploads over time and per participant.",
-                "fingerprints over time and per participant")
-    p = save_fig("fig_6_9_devices", F.devices_figure(fpv, sel))
-    page.figure(p, "Fig. 6.9: fingerprints by device model and Android API level (API 28 "
-                   "throttles Wi-Fi scans to 4 per 2 minutes).", "devices")
-    p = save_fig("fig_6_10_buildings", F.buildings_figure(fpv))
-    page.figure(p, "Fig. 6.10: fingerprints by building.", "fingerprints by building")
-    by_b = fpv.groupby([fpv["building_id"].astype(str), "mode"]).size().unstack(fill_value=0)
-    by_b.index.name = "building"
-    save_table("fingerprints_by_building", by_b)
-
-    # ---- one path, heatmaps -------------------------------------------------------------
-    page.section("Survey locations and heatmaps", "heatmaps")
-    sid = _choose_path(valid_sel, fpv, buildings)
-    if sid is not None:
-        r = valid_sel.set_index("submission_id").loc[sid]
-        b = buildings[str(r["building_id"])]
-        from fpkit.processing import label_xy
-        lab = label_xy(valid_sel[valid_sel["submission_id"] == sid], buildings,
-                       dsio.read_table(path, "waypoints"))
-        poly = lab.iloc[0]["path_xy"] if "path_xy" in lab else None
-        if poly is None or len(poly) < 2:
-            poly = np.array([[lab.iloc[0]["start_x_m"], lab.iloc[0]["start_y_m"]],
-                             [lab.iloc[0]["end_x_m"], lab.iloc[0]["end_y_m"]]])
-        st = steps[(steps["submission_id"] == sid)].dropna(subset=["x_m"])
-        f = fpv[fpv["submission_id"] == sid]
-        floor = None if pd.isna(r["floor"]) else int(r["floor"])
-        where = "no floor named" if floor is None else f"floor {floor}"
-        p = save_fig("fig_6_7_path", F.path_positions_figure(
-            b, floor, np.asarray(poly, float), st[["x_m", "y_m"]].to_numpy(float),
-            f[["x_m", "y_m"]].to_numpy(float),
-            title=f"{b.name}, {where}: scan positions of path upload {sid}"))
-        page.figure(p, f"Fig. 6.7: the valid path upload with the most fingerprints ({len(f)}),"
-                       " its step events and its scan positions (from the step clock).",
-                    "a path upload's scan positions")
-    counts = sc.groupby(["building_id", "floor"]).size().sort_values(ascending=False,
-                                                                      kind="stable")
-    shown = list(counts.index[:max_heatmaps])
-    for bid, floor in shown:
-        grid, var = scored.heatmaps[(bid, floor)]
-        b = buildings[bid]
-        name = f"heatmap_{bid}_{floor}".replace("/", "_")
-        p = save_fig(name, F.heatmap_plot(grid, var, b, floor,
-                                        prior_variance=config.scoring.variance,
-                                        locations=scored.locations[(bid, floor)]))
-        page.figure(p, f"Heatmap, {b.name} floor {floor}: posterior standard deviation of the "
-                       f"radio field given the {int(counts[(bid, floor)])} scored uploads' "
-                       f"survey locations (prior {np.sqrt(config.scoring.variance):.2f} dB).",
-                    f"heatmap {bid} {floor}")
-    if len(counts) > len(shown):
-        page.text(f"Heatmaps of the {len(shown)} floors with the most scored uploads are shown, "
-                  f"of {len(counts)}; fpkit score --heatmaps DIR writes them all.", "note")
-    if len(counts) == 0:
-        page.text("No valid, located upload to draw a heatmap from.", "note")
-
-    # ---- localization -------------------------------------------------------------------
-    if pred is not None:
-        page.section("Localization (Table 6.7)", "localization")
-        if "error_m" in pred and pred["error_m"].notna().any():
-            dev = pred["device_model"] if "device_model" in pred else None
-            t67 = error_table(pred, dev)
-            t67.index.name = "building/floor"
-            page.table(t67.round(2))
-            save_table("table_6_7", t67)
-            p = save_fig("localization_cdf",
-                         F.error_cdf_plot({"predictions": pred["error_m"].to_numpy()}))
-            page.figure(p, f"Localization error CDF of {Path(predictions).name}.",
-                        "localization error CDF")
-        else:
-            page.text(f"{predictions} has no truth (error_m), so no errors to report.", "note")
+    c = _Campaign(path, config, tz, sel, excluded, val, validity, valid_sel, fp, fpv, steps,
+                  participants, buildings, scored, sc, lb, threshold, psum, no_subs, pred,
+                  predictions, max_heatmaps)
+    w = _Writer(out, page)
+    c.summary = _section_summary(c, w)
+    _section_tables(c, w)
+    _section_scores(c, w)
+    _section_behaviour(c, w)
+    _section_fingerprints(c, w)
+    _section_heatmaps(c, w)
+    _section_localization(c, w)
 
     index = out / "index.html"
     tmp = index.with_name("index.html.tmp")
     tmp.write_text(page.render(), encoding="utf-8")
     os.replace(tmp, index)
     log.info("report written to %s", index)
-    return ReportResult(out, index, figs, tabs, summary)
+    return ReportResult(out, index, w.figs, w.tables, c.summary)

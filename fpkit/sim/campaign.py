@@ -23,7 +23,6 @@ from __future__ import annotations
 import datetime as dt
 import json
 import logging
-import shutil
 import time
 import tomllib
 from dataclasses import asdict, dataclass, field
@@ -34,12 +33,15 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from fpkit.buildings import Building
 from fpkit.errors import SimError  # noqa: F401 (re-exported)
-from fpkit.gp import kernel_matrix, logdet_psd
+from fpkit.gp import FloorPosterior
 from fpkit.io.config import ConfigError, dataclass_from_table
 from fpkit.io.decode import check_message, submission_id
 from fpkit.io.sources import parse_header
 from fpkit.io.uploads import make_datapack, upload_path, write_upload
+from fpkit.outputs import prepare_output_dir
+from fpkit.scores import floor_grid
 from fpkit.sim import motion, phones, radio, site
 
 log = logging.getLogger(__name__)
@@ -225,43 +227,27 @@ def _outside(rng, b: site.Building) -> np.ndarray:
 
 
 class _Scorer:
-    """Contribution scores (6.1.1) of the campaign's server, per floor, in upload order.
-
-    Survey locations are pooled on the 2 m scoring grid (a cell observed m times has noise
-    sn2 / m). With observations on grid points, (6.1.1) divided by beta equals
-    ``1/2 [g(A u S) - g(A)]`` with ``g(A) = ln|I + N_A^-1/2 K_AA N_A^-1/2|`` over the observed
-    cells ``A``: by the matrix determinant lemma, ``ln|Sigma_V| - ln|Sigma_V|A| = g(A)``. So only
-    the observed cells enter, and ``g`` of the floor so far is kept from the last submission.
-    """
+    """Contribution scores (6.1.1) as the campaign's server computed them, per floor, in upload
+    order: the library's scorer (:class:`fpkit.gp.FloorPosterior` on the floor's scoring grid,
+    :func:`fpkit.scores.floor_grid`), so a simulated participant reaches the reward threshold
+    exactly when ``fpkit score`` would say so for the same locations."""
 
     def __init__(self, grid_m=2.0, variance=50.0, lengthscale=20.0, noise=10.0):
-        self.grid_m, self.variance, self.lengthscale, self.noise = (grid_m, variance,
-                                                                    lengthscale, noise)
-        self.cells: dict[tuple, dict[tuple[int, int], int]] = {}
-        self.g: dict[tuple, float] = {}
+        self.grid_m = grid_m
+        self.kw = dict(variance=variance, lengthscale=lengthscale, noise=noise)
+        self.floors: dict[tuple, FloorPosterior] = {}
 
-    def _g(self, cells: dict[tuple[int, int], int]) -> float:
-        if not cells:
-            return 0.0
-        xy = (np.array(list(cells), float) + 0.5) * self.grid_m
-        w = np.sqrt(np.array(list(cells.values()), float) / self.noise)
-        k = kernel_matrix(xy, xy, variance=self.variance, lengthscale=self.lengthscale)
-        m = w[:, None] * k * w[None, :]
-        m[np.diag_indices_from(m)] += 1.0
-        return logdet_psd(m)
+    def _posterior(self, b: site.Building, floor: int) -> FloorPosterior:
+        key = (b.building_id, floor)
+        if key not in self.floors:
+            outline = Building(b.building_id, b.name, tuple(b.floors), b.frame,
+                               np.array([[0.0, 0.0], [b.width_m, 0.0], [b.width_m, b.depth_m],
+                                         [0.0, b.depth_m]]))
+            self.floors[key] = FloorPosterior(floor_grid(outline, self.grid_m), **self.kw)
+        return self.floors[key]
 
     def score(self, b: site.Building, floor: int, xy: np.ndarray, beta: float) -> float:
-        key = (b.building_id, floor)
-        past = self.cells.setdefault(key, {})
-        merged = dict(past)
-        for x, y in np.atleast_2d(xy):
-            c = (int(min(max(x, 0), b.width_m - 1e-6) // self.grid_m),
-                 int(min(max(y, 0), b.depth_m - 1e-6) // self.grid_m))
-            merged[c] = merged.get(c, 0) + 1
-        g_new = self._g(merged)
-        mi = 0.5 * (g_new - self.g.get(key, 0.0))
-        self.cells[key], self.g[key] = merged, g_new
-        return beta * mi
+        return beta * self._posterior(b, floor).add(np.atleast_2d(np.asarray(xy, float)))
 
 
 def _scan_readings(rng, cfg, aps, b, rp, phone, xy_at, floor, scan_t, t_boot0_s):
@@ -293,6 +279,192 @@ def _scan_readings(rng, cfg, aps, b, rp, phone, xy_at, floor, scan_t, t_boot0_s)
     return rows, truth
 
 
+@dataclass
+class _Collection:
+    """One simulated collection before its scans: where the phone was and when it stepped."""
+
+    xy0: np.ndarray | None        # a point's spot (m), None for a path
+    walk: object                  # a path's motion.Walk, None for a point
+    duration: float               # s
+    step_t: np.ndarray            # true step times, s since the start
+    step_xy: np.ndarray           # true step positions (n, 2), m
+    xy_at: object                 # s since the start -> true position (2,), m
+    errors: list                  # (kind, detail) injected so far
+
+
+def _collection(rng, cfg: SimConfig, b: site.Building, mode: str) -> _Collection:
+    """Where and how one collection happens: a point's spot (and, for a moving point, its few
+    steps) or a path's walk along the corridors (and its abnormal walking), with the injected
+    errors so far."""
+    errs = []
+    u = rng.uniform
+    if mode == "point":
+        xy0 = _inside_point(rng, b)
+        duration = float(np.clip(rng.lognormal(np.log(11), 1.5), 1.5, 600))
+        moving = u() < cfg.moving_point_rate
+        walk = None
+        if moving:
+            errs.append(("moving_point", "walked a few steps while collecting"))
+            n_st = int(rng.integers(3, 9))
+            st_t = np.sort(rng.uniform(0.5, max(duration - 0.5, 1.0), n_st))
+            st_xy = xy0 + np.cumsum(rng.normal(0, 0.4, (n_st, 2)), 0)
+        else:
+            st_t, st_xy = np.zeros(0), np.zeros((0, 2))
+        xy_at = lambda s, xy0=xy0: xy0 + rng.normal(0, 0.05, 2)  # noqa: E731
+    else:
+        length = float(np.clip(rng.lognormal(np.log(36), 0.45), 8, 100))
+        route = motion.corridor_route(rng, b.graph_nodes, b.graph_edges, length,
+                                      turn=u() < 0.15)
+        abnormal = u() < cfg.abnormal_walk_rate
+        speed, step = float(u(0.9, 1.4)), float(u(0.55, 0.75))
+        if abnormal and u() < 0.4:
+            speed = float(u(0.25, 0.45))
+            errs.append(("abnormal_walking", f"dawdled at {speed:.2f} m/s"))
+        walk = motion.walk_steps(rng, route, speed, step, pause=u() < 0.2)
+        duration = walk.duration_s
+        st_t, st_xy = walk.step_t, walk.step_xy
+        cum_t, cum_s = walk.progress_knots()
+        xy_at = lambda s, w=walk, ct=cum_t, cs=cum_s: motion.along(  # noqa: E731
+            w.polyline, np.array([np.interp(s, ct, cs)]))[0]
+        if abnormal and not errs:
+            errs.append(("abnormal_walking", "end label far from where the walk ended"))
+    return _Collection(xy0 if mode == "point" else None, walk, duration, st_t, st_xy, xy_at,
+                       errs)
+
+
+def _simulate_upload(rng, cfg: SimConfig, slot: Slot, ap, rp, scorer: _Scorer, truth: Truth,
+                     history: dict[str, list[float]], tree: Path, tz) -> None:
+    """One upload of the campaign: the collection, its scans and readings, labels, sensors and
+    step events; scored as the server scored it; written into the campaign tree (corrupted or
+    copied now and then), with its truth."""
+    p = slot.who
+    b, floor, mode = slot.building, slot.floor, slot.mode
+    col = _collection(rng, cfg, b, mode)
+    xy0, walk, duration, st_t, st_xy, xy_at, errs = (col.xy0, col.walk, col.duration,
+                                                     col.step_t, col.step_xy, col.xy_at,
+                                                     col.errors)
+    u = rng.uniform
+    start_ms = int(round(slot.t_s * 1000))
+    end_ms = start_ms + int(round(duration * 1000))
+    # the phone: boot time (reboots now and then), scans with the throttle
+    if slot.t_s - p.boot_s > 86400 * u(1, 6):
+        p.boot_s = slot.t_s - u(600, 36000)
+    boot_ms = int(round(p.boot_s * 1000))
+
+    def t_us(s, base=slot.t_s - p.boot_s):
+        """Seconds since the collection start -> the phone's clock (us since boot)."""
+        return np.round((base + np.asarray(s, float)) * 1e6).astype(np.int64)
+    hist = history.setdefault(p.pid, [])
+    k_max = int(rng.choice([1, 2, 3, 3, 3, 3, 4, 5, 6])) if mode == "point" else None
+    scans = [t - slot.t_s for t in phones.scan_times(rng, p.phone, slot.t_s,
+                                                     slot.t_s + duration, hist, mode,
+                                                     k_max)]
+    if u() < cfg.stale_scan_rate:
+        scans = [-float(u(1, 20))] + scans
+    fraud = u() < cfg.fraud_rate
+    if fraud:
+        errs.append(("location_fraud", "uploaded from off campus"))
+        rows = [(k + 1, int(t_us(s)), f"f8:1a:67:{k % 256:02x}:9b:{j:02x}", f"HOME-{j}",
+                 int(rng.integers(-80, -40)), 2437) for k, s in enumerate(scans)
+                for j in range(3)]
+        rtruth = []
+    else:
+        rows, rtruth = _scan_readings(rng, cfg, ap, b, rp, p.phone,
+                                      lambda s, f=xy_at: f(max(s, 0.0)), floor, scans,
+                                      slot.t_s - p.boot_s)
+    # labels
+    lab0 = (xy0 if mode == "point" else walk.polyline[0]) + rng.normal(0, cfg.label_error_m, 2)
+    lab1 = None if mode == "point" else walk.polyline[-1] + rng.normal(0, cfg.label_error_m, 2)
+    if mode == "path" and errs and errs[0][1].startswith("end label"):
+        direction = (walk.polyline[-1] - walk.polyline[0])
+        direction = direction / (np.linalg.norm(direction) + 1e-9)
+        lab1 = walk.polyline[0] + direction * float(np.linalg.norm(
+            walk.polyline[-1] - walk.polyline[0])) * float(u(0.25, 0.45) if u() < 0.5
+                                                           else u(1.8, 2.6))
+    if u() < cfg.outside_rate:
+        errs.append(("outside_building", "label marked outside the building"))
+        lab0 = _outside(rng, b)
+    to_ll = lambda v, fr=b.frame: tuple(float(c) for c in fr.to_latlon(v[0], v[1]))  # noqa
+    coarse = None
+    if fraud:
+        coarse = to_ll(np.array([u(5000, 40000), u(5000, 40000)]))
+    elif u() < cfg.coarse_fix_rate:
+        coarse = to_ll(np.array([b.width_m / 2, b.depth_m / 2]) + rng.normal(0, 25, 2))
+    sensors, light = None, None
+    t5 = np.arange(0, duration, 0.2) + u(0, 0.2)
+    mag = (t5, np.array([17.3, 17.9, -40.3]) + rng.normal(0, 1.5, (len(t5), 3)))
+    light = (t_us(t5), np.clip(rng.normal(214, 40) + rng.normal(0, 5, len(t5)),
+                                            0, None))
+    if mode == "path":
+        ta, acc = motion.accelerometer(rng, st_t, duration, p.phone.accel_hz, True)
+        # linear acceleration (gravity removed) at 5 Hz: no stage uses it, and it is the
+        # heaviest stream after the accelerometer
+        sub = slice(None, None, max(int(round(p.phone.accel_hz / 5)), 1))
+        tl, lin = ta[sub], (acc - acc.mean(0))[sub]
+        gyro_t = t5
+        sensors = {"accelerometer": (t_us(ta), acc),
+                   "linear_acceleration": (t_us(tl), lin),
+                   "gyroscope": (t_us(gyro_t), rng.normal(0, 0.37, (len(gyro_t), 3))),
+                   "magnetometer": (t_us(mag[0]), mag[1])}
+    else:
+        sensors = {"magnetometer": (t_us(mag[0]), mag[1])}
+    phone_steps = (motion.phone_step_events(rng, st_t, p.phone.step_miss) if len(st_t)
+                   else np.zeros(0))
+    cols = dict(zip(("scan_num", "t_boot_us", "bssid", "ssid", "rss_dbm", "freq_mhz"),
+                    map(list, zip(*rows)))) if rows else None
+    m = make_datapack(
+        participant=p.pid, mode=mode, device_info=p.phone.device_info, boot_ms=boot_ms,
+        start_ms=start_ms, end_ms=end_ms, start_latlon=to_ll(lab0),
+        end_latlon=to_ll(lab1) if lab1 is not None else None, building=b.building_id,
+        floor=floor, readings=cols, sensors=sensors, light=light,
+        steps_boot_us=t_us(phone_steps).tolist() or None, coarse_latlon=coarse)
+    sid = submission_id(p.pid, start_ms, m.collectMode, boot_ms)
+    # score (6.1.1), as the server computed it, in upload order
+    pos = st_xy if mode == "path" and len(st_xy) else np.atleast_2d(xy0 if mode == "point"
+                                                                    else walk.polyline[0])
+    score = scorer.score(b, floor, pos, 3.0 if mode == "path" else 1.0)
+    p.score += score
+    flagged = u() < (cfg.server_flags_error if errs else cfg.server_flags_valid)
+    rel = upload_path(m, tz=tz, erroneous=flagged, err_suffix=flagged and u() < 0.7)
+    data = m.SerializeToString()
+    broken = None
+    if u() < cfg.corrupt_rate:
+        data, broken = _break(rng, data)
+        errs.append(("corrupt", broken))
+    if (tree / rel).exists():  # same participant, same second: the server would clash too
+        rel = rel.replace(".pbf", f"_{slot.order}.pbf")
+    write_upload(tree, rel, data)
+    if broken is None and u() < cfg.duplicate_rate:
+        copy = rel.replace(".pbf", " 2.pbf")
+        write_upload(tree, copy, data)
+        errs.append(("duplicate", f"copy at uploads/{copy}"))
+    # truth
+    truth.submissions.append({
+        "submission_id": sid, "participant_id": p.pid, "mode": mode,
+        "building_id": b.building_id, "floor": floor, "start_ms": start_ms,
+        "end_ms": end_ms, "file": f"uploads/{rel}", "server_erroneous": flagged,
+        "device_info": p.phone.device_info, "phone_id": p.phone.phone_id,
+        "errors": ",".join(sorted({e[0] for e in errs})) or None,
+        "score": float(score),
+        "route_x_m": (walk.polyline[:, 0] if walk else xy0[:1]).tolist(),
+        "route_y_m": (walk.polyline[:, 1] if walk else xy0[1:]).tolist(),
+        "speed_m_s": walk.speed_m_s if walk else None,
+        "step_length_m": walk.step_len_m if walk else None,
+        "n_true_steps": int(len(st_t)),
+        "valid": all(e[0] == "duplicate" for e in errs)})
+    for e in errs:
+        truth.errors.append({"submission_id": sid, "file": f"uploads/{rel}",
+                             "kind": e[0], "detail": e[1]})
+    for k, bssid, tu, x, y, rss in rtruth:
+        truth.readings.append((sid, k, bssid, boot_ms + tu / 1000, x, y, b.building_id,
+                               floor, rss))
+    for tk, (x, y) in zip(st_t, st_xy):
+        truth.steps.append((sid, start_ms + tk * 1000, float(x), float(y), b.building_id,
+                            floor))
+    if p.kind == "borderline" and p.score >= cfg.reward_threshold and u() > 0.25:
+        p.stopped = True
+
+
 def simulate(out: str | Path, cfg: SimConfig = SimConfig(), *, overwrite: bool = False
              ) -> dict:
     """Write a simulated campaign into ``out`` (see the module docstring); return a summary.
@@ -300,15 +472,13 @@ def simulate(out: str | Path, cfg: SimConfig = SimConfig(), *, overwrite: bool =
     Raises
     ------
     SimError
-        ``out`` exists and is not empty (pass ``overwrite=True`` to replace an earlier
-        simulation, recognised by its ``truth/`` folder).
+        ``out`` holds anything but an earlier simulation, or an earlier simulation without
+        ``overwrite=True`` (:func:`fpkit.outputs.prepare_output_dir`).
     """
     out = Path(out)
-    if out.exists() and any(out.iterdir()):
-        if not (overwrite and (out / "truth").is_dir()):
-            raise SimError(f"{out} exists and is not empty; choose a new folder"
-                           + (" (it is not an earlier simulation)" if overwrite else ""))
-        shutil.rmtree(out)
+    # an earlier simulation is recognised by its marker, or (older ones) by truth/config.json
+    prepare_output_dir(out, command="simulate", overwrite=overwrite, error=SimError,
+                       legacy=lambda d: (d / "truth" / "config.json").is_file())
     t_start = time.perf_counter()
     rng = np.random.default_rng(cfg.seed)
     tz = ZoneInfo(cfg.timezone)
@@ -323,163 +493,11 @@ def simulate(out: str | Path, cfg: SimConfig = SimConfig(), *, overwrite: bool =
     history: dict[str, list[float]] = {}
     n_written = 0
     for slot in slots:
-        p = slot.who
-        if p.stopped:
+        if slot.who.stopped:
             continue
-        b, floor, mode = slot.building, slot.floor, slot.mode
-        ap = aps[b.building_id]
-        errs = []
-        u = rng.uniform
-        if mode == "point":
-            xy0 = _inside_point(rng, b)
-            duration = float(np.clip(rng.lognormal(np.log(11), 1.5), 1.5, 600))
-            moving = u() < cfg.moving_point_rate
-            walk = None
-            if moving:
-                errs.append(("moving_point", "walked a few steps while collecting"))
-                n_st = int(rng.integers(3, 9))
-                st_t = np.sort(rng.uniform(0.5, max(duration - 0.5, 1.0), n_st))
-                st_xy = xy0 + np.cumsum(rng.normal(0, 0.4, (n_st, 2)), 0)
-            else:
-                st_t, st_xy = np.zeros(0), np.zeros((0, 2))
-            xy_at = lambda s, xy0=xy0: xy0 + rng.normal(0, 0.05, 2)  # noqa: E731
-        else:
-            length = float(np.clip(rng.lognormal(np.log(36), 0.45), 8, 100))
-            route = motion.corridor_route(rng, b.graph_nodes, b.graph_edges, length,
-                                          turn=u() < 0.15)
-            abnormal = u() < cfg.abnormal_walk_rate
-            speed, step = float(u(0.9, 1.4)), float(u(0.55, 0.75))
-            if abnormal and u() < 0.4:
-                speed = float(u(0.25, 0.45))
-                errs.append(("abnormal_walking", f"dawdled at {speed:.2f} m/s"))
-            walk = motion.walk_steps(rng, route, speed, step, pause=u() < 0.2)
-            duration = walk.duration_s
-            st_t, st_xy = walk.step_t, walk.step_xy
-            cum_t, cum_s = walk.progress_knots()
-            xy_at = lambda s, w=walk, ct=cum_t, cs=cum_s: motion.along(  # noqa: E731
-                w.polyline, np.array([np.interp(s, ct, cs)]))[0]
-            if abnormal and not errs:
-                errs.append(("abnormal_walking", "end label far from where the walk ended"))
-        start_ms = int(round(slot.t_s * 1000))
-        end_ms = start_ms + int(round(duration * 1000))
-        # the phone: boot time (reboots now and then), scans with the throttle
-        if slot.t_s - p.boot_s > 86400 * u(1, 6):
-            p.boot_s = slot.t_s - u(600, 36000)
-        boot_ms = int(round(p.boot_s * 1000))
-
-        def t_us(s, base=slot.t_s - p.boot_s):
-            """Seconds since the collection start -> the phone's clock (us since boot)."""
-            return np.round((base + np.asarray(s, float)) * 1e6).astype(np.int64)
-        hist = history.setdefault(p.pid, [])
-        k_max = int(rng.choice([1, 2, 3, 3, 3, 3, 4, 5, 6])) if mode == "point" else None
-        scans = [t - slot.t_s for t in phones.scan_times(rng, p.phone, slot.t_s,
-                                                         slot.t_s + duration, hist, mode,
-                                                         k_max)]
-        if u() < cfg.stale_scan_rate:
-            scans = [-float(u(1, 20))] + scans
-        fraud = u() < cfg.fraud_rate
-        if fraud:
-            errs.append(("location_fraud", "uploaded from off campus"))
-            rows = [(k + 1, int(t_us(s)), f"f8:1a:67:{k % 256:02x}:9b:{j:02x}", f"HOME-{j}",
-                     int(rng.integers(-80, -40)), 2437) for k, s in enumerate(scans)
-                    for j in range(3)]
-            rtruth = []
-        else:
-            rows, rtruth = _scan_readings(rng, cfg, ap, b, rp, p.phone,
-                                          lambda s, f=xy_at: f(max(s, 0.0)), floor, scans,
-                                          slot.t_s - p.boot_s)
-        # labels
-        lab0 = (xy0 if mode == "point" else walk.polyline[0]) + rng.normal(0, cfg.label_error_m, 2)
-        lab1 = None if mode == "point" else walk.polyline[-1] + rng.normal(0, cfg.label_error_m, 2)
-        if mode == "path" and errs and errs[0][1].startswith("end label"):
-            direction = (walk.polyline[-1] - walk.polyline[0])
-            direction = direction / (np.linalg.norm(direction) + 1e-9)
-            lab1 = walk.polyline[0] + direction * float(np.linalg.norm(
-                walk.polyline[-1] - walk.polyline[0])) * float(u(0.25, 0.45) if u() < 0.5
-                                                               else u(1.8, 2.6))
-        if u() < cfg.outside_rate:
-            errs.append(("outside_building", "label marked outside the building"))
-            lab0 = _outside(rng, b)
-        to_ll = lambda v, fr=b.frame: tuple(float(c) for c in fr.to_latlon(v[0], v[1]))  # noqa
-        coarse = None
-        if fraud:
-            coarse = to_ll(np.array([u(5000, 40000), u(5000, 40000)]))
-        elif u() < cfg.coarse_fix_rate:
-            coarse = to_ll(np.array([b.width_m / 2, b.depth_m / 2]) + rng.normal(0, 25, 2))
-        sensors, light = None, None
-        t5 = np.arange(0, duration, 0.2) + u(0, 0.2)
-        mag = (t5, np.array([17.3, 17.9, -40.3]) + rng.normal(0, 1.5, (len(t5), 3)))
-        light = (t_us(t5), np.clip(rng.normal(214, 40) + rng.normal(0, 5, len(t5)),
-                                                0, None))
-        if mode == "path":
-            ta, acc = motion.accelerometer(rng, st_t, duration, p.phone.accel_hz, True)
-            # linear acceleration (gravity removed) at 5 Hz: no stage uses it, and it is the
-            # heaviest stream after the accelerometer
-            sub = slice(None, None, max(int(round(p.phone.accel_hz / 5)), 1))
-            tl, lin = ta[sub], (acc - acc.mean(0))[sub]
-            gyro_t = t5
-            sensors = {"accelerometer": (t_us(ta), acc),
-                       "linear_acceleration": (t_us(tl), lin),
-                       "gyroscope": (t_us(gyro_t), rng.normal(0, 0.37, (len(gyro_t), 3))),
-                       "magnetometer": (t_us(mag[0]), mag[1])}
-        else:
-            sensors = {"magnetometer": (t_us(mag[0]), mag[1])}
-        phone_steps = (motion.phone_step_events(rng, st_t, p.phone.step_miss) if len(st_t)
-                       else np.zeros(0))
-        cols = dict(zip(("scan_num", "t_boot_us", "bssid", "ssid", "rss_dbm", "freq_mhz"),
-                        map(list, zip(*rows)))) if rows else None
-        m = make_datapack(
-            participant=p.pid, mode=mode, device_info=p.phone.device_info, boot_ms=boot_ms,
-            start_ms=start_ms, end_ms=end_ms, start_latlon=to_ll(lab0),
-            end_latlon=to_ll(lab1) if lab1 is not None else None, building=b.building_id,
-            floor=floor, readings=cols, sensors=sensors, light=light,
-            steps_boot_us=t_us(phone_steps).tolist() or None, coarse_latlon=coarse)
-        sid = submission_id(p.pid, start_ms, m.collectMode, boot_ms)
-        # score (6.1.1), as the server computed it, in upload order
-        pos = st_xy if mode == "path" and len(st_xy) else np.atleast_2d(xy0 if mode == "point"
-                                                                        else walk.polyline[0])
-        score = scorer.score(b, floor, pos, 3.0 if mode == "path" else 1.0)
-        p.score += score
-        flagged = u() < (cfg.server_flags_error if errs else cfg.server_flags_valid)
-        rel = upload_path(m, tz=tz, erroneous=flagged, err_suffix=flagged and u() < 0.7)
-        data = m.SerializeToString()
-        broken = None
-        if u() < cfg.corrupt_rate:
-            data, broken = _break(rng, data)
-            errs.append(("corrupt", broken))
-        if (tree / rel).exists():  # same participant, same second: the server would clash too
-            rel = rel.replace(".pbf", f"_{slot.order}.pbf")
-        write_upload(tree, rel, data)
+        _simulate_upload(rng, cfg, slot, aps[slot.building.building_id], rp, scorer, truth,
+                         history, tree, tz)
         n_written += 1
-        if broken is None and u() < cfg.duplicate_rate:
-            copy = rel.replace(".pbf", " 2.pbf")
-            write_upload(tree, copy, data)
-            errs.append(("duplicate", f"copy at uploads/{copy}"))
-        # truth
-        truth.submissions.append({
-            "submission_id": sid, "participant_id": p.pid, "mode": mode,
-            "building_id": b.building_id, "floor": floor, "start_ms": start_ms,
-            "end_ms": end_ms, "file": f"uploads/{rel}", "server_erroneous": flagged,
-            "device_info": p.phone.device_info, "phone_id": p.phone.phone_id,
-            "errors": ",".join(sorted({e[0] for e in errs})) or None,
-            "score": float(score),
-            "route_x_m": (walk.polyline[:, 0] if walk else xy0[:1]).tolist(),
-            "route_y_m": (walk.polyline[:, 1] if walk else xy0[1:]).tolist(),
-            "speed_m_s": walk.speed_m_s if walk else None,
-            "step_length_m": walk.step_len_m if walk else None,
-            "n_true_steps": int(len(st_t)),
-            "valid": all(e[0] == "duplicate" for e in errs)})
-        for e in errs:
-            truth.errors.append({"submission_id": sid, "file": f"uploads/{rel}",
-                                 "kind": e[0], "detail": e[1]})
-        for k, bssid, tu, x, y, rss in rtruth:
-            truth.readings.append((sid, k, bssid, boot_ms + tu / 1000, x, y, b.building_id,
-                                   floor, rss))
-        for tk, (x, y) in zip(st_t, st_xy):
-            truth.steps.append((sid, start_ms + tk * 1000, float(x), float(y), b.building_id,
-                                floor))
-        if p.kind == "borderline" and p.score >= cfg.reward_threshold and u() > 0.25:
-            p.stopped = True
     summary = _write_side_files(out, cfg, buildings, aps, people, truth, tz, rng, rp)
     summary.update({"uploads": n_written, "seconds": round(time.perf_counter() - t_start, 2),
                     "out": str(out)})

@@ -56,7 +56,7 @@ class Phone:
 
 def draw_transform(rng: np.random.Generator) -> tuple[float, float]:
     """A phone's RSS transform: gain in [0.85, 1.15], offset N(0, 6) dB clipped to +-20
-    (inside SCIENCE.md sec. 8's a in [0.8, 1.2], b in [-20, 20])."""
+    (inside docs/science.md sec. 8's a in [0.8, 1.2], b in [-20, 20])."""
     return float(rng.uniform(0.85, 1.15)), float(np.clip(rng.normal(0, 6), -20, 20))
 
 

@@ -1,2 +1,28 @@
 """Site-survey planning (thesis Ch. 3 and Sec. 5.2): floor graphs, the mutual-information
-utility of survey walks (3.1.7)-(3.1.8), and planners that choose walks under a length budget."""
+utility of survey walks (3.1.7)-(3.1.8), and planners that choose walks under a length budget.
+
+Run a planner by name with :func:`plan` (names: :mod:`fpkit.survey.methods`).
+"""
+
+
+def plan(problem, method: str = "ga", seed: int | None = 0, **options):
+    """Plan one walk for ``problem`` (:class:`~fpkit.survey.planners.SurveyProblem`) with
+    ``method`` (``greedy``, ``ga``, ``exact``); returns a :class:`~fpkit.survey.planners.Plan`.
+
+    Options: ``progress`` (a bar over the GA's generations); ``ga``: ``population``,
+    ``generations``, ``tournament``, ``mutation_share``;
+    ``exact``: ``time_limit_s``, ``node_limit``, ``incumbent`` (a walk to start from).
+    """
+    from fpkit.errors import PlanError
+    progress = options.pop("progress", False)
+    if method == "greedy":
+        from fpkit.survey.planners import greedy
+        return greedy(problem)
+    if method == "ga":
+        from fpkit.survey.planners import GAParams, ga
+        return ga(problem, GAParams(**options), seed=seed, progress=progress)
+    if method == "exact":
+        from fpkit.survey.exact import branch_and_bound
+        return branch_and_bound(problem, seed=seed, **options)
+    from fpkit.survey.methods import METHODS
+    raise PlanError(f"unknown method {method!r} (known: {', '.join(METHODS)})")

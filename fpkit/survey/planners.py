@@ -17,11 +17,12 @@ budget, utility)`` returns a :class:`Plan`: the walk(s) as vertex indices, utili
   the other parents, each utility once (a tour and its reverse are one solution); on graphs
   without the cycles Fig. 3.2 needs (a corridor) the extension is a spur out and back; 20% of
   each generation are fresh Alg. 2 walks. Without the last two, walks that use the whole
-  budget can no longer change (extension only lengthens them) and 2 of 5 seeds stalled 6%
-  below the optimum on Area One at 40 m (``benchmarks/ipp.py``); with them all 6 seeds tried
-  reach it at 40-50 m. ``GAParams(elite_share=1, immigrant_share=0)`` is the plain
-  (mu + lambda) update.
+  budget can no longer change (extension only lengthens them), so the search stalls below the
+  optimum (``benchmarks/ipp.py`` compares seeds against the exact planner).
+  ``GAParams(elite_share=1, immigrant_share=0)`` is the plain (mu + lambda) update.
 - ``exact``: :func:`fpkit.survey.exact.branch_and_bound`.
+
+:func:`fpkit.survey.methods.plan` runs any of them by name.
 - Several walkers (Sec. 5.2): :func:`plan_walkers` (``seq-ga``, the SEQ-ALLOC-GA baseline, and
   ``joint-ga``, block-coordinate re-planning of each walker given the others).
 
@@ -39,6 +40,7 @@ import numpy as np
 from fpkit.errors import PlanError  # noqa: F401 (re-exported)
 from fpkit.progress import progress_bar
 from fpkit.survey.graph import FloorGraph
+from fpkit.survey.methods import WALKER_METHODS
 from fpkit.survey.utility import PathUtility
 
 EXACT_ORDER_MAX = 9
@@ -427,8 +429,9 @@ def plan_walkers(graph: FloorGraph, utility: PathUtility, starts: list[int],
     t0 = time.perf_counter()
     problems = [SurveyProblem(graph, s, None, b, utility, ends=tuple(depots))
                 for s, b in zip(starts, budgets)]
-    if method not in ("seq-ga", "joint-ga"):
-        raise PlanError(f"unknown multi-walker method {method!r} (seq-ga, joint-ga)")
+    if method not in WALKER_METHODS:
+        raise PlanError(f"unknown multi-walker method {method!r} "
+                        f"({', '.join(WALKER_METHODS)})")
     seeds = iter(np.random.SeedSequence(seed).generate_state(256))
 
     def sequential(order):
@@ -477,25 +480,6 @@ def plan_walkers(graph: FloorGraph, utility: PathUtility, starts: list[int],
 # ------------------------------------------------------------------------------------------
 
 
-METHODS = ("greedy", "ga", "exact")
-
-
-def plan(problem: SurveyProblem, method: str = "ga", seed: int | None = 0, **options) -> Plan:
-    """Plan one walk for ``problem`` with ``method`` (``greedy``, ``ga``, ``exact``).
-
-    Options: ``progress`` (a bar over the GA's generations); ``ga``: ``population``,
-    ``generations``, ``tournament``, ``mutation_share``;
-    ``exact``: ``time_limit_s``, ``node_limit``, ``incumbent`` (a walk to start from).
-    """
-    progress = options.pop("progress", False)
-    if method == "greedy":
-        return greedy(problem)
-    if method == "ga":
-        return ga(problem, GAParams(**options), seed=seed, progress=progress)
-    if method == "exact":
-        from fpkit.survey.exact import branch_and_bound
-        return branch_and_bound(problem, seed=seed, **options)
-    raise PlanError(f"unknown method {method!r} (known: {', '.join(METHODS)})")
 
 
 def check_walk(problem: SurveyProblem, walk) -> None:
@@ -511,6 +495,6 @@ def check_walk(problem: SurveyProblem, walk) -> None:
                         f"({problem.budget_m:g} m)")
 
 
-__all__ = ["SurveyProblem", "Plan", "PlanError", "GAParams", "plan", "plan_walkers", "greedy",
+__all__ = ["SurveyProblem", "Plan", "PlanError", "GAParams", "plan_walkers", "greedy",
            "ga", "held_karp", "order_through", "expand", "check_walk", "init_chromosome",
            "crossover", "mutate"]

@@ -25,6 +25,8 @@ from fpkit import plotting
 from fpkit.buildings import Building, buildings_of, load_buildings
 from fpkit.errors import SurveyError  # noqa: F401 (re-exported)
 from fpkit.io.config import CampaignConfig, ScoringParams, dataset_config
+from fpkit.outputs import prepare_output_dir
+from fpkit.survey import plan
 from fpkit.survey.graph import (
     FloorGraph,
     GraphError,
@@ -33,19 +35,18 @@ from fpkit.survey.graph import (
     grid_graph,
     read_json,
 )
+from fpkit.survey.methods import survey_method
 from fpkit.survey.planners import (
     GAParams,
     Plan,
     PlanError,
     SurveyProblem,
     check_walk,
-    plan,
     plan_walkers,
 )
 from fpkit.survey.utility import PathUtility, walk_samples
 
 log = logging.getLogger(__name__)
-MARKER = ".fpkit-plan"
 
 
 @dataclass
@@ -207,17 +208,9 @@ def read_walk(graph: FloorGraph, path: str | os.PathLike) -> list[int]:
 
 
 def _prepare_out(out: Path, overwrite: bool) -> None:
-    if out.exists() and not out.is_dir():
-        raise SurveyError(f"{out} exists and is not a folder")
-    if out.is_dir() and any(out.iterdir()):
-        if not (out / MARKER).exists():
-            raise SurveyError(f"{out} is not empty and not an earlier fpkit plan; not touching "
-                              "it (choose another --out)")
-        if not overwrite:
-            raise SurveyError(f"{out} holds an earlier fpkit plan; pass --overwrite "
-                              "(overwrite=True) to replace it")
-    out.mkdir(parents=True, exist_ok=True)
-    (out / MARKER).write_text("written by fpkit plan-survey; replaced by the next plan here\n")
+    prepare_output_dir(out, command="plan-survey", overwrite=overwrite, error=SurveyError,
+                       clear=("plan.json", "plan.geojson", "plan.png", "graph.json"),
+                       legacy=lambda d: (d / ".fpkit-plan").exists())
 
 
 def plan_geojson(result: SurveyResult) -> dict:
@@ -251,22 +244,11 @@ def plan_geojson(result: SurveyResult) -> dict:
 # ---- the run -----------------------------------------------------------------------------
 
 
-def plan_survey(*, budget_m: float | None, out: str | os.PathLike | None,
-                dataset: str | os.PathLike | None = None, site: str | os.PathLike | None = None,
-                building: str | None = None, floor: int | None = None,
-                graph_file: str | os.PathLike | None = None,
-                pilot_file: str | os.PathLike | None = None,
-                variance: float | None = None, lengthscale: float | None = None,
-                noise: float | None = None, start: str | None = None, end: str | None = None,
-                method: str = "ga", walkers: int = 1, budgets: list[float] | None = None,
-                depots: list[str] | None = None, spacing_m: float = 2.5,
-                sample_m: float = 0.5, seed: int = 0, population: int = 100,
-                generations: int = 50, time_limit_s: float = 600.0,
-                score_file: str | os.PathLike | None = None,
-                config: CampaignConfig | None = None, overwrite: bool = False,
-                progress: bool | None = False) -> SurveyResult:
-    """Plan survey walks (or score a given one) and write the outputs (module docstring)."""
-    t_start = time.perf_counter()
+def _floor_graph(dataset, site, building, floor, graph_file, spacing_m: float,
+                 config: CampaignConfig | None
+                 ) -> tuple[CampaignConfig, Building | None, FloorGraph]:
+    """The campaign configuration, the building (when one is named) and the floor graph a
+    plan-survey run works on: a graph file, else a ``spacing_m`` grid over the floor."""
     cfg = config if config is not None else CampaignConfig()
     b: Building | None = None
     if dataset is not None:
@@ -304,7 +286,13 @@ def plan_survey(*, budget_m: float | None, out: str | os.PathLike | None,
     else:
         raise SurveyError("give a floor (DATASET or --site with --building and --floor) or "
                           "--graph")
+    return cfg, b, graph
 
+
+def _pilots_and_kernel(dataset, b: Building | None, floor, pilot_file, cfg: CampaignConfig,
+                       variance, lengthscale, noise) -> tuple[np.ndarray, Hyper]:
+    """The pilot locations (a CSV, else the dataset's fingerprints on the floor) and the
+    kernel: given values, else fitted to the pilots' RSS, else campaign.toml's [scoring]."""
     pilot_xy, pilot_rss = np.zeros((0, 2)), None
     if pilot_file is not None:
         pilot_xy = read_pilot_csv(pilot_file)
@@ -323,6 +311,28 @@ def plan_survey(*, budget_m: float | None, out: str | os.PathLike | None,
     else:
         hyper = Hyper(variance or hyper.variance, lengthscale or hyper.lengthscale,
                       noise or hyper.noise, hyper.source)
+    return pilot_xy, hyper
+
+
+def plan_survey(*, budget_m: float | None, out: str | os.PathLike | None,
+                dataset: str | os.PathLike | None = None, site: str | os.PathLike | None = None,
+                building: str | None = None, floor: int | None = None,
+                graph_file: str | os.PathLike | None = None,
+                pilot_file: str | os.PathLike | None = None,
+                variance: float | None = None, lengthscale: float | None = None,
+                noise: float | None = None, start: str | None = None, end: str | None = None,
+                method: str = "ga", walkers: int = 1, budgets: list[float] | None = None,
+                depots: list[str] | None = None, spacing_m: float = 2.5,
+                sample_m: float = 0.5, seed: int = 0, population: int = 100,
+                generations: int = 50, time_limit_s: float = 600.0,
+                score_file: str | os.PathLike | None = None,
+                config: CampaignConfig | None = None, overwrite: bool = False,
+                progress: bool | None = False) -> SurveyResult:
+    """Plan survey walks (or score a given one) and write the outputs (module docstring)."""
+    t_start = time.perf_counter()
+    cfg, b, graph = _floor_graph(dataset, site, building, floor, graph_file, spacing_m, config)
+    pilot_xy, hyper = _pilots_and_kernel(dataset, b, floor, pilot_file, cfg, variance,
+                                         lengthscale, noise)
     try:
         u = PathUtility(graph, variance=hyper.variance, lengthscale=hyper.lengthscale,
                         noise=hyper.noise, pilot_xy=pilot_xy, spacing_m=sample_m)
@@ -341,6 +351,10 @@ def plan_survey(*, budget_m: float | None, out: str | os.PathLike | None,
         result = Plan("score", [walk], u.base_nats + gain, gain, [graph.walk_length(walk)],
                       time.perf_counter() - t0, walk_gains=[gain])
     elif walkers > 1 or depots:
+        try:
+            m = survey_method(method, max(walkers, 2))   # the several-walker planner
+        except ValueError as err:
+            raise SurveyError(str(err)) from None
         dep = [_vertex(graph, d) for d in (depots or [str(graph.ids[s])])]
         bl = budgets or [budget_m] * walkers
         if len(bl) != walkers:
@@ -348,20 +362,18 @@ def plan_survey(*, budget_m: float | None, out: str | os.PathLike | None,
         if any(x is None for x in bl):
             raise SurveyError("give --budget or --budgets")
         starts = [dep[i % len(dep)] for i in range(walkers)]
-        m = {"ga": "joint-ga", "joint-ga": "joint-ga", "seq-ga": "seq-ga"}.get(method)
-        if m is None:
-            raise SurveyError(f"--method {method} plans one walker; several walkers use ga "
-                              "(joint) or seq-ga")
         result = plan_walkers(graph, u, starts, bl, dep, method=m,
                               params=GAParams(population, generations), seed=seed)
     else:
         if budget_m is None:
             raise SurveyError("give --budget METRES")
         problem = SurveyProblem(graph, s, e, budget_m, u)
+        try:
+            method = survey_method(method, 1)
+        except ValueError as err:
+            raise SurveyError(str(err)) from None
         opts = {"ga": dict(population=population, generations=generations),
-                "exact": dict(time_limit_s=time_limit_s), "greedy": {}}.get(method)
-        if opts is None:
-            raise SurveyError(f"unknown --method {method!r} (ga, greedy, exact, seq-ga)")
+                "exact": dict(time_limit_s=time_limit_s), "greedy": {}}[method]
         if method == "exact" and progress is not False:
             log.warning("exact planning: searching for up to %g s (--time-limit)", time_limit_s)
         result = plan(problem, method, seed=seed, progress=progress, **opts)

@@ -28,7 +28,6 @@ from __future__ import annotations
 from collections import OrderedDict
 
 import numpy as np
-from scipy.linalg import cholesky
 
 from fpkit import gp
 from fpkit.survey.graph import FloorGraph, GraphError
@@ -165,11 +164,7 @@ class PathUtility:
 
     # ---- scoring ------------------------------------------------------------------------------
     def _gain_from(self, c1: np.ndarray, c2: np.ndarray, noise: np.ndarray) -> float:
-        p = c1 + np.diag(noise)
-        q = c2 + np.diag(noise)
-        lp = cholesky(p, lower=True, check_finite=False)
-        lq = cholesky(q, lower=True, check_finite=False)
-        return float(np.log(np.diag(lp)).sum() - np.log(np.diag(lq)).sum())
+        return gp.gaussian_mi(c1 + np.diag(noise), c2 + np.diag(noise))
 
     def gains(self, walks, given=()) -> np.ndarray:
         """Each walk's gain ``MI(f_V; y_S | y_D)`` (nats), scored as one batch; with ``given``
@@ -223,9 +218,7 @@ class PathUtility:
             q = self.C_VD[idx[:, :, None], idx[:, None, :]]
             p[:, diag, diag] += noise
             q[:, diag, diag] += noise
-            lp = np.linalg.cholesky(p)
-            lq = np.linalg.cholesky(q)
-            g = (np.log(lp[:, diag, diag]).sum(axis=1) - np.log(lq[:, diag, diag]).sum(axis=1))
+            g = gp.gaussian_mi(p, q)
             self.stats["factorised"] += len(items)
             for (i, _, _), val in zip(items, g):
                 out[i] = float(val)
