@@ -14,8 +14,10 @@ l = 20 m, sn2 = 10, unless fitted):
   perimeter, the valid fingerprints there as pilot locations and their RSS for the kernel
   (fitted per AP, pooled by the median); budgets 100-200 m.
 
-For each budget: utility (gain over the pilots, nats) and time of greedy, GA (population 100;
-50 and 100 generations; 3 seeds, mean and worst) and exact (with a time limit); then every path
+For each budget: utility (gain over the pilots, nats) and time of greedy (Alg. 1 as written),
+greedy-plus (fpkit's), GA with Table 3.2's setting (population 100 and 200, 5 generations;
+3 seeds), fpkit's GA (population 100; 50 and 100 generations; 3 seeds, mean and worst) and
+exact (with a time limit); then every path
 GA scored is re-scored by the straightforward fitness (``PathUtility.dense``: samples, kernel
 matrices and two posterior covariances from scratch, via ``fpkit.gp.mutual_information``) on a
 random sample of them, timed in the same run.
@@ -114,9 +116,10 @@ def run_instance(name: str, g: FloorGraph, pilots: np.ndarray, kernel: dict, bud
     print(f"\n## {name}: {g.n} vertices, {len(g.edges)} edges, {len(pilots)} pilots, kernel "
           f"sf2 {kernel['variance']:.3g}, l {kernel['lengthscale']:.3g} m, sn2 "
           f"{kernel['noise']:.3g}\n")
-    print("| budget (m) | greedy | GA 50 gen (mean / worst, s) | GA 100 gen (mean / worst, s) "
+    print("| budget (m) | greedy (Alg. 1) | greedy-plus | GA Table 3.2: pop 100 / 200, 5 gen "
+          "(mean, s) | GA 50 gen (mean / worst, s) | GA 100 gen (mean / worst, s) "
           "| exact (s) | GA100 gap to exact | GA fitness vs dense |")
-    print("|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|")
     rows = []
     prev_exact = -np.inf
     for B in budgets:
@@ -125,6 +128,19 @@ def run_instance(name: str, g: FloorGraph, pilots: np.ndarray, kernel: dict, bud
         t = time.perf_counter()
         gr = plan(pr, "greedy")
         t_gr = time.perf_counter() - t
+        t = time.perf_counter()
+        gp = plan(pr, "greedy-plus")
+        t_gp = time.perf_counter() - t
+        t32 = {}
+        for pop in (100, 200):
+            vals, secs = [], []
+            for sd in seeds:
+                t = time.perf_counter()
+                p = plan(SurveyProblem(g, 0, 0, B, PathUtility(g, pilot_xy=pilots, **kernel)),
+                         "ga", seed=sd, **vars(GAParams.table_3_2(pop)))
+                secs.append(time.perf_counter() - t)
+                vals.append(p.gain_nats)
+            t32[pop] = (np.mean(vals), np.mean(secs))
         ga_res = {}
         rec = None
         for gens in (50, 100):
@@ -175,10 +191,13 @@ def run_instance(name: str, g: FloorGraph, pilots: np.ndarray, kernel: dict, bud
                    f"{len(uniq)} distinct; uncached batch {per_dense / per_cold:.1f}x; "
                    f"max rel. diff {err:.1e})")
         r50, r100 = ga_res[50], ga_res[100]
-        print(f"| {B:g} | {gr.gain_nats:.4f} ({t_gr:.2f} s) | {r50[0]:.4f} / {r50[1]:.4f} "
+        print(f"| {B:g} | {gr.gain_nats:.4f} ({t_gr:.2f} s) | {gp.gain_nats:.4f} ({t_gp:.2f} s) "
+              f"| {t32[100][0]:.4f} ({t32[100][1]:.1f} s) / {t32[200][0]:.4f} "
+              f"({t32[200][1]:.1f} s) | {r50[0]:.4f} / {r50[1]:.4f} "
               f"({r50[2]:.1f} s) | {r100[0]:.4f} / {r100[1]:.4f} ({r100[2]:.1f} s) | {ex_txt} | "
               f"{gap_txt} | {fit_txt} |", flush=True)
-        rows.append({"budget": B, "greedy": gr.gain_nats, "ga50": r50, "ga100": r100,
+        rows.append({"budget": B, "greedy": gr.gain_nats, "greedy_plus": gp.gain_nats,
+                     "ga_table_3_2": t32, "ga50": r50, "ga100": r100,
                      "exact": ex_val, "fitness_speedup": per_dense / per_ga})
     return rows
 

@@ -5,7 +5,12 @@
    device, at the recordings' own rate (~100 Hz) and resampled to 100, 50, 25, 19 and 15 Hz
    (jittered sample times, 3 seeds), beside the authors' published algorithm and the phone's
    hardware counter; mean absolute percentage error (MAPE) overall and per phone position.
-2. The real campaign's path uploads (``../shared/data/mdcc``): the detected count during each
+2. Short bouts (the movement test of point collections, thesis Sec. 6.3: 3 steps make a
+   point collection non-stationary): k = 3, 4, 5 consecutive true steps cut from each
+   recording, with the recording's own standing segment (before its first step, or after its
+   last) before and after; recall of :func:`~fpkit.processing.steps.short_bout_steps` >= 3,
+   and its false alarms on the standing segments alone, at the own rate and at 15 Hz.
+3. The real campaign's path uploads (``../shared/data/mdcc``): the detected count during each
    collection against the phone's own step-detector events.
 
 Usage: ``python benchmarks/steps.py``.
@@ -26,7 +31,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from fpkit.importers.oxford import read_validation_set  # noqa: E402
-from fpkit.processing.steps import detect_steps  # noqa: E402
+from fpkit.processing.steps import detect_steps, short_bout_steps  # noqa: E402
 
 SHARED = Path(os.environ.get("FPKIT_SHARED_DATA", ROOT.parent / "shared" / "data"))
 RATES = (None, 100, 50, 25, 19, 15)
@@ -42,6 +47,44 @@ def oxford_errors(recs, rate, seeds=(0, 1, 2)) -> pd.DataFrame:
                          "truth": r.true_steps,
                          "ape": 100 * abs(n - r.true_steps) / r.true_steps})
     return pd.DataFrame(rows)
+
+
+def _bout_cases(recs, rate):
+    """(kind, k, t_ms, acc): standing segments alone, and k-step bouts between two copies of
+    the recording's standing segment (cut every 37 steps along each recording)."""
+    out = []
+    for r in recs:
+        t, a = (r.t_ms, r.acc) if rate is None else r.resampled(rate)
+        st = r.true_step_times()
+        segs = [t < st[0] - 300, t > st[-1] + 500]
+        segs = [m for m in segs if m.sum() > 1 and t[m][-1] - t[m][0] >= 1500]
+        if not segs:
+            continue
+        ts, a_s = t[segs[0]], a[segs[0]]
+        out.append(("standing", 0, ts, a_s))
+        for k in (3, 4, 5):
+            for i in range(5, len(st) - k - 5, 37):
+                w = (t >= st[i] - 250) & (t <= st[i + k - 1] + 350)
+                t1 = ts - ts[0]
+                t2 = t[w] - t[w][0] + t1[-1] + 20
+                t3 = ts - ts[0] + t2[-1] + 20
+                out.append(("bout", k, np.r_[t1, t2, t3], np.vstack([a_s, a[w], a_s])))
+    return out
+
+
+def short_bouts(recs) -> None:
+    print("\n## Short bouts: the movement test of point collections (3+ steps)\n")
+    print("| rate | 3-step bouts found | 4-step | 5-step | standing segments flagged |")
+    print("|---|---|---|---|---|")
+    for rate in (None, 15):
+        res: dict = {}
+        for kind, k, t, a in _bout_cases(recs, rate):
+            res.setdefault((kind, k), []).append(short_bout_steps(t, *a.T) >= 3)
+        cell = {key: f"{np.mean(v):.2f} ({int(np.sum(v))} of {len(v)})" for key, v in res.items()}
+        print(f"| {'own (~100) Hz' if rate is None else f'{rate} Hz'} | {cell[('bout', 3)]} | "
+              f"{cell[('bout', 4)]} | {cell[('bout', 5)]} | {cell[('standing', 0)]} |")
+    print("\n(the standing segments are the recordings' own, before the first or after the last "
+          "step, at least 1.5 s; walking detection by detect_steps is unchanged)")
 
 
 def main() -> None:
@@ -84,6 +127,8 @@ def main() -> None:
         q1, q3 = np.percentile(off, [25, 75])
         print(f"| {r.user} {r.position} | {np.median(off):.0f} | {q1:.0f} to {q3:.0f} | "
               f"{np.median(np.diff(gt)):.0f} |")
+
+    short_bouts(recs)
 
     mdcc = SHARED / "mdcc" / "FpData"
     if not mdcc.exists():

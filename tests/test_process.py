@@ -317,3 +317,62 @@ def test_sensor_clock_on_another_time_base_is_realigned(caplog):
     assert len(a) == len(b) == 36
     np.testing.assert_allclose(a, b, atol=21)
     assert "realigned" in caplog.text and "a (+131072.012 s)" in caplog.text
+
+
+def standing_then_bout(start_ms, n_steps, *, cadence=1.8, rate=50.0, seconds=12.0, seed=0):
+    """A phone held still (gravity and sensor noise), ``n_steps`` steps at ``cadence`` from
+    4 s on, then still again: the accelerometer of a participant who shuffled a few steps
+    during a point collection."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(0.0, seconds, 1 / rate)
+    az = 9.81 + rng.normal(0, 0.05, len(t))
+    walking = (t >= 4.0) & (t < 4.0 + n_steps / cadence)
+    az[walking] += 2.0 * np.sin(2 * np.pi * cadence * (t[walking] - 4.0))
+    xyz = np.column_stack([rng.normal(0, 0.05, len(t)), rng.normal(0, 0.05, len(t)), az])
+    return ((start_ms - BOOT + t * 1000) * 1000).astype(np.int64), xyz
+
+
+@pytest.mark.parametrize("n", [3, 4])
+def test_short_movements_during_a_point_collection_are_seen(tmp_path, n):
+    """Thesis Sec. 6.3: 3 step events make a point collection non-stationary. The step counter
+    keeps only walking runs of 6, so a 3- or 4-step bout needs the short-bout test (from the
+    accelerometer) or the phone's own events, which count although there is an
+    accelerometer."""
+    read = lambda s: readings(s, [2, 9], {"aa:00:00:00:00:01": [-60, -61]})  # noqa: E731
+    ups = {
+        "accel_bout": upload(0, "point", (30, 20), dur_s=12, read=read,
+                             accel=lambda s: standing_then_bout(s, n)),
+        "phone_events": upload(1, "point", (30, 20), dur_s=12, read=read,
+                               accel=lambda s: standing_then_bout(s, 0),
+                               steps_s=[4 + k / 1.8 for k in range(n)]),
+        "still": upload(2, "point", (30, 20), dur_s=12, read=read,
+                        accel=lambda s: standing_then_bout(s, 0, seed=1)),
+        "two_steps": upload(3, "point", (30, 20), dur_s=12, read=read,
+                            accel=lambda s: standing_then_bout(s, 2)),
+    }
+    tree = tmp_path / "uploads"
+    for m in ups.values():
+        write_upload(tree, upload_path(m), m.SerializeToString())
+    ds = tmp_path / "ds"
+    ingest([tree], ds, site=site(tmp_path), progress=False)
+    subs = read_table(ds, "submissions")
+    names = dict(zip(subs["submission_id"], subs["participant_id"].map(
+        {f"p{i}": k for i, k in enumerate(ups)})))
+    v = process(ds, progress=False).validity
+    v = v.set_index(v["submission_id"].map(names))
+    assert v.loc["accel_bout", "moving_point"] and v.loc["accel_bout", "motion_steps"] >= 3
+    assert "(accelerometer)" in v.loc["accel_bout", "reason"]
+    assert v.loc["phone_events", "moving_point"] and v.loc["phone_events", "motion_steps"] == n
+    assert "(phone)" in v.loc["phone_events", "reason"]
+    assert not v.loc["still", "moving_point"] and v.loc["still", "motion_steps"] == 0
+    assert not v.loc["two_steps", "moving_point"] and v.loc["two_steps", "motion_steps"] < 3
+    assert v.loc["accel_bout", "n_steps"] == 0     # the walking-run counter does not see it
+
+
+def test_short_bout_counter():
+    from fpkit.processing.steps import short_bout_steps
+    for n in (3, 4, 5):
+        t_us, xyz = standing_then_bout(BOOT, n)
+        assert short_bout_steps(t_us / 1000, *xyz.T) == n
+    t_us, xyz = standing_then_bout(BOOT, 0)
+    assert short_bout_steps(t_us / 1000, *xyz.T) == 0

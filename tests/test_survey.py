@@ -194,7 +194,8 @@ def test_every_planner_keeps_the_constraints_and_seeds_repeat():
     g = grid(5, 4)
     u = PathUtility(g, pilot_xy=np.array([[2.0, 2.0]]), **KW)
     pr = SurveyProblem(g, 0, 19, 30.0, u)
-    for method, kw in (("greedy", {}), ("ga", dict(population=30, generations=10)),
+    for method, kw in (("greedy", {}), ("greedy-plus", {}),
+                       ("ga", dict(population=30, generations=10)),
                        ("exact", dict(time_limit_s=60))):
         p = plan(pr, method, seed=7, **kw)
         check_walk(pr, p.walk)
@@ -403,3 +404,39 @@ def test_cli_plan_survey_on_a_dataset_floor(demo_dataset, tmp_path, capsys):
     doc = json.loads((tmp_path / "two" / "plan.json").read_text())
     assert [w["walker"] for w in doc["walks"]] == [1, 2]
     assert doc["walks"][0]["length_m"] <= 40 and doc["walks"][1]["length_m"] <= 20
+
+
+def _area_one() -> tuple[FloorGraph, np.ndarray]:
+    """benchmarks/ipp.py's Area One: a 27-vertex grid with 2.5 m edges, 20 pilots (seed 1)."""
+    blocked = {(2, 2), (2, 3), (0, 5)}
+    pts = [(i, j) for j in range(6) for i in range(5) if (i, j) not in blocked]
+    idx = {p: k for k, p in enumerate(pts)}
+    edges = [(idx[(i, j)], idx[q]) for (i, j) in pts for q in ((i + 1, j), (i, j + 1))
+             if q in idx]
+    xy = 2.5 * np.array(pts, float)
+    g = FloorGraph(list(range(len(pts))), xy, edges, [2.5] * len(edges))
+    pilots = np.random.default_rng(1).uniform(xy.min(0), xy.max(0), (20, 2))
+    return g, pilots
+
+
+def test_greedy_is_algorithm_1_with_its_budget_plateau():
+    """Alg. 1 stops at the first best vertex that does not fit, so its utility stays the same
+    from 30 to 40 m on Area One (thesis Sec. 3.3.3.3); greedy-plus, which skips such
+    vertices, keeps improving."""
+    g, pilots = _area_one()
+    u = PathUtility(g, pilot_xy=pilots, variance=50.0, lengthscale=20.0, noise=10.0)
+    lit = [plan(SurveyProblem(g, 0, 0, b, u), "greedy") for b in (30, 35, 40)]
+    plus = [plan(SurveyProblem(g, 0, 0, b, u), "greedy-plus") for b in (30, 35, 40)]
+    assert lit[0].gain_nats == pytest.approx(lit[1].gain_nats) == pytest.approx(lit[2].gain_nats)
+    assert plus[0].gain_nats < plus[1].gain_nats < plus[2].gain_nats
+    assert all(q.gain_nats >= p.gain_nats - 1e-9 for p, q in zip(lit, plus))
+    # every vertex of Alg. 1's walk was on it or added, and the walk fits its budget
+    for p, b in zip(lit, (30, 35, 40)):
+        assert p.walk[0] == p.walk[-1] == 0 and g.walk_length(p.walk) <= b + 1e-9
+
+
+def test_ga_table_3_2_setting():
+    t = GAParams.table_3_2(200)
+    assert (t.population, t.generations, t.tournament, t.mutation_share) == (200, 5, 10, 0.9)
+    with pytest.raises(ValueError, match="100 and 200"):
+        GAParams.table_3_2(150)

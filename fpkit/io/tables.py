@@ -313,7 +313,7 @@ VALIDITY = Table(
         Column("abnormal_walking", pa.bool_(), "", "path: mean step length or speed outside the "
                "configured ranges, or no steps", nullable=False),
         Column("moving_point", pa.bool_(), "", "point: `moving_point_steps` or more steps during "
-               "the collection", nullable=False),
+               "the collection (`motion_steps`)", nullable=False),
         Column("valid", pa.bool_(), "", "none of the above", nullable=False),
         Column("reason", pa.string(), "", "human-readable reasons, '; '-separated (empty when "
                "valid)", nullable=False),
@@ -321,6 +321,9 @@ VALIDITY = Table(
         Column("n_steps", pa.int32(), "", "steps during the collection (source in `step_source`)",
                nullable=False),
         Column("step_source", pa.string(), "", '"accelerometer", "phone" or null (no steps)'),
+        Column("motion_steps", pa.int32(), "", "point uploads: the most steps any evidence shows "
+               "during the collection (the steps table, a short bout in the accelerometer, the "
+               "phone's step events); 0 for paths", nullable=False),
         Column("path_length_m", pa.float64(), "m", "length of the labelled path (path uploads)"),
         Column("walk_s", pa.float64(), "s", "walking time: first step to the end of the last"),
         Column("step_length_m", pa.float64(), "m", "path length / steps (path uploads)"),

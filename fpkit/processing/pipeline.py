@@ -31,7 +31,7 @@ from fpkit.io import tables as T
 from fpkit.io.config import CampaignConfig, dataset_config
 from fpkit.processing.fingerprints import build_fingerprints
 from fpkit.processing.labels import label_readings, label_xy, step_positions
-from fpkit.processing.steps import submission_steps
+from fpkit.processing.steps import point_motion, submission_steps
 from fpkit.processing.validity import check_validity
 
 log = logging.getLogger(__name__)
@@ -100,7 +100,8 @@ def process(dataset: str | os.PathLike, *, config: CampaignConfig | None = None,
         steps = submission_steps(subs, accel, phone, progress=progress, **detect_kw)
         rl = label_readings(subs, xy, wifi, steps)
         val = check_validity(subs, xy, wifi, steps, buildings, params=config.validity,
-                             campus_ssids=config.campaign.campus_ssids)
+                             campus_ssids=config.campaign.campus_ssids,
+                             motion=point_motion(subs, accel, phone))
         fp, rss = build_fingerprints(subs, xy, wifi, rl, val, steps)
 
         steps_t = add_latlon(step_positions(subs, xy, steps), buildings)

@@ -153,6 +153,72 @@ def detect_steps(t_ms, ax, ay, az, *, cutoff_hz: float = 2.5, min_period_s: floa
                              max_step_s=max_step_s)]
 
 
+# ---- short bouts: motion during a point collection ----------------------------------------
+
+
+def short_bout_steps(t_ms, ax, ay, az, *, cutoff_hz: float = 2.5, min_step_s: float = 0.3,
+                     max_step_s: float = 1.2, min_prominence: float = 1.5,
+                     max_gap_ms: float = 500.0) -> int:
+    """The most steps in one walking bout of an accelerometer trace, however short.
+
+    The same candidate peaks as :func:`detect_steps` (low-passed magnitude, one peak per
+    step), chained while consecutive peaks are ``min_step_s`` to ``max_step_s`` apart; there is
+    no regular-stride test, which needs a run of 6 (:func:`walking_runs`). A phone that stands,
+    takes 3 steps and stands again gives 3. ``min_prominence`` (m/s^2) is higher than
+    :func:`detect_steps`'s, so that handling a phone in place does not count (measured on the
+    Oxford recordings' bouts and standing segments: ``benchmarks/steps.py``).
+    """
+    t, m = _clean(t_ms, ax, ay, az)
+    best = 0
+    for seg in _segments(t, max_gap_ms):
+        if seg.stop - seg.start < 4:
+            continue
+        p = _peaks(t[seg], m[seg], cutoff_hz, min_step_s, min_prominence)
+        if not len(p):
+            continue
+        d = np.diff(p) / 1000.0
+        run = 1
+        best = max(best, 1)
+        for ok in (d >= min_step_s) & (d <= max_step_s):
+            run = run + 1 if ok else 1
+            best = max(best, run)
+    return best
+
+
+def point_motion(subs: pd.DataFrame, accel: pd.DataFrame, phone_steps: pd.DataFrame, **kw
+                 ) -> dict[str, tuple[int, str]]:
+    """Step evidence during each point upload's collection (thesis Sec. 6.3: 3 steps make a
+    point collection non-stationary): the larger of the accelerometer's longest short bout
+    (:func:`short_bout_steps`, for uploads with ``MIN_ACCEL_SAMPLES`` samples) and the phone's
+    own step events between the start and the end. Returns ``{submission_id: (steps,
+    source)}`` with ``source`` ``"accelerometer"`` or ``"phone"``, for uploads with any."""
+    out: dict[str, tuple[int, str]] = {}
+    pts = subs[subs["mode"] == "point"]
+    acc = accel.groupby("submission_id", sort=False).indices if len(accel) else {}
+    ph = phone_steps.groupby("submission_id", sort=False).indices if len(phone_steps) else {}
+    t_acc = accel["t_ms"].to_numpy(float) if len(accel) else np.empty(0)
+    xyz = accel[["x", "y", "z"]].to_numpy(float) if len(accel) else np.empty((0, 3))
+    t_ph = phone_steps["t_ms"].to_numpy(float) if len(phone_steps) else np.empty(0)
+    for sid, start, end in zip(pts["submission_id"], pts["start_ms"].to_numpy(float),
+                               pts["end_ms"].to_numpy(float)):
+        n_acc = n_ph = 0
+        idx = acc.get(sid)
+        if idx is not None and len(idx) >= MIN_ACCEL_SAMPLES:
+            ta = t_acc[idx]
+            ta = ta - _clock_shift(ta, start, end)
+            w = (ta >= start) & (ta <= end)
+            if w.sum() >= MIN_ACCEL_SAMPLES:
+                a = xyz[idx][w]
+                n_acc = short_bout_steps(ta[w], a[:, 0], a[:, 1], a[:, 2], **kw)
+        j = ph.get(sid)
+        if j is not None:
+            tp = t_ph[j]
+            n_ph = int(((tp >= start) & (tp <= end)).sum())
+        if max(n_acc, n_ph):
+            out[sid] = (n_acc, "accelerometer") if n_acc >= n_ph else (n_ph, "phone")
+    return out
+
+
 # ---- steps of a campaign's uploads ---------------------------------------------------
 
 MIN_ACCEL_SAMPLES = 20

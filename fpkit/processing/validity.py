@@ -19,8 +19,9 @@ log = logging.getLogger(__name__)
 def check_validity(subs: pd.DataFrame, xy: pd.DataFrame, wifi: pd.DataFrame,
                    steps: pd.DataFrame, buildings: dict[str, Building], *,
                    params: ValidityParams = ValidityParams(),
-                   campus_ssids: tuple[str, ...] = ()) -> pd.DataFrame:
-    """The validity filters of docs/science.md sec. 7 (thesis Sec. 6.4.1), one row per submission.
+                   campus_ssids: tuple[str, ...] = (),
+                   motion: dict[str, tuple[int, str]] | None = None) -> pd.DataFrame:
+    """The validity filters of docs/science.md sec. 7 (thesis Sec. 6.3), one row per submission.
 
     - ``outside_building``: the point, start or end label lies more than
       ``params.outside_tolerance_m`` outside the building's perimeter (or the building has none
@@ -32,7 +33,10 @@ def check_validity(subs: pd.DataFrame, xy: pd.DataFrame, wifi: pd.DataFrame,
       ``path length / steps`` outside ``params.step_length_m`` or a speed ``path length /
       walking time`` outside ``params.speed_m_s``, or there are no steps;
     - ``moving_point`` (point uploads): ``params.moving_point_steps`` or more steps between the
-      start and the end of the collection;
+      start and the end of the collection, by the most any evidence shows: the steps table,
+      or ``motion`` (:func:`fpkit.processing.steps.point_motion`: a short bout in the
+      accelerometer, the phone's own step events), so that 3 steps are seen although the step
+      counter keeps only walking runs of 6;
     - ``unlabeled``: no start label (or a path without an end label);
     - ``no_readings``: no Wi-Fi reading at all.
 
@@ -101,6 +105,8 @@ def check_validity(subs: pd.DataFrame, xy: pd.DataFrame, wifi: pd.DataFrame,
     walk = np.full(n, np.nan)
     abnormal = np.zeros(n, dtype=bool)
     moving = np.zeros(n, dtype=bool)
+    motion_steps = np.zeros(n, dtype=np.int32)
+    motion = motion or {}
     lo_l, hi_l = params.step_length_m
     lo_v, hi_v = params.speed_m_s
     for i, row in enumerate(d.itertuples(index=False)):
@@ -129,9 +135,14 @@ def check_validity(subs: pd.DataFrame, xy: pd.DataFrame, wifi: pd.DataFrame,
                 abnormal[i] = True
                 reasons[i].append(f"speed {v:.2f} m/s outside [{lo_v}, {hi_v}] m/s "
                                   f"({length[i]:.1f} m in {walk[i]:.1f} s)")
-        elif len(s) >= params.moving_point_steps:
-            moving[i] = True
-            reasons[i].append(f"{len(s)} steps during a point collection")
+        else:
+            k, src = motion.get(row.submission_id, (0, None))
+            if len(s) >= k:
+                k, src = len(s), (source[i] if len(s) else None)
+            motion_steps[i] = k
+            if k >= params.moving_point_steps:
+                moving[i] = True
+                reasons[i].append(f"{k} steps during a point collection ({src})")
 
     valid = ~(unlabeled | empty | outside | fraud | abnormal | moving)
     with np.errstate(invalid="ignore", divide="ignore"):
@@ -144,6 +155,7 @@ def check_validity(subs: pd.DataFrame, xy: pd.DataFrame, wifi: pd.DataFrame,
         "location_fraud": fraud,
         "abnormal_walking": abnormal, "moving_point": moving, "valid": valid,
         "reason": ["; ".join(r) for r in reasons], "n_readings": n_read, "n_steps": n_steps,
+        "motion_steps": motion_steps,
         "step_source": source, "path_length_m": length, "walk_s": walk,
         "step_length_m": step_len, "speed_m_s": speed, "server_flag": d["server_flag"],
     })

@@ -7,7 +7,8 @@ Run a planner by name with :func:`plan` (names: :mod:`fpkit.survey.methods`).
 
 def plan(problem, method: str = "ga", seed: int | None = 0, **options):
     """Plan one walk for ``problem`` (:class:`~fpkit.survey.planners.SurveyProblem`) with
-    ``method`` (``greedy``, ``ga``, ``exact``); returns a :class:`~fpkit.survey.planners.Plan`.
+    ``method`` (``greedy`` (Alg. 1), ``greedy-plus``, ``ga``, ``exact``); returns a
+    :class:`~fpkit.survey.planners.Plan`.
 
     Options: ``progress`` (a bar over the GA's generations); ``ga``: ``population``,
     ``generations``, ``tournament``, ``mutation_share``;
@@ -18,6 +19,9 @@ def plan(problem, method: str = "ga", seed: int | None = 0, **options):
     if method == "greedy":
         from fpkit.survey.planners import greedy
         return greedy(problem)
+    if method == "greedy-plus":
+        from fpkit.survey.planners import greedy_plus
+        return greedy_plus(problem)
     if method == "ga":
         from fpkit.survey.planners import GAParams, ga
         return ga(problem, GAParams(**options), seed=seed, progress=progress)

@@ -5,7 +5,8 @@ candidate solution. A partial walk is pruned when the end is out of reach of its
 budget, when an equivalent walk was already expanded (on a lattice graph the samples, hence the
 utility and every continuation, depend only on the current vertex and the multiset of edges
 walked, not their order), or when an upper bound on every continuation's utility is no better
-than the best walk found so far (the incumbent, first from :func:`fpkit.survey.planners.greedy`).
+than the best walk found so far (the incumbent, first from
+:func:`fpkit.survey.planners.greedy_plus`).
 Children are tried in order of their own gain, so good incumbents come early.
 
 Bound. For a partial walk with samples ``A`` (pilots included) and room for at most ``m`` more
@@ -40,7 +41,7 @@ import time
 import numpy as np
 
 from fpkit.survey import _kernels as K
-from fpkit.survey.planners import EPS, Plan, PlanError, SurveyProblem, greedy
+from fpkit.survey.planners import EPS, Plan, PlanError, SurveyProblem, greedy_plus
 
 log = logging.getLogger(__name__)
 
@@ -205,12 +206,12 @@ def branch_and_bound(problem: SurveyProblem, *, seed: int | None = 0,
         On a lattice grid graph (equal edges, a whole number of sample spacings).
     time_limit_s, node_limit : limits of the search.
     incumbent : list of int, optional
-        A known walk (e.g. from GA) to start from; greedy's walk is used as well.
+        A known walk (e.g. from GA) to start from; greedy-plus's walk is used as well.
     """
     t0 = time.perf_counter()
     search = _Search(problem, time_limit_s, node_limit)
     u = problem.utility
-    start = greedy(problem)
+    start = greedy_plus(problem)
     search.offer(start.walk, start.gain_nats)
     if incumbent is not None:
         search.offer(incumbent, u.gain(incumbent))

@@ -9,13 +9,14 @@ which means one planner for one walker and another (or none) for several.
 from __future__ import annotations
 
 #: One walker: :func:`fpkit.survey.plan`.
-METHODS = ("greedy", "ga", "exact")
+METHODS = ("greedy", "greedy-plus", "ga", "exact")
 #: Several walkers: :func:`fpkit.survey.planners.plan_walkers`.
 WALKER_METHODS = ("seq-ga", "joint-ga")
 #: ``--method`` name -> (planner for one walker, planner for several; None: not available).
 SURVEY_METHODS: dict[str, tuple[str | None, str | None]] = {
     "ga": ("ga", "joint-ga"),
     "greedy": ("greedy", None),
+    "greedy-plus": ("greedy-plus", None),
     "exact": ("exact", None),
     "seq-ga": ("ga", "seq-ga"),
 }

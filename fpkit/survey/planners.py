@@ -1,14 +1,15 @@
 """Survey planners behind one interface (thesis Sec. 3.2, Ch. 5).
 
-``plan(problem, method=..., seed=...)`` with a :class:`SurveyProblem` ``(graph, start, end,
-budget, utility)`` returns a :class:`Plan`: the walk(s) as vertex indices, utility and gain
-(nats), lengths (m), run time and, for ``exact``, whether optimality was proved.
+``fpkit.survey.plan(problem, method=..., seed=...)`` with a :class:`SurveyProblem` ``(graph,
+start, end, budget, utility)`` returns a :class:`Plan`: the walk(s) as vertex indices, utility
+and gain (nats), lengths (m), run time and, for ``exact``, whether optimality was proved.
 
-- ``greedy``: Alg. 1, the vertex of best marginal benefit-cost ratio added while the shortest
-  walk through the chosen vertices fits the budget (exact Held-Karp order up to
-  :data:`EXACT_ORDER_MAX` chosen vertices, cheapest insertion + 2-opt beyond), lazily
-  evaluated: candidates are re-scored in batches in the order of their last ratio, and a
-  round stops once the best fresh ratio beats every stale one.
+- ``greedy``: Alg. 1 as the thesis writes it (:func:`greedy`): the vertex of best marginal
+  benefit-cost ratio added while the shortest walk through every vertex of the path and it
+  fits the budget; the search stops at the first best vertex that does not fit.
+- ``greedy-plus``: fpkit's greedy (:func:`greedy_plus`): the walk through the chosen vertices
+  only, over-budget candidates skipped, lazy re-scoring in batches. Orders for both: exact
+  Held-Karp up to :data:`EXACT_ORDER_MAX` vertices, cheapest insertion + 2-opt beyond.
 - ``ga``: Sec. 3.2.2: Alg. 2 initialisation, tournaments of 10, single-point crossover at a
   common vertex, local-extension mutation (Fig. 3.2) of 90% of the offspring, population and
   generations as parameters. Where the thesis is silent (:class:`GAParams`): one crossover
@@ -22,7 +23,6 @@ budget, utility)`` returns a :class:`Plan`: the walk(s) as vertex indices, utili
   ``GAParams(elite_share=1, immigrant_share=0)`` is the plain (mu + lambda) update.
 - ``exact``: :func:`fpkit.survey.exact.branch_and_bound`.
 
-:func:`fpkit.survey.methods.plan` runs any of them by name.
 - Several walkers (Sec. 5.2): :func:`plan_walkers` (``seq-ga``, the SEQ-ALLOC-GA baseline, and
   ``joint-ga``, block-coordinate re-planning of each walker given the others).
 
@@ -183,10 +183,50 @@ def expand(graph: FloorGraph, order: list[int]) -> list[int]:
 
 
 # ------------------------------------------------------------------------------------------
-# greedy (Alg. 1)
+# greedy (Alg. 1) and greedy-plus
 
 
-def greedy(problem: SurveyProblem, batch: int = 16) -> Plan:
+def greedy(problem: SurveyProblem) -> Plan:
+    """Alg. 1 of the thesis (Sec. 3.2.1), as written: start from the shortest path
+    ``v_s -> v_t``; in each round, every vertex ``v_c`` not on the path is scored by its
+    marginal benefit-cost ratio ``MBCR = (f_D(P_c) - f_D(P)) / (len(P_c) - len(P))``, with
+    ``P_c`` the shortest walk from ``v_s`` to ``v_t`` through every vertex already on the path
+    and ``v_c`` (a Steiner TSP: :func:`order_through`); the best one is added when its walk
+    fits the budget, and the search stops when it does not. No candidate is skipped for
+    being over budget and no ratio is assumed to fall, so the result is the thesis's
+    baseline, budget plateaus included (:func:`greedy_plus` is fpkit's improvement)."""
+    g, u, B = problem.graph, problem.utility, problem.budget_m
+    t0 = time.perf_counter()
+    s = problem.start
+    t = min(problem.ends, key=lambda e: g.dist[s, e])
+    walk = expand(g, [s, t])
+    length, value = g.walk_length(walk), u.gain(walk)
+    while length <= B + EPS:
+        on_path = set(walk)
+        cands = [v for v in range(g.n) if v not in on_path]
+        if not cands:
+            break
+        req = sorted(on_path - {s, t})
+        orders = [order_through(g.dist, s, t, req + [v]) for v in cands]
+        walks = [expand(g, o) for o in orders]
+        lengths = [_order_cost(g.dist, o) for o in orders]
+        gains = u.gains(walks)
+        ratios = [(val - value) / max(c - length, 1e-6) for val, c in zip(gains, lengths)]
+        best = int(np.argmax(ratios))
+        if lengths[best] > B + EPS:
+            break
+        walk, value, length = walks[best], float(gains[best]), lengths[best]
+    return Plan("greedy", [walk], u.base_nats + value, value, [g.walk_length(walk)],
+                time.perf_counter() - t0, walk_gains=[value])
+
+
+def greedy_plus(problem: SurveyProblem, batch: int = 16) -> Plan:
+    """fpkit's greedy (``greedy-plus``): like Alg. 1 by marginal gain per metre, but the walk
+    need visit only the vertices chosen so far (not every vertex it passed), candidates whose
+    walk exceeds the budget are dropped and the best of the others taken (Alg. 1 stops
+    instead), and candidates are re-scored lazily in batches in the order of their last ratio
+    (a round stops once the best fresh ratio beats every stale one). It finds better walks
+    than Alg. 1 when budgets grow (``benchmarks/ipp.py`` prints both)."""
     g, u, B = problem.graph, problem.utility, problem.budget_m
     t0 = time.perf_counter()
     s = problem.start
@@ -227,7 +267,7 @@ def greedy(problem: SurveyProblem, batch: int = 16) -> Plan:
         _, v, order, walk, value, length = best
         chosen.append(v)
         del stale[v]
-    return Plan("greedy", [walk], u.base_nats + value, value, [g.walk_length(walk)],
+    return Plan("greedy-plus", [walk], u.base_nats + value, value, [g.walk_length(walk)],
                 time.perf_counter() - t0, walk_gains=[value])
 
 
@@ -237,8 +277,11 @@ def greedy(problem: SurveyProblem, batch: int = 16) -> Plan:
 
 @dataclass
 class GAParams:
-    """GA settings: the thesis's (population, generations, tournament size, share mutated;
-    Table 3.2) and the choices it leaves open (module docstring)."""
+    """GA settings. Tournaments of 10 and 90% of the offspring mutated are Table 3.2's; the
+    population of 100 is one of Table 3.2's two (100 and 200); 50 generations is the setting of
+    the thesis's later comparisons (Sec. 4.3.5: 50 for Area One, 100 for Area Two), where
+    Table 3.2 runs 5 (:meth:`table_3_2`). The other fields are the choices the thesis leaves
+    open (module docstring)."""
 
     population: int = 100
     generations: int = 50
@@ -248,6 +291,14 @@ class GAParams:
     mutation_tries: int = 3           # positions tried before a mutation is given up
     elite_share: float = 0.1          # parents kept ahead of the offspring in each update
     immigrant_share: float = 0.2      # fresh Alg. 2 walks added to the offspring each generation
+
+    @classmethod
+    def table_3_2(cls, population: int = 100) -> GAParams:
+        """Table 3.2's setting: population 100 or 200, tournaments of 10, 90% mutated,
+        5 generations (the choices the thesis leaves open as fpkit's defaults)."""
+        if population not in (100, 200):
+            raise ValueError(f"Table 3.2 uses populations 100 and 200, not {population}")
+        return cls(population=population, generations=5)
 
 
 def _walk_len(g: FloorGraph, walk) -> float:
@@ -496,5 +547,5 @@ def check_walk(problem: SurveyProblem, walk) -> None:
 
 
 __all__ = ["SurveyProblem", "Plan", "PlanError", "GAParams", "plan_walkers", "greedy",
-           "ga", "held_karp", "order_through", "expand", "check_walk", "init_chromosome",
-           "crossover", "mutate"]
+           "greedy_plus", "ga", "held_karp", "order_through", "expand", "check_walk",
+           "init_chromosome", "crossover", "mutate"]

@@ -373,7 +373,7 @@ def plan_survey(*, budget_m: float | None, out: str | os.PathLike | None,
         except ValueError as err:
             raise SurveyError(str(err)) from None
         opts = {"ga": dict(population=population, generations=generations),
-                "exact": dict(time_limit_s=time_limit_s), "greedy": {}}[method]
+                "exact": dict(time_limit_s=time_limit_s), "greedy": {}, "greedy-plus": {}}[method]
         if method == "exact" and progress is not False:
             log.warning("exact planning: searching for up to %g s (--time-limit)", time_limit_s)
         result = plan(problem, method, seed=seed, progress=progress, **opts)
