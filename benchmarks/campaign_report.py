@@ -9,11 +9,12 @@ uploads: participant ``test`` and building ``0``), processes it, writes the repo
 1. who and what the window covers, and what it leaves out;
 2. Table 6.2 (all covered uploads, the server-accepted ones, fpkit-valid ones) beside the thesis;
 3. Table 6.5 (covered uploads, and the server-accepted ones) beside the thesis;
-4. Table 6.3 with three scorings beside the thesis: (a) ``valid``, the report's: (6.1.1) over
-   fpkit-valid uploads only; (b) ``server``: every upload the server accepted that has a
-   location, valid or not, in upload order (the campaign scored uploads as they arrived);
-   (c) ``scans``: as (b) but a path's S is its scan (fingerprint) positions, not its step
-   events.
+4. Table 6.3 with three scorings beside the thesis: (a) ``awarded``, the report's lead
+   (``fpkit.scores.VARIANTS``): every located upload in arrival order, at its labels and the
+   steps of its collection window, as the campaign's server scored it before any validity
+   check; (b) ``valid``: (6.1.1) over fpkit-valid uploads only, in collection order;
+   (c) ``scans``: every upload the server accepted, a path's S its scan (fingerprint)
+   positions instead of its step events.
 
 Usage: ``python benchmarks/campaign_report.py [--keep DIR]`` (DIR: keep the dataset there).
 """
@@ -132,13 +133,12 @@ def main() -> None:
 
     print("\n## Table 6.3 (participants by score)\n")
     buildings = load_buildings(ds)
-    locs = survey_locations(v, r.steps, fp)
-    sc_valid = pd.read_csv(rep.tables["scores"])
-    server = score_submissions(acc, locs, buildings, cfg.scoring).scores
+    both = pd.read_csv(rep.tables["scores"])
+    sc_valid, awarded = both[both.variant == "valid"], both[both.variant == "awarded"]
     scan_locs = survey_locations(v, r.steps, fp, "scans")
     scans = score_submissions(acc, scan_locs, buildings, cfg.scoring).scores
     variants = {}
-    for name, sc in (("valid", sc_valid), ("server", server), ("scans", scans)):
+    for name, sc in (("awarded", awarded), ("valid", sc_valid), ("scans", scans)):
         psum, _ = participant_summary(sel, sc, None, tz=cfg.campaign.timezone)
         variants[name] = (score_group_table(psum), psum, sc)
     t = variants["valid"][0]

@@ -323,7 +323,9 @@ def _add_score(sub) -> None:
     p = _parser(
         sub, "score", 'fpkit score ds --heatmaps heatmaps/',
         help="contribution scores (6.1.1) and the leaderboard",
-        description="Score every (valid) submission of a processed dataset by (6.1.1): beta "
+        description="Score the uploads of a processed dataset by (6.1.1) twice: as the campaign "
+        "awarded them (every located upload in arrival order, at its labels and its "
+        "collection window's steps) and the valid ones only (collection order). Each is beta "
         "times the mutual information between the floor grid's radio field and observations at "
         "its locations (the point, or a path's step events), given everything surveyed on the "
         "floor before it, with campaign.toml's [scoring] parameters (Table 6.1 by default). "
@@ -345,8 +347,11 @@ def _cmd_score(args) -> int:
     from fpkit.scores import leaderboard, score_dataset
 
     cfg = dataset_config(args.dataset, _read_config(args))
-    r = score_dataset(args.dataset, valid_only=not args.all_submissions, params=cfg.scoring,
-                      write=True, wait=not args.no_wait, progress=_progress(args))
+    awarded = score_dataset(args.dataset, variant="awarded", params=cfg.scoring, write=True,
+                            wait=not args.no_wait, progress=_progress(args))
+    r = score_dataset(args.dataset, variant="valid", valid_only=not args.all_submissions,
+                      params=cfg.scoring, write=True, wait=not args.no_wait,
+                      progress=_progress(args))
     if args.heatmaps:
         import json
 
@@ -365,15 +370,19 @@ def _cmd_score(args) -> int:
                 stem.with_suffix(".geojson").write_text(json.dumps(heatmap_geojson(
                     grid, var, buildings[bid], floor, cfg.scoring.grid_m)))
         print(f"heatmaps of {len(r.heatmaps)} floors in {out.resolve()}")
-    lb = leaderboard(r.scores, cfg.scoring.reward_threshold)
-    print(f"scored {len(r.scores)} submissions on {len(r.heatmaps)} floors; "
-          f"{int(lb.rewarded.sum())} of {len(lb)} participants reached "
-          f"{cfg.scoring.reward_threshold:g}")
-    print(f"{'rank':>4}  {'participant':<20}{'score':>9}{'uploads':>9}")
+    thr = cfg.scoring.reward_threshold
+    lb = leaderboard(awarded.scores, thr)
+    valid = leaderboard(r.scores, thr).set_index("participant_id")
+    print(f"scored {len(awarded.scores)} uploads as the campaign awarded them (arrival order, "
+          f"before validity) and {len(r.scores)} valid ones on {len(r.heatmaps)} floors; "
+          f"{int(lb.rewarded.sum())} of {len(lb)} participants reached {thr:g} "
+          f"({int(valid.rewarded.sum())} by the valid scores)")
+    print(f"{'rank':>4}  {'participant':<20}{'awarded':>9}{'uploads':>9}{'valid':>9}")
     for i, row in lb.head(args.top).iterrows():
         mark = "*" if row.rewarded else " "
+        v = valid["total_score"].get(row.participant_id, 0.0)
         print(f"{i + 1:>4}  {row.participant_id:<20}{row.total_score:>9.1f}"
-              f"{row.submissions:>9d} {mark}")
+              f"{row.submissions:>9d}{v:>9.1f} {mark}")
     return EXIT_OK
 
 

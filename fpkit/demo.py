@@ -72,6 +72,7 @@ def run_demo(out: Path, *, progress: bool | None = False) -> DemoResult:
     located = localize(src / "test.parquet", train=out / "dataset",
                        out=out / "predictions.parquet", save_model=out / "model.npz",
                        progress=progress)
+    score_dataset(out / "dataset", variant="awarded", write=True, progress=progress)
     scored = score_dataset(out / "dataset", write=True, progress=progress)
     rep = build_report(out / "dataset", out / "report", predictions=out / "predictions.parquet",
                        progress=progress)

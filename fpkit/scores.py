@@ -80,17 +80,65 @@ def survey_locations(validity: pd.DataFrame, steps: pd.DataFrame,
     return out
 
 
+#: The two scorings: ``awarded`` is what the campaign's server computed when each upload
+#: arrived (every located upload, in arrival order, at its labels and the steps of its
+#: collection window; validity was checked later); ``valid`` is the scientific variant (valid
+#: uploads only, in collection order, points at their fingerprint).
+VARIANTS = ("awarded", "valid")
+
+
+def awarded_locations(subs: pd.DataFrame, labels: pd.DataFrame, steps: pd.DataFrame
+                      ) -> dict[str, np.ndarray]:
+    """S of each upload as the server saw it on arrival: a point upload's label position; a
+    path upload's step-event positions within its collection window ``[start_ms, end_ms]``
+    (none moved onto the path's ends), or its start and end labels when it has none there.
+
+    ``labels`` is :func:`fpkit.processing.labels.label_xy` of ``subs`` (positions in the
+    building's frame, m); uploads without a usable label get no locations."""
+    lab = labels.set_index("submission_id")
+    win = subs.set_index("submission_id")[["start_ms", "end_ms"]]
+    st = steps.dropna(subset=["x_m", "y_m"])
+    st = st[st["submission_id"].isin(win.index)]
+    t = st["t_ms"].to_numpy(float)
+    lo = win["start_ms"].reindex(st["submission_id"]).to_numpy(float)
+    hi = win["end_ms"].reindex(st["submission_id"]).to_numpy(float)
+    st = st[(t >= lo) & (t <= hi)]
+    steps_of = {k: g[["x_m", "y_m"]].to_numpy(float) for k, g in st.groupby("submission_id")}
+    out = {}
+    for sid, mode in zip(subs["submission_id"], subs["mode"]):
+        if sid not in lab.index:
+            continue
+        r = lab.loc[sid]
+        start = np.array([[r["start_x_m"], r["start_y_m"]]], float)
+        if mode == "path":
+            if sid in steps_of:
+                out[sid] = steps_of[sid]
+                continue
+            start = np.vstack([start, [[r["end_x_m"], r["end_y_m"]]]])
+        start = start[np.isfinite(start).all(axis=1)]
+        if len(start):
+            out[sid] = start
+    return out
+
+
 def score_submissions(subs: pd.DataFrame, locations: dict[str, np.ndarray],
                       buildings: dict[str, Building], params: ScoringParams = ScoringParams(),
-                      *, kernel: str = "exponential", progress: bool | None = False) -> ScoreResult:
-    """Score submissions in upload order (``start_ms``), floor by floor (6.1.1).
+                      *, kernel: str = "exponential", order: str = "start",
+                      progress: bool | None = False) -> ScoreResult:
+    """Score submissions in upload order, floor by floor (6.1.1): by collection start
+    (``order="start"``) or by arrival (``"arrival"``: the collection's end, when the app
+    uploads it).
 
     Submissions without locations, or on a building without a perimeter, get no row.
     """
+    if order not in ("start", "arrival"):
+        raise ValueError(f"order must be 'start' or 'arrival', not {order!r}")
     rows = []
     heat = {}
     locs_by_floor = {}
-    subs = subs.sort_values(["start_ms", "submission_id"], kind="stable")
+    keys = ["start_ms", "submission_id"] if order == "start" or "end_ms" not in subs else \
+        ["end_ms", "start_ms", "submission_id"]
+    subs = subs.sort_values(keys, kind="stable")
     groups = list(subs.groupby(["building_id", "floor"], sort=True))
     for (bid, floor), g in progress_bar(groups, desc="scores", unit="floor", enabled=progress):
         b = buildings.get(str(bid))
@@ -102,10 +150,11 @@ def score_submissions(subs: pd.DataFrame, locations: dict[str, np.ndarray],
                               kernel=kernel)
         for r in todo:
             s = locations[r.submission_id]
+            when = float(r.end_ms) if order == "arrival" else float(r.start_ms)
             beta = params.beta_path if r.mode == "path" else params.beta_point
             mi = post.add(s)
             rows.append({"submission_id": r.submission_id, "participant_id": r.participant_id,
-                         "building_id": str(bid), "floor": int(floor), "t_ms": float(r.start_ms),
+                         "building_id": str(bid), "floor": int(floor), "t_ms": when,
                          "mode": r.mode, "n_locations": len(s), "mi_nats": mi, "beta": beta,
                          "score": beta * mi})
         heat[(str(bid), int(floor))] = (post.grid_xy, post.variance())
@@ -115,9 +164,19 @@ def score_submissions(subs: pd.DataFrame, locations: dict[str, np.ndarray],
     return ScoreResult(pd.DataFrame(rows, columns=cols), heat, locs_by_floor)
 
 
-def leaderboard(scores: pd.DataFrame, threshold: float = 30.0) -> pd.DataFrame:
+def leaderboard(scores: pd.DataFrame, threshold: float = 30.0, variant: str | None = None
+                ) -> pd.DataFrame:
     """Participants by total score, with submissions, and whether they reached the reward
-    ``threshold`` (Table 6.1: 30)."""
+    ``threshold`` (Table 6.1: 30). Scores of several variants (the ``scores`` table) need
+    ``variant`` (:data:`VARIANTS`)."""
+    if "variant" in scores and len(scores):
+        if variant is None:
+            if scores["variant"].nunique() > 1:
+                raise ValueError("the scores hold several variants ("
+                                 + ", ".join(sorted(scores["variant"].unique()))
+                                 + "); pass variant=")
+        else:
+            scores = scores[scores["variant"] == variant]
     if scores.empty:
         return pd.DataFrame(columns=["participant_id", "total_score", "submissions",
                                      "rewarded"])
@@ -128,13 +187,22 @@ def leaderboard(scores: pd.DataFrame, threshold: float = 30.0) -> pd.DataFrame:
                           ignore_index=True)
 
 
-def score_dataset(dataset: str | os.PathLike, *, valid_only: bool = True,
-                  params: ScoringParams | None = None, progress: bool | None = False,
-                  write: bool = False, wait: bool = True) -> ScoreResult:
-    """Scores of a processed dataset's submissions (valid ones by default); ``write`` stores
-    them as the ``scores`` table (replacing an earlier one), reading and writing under the
-    dataset's writer lock (``wait``: queue behind another writer, else
-    :class:`~fpkit.io.dataset.DatasetBusy`)."""
+def score_dataset(dataset: str | os.PathLike, *, variant: str = "valid",
+                  valid_only: bool = True, params: ScoringParams | None = None,
+                  progress: bool | None = False, write: bool = False, wait: bool = True
+                  ) -> ScoreResult:
+    """Scores of a processed dataset's uploads, by ``variant`` (:data:`VARIANTS`):
+
+    - ``"valid"``: the valid uploads (all with ``valid_only=False``) in collection order,
+      a point at its fingerprint, a path at its step events (:func:`survey_locations`);
+    - ``"awarded"``: every located upload in arrival order at the locations the server had
+      (:func:`awarded_locations`), as the campaign scored them.
+
+    ``write`` stores the variant's rows in the ``scores`` table (column ``variant``; the other
+    variant's rows are kept), reading and writing under the dataset's writer lock (``wait``:
+    queue behind another writer, else :class:`~fpkit.io.dataset.DatasetBusy`)."""
+    if variant not in VARIANTS:
+        raise ValueError(f"variant must be one of {', '.join(VARIANTS)}, not {variant!r}")
     from fpkit.io import dataset as dsio
     from fpkit.io.config import dataset_config
     path = Path(dataset)
@@ -144,19 +212,34 @@ def score_dataset(dataset: str | os.PathLike, *, valid_only: bool = True,
         v = dsio.read_table(path, "validity")
         if v.empty:
             raise dsio.DatasetError(f"{path}: no validity table (run fpkit process first)")
-        subs = dsio.read_table(path, "submissions", columns=["submission_id", "participant_id",
-                                                             "building_id", "floor", "mode",
-                                                             "start_ms"])
-        if valid_only:
-            subs = subs[subs["submission_id"].isin(v.loc[v["valid"], "submission_id"])]
-        locs = survey_locations(v, dsio.read_table(path, "steps"),
-                                dsio.read_table(path, "fingerprints"), params.path_locations)
-        result = score_submissions(subs, locs, load_buildings(path), params, progress=progress)
+        buildings = load_buildings(path)
+        steps = dsio.read_table(path, "steps")
+        if variant == "awarded":
+            from fpkit.processing.labels import label_xy
+            subs = dsio.read_table(path, "submissions")
+            locs = awarded_locations(subs, label_xy(subs, buildings,
+                                                    dsio.read_table(path, "waypoints")), steps)
+        else:
+            subs = dsio.read_table(path, "submissions", columns=[
+                "submission_id", "participant_id", "building_id", "floor", "mode", "start_ms",
+                "end_ms"])
+            if valid_only:
+                subs = subs[subs["submission_id"].isin(v.loc[v["valid"], "submission_id"])]
+            locs = survey_locations(v, steps, dsio.read_table(path, "fingerprints"),
+                                    params.path_locations)
+        result = score_submissions(subs, locs, buildings, params, progress=progress,
+                                   order="arrival" if variant == "awarded" else "start")
+        result.scores.insert(0, "variant", variant)
         if write:
             from fpkit.io import tables as T
-            txn.replace(T.SCORES, T.arrow_table(T.SCORES, {c.name: result.scores[c.name]
+            old = dsio.read_table(path, "scores")
+            keep = old[old["variant"] != variant] if "variant" in old and len(old) else None
+            rows = result.scores if keep is None or keep.empty else pd.concat(
+                [keep[result.scores.columns], result.scores], ignore_index=True)
+            rows = rows.sort_values(["variant", "t_ms", "submission_id"], kind="stable")
+            txn.replace(T.SCORES, T.arrow_table(T.SCORES, {c.name: rows[c.name]
                                                            for c in T.SCORES.columns},
-                                                n_rows=len(result.scores)))
+                                                n_rows=len(rows)))
     return result
 
 

@@ -21,6 +21,7 @@ import tempfile
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))          # this checkout's fpkit, whatever else is installed
 NOTEBOOKS = sorted((ROOT / "notebooks").glob("*.ipynb"))
 REPORT = ROOT / "reports" / "demo-campaign"
 
@@ -31,13 +32,20 @@ def execute(path: Path, timeout: int = 900):
     import nbclient
     import nbformat
     nb = nbformat.read(path, as_version=4)
-    saved = os.environ.pop("MPLBACKEND", None)
+    saved = {k: os.environ.get(k) for k in ("MPLBACKEND", "PYTHONPATH")}
+    os.environ.pop("MPLBACKEND", None)
+    # the kernel imports this checkout's fpkit, whatever else is installed
+    os.environ["PYTHONPATH"] = os.pathsep.join(
+        [str(ROOT)] + ([saved["PYTHONPATH"]] if saved["PYTHONPATH"] else []))
     try:
         nbclient.NotebookClient(nb, timeout=timeout, kernel_name="python3",
                                 resources={"metadata": {"path": str(path.parent)}}).execute()
     finally:
-        if saved is not None:
-            os.environ["MPLBACKEND"] = saved
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
     for cell in nb.cells:                  # timings change on every run: keep the diff small
         cell.get("metadata", {}).pop("execution", None)
     return nb

@@ -43,7 +43,7 @@ def demo(demo_run):
 def test_demo_report_has_every_section_figure_and_table(demo):
     r = demo.report
     html = r.index.read_text()
-    for name in ("fig_6_5_registrations", "fig_6_6_scores", "fig_6_7_path",
+    for name in ("fig_6_5_registrations", "fig_6_6_scores", "fig_6_6_scores_valid", "fig_6_7_path",
                  "fig_6_8_fingerprints", "fig_6_9_devices", "fig_6_10_buildings",
                  "localization_cdf"):
         assert name in r.figures and r.figures[name].stat().st_size > 5000
@@ -76,15 +76,21 @@ def test_report_numbers_are_the_library_functions(demo):
     assert int(t62.at["uploads", "valid (fpkit)"]) == int(v["valid"].sum()) == s["valid"]
     t65 = pd.read_csv(demo.report.tables["table_6_5"], index_col=0)
     assert int(t65.at["labels outside buildings", "uploads"]) == int(v["outside_building"].sum())
-    sc = pd.read_csv(demo.report.tables["scores"])
+    both = pd.read_csv(demo.report.tables["scores"])
+    sc, aw = both[both["variant"] == "valid"], both[both["variant"] == "awarded"]
     assert set(sc["submission_id"]) <= set(v.index[v["valid"]])
-    t63 = pd.read_csv(demo.report.tables["table_6_3"], index_col=0, dtype=str)
-    psum, _ = participant_summary(sel, sc, read_table(ds, "participants"), tz=cfg.tz.key)
-    expect = score_group_table(psum)
-    assert t63.fillna("").to_numpy().tolist() == expect.to_numpy().tolist()
+    assert set(sc["submission_id"]) < set(aw["submission_id"]) <= set(sel["submission_id"])
+    # Table 6.3 leads with the awarded scores; the valid variant is beside it
+    reg = read_table(ds, "participants")
+    for name, scores in (("table_6_3", aw), ("table_6_3_valid", sc)):
+        t63 = pd.read_csv(demo.report.tables[name], index_col=0, dtype=str)
+        psum, _ = participant_summary(sel, scores, reg, tz=cfg.tz.key)
+        assert t63.fillna("").to_numpy().tolist() == \
+            score_group_table(psum).to_numpy().tolist(), name
     lb = pd.read_csv(demo.report.tables["leaderboard"])
-    assert lb["total_score"].is_monotonic_decreasing
-    assert s["rewarded"] == int((lb["total_score"] >= 30).sum())
+    assert lb["awarded_score"].is_monotonic_decreasing
+    assert s["rewarded"] == int((lb["awarded_score"] >= 30).sum())
+    assert s["rewarded_valid"] == int((lb["valid_score"] >= 30).sum())
 
 
 def test_report_window_tests_and_output_safety(demo, tmp_path, capsys):

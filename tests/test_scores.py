@@ -79,12 +79,19 @@ def test_cli_score(demo_dataset, demo_copy, tmp_path, capsys):
     assert main(["score", str(ds), "--top", "3"]) == 0
     out = capsys.readouterr().out
     assert "participants reached 30" in out
-    sc = read_table(ds, "scores")
+    both = read_table(ds, "scores")
+    sc, aw = both[both["variant"] == "valid"], both[both["variant"] == "awarded"]
     v = read_table(ds, "validity")
-    assert set(sc["submission_id"]) <= set(v.loc[v["valid"], "submission_id"])
+    valid = set(v.loc[v["valid"], "submission_id"])
+    assert set(sc["submission_id"]) <= valid
     assert (sc["score"] >= 0).all() and len(sc) > 300
+    # awarded: invalid uploads were scored too (on arrival, before any check), by end time
+    assert len(aw) > len(sc) and not set(aw["submission_id"]) <= valid
+    subs = read_table(ds, "submissions").set_index("submission_id")
+    np.testing.assert_array_equal(aw["t_ms"].to_numpy(),
+                                  subs.loc[aw["submission_id"], "end_ms"].to_numpy(float))
     assert main(["score", str(ds), "--heatmaps", str(tmp_path / "heat")]) == 0
-    assert len(read_table(ds, "scores")) == len(sc)          # a re-run replaces the table
+    assert len(read_table(ds, "scores")) == len(both)        # a re-run replaces the table
     import json
     pngs = sorted((tmp_path / "heat").glob("*.png"))
     assert len(pngs) == sc.groupby(["building_id", "floor"]).ngroups
@@ -116,3 +123,30 @@ def test_survey_locations_steps_or_scans():
         == "scans"
     with pytest.raises(ConfigError, match="path_locations"):
         parse_campaign_toml('[scoring]\npath_locations = "both"')
+
+
+def test_awarded_locations_are_what_the_server_had():
+    """A point at its label; a path at the steps of its collection window only (a step after
+    the end is not moved onto the path's end); a path without a step there at its labels."""
+    from fpkit.scores import awarded_locations
+    subs = pd.DataFrame({"submission_id": ["pt", "pa", "pb"], "mode": ["point", "path", "path"],
+                         "start_ms": [0.0, 0.0, 0.0], "end_ms": [10_000.0] * 3})
+    labels = pd.DataFrame({"submission_id": ["pt", "pa", "pb"], "start_x_m": [1.0, 2.0, 3.0],
+                           "start_y_m": [1.5, 2.5, 3.5], "end_x_m": [np.nan, 8.0, 9.0],
+                           "end_y_m": [np.nan, 8.5, 9.5]})
+    steps = pd.DataFrame({"submission_id": ["pa", "pa", "pa", "pb"],
+                          "t_ms": [1000.0, 5000.0, 12_000.0, 11_000.0],
+                          "x_m": [2.1, 5.0, 8.0, 9.0], "y_m": [2.6, 5.0, 8.5, 9.5]})
+    locs = awarded_locations(subs, labels, steps)
+    np.testing.assert_array_equal(locs["pt"], [[1.0, 1.5]])
+    np.testing.assert_array_equal(locs["pa"], [[2.1, 2.6], [5.0, 5.0]])
+    np.testing.assert_array_equal(locs["pb"], [[3.0, 3.5], [9.0, 9.5]])
+
+
+def test_leaderboard_of_several_variants_needs_one():
+    sc = pd.DataFrame({"variant": ["awarded", "valid"], "participant_id": ["a", "a"],
+                       "score": [40.0, 20.0]})
+    with pytest.raises(ValueError, match="several variants"):
+        leaderboard(sc)
+    assert leaderboard(sc, variant="awarded")["rewarded"].tolist() == [True]
+    assert leaderboard(sc, variant="valid")["rewarded"].tolist() == [False]

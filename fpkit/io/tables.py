@@ -379,14 +379,18 @@ WAYPOINTS = Table(
 
 SCORES = Table(
     "scores",
-    "one row per scored submission: its contribution score (6.1.1) given everything surveyed "
-    "on its floor before it (`fpkit score`)",
+    "one row per scored submission and variant: its contribution score (6.1.1) given everything "
+    "surveyed on its floor before it (`fpkit score`)",
     (
+        Column("variant", pa.string(), "", '"awarded" (what the campaign\'s server computed on '
+               'arrival: every located upload, arrival order, label positions and the '
+               'collection window\'s steps) or "valid" (valid uploads in collection order)',
+               nullable=False),
         Column("submission_id", pa.string(), "", "the upload", nullable=False),
         Column("participant_id", pa.string(), "", "the participant", nullable=False),
         *_BF,
-        Column("t_ms", pa.float64(), "ms", "collection start, Unix ms (the scoring order)",
-               nullable=False),
+        Column("t_ms", pa.float64(), "ms", "the scoring order, Unix ms: the collection's end "
+               "(awarded: when it was uploaded) or start (valid)", nullable=False),
         Column("mode", pa.string(), "", '"path" or "point"', nullable=False),
         Column("n_locations", pa.int32(), "", "survey locations S: the point, or the path's step "
                "events", nullable=False),

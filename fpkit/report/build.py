@@ -45,7 +45,7 @@ from fpkit.io.config import CampaignConfig, dataset_config
 from fpkit.localize.evaluate import error_table, summarize
 from fpkit.outputs import prepare_output_dir
 from fpkit.report.html import Page
-from fpkit.scores import leaderboard, score_submissions, survey_locations
+from fpkit.scores import awarded_locations, leaderboard, score_submissions, survey_locations
 
 log = logging.getLogger(__name__)
 
@@ -162,6 +162,9 @@ class _Campaign:
     pred: pd.DataFrame | None    # localization predictions
     predictions: str | os.PathLike | None
     max_heatmaps: int
+    awarded: pd.DataFrame        # scores as the campaign awarded them (fpkit.scores.VARIANTS)
+    lb_awarded: pd.DataFrame
+    psum_awarded: pd.DataFrame   # participant summary by the awarded scores
     summary: dict = field(default_factory=dict)
 
 
@@ -201,7 +204,8 @@ def _section_summary(c: _Campaign, w: _Writer) -> dict:
     summary = {"participants": int(sel["participant_id"].nunique()), "uploads": len(sel),
                "valid": len(valid_sel), "fingerprints": len(fpv), "km_walked": km,
                "excluded": len(excluded), "scored": len(sc),
-               "rewarded": int(lb["rewarded"].sum()) if len(lb) else 0}
+               "rewarded": int(c.lb_awarded["rewarded"].sum()) if len(c.lb_awarded) else 0,
+               "rewarded_valid": int(lb["rewarded"].sum()) if len(lb) else 0}
     page.section("Summary", "summary")
     cards = [("participants with uploads", f"{summary['participants']}"),
              ("uploads", f"{len(sel):,} ({int((sel['mode'] == 'path').sum())} path / "
@@ -210,7 +214,9 @@ def _section_summary(c: _Campaign, w: _Writer) -> dict:
               f"{len(valid_sel):,} ({100 * len(valid_sel) / max(len(sel), 1):.1f}%)"),
              ("fingerprints (valid uploads)", f"{len(fpv):,}"),
              ("km walked (valid paths)", f"{km:.2f}"),
-             ("participants reaching the reward", f"{summary['rewarded']} of {len(lb)}")]
+             ("participants reaching the reward (awarded / valid scores)",
+              f"{summary['rewarded']} of {len(c.lb_awarded)} / {summary['rewarded_valid']} of "
+              f"{len(lb)}")]
     if pred is not None and "error_m" in pred and pred["error_m"].notna().any():
         s = summarize(pred["error_m"])
         cards.append(("localization mean / 80th pct error", f"{s['mean_m']:.2f} / "
@@ -260,9 +266,19 @@ def _section_scores(c: _Campaign, w: _Writer) -> None:
     page, save_fig, save_table = w.page, w.fig, w.table
     config, sc, lb, threshold = c.config, c.sc, c.lb, c.threshold
     page.section("Contribution scores", "scores")
-    p = save_fig("fig_6_6_scores", F.scores_figure(lb, threshold))
-    page.figure(p, f"Fig. 6.6: total score (6.1.1) per participant over the {len(sc)} valid, "
-                   f"located uploads, with the reward threshold {threshold:g}.", "scores")
+    page.text("Two scorings. Awarded: what the campaign's server computed as each upload "
+              "arrived, before any validity check: every located upload, in arrival order, a "
+              "point at its label and a path at the step events of its collection window; "
+              "these are the scores participants saw and were rewarded by. Valid: the "
+              "scientific variant, the valid uploads only, in collection order, a point at its "
+              "fingerprint.", "note")
+    p = save_fig("fig_6_6_scores", F.scores_figure(c.lb_awarded, threshold))
+    page.figure(p, f"Fig. 6.6 (awarded): total score (6.1.1) per participant over the "
+                   f"{len(c.awarded)} located uploads as the server scored them, with the "
+                   f"reward threshold {threshold:g}.", "scores as awarded")
+    p = save_fig("fig_6_6_scores_valid", F.scores_figure(lb, threshold))
+    page.figure(p, f"Fig. 6.6 (valid): total score per participant over the {len(sc)} valid, "
+                   f"located uploads.", "scores of valid uploads")
     sp = config.scoring
     med = sc.groupby("mode")["score"].median()
     where = 'step events' if sp.path_locations == 'steps' else 'scan positions'
@@ -273,14 +289,22 @@ def _section_scores(c: _Campaign, w: _Writer) -> None:
               f"path's locations are its {where}. "
               f"Median score of a path {med.get('path', float('nan')):.2f}, of a point "
               f"{med.get('point', float('nan')):.2f}.", "note")
-    lbv = lb.copy()
+    valid_tot = lb.set_index("participant_id")
+    lbv = c.lb_awarded.rename(columns={"total_score": "awarded_score",
+                                       "submissions": "awarded_uploads"})
+    lbv["valid_score"] = lbv["participant_id"].map(valid_tot["total_score"]).fillna(0.0)
+    lbv["valid_uploads"] = lbv["participant_id"].map(valid_tot["submissions"]).fillna(0) \
+        .astype(int)
     lbv.index = np.arange(1, len(lbv) + 1)
     lbv.index.name = "rank"
-    lbv["total_score"] = lbv["total_score"].round(2)
-    page.heading("Leaderboard")
+    lbv[["awarded_score", "valid_score"]] = lbv[["awarded_score", "valid_score"]].round(2)
+    page.heading("Leaderboard (by the awarded scores; rewarded: awarded score >= "
+                 f"{threshold:g})")
     page.table(lbv, sortable=True, scroll=True)
     save_table("leaderboard", lbv)
-    save_table("scores", sc, index=False)
+    save_table("scores", pd.concat([c.awarded.assign(variant="awarded"),
+                                    sc.assign(variant="valid")], ignore_index=True),
+               index=False)
 
 
 def _section_behaviour(c: _Campaign, w: _Writer) -> None:
@@ -288,11 +312,16 @@ def _section_behaviour(c: _Campaign, w: _Writer) -> None:
     page, save_fig, save_table = w.page, w.fig, w.table
     tz, sel, participants, psum, no_subs = c.tz, c.sel, c.participants, c.psum, c.no_subs
     page.section("Participant behaviour (Tables 6.3, 6.4)", "behaviour")
-    t63 = score_group_table(psum)
+    t63 = score_group_table(c.psum_awarded)
     t63.index.name = "Table 6.3"
-    page.heading("By score group (Low 0 < s < 10, Borderline 30-35, High > 45)")
+    page.heading("By score group, awarded scores (Low 0 < s < 10, Borderline 30-35, High > 45)")
     page.table(t63)
     save_table("table_6_3", t63)
+    t63v = score_group_table(psum)
+    t63v.index.name = "Table 6.3 (valid)"
+    page.heading("By score group, valid scores")
+    page.table(t63v)
+    save_table("table_6_3_valid", t63v)
     if psum["recruitment"].notna().any():
         t64 = recruitment_table(psum)
         t64.index.name = "Table 6.4"
@@ -478,10 +507,15 @@ def build_report(dataset: str | os.PathLike, out: str | os.PathLike, *,
     locs = survey_locations(val, steps, fp, config.scoring.path_locations)
     scored = score_submissions(valid_sel, locs, buildings, config.scoring, progress=progress)
     sc = scored.scores
+    from fpkit.processing import label_xy
+    labels = label_xy(sel, buildings, dsio.read_table(path, "waypoints"))
+    awarded = score_submissions(sel, awarded_locations(sel, labels, steps), buildings,
+                                config.scoring, order="arrival", progress=progress).scores
     threshold = config.scoring.reward_threshold
     lb = leaderboard(sc, threshold)
-    psum, no_subs = participant_summary(sel, sc, participants if len(participants) else None,
-                                        tz=tz)
+    reg = participants if len(participants) else None
+    psum, no_subs = participant_summary(sel, sc, reg, tz=tz)
+    psum_awarded, _ = participant_summary(sel, awarded, reg, tz=tz)
 
     _prepare_out(out, overwrite)
     page = Page(f"Campaign report: {info.name}",
@@ -490,7 +524,8 @@ def build_report(dataset: str | os.PathLike, out: str | os.PathLike, *,
                 f"{__version__}")
     c = _Campaign(path, config, tz, sel, excluded, val, validity, valid_sel, fp, fpv, steps,
                   participants, buildings, scored, sc, lb, threshold, psum, no_subs, pred,
-                  predictions, max_heatmaps)
+                  predictions, max_heatmaps, awarded, leaderboard(awarded, threshold),
+                  psum_awarded)
     w = _Writer(out, page)
     c.summary = _section_summary(c, w)
     _section_tables(c, w)
