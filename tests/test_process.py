@@ -142,7 +142,7 @@ def test_each_filter_flags_its_case_and_only_it(processed):
         assert (v.at[name, "reason"] == "") == (not want)
     assert "30.0 m outside B1" in v.at["point_outside", "reason"]
     assert "no perimeter" in v.at["unknown_building", "reason"]
-    assert "4 steps during a point collection" == v.at["point_moving", "reason"]
+    assert "4 steps during a point collection (phone)" == v.at["point_moving", "reason"]
     assert "km from campus" in v.at["point_far_fix", "reason"]
     assert "no campus SSID" in v.at["point_fraud", "reason"]
 
