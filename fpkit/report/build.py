@@ -191,15 +191,8 @@ class _Writer:
 def _section_summary(c: _Campaign, w: _Writer) -> dict:
     """Summary."""
     page, save_table = w.page, w.table
-    sel = c.sel
-    excluded = c.excluded
-    val = c.val
-    valid_sel = c.valid_sel
-    fpv = c.fpv
-    sc = c.sc
-    lb = c.lb
-    no_subs = c.no_subs
-    pred = c.pred
+    (sel, excluded, val, valid_sel, fpv, sc, lb, no_subs, pred) = (
+        c.sel, c.excluded, c.val, c.valid_sel, c.fpv, c.sc, c.lb, c.no_subs, c.pred)
     km = float(val.loc[val["valid"] & (val["mode"] == "path"), "path_length_m"].sum() / 1000)
     summary = {"participants": int(sel["participant_id"].nunique()), "uploads": len(sel),
                "valid": len(valid_sel), "fingerprints": len(fpv), "km_walked": km,
@@ -366,15 +359,8 @@ def _section_fingerprints(c: _Campaign, w: _Writer) -> None:
 def _section_heatmaps(c: _Campaign, w: _Writer) -> None:
     """Survey locations: Fig. 6.7 and the heatmaps."""
     page, save_fig = w.page, w.fig
-    path = c.path
-    config = c.config
-    valid_sel = c.valid_sel
-    fpv = c.fpv
-    steps = c.steps
-    buildings = c.buildings
-    scored = c.scored
-    sc = c.sc
-    max_heatmaps = c.max_heatmaps
+    (path, config, valid_sel, fpv, steps, buildings, scored, sc, max_heatmaps) = (
+        c.path, c.config, c.valid_sel, c.fpv, c.steps, c.buildings, c.scored, c.sc, c.max_heatmaps)
     page.section("Survey locations and heatmaps", "heatmaps")
     sid = _choose_path(valid_sel, fpv, buildings)
     if sid is not None:
