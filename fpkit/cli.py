@@ -344,7 +344,7 @@ def _add_score(sub) -> None:
 
 def _cmd_score(args) -> int:
     from fpkit.io.config import dataset_config
-    from fpkit.scores import leaderboard, score_dataset
+    from fpkit.scores import awarded_leaderboard, score_dataset
 
     cfg = dataset_config(args.dataset, _read_config(args))
     awarded = score_dataset(args.dataset, variant="awarded", params=cfg.scoring, write=True,
@@ -371,18 +371,16 @@ def _cmd_score(args) -> int:
                     grid, var, buildings[bid], floor, cfg.scoring.grid_m)))
         print(f"heatmaps of {len(r.heatmaps)} floors in {out.resolve()}")
     thr = cfg.scoring.reward_threshold
-    lb = leaderboard(awarded.scores, thr)
-    valid = leaderboard(r.scores, thr).set_index("participant_id")
+    lb = awarded_leaderboard(awarded.scores, r.scores, thr)
     print(f"scored {len(awarded.scores)} uploads as the campaign awarded them (arrival order, "
           f"before validity) and {len(r.scores)} valid ones on {len(r.heatmaps)} floors; "
           f"{int(lb.rewarded.sum())} of {len(lb)} participants reached {thr:g} "
-          f"({int(valid.rewarded.sum())} by the valid scores)")
+          f"({int((lb.valid_score >= thr).sum())} by the valid scores)")
     print(f"{'rank':>4}  {'participant':<20}{'awarded':>9}{'uploads':>9}{'valid':>9}")
     for i, row in lb.head(args.top).iterrows():
         mark = "*" if row.rewarded else " "
-        v = valid["total_score"].get(row.participant_id, 0.0)
-        print(f"{i + 1:>4}  {row.participant_id:<20}{row.total_score:>9.1f}"
-              f"{row.submissions:>9d}{v:>9.1f} {mark}")
+        print(f"{i + 1:>4}  {row.participant_id:<20}{row.awarded_score:>9.1f}"
+              f"{row.awarded_uploads:>9d}{row.valid_score:>9.1f} {mark}")
     return EXIT_OK
 
 

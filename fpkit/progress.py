@@ -1,4 +1,5 @@
-"""Progress bars for long work: one helper, so every stage shows them alike (tqdm)."""
+"""Progress bars over the items of long work (tqdm), alike in every stage; ingest, which
+counts bytes read rather than items, drives its tqdm bar itself."""
 
 from __future__ import annotations
 

@@ -164,6 +164,16 @@ def score_submissions(subs: pd.DataFrame, locations: dict[str, np.ndarray],
     return ScoreResult(pd.DataFrame(rows, columns=cols), heat, locs_by_floor)
 
 
+def score_awarded(subs: pd.DataFrame, labels: pd.DataFrame, steps: pd.DataFrame,
+                  buildings: dict[str, Building], params: ScoringParams = ScoringParams(), *,
+                  progress: bool | None = False) -> ScoreResult:
+    """The ``awarded`` variant (:data:`VARIANTS`): ``subs`` at the locations the server had
+    (:func:`awarded_locations`; ``labels`` from :func:`fpkit.processing.labels.label_xy`),
+    scored in arrival order."""
+    return score_submissions(subs, awarded_locations(subs, labels, steps), buildings, params,
+                             order="arrival", progress=progress)
+
+
 def leaderboard(scores: pd.DataFrame, threshold: float = 30.0, variant: str | None = None
                 ) -> pd.DataFrame:
     """Participants by total score, with submissions, and whether they reached the reward
@@ -185,6 +195,19 @@ def leaderboard(scores: pd.DataFrame, threshold: float = 30.0, variant: str | No
     lb["rewarded"] = lb["total_score"] >= threshold
     return lb.sort_values(["total_score", "participant_id"], ascending=[False, True],
                           ignore_index=True)
+
+
+def awarded_leaderboard(awarded: pd.DataFrame, valid: pd.DataFrame, threshold: float = 30.0
+                        ) -> pd.DataFrame:
+    """The campaign's leaderboard: participants by their awarded total (``awarded_score``,
+    ``awarded_uploads``, ``rewarded``), with their valid total beside it (``valid_score``,
+    ``valid_uploads``; 0 for a participant without a scored valid upload)."""
+    lb = leaderboard(awarded, threshold).rename(columns={"total_score": "awarded_score",
+                                                         "submissions": "awarded_uploads"})
+    v = leaderboard(valid, threshold).set_index("participant_id")
+    lb["valid_score"] = lb["participant_id"].map(v["total_score"]).fillna(0.0)
+    lb["valid_uploads"] = lb["participant_id"].map(v["submissions"]).fillna(0).astype(int)
+    return lb
 
 
 def score_dataset(dataset: str | os.PathLike, *, variant: str = "valid",
@@ -217,8 +240,8 @@ def score_dataset(dataset: str | os.PathLike, *, variant: str = "valid",
         if variant == "awarded":
             from fpkit.processing.labels import label_xy
             subs = dsio.read_table(path, "submissions")
-            locs = awarded_locations(subs, label_xy(subs, buildings,
-                                                    dsio.read_table(path, "waypoints")), steps)
+            labels = label_xy(subs, buildings, dsio.read_table(path, "waypoints"))
+            result = score_awarded(subs, labels, steps, buildings, params, progress=progress)
         else:
             subs = dsio.read_table(path, "submissions", columns=[
                 "submission_id", "participant_id", "building_id", "floor", "mode", "start_ms",
@@ -227,8 +250,7 @@ def score_dataset(dataset: str | os.PathLike, *, variant: str = "valid",
                 subs = subs[subs["submission_id"].isin(v.loc[v["valid"], "submission_id"])]
             locs = survey_locations(v, steps, dsio.read_table(path, "fingerprints"),
                                     params.path_locations)
-        result = score_submissions(subs, locs, buildings, params, progress=progress,
-                                   order="arrival" if variant == "awarded" else "start")
+            result = score_submissions(subs, locs, buildings, params, progress=progress)
         result.scores.insert(0, "variant", variant)
         if write:
             from fpkit.io import tables as T

@@ -326,13 +326,12 @@ class GPLocalizer(BaseEstimator):
         self._check_fitted()
         self._check_params()
         self._terms_cache = {}
-        self._progress = progress
         try:
-            return self._predict(test, chunk_cells)
+            return self._predict(test, chunk_cells, progress)
         finally:
-            del self._terms_cache, self._progress
+            del self._terms_cache
 
-    def _predict(self, test: FingerprintSet, chunk_cells: int):
+    def _predict(self, test: FingerprintSet, chunk_cells: int, progress: bool | None = False):
         aps = {k: set(m.bssids) for k, m in self.floors_.items()}
         ranker = _LikelihoodRanker(self, chunk_cells) if (
             self.floor_method == "likelihood" and self.unheard == "censored") \
@@ -346,7 +345,7 @@ class GPLocalizer(BaseEstimator):
         n_common = np.zeros(n, np.int64)
         parts = []                                   # (key, rows, readings, heard)
         for key in progress_bar(sorted({k for k in keys if k is not None}), desc="locating",
-                                unit="floor", enabled=getattr(self, "_progress", False)):
+                                unit="floor", enabled=progress):
             idx = np.array([i for i, k in enumerate(keys) if k == key])
             fm = self.floors_[key]
             obs = test.subset(np.isin(np.arange(n), idx)).matrix(fm.bssids, np.nan)

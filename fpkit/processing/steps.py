@@ -194,6 +194,7 @@ def point_motion(subs: pd.DataFrame, accel: pd.DataFrame, phone_steps: pd.DataFr
     source)}`` with ``source`` ``"accelerometer"`` or ``"phone"``, for uploads with any."""
     out: dict[str, tuple[int, str]] = {}
     pts = subs[subs["mode"] == "point"]
+    accel = accel[accel["submission_id"].isin(pts["submission_id"])] if len(accel) else accel
     acc = accel.groupby("submission_id", sort=False).indices if len(accel) else {}
     ph = phone_steps.groupby("submission_id", sort=False).indices if len(phone_steps) else {}
     t_acc = accel["t_ms"].to_numpy(float) if len(accel) else np.empty(0)

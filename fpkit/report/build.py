@@ -45,7 +45,13 @@ from fpkit.io.config import CampaignConfig, dataset_config
 from fpkit.localize.evaluate import error_table, summarize
 from fpkit.outputs import prepare_output_dir
 from fpkit.report.html import Page
-from fpkit.scores import awarded_locations, leaderboard, score_submissions, survey_locations
+from fpkit.scores import (
+    awarded_leaderboard,
+    leaderboard,
+    score_awarded,
+    score_submissions,
+    survey_locations,
+)
 
 log = logging.getLogger(__name__)
 
@@ -165,6 +171,7 @@ class _Campaign:
     awarded: pd.DataFrame        # scores as the campaign awarded them (fpkit.scores.VARIANTS)
     lb_awarded: pd.DataFrame
     psum_awarded: pd.DataFrame   # participant summary by the awarded scores
+    labels: pd.DataFrame         # label positions of the covered uploads (label_xy)
     summary: dict = field(default_factory=dict)
 
 
@@ -282,12 +289,7 @@ def _section_scores(c: _Campaign, w: _Writer) -> None:
               f"path's locations are its {where}. "
               f"Median score of a path {med.get('path', float('nan')):.2f}, of a point "
               f"{med.get('point', float('nan')):.2f}.", "note")
-    valid_tot = lb.set_index("participant_id")
-    lbv = c.lb_awarded.rename(columns={"total_score": "awarded_score",
-                                       "submissions": "awarded_uploads"})
-    lbv["valid_score"] = lbv["participant_id"].map(valid_tot["total_score"]).fillna(0.0)
-    lbv["valid_uploads"] = lbv["participant_id"].map(valid_tot["submissions"]).fillna(0) \
-        .astype(int)
+    lbv = awarded_leaderboard(c.awarded, sc, threshold)
     lbv.index = np.arange(1, len(lbv) + 1)
     lbv.index.name = "rank"
     lbv[["awarded_score", "valid_score"]] = lbv[["awarded_score", "valid_score"]].round(2)
@@ -359,16 +361,14 @@ def _section_fingerprints(c: _Campaign, w: _Writer) -> None:
 def _section_heatmaps(c: _Campaign, w: _Writer) -> None:
     """Survey locations: Fig. 6.7 and the heatmaps."""
     page, save_fig = w.page, w.fig
-    (path, config, valid_sel, fpv, steps, buildings, scored, sc, max_heatmaps) = (
-        c.path, c.config, c.valid_sel, c.fpv, c.steps, c.buildings, c.scored, c.sc, c.max_heatmaps)
+    (config, valid_sel, fpv, steps, buildings, scored, sc, max_heatmaps) = (
+        c.config, c.valid_sel, c.fpv, c.steps, c.buildings, c.scored, c.sc, c.max_heatmaps)
     page.section("Survey locations and heatmaps", "heatmaps")
     sid = _choose_path(valid_sel, fpv, buildings)
     if sid is not None:
         r = valid_sel.set_index("submission_id").loc[sid]
         b = buildings[str(r["building_id"])]
-        from fpkit.processing import label_xy
-        lab = label_xy(valid_sel[valid_sel["submission_id"] == sid], buildings,
-                       dsio.read_table(path, "waypoints"))
+        lab = c.labels[c.labels["submission_id"] == sid]
         poly = lab.iloc[0]["path_xy"] if "path_xy" in lab else None
         if poly is None or len(poly) < 2:
             poly = np.array([[lab.iloc[0]["start_x_m"], lab.iloc[0]["start_y_m"]],
@@ -495,8 +495,8 @@ def build_report(dataset: str | os.PathLike, out: str | os.PathLike, *,
     sc = scored.scores
     from fpkit.processing import label_xy
     labels = label_xy(sel, buildings, dsio.read_table(path, "waypoints"))
-    awarded = score_submissions(sel, awarded_locations(sel, labels, steps), buildings,
-                                config.scoring, order="arrival", progress=progress).scores
+    awarded = score_awarded(sel, labels, steps, buildings, config.scoring,
+                            progress=progress).scores
     threshold = config.scoring.reward_threshold
     lb = leaderboard(sc, threshold)
     reg = participants if len(participants) else None
@@ -511,7 +511,7 @@ def build_report(dataset: str | os.PathLike, out: str | os.PathLike, *,
     c = _Campaign(path, config, tz, sel, excluded, val, validity, valid_sel, fp, fpv, steps,
                   participants, buildings, scored, sc, lb, threshold, psum, no_subs, pred,
                   predictions, max_heatmaps, awarded, leaderboard(awarded, threshold),
-                  psum_awarded)
+                  psum_awarded, labels)
     w = _Writer(out, page)
     c.summary = _section_summary(c, w)
     _section_tables(c, w)
