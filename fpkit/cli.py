@@ -495,13 +495,6 @@ def _add_plan_survey(sub) -> None:
 def _cmd_plan_survey(args) -> int:
     from fpkit.survey.run import plan_survey
 
-    if args.budget is None and not args.budgets and not args.score:
-        raise UsageError("give --budget METRES (or --budgets B1,B2,... for several walkers)")
-    from fpkit.survey.methods import survey_method
-    try:
-        survey_method(args.method, args.walkers)
-    except ValueError as e:
-        raise UsageError(str(e)) from None
     r = plan_survey(budget_m=args.budget, out=args.out, dataset=args.dataset,
                     site=args.site, building=args.building, floor=args.floor,
                     graph_file=args.graph, pilot_file=args.pilot,

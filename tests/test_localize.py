@@ -620,3 +620,10 @@ def test_across_time_on_real_data_the_default_beats_knn(tmp_path):
     e_uncal = gp_model.predict(test)["error_m"].mean()
     assert p["error_m"].mean() < 0.85 * e_knn, (p["error_m"].mean(), e_knn)
     assert p["error_m"].mean() <= e_uncal
+
+
+def test_cli_localize_needs_one_test_file(tmp_path, capsys):
+    assert main(["localize"]) == 2
+    assert "give the test file: fpkit localize TEST [--train DATASET]" in capsys.readouterr().err
+    assert main(["localize", "a.parquet", "--test", "b.parquet"]) == 2
+    assert "give the test file once (TEST, or the older --test TEST)" in capsys.readouterr().err

@@ -150,3 +150,11 @@ def test_leaderboard_of_several_variants_needs_one():
         leaderboard(sc)
     assert leaderboard(sc, variant="awarded")["rewarded"].tolist() == [True]
     assert leaderboard(sc, variant="valid")["rewarded"].tolist() == [False]
+
+
+def test_unknown_variant_and_order_are_refused(tmp_path):
+    from fpkit.scores import score_dataset
+    with pytest.raises(ValueError, match="variant must be one of awarded, valid, not 'server'"):
+        score_dataset(tmp_path, variant="server")
+    with pytest.raises(ValueError, match="order must be 'start' or 'arrival', not 'upload'"):
+        score_submissions(pd.DataFrame(), {}, {}, order="upload")

@@ -365,6 +365,15 @@ def test_cli_plan_survey_errors(tmp_path, capsys):
     assert main(base + ["--score", str(tmp_path / "walk.json"), "--out",
                         str(tmp_path / "e")]) == 2
     assert "walk.json: not valid JSON" in capsys.readouterr().err
+    # the request's own mistakes, refused before anything is loaded or written
+    assert main(base + ["--out", str(tmp_path / "f")]) == 2
+    assert "give --budget METRES (or --budgets B1,B2,... for several walkers)" \
+        in capsys.readouterr().err
+    assert main(base + ["--budget", "20", "--method", "greedy", "--walkers", "2", "--out",
+                        str(tmp_path / "g")]) == 2
+    assert "--method greedy plans one walker; for 2 walkers use ga or seq-ga" \
+        in capsys.readouterr().err
+    assert not (tmp_path / "f").exists() and not (tmp_path / "g").exists()
 
 
 def test_cli_plan_survey_on_a_dataset_floor(demo_dataset, tmp_path, capsys):

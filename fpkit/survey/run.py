@@ -330,6 +330,14 @@ def plan_survey(*, budget_m: float | None, out: str | os.PathLike | None,
                 progress: bool | None = False) -> SurveyResult:
     """Plan survey walks (or score a given one) and write the outputs (module docstring)."""
     t_start = time.perf_counter()
+    # the request's own checks first, before any floor, graph or pilot is loaded
+    several = walkers > 1 or bool(depots)
+    try:    # the planner --method means for this many walkers
+        planner = survey_method(method, max(walkers, 2) if several else 1)
+    except ValueError as err:
+        raise SurveyError(str(err)) from None
+    if score_file is None and budget_m is None and not (several and budgets):
+        raise SurveyError("give --budget METRES (or --budgets B1,B2,... for several walkers)")
     cfg, b, graph = _floor_graph(dataset, site, building, floor, graph_file, spacing_m, config)
     pilot_xy, hyper = _pilots_and_kernel(dataset, b, floor, pilot_file, cfg, variance,
                                          lengthscale, noise)
@@ -350,28 +358,17 @@ def plan_survey(*, budget_m: float | None, out: str | os.PathLike | None,
         gain = u.gain(walk)
         result = Plan("score", [walk], u.base_nats + gain, gain, [graph.walk_length(walk)],
                       time.perf_counter() - t0, walk_gains=[gain])
-    elif walkers > 1 or depots:
-        try:
-            m = survey_method(method, max(walkers, 2))   # the several-walker planner
-        except ValueError as err:
-            raise SurveyError(str(err)) from None
+    elif several:
         dep = [_vertex(graph, d) for d in (depots or [str(graph.ids[s])])]
         bl = budgets or [budget_m] * walkers
         if len(bl) != walkers:
             raise SurveyError(f"--walkers {walkers} needs {walkers} budgets, got {len(bl)}")
-        if any(x is None for x in bl):
-            raise SurveyError("give --budget or --budgets")
         starts = [dep[i % len(dep)] for i in range(walkers)]
-        result = plan_walkers(graph, u, starts, bl, dep, method=m,
+        result = plan_walkers(graph, u, starts, bl, dep, method=planner,
                               params=GAParams(population, generations), seed=seed)
     else:
-        if budget_m is None:
-            raise SurveyError("give --budget METRES")
+        method = planner
         problem = SurveyProblem(graph, s, e, budget_m, u)
-        try:
-            method = survey_method(method, 1)
-        except ValueError as err:
-            raise SurveyError(str(err)) from None
         opts = {"ga": dict(population=population, generations=generations),
                 "exact": dict(time_limit_s=time_limit_s), "greedy": {}, "greedy-plus": {}}[method]
         if method == "exact" and progress is not False:
