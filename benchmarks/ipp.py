@@ -45,6 +45,7 @@ sys.path.insert(0, str(ROOT))
 from fpkit.survey import plan  # noqa: E402
 from fpkit.survey.graph import FloorGraph  # noqa: E402
 from fpkit.survey.planners import GAParams, SurveyProblem, plan_walkers  # noqa: E402
+from fpkit.survey.sweep import plan_budgets  # noqa: E402
 from fpkit.survey.utility import PathUtility  # noqa: E402
 
 SHARED = Path(os.environ.get("FPKIT_SHARED_DATA", ROOT.parent / "shared" / "data"))
@@ -83,14 +84,14 @@ def real_floor(tmp: Path):
     from fpkit.io import ingest
     from fpkit.processing import process
     from fpkit.survey.graph import grid_graph
-    from fpkit.survey.run import _dataset_pilots, pilot_hyperparameters
+    from fpkit.survey.run import dataset_pilots, pilot_hyperparameters
     ds = tmp / "mdcc"
     ingest([SHARED / "mdcc" / "FpData"], ds, site=SHARED / "mdcc" / "building_dict.json",
            config=ROOT / "datasets" / "mdcc-campaign.toml", progress=False)
     process(ds, progress=False)
     b = load_buildings(ds)["ETB"]
     g = grid_graph(b, 5.0, floor=1)
-    xy, rss = _dataset_pilots(ds, "ETB", 1)
+    xy, rss = dataset_pilots(ds, "ETB", 1)
     h = pilot_hyperparameters(xy, rss)
     return g, xy, h
 
@@ -111,69 +112,63 @@ class Recorder:
         return out
 
 
+def _exact_text(ex) -> str:
+    if ex.optimal:
+        return f"**{ex.gain_nats:.4f}** (proved, {ex.seconds:.1f} s)"
+    return (f"{ex.gain_nats:.4f} <= {ex.bound_nats:.4f} (gap {100 * ex.gap:.1f}%, stopped at "
+            f"{ex.seconds:.0f} s)")
+
+
 def run_instance(name: str, g: FloorGraph, pilots: np.ndarray, kernel: dict, budgets,
-                 exact_limit: float, seeds=(0, 1, 2)) -> list[dict]:
+                 exact_limit, seeds=(0, 1, 2), ch4_generations: int = 50,
+                 rg: bool = True) -> list[dict]:
+    """One table: every planner at every budget. ``exact_limit``: seconds, or a function of
+    the budget."""
     print(f"\n## {name}: {g.n} vertices, {len(g.edges)} edges, {len(pilots)} pilots, kernel "
           f"sf2 {kernel['variance']:.3g}, l {kernel['lengthscale']:.3g} m, sn2 "
           f"{kernel['noise']:.3g}\n")
-    print("| budget (m) | greedy (Alg. 1) | greedy-plus | GA Table 3.2: pop 100 / 200, 5 gen "
-          "(mean, s) | GA 50 gen (mean / worst, s) | GA 100 gen (mean / worst, s) "
-          "| exact (s) | GA100 gap to exact | GA fitness vs dense |")
-    print("|---|---|---|---|---|---|---|---|---|")
+    print("| budget (m) | greedy (Alg. 1) | greedy-plus | RG (QP-RG, I = 2) "
+          "| GA Table 3.2: pop 100 / 200, 5 gen (mean, s) "
+          f"| GA Ch. 4: pop 100, {ch4_generations} gen, no polish (mean / worst, s) "
+          "| GA fpkit default: 50 gen + polish (mean / worst / best, s) "
+          "| exact: walk <= bound (s) | GA default below best known | GA fitness vs dense |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     rows = []
     prev_exact = -np.inf
     for B in budgets:
         u = PathUtility(g, pilot_xy=pilots, **kernel)
         pr = SurveyProblem(g, 0, 0, B, u)
-        t = time.perf_counter()
-        gr = plan(pr, "greedy")
-        t_gr = time.perf_counter() - t
-        t = time.perf_counter()
-        gp = plan(pr, "greedy-plus")
-        t_gp = time.perf_counter() - t
+        gr, gp = plan(pr, "greedy"), plan(pr, "greedy-plus")
+        rgp = plan(pr, "rg") if rg else None
         t32 = {}
         for pop in (100, 200):
-            vals, secs = [], []
-            for sd in seeds:
-                t = time.perf_counter()
-                p = plan(SurveyProblem(g, 0, 0, B, PathUtility(g, pilot_xy=pilots, **kernel)),
-                         "ga", seed=sd, **vars(GAParams.table_3_2(pop)))
-                secs.append(time.perf_counter() - t)
-                vals.append(p.gain_nats)
-            t32[pop] = (np.mean(vals), np.mean(secs))
-        ga_res = {}
-        rec = None
-        for gens in (50, 100):
-            vals, secs = [], []
-            for sd in seeds:
-                u2 = PathUtility(g, pilot_xy=pilots, **kernel)
-                if gens == 100 and sd == seeds[0]:
-                    rec = Recorder(u2)
-                    u2.gains = rec
-                t = time.perf_counter()
-                p = plan(SurveyProblem(g, 0, 0, B, u2), "ga", seed=sd, population=100,
-                         generations=gens)
-                secs.append(time.perf_counter() - t)
-                vals.append(p.gain_nats)
-            ga_res[gens] = (np.mean(vals), np.min(vals), np.mean(secs), np.max(vals))
-        ex_txt, gap_txt, ex_val = "-", "-", None
-        if exact_limit > 0:
-            t = time.perf_counter()
-            ex = plan(pr, "exact", time_limit_s=exact_limit)
-            t_ex = time.perf_counter() - t
-            if ex.optimal:
-                ex_val = ex.gain_nats
-                ex_txt = f"**{ex.gain_nats:.4f}** ({t_ex:.1f} s, optimal)"
-                assert ex_val >= prev_exact - 1e-9, "exact utility decreased with the budget"
-                prev_exact = ex_val
-                gap_txt = (f"mean {100 * (1 - ga_res[100][0] / ex_val):.2f}%, worst "
-                           f"{100 * (1 - ga_res[100][1] / ex_val):.2f}%")
-            else:
-                ex_txt = f"{ex.gain_nats:.4f} (gave up after {t_ex:.0f} s)"
+            runs = [plan(SurveyProblem(g, 0, 0, B, PathUtility(g, pilot_xy=pilots, **kernel)),
+                         "ga", seed=sd, **vars(GAParams.table_3_2(pop))) for sd in seeds]
+            t32[pop] = (np.mean([r.gain_nats for r in runs]), np.mean([r.seconds for r in runs]))
+        ch4 = [plan(SurveyProblem(g, 0, 0, B, PathUtility(g, pilot_xy=pilots, **kernel)), "ga",
+                    seed=sd, population=100, generations=ch4_generations, polish=0)
+               for sd in seeds]
+        default, rec = [], None
+        for sd in seeds:
+            u2 = PathUtility(g, pilot_xy=pilots, **kernel)
+            if sd == seeds[0]:
+                rec = Recorder(u2)
+                u2.gains = rec
+            default.append(plan(SurveyProblem(g, 0, 0, B, u2), "ga", seed=sd))
+        dv = [r.gain_nats for r in default]
+        limit = exact_limit(B) if callable(exact_limit) else exact_limit
+        ex = plan(pr, "exact", time_limit_s=limit,
+                  incumbent=max(default, key=lambda r: r.gain_nats).walk) if limit > 0 else None
+        best_known = max([max(dv), gp.gain_nats] + ([ex.gain_nats] if ex else []))
+        if ex is not None and ex.optimal:
+            assert ex.gain_nats >= prev_exact - 1e-9, "exact utility decreased with the budget"
+            prev_exact = ex.gain_nats
+        ref = "optimum" if ex is not None and ex.optimal else "best known"
+        gap_txt = (f"mean {100 * (1 - np.mean(dv) / best_known):.2f}%, worst "
+                   f"{100 * (1 - min(dv) / best_known):.2f}% ({ref})")
         # GA's fitness against the straightforward one, on the same paths
-        uniq = {tuple(w) for w in rec.walks}
+        uniq = sorted({tuple(w) for w in rec.walks})
         rng = np.random.default_rng(0)
-        uniq = sorted(uniq)
         sample = [list(uniq[i]) for i in rng.permutation(len(uniq))[:300]]
         ud = PathUtility(g, pilot_xy=pilots, **kernel)
         t = time.perf_counter()
@@ -182,23 +177,22 @@ def run_instance(name: str, g: FloorGraph, pilots: np.ndarray, kernel: dict, bud
         fast = ud.gains(sample)
         err = float(np.max(np.abs(np.array(dense) - fast) / np.maximum(np.abs(dense), 1e-12)))
         per_ga = rec.seconds / len(rec.walks)
-        cold = PathUtility(g, pilot_xy=pilots, cache_size=0, **kernel)
-        t = time.perf_counter()
-        cold.gains(sample)
-        per_cold = (time.perf_counter() - t) / len(sample)
         fit_txt = (f"{per_ga * 1e6:.0f} vs {per_dense * 1e6:.0f} us/path = "
-                   f"**{per_dense / per_ga:.0f}x** ({len(rec.walks)} paths, "
-                   f"{len(uniq)} distinct; uncached batch {per_dense / per_cold:.1f}x; "
-                   f"max rel. diff {err:.1e})")
-        r50, r100 = ga_res[50], ga_res[100]
-        print(f"| {B:g} | {gr.gain_nats:.4f} ({t_gr:.2f} s) | {gp.gain_nats:.4f} ({t_gp:.2f} s) "
-              f"| {t32[100][0]:.4f} ({t32[100][1]:.1f} s) / {t32[200][0]:.4f} "
-              f"({t32[200][1]:.1f} s) | {r50[0]:.4f} / {r50[1]:.4f} "
-              f"({r50[2]:.1f} s) | {r100[0]:.4f} / {r100[1]:.4f} ({r100[2]:.1f} s) | {ex_txt} | "
-              f"{gap_txt} | {fit_txt} |", flush=True)
+                   f"**{per_dense / per_ga:.0f}x** ({len(rec.walks)} paths, max rel. diff "
+                   f"{err:.1e})")
+        rg_txt = f"{rgp.gain_nats:.4f} ({rgp.seconds:.1f} s)" if rgp else "-"
+        print(f"| {B:g} | {gr.gain_nats:.4f} ({gr.seconds:.2f} s) | {gp.gain_nats:.4f} "
+              f"({gp.seconds:.2f} s) | {rg_txt} | {t32[100][0]:.4f} ({t32[100][1]:.1f} s) / "
+              f"{t32[200][0]:.4f} ({t32[200][1]:.1f} s) | "
+              f"{np.mean([r.gain_nats for r in ch4]):.4f} / "
+              f"{min(r.gain_nats for r in ch4):.4f} ({np.mean([r.seconds for r in ch4]):.1f} s)"
+              f" | {np.mean(dv):.4f} / {min(dv):.4f} / {max(dv):.4f} "
+              f"({np.mean([r.seconds for r in default]):.1f} s) | "
+              f"{_exact_text(ex) if ex else '-'} | {gap_txt} | {fit_txt} |", flush=True)
         rows.append({"budget": B, "greedy": gr.gain_nats, "greedy_plus": gp.gain_nats,
-                     "ga_table_3_2": t32, "ga50": r50, "ga100": r100,
-                     "exact": ex_val, "fitness_speedup": per_dense / per_ga})
+                     "rg": rgp.gain_nats if rgp else None, "ga_default": dv,
+                     "exact": ex.gain_nats if ex else None,
+                     "optimal": bool(ex and ex.optimal), "best_known": best_known})
     return rows
 
 
@@ -232,9 +226,125 @@ def run_walkers(seeds=(0, 1, 2)) -> None:
               flush=True)
 
 
+def run_sweeps(exact_limit: float) -> None:
+    """Every budget in one call (issue 17; the need thesis Ch. 4's RL planners answer): the
+    exact and GA sweeps against independent runs on Area One, then the thesis's 20 cases
+    (Sec. 4.3.6: Area One 30-50 m and Area Two 100-140 m, each as a tour and with another
+    end), sweep against the other planners."""
+    g1, p1 = area_one()
+    budgets1 = [30.0, 35.0, 40.0, 45.0, 50.0]
+    print("\n## Budget sweep against independent runs, Area One tour, 30:50:5\n")
+    print("| planner | independent runs (s) | sweep (s) | same gains | curve non-decreasing |")
+    print("|---|---|---|---|---|")
+    for method, opts in (("exact", dict(time_limit_s=exact_limit)), ("ga", {})):
+        t = time.perf_counter()
+        alone = [plan(SurveyProblem(g1, 0, 0, B, PathUtility(g1, pilot_xy=p1, **KERNEL)),
+                      method, **opts) for B in budgets1]
+        t_alone = time.perf_counter() - t
+        t = time.perf_counter()
+        sw = plan_budgets(g1, PathUtility(g1, pilot_xy=p1, **KERNEL), 0, 0, budgets1, method,
+                          **opts)
+        t_sw = time.perf_counter() - t
+        same = all(abs(a.gain_nats - b.gain_nats) < 1e-9 for a, b in zip(alone, sw))
+        gains = [p.gain_nats for p in sw]
+        same_txt = "yes" if same else "no: " + ", ".join(
+            f"{a.gain_nats:.4f}/{b.gain_nats:.4f}" for a, b in zip(alone, sw))
+        rising = all(b >= a - 1e-12 for a, b in zip(gains, gains[1:]))
+        print(f"| {method} | {t_alone:.1f} | {t_sw:.1f} | {same_txt} | "
+              f"{'yes' if rising else 'no'} |",
+              flush=True)
+
+    g2, p2 = area_two()
+    cases = [("Area One", g1, p1, 0, 0, budgets1), ("Area One", g1, p1, 0, g1.n - 1, budgets1),
+             ("Area Two", g2, p2, 0, 0, [100.0, 110.0, 120.0, 130.0, 140.0]),
+             ("Area Two", g2, p2, 0, g2.n - 1, [100.0, 110.0, 120.0, 130.0, 140.0])]
+    print("\n## The thesis's 20 cases (Sec. 4.3.6), every budget of a case in one sweep\n")
+    print("Non-tour ends: Area One the opposite corner (vertex 26), Area Two the stem's end "
+          "(vertex 60). Exact sweep: each budget stopped after "
+          f"{exact_limit:g} s (Area One) / 60 s (Area Two), started from the smaller budgets' "
+          "best walk; GA sweep: fpkit's default GA, seed 0.\n")
+    print("| area | end | budget (m) | greedy (Alg. 1) | greedy-plus | RG | GA sweep (s) "
+          "| exact sweep: walk <= bound (s) | best of the sweeps is the best of all |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    wins = total = 0
+    for area, g, pil, s0, t0, budgets in cases:
+        u = PathUtility(g, pilot_xy=pil, **KERNEL)
+        limit = exact_limit if area == "Area One" else min(exact_limit, 60.0)
+        t = time.perf_counter()
+        ga_sw = plan_budgets(g, u, s0, t0, budgets, "ga")
+        ex_sw = plan_budgets(g, u, s0, t0, budgets, "exact", time_limit_s=limit)
+        for B, pg, pe in zip(budgets, ga_sw, ex_sw):
+            pr = SurveyProblem(g, s0, t0, B, u)
+            others = {m: plan(pr, m) for m in ("greedy", "greedy-plus")}
+            if area == "Area One":
+                others["rg"] = plan(pr, "rg")
+            best_sweep = max(pg.gain_nats, pe.gain_nats)
+            win = best_sweep >= max(o.gain_nats for o in others.values()) - 1e-9
+            wins += win
+            total += 1
+            rg_txt = f"{others['rg'].gain_nats:.4f} ({others['rg'].seconds:.1f} s)" \
+                if "rg" in others else "-"
+            print(f"| {area} | {'tour' if s0 == t0 else t0} | {B:g} | "
+                  f"{others['greedy'].gain_nats:.4f} | {others['greedy-plus'].gain_nats:.4f} | "
+                  f"{rg_txt} | {pg.gain_nats:.4f} ({pg.seconds:.1f} s) | {_exact_text(pe)} | "
+                  f"{'yes' if win else 'no'} |", flush=True)
+    print(f"\nThe sweeps' walk is the best of all planners in {wins} of {total} cases "
+          "(thesis Ch. 4: RL best in 15 of 20).")
+
+
+def run_localization(fields=(0, 1, 2, 3, 4), n_random: int = 5) -> None:
+    """Plans judged by what they are for (thesis Sec. 3.3.2-3.3.3.2, Fig. 3.9): survey the
+    walk in the simulator's radio field, fit fpkit's GP localizer on pilots + walk, locate 200
+    held-back test points; mean error over ``fields`` (radio fields drawn from these seeds),
+    and the rank correlation of a walk's MI with its error."""
+    from scipy.stats import spearmanr
+
+    from fpkit.survey.evaluate import SurveyField, random_walk
+    g, pil = area_one()
+    budgets = [30.0, 35.0, 40.0, 45.0, 50.0]
+    methods = ("exact", "ga", "greedy", "greedy-plus", "rg")
+    print("\n## Localization error after surveying the walk, Area One (simulated radio, "
+          f"{len(fields)} fields, 200 test points each)\n")
+    print("Mean error (m) over the fields; gain (nats) in brackets; random: "
+          f"{n_random} random walks of the budget's length.\n")
+    print("| budget (m) | pilots only | " + " | ".join(methods) + " | random (mean) |")
+    print("|---|---|" + "---|" * (len(methods) + 1))
+    fs = [SurveyField(g, pil, seed=sd) for sd in fields]
+    base = np.mean([np.nanmean(f.errors([])) for f in fs])
+    gains_all, errs_all = [], []
+    curve = {}
+    for B in budgets:
+        u = PathUtility(g, pilot_xy=pil, **KERNEL)
+        pr = SurveyProblem(g, 0, 0, B, u)
+        walks = {m: plan(pr, m).walk for m in methods}
+        rng = np.random.default_rng(int(B))
+        randoms = [random_walk(g, 0, 0, B, rng) for _ in range(n_random)]
+        cells = []
+        for m in methods:
+            e = np.mean([np.nanmean(f.errors([walks[m]])) for f in fs])
+            gain = u.gain(walks[m])
+            gains_all.append(gain)
+            errs_all.append(e)
+            curve[(m, B)] = e
+            cells.append(f"{e:.3f} ({gain:.2f})")
+        re = []
+        for w in randoms:
+            e = np.mean([np.nanmean(f.errors([w])) for f in fs])
+            re.append(e)
+            gains_all.append(u.gain(w))
+            errs_all.append(e)
+        curve[("random", B)] = float(np.mean(re))
+        print(f"| {B:g} | {base:.3f} | " + " | ".join(cells) +
+              f" | {np.mean(re):.3f} ({np.mean([u.gain(w) for w in randoms]):.2f}) |",
+              flush=True)
+    rho = spearmanr(gains_all, errs_all)
+    print(f"\nSpearman rank correlation of a walk's gain with its mean error, over the "
+          f"{len(gains_all)} walks above: {rho.statistic:.2f} (p = {rho.pvalue:.1g}).")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--parts", default="one,two,real,walkers")
+    ap.add_argument("--parts", default="one,two,real,sweep,localization,walkers")
     ap.add_argument("--exact-limit", type=float, default=600.0,
                     help="seconds before exact gives up (default 600)")
     args = ap.parse_args()
@@ -244,14 +354,20 @@ def main() -> None:
         run_instance("Area One", g, p, KERNEL, (30, 35, 40, 45, 50), args.exact_limit)
     if "two" in parts:
         g, p = area_two()
-        run_instance("Area Two", g, p, KERNEL, (100, 120, 140), min(args.exact_limit, 60))
+        run_instance("Area Two", g, p, KERNEL, (100, 120, 140), min(args.exact_limit, 60),
+                     ch4_generations=100, rg=False)
     if "real" in parts:
         with tempfile.TemporaryDirectory() as tmp:
             g, p, h = real_floor(Path(tmp))
         kernel = dict(variance=h.variance, lengthscale=h.lengthscale, noise=h.noise)
-        print(f"\nreal floor kernel: {h.source}")
+        print(f"\nreal floor kernel: {h.source}; exact stopped after 600 s at 100 m and "
+              "300 s at 150 and 200 m (issue 17's goals), started from GA's best walk")
         run_instance("Real floor ETB/1", g, p, kernel, (100, 150, 200),
-                     min(args.exact_limit, 60))
+                     lambda B: min(args.exact_limit, 600.0 if B <= 100 else 300.0), rg=False)
+    if "sweep" in parts:
+        run_sweeps(min(args.exact_limit, 120.0))
+    if "localization" in parts:
+        run_localization()
     if "walkers" in parts:
         run_walkers()
 

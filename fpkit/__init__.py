@@ -21,7 +21,8 @@ Names (``help(fpkit.<name>)`` for each):
   ``read_test``, ``localize_file`` (what ``fpkit localize`` runs);
 - analytics and reports: ``score`` (= ``score_dataset``), ``leaderboard``,
   ``participant_summary``, ``table_6_2``, ``build_report``, ``plotting`` (every figure);
-- survey planning: ``plan``, ``plan_survey``, ``SurveyProblem``, ``PathUtility``, ``FloorGraph``;
+- survey planning: ``plan``, ``plan_budgets``, ``SurveyField``, ``plan_survey``,
+  ``SurveyProblem``, ``PathUtility``, ``FloorGraph``;
 - simulation and the demo: ``simulate``, ``SimConfig``, ``run_demo``;
 - errors: ``FpkitError`` (the base of every error fpkit raises on bad input) and its children;
 - subpackages: ``io``, ``importers``, ``processing``, ``localize``, ``gp``, ``scores``,
@@ -95,6 +96,8 @@ _LAZY: dict[str, tuple[str, str | None]] = {
     "build_report": ("fpkit.report.build", "build_report"),
     # survey planning
     "plan": ("fpkit.survey", "plan"),
+    "plan_budgets": ("fpkit.survey.sweep", "plan_budgets"),
+    "SurveyField": ("fpkit.survey.evaluate", "SurveyField"),
     "SurveyProblem": ("fpkit.survey.planners", "SurveyProblem"),
     "plan_survey": ("fpkit.survey.run", "plan_survey"),
     "PathUtility": ("fpkit.survey.utility", "PathUtility"),

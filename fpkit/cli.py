@@ -437,7 +437,9 @@ def _floats(text: str) -> list[float]:
 def _add_plan_survey(sub) -> None:
     p = _parser(
         sub, "plan-survey",
-        "fpkit plan-survey ds --building LIB --floor 2 --budget 120 --out plan/",
+        "fpkit plan-survey ds --building LIB --floor 2 --budget 120 --out plan/\n"
+        "  fpkit plan-survey ds --building LIB --floor 2 --budget 20:200:20 --method exact "
+        "--time-limit 60 --out sweep/",
         help="plan informative survey walks under a length budget",
         description="Plan where surveyors should walk next: walks on a floor graph (a grid "
         "over the floor's perimeter, or --graph) that maximise the mutual information (3.1.8) "
@@ -462,15 +464,18 @@ def _add_plan_survey(sub) -> None:
                    "Table 6.1)")
     p.add_argument("--lengthscale", type=float, metavar="L", help="kernel length scale, m")
     p.add_argument("--noise", type=float, metavar="N", help="noise variance sn2, dBm^2")
-    p.add_argument("--budget", type=float, metavar="METRES", help="walk length budget, m "
-                   "(required, unless --budgets gives each walker's or --score a walk)")
+    p.add_argument("--budget", metavar="METRES", help="walk length budget, m; several "
+                   "(B1,B2,... or START:STOP:STEP, e.g. 20:200:20) plan every budget in one "
+                   "run and write the utility-versus-budget curve (curve.parquet, curve.png). "
+                   "Required, unless --budgets gives each walker's or --score a walk")
     p.add_argument("--start", metavar="ID|LAT,LON", help="start vertex (default the first)")
     p.add_argument("--end", metavar="ID|LAT,LON", help="end vertex (default the start: a tour)")
     from fpkit.survey.methods import SURVEY_METHODS
     p.add_argument("--method", default="ga", choices=list(SURVEY_METHODS),
                    help="planner (default ga). With --walkers N > 1: ga plans all walkers' "
-                   "walks jointly, seq-ga walker by walker (SEQ-ALLOC-GA); greedy and exact "
-                   "plan one walker")
+                   "walks jointly, seq-ga walker by walker (SEQ-ALLOC-GA); greedy (Alg. 1), "
+                   "greedy-plus, exact (branch and bound; prints its proven bound and gap) "
+                   "and rg (recursive greedy, QP-RG) plan one walker")
     p.add_argument("--walkers", type=int, default=1, metavar="N", help="number of surveyors")
     p.add_argument("--budgets", type=_floats, metavar="B1,B2,...", help="each walker's budget")
     p.add_argument("--depots", metavar="ID,ID,...", help="depots walkers start from and may "

@@ -153,6 +153,28 @@ def error_cdf_plot(errors: dict[str, np.ndarray], *, title: str = "Localization 
 
 
 @_styled
+@_styled
+def budget_curve(curve, ax=None):
+    """A budget sweep's utility-versus-budget curve (:meth:`fpkit.survey.run.SurveyResult.
+    curve`): gain over the pilots against the budget, with exact's proven upper bounds where
+    there are any. Returns the figure."""
+    fig, ax = _subplots(ax, figsize=(6.0, 3.8), layout="constrained")
+    ax.plot(curve["budget_m"], curve["gain_nats"], "o-", color="C0",
+            label=f"{curve['method'].iloc[0]} walk")
+    if curve["bound_nats"].notna().any():
+        open_ = ~curve["optimal"].astype(bool)
+        ax.plot(curve["budget_m"], curve["bound_nats"], "v--", color="C3", ms=5,
+                label="proven upper bound")
+        proved = curve[~open_]
+        ax.scatter(proved["budget_m"], proved["gain_nats"], s=70, facecolor="none",
+                   edgecolor="k", zorder=3, label="proved optimal")
+    ax.set_xlabel("budget (m)")
+    ax.set_ylabel("gain over the pilots (nats)")
+    ax.grid(alpha=0.3)
+    ax.legend(loc="lower right")
+    return fig
+
+
 def plan_plot(result, ax=None):
     """A survey plan (:class:`fpkit.survey.run.SurveyResult`): floor outline, the uncertainty
     heatmap given the pilots (what is surveyed), the planned walks numbered. Returns the

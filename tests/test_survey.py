@@ -194,7 +194,7 @@ def test_every_planner_keeps_the_constraints_and_seeds_repeat():
     g = grid(5, 4)
     u = PathUtility(g, pilot_xy=np.array([[2.0, 2.0]]), **KW)
     pr = SurveyProblem(g, 0, 19, 30.0, u)
-    for method, kw in (("greedy", {}), ("greedy-plus", {}),
+    for method, kw in (("greedy", {}), ("greedy-plus", {}), ("rg", {}),
                        ("ga", dict(population=30, generations=10)),
                        ("exact", dict(time_limit_s=60))):
         p = plan(pr, method, seed=7, **kw)
@@ -449,3 +449,153 @@ def test_ga_table_3_2_setting():
     assert (t.population, t.generations, t.tournament, t.mutation_share) == (200, 5, 10, 0.9)
     with pytest.raises(ValueError, match="100 and 200"):
         GAParams.table_3_2(150)
+
+
+@pytest.mark.parametrize("start,end,budget", [(0, 0, 15.0), (0, 8, 12.5), (4, 4, 17.5)])
+def test_exact_bound_is_never_below_the_optimum(start, end, budget):
+    """Stopped early by its node limit, the exact planner's ``bound_nats`` is still at least
+    the brute-force optimum (and its walk no better than it); once the search finishes, the
+    bound equals the gain."""
+    g = grid(3, 3)
+    u = PathUtility(g, pilot_xy=np.array([[1.0, 4.0], [4.5, 0.5]]), **KW)
+    pr = SurveyProblem(g, start, end, budget, u)
+    best = float(max(u.gains(all_walks(g, start, {end}, budget))))
+    stopped = 0
+    for limit in (1, 2, 4, 8, 16, 32, 64, 10**6):
+        p = plan(pr, "exact", node_limit=limit)
+        assert p.gain_nats <= best + 1e-9
+        assert p.bound_nats >= best - 1e-9
+        assert p.bound_nats >= p.gain_nats
+        if p.optimal:
+            assert p.bound_nats == pytest.approx(p.gain_nats, abs=1e-9)
+            assert p.gap == 0.0
+        else:
+            stopped += 1
+            assert "node limit" in p.message and p.gap > 0
+    assert p.optimal and stopped >= 2
+
+
+def test_budget_sweep_equals_separate_runs_and_never_decreases():
+    from fpkit.survey.sweep import plan_budgets
+    g = grid(4, 3)
+    u = PathUtility(g, pilot_xy=np.array([[3.0, 2.0]]), **KW)
+    budgets = [5.0, 10.0, 15.0, 20.0, 25.0]
+    sweep = plan_budgets(g, u, 0, 0, budgets, "exact")
+    alone = [plan(SurveyProblem(g, 0, 0, B, PathUtility(g, pilot_xy=np.array([[3.0, 2.0]]),
+                                                         **KW)), "exact") for B in budgets]
+    assert all(p.optimal for p in sweep)
+    for a, b in zip(sweep, alone):
+        assert a.gain_nats == pytest.approx(b.gain_nats, rel=1e-9)
+        assert a.bound_nats == pytest.approx(a.gain_nats, abs=1e-9)
+    gains = [p.gain_nats for p in sweep]
+    assert all(b > a for a, b in zip(gains, gains[1:]))
+    # heuristics too: never below a smaller budget's walk (Alg. 1 on its own plateaus)
+    for method in ("greedy", "greedy-plus", "ga"):
+        kw = dict(population=30, generations=5) if method == "ga" else {}
+        vals = [p.gain_nats for p in plan_budgets(g, u, 0, 11, [12.5, 15, 17.5, 20, 22.5],
+                                                  method, **kw)]
+        assert all(b >= a - 1e-12 for a, b in zip(vals, vals[1:])), method
+
+
+def test_parse_budgets():
+    from fpkit.survey.sweep import parse_budgets
+    assert parse_budgets("120") == [120.0]
+    assert parse_budgets("150,100, 150") == [100.0, 150.0]
+    assert parse_budgets("20:100:20") == [20.0, 40.0, 60.0, 80.0, 100.0]
+    assert parse_budgets("20:90:20") == [20.0, 40.0, 60.0, 80.0]
+    for bad in ("abc", "20:10:5", "10:20:0", "1:2", "-5", ""):
+        with pytest.raises(PlanError):
+            parse_budgets(bad)
+
+
+def test_cli_plan_survey_budget_sweep(tmp_path, capsys):
+    import pandas as pd
+    gfile = tmp_path / "g.json"
+    g = grid(4, 3)
+    gfile.write_text(json.dumps(g.to_json()))
+    out = tmp_path / "sweep"
+    rc = main(["--quiet", "plan-survey", "--graph", str(gfile), "--variance", "50",
+               "--lengthscale", "8", "--noise", "10", "--budget", "5:20:5", "--method",
+               "exact", "--out", str(out)])
+    assert rc == 0
+    text = capsys.readouterr().out
+    assert "budget sweep (4 budgets" in text and "proved" in text
+    curve = pd.read_parquet(out / "curve.parquet")
+    assert list(curve["budget_m"]) == [5.0, 10.0, 15.0, 20.0]
+    assert curve["gain_nats"].is_monotonic_increasing and curve["optimal"].all()
+    assert np.allclose(curve["bound_nats"], curve["gain_nats"])
+    doc = json.loads((out / "plan.json").read_text())
+    assert [b["budget_m"] for b in doc["budgets"]] == [5.0, 10.0, 15.0, 20.0]
+    assert doc["bound_nats"] == pytest.approx(doc["gain_nats"])
+    gj = json.loads((out / "plan.geojson").read_text())
+    assert sum(f["properties"]["kind"] == "budget_walk" for f in gj["features"]) == 4
+    assert (out / "curve.png").stat().st_size > 0
+    rc = main(["--quiet", "plan-survey", "--graph", str(gfile), "--variance", "50",
+               "--lengthscale", "8", "--noise", "10", "--budget", "5:20", "--out",
+               str(tmp_path / "bad")])
+    assert rc != 0 and "START:STOP:STEP" in capsys.readouterr().err
+
+
+def test_recursive_greedy_keeps_the_constraints_and_is_no_better_than_exact():
+    g = grid(4, 3)
+    u = PathUtility(g, pilot_xy=np.array([[3.0, 2.0]]), **KW)
+    for end, budget in ((0, 15.0), (11, 17.5)):
+        pr = SurveyProblem(g, 0, end, budget, u)
+        ex = plan(pr, "exact")
+        r1, r2 = plan(pr, "rg", depth=1), plan(pr, "rg")
+        for r in (r1, r2):
+            check_walk(pr, r.walk)
+            assert r.gain_nats <= ex.gain_nats + 1e-9
+        # depth 2 searches a superset of depth 1's walks (three waypoints instead of one)
+        assert r2.gain_nats >= r1.gain_nats - 1e-12
+        # depth 1 is the best s -> u -> t of shortest paths: check it by enumeration
+        best1 = max(u.gain(g.shortest(0, v) + g.shortest(v, end)[1:]) for v in range(g.n)
+                    if g.dist[0, v] + g.dist[v, end] <= budget + 1e-9)
+        assert r1.gain_nats == pytest.approx(best1, rel=1e-12)
+    with pytest.raises(PlanError):
+        plan(pr, "rg", depth=3)
+
+
+def test_local_search_only_improves_and_keeps_the_walk_feasible():
+    from fpkit.survey.improve import improve_walk, iterated_local_search
+    g = grid(5, 4)
+    u = PathUtility(g, pilot_xy=np.array([[2.0, 2.0], [8.0, 6.0]]), **KW)
+    pr = SurveyProblem(g, 0, 19, 30.0, u)
+    start = g.shortest(0, 19)
+    w, val = improve_walk(pr, start)
+    check_walk(pr, w)
+    assert val == pytest.approx(u.gain(w), rel=1e-12)
+    assert val > u.gain(start) + 0.1          # the budget's room is used
+    w2, val2 = iterated_local_search(pr, w, np.random.default_rng(0), rounds=5)
+    check_walk(pr, w2)
+    assert val2 >= val - 1e-12
+    assert iterated_local_search(pr, w, np.random.default_rng(0), rounds=5) == (w2, val2)
+    ex = plan(pr, "exact")
+    assert val2 <= ex.gain_nats + 1e-9
+    # GA's polish never loses what the generations found
+    raw = plan(pr, "ga", seed=3, population=20, generations=3, polish=0, ils_rounds=0)
+    pol = plan(pr, "ga", seed=3, population=20, generations=3)
+    assert pol.gain_nats >= raw.gain_nats - 1e-12
+    check_walk(pr, pol.walk)
+
+
+def test_survey_field_judges_walks_by_localization_error():
+    from fpkit.survey.evaluate import SurveyField, random_walk
+    g = grid(5, 4)
+    pil = np.random.default_rng(1).uniform([0, 0], [10, 7.5], (12, 2))
+    f = SurveyField(g, pil, n_test=60, seed=0)
+    rng = np.random.default_rng(0)
+    w = random_walk(g, 0, 0, 25.0, rng)
+    assert w[0] == 0 and w[-1] == 0 and g.walk_length(w) <= 25.0 + 1e-9 and g.is_walk(w)
+    e0, e1 = f.errors([]), f.errors([w])
+    assert e0.shape == e1.shape == (60,) and np.isfinite(e1).all()
+    assert np.array_equal(e1, SurveyField(g, pil, n_test=60, seed=0).errors([w]))
+    # the survey adds one fingerprint per sample point, with the radio's mean plus noise
+    train = f.survey([w])
+    n_samples = len(walk_samples(g, w, 0.5))
+    assert len(train) == len(pil) + n_samples
+    mean = f.mean_rss(walk_samples(g, w, 0.5))
+    assert mean.shape == (n_samples, len(f._aps.bssid))
+    # surveying a long walk over the area localizes better than the pilots alone
+    long = random_walk(g, 0, 0, 120.0, np.random.default_rng(1))
+    assert np.nanmean(f.errors([long])) < np.nanmean(e0)

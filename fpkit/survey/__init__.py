@@ -7,12 +7,15 @@ Run a planner by name with :func:`plan` (names: :mod:`fpkit.survey.methods`).
 
 def plan(problem, method: str = "ga", seed: int | None = 0, **options):
     """Plan one walk for ``problem`` (:class:`~fpkit.survey.planners.SurveyProblem`) with
-    ``method`` (``greedy`` (Alg. 1), ``greedy-plus``, ``ga``, ``exact``); returns a
+    ``method`` (``greedy`` (Alg. 1), ``greedy-plus``, ``ga``, ``exact``, ``rg`` (recursive
+    greedy, QP-RG)); returns a
     :class:`~fpkit.survey.planners.Plan`.
 
     Options: ``progress`` (a bar over the GA's generations); ``ga``: ``population``,
-    ``generations``, ``tournament``, ``mutation_share``;
-    ``exact``: ``time_limit_s``, ``node_limit``, ``incumbent`` (a walk to start from).
+    ``generations``, ``tournament``, ``mutation_share``, ``polish`` (final walks
+    hill-climbed), ``initial`` (walks for the first population);
+    ``exact``: ``time_limit_s``, ``node_limit``, ``incumbent`` (a walk to start from);
+    ``rg``: ``depth`` (1 or 2).
     """
     from fpkit.errors import PlanError
     progress = options.pop("progress", False)
@@ -24,9 +27,13 @@ def plan(problem, method: str = "ga", seed: int | None = 0, **options):
         return greedy_plus(problem)
     if method == "ga":
         from fpkit.survey.planners import GAParams, ga
-        return ga(problem, GAParams(**options), seed=seed, progress=progress)
+        initial = options.pop("initial", None)
+        return ga(problem, GAParams(**options), seed=seed, initial=initial, progress=progress)
     if method == "exact":
         from fpkit.survey.exact import branch_and_bound
         return branch_and_bound(problem, seed=seed, **options)
+    if method == "rg":
+        from fpkit.survey.rg import recursive_greedy
+        return recursive_greedy(problem, **options)
     from fpkit.survey.methods import METHODS
     raise PlanError(f"unknown method {method!r} (known: {', '.join(METHODS)})")

@@ -139,8 +139,9 @@ def downdate(C, p, keep, sn):
 @numba.njit(cache=True, nogil=True)
 def walk_bound(C, S_first, loc_first, S_prev, S_next, loc_prev, loc_next, head_end, nr, m,
                e_min, r, sn, best0):
-    """Best sum over walks of up to ``m`` traversals of each traversal's field information
-    given A (``C``) and the traversal before it; the first traversals (rows ``S_first`` at
+    """Best sum over walks of up to ``m`` traversals of each traversal's information in the
+    covariance ``C`` (the exact planner passes the target-explained part) given the traversal
+    before it; the first traversals (rows ``S_first`` at
     positions ``loc_first``) are given A alone. Direction ``j`` may end the walk after ``i``
     traversals when ``i * e_min + head_end[j] <= r``. ``best0``: the value of stopping now."""
     w0 = field_info(C, S_first, sn)

@@ -10,22 +10,37 @@ than the best walk found so far (the incumbent, first from
 Children are tried in order of their own gain, so good incumbents come early.
 
 Bound. For a partial walk with samples ``A`` (pilots included) and room for at most ``m`` more
-edge traversals, any continuation ``T = T_1 u ... u T_m`` (traversal ``i`` samples its edge's
-interior points and its head vertex) satisfies
+edge traversals, write the field at the continuation's samples as its regression on the
+targets plus a residual, ``f_T = L f_V + r_T`` (given ``y_A``; ``r_T`` independent of ``f_V``).
+Observing ``r_T`` as well can only add information, and ``y_T - r_T = L f_V + noise`` is a
+white-noise observation of ``f_V``, so
 
-    MI(f_V; y_T | y_A) <= MI(f_T; y_T | y_A)                          (f_V -> f_T -> y_T)
-                        = H(y_T | y_A) - H(noise_T)
-                        = sum_i [H(y_Ti | y_A, y_T1..T(i-1)) - H(noise_Ti)]   (chain rule)
-                       <= sum_i [H(y_Ti | y_A, y_T(i-1)) - H(noise_Ti)]   (conditioning reduces
-                                                                           entropy)
+    MI(f_V; y_T | y_A) <= MI(f_V; y_T, r_T | y_A) = MI(f_V; L f_V + e_T | y_A) =: g(T).
 
-so traversal ``i`` is bounded by the *field* information of its samples given ``A`` and the
-traversal before it (given ``A`` alone for the first), a quantity of two consecutive traversal
-directions. The best sum over walks of up to ``m`` traversals that can still reach the end is a
-small dynamic programme over directions (:func:`fpkit.survey._kernels.walk_bound`). The bound
-rests only on data processing, the chain rule and conditioning reducing entropy, not on
-submodularity of the target MI (which fails for samples off the targets in general), so the
-search is exact: when it finishes, the incumbent is optimal (``Plan.optimal``).
+The surrogate ``g`` is the information of white-noise samples of a Gaussian field whose
+covariance is the *target-explained* part ``P = Sigma|A - Sigma|V,A`` (PSD), so it is monotone
+and submodular in the multiset of samples (log-determinant of a sum of rank-one terms). By the
+chain rule and submodularity, with ``T = T_1 u ... u T_m`` (traversal ``i`` samples its edge's
+interior points and its head vertex),
+
+    g(T) = sum_i [g(T_1..T_i) - g(T_1..T_(i-1))] <= sum_i [g(T_(i-1) u T_i) - g(T_(i-1))],
+
+a sum of terms of two consecutive traversal directions: traversal ``i``'s information in
+``P`` given the traversal before it. The best sum over walks of up to ``m`` traversals that
+can still reach the end is a small dynamic programme over directions
+(:func:`fpkit.survey._kernels.walk_bound` on ``P``). The bound rests on data processing, the
+chain rule and the surrogate's submodularity, not on submodularity of the target MI itself
+(which fails for samples off the targets), so the search is exact: when it finishes, the
+incumbent is optimal (``Plan.optimal``). It is tighter than the same programme on the field's
+own information (``Sigma|A`` instead of ``P``): on Area One at 30 m, 8.1 nats against 11.7
+at the root (the optimum is 6.2), which took the 50 m proof from 305 s to 4 s.
+
+Anytime. A search stopped by its time or node limit still certifies its walk: every
+continuation it left unexplored (the siblings still waiting on the stack at each depth, and
+the node where it stopped) is bounded as above, and the largest of those bounds, or the
+walk's own gain if larger, is ``Plan.bound_nats``: no walk within the budget gains more.
+``Plan.gap`` is ``(bound - gain) / bound``; a stopped search whose open bounds are all below
+its walk is a proof too.
 
 The per-node state is the conditional covariance of the universe of sample points given ``A``
 (and given ``A`` and ``f_V``), updated by a rank-k downdate per traversal (a k x k Cholesky and
@@ -119,12 +134,14 @@ class _Search:
         C, Q = K.downdate(C, p0, every, self.noise), K.downdate(Q, p0, every, self.noise)
         if start in self.ends:
             self.offer([start], gain0)
-        self._dfs([start], r, ids, C, Q, gain0, np.zeros(len(self.g.edges), np.int16))
+        self.open_bound = self._dfs([start], r, ids, C, Q, gain0,
+                                    np.zeros(len(self.g.edges), np.int16))
 
-    def _bound(self, v, r, pos, C, gain) -> float:
+    def _bound(self, v, r, pos, C, Q, gain) -> float:
         """``gain`` plus the best sum, over walks of the remaining traversals from ``v``, of
-        each traversal's field information given A and the traversal before it (module
-        docstring; a dynamic programme over traversal directions)."""
+        each traversal's surrogate information (in ``P = C - Q``, the target-explained
+        covariance given A) given the traversal before it (module docstring; a dynamic
+        programme over traversal directions)."""
         rd = self._reach(v, r)
         m = int(np.floor((r + EPS) / self.e_min))
         if not len(rd) or m <= 0:
@@ -134,32 +151,48 @@ class _Search:
         first = rd[self.dir_tail[rd] == v]
         ok = (loc[self.pair_prev] >= 0) & (loc[self.pair_next] >= 0)
         pp, pn = self.pair_prev[ok], self.pair_next[ok]
-        best = K.walk_bound(C, pos[self.dir_samples[first]], loc[first],
+        best = K.walk_bound(C - Q, pos[self.dir_samples[first]], loc[first],
                             pos[self.dir_samples[pp]], pos[self.dir_samples[pn]], loc[pp],
                             loc[pn], self.dend[self.dir_head[rd]], len(rd), m, self.e_min,
                             float(r), self.noise, 0.0 if v in self.ends else -np.inf)
         return gain + best if np.isfinite(best) else gain
 
-    def _dfs(self, walk, r, ids, C, Q, gain, counts) -> None:
+    def _leaf_bound(self, v, r, pos, C, Q, gain) -> float:
+        """The best any continuation of the walk at ``v`` can reach: for a node with room for one
+        more traversal only, its best finishing traversal; else :meth:`_bound`."""
+        if r >= 2 * self.e_min - EPS:
+            return self._bound(v, r, pos, C, Q, gain)
+        dirs = self.out_dirs[v]
+        dirs = dirs[(self.dir_len[dirs] + self.dend[self.dir_head[dirs]] <= r + EPS)
+                    & np.isin(self.dir_head[dirs], list(self.ends))]
+        best = gain if v in self.ends else -np.inf
+        if len(dirs):
+            best = max(best, gain + float(K.step_gains(C, Q, pos[self.dir_samples[dirs]],
+                                                       self.noise).max()))
+        return best
+
+    def _dfs(self, walk, r, ids, C, Q, gain, counts) -> float:
+        """Search below the walk; returns an upper bound on the gain of the continuations left
+        unexplored when a limit stopped the search (-inf when none were left)."""
         self.nodes += 1
-        if self.nodes % 1024 == 0:
-            if time.perf_counter() > self.deadline:
-                self.gave_up = "time limit"
-            elif self.nodes > self.node_limit:
-                self.gave_up = "node limit"
-        if self.gave_up:
-            return
         v = walk[-1]
+        pos = -np.ones(len(self.u.universe_xy), np.int64)
+        pos[ids] = np.arange(len(ids))
+        if not self.gave_up:
+            if self.nodes > self.node_limit:
+                self.gave_up = "node limit"
+            elif self.nodes % 256 == 0 and time.perf_counter() > self.deadline:
+                self.gave_up = "time limit"
+        if self.gave_up:
+            return self._leaf_bound(v, r, pos, C, Q, gain)
         dirs = self.out_dirs[v]
         dirs = dirs[self.dir_len[dirs] + self.dend[self.dir_head[dirs]] <= r + EPS]
         if not len(dirs):
-            return
-        pos = -np.ones(len(self.u.universe_xy), np.int64)
-        pos[ids] = np.arange(len(ids))
+            return -np.inf
         last = r < 2 * self.e_min - EPS          # room for one more traversal only
-        if not last and self._bound(v, r, pos, C, gain) <= self.best_gain + 1e-9:
+        if not last and self._bound(v, r, pos, C, Q, gain) <= self.best_gain + 1e-9:
             self.pruned_bound += 1
-            return
+            return -np.inf
         P = pos[self.dir_samples[dirs]]                       # (children, k)
         dgs = K.step_gains(C, Q, P, self.noise)
         if last:                                  # leaves: no state to carry on
@@ -168,7 +201,8 @@ class _Search:
                     walk.append(int(self.dir_head[d]))
                     self.offer(walk, gain + float(dg))
                     walk.pop()
-            return
+            return -np.inf
+        open_bound = -np.inf
         for c in np.argsort(-dgs, kind="stable"):
             d, dg = int(dirs[c]), float(dgs[c])
             e, head = int(self.dir_edge[d]), int(self.dir_head[d])
@@ -178,7 +212,6 @@ class _Search:
                 self.pruned_seen += 1
                 counts[e] -= 1
                 continue
-            self.seen.add(key)
             r2 = r - float(self.dir_len[d])
             keep_ids = self._points(self._reach(head, r2))
             keep = pos[keep_ids]
@@ -187,11 +220,17 @@ class _Search:
             walk.append(head)
             if head in self.ends:
                 self.offer(walk, gain + dg)
-            self._dfs(walk, r2, keep_ids, C2, Q2, gain + dg, counts)
+            if self.gave_up:                      # unexplored: its bound is all we know
+                pos2 = -np.ones(len(self.u.universe_xy), np.int64)
+                pos2[keep_ids] = np.arange(len(keep_ids))
+                sub = self._leaf_bound(head, r2, pos2, C2, Q2, gain + dg)
+            else:
+                self.seen.add(key)
+                sub = self._dfs(walk, r2, keep_ids, C2, Q2, gain + dg, counts)
+            open_bound = max(open_bound, sub)
             walk.pop()
             counts[e] -= 1
-            if self.gave_up:
-                return
+        return open_bound
 
 
 def branch_and_bound(problem: SurveyProblem, *, seed: int | None = 0,
@@ -224,10 +263,17 @@ def branch_and_bound(problem: SurveyProblem, *, seed: int | None = 0,
         sys.setrecursionlimit(old)
     walk = search.best_walk
     gain = u.gain(walk)
-    optimal = not search.gave_up
+    # stopped by a limit, the search is still a proof when nothing left open can beat the walk
+    optimal = not search.gave_up or search.open_bound <= gain + 1e-9
+    bound = gain if optimal else max(gain, float(search.open_bound))
+    gap = (bound - gain) / bound if bound > 0 else 0.0
     msg = (f"proved optimal: {search.nodes:,} nodes, {search.pruned_bound:,} pruned by the "
-           f"bound, {search.pruned_seen:,} equivalent walks skipped" if optimal else
-           f"gave up ({search.gave_up}) after {search.nodes:,} nodes; best walk found returned")
+           f"bound, {search.pruned_seen:,} equivalent walks skipped"
+           + (f" (stopped by the {search.gave_up} with nothing left open above it)"
+              if search.gave_up else "") if optimal else
+           f"stopped ({search.gave_up}) after {search.nodes:,} nodes: best walk {gain:.4f} "
+           f"nats, no walk above {bound:.4f} (gap at most {100 * gap:.2f}%)")
     log.info("exact: %s", msg)
     return Plan("exact", [walk], u.base_nats + gain, gain, [problem.graph.walk_length(walk)],
-                time.perf_counter() - t0, optimal=optimal, message=msg, walk_gains=[gain])
+                time.perf_counter() - t0, optimal=optimal, message=msg, walk_gains=[gain],
+                bound_nats=bound)

@@ -21,6 +21,9 @@ from scipy.sparse.csgraph import shortest_path
 from fpkit.buildings import Building
 from fpkit.errors import GraphError  # noqa: F401 (re-exported)
 
+#: Tolerance of length comparisons (budgets, walk lengths), m.
+EPS = 1e-9
+
 
 @dataclass
 class FloorGraph:

@@ -9,7 +9,7 @@ which means one planner for one walker and another (or none) for several.
 from __future__ import annotations
 
 #: One walker: :func:`fpkit.survey.plan`.
-METHODS = ("greedy", "greedy-plus", "ga", "exact")
+METHODS = ("greedy", "greedy-plus", "ga", "exact", "rg")
 #: Several walkers: :func:`fpkit.survey.planners.plan_walkers`.
 WALKER_METHODS = ("seq-ga", "joint-ga")
 #: ``--method`` name -> (planner for one walker, planner for several; None: not available).
@@ -18,6 +18,7 @@ SURVEY_METHODS: dict[str, tuple[str | None, str | None]] = {
     "greedy": ("greedy", None),
     "greedy-plus": ("greedy-plus", None),
     "exact": ("exact", None),
+    "rg": ("rg", None),
     "seq-ga": ("ga", "seq-ga"),
 }
 

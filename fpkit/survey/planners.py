@@ -33,69 +33,18 @@ output.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
 from fpkit.errors import PlanError  # noqa: F401 (re-exported)
 from fpkit.progress import progress_bar
-from fpkit.survey.graph import FloorGraph
+from fpkit.survey.graph import EPS, FloorGraph
 from fpkit.survey.methods import WALKER_METHODS
+from fpkit.survey.problem import Plan, SurveyProblem  # noqa: F401 (re-exported)
 from fpkit.survey.utility import PathUtility
 
 EXACT_ORDER_MAX = 9
-EPS = 1e-9
-
-
-@dataclass
-class SurveyProblem:
-    """``<G, v_s, v_t, f_D, B>`` (Sec. 3.1.1): vertex indices ``start`` and ``end`` (``ends``:
-    any of several, for walkers that may finish at any depot), budget in metres."""
-
-    graph: FloorGraph
-    start: int
-    end: int | None
-    budget_m: float
-    utility: PathUtility
-    ends: tuple[int, ...] = ()
-
-    def __post_init__(self):
-        g = self.graph
-        self.ends = tuple(int(e) for e in (self.ends or (self.end,)))
-        for v in (self.start, *self.ends):
-            if not 0 <= int(v) < g.n:
-                raise PlanError(f"vertex index {v} is not in the graph")
-        reach = [e for e in self.ends if np.isfinite(g.dist[self.start, e])]
-        if not reach:
-            raise PlanError(f"the end {'vertices are' if len(self.ends) > 1 else 'vertex is'} "
-                            f"not reachable from the start {g.ids[self.start]!r}")
-        need = min(g.dist[self.start, e] for e in reach)
-        if need > self.budget_m + EPS:
-            raise PlanError(f"budget {self.budget_m:g} m is below the shortest walk from "
-                            f"{g.ids[self.start]!r} to the end ({need:.2f} m)")
-        self.ends = tuple(reach)
-
-    def end_dist(self) -> np.ndarray:
-        """Distance from every vertex to the nearest allowed end, m."""
-        return self.graph.dist[:, list(self.ends)].min(axis=1)
-
-
-@dataclass
-class Plan:
-    method: str
-    walks: list                      # vertex-index lists
-    utility_nats: float              # f_D of all walks together
-    gain_nats: float                 # minus f_D of no walk
-    lengths_m: list
-    seconds: float
-    optimal: bool = False
-    message: str = ""
-    walk_gains: list = field(default_factory=list)   # each walk's own gain given the earlier
-    history: list = field(default_factory=list)      # best gain per generation (ga)
-
-    @property
-    def walk(self) -> list:
-        return self.walks[0]
 
 
 # ------------------------------------------------------------------------------------------
@@ -291,6 +240,8 @@ class GAParams:
     mutation_tries: int = 3           # positions tried before a mutation is given up
     elite_share: float = 0.1          # parents kept ahead of the offspring in each update
     immigrant_share: float = 0.2      # fresh Alg. 2 walks added to the offspring each generation
+    polish: int = 3                   # best final walks hill-climbed (fpkit.survey.improve)
+    ils_rounds: int = 20              # then ruin-and-recreate rounds on the best (0: none)
 
     @classmethod
     def table_3_2(cls, population: int = 100) -> GAParams:
@@ -298,7 +249,7 @@ class GAParams:
         5 generations (the choices the thesis leaves open as fpkit's defaults)."""
         if population not in (100, 200):
             raise ValueError(f"Table 3.2 uses populations 100 and 200, not {population}")
-        return cls(population=population, generations=5)
+        return cls(population=population, generations=5, polish=0)
 
 
 def _walk_len(g: FloorGraph, walk) -> float:
@@ -453,6 +404,22 @@ def ga(problem: SurveyProblem, params: GAParams = GAParams(), seed: int | None =
             fit = [f for _, f in best]
         history.append(max(fit) - base)
     k = int(np.argmax(fit))
+    if params.polish and not given:
+        from fpkit.survey.improve import improve_walk, iterated_local_search
+        order = np.argsort(fit)[::-1][:params.polish]
+        for i in order:
+            w, val = improve_walk(problem, pop[i])
+            if val > fit[k] + 1e-12:
+                pop.append(w)
+                fit.append(val)
+                k = len(pop) - 1
+        if params.ils_rounds:
+            w, val = iterated_local_search(problem, pop[k], rng, rounds=params.ils_rounds)
+            if val > fit[k] + 1e-12:
+                pop.append(w)
+                fit.append(val)
+                k = len(pop) - 1
+        history.append(fit[k] - base)
     gain = fit[k] - base
     return Plan("ga", [pop[k]], u.base_nats + fit[k], gain, [_walk_len(g, pop[k])],
                 time.perf_counter() - t0, walk_gains=[gain], history=history)

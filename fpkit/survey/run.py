@@ -67,6 +67,24 @@ class SurveyResult:
     files: dict = field(default_factory=dict)
     variance_before: float = float("nan")
     variance_after: float = float("nan")
+    sweep: list = field(default_factory=list)     # (budget m, Plan) per budget, ascending
+
+    def curve(self):
+        """The utility-versus-budget table of a budget sweep: ``budget_m``, ``length_m``,
+        ``gain_nats`` (over the pilots), ``utility_nats`` (f_D), ``bound_nats`` (exact's
+        proven upper bound on the gain, NaN for other planners), ``gap`` (``(bound - gain) /
+        bound``), ``optimal``, ``seconds``, ``method``."""
+        import pandas as pd
+        rows = [{"budget_m": float(B), "length_m": float(p.lengths_m[0]),
+                 "gain_nats": float(p.gain_nats),
+                 "utility_nats": float(self.utility.base_nats + p.gain_nats),
+                 "bound_nats": float("nan") if p.bound_nats is None else float(p.bound_nats),
+                 "gap": float("nan") if p.gap is None else float(p.gap),
+                 "optimal": bool(p.optimal), "seconds": float(p.seconds),
+                 "method": p.method} for B, p in self.sweep]
+        return pd.DataFrame(rows, columns=["budget_m", "length_m", "gain_nats", "utility_nats",
+                                           "bound_nats", "gap", "optimal", "seconds",
+                                           "method"])
 
     def text(self) -> str:
         p = self.plan
@@ -86,8 +104,20 @@ class SurveyResult:
                   f"({100 * (1 - self.variance_after / self.variance_before):.1f}% lower)",
                   f"run time {p.seconds:.2f} s"
                   + (f"; {p.message}" if p.message else "")]
-        if p.method == "exact":
-            lines.append("optimal: " + ("yes (proved)" if p.optimal else "not proved"))
+        if p.method == "exact" and not self.sweep:
+            lines.append("optimal: " + ("yes (proved)" if p.optimal else
+                                        f"not proved; no walk gains more than "
+                                        f"{p.bound_nats:.4f} nats (gap at most "
+                                        f"{100 * p.gap:.2f}%)"))
+        if self.sweep:
+            lines.append(f"budget sweep ({len(self.sweep)} budgets; the walk above is the "
+                         "largest budget's):")
+            lines.append("  budget m | length m | gain nats | bound nats | gap | seconds")
+            for B, q in self.sweep:
+                bound = "-" if q.bound_nats is None else f"{q.bound_nats:.4f}"
+                gap = "-" if q.gap is None else ("proved" if q.optimal else f"{100 * q.gap:.2f}%")
+                lines.append(f"  {B:8g} | {q.lengths_m[0]:8.1f} | {q.gain_nats:9.4f} | "
+                             f"{bound:>10} | {gap:>6} | {q.seconds:.2f}")
         for k, f in self.files.items():
             lines.append(f"{k}: {f}")
         return "\n".join(lines)
@@ -238,6 +268,14 @@ def plan_geojson(result: SurveyResult) -> dict:
                           "properties": {"walk": i + 1, "kind": "sample", "index": j,
                                          "x_m": round(float(s[j, 0]), 4),
                                          "y_m": round(float(s[j, 1]), 4)}})
+    for B, p in result.sweep:                  # a budget sweep: every budget's walk
+        feats.append({"type": "Feature", "geometry": {"type": "LineString",
+                                                       "coordinates": coords(g.xy[p.walk])},
+                      "properties": {"kind": "budget_walk", "budget_m": B,
+                                     "length_m": round(p.lengths_m[0], 3),
+                                     "gain_nats": round(p.gain_nats, 6),
+                                     "vertices": [g.ids[v] for v in p.walk],
+                                     "planar": not geo}})
     return {"type": "FeatureCollection", "features": feats}
 
 
@@ -314,7 +352,16 @@ def _pilots_and_kernel(dataset, b: Building | None, floor, pilot_file, cfg: Camp
     return pilot_xy, hyper
 
 
-def plan_survey(*, budget_m: float | None, out: str | os.PathLike | None,
+def _budget_entry(graph: FloorGraph, u: PathUtility, budget: float, p: Plan) -> dict:
+    return {"budget_m": budget, "vertices": [graph.ids[v] for v in p.walk],
+            "length_m": round(p.lengths_m[0], 4), "gain_nats": round(p.gain_nats, 6),
+            "utility_nats": round(u.base_nats + p.gain_nats, 6),
+            "bound_nats": None if p.bound_nats is None else round(p.bound_nats, 6),
+            "optimal": bool(p.optimal), "seconds": round(p.seconds, 4), "message": p.message}
+
+
+def plan_survey(*, budget_m: float | str | list[float] | None,
+                out: str | os.PathLike | None,
                 dataset: str | os.PathLike | None = None, site: str | os.PathLike | None = None,
                 building: str | None = None, floor: int | None = None,
                 graph_file: str | os.PathLike | None = None,
@@ -328,8 +375,24 @@ def plan_survey(*, budget_m: float | None, out: str | os.PathLike | None,
                 score_file: str | os.PathLike | None = None,
                 config: CampaignConfig | None = None, overwrite: bool = False,
                 progress: bool | None = False) -> SurveyResult:
-    """Plan survey walks (or score a given one) and write the outputs (module docstring)."""
+    """Plan survey walks (or score a given one) and write the outputs (module docstring).
+
+    ``budget_m`` is one budget (m), a list of budgets or a string (``"120"``,
+    ``"100,150,200"``, ``"20:200:20"``); several budgets plan the utility-versus-budget curve
+    (:func:`fpkit.survey.sweep.plan_budgets`) and also write ``curve.parquet`` and
+    ``curve.png``; ``SurveyResult.sweep`` holds every budget's plan and ``plan`` the largest.
+    """
     t_start = time.perf_counter()
+    budget_list = None
+    if budget_m is not None:
+        from fpkit.survey.sweep import parse_budgets
+        try:
+            budget_list = (parse_budgets(budget_m) if isinstance(budget_m, str) else
+                           parse_budgets(",".join(map(str, budget_m)))
+                           if isinstance(budget_m, (list, tuple)) else [float(budget_m)])
+        except PlanError as err:
+            raise SurveyError(str(err)) from None
+        budget_m = budget_list[-1]
     # the request's own checks first, before any floor, graph or pilot is loaded
     several = walkers > 1 or bool(depots)
     try:    # the planner --method means for this many walkers
@@ -338,6 +401,10 @@ def plan_survey(*, budget_m: float | None, out: str | os.PathLike | None,
         raise SurveyError(str(err)) from None
     if score_file is None and budget_m is None and not (several and budgets):
         raise SurveyError("give --budget METRES (or --budgets B1,B2,... for several walkers)")
+    sweeping = budget_list is not None and len(budget_list) > 1 and score_file is None
+    if sweeping and several:
+        raise SurveyError("several budgets (--budget B1,B2,... or START:STOP:STEP) plan one "
+                          "walker; for several walkers give each one's with --budgets")
     cfg, b, graph = _floor_graph(dataset, site, building, floor, graph_file, spacing_m, config)
     pilot_xy, hyper = _pilots_and_kernel(dataset, b, floor, pilot_file, cfg, variance,
                                          lengthscale, noise)
@@ -368,18 +435,30 @@ def plan_survey(*, budget_m: float | None, out: str | os.PathLike | None,
                               params=GAParams(population, generations), seed=seed)
     else:
         method = planner
-        problem = SurveyProblem(graph, s, e, budget_m, u)
         opts = {"ga": dict(population=population, generations=generations),
-                "exact": dict(time_limit_s=time_limit_s), "greedy": {}, "greedy-plus": {}}[method]
+                "exact": dict(time_limit_s=time_limit_s), "greedy": {}, "greedy-plus": {},
+                "rg": {}}[method]
         if method == "exact" and progress is not False:
-            log.warning("exact planning: searching for up to %g s (--time-limit)", time_limit_s)
-        result = plan(problem, method, seed=seed, progress=progress, **opts)
-        check_walk(problem, result.walk)
+            log.warning("exact planning: searching for up to %g s (--time-limit) per budget",
+                        time_limit_s)
+        if sweeping:
+            from fpkit.survey.sweep import plan_budgets
+            sweep = plan_budgets(graph, u, s, e, budget_list, method, seed=seed,
+                                 progress=progress, **opts)
+            for B, p in zip(budget_list, sweep):
+                check_walk(SurveyProblem(graph, s, e, B, u), p.walk)
+            result = sweep[-1]
+        else:
+            problem = SurveyProblem(graph, s, e, budget_m, u)
+            result = plan(problem, method, seed=seed, progress=progress, **opts)
+            check_walk(problem, result.walk)
     targets = u.target_xy
     vb = float(u.variance_after([], targets).mean())
     va = float(u.variance_after(result.walks, targets).mean())
     res = SurveyResult(result, graph, u, hyper, Path(out) if out else None,
                        variance_before=vb, variance_after=va)
+    if sweeping:
+        res.sweep = list(zip(budget_list, sweep))
     if out is not None:
         outp = Path(out)
         _prepare_out(outp, overwrite)
@@ -389,6 +468,7 @@ def plan_survey(*, budget_m: float | None, out: str | os.PathLike | None,
                          for w, L, g in zip(result.walks, result.lengths_m,
                                             result.walk_gains or [result.gain_nats])],
                "optimal": bool(result.optimal),
+               "bound_nats": None if result.bound_nats is None else round(result.bound_nats, 6),
                "utility_nats": round(result.utility_nats, 6),
                "gain_nats": round(result.gain_nats, 6),
                "mean_variance_before": round(vb, 6), "mean_variance_after": round(va, 6),
@@ -398,12 +478,21 @@ def plan_survey(*, budget_m: float | None, out: str | os.PathLike | None,
                "message": result.message}
         if walkers > 1:
             doc["walks"] = [dict(w, walker=i + 1) for i, w in enumerate(doc["walks"])]
+        if res.sweep:
+            doc["budget_m"] = budget_list[-1]
+            doc["budgets"] = [_budget_entry(graph, u, B, p) for B, p in res.sweep]
+            doc["seconds"] = round(sum(p.seconds for _, p in res.sweep), 4)
         (outp / "plan.json").write_text(json.dumps(doc, indent=2) + "\n")
         (outp / "plan.geojson").write_text(json.dumps(plan_geojson(res)) + "\n")
         (outp / "graph.json").write_text(json.dumps(graph.to_json()) + "\n")
         plotting.save(plotting.plan_plot(res), outp / "plan.png")
         res.files = {"plan": outp / "plan.json", "geojson": outp / "plan.geojson",
                      "figure": outp / "plan.png", "graph": outp / "graph.json"}
+        if res.sweep:
+            curve = res.curve()
+            curve.to_parquet(outp / "curve.parquet", index=False)
+            plotting.save(plotting.budget_curve(curve), outp / "curve.png")
+            res.files.update(curve=outp / "curve.parquet", curve_figure=outp / "curve.png")
     log.info("plan-survey done in %.1f s", time.perf_counter() - t_start)
     return res
 

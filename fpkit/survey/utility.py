@@ -28,6 +28,7 @@ from __future__ import annotations
 from collections import OrderedDict
 
 import numpy as np
+from scipy.linalg import cholesky, solve_triangular
 
 from fpkit import gp
 from fpkit.survey.graph import FloorGraph, GraphError
@@ -161,6 +162,24 @@ class PathUtility:
             c[self.edge_interior[e]] += 1
             c[b] += 1
         return c
+
+    def conditioned(self, counts: np.ndarray, points: np.ndarray
+                    ) -> tuple[np.ndarray, np.ndarray]:
+        """``Sigma_PP|D,S`` and ``Sigma_PP|V,D,S`` over universe points ``points`` (lattice
+        graphs), given a walk's samples ``S`` as a count vector over the universe (``c``
+        samples at one point: noise ``sn2 / c``): one Cholesky factor of the walk's block and
+        two triangular solves, so the marginal gain of further samples at ``points`` is a
+        small log-determinant read from them."""
+        idx = np.flatnonzero(counts)
+        pts = np.asarray(points, np.int64)
+        out = []
+        for M in (self.C_D, self.C_VD):
+            A = M[np.ix_(idx, idx)]
+            A[np.diag_indices_from(A)] += self.noise / counts[idx]
+            L = cholesky(A, lower=True, check_finite=False)
+            X = solve_triangular(L, M[np.ix_(idx, pts)], lower=True, check_finite=False)
+            out.append(M[np.ix_(pts, pts)] - X.T @ X)
+        return out[0], out[1]
 
     # ---- scoring ------------------------------------------------------------------------------
     def _gain_from(self, c1: np.ndarray, c2: np.ndarray, noise: np.ndarray) -> float:
