@@ -15,17 +15,30 @@ l = 20 m, sn2 = 10, unless fitted):
   (fitted per AP, pooled by the median); budgets 100-200 m.
 
 For each budget: utility (gain over the pilots, nats) and time of greedy (Alg. 1 as written),
-greedy-plus (fpkit's), GA with Table 3.2's setting (population 100 and 200, 5 generations;
-3 seeds), fpkit's GA (population 100; 50 and 100 generations; 3 seeds, mean and worst) and
-exact (with a time limit); then every path
-GA scored is re-scored by the straightforward fitness (``PathUtility.dense``: samples, kernel
-matrices and two posterior covariances from scratch, via ``fpkit.gp.mutual_information``) on a
-random sample of them, timed in the same run.
+greedy-plus (fpkit's), recursive greedy (QP-RG, depth 2; Area One), GA with Table 3.2's
+setting (population 100 and 200, 5 generations; 3 seeds), GA with Ch. 4's setting (population
+100, 50 / 100 generations, no local search), fpkit's default GA (50 generations, then its local
+search; 3 seeds: mean, worst, best), and exact (started from GA's best walk, stopped by a time
+limit, with its proven bound and gap); GA's gap to the optimum (or the best walk known); then
+every path GA scored is re-scored by the straightforward fitness (``PathUtility.dense``:
+samples, kernel matrices and two posterior covariances from scratch, via
+``fpkit.gp.mutual_information``) on a random sample of them, timed in the same run.
+
+Budget sweeps (``sweep``): exact and GA over Area One's 30:50:5 in one call against five
+independent runs; then the thesis's 20 cases of Sec. 4.3.6 (Area One 30-50 m, Area Two
+100-140 m, each as a tour and to another end), every budget of a case in one sweep, against
+greedy, greedy-plus and RG, counting the cases where a sweep's walk is the best of all.
+
+Localization (``localization``): each planner's walk and random walks of the same length on
+Area One, surveyed in the simulator's radio field (``fpkit.survey.evaluate.SurveyField``, five
+fields), the GP localizer fitted on pilots + walk, mean error at 200 test points; and the rank
+correlation of a walk's gain with its error.
 
 Several walkers (Sec. 5.2) on Area One: SEQ-ALLOC-GA against the joint GA with budgets that
 differ, in either order (mean of 3 seeds; walker i starts at depot i mod 2).
 
-Usage: ``python benchmarks/ipp.py [--parts one,two,real,walkers] [--exact-limit S]``.
+Usage: ``python benchmarks/ipp.py [--parts one,two,real,sweep,localization,walkers]
+[--exact-limit S]``.
 """
 
 from __future__ import annotations

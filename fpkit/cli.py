@@ -487,7 +487,9 @@ def _add_plan_survey(sub) -> None:
     p.add_argument("--population", type=int, default=100, help="GA population (default 100)")
     p.add_argument("--generations", type=int, default=50, help="GA generations (default 50)")
     p.add_argument("--time-limit", type=float, default=600.0, metavar="S",
-                   help="exact: give up after S seconds (default 600)")
+                   help="exact: stop searching after S seconds (default 600; per budget), "
+                   "reporting the best walk and a proven bound on any walk's gain. A single "
+                   "budget's search starts from GA's walk")
     p.add_argument("--score", metavar="WALK", help="score this walk (GeoJSON LineString or "
                    "JSON vertex ids) instead of planning")
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")

@@ -450,6 +450,10 @@ def plan_survey(*, budget_m: float | str | list[float] | None,
             result = sweep[-1]
         else:
             problem = SurveyProblem(graph, s, e, budget_m, u)
+            if method == "exact":     # GA's walk as the first incumbent: more pruning early
+                first = plan(problem, "ga", seed=seed, population=population,
+                             generations=generations)
+                opts["incumbent"] = first.walk
             result = plan(problem, method, seed=seed, progress=progress, **opts)
             check_walk(problem, result.walk)
     targets = u.target_xy
