@@ -176,11 +176,12 @@ def test_exact_equals_brute_force(start, end, budget):
     walks = all_walks(g, start, {end}, budget)
     vals = u.gains(walks)
     dense_best = max(u.dense(w) for w in walks)
-    p = plan(pr, "exact")
-    assert p.optimal
-    assert p.utility_nats == pytest.approx(dense_best, rel=1e-7)
-    assert p.gain_nats == pytest.approx(vals.max(), rel=1e-9)
-    check_walk(pr, p.walk)
+    for memory in (None, 2, 3):        # the bound's programme remembering 1, 2, 3 traversals
+        p = plan(pr, "exact", memory=memory)
+        assert p.optimal
+        assert p.utility_nats == pytest.approx(dense_best, rel=1e-7)
+        assert p.gain_nats == pytest.approx(vals.max(), rel=1e-9)
+        check_walk(pr, p.walk)
 
 
 def test_exact_utility_never_decreases_with_budget():
@@ -461,8 +462,8 @@ def test_exact_bound_is_never_below_the_optimum(start, end, budget):
     pr = SurveyProblem(g, start, end, budget, u)
     best = float(max(u.gains(all_walks(g, start, {end}, budget))))
     stopped = 0
-    for limit in (1, 2, 4, 8, 16, 32, 64, 10**6):
-        p = plan(pr, "exact", node_limit=limit)
+    for limit, memory in itertools.product((1, 2, 4, 8, 16, 32, 64, 10**6), (1, 2, 3)):
+        p = plan(pr, "exact", node_limit=limit, memory=memory)
         assert p.gain_nats <= best + 1e-9
         assert p.bound_nats >= best - 1e-9
         assert p.bound_nats >= p.gain_nats
@@ -472,7 +473,7 @@ def test_exact_bound_is_never_below_the_optimum(start, end, budget):
         else:
             stopped += 1
             assert "node limit" in p.message and p.gap > 0
-    assert p.optimal and stopped >= 2
+    assert p.optimal and stopped >= 6
 
 
 def test_budget_sweep_equals_separate_runs_and_never_decreases():
@@ -599,3 +600,22 @@ def test_survey_field_judges_walks_by_localization_error():
     # surveying a long walk over the area localizes better than the pilots alone
     long = random_walk(g, 0, 0, 120.0, np.random.default_rng(1))
     assert np.nanmean(f.errors([long])) < np.nanmean(e0)
+
+
+def test_exact_on_a_corridor_with_short_edges_equals_brute_force():
+    """1 m edges, 2 samples each: the bound remembers several traversals (the default there);
+    still exact, and its certificate never below the optimum."""
+    xy = np.array([[float(x), 0.0] for x in range(6)] + [[2.0, -1.0], [2.0, -2.0]])
+    edges = [(i, i + 1) for i in range(5)] + [(2, 6), (6, 7)]
+    g = FloorGraph(list(range(len(xy))), xy, edges, [1.0] * len(edges))
+    u = PathUtility(g, pilot_xy=np.array([[4.0, 0.5]]), **KW)
+    from fpkit.survey.exact import _Search
+    for end, budget in ((0, 8.0), (7, 7.0)):
+        pr = SurveyProblem(g, 0, end, budget, u)
+        assert _Search(pr, 10, 10).h > 1
+        best = float(max(u.gains(all_walks(g, 0, {end}, budget))))
+        p = plan(pr, "exact")
+        assert p.optimal and p.gain_nats == pytest.approx(best, rel=1e-9)
+        for limit in (1, 3, 10, 30):
+            q = plan(pr, "exact", node_limit=limit)
+            assert q.bound_nats >= best - 1e-9 and q.gain_nats <= best + 1e-9

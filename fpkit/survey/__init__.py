@@ -14,7 +14,8 @@ def plan(problem, method: str = "ga", seed: int | None = 0, **options):
     Options: ``progress`` (a bar over the GA's generations); ``ga``: ``population``,
     ``generations``, ``tournament``, ``mutation_share``, ``polish`` (final walks
     hill-climbed), ``initial`` (walks for the first population);
-    ``exact``: ``time_limit_s``, ``node_limit``, ``incumbent`` (a walk to start from);
+    ``exact``: ``time_limit_s``, ``node_limit``, ``incumbent`` (a walk to start from),
+    ``memory`` (traversals its bound remembers);
     ``rg``: ``depth`` (1 or 2).
     """
     from fpkit.errors import PlanError
