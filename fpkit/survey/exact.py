@@ -33,7 +33,10 @@ chain rule and the surrogate's submodularity, not on submodularity of the target
 (which fails for samples off the targets), so the search is exact: when it finishes, the
 incumbent is optimal (``Plan.optimal``). It is tighter than the same programme on the field's
 own information (``Sigma|A`` instead of ``P``): on Area One at 30 m, 8.1 nats against 11.7
-at the root (the optimum is 6.2), which took the 50 m proof from 305 s to 4 s.
+at the root (the optimum is 6.2), which took the 50 m proof from 305 s to 4 s. On graphs of
+short edges (few samples per traversal) the programme remembers the last ``h`` traversals
+instead of one (states are runs of ``h`` directions; the same submodularity argument), which
+tightens it where one traversal says little (:meth:`_Search._segments`).
 
 Anytime. A search stopped by its time or node limit still certifies its walk: every
 continuation it left unexplored (the siblings still waiting on the stack at each depth, and
