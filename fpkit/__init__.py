@@ -24,6 +24,8 @@ Names (``help(fpkit.<name>)`` for each):
 - survey planning: ``plan``, ``plan_budgets``, ``SurveyField``, ``plan_survey``,
   ``SurveyProblem``, ``PathUtility``, ``FloorGraph``;
 - simulation and the demo: ``simulate``, ``SimConfig``, ``run_demo``;
+- engines (where per-floor work runs; README "Scaling"): ``open_engine``, ``LocalEngine``,
+  ``DaskEngine``, and ``plan_floors`` (plan-survey for every floor);
 - errors: ``FpkitError`` (the base of every error fpkit raises on bad input) and its children;
 - subpackages: ``io``, ``importers``, ``processing``, ``localize``, ``gp``, ``scores``,
   ``analytics``, ``report``, ``survey``, ``sim``, ``geo``, ``buildings``, ``plotting``.
@@ -41,6 +43,7 @@ from fpkit.errors import (  # noqa: F401
     DatasetBusy,
     DatasetError,
     DemoError,
+    EngineError,
     FingerprintFormatError,
     FpkitError,
     GraphError,
@@ -106,15 +109,20 @@ _LAZY: dict[str, tuple[str, str | None]] = {
     "simulate": ("fpkit.sim.campaign", "simulate"),
     "SimConfig": ("fpkit.sim.campaign", "SimConfig"),
     "run_demo": ("fpkit.demo", "run_demo"),
+    # engines
+    "open_engine": ("fpkit.engine", "open_engine"),
+    "LocalEngine": ("fpkit.engine", "LocalEngine"),
+    "DaskEngine": ("fpkit.engine", "DaskEngine"),
+    "plan_floors": ("fpkit.survey.batch", "plan_floors"),
 }
 _SUBMODULES = ("io", "importers", "processing", "localize", "gp", "scores", "analytics",
                "report", "survey", "sim", "geo", "buildings", "plotting", "errors", "cli",
-               "demo", "progress", "outputs", "schema")
+               "demo", "progress", "outputs", "schema", "engine")
 
 __all__ = sorted(set(_LAZY) | {n for n in _SUBMODULES if n != "cli"} | {
     "__version__", "FpkitError", "NoDataError", "ConfigError", "DatasetBusy", "DatasetError",
-    "DemoError", "FingerprintFormatError", "GraphError", "IlcFormatError", "IngestError",
-    "LocalizeError", "NoTrainingDataError", "PlanError", "ReportError", "SimError",
+    "DemoError", "EngineError", "FingerprintFormatError", "GraphError", "IlcFormatError",
+    "IngestError", "LocalizeError", "NoTrainingDataError", "PlanError", "ReportError", "SimError",
     "SiteError", "SurveyError"})
 
 

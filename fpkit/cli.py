@@ -89,6 +89,23 @@ def _config(p, what: str = "the dataset's own") -> None:
     p.add_argument("--config", metavar="FILE", help=f"campaign.toml to use instead of {what}")
 
 
+def _engine(p, what: str) -> None:
+    g = p.add_argument_group("engine", f"where {what} runs (results are the same on any "
+                             "engine; Dask: pip install \"fpkit[dask]\")")
+    g.add_argument("--engine", choices=["local", "dask"], default="local",
+                   help="local: this process (default); dask: a local Dask cluster, or the one "
+                   "at --scheduler")
+    g.add_argument("--workers", type=int, metavar="N", help="worker processes of the local "
+                   "Dask cluster (default: the machine's cores)")
+    g.add_argument("--scheduler", metavar="ADDRESS", help="an existing Dask cluster's "
+                   "scheduler, e.g. tcp://10.0.0.5:8786 (implies --engine dask; its workers "
+                   "must see the dataset at the same path)")
+
+
+def _engine_kw(args) -> dict:
+    return {"engine": args.engine, "workers": args.workers, "scheduler": args.scheduler}
+
+
 def _read_config(args):
     from fpkit.io.config import read_campaign_toml
     return read_campaign_toml(args.config) if getattr(args, "config", None) else None
@@ -133,6 +150,7 @@ def _add_ingest(sub) -> None:
                    "uploads inflate about 2x)")
     p.add_argument("--no-progress", action="store_true", help=argparse.SUPPRESS)  # = --quiet
     _no_wait(p)
+    _engine(p, "decoding (batches of upload files; this process alone writes)")
     p.set_defaults(func=_cmd_ingest)
 
 
@@ -142,7 +160,7 @@ def _cmd_ingest(args) -> int:
     limits = Limits(max_record_bytes=args.max_record_bytes, max_gzip_ratio=args.max_gzip_ratio)
     report = ingest(args.sources, args.out, site=args.site, participants=args.participants,
                     config=args.config, limits=limits, progress=_progress(args),
-                    wait=not args.no_wait)
+                    wait=not args.no_wait, **_engine_kw(args))
     print(report.summary())
     return report.exit_code
 
@@ -161,6 +179,7 @@ def _add_simulate(sub) -> None:
     p.add_argument("--config", metavar="FILE", help="sim.toml: keys of fpkit.sim.SimConfig")
     p.add_argument("--overwrite", action="store_true",
                    help="replace CAMPAIGN_DIR if it holds an earlier simulation")
+    _engine(p, "a city's sites (n_sites > 1 in --config)")
     p.set_defaults(func=_cmd_simulate)
 
 
@@ -172,7 +191,8 @@ def _cmd_simulate(args) -> int:
     cfg = SimConfig.from_toml(args.config) if args.config else SimConfig()
     if args.seed is not None:
         cfg = dataclasses.replace(cfg, seed=args.seed)
-    summary = simulate(args.out, cfg, overwrite=args.overwrite)
+    summary = simulate(args.out, cfg, overwrite=args.overwrite, progress=_progress(args),
+                       **_engine_kw(args))
     print(f"simulated {summary['uploads']} uploads ({summary['submissions']} submissions) of "
           f"{summary['participants']} participants and {summary['test_fingerprints']} test "
           f"fingerprints in {summary['seconds']} s\n  campaign: {Path(args.out).resolve()}")
@@ -192,6 +212,7 @@ def _add_process(sub) -> None:
     _config(p, "the dataset's own (campus_ssids, [validity] thresholds)")
     p.add_argument("--no-progress", action="store_true", help=argparse.SUPPRESS)  # = --quiet
     _no_wait(p)
+    _engine(p, "the per-floor work")
     p.set_defaults(func=_cmd_process)
 
 
@@ -199,7 +220,7 @@ def _cmd_process(args) -> int:
     from fpkit.processing import format_summary, process
 
     result = process(args.dataset, config=_read_config(args), progress=_progress(args),
-                     wait=not args.no_wait)
+                     wait=not args.no_wait, **_engine_kw(args))
     print(format_summary(result))
     return EXIT_OK
 
@@ -263,6 +284,7 @@ def _add_localize(sub) -> None:
                    help="replace --out if it is an earlier fpkit localize result")
     p.add_argument("--seed", type=int, default=0, help="random seed of the GP's fit and "
                    "device-calibration samples (default 0)")
+    _engine(p, "fitting the floors' GP models")
     p.set_defaults(func=_cmd_localize)
 
 
@@ -284,7 +306,7 @@ def _cmd_localize(args) -> int:
                  calibrate=not args.no_calibrate, calibration=args.calibration,
                  save_model=args.save_model, overwrite=args.overwrite,
                  valid_only=not args.all_fingerprints, seed=args.seed,
-                 progress=_progress(args))
+                 progress=_progress(args), **_engine_kw(args))
     print(r.summary())
     return EXIT_INCOMPLETE if r.predictions["x_m"].isna().any() else EXIT_OK
 
@@ -339,19 +361,23 @@ def _add_score(sub) -> None:
                    "variance given every survey location) as heatmap_<building>_<floor>.png "
                    "and .geojson into DIR")
     _no_wait(p)
+    _engine(p, "scoring (floor by floor)")
     p.set_defaults(func=_cmd_score)
 
 
 def _cmd_score(args) -> int:
+    from fpkit.engine import open_engine
     from fpkit.io.config import dataset_config
     from fpkit.scores import awarded_leaderboard, score_dataset
 
     cfg = dataset_config(args.dataset, _read_config(args))
-    awarded = score_dataset(args.dataset, variant="awarded", params=cfg.scoring, write=True,
-                            wait=not args.no_wait, progress=_progress(args))
-    r = score_dataset(args.dataset, variant="valid", valid_only=not args.all_submissions,
-                      params=cfg.scoring, write=True, wait=not args.no_wait,
-                      progress=_progress(args))
+    with open_engine(**_engine_kw(args)) as eng:
+        awarded = score_dataset(args.dataset, variant="awarded", params=cfg.scoring,
+                                write=True, wait=not args.no_wait, progress=_progress(args),
+                                engine=eng)
+        r = score_dataset(args.dataset, variant="valid", valid_only=not args.all_submissions,
+                          params=cfg.scoring, write=True, wait=not args.no_wait,
+                          progress=_progress(args), engine=eng)
     if args.heatmaps:
         import json
 
@@ -411,6 +437,7 @@ def _add_report(sub) -> None:
                    "(Table 6.7 and the error CDF when it has truth)")
     p.add_argument("--max-heatmaps", type=int, default=6, metavar="N",
                    help="heatmaps of the N floors with the most scored uploads (default 6)")
+    _engine(p, "the per-floor scoring")
     p.set_defaults(func=_cmd_report)
 
 
@@ -421,7 +448,7 @@ def _cmd_report(args) -> int:
     r = build_report(args.dataset, out, config=_read_config(args), start_date=args.start,
                      end_date=args.end, include_tests=args.include_tests,
                      predictions=args.predictions, max_heatmaps=args.max_heatmaps,
-                     overwrite=args.overwrite, progress=_progress(args))
+                     overwrite=args.overwrite, progress=_progress(args), **_engine_kw(args))
     print(r.text())
     return EXIT_OK
 
@@ -456,6 +483,9 @@ def _add_plan_survey(sub) -> None:
                    "GeoJSON) instead of a dataset")
     p.add_argument("--building", metavar="B", help="building id")
     p.add_argument("--floor", type=int, metavar="F", help="floor number")
+    p.add_argument("--all-floors", action="store_true", help="plan every floor with valid "
+                   "fingerprints (of --building, or of every building) into DIR/<building>_"
+                   "<floor>/, with a summary DIR/floors.parquet; the floors run on --engine")
     p.add_argument("--graph", metavar="FILE", help="graph.json ({nodes: [{id, x_m, y_m}], "
                    "edges: [[id, id]]}) or GeoJSON LineStrings (lon/lat, with --building)")
     p.add_argument("--pilot", metavar="CSV", help="pilot locations (x_m,y_m)")
@@ -496,12 +526,38 @@ def _add_plan_survey(sub) -> None:
     p.add_argument("--out", metavar="DIR", required=True, help="output folder")
     p.add_argument("--overwrite", action="store_true", help="replace an earlier fpkit plan in "
                    "DIR")
+    _engine(p, "--all-floors's floors")
     p.set_defaults(func=_cmd_plan_survey)
 
 
 def _cmd_plan_survey(args) -> int:
     from fpkit.survey.run import plan_survey
 
+    if args.all_floors:
+        from fpkit.survey.batch import format_floors, plan_floors
+        if not args.dataset:
+            raise UsageError("--all-floors plans the floors of a dataset: give DATASET")
+        for opt in ("floor", "graph", "pilot", "score", "site"):
+            if getattr(args, opt) is not None:
+                raise UsageError(f"--all-floors plans each floor from the dataset; drop "
+                                 f"--{opt}")
+        table = plan_floors(dataset=args.dataset, out=args.out, building=args.building,
+                            overwrite=args.overwrite, progress=_progress(args),
+                            budget_m=args.budget, variance=args.variance,
+                            lengthscale=args.lengthscale, noise=args.noise, start=args.start,
+                            end=args.end, method=args.method, walkers=args.walkers,
+                            budgets=args.budgets,
+                            depots=args.depots.split(",") if args.depots else None,
+                            spacing_m=args.spacing, sample_m=args.sample_spacing,
+                            seed=args.seed, population=args.population,
+                            generations=args.generations, time_limit_s=args.time_limit,
+                            config=_read_config(args), **_engine_kw(args))
+        print(format_floors(table))
+        print(f"plans: {Path(args.out).resolve()} (floors.parquet)")
+        return EXIT_OK
+    if args.engine != "local" or args.scheduler or args.workers:
+        raise UsageError("--engine, --workers and --scheduler apply to --all-floors (one "
+                         "floor's plan runs here)")
     r = plan_survey(budget_m=args.budget, out=args.out, dataset=args.dataset,
                     site=args.site, building=args.building, floor=args.floor,
                     graph_file=args.graph, pilot_file=args.pilot,
@@ -571,6 +627,9 @@ def main(argv: list[str] | None = None) -> int:
     args.debug = getattr(args, "debug", False)
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
                         format="%(levelname)s %(name)s: %(message)s")
+    if not args.verbose:   # Dask's own INFO lines (cluster start and stop) only with -v
+        os.environ.setdefault("DASK_LOGGING__DISTRIBUTED", "warning")
+        logging.getLogger("distributed").setLevel(logging.WARNING)
     if not getattr(args, "func", None):
         parser.print_help()
         return EXIT_USAGE

@@ -87,3 +87,8 @@ class SimError(FpkitError, ValueError):
 
 class DemoError(FpkitError):
     """The demo cannot run (missing bundled data, unusable output folder)."""
+
+
+class EngineError(FpkitError):
+    """The engine asked for cannot run (Dask not installed, scheduler unreachable, bad
+    options); the message says which and what to do."""

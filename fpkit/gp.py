@@ -21,6 +21,8 @@ import numpy as np
 from scipy.linalg import cho_factor, cholesky, solve_triangular
 from scipy.spatial.distance import cdist
 
+from fpkit._threads import one_blas_thread
+
 _JITTER = 1e-9
 
 
@@ -430,15 +432,42 @@ class IndependentGPs:
 # never refitting from scratch.
 
 
-def _append_chol(L: np.ndarray, cross: np.ndarray, chol_new: np.ndarray) -> np.ndarray:
-    """Cholesky factor of [[A, X], [X', Y]] from A's factor ``L``, ``cross = L^-1 X`` and the
-    factor of ``Y - cross' cross``."""
-    n, k = L.shape[0], chol_new.shape[0]
-    out = np.zeros((n + k, n + k))
-    out[:n, :n] = L
-    out[n:, :n] = cross.T
-    out[n:, n:] = chol_new
-    return out
+class BlockCholesky:
+    """A lower-triangular Cholesky factor grown by appending blocks of rows, kept as those
+    blocks and never copied.
+
+    Appending ``k`` observations to ``n`` costs O(k n) memory (the new rows), not the O(n^2)
+    of rebuilding the dense factor; :meth:`solve` runs forward substitution block by block.
+    The factor of ``[[A, X], [X', Y]]`` is appended from ``cross = L^-1 X`` and the factor of
+    ``Y - cross' cross`` (:meth:`append`).
+    """
+
+    def __init__(self):
+        self.n = 0
+        self._blocks: list[tuple[int, np.ndarray, np.ndarray]] = []   # (offset, X_j, L_jj)
+
+    def append(self, cross: np.ndarray, chol_new: np.ndarray) -> None:
+        """Add the rows ``[cross', chol_new]`` (``cross``: (n, k), ``chol_new``: (k, k))."""
+        self._blocks.append((self.n, np.ascontiguousarray(cross.T), chol_new))
+        self.n += chol_new.shape[0]
+
+    def solve(self, rhs: np.ndarray) -> np.ndarray:
+        """``L^-1 rhs`` for ``rhs`` of shape (n, m)."""
+        out = np.empty_like(rhs, dtype=float)
+        for off, x, l_jj in self._blocks:
+            k = l_jj.shape[0]
+            r = rhs[off:off + k] - x @ out[:off] if off else rhs[off:off + k]
+            out[off:off + k] = solve_triangular(l_jj, r, lower=True, check_finite=False)
+        return out
+
+    def dense(self) -> np.ndarray:
+        """The factor as one (n, n) array (for checks; the solves never build it)."""
+        out = np.zeros((self.n, self.n))
+        for off, x, l_jj in self._blocks:
+            k = l_jj.shape[0]
+            out[off:off + k, :off] = x
+            out[off:off + k, off:off + k] = l_jj
+        return out
 
 
 class FloorPosterior:
@@ -466,12 +495,34 @@ class FloorPosterior:
         self.prior_var = np.diag(kvv).copy()
         kvv[np.diag_indices_from(kvv)] += _JITTER * variance
         self.L_V = cholesky(kvv, lower=True, check_finite=False)     # fixed: K_VV
-        g = len(self.grid_xy)
-        self.d_xy = np.zeros((0, 2))
-        self.L_A = np.zeros((0, 0))      # chol(K_DD + sn2 I)
-        self.B = np.zeros((0, g))        # L_A^-1 K_DV: the heatmap and Sigma_VS|D
-        self.E = np.zeros((g, 0))        # L_V^-1 K_VD
-        self.L_M = np.zeros((0, 0))      # chol(Sigma_DD|V + sn2 I)
+        self._d_xy: list[np.ndarray] = []
+        # each grows by one block per add (BlockCholesky; lists of row / column blocks), so an
+        # add never copies what is already recorded
+        self.L_A = BlockCholesky()       # chol(K_DD + sn2 I)
+        self._B: list[np.ndarray] = []   # row blocks of L_A^-1 K_DV: heatmap, Sigma_VS|D
+        self._E: list[np.ndarray] = []   # column blocks of L_V^-1 K_VD
+        self.L_M = BlockCholesky()       # chol(Sigma_DD|V + sn2 I)
+        self._d_cache = None
+
+    @property
+    def d_xy(self) -> np.ndarray:
+        """Every location recorded so far (n, 2), m."""
+        if self._d_cache is None or len(self._d_cache) != self.L_A.n:
+            self._d_cache = np.vstack(self._d_xy) if self._d_xy else np.zeros((0, 2))
+        return self._d_cache
+
+    def _b_t(self, c: np.ndarray) -> np.ndarray:
+        """``c' B`` block by block (c: (n, k))."""
+        out = np.zeros((c.shape[1], len(self.grid_xy)))
+        off = 0
+        for b in self._B:
+            out += c[off:off + len(b)].T @ b
+            off += len(b)
+        return out
+
+    def _e_t(self, e_s: np.ndarray) -> np.ndarray:
+        """``E' e_s`` (n, k), block by block."""
+        return np.vstack([e.T @ e_s for e in self._E])
 
     def _terms(self, s_xy):
         k_vs = kernel_matrix(self.grid_xy, s_xy, **self.kw)
@@ -479,12 +530,11 @@ class FloorPosterior:
         e_s = solve_triangular(self.L_V, k_vs, lower=True, check_finite=False)
         p = k_ss.copy()                  # Sigma_SS|D + sn2 I
         q = k_ss - e_s.T @ e_s           # Sigma_SS|V,D + sn2 I
-        if len(self.d_xy):
+        if self.L_A.n:
             k_ds = kernel_matrix(self.d_xy, s_xy, **self.kw)
-            c = solve_triangular(self.L_A, k_ds, lower=True, check_finite=False)
+            c = self.L_A.solve(k_ds)
             p -= c.T @ c
-            f = solve_triangular(self.L_M, k_ds - self.E.T @ e_s, lower=True,
-                                 check_finite=False)
+            f = self.L_M.solve(k_ds - self._e_t(e_s))
             q -= f.T @ f
         else:
             c = f = np.zeros((0, len(s_xy)))
@@ -498,26 +548,36 @@ class FloorPosterior:
     def gain(self, s_xy) -> float:
         """MI (nats) the locations ``s_xy`` would add, without recording them."""
         s_xy = np.asarray(s_xy, float).reshape(-1, 2)
-        return self._terms(s_xy)[0] if len(s_xy) else 0.0
+        if not len(s_xy):
+            return 0.0
+        with one_blas_thread():   # many small products: one thread is faster (fpkit._threads)
+            return self._terms(s_xy)[0]
 
     def add(self, s_xy) -> float:
         """Record observations at ``s_xy``; return the MI (nats) they added."""
         s_xy = np.asarray(s_xy, float).reshape(-1, 2)
         if not len(s_xy):
             return 0.0
+        with one_blas_thread():   # many small products: one thread is faster (fpkit._threads)
+            return self._add(s_xy)
+
+    def _add(self, s_xy) -> float:
         mi, k_vs, e_s, c, l_p, f, l_q = self._terms(s_xy)
         # B's new rows: L_P^-1 (K_SV - C' B) = L_P^-1 Sigma_SV|D
-        self.B = np.vstack([self.B, solve_triangular(l_p, k_vs.T - c.T @ self.B, lower=True,
-                                                     check_finite=False)])
-        self.L_A = _append_chol(self.L_A, c, l_p)
-        self.L_M = _append_chol(self.L_M, f, l_q)
-        self.E = np.hstack([self.E, e_s])
-        self.d_xy = np.vstack([self.d_xy, s_xy])
+        rhs = k_vs.T - self._b_t(c) if self._B else k_vs.T
+        self._B.append(solve_triangular(l_p, rhs, lower=True, check_finite=False))
+        self.L_A.append(c, l_p)
+        self.L_M.append(f, l_q)
+        self._E.append(e_s)
+        self._d_xy.append(s_xy)
         return mi
 
     def variance(self) -> np.ndarray:
         """Posterior variance of the noise-free field at every grid point (the heatmap)."""
-        return self.prior_var - (self.B * self.B).sum(axis=0)
+        out = self.prior_var.copy()
+        for b in self._B:
+            out -= (b * b).sum(axis=0)
+        return out
 
 
 class Conditioner:

@@ -41,7 +41,6 @@ import pandas as pd
 from fpkit.buildings import Building, load_buildings, reference_grid
 from fpkit.gp import FloorPosterior  # noqa: F401 - re-exported: the scoring posterior
 from fpkit.io.config import ScoringParams
-from fpkit.progress import progress_bar
 
 log = logging.getLogger(__name__)
 
@@ -121,44 +120,66 @@ def awarded_locations(subs: pd.DataFrame, labels: pd.DataFrame, steps: pd.DataFr
     return out
 
 
+@dataclass(frozen=True)
+class _FloorJob:
+    """One floor's scoring: its building, its submissions in order, and their locations."""
+
+    key: tuple[str, int]
+    building: Building
+    todo: list            # (submission_id, participant_id, t_ms, mode, locations)
+    params: ScoringParams
+    kernel: str
+
+
+def _score_floor(job: _FloorJob) -> tuple[list[dict], tuple, np.ndarray]:
+    """Score one floor's submissions in order (6.1.1): rows, heatmap and data locations."""
+    params, (bid, floor) = job.params, job.key
+    post = FloorPosterior(floor_grid(job.building, params.grid_m), variance=params.variance,
+                          lengthscale=params.lengthscale_m, noise=params.noise,
+                          kernel=job.kernel)
+    rows = []
+    for sid, pid, when, mode, s in job.todo:
+        beta = params.beta_path if mode == "path" else params.beta_point
+        mi = post.add(s)
+        rows.append({"submission_id": sid, "participant_id": pid, "building_id": bid,
+                     "floor": floor, "t_ms": when, "mode": mode, "n_locations": len(s),
+                     "mi_nats": mi, "beta": beta, "score": beta * mi})
+    return rows, (post.grid_xy, post.variance()), post.d_xy
+
+
 def score_submissions(subs: pd.DataFrame, locations: dict[str, np.ndarray],
                       buildings: dict[str, Building], params: ScoringParams = ScoringParams(),
                       *, kernel: str = "exponential", order: str = "start",
-                      progress: bool | None = False) -> ScoreResult:
+                      progress: bool | None = False, engine=None) -> ScoreResult:
     """Score submissions in upload order, floor by floor (6.1.1): by collection start
     (``order="start"``) or by arrival (``"arrival"``: the collection's end, when the app
     uploads it).
 
-    Submissions without locations, or on a building without a perimeter, get no row.
+    Submissions without locations, or on a building without a perimeter, get no row. The
+    floors are independent: ``engine`` (:func:`fpkit.engine.open_engine`; default here) runs
+    them, with the same scores on any engine.
     """
+    from fpkit.engine import open_engine
     if order not in ("start", "arrival"):
         raise ValueError(f"order must be 'start' or 'arrival', not {order!r}")
-    rows = []
-    heat = {}
-    locs_by_floor = {}
     keys = ["start_ms", "submission_id"] if order == "start" or "end_ms" not in subs else \
         ["end_ms", "start_ms", "submission_id"]
     subs = subs.sort_values(keys, kind="stable")
-    groups = list(subs.groupby(["building_id", "floor"], sort=True))
-    for (bid, floor), g in progress_bar(groups, desc="scores", unit="floor", enabled=progress):
+    jobs = []
+    for (bid, floor), g in subs.groupby(["building_id", "floor"], sort=True):
         b = buildings.get(str(bid))
-        todo = [r for r in g.itertuples(index=False) if r.submission_id in locations]
+        todo = [(r.submission_id, r.participant_id,
+                 float(r.end_ms) if order == "arrival" else float(r.start_ms), r.mode,
+                 locations[r.submission_id])
+                for r in g.itertuples(index=False) if r.submission_id in locations]
         if b is None or not todo:
             continue
-        post = FloorPosterior(floor_grid(b, params.grid_m), variance=params.variance,
-                              lengthscale=params.lengthscale_m, noise=params.noise,
-                              kernel=kernel)
-        for r in todo:
-            s = locations[r.submission_id]
-            when = float(r.end_ms) if order == "arrival" else float(r.start_ms)
-            beta = params.beta_path if r.mode == "path" else params.beta_point
-            mi = post.add(s)
-            rows.append({"submission_id": r.submission_id, "participant_id": r.participant_id,
-                         "building_id": str(bid), "floor": int(floor), "t_ms": when,
-                         "mode": r.mode, "n_locations": len(s), "mi_nats": mi, "beta": beta,
-                         "score": beta * mi})
-        heat[(str(bid), int(floor))] = (post.grid_xy, post.variance())
-        locs_by_floor[(str(bid), int(floor))] = post.d_xy
+        jobs.append(_FloorJob((str(bid), int(floor)), b, todo, params, kernel))
+    with open_engine(engine or "local") as eng:
+        done = eng.map(_score_floor, jobs, desc="scores", unit="floor", progress=progress)
+    rows = [r for floor_rows, _, _ in done for r in floor_rows]
+    heat = {j.key: h for j, (_, h, _) in zip(jobs, done)}
+    locs_by_floor = {j.key: d for j, (_, _, d) in zip(jobs, done)}
     cols = ["submission_id", "participant_id", "building_id", "floor", "t_ms", "mode",
             "n_locations", "mi_nats", "beta", "score"]
     return ScoreResult(pd.DataFrame(rows, columns=cols), heat, locs_by_floor)
@@ -166,12 +187,12 @@ def score_submissions(subs: pd.DataFrame, locations: dict[str, np.ndarray],
 
 def score_awarded(subs: pd.DataFrame, labels: pd.DataFrame, steps: pd.DataFrame,
                   buildings: dict[str, Building], params: ScoringParams = ScoringParams(), *,
-                  progress: bool | None = False) -> ScoreResult:
+                  progress: bool | None = False, engine=None) -> ScoreResult:
     """The ``awarded`` variant (:data:`VARIANTS`): ``subs`` at the locations the server had
     (:func:`awarded_locations`; ``labels`` from :func:`fpkit.processing.labels.label_xy`),
     scored in arrival order."""
     return score_submissions(subs, awarded_locations(subs, labels, steps), buildings, params,
-                             order="arrival", progress=progress)
+                             order="arrival", progress=progress, engine=engine)
 
 
 def leaderboard(scores: pd.DataFrame, threshold: float = 30.0, variant: str | None = None
@@ -212,7 +233,8 @@ def awarded_leaderboard(awarded: pd.DataFrame, valid: pd.DataFrame, threshold: f
 
 def score_dataset(dataset: str | os.PathLike, *, variant: str = "valid",
                   valid_only: bool = True, params: ScoringParams | None = None,
-                  progress: bool | None = False, write: bool = False, wait: bool = True
+                  progress: bool | None = False, write: bool = False, wait: bool = True,
+                  engine=None, workers: int | None = None, scheduler: str | None = None
                   ) -> ScoreResult:
     """Scores of a processed dataset's uploads, by ``variant`` (:data:`VARIANTS`):
 
@@ -223,7 +245,9 @@ def score_dataset(dataset: str | os.PathLike, *, variant: str = "valid",
 
     ``write`` stores the variant's rows in the ``scores`` table (column ``variant``; the other
     variant's rows are kept), reading and writing under the dataset's writer lock (``wait``:
-    queue behind another writer, else :class:`~fpkit.io.dataset.DatasetBusy`)."""
+    queue behind another writer, else :class:`~fpkit.io.dataset.DatasetBusy`). ``engine``,
+    ``workers``, ``scheduler`` (:func:`fpkit.engine.open_engine`) say where the floors run."""
+    from fpkit.engine import open_engine
     if variant not in VARIANTS:
         raise ValueError(f"variant must be one of {', '.join(VARIANTS)}, not {variant!r}")
     from fpkit.io import dataset as dsio
@@ -231,7 +255,8 @@ def score_dataset(dataset: str | os.PathLike, *, variant: str = "valid",
     path = Path(dataset)
     if params is None:
         params = dataset_config(path).scoring
-    with (dsio.transaction(path, wait=wait) if write else contextlib.nullcontext()) as txn:
+    with (dsio.transaction(path, wait=wait) if write else contextlib.nullcontext()) as txn, \
+            open_engine(engine, workers=workers, scheduler=scheduler) as eng:
         v = dsio.read_table(path, "validity")
         if v.empty:
             raise dsio.DatasetError(f"{path}: no validity table (run fpkit process first)")
@@ -241,7 +266,8 @@ def score_dataset(dataset: str | os.PathLike, *, variant: str = "valid",
             from fpkit.processing.labels import label_xy
             subs = dsio.read_table(path, "submissions")
             labels = label_xy(subs, buildings, dsio.read_table(path, "waypoints"))
-            result = score_awarded(subs, labels, steps, buildings, params, progress=progress)
+            result = score_awarded(subs, labels, steps, buildings, params, progress=progress,
+                                   engine=eng)
         else:
             subs = dsio.read_table(path, "submissions", columns=[
                 "submission_id", "participant_id", "building_id", "floor", "mode", "start_ms",
@@ -250,7 +276,8 @@ def score_dataset(dataset: str | os.PathLike, *, variant: str = "valid",
                 subs = subs[subs["submission_id"].isin(v.loc[v["valid"], "submission_id"])]
             locs = survey_locations(v, steps, dsio.read_table(path, "fingerprints"),
                                     params.path_locations)
-            result = score_submissions(subs, locs, buildings, params, progress=progress)
+            result = score_submissions(subs, locs, buildings, params, progress=progress,
+                                       engine=eng)
         result.scores.insert(0, "variant", variant)
         if write:
             from fpkit.io import tables as T

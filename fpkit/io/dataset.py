@@ -642,3 +642,52 @@ def read_table(dataset: str | os.PathLike, name: str, *, columns: list[str] | No
     # the stored files' pandas metadata: the same dtypes as pandas.read_parquet gives (nullable
     # integer columns as pandas' Int32/Int64, whether or not this read holds a null)
     return data.replace_schema_metadata(TABLES[name].schema.metadata).to_pandas()
+
+
+def read_partition(dataset: str | os.PathLike, name: str, values: dict[str, object], *,
+                   columns: list[str] | None = None, filter=None) -> pd.DataFrame:
+    """The rows of one partition (one building's floor) of a partitioned table.
+
+    Reads only that partition's folder, ``<table>/<building_id>/<floor>/``, so a worker that
+    processes one floor holds that floor's rows and never lists the whole table.
+
+    Parameters
+    ----------
+    dataset : path-like
+        The dataset directory.
+    name : str
+        A table partitioned by building and floor (``submissions``, ``wifi``, ``imu``,
+        ``phone_steps``).
+    values : dict
+        ``{"building_id": ..., "floor": ...}``; None for a missing value.
+    columns, filter
+        As :func:`read_table`.
+
+    Returns
+    -------
+    pandas.DataFrame
+        As :func:`read_table` gives, restricted to the partition.
+    """
+    path = Path(dataset)
+    _check_table(path, name)
+    t = TABLES[name]
+    if not t.partition_by:
+        raise DatasetError(f"table {name!r} is not partitioned; use read_table")
+    if (path / JOURNAL).exists():
+        _roll_forward(path)
+    with _commit_lock(path, shared=True):
+        if format_version(path) < 2:        # format 1: folder names of another form
+            key = None
+            for k in t.partition_by:
+                v = values.get(k)
+                e = pc.field(k).is_null() if v is None else pc.field(k) == v
+                key = e if key is None else key & e
+            filter = key if filter is None else key & filter
+            data = _open(path, name).to_table(columns=columns, filter=filter)
+        else:
+            folder = path / name / partition_dir(values, t.partition_by)
+            files = sorted(str(p) for p in folder.glob("*.parquet")) if folder.is_dir() else []
+            ds = pads.dataset(files, schema=t.full_schema, format="parquet") if files else \
+                pads.dataset(t.full_schema.empty_table())
+            data = ds.to_table(columns=columns, filter=filter)
+    return data.replace_schema_metadata(t.schema.metadata).to_pandas()

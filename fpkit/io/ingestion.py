@@ -15,12 +15,15 @@ import logging
 import os
 import time
 from collections import Counter
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import pyarrow as pa
+import pyarrow.compute as pc
 from tqdm.auto import tqdm
 
+from fpkit.engine import Engine, LocalEngine, open_engine
 from fpkit.errors import IngestError  # noqa: F401 (re-exported)
 from fpkit.io import dataset as dsio
 from fpkit.io import site as siteio
@@ -40,7 +43,7 @@ from fpkit.io.decode import (
     identity_id,
     submission_row,
 )
-from fpkit.io.sources import Bad, Limits, Record, discover, iter_records, parse_header
+from fpkit.io.sources import Bad, Limits, discover, is_stream, iter_records, parse_header
 from fpkit.io.tables import (
     IMU,
     PARTICIPANTS,
@@ -173,7 +176,9 @@ def ingest(sources: list[str | os.PathLike], out: str | os.PathLike, *,
            participants: str | os.PathLike | None = None,
            config: str | os.PathLike | None = None,
            limits: Limits = Limits(),
-           progress: bool | None = None, wait: bool = True) -> IngestReport:
+           progress: bool | None = None, wait: bool = True,
+           engine: str | Engine | None = "local", workers: int | None = None,
+           scheduler: str | None = None) -> IngestReport:
     """Ingest campaign uploads into the dataset directory ``out``.
 
     Parameters
@@ -198,6 +203,12 @@ def ingest(sources: list[str | os.PathLike], out: str | os.PathLike, *,
         When another process is writing ``out``, wait for it (saying so once) instead of
         raising :class:`~fpkit.io.dataset.DatasetBusy`. Writers of one dataset never run at
         the same time: each reads and commits under the dataset's lock.
+    engine, workers, scheduler
+        Where upload files are decoded (:func:`fpkit.engine.open_engine`): ``"local"``
+        (default) or ``"dask"``. Workers decode batches of files (about 8 MiB each, at most
+        twice the workers' number in flight, so memory stays bounded); this process alone
+        decides what is new, a copy or a conflict, in the files' order, and writes, so the
+        dataset is the same whichever engine ran. Stream files (``.pbs``) are read here.
 
     Returns
     -------
@@ -224,18 +235,156 @@ def ingest(sources: list[str | os.PathLike], out: str | os.PathLike, *,
             raise
         except (dsio.DatasetError, siteio.SiteError, ConfigError, FileNotFoundError) as e:
             raise IngestError(str(e)) from None
-        report = _ingest_into(txn, found, skipped, side, limits, progress, now_ms)
+        eng = stack.enter_context(open_engine(engine, workers=workers, scheduler=scheduler))
+        report = _ingest_into(txn, found, skipped, side, limits, progress, now_ms, eng)
     report.seconds = time.perf_counter() - t0
     report.unknown_buildings.sort()
     log.info("%s", report.summary())
     return report
 
 
+@dataclass
+class _Seen:
+    """An accepted record as the writer needs it (decided on there: new, copy or conflict)."""
+
+    submission_id: str
+    sha256: str
+    source: str
+    index: int
+    offset: int
+    data: bytes
+    building_id: str | None
+    participant: str
+    start_ms: int
+
+
+@dataclass
+class _Decoded:
+    """What one batch of records gave, in record order (the writer decides what is new)."""
+
+    events: list = field(default_factory=list)   # ("bad" | "quarantine", row) or ("seen", _Seen)
+    records: int = 0
+    nbytes: int = 0
+    rows: dict = field(default_factory=dict)      # sid -> submissions row (first copy decoded)
+    rejected: dict = field(default_factory=dict)  # sid -> Rejection
+    out_of_range: dict = field(default_factory=dict)  # sid -> (n_out, n_all, levels)
+    tables: tuple = ()                            # wifi, imu, phone_steps (decoded copies only)
+
+
+def _decode_records(items, limits: Limits, now_ms: int) -> Iterator[_Decoded]:
+    """Check and decode the records of ``items`` (records and bad spans in file order), a
+    :class:`_Decoded` per ``BATCH_BYTES`` of accepted messages. Within a batch only the first
+    copy of a submission is decoded; the writer decides whether that copy is new."""
+    out = _Decoded()
+    batch: list[Accepted] = []
+    in_batch: set[str] = set()
+    size = 0
+
+    def finish() -> _Decoded:
+        cols = decode_columns(batch) if batch else None
+        if cols is not None:
+            for k, a in enumerate(batch):
+                rej = cols.rejected.get(k)
+                if rej is not None:
+                    out.rejected[a.submission_id] = rej
+                    continue
+                if k in cols.out_of_range:
+                    out.out_of_range[a.submission_id] = cols.out_of_range[k]
+                counts = (int(cols.n_rss[k]), int(cols.n_scans[k]), int(cols.n_imu[k]),
+                          int(cols.n_steps[k]))
+                out.rows[a.submission_id] = submission_row(a, counts, now_ms)
+            out.tables = (cols.wifi, cols.imu, cols.phone_steps)
+        return out
+
+    for item in items:
+        if isinstance(item, Bad):
+            out.events.append(("bad", _quarantine_row(
+                item.source, item.index, item.offset, item.length, item.reason, item.detail,
+                item.raw, item.raw_truncated, None, now_ms)))
+            continue
+        rec = item
+        out.records += 1
+        msg = rec.msg
+        if msg is None:
+            msg, why = parse_header(rec.data)
+            if msg is None:
+                out.events.append(("quarantine", _quarantine_row(
+                    rec.source, rec.index, rec.offset, len(rec.data), "decode_error", why,
+                    rec.data, False, None, now_ms)))
+                continue
+        rej = check_message(msg)
+        if rej is not None:
+            out.events.append(("quarantine", _quarantine_row(
+                rec.source, rec.index, rec.offset, len(rec.data), rej.reason, rej.detail,
+                rec.data, False, identity_id(msg), now_ms)))
+            continue
+        a = accept(msg, rec.data, rec.source, rec.origin, rec.index, rec.offset)
+        out.events.append(("seen", _Seen(a.submission_id, a.sha256, rec.source, rec.index,
+                                         rec.offset, rec.data, a.building_id, msg.macID,
+                                         msg.startTime)))
+        if a.submission_id not in in_batch:
+            in_batch.add(a.submission_id)
+            batch.append(a)
+            size += len(rec.data)
+            if size >= BATCH_BYTES:
+                yield finish()
+                out, batch, in_batch, size = _Decoded(), [], set(), 0
+    if out.events:
+        yield finish()
+
+
+@dataclass(frozen=True)
+class _Unit:
+    """Upload files decoded together (by a worker): consecutive files up to ``BATCH_BYTES``."""
+
+    files: tuple[tuple[str, str], ...]
+    limits: Limits
+    now_ms: int
+    stream: bool = False   # a stream file: read here, batch by batch, not sent to a worker
+
+
+def _decode_unit(unit: _Unit) -> list[_Decoded]:
+    """Decode a unit's files (runs on a worker); a stream unit is left to the writer."""
+    if unit.stream:
+        return []
+    items = (item for p, root in unit.files for item in iter_records(p, root, unit.limits))
+    return list(_decode_records(items, unit.limits, unit.now_ms))
+
+
+def _units(found: list, limits: Limits, now_ms: int) -> list[_Unit]:
+    """Upload files grouped in order into units of up to ``BATCH_BYTES``; each stream file a
+    unit of its own. The grouping depends on the files alone, so every engine decodes the same
+    batches and writes the same tables."""
+    units: list[_Unit] = []
+    group: list[tuple[str, str]] = []
+    size = 0
+    for p, root in found:
+        if is_stream(p):
+            if group:
+                units.append(_Unit(tuple(group), limits, now_ms))
+                group, size = [], 0
+            units.append(_Unit(((p, root),), limits, now_ms, stream=True))
+            continue
+        group.append((p, root))
+        size += _size(p)
+        if size >= BATCH_BYTES:
+            units.append(_Unit(tuple(group), limits, now_ms))
+            group, size = [], 0
+    if group:
+        units.append(_Unit(tuple(group), limits, now_ms))
+    return units
+
+
 def _ingest_into(txn: dsio.Transaction, found: list, skipped: list[str], side: tuple,
-                 limits: Limits, progress: bool | None, now_ms: int) -> IngestReport:
+                 limits: Limits, progress: bool | None, now_ms: int,
+                 eng: Engine | None = None) -> IngestReport:
     """The body of :func:`ingest`, under the dataset's writer lock: everything read of the
-    dataset (its submissions, quarantine, side files) is the state this commit replaces."""
+    dataset (its submissions, quarantine, side files) is the state this commit replaces.
+
+    Decoding runs on ``eng`` (batches of upload files); this process alone decides what is
+    new, a copy or a conflict, in the files' order, and writes."""
     path = txn.path
+    eng = eng or LocalEngine()
     _cfg, files, part_rows, buildings = side
     report = IngestReport(dataset=path, files=len(found), skipped_files=skipped)
 
@@ -257,8 +406,6 @@ def _ingest_into(txn: dsio.Transaction, found: list, skipped: list[str], side: t
 
     new_rows: dict[str, dict] = {}
     q_rows: list[dict] = []
-    batch: list[Accepted] = []
-    batch_bytes = 0
 
     def quarantine(row: dict) -> None:
         report.quarantined[row["reason"]] += 1
@@ -275,94 +422,77 @@ def _ingest_into(txn: dsio.Transaction, found: list, skipped: list[str], side: t
             txn.append(QUARANTINE, pa.Table.from_pylist(q_rows, schema=QUARANTINE.schema))
             q_rows.clear()
 
-    def flush_batch() -> None:
-        nonlocal batch_bytes
-        if not batch:
-            return
-        cols = decode_columns(batch)
-        for k, a in enumerate(batch):
-            rej = cols.rejected.get(k)
-            if rej is not None:
-                known_sha.pop(a.submission_id, None)
-                for src, index, offset in sources_of.pop(a.submission_id):
-                    quarantine(_quarantine_row(src, index, offset, len(a.data), rej.reason,
-                                               rej.detail, a.data, False, a.submission_id, now_ms))
+    def commit_batch(d: _Decoded) -> None:
+        """Decide on each record of a decoded batch in order; append the new ones' rows."""
+        report.records += d.records
+        new: dict[str, _Seen] = {}
+        for kind, ev in d.events:
+            if kind != "seen":
+                quarantine(ev)
                 continue
-            oor = cols.out_of_range.get(k)
+            sid = ev.submission_id
+            if sid in known_sha:
+                if known_sha[sid] != ev.sha256:
+                    quarantine(_quarantine_row(
+                        ev.source, ev.index, ev.offset, len(ev.data), "conflict",
+                        f"submission {sid} (participant {ev.participant!r}, start "
+                        f"{ev.start_ms}) is already in the dataset with different content; "
+                        "the first version is kept", ev.data, False, sid, now_ms))
+                    continue
+                srcs = sources_of[sid]
+                if any(src == ev.source for src, _, _ in srcs):
+                    report.already_ingested += 1
+                else:
+                    srcs.append((ev.source, ev.index, ev.offset))
+                    report.duplicates_merged += 1
+                continue
+            known_sha[sid] = ev.sha256
+            sources_of[sid] = [(ev.source, ev.index, ev.offset)]
+            new[sid] = ev
+            if ev.building_id is not None and buildings and ev.building_id not in buildings:
+                if ev.building_id not in report.unknown_buildings:
+                    report.unknown_buildings.append(ev.building_id)
+        for sid, ev in new.items():
+            rej = d.rejected.get(sid)
+            if rej is not None:
+                known_sha.pop(sid, None)
+                for src, index, offset in sources_of.pop(sid):
+                    quarantine(_quarantine_row(src, index, offset, len(ev.data), rej.reason,
+                                               rej.detail, ev.data, False, sid, now_ms))
+                continue
+            oor = d.out_of_range.get(sid)
             if oor is not None:
                 n_out, n_all, levels = oor
-                src, index, offset = sources_of[a.submission_id][0]
+                src, index, offset = sources_of[sid][0]
                 quarantine(_quarantine_row(
-                    src, index, offset, len(a.data), "invalid_value",
+                    src, index, offset, len(ev.data), "invalid_value",
                     f"{n_out} of {n_all} readings have an RSS no phone reports (outside "
                     f"[{RSS_MIN_DBM}, {RSS_MAX_DBM}] dBm; e.g. {levels}); they are left out and "
-                    f"the upload's other {n_all - n_out} readings ingested", a.data, False,
-                    a.submission_id, now_ms))
-            counts = (int(cols.n_rss[k]), int(cols.n_scans[k]), int(cols.n_imu[k]),
-                      int(cols.n_steps[k]))
-            new_rows[a.submission_id] = submission_row(a, counts, now_ms)
-        for table, data in ((WIFI, cols.wifi), (IMU, cols.imu), (PHONE_STEPS, cols.phone_steps)):
+                    f"the upload's other {n_all - n_out} readings ingested", ev.data, False,
+                    sid, now_ms))
+            new_rows[sid] = d.rows[sid]
+        if not d.tables:
+            return
+        decoded = set(d.rows)
+        keep = decoded & set(new)
+        for table, data in zip((WIFI, IMU, PHONE_STEPS), d.tables):
+            if keep != decoded and data.num_rows:
+                data = data.filter(pc.is_in(data.column("submission_id"),
+                                            pa.array(sorted(keep), pa.string())))
             txn.append(table, data)
             report.rows[table.name] += data.num_rows
-        batch.clear()
-        batch_bytes = 0
 
-    def handle(rec: Record) -> None:
-        nonlocal batch_bytes
-        msg = rec.msg
-        if msg is None:
-            msg, why = parse_header(rec.data)
-            if msg is None:
-                quarantine(_quarantine_row(rec.source, rec.index, rec.offset, len(rec.data),
-                                           "decode_error", why, rec.data, False, None, now_ms))
-                return
-        rej = check_message(msg)
-        if rej is not None:
-            quarantine(_quarantine_row(rec.source, rec.index, rec.offset, len(rec.data),
-                                       rej.reason, rej.detail, rec.data, False, identity_id(msg),
-                                       now_ms))
-            return
-        a = accept(msg, rec.data, rec.source, rec.origin, rec.index, rec.offset)
-        sid = a.submission_id
-        if sid in known_sha:
-            if known_sha[sid] != a.sha256:
-                quarantine(_quarantine_row(
-                    rec.source, rec.index, rec.offset, len(rec.data), "conflict",
-                    f"submission {sid} (participant {msg.macID!r}, start {msg.startTime}) is "
-                    "already in the dataset with different content; the first version is kept",
-                    rec.data, False, sid, now_ms))
-                return
-            srcs = sources_of[sid]
-            if any(src == rec.source for src, _, _ in srcs):
-                report.already_ingested += 1
-            else:
-                srcs.append((rec.source, rec.index, rec.offset))
-                report.duplicates_merged += 1
-            return
-        known_sha[sid] = a.sha256
-        sources_of[sid] = [(rec.source, rec.index, rec.offset)]
-        if a.building_id is not None and buildings and a.building_id not in buildings:
-            if a.building_id not in report.unknown_buildings:
-                report.unknown_buildings.append(a.building_id)
-        batch.append(a)
-        batch_bytes += len(rec.data)
-        if batch_bytes >= BATCH_BYTES:
-            flush_batch()
-
+    units = _units(found, limits, now_ms)
     total = sum(_size(p) for p, _ in found)
     with tqdm(total=total, unit="B", unit_scale=True, desc="ingest",
               disable=(None if progress is None else not progress), leave=False) as bar:
-        for p, root in found:
-            for item in iter_records(p, root, limits):
-                if isinstance(item, Bad):
-                    quarantine(_quarantine_row(item.source, item.index, item.offset,
-                                               item.length, item.reason, item.detail,
-                                               item.raw, item.raw_truncated, None, now_ms))
-                else:
-                    report.records += 1
-                    handle(item)
-            bar.update(_size(p))
-    flush_batch()
+        for unit, batches in zip(units, eng.imap(_decode_unit, units, desc="ingest")):
+            if unit.stream:   # read here, a batch at a time: memory bounded by the batch
+                p, root = unit.files[0]
+                batches = _decode_records(iter_records(p, root, limits), limits, now_ms)
+            for d in batches:
+                commit_batch(d)
+            bar.update(sum(_size(p) for p, _ in unit.files))
     flush_quarantine()
     for table in (WIFI, IMU, PHONE_STEPS, QUARANTINE):  # every table exists, empty or not
         txn.append(table, table.schema.empty_table())

@@ -151,6 +151,11 @@ def _fit_floor(key, xy, Y, bssids, building, params: dict, seed: int) -> FloorMo
 
 
 DEVICE_SAMPLE = 200
+def _fit_floor_job(job: tuple) -> FloorModel:
+    """:func:`_fit_floor` of one packed job (a unit of an engine's map)."""
+    return _fit_floor(*job)
+
+
 class GPLocalizer(BaseEstimator):
     """Per-AP GP radio maps, a censored model of unheard APs, device calibration;
     scikit-learn conventions.
@@ -259,8 +264,13 @@ class GPLocalizer(BaseEstimator):
 
     # ------------------------------------------------------------------ fit
     def fit(self, train: FingerprintSet, buildings: dict[str, Building], *,
-            progress: bool | None = False) -> "GPLocalizer":
+            progress: bool | None = False, engine=None) -> "GPLocalizer":
         """Fit every floor with at least ``min_train`` located training fingerprints.
+
+        ``engine`` (a :class:`fpkit.engine.Engine`, or ``"local"`` / ``"dask"``) fits the
+        floors' GPs where it runs its units, e.g. on Dask workers; the models are the same
+        (each floor is fitted from its own data and seed). Default: here, with ``n_jobs``
+        threads.
 
         Raises
         ------
@@ -296,13 +306,19 @@ class GPLocalizer(BaseEstimator):
                                       f"({why})")
         params = self.get_params()
         t0 = time.perf_counter()
-        if self.n_jobs != 1 and len(jobs) > 1:
+        packed = [(*j, params, self.seed + i) for i, j in enumerate(jobs)]
+        if engine is None and self.n_jobs != 1 and len(jobs) > 1:
             from joblib import Parallel, delayed
-            models = Parallel(n_jobs=self.n_jobs, prefer="threads")(
-                delayed(_fit_floor)(*j, params, self.seed + i) for i, j in enumerate(jobs))
+
+            from fpkit._threads import one_blas_thread
+            with one_blas_thread():   # as an engine's units run
+                models = Parallel(n_jobs=self.n_jobs, prefer="threads")(
+                    delayed(_fit_floor_job)(j) for j in packed)
         else:
-            models = [_fit_floor(*j, params, self.seed + i) for i, j in progress_bar(
-                list(enumerate(jobs)), desc="fitting floors", unit="floor", enabled=progress)]
+            from fpkit.engine import open_engine
+            with open_engine(engine or "local") as eng:
+                models = eng.map(_fit_floor_job, packed, desc="fitting floors", unit="floor",
+                                 progress=progress)
         self.floors_ = {j[0]: m for j, m in zip(jobs, models)}
         self.skipped_ = skipped
         self.buildings_ = {k[0]: buildings[k[0]] for k in self.floors_}

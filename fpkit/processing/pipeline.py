@@ -26,6 +26,7 @@ import pyarrow.compute as pc
 
 from fpkit.analytics import campaign_figures, server_agreement, validity_summary
 from fpkit.buildings import add_latlon, frames_json, load_buildings
+from fpkit.engine import Engine, open_engine
 from fpkit.io import dataset as dsio
 from fpkit.io import tables as T
 from fpkit.io.config import CampaignConfig, dataset_config
@@ -51,9 +52,82 @@ class ProcessResult:
     summary: dict = field(default_factory=dict)
 
 
+def partitions(subs: pd.DataFrame) -> list[tuple[str | None, int | None]]:
+    """The ``(building_id, floor)`` partitions of ``subs``, sorted (missing values last):
+    the units of :func:`process`'s work."""
+    keys = {(None if pd.isna(b) else str(b), None if pd.isna(f) else int(f))
+            for b, f in zip(subs["building_id"], subs["floor"])}
+    return sorted(keys, key=lambda k: (k[0] is None, k[0] or "", k[1] is None, k[1] or 0))
+
+
+def _mask(frame: pd.DataFrame, key: tuple[str | None, int | None]) -> pd.Series:
+    b, f = key
+    mb = frame["building_id"].isna() if b is None else frame["building_id"] == b
+    mf = frame["floor"].isna() if f is None else frame["floor"] == f
+    return (mb & mf).fillna(False).astype(bool)
+
+
+@dataclass(frozen=True)
+class _Part:
+    """One unit of :func:`process`: a building's floor, its submissions and side data."""
+
+    dataset: str
+    key: tuple[str | None, int | None]
+    subs: pd.DataFrame
+    waypoints: pd.DataFrame
+    buildings: dict
+    config: CampaignConfig
+    detect_kw: dict
+
+
+def _process_part(part: _Part) -> dict[str, pd.DataFrame]:
+    """Every derived frame of one partition (runs on a worker: reads only the partition)."""
+    path, values = part.dataset, {"building_id": part.key[0], "floor": part.key[1]}
+    subs, buildings, config = part.subs, part.buildings, part.config
+    wifi = dsio.read_partition(path, "wifi", values, columns=[
+        "submission_id", "scan_num", "t_ms", "bssid", "ssid", "rss_dbm"])
+    accel = dsio.read_partition(path, "imu", values, columns=["submission_id", "t_ms", "x", "y",
+                                                              "z"],
+                                filter=pc.field("sensor") == "accelerometer")
+    phone = dsio.read_partition(path, "phone_steps", values, columns=["submission_id", "t_ms"])
+    xy = label_xy(subs, buildings, part.waypoints)
+    steps = submission_steps(subs, accel, phone, progress=False, **part.detect_kw)
+    rl = label_readings(subs, xy, wifi, steps)
+    val = check_validity(subs, xy, wifi, steps, buildings, params=config.validity,
+                         campus_ssids=config.campaign.campus_ssids,
+                         motion=point_motion(subs, accel, phone))
+    fp, rss = build_fingerprints(subs, xy, wifi, rl, val, steps)
+    steps_t = add_latlon(step_positions(subs, xy, steps), buildings)
+    rl = add_latlon(rl.merge(subs[["submission_id", "building_id"]], on="submission_id"),
+                    buildings)
+    fp = add_latlon(fp, buildings)
+    cols = {"steps": T.STEPS, "reading_labels": T.READING_LABELS, "validity": T.VALIDITY,
+            "fingerprints": T.FINGERPRINTS, "fingerprint_rss": T.FINGERPRINT_RSS}
+    frames = {"steps": steps_t, "reading_labels": rl, "validity": val, "fingerprints": fp,
+              "fingerprint_rss": rss}
+    return {k: (frames[k] if len(frames[k]) else frames[k].reindex(
+        columns=[c.name for c in t.columns]))[[c.name for c in t.columns]]
+        for k, t in cols.items()}
+
+
+def _concat(parts: list[dict[str, pd.DataFrame]], name: str) -> pd.DataFrame:
+    frames = [p[name] for p in parts if len(p[name])]
+    if not frames:
+        return parts[0][name].iloc[:0] if parts else pd.DataFrame()
+    return pd.concat(frames, ignore_index=True)
+
+
 def process(dataset: str | os.PathLike, *, config: CampaignConfig | None = None,
-            progress: bool = True, wait: bool = True, **detect_kw) -> ProcessResult:
+            progress: bool = True, wait: bool = True, engine: str | Engine | None = "local",
+            workers: int | None = None, scheduler: str | None = None,
+            **detect_kw) -> ProcessResult:
     """Compute and store the derived tables of ``dataset`` (see the module docstring).
+
+    The work runs building floor by building floor (:func:`partitions`; a submission's steps,
+    labels, validity and fingerprints depend on it alone): each floor's raw rows are read from
+    its own partition, so memory is bounded by the largest floor, and the floors can run in
+    parallel (``engine``). The derived tables hold the floors in that order (each floor's rows
+    in upload order) whichever engine ran.
 
     Parameters
     ----------
@@ -68,6 +142,10 @@ def process(dataset: str | os.PathLike, *, config: CampaignConfig | None = None,
         Queue behind another writer of the dataset (default), else raise
         :class:`~fpkit.io.dataset.DatasetBusy`. The dataset is read and written under its
         writer lock, so the derived tables always match one committed state of the raw ones.
+    engine, workers, scheduler
+        Where the floors run (:func:`fpkit.engine.open_engine`): ``"local"`` (default, here)
+        or ``"dask"`` (a local cluster of ``workers`` processes, or the cluster at
+        ``scheduler``). The same tables either way; this process alone writes.
     **detect_kw
         Passed to :func:`fpkit.processing.steps.detect_steps`.
 
@@ -80,49 +158,36 @@ def process(dataset: str | os.PathLike, *, config: CampaignConfig | None = None,
     if not dsio.is_dataset(path):
         raise dsio.DatasetError(f"{path} is not an fpkit dataset (run fpkit ingest first)")
     config = dataset_config(path, config)
-    with dsio.transaction(path, wait=wait) as txn:
+    with dsio.transaction(path, wait=wait) as txn, \
+            open_engine(engine, workers=workers, scheduler=scheduler) as eng:
         subs = dsio.read_table(path, "submissions")
         if subs.empty:
             raise dsio.DatasetError(f"{path}: no submissions to process")
-        wifi = dsio.read_table(path, "wifi", columns=["submission_id", "scan_num", "t_ms", "bssid",
-                                                      "ssid", "rss_dbm"])
-        accel = dsio.read_table(path, "imu", columns=["submission_id", "t_ms", "x", "y", "z"],
-                                filter=pc.field("sensor") == "accelerometer")
-        phone = dsio.read_table(path, "phone_steps", columns=["submission_id", "t_ms"])
         waypoints = dsio.read_table(path, "waypoints")
         buildings = load_buildings(path)
         unknown = sorted(set(subs["building_id"].dropna().astype(str)) - set(buildings))
         if unknown:
             log.info("%s: buildings without a perimeter in site.geojson (their uploads are "
                      "marked outside_building): %s", path, ", ".join(map(repr, unknown)))
-
-        xy = label_xy(subs, buildings, waypoints)
-        steps = submission_steps(subs, accel, phone, progress=progress, **detect_kw)
-        rl = label_readings(subs, xy, wifi, steps)
-        val = check_validity(subs, xy, wifi, steps, buildings, params=config.validity,
-                             campus_ssids=config.campaign.campus_ssids,
-                             motion=point_motion(subs, accel, phone))
-        fp, rss = build_fingerprints(subs, xy, wifi, rl, val, steps)
-
-        steps_t = add_latlon(step_positions(subs, xy, steps), buildings)
-        rl = add_latlon(rl.merge(subs[["submission_id", "building_id"]], on="submission_id"),
-                         buildings)
-        fp = add_latlon(fp, buildings)
-
-        txn.replace(T.STEPS, T.arrow_table(T.STEPS, {c.name: steps_t[c.name] for c in
-                                                     T.STEPS.columns}))
-        txn.replace(T.READING_LABELS, T.arrow_table(
-            T.READING_LABELS, {c.name: rl[c.name] for c in T.READING_LABELS.columns}))
-        txn.replace(T.VALIDITY, T.arrow_table(T.VALIDITY, {c.name: val[c.name] for c in
-                                                           T.VALIDITY.columns}))
-        txn.replace(T.FINGERPRINTS, T.arrow_table(
-            T.FINGERPRINTS, {c.name: fp[c.name] for c in T.FINGERPRINTS.columns}))
-        txn.replace(T.FINGERPRINT_RSS, T.arrow_table(
-            T.FINGERPRINT_RSS, {c.name: rss[c.name] for c in T.FINGERPRINT_RSS.columns}))
+        wp_sids = set(waypoints["submission_id"]) if len(waypoints) else set()
+        jobs = []
+        for key in partitions(subs):
+            ps = subs[_mask(subs, key)].reset_index(drop=True)
+            wp = waypoints[waypoints["submission_id"].isin(set(ps["submission_id"]) & wp_sids)] \
+                if wp_sids else waypoints
+            # every building: the location-fraud check measures a fix's distance to the campus
+            jobs.append(_Part(str(path), key, ps, wp, buildings, config, dict(detect_kw)))
+        parts = eng.map(_process_part, jobs, desc="process", unit="floor", progress=progress)
+        out = {name: _concat(parts, name) for name in DERIVED}
+        for name in DERIVED:
+            t = T.TABLES[name]
+            txn.replace(t, T.arrow_table(t, {c.name: out[name][c.name] for c in t.columns}))
         txn.put_file("frames.json", frames_json(buildings))
+    val, fp = out["validity"], out["fingerprints"]
     summary = {"validity": validity_summary(val), "server": server_agreement(val),
                "figures": campaign_figures(subs, val, fp), "unknown_buildings": unknown}
-    return ProcessResult(steps_t, rl, val, fp, rss, summary)
+    return ProcessResult(out["steps"], out["reading_labels"], val, fp, out["fingerprint_rss"],
+                         summary)
 
 
 def format_summary(result: ProcessResult) -> str:

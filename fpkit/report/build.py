@@ -429,7 +429,8 @@ def build_report(dataset: str | os.PathLike, out: str | os.PathLike, *,
                  config: CampaignConfig | None = None, start_date: str | None = None,
                  end_date: str | None = None, include_tests: bool = False,
                  predictions: str | os.PathLike | None = None, max_heatmaps: int = 6,
-                 overwrite: bool = False, progress: bool = False) -> ReportResult:
+                 overwrite: bool = False, progress: bool = False, engine=None,
+                 workers: int | None = None, scheduler: str | None = None) -> ReportResult:
     """Write the campaign report of a processed dataset into ``out`` (see the module docstring).
 
     Parameters
@@ -448,6 +449,8 @@ def build_report(dataset: str | os.PathLike, out: str | os.PathLike, *,
         An ``fpkit localize`` result; with truth (``error_m``) it adds Table 6.7 and the CDF.
     max_heatmaps : int
         Heatmaps of at most this many floors (those with the most scored submissions).
+    engine, workers, scheduler
+        Where the per-floor scoring runs (:func:`fpkit.engine.open_engine`; default here).
 
     Raises
     ------
@@ -491,12 +494,15 @@ def build_report(dataset: str | os.PathLike, out: str | os.PathLike, *,
     fpv = fp[fp["submission_id"].isin(valid_ids)]
 
     locs = survey_locations(val, steps, fp, config.scoring.path_locations)
-    scored = score_submissions(valid_sel, locs, buildings, config.scoring, progress=progress)
-    sc = scored.scores
+    from fpkit.engine import open_engine
     from fpkit.processing import label_xy
     labels = label_xy(sel, buildings, dsio.read_table(path, "waypoints"))
-    awarded = score_awarded(sel, labels, steps, buildings, config.scoring,
-                            progress=progress).scores
+    with open_engine(engine, workers=workers, scheduler=scheduler) as eng:
+        scored = score_submissions(valid_sel, locs, buildings, config.scoring,
+                                   progress=progress, engine=eng)
+        awarded = score_awarded(sel, labels, steps, buildings, config.scoring,
+                                progress=progress, engine=eng).scores
+    sc = scored.scores
     threshold = config.scoring.reward_threshold
     lb = leaderboard(sc, threshold)
     reg = participants if len(participants) else None

@@ -31,6 +31,7 @@ from zoneinfo import ZoneInfo
 
 import numpy as np
 import pyarrow as pa
+import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
 from fpkit.buildings import Building
@@ -79,6 +80,10 @@ class SimConfig:
     label_error_m: float = 1.0
     test_spots_per_floor: int = 12
     test_floors_per_building: int = 2
+    # a city (a chain of sites): n_sites independent campuses, each of n_buildings buildings
+    # and its own participants (n_teaching, n_poster per site), 1.5 km apart; building ids
+    # "S001-ENG", ... Sites are simulated in parallel on an engine (fpkit.engine).
+    n_sites: int = 1
 
     @classmethod
     def from_toml(cls, path: str | Path) -> "SimConfig":
@@ -465,24 +470,13 @@ def _simulate_upload(rng, cfg: SimConfig, slot: Slot, ap, rp, scorer: _Scorer, t
         p.stopped = True
 
 
-def simulate(out: str | Path, cfg: SimConfig = SimConfig(), *, overwrite: bool = False
-             ) -> dict:
-    """Write a simulated campaign into ``out`` (see the module docstring); return a summary.
-
-    Raises
-    ------
-    SimError
-        ``out`` holds anything but an earlier simulation, or an earlier simulation without
-        ``overwrite=True`` (:func:`fpkit.outputs.prepare_output_dir`).
-    """
-    out = Path(out)
-    # an earlier simulation is recognised by its marker, or (older ones) by truth/config.json
-    prepare_output_dir(out, command="simulate", overwrite=overwrite, error=SimError,
-                       legacy=lambda d: (d / "truth" / "config.json").is_file())
-    t_start = time.perf_counter()
-    rng = np.random.default_rng(cfg.seed)
+def _run_site(rng, cfg: SimConfig, out: Path, *, origin=site.CAMPUS_LATLON, prefix: str = ""
+              ) -> tuple[list, dict, list, Truth, int]:
+    """One campus: its buildings, APs, participants and every upload (written under
+    ``out/uploads``), drawn from ``rng``; returns (buildings, aps, people, truth, uploads)."""
     tz = ZoneInfo(cfg.timezone)
-    buildings = site.make_campus(rng, cfg.n_buildings, (cfg.floors_min, cfg.floors_max))
+    buildings = site.make_campus(rng, cfg.n_buildings, (cfg.floors_min, cfg.floors_max),
+                                 origin=origin, prefix=prefix)
     rp = radio.RadioParams()
     aps = {b.building_id: radio.make_aps(rng, b, rp) for b in buildings}
     people = _participants(rng, cfg, tz)
@@ -498,7 +492,80 @@ def simulate(out: str | Path, cfg: SimConfig = SimConfig(), *, overwrite: bool =
         _simulate_upload(rng, cfg, slot, aps[slot.building.building_id], rp, scorer, truth,
                          history, tree, tz)
         n_written += 1
-    summary = _write_side_files(out, cfg, buildings, aps, people, truth, tz, rng, rp)
+    return buildings, aps, people, truth, n_written
+
+
+def site_origin(index: int) -> tuple[float, float]:
+    """The centre (lat, lon, degrees) of a city's site ``index``: a grid of sites 1.5 km apart
+    (10 to a row) north-east of the default campus."""
+    lat0, lon0 = site.CAMPUS_LATLON
+    frame = site.LocalFrame(lat0, lon0)
+    lat, lon = frame.to_latlon(np.array((index % 10) * 1500.0), np.array((index // 10) * 1500.0))
+    return float(lat), float(lon)
+
+
+@dataclass(frozen=True)
+class _SiteJob:
+    out: str
+    cfg: SimConfig
+    index: int
+    seed: np.random.SeedSequence
+
+
+def _simulate_site(job: _SiteJob):
+    """One site of a city (a unit of an engine): its uploads are written, the rest returned
+    (truth as Arrow tables, cheap to send)."""
+    rng = np.random.default_rng(job.seed)
+    buildings, aps, people, truth, n = _run_site(
+        rng, job.cfg, Path(job.out), origin=site_origin(job.index),
+        prefix=f"S{job.index + 1:03d}-")
+    return buildings, aps, people, _truth_tables(truth), n
+
+
+def simulate(out: str | Path, cfg: SimConfig = SimConfig(), *, overwrite: bool = False,
+             engine=None, workers: int | None = None, scheduler: str | None = None,
+             progress: bool | None = False) -> dict:
+    """Write a simulated campaign into ``out`` (see the module docstring); return a summary.
+
+    With ``cfg.n_sites > 1`` the campaign is a city of independent sites (each its own
+    campus and participants, seeded from ``cfg.seed`` and the site's number), simulated on
+    ``engine`` / ``workers`` / ``scheduler`` (:func:`fpkit.engine.open_engine`); the files are
+    the same on any engine.
+
+    Raises
+    ------
+    SimError
+        ``out`` holds anything but an earlier simulation, or an earlier simulation without
+        ``overwrite=True`` (:func:`fpkit.outputs.prepare_output_dir`).
+    """
+    out = Path(out)
+    if cfg.n_sites < 1:
+        raise SimError(f"n_sites must be at least 1, not {cfg.n_sites}")
+    # an earlier simulation is recognised by its marker, or (older ones) by truth/config.json
+    prepare_output_dir(out, command="simulate", overwrite=overwrite, error=SimError,
+                       legacy=lambda d: (d / "truth" / "config.json").is_file())
+    t_start = time.perf_counter()
+    tz = ZoneInfo(cfg.timezone)
+    rp = radio.RadioParams()
+    if cfg.n_sites == 1:
+        rng = np.random.default_rng(cfg.seed)
+        buildings, aps, people, truth, n_written = _run_site(rng, cfg, out)
+        tables = _truth_tables(truth)
+    else:
+        from fpkit.engine import open_engine
+        seeds = np.random.SeedSequence(cfg.seed).spawn(cfg.n_sites + 1)
+        jobs = [_SiteJob(str(out), cfg, i, seeds[i]) for i in range(cfg.n_sites)]
+        with open_engine(engine, workers=workers, scheduler=scheduler) as eng:
+            sites = eng.map(_simulate_site, jobs, desc="simulate", unit="site",
+                            progress=progress)
+        buildings = [b for s in sites for b in s[0]]
+        aps = {k: v for s in sites for k, v in s[1].items()}
+        people = [p for s in sites for p in s[2]]
+        tables = {k: pa.concat_tables([s[3][k] for s in sites], promote_options="default")
+                  for k in sites[0][3]}
+        n_written = sum(s[4] for s in sites)
+        rng = np.random.default_rng(seeds[-1])
+    summary = _write_side_files(out, cfg, buildings, aps, people, tables, tz, rng, rp)
     summary.update({"uploads": n_written, "seconds": round(time.perf_counter() - t_start, 2),
                     "out": str(out)})
     log.info("simulated %s uploads into %s in %.1f s", n_written, out, summary["seconds"])
@@ -521,7 +588,21 @@ def _break(rng, data: bytes) -> tuple[bytes, str]:
     return data[: len(data) // 2], "truncated"
 
 
-def _write_side_files(out, cfg, buildings, aps, people, truth, tz, rng, rp) -> dict:
+def _truth_tables(truth: Truth) -> dict[str, pa.Table]:
+    """The truth's submissions, readings, steps and errors as Arrow tables (no lat/lon yet)."""
+    rd = pa.table(dict(zip(["submission_id", "scan_num", "bssid", "t_ms", "x_m", "y_m",
+                            "building_id", "floor", "true_rss_dbm"],
+                           map(list, zip(*truth.readings)))) if truth.readings else {})
+    st = pa.table(dict(zip(["submission_id", "t_ms", "x_m", "y_m", "building_id", "floor"],
+                           map(list, zip(*truth.steps)))))
+    errs = pa.Table.from_pylist(truth.errors) if truth.errors else pa.table(
+        {"submission_id": pa.array([], pa.string()), "file": pa.array([], pa.string()),
+         "kind": pa.array([], pa.string()), "detail": pa.array([], pa.string())})
+    return {"submissions": pa.Table.from_pylist(truth.submissions), "readings": rd,
+            "steps": st, "errors": errs}
+
+
+def _write_side_files(out, cfg, buildings, aps, people, tables, tz, rng, rp) -> dict:
     (out / "truth").mkdir(parents=True, exist_ok=True)
     (out / "site.geojson").write_text(json.dumps(site.site_geojson(buildings), indent=1) + "\n")
     lines = ["participant_id,registered_at,recruitment,department"]
@@ -537,9 +618,10 @@ def _write_side_files(out, cfg, buildings, aps, people, truth, tz, rng, rp) -> d
         f"[scoring]\nreward_threshold = {cfg.reward_threshold}\n")
     (out / "truth" / "floor_graphs.json").write_text(json.dumps(site.floor_graphs(buildings)))
 
+    by_id = {b.building_id: b for b in buildings}
+
     def frame_latlon(bid, x, y):
-        b = next(b for b in buildings if b.building_id == bid)
-        return b.frame.to_latlon(np.asarray(x, float), np.asarray(y, float))
+        return by_id[bid].frame.to_latlon(np.asarray(x, float), np.asarray(y, float))
 
     def with_latlon(t: pa.Table) -> pa.Table:
         if t.num_rows == 0:
@@ -547,22 +629,18 @@ def _write_side_files(out, cfg, buildings, aps, people, truth, tz, rng, rp) -> d
                 "lon_deg", pa.array([], pa.float64()))
         lat = np.empty(t.num_rows)
         lon = np.empty(t.num_rows)
-        bid = np.asarray(t.column("building_id").to_pylist())
+        enc = pc.dictionary_encode(t.column("building_id")).combine_chunks()
+        codes = enc.indices.to_numpy(zero_copy_only=False)
         x, y = t.column("x_m").to_numpy(), t.column("y_m").to_numpy()
-        for b in set(bid):
-            k = bid == b
+        for i, b in enumerate(enc.dictionary.to_pylist()):
+            k = codes == i
             lat[k], lon[k] = frame_latlon(b, x[k], y[k])
         return t.append_column("lat_deg", pa.array(lat)).append_column("lon_deg", pa.array(lon))
 
-    subs = pa.Table.from_pylist(truth.submissions)
+    subs = tables["submissions"]
     pq.write_table(subs, out / "truth" / "submissions.parquet")
-    rd = pa.table(dict(zip(["submission_id", "scan_num", "bssid", "t_ms", "x_m", "y_m",
-                            "building_id", "floor", "true_rss_dbm"],
-                           map(list, zip(*truth.readings)))) if truth.readings else {})
-    pq.write_table(with_latlon(rd), out / "truth" / "readings.parquet")
-    st = pa.table(dict(zip(["submission_id", "t_ms", "x_m", "y_m", "building_id", "floor"],
-                           map(list, zip(*truth.steps)))))
-    pq.write_table(with_latlon(st), out / "truth" / "steps.parquet")
+    pq.write_table(with_latlon(tables["readings"]), out / "truth" / "readings.parquet")
+    pq.write_table(with_latlon(tables["steps"]), out / "truth" / "steps.parquet")
     pq.write_table(pa.Table.from_pylist([
         {"phone_id": p.phone.phone_id, "participant_id": p.pid,
          "device_info": p.phone.device_info, "gain_a": p.phone.gain,
@@ -578,10 +656,7 @@ def _write_side_files(out, cfg, buildings, aps, people, truth, tz, rng, rp) -> d
                             "floor": int(a.floor[i]), "x_m": float(a.x[i]),
                             "y_m": float(a.y[i])})
     pq.write_table(pa.Table.from_pylist(ap_rows), out / "truth" / "aps.parquet")
-    errs = pa.Table.from_pylist(truth.errors) if truth.errors else pa.table(
-        {"submission_id": pa.array([], pa.string()), "file": pa.array([], pa.string()),
-         "kind": pa.array([], pa.string()), "detail": pa.array([], pa.string())})
-    pq.write_table(errs, out / "truth" / "errors.parquet")
+    pq.write_table(tables["errors"], out / "truth" / "errors.parquet")
     n_test = _test_set(out, cfg, buildings, aps, rng, rp, with_latlon)
     (out / "truth" / "config.json").write_text(json.dumps(asdict(cfg), indent=1))
     return {"submissions": subs.num_rows, "test_fingerprints": n_test,

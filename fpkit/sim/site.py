@@ -96,9 +96,11 @@ def build_graph(b: Building) -> None:
 
 
 def make_campus(rng: np.random.Generator, n_buildings: int, floors_range: tuple[int, int],
+                *, origin: tuple[float, float] = CAMPUS_LATLON, prefix: str = ""
                 ) -> list[Building]:
-    """``n_buildings`` buildings 60-110 m x 18-30 m, 2-4 floors, around the campus centre."""
-    lat0, lon0 = CAMPUS_LATLON
+    """``n_buildings`` buildings 60-110 m x 18-30 m, 2-4 floors, around the campus centre
+    ``origin`` (lat, lon, degrees); building ids start with ``prefix`` (a city's sites)."""
+    lat0, lon0 = origin
     campus = LocalFrame(lat0, lon0)
     names = ["Engineering Hall", "Science Centre", "Library", "Arts Building",
              "Health Sciences", "Student Centre", "Mathematics", "Chemistry"]
@@ -110,7 +112,7 @@ def make_campus(rng: np.random.Generator, n_buildings: int, floors_range: tuple[
         w, d = float(rng.uniform(60, 110)), float(rng.uniform(18, 30))
         lat, lon = campus.to_latlon(np.array(cx - w / 2), np.array(cy - d / 2))
         nf = int(rng.integers(floors_range[0], floors_range[1] + 1))
-        b = Building(codes[i % len(codes)] + ("" if i < len(codes) else str(i)),
+        b = Building(prefix + codes[i % len(codes)] + ("" if i < len(codes) else str(i)),
                      names[i % len(names)], LocalFrame(float(lat), float(lon)),
                      round(w, 1), round(d, 1), list(range(1, nf + 1)))
         build_graph(b)

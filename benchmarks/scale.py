@@ -1,0 +1,277 @@
+"""City scale: fpkit's stages on the local engine and on Dask (1 and 2 workers), and how their
+cost grows with the number of buildings.
+
+The campaign is ``datasets/city-sim.toml`` (50 sites x 4 buildings: 200 buildings, about 600
+floors, about 50,000 uploads), simulated once into ``--campaign`` (reused when it is there).
+The 25-, 50- and 100-building campaigns are its first buildings' upload folders (sorted by
+name: whole sites), ingested on their own.
+
+For every (buildings, engine) run, each stage runs in a child process of its own, so that
+wall time and peak memory are the stage's alone:
+
+- ``ingest``: the buildings' upload folders into a new dataset (workers decode batches of
+  files; this process writes);
+- ``process``: steps, labels, validity and fingerprints, floor by floor;
+- ``fit``: the GP localizer's floor models (``GPLocalizer.fit`` on every floor's valid
+  fingerprints);
+- ``score`` (only with ``--stages ...,score``): both score variants, floor by floor.
+
+Reported per stage: wall time (s, the Dask cluster's start included, as a command-line user
+pays it), the driver's peak RSS and the largest worker's peak RSS (MiB), the speed-up over the
+local engine, and cost per building relative to the smallest campaign. At the end the local
+and 2-worker tables are compared (every table of the largest campaign, the models' arrays).
+
+Usage::
+
+    python benchmarks/scale.py [--campaign /tmp/fpkit-city] [--work /tmp/fpkit-scale]
+        [--buildings 25,50,100,200] [--engines local,dask1,dask2] [--stages ingest,process,fit]
+        [--matrix full|lean]
+
+``--matrix lean`` runs Dask with 1 worker only at the smallest and largest campaign.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import resource
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+CONFIG = ROOT / "datasets" / "city-sim.toml"
+
+
+def _peak_mib() -> float:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+
+
+def _worker_peak() -> float:
+    import resource as r
+    return r.getrusage(r.RUSAGE_SELF).ru_maxrss / 1024
+
+
+def child(args) -> None:
+    """Run one stage with one engine; print a JSON line of its figures."""
+    from fpkit.engine import open_engine
+    spec = json.loads(args.child)
+    stage, engine, workers = spec["stage"], spec["engine"], spec.get("workers")
+    ds, campaign = Path(spec["dataset"]), Path(spec["campaign"])
+    # the single writer's share: time in the transaction's appends and commit (parquet
+    # encoding, compression, the journaled moves), here in the driver whatever the engine
+    from fpkit.io import dataset as dsio
+    writer = {"s": 0.0}
+
+    def timed(fn):
+        def wrap(*a, **k):
+            t = time.perf_counter()
+            try:
+                return fn(*a, **k)
+            finally:
+                writer["s"] += time.perf_counter() - t
+        return wrap
+    dsio.Transaction.append = timed(dsio.Transaction.append)
+    dsio.Transaction.commit = timed(dsio.Transaction.commit)
+    t0 = time.perf_counter()
+    out = {}
+    with open_engine(engine, workers=workers) as eng:
+        t_start = time.perf_counter() - t0
+        if stage == "ingest":
+            from fpkit.io.ingestion import ingest
+            if ds.exists():
+                shutil.rmtree(ds)
+            rep = ingest([campaign / "uploads" / b for b in spec["buildings"]], ds,
+                         site=campaign / "site.geojson",
+                         participants=campaign / "participants.csv",
+                         config=campaign / "campaign.toml", progress=False, engine=eng)
+            out.update(uploads=rep.new_submissions, rows=sum(rep.rows.values()))
+        elif stage == "process":
+            from fpkit.processing import process
+            r = process(ds, progress=False, engine=eng)
+            out.update(fingerprints=len(r.fingerprints))
+        elif stage == "fit":
+            import pickle
+
+            from fpkit.localize.data import load_training
+            from fpkit.localize.gp_localizer import GPLocalizer
+            tr, buildings = load_training(ds)
+            m = GPLocalizer().fit(tr, buildings, engine=eng)
+            out.update(floors=len(m.floors_))
+            (ds / "bench-model.pkl").write_bytes(pickle.dumps(
+                {k: (f.mu, f.s2, f.sf2, f.mean, f.lengthscale, f.noise_ratio)
+                 for k, f in m.floors_.items()}))
+        elif stage == "score":
+            from fpkit.scores import score_dataset
+            score_dataset(ds, variant="awarded", write=True, engine=eng)
+            r = score_dataset(ds, write=True, engine=eng)
+            out.update(scored=len(r.scores))
+        wall = time.perf_counter() - t0
+        peaks = eng.run_on_workers(_worker_peak) if hasattr(eng, "run_on_workers") else {}
+    out.update(stage=stage, seconds=wall, cluster_start_s=t_start, writer_s=writer["s"],
+               driver_mib=_peak_mib(),
+               worker_mib=max(peaks.values()) if peaks else None)
+    print("RESULT " + json.dumps(out))
+
+
+def run_stage(stage, engine, workers, ds, campaign, buildings) -> dict:
+    spec = dict(stage=stage, engine=engine, workers=workers, dataset=str(ds),
+                campaign=str(campaign), buildings=buildings)
+    env = dict(os.environ, DASK_LOGGING__DISTRIBUTED="error")
+    p = subprocess.run([sys.executable, __file__, "--child", json.dumps(spec)],
+                       capture_output=True, text=True, env=env)
+    lines = [ln for ln in p.stdout.splitlines() if ln.startswith("RESULT ")]
+    if p.returncode or not lines:
+        raise SystemExit(f"{stage} on {engine}/{workers} failed:\n{p.stderr[-3000:]}")
+    return json.loads(lines[-1][7:])
+
+
+def campaign_facts(campaign: Path, buildings: list[str]) -> dict:
+    import pandas as pd
+    subs = pd.read_parquet(campaign / "truth" / "submissions.parquet",
+                           columns=["building_id", "floor"])
+    subs = subs[subs["building_id"].isin(buildings)]
+    sizes = sum(p.stat().st_size for b in buildings
+                for p in (campaign / "uploads" / b).rglob("*") if p.is_file())
+    per_floor = subs.groupby(["building_id", "floor"]).size()
+    return {"buildings": len(buildings), "floors": len(per_floor), "uploads": len(subs),
+            "upload_mib": sizes / 2**20, "largest_floor_uploads": int(per_floor.max())}
+
+
+def compare(a: Path, b: Path) -> list[str]:
+    """Tables of two datasets that differ (run timestamps aside), and the models."""
+    import pickle
+
+    import numpy as np
+    import pandas as pd
+
+    from fpkit.io import dataset as dsio
+    bad = []
+    for name in ("submissions", "wifi", "imu", "phone_steps", "steps", "reading_labels",
+                 "validity", "fingerprints", "fingerprint_rss", "scores"):
+        if not (a / name).exists() and not (b / name).exists():
+            continue
+        x = dsio.read_table(a, name).drop(columns=["ingested_at_ms", "quarantined_at_ms"],
+                                          errors="ignore")
+        y = dsio.read_table(b, name).drop(columns=["ingested_at_ms", "quarantined_at_ms"],
+                                          errors="ignore")
+        try:
+            pd.testing.assert_frame_equal(x, y, check_exact=True)
+        except AssertionError:
+            bad.append(name)
+    ma = pickle.loads((a / "bench-model.pkl").read_bytes())
+    mb = pickle.loads((b / "bench-model.pkl").read_bytes())
+    if sorted(ma) != sorted(mb) or any(
+            not all(np.array_equal(np.asarray(u), np.asarray(v)) for u, v in zip(ma[k], mb[k]))
+            for k in ma):
+        bad.append("models")
+    return bad
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--child", help=argparse.SUPPRESS)
+    ap.add_argument("--campaign", default="/tmp/fpkit-city")
+    ap.add_argument("--work", default="/tmp/fpkit-scale")
+    ap.add_argument("--buildings", default="25,50,100,200")
+    ap.add_argument("--engines", default="local,dask1,dask2")
+    ap.add_argument("--stages", default="ingest,process,fit")
+    ap.add_argument("--matrix", choices=["full", "lean"], default="full")
+    args = ap.parse_args()
+    if args.child:
+        child(args)
+        return
+    campaign, work = Path(args.campaign), Path(args.work)
+    if not (campaign / "truth" / "submissions.parquet").exists():
+        print(f"simulating the city campaign into {campaign} (datasets/city-sim.toml) ...",
+              flush=True)
+        t = time.perf_counter()
+        subprocess.run([sys.executable, "-m", "fpkit.cli", "--quiet", "simulate", "--config",
+                        str(CONFIG), "--out", str(campaign), "--engine", "dask", "--workers",
+                        "2"], check=True)
+        print(f"  simulated in {time.perf_counter() - t:.0f} s", flush=True)
+    all_b = sorted(p.name for p in (campaign / "uploads").iterdir() if p.is_dir())
+    sizes = [int(n) for n in args.buildings.split(",")]
+    stages = args.stages.split(",")
+    engines = {"local": ("local", None), "dask1": ("dask", 1), "dask2": ("dask", 2)}
+    chosen = [e for e in args.engines.split(",")]
+    print(f"machine: {os.cpu_count()} cores; python {sys.version.split()[0]}")
+    results = {}
+    for n in sizes:
+        bs = all_b[:n]
+        facts = campaign_facts(campaign, bs)
+        print(f"\n== {n} buildings: {facts['floors']} floors, {facts['uploads']:,} uploads, "
+              f"{facts['upload_mib']:,.0f} MiB of uploads; largest floor "
+              f"{facts['largest_floor_uploads']} uploads", flush=True)
+        for e in chosen:
+            if args.matrix == "lean" and e == "dask1" and n not in (min(sizes), max(sizes)):
+                continue
+            engine, workers = engines[e]
+            ds = work / f"{n}-{e}"
+            for stage in stages:
+                r = run_stage(stage, engine, workers, ds, campaign, bs)
+                results[(n, e, stage)] = r
+                w = "-" if r["worker_mib"] is None else f"{r['worker_mib']:,.0f}"
+                print(f"  {e:<6} {stage:<8} {r['seconds']:8.1f} s   writer {r['writer_s']:6.1f} s"
+                      f"   driver {r['driver_mib']:7,.0f} MiB   worker {w:>6} MiB   (cluster "
+                      f"start {r['cluster_start_s']:.1f} s)"
+                      + "".join(f"  {k} {r[k]:,}" for k in ("uploads", "rows", "fingerprints",
+                                                            "floors", "scored") if k in r),
+                      flush=True)
+    print("\n== summary: wall time (s) per stage; speed-up over local in brackets")
+    head = f"{'buildings':>9} {'stage':<8}" + "".join(f"{e:>16}" for e in chosen)
+    print(head)
+    for n in sizes:
+        for stage in stages:
+            base = results.get((n, "local", stage))
+            cells = []
+            for e in chosen:
+                r = results.get((n, e, stage))
+                if r is None:
+                    cells.append(f"{'-':>16}")
+                    continue
+                sp = f" ({base['seconds'] / r['seconds']:.2f}x)" if base and e != "local" else ""
+                cells.append(f"{r['seconds']:>9.1f}{sp:>7}")
+            print(f"{n:>9} {stage:<8}" + "".join(cells))
+    for e in chosen:
+        both = [(n, results.get((n, e, "process")), results.get((n, e, "fit"))) for n in sizes]
+        both = [(n, p["seconds"] + f["seconds"]) for n, p, f in both if p and f]
+        base = [(n, results[(n, "local", "process")]["seconds"]
+                 + results[(n, "local", "fit")]["seconds"]) for n in sizes
+                if (n, "local", "process") in results and (n, "local", "fit") in results]
+        if e != "local" and both and base:
+            n, t = both[-1]
+            tb = dict(base).get(n)
+            if tb:
+                print(f"process + fit at {n} buildings, {e}: {t:.1f} s, {tb / t:.2f}x the "
+                      "local engine")
+    print("\n== growth with buildings: seconds per building relative to the smallest campaign "
+          "(1.00 = proportional), and the affine fit t = a + b N (a: fixed cost, e.g. imports "
+          "and the cluster's start; worst point off the fit)")
+    import numpy as np
+    for e in chosen:
+        for stage in stages:
+            pts = [(n, results[(n, e, stage)]["seconds"]) for n in sizes if (n, e, stage)
+                   in results]
+            if len(pts) < 2:
+                continue
+            n0, t0 = pts[0]
+            ns, ts = np.array([p[0] for p in pts], float), np.array([p[1] for p in pts])
+            b, a = np.polyfit(ns, ts, 1)
+            off = np.max(np.abs(ts - (a + b * ns)) / ts)
+            print(f"  {e:<6} {stage:<8} " + "  ".join(f"{n}: {(t / n) / (t0 / n0):.2f}"
+                                                    for n, t in pts)
+                  + f"   | a = {a:.1f} s, b = {b:.2f} s/building, worst {100 * off:.1f}% off")
+    big = max(sizes)
+    if "local" in chosen and "dask2" in chosen and "fit" in stages and "ingest" in stages:
+        bad = compare(work / f"{big}-local", work / f"{big}-dask2")
+        print(f"\nlocal and dask2 outputs at {big} buildings: "
+              + ("identical (every table, every model array)" if not bad else
+                 "DIFFER in " + ", ".join(bad)))
+
+
+if __name__ == "__main__":
+    main()

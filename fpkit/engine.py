@@ -1,0 +1,242 @@
+"""Where fpkit's per-building and per-floor work runs: in this process, or on a Dask cluster.
+
+The stages that scale (``ingest``'s decoding, ``process``, the GP localizer's floor models,
+``score``, ``simulate``'s sites) cut their work into independent units (a batch of upload
+files, a building's floor, a site) and hand them to an engine's :meth:`Engine.map` /
+:meth:`Engine.imap`. Both engines run the same function on the same units and return the
+results in the order of the units, so the tables written are the same whichever engine ran:
+
+- :class:`LocalEngine` (``engine="local"``, the default): one unit after another, here.
+- :class:`DaskEngine` (``engine="dask"``): units as tasks on ``dask.distributed`` workers, a
+  local cluster of ``workers`` processes (one thread each) or an existing cluster at
+  ``scheduler`` (``"tcp://host:8786"``). The writer stays here: workers read their partition of
+  the dataset from the shared file system and return results, and this process alone commits
+  (the dataset's lock, :mod:`fpkit.io.dataset`).
+
+Dask is an optional extra (``pip install "fpkit[dask]"``); nothing imports it unless a Dask
+engine is asked for.
+
+Examples
+--------
+>>> from fpkit.engine import open_engine
+>>> with open_engine("local") as eng:
+...     eng.map(abs, [-1, 2, -3])
+[1, 2, 3]
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+from collections import deque
+from collections.abc import Callable, Iterable, Iterator, Sequence
+from typing import Any, TypeVar
+
+from fpkit.errors import EngineError  # noqa: F401 (re-exported)
+from fpkit.progress import progress_bar
+
+log = logging.getLogger(__name__)
+
+T = TypeVar("T")
+R = TypeVar("R")
+
+ENGINES = ("local", "dask")
+
+
+def run_unit(fn: Callable[[T], R], item: T) -> R:
+    """``fn(item)`` with numpy's BLAS on one thread, as every engine runs a unit.
+
+    Dask workers run one thread each; holding the local engine's units to one BLAS thread too
+    makes their floating-point results the same to the last bit (a multi-threaded BLAS sums in
+    another order).
+    """
+    from fpkit._threads import one_blas_thread
+    with one_blas_thread():
+        return fn(item)
+
+
+class Engine:
+    """Runs a function over units of work and returns results in the units' order."""
+
+    name = "local"
+
+    @property
+    def workers(self) -> int:
+        """How many units can run at once."""
+        return 1
+
+    def imap(self, fn: Callable[[T], R], items: Iterable[T], *, window: int | None = None,
+             desc: str = "work", unit: str = "unit", progress: bool | None = False,
+             total: int | None = None) -> Iterator[R]:
+        """``fn(item)`` for each item, yielded in the items' order.
+
+        ``window`` bounds the units submitted but not yet yielded (memory: at most ``window``
+        results wait here); default twice the workers.
+        """
+        for item in progress_bar(items, desc=desc, unit=unit, total=total, enabled=progress):
+            yield run_unit(fn, item)
+
+    def map(self, fn: Callable[[T], R], items: Sequence[T], **kw) -> list[R]:
+        """``[fn(item) for item in items]``, run by the engine (keywords as :meth:`imap`)."""
+        items = list(items)
+        return list(self.imap(fn, items, total=len(items), **kw))
+
+    def close(self) -> None:
+        """Release the engine's resources (a local cluster is shut down)."""
+
+    def __enter__(self) -> Engine:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}()"
+
+
+class LocalEngine(Engine):
+    """Every unit in this process, one after another (fpkit's default)."""
+
+
+class DaskEngine(Engine):
+    """Units as tasks on a ``dask.distributed`` cluster.
+
+    Parameters
+    ----------
+    workers : int, optional
+        Worker processes of a new local cluster (one thread each, so that numpy's BLAS threads
+        do not oversubscribe the cores); default the machine's cores.
+    scheduler : str, optional
+        Address of an existing cluster's scheduler (``tcp://host:8786``); its workers must
+        import the same fpkit and see the dataset at the same path.
+    memory_limit : str or int
+        Per worker of a local cluster (Dask's ``"auto"``: the machine's memory shared out).
+    timeout : str
+        How long to try to reach ``scheduler`` (Dask's duration form, ``"10s"``).
+
+    Raises
+    ------
+    EngineError
+        Dask is not installed, or the scheduler cannot be reached.
+    """
+
+    name = "dask"
+
+    def __init__(self, workers: int | None = None, scheduler: str | None = None, *,
+                 memory_limit: str | int = "auto", timeout: str = "10s"):
+        try:
+            from distributed import Client, LocalCluster
+        except ImportError:
+            raise EngineError("the Dask engine needs dask.distributed, which is not installed: "
+                              'pip install "fpkit[dask]" (or use --engine local)') from None
+        if workers is not None and workers < 1:
+            raise EngineError(f"workers must be at least 1, not {workers}")
+        self._cluster = None
+        if scheduler:
+            if workers is not None:
+                log.info("--workers is ignored with --scheduler (the cluster has its own)")
+            try:
+                self.client = Client(scheduler, timeout=timeout, set_as_default=False)
+            except (OSError, TimeoutError) as e:
+                raise EngineError(f"cannot reach the Dask scheduler at {scheduler}: {e}") \
+                    from None
+        else:
+            n = workers or os.cpu_count() or 1
+            self._cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                                         dashboard_address=":0", memory_limit=memory_limit,
+                                         silence_logs=False)
+            self.client = Client(self._cluster, set_as_default=False)
+        self.scheduler = scheduler
+
+    @property
+    def workers(self) -> int:
+        info = self.client.scheduler_info()
+        return max(1, sum(w.get("nthreads", 1) for w in info.get("workers", {}).values()))
+
+    def imap(self, fn, items, *, window=None, desc="work", unit="unit", progress=False,
+             total=None):
+        window = max(1, window or 2 * self.workers)
+        pending: deque = deque()
+        bar = progress_bar(iter(()), desc=desc, unit=unit, total=total, enabled=progress)
+        update = getattr(bar, "update", None)
+        try:
+            for item in items:
+                pending.append(self.client.submit(run_unit, fn, item, pure=False))
+                if len(pending) >= window:
+                    yield self._take(pending, update)
+            while pending:
+                yield self._take(pending, update)
+        finally:
+            for f in pending:
+                f.cancel()
+            if hasattr(bar, "close"):
+                bar.close()
+
+    @staticmethod
+    def _take(pending: deque, update) -> Any:
+        fut = pending.popleft()
+        try:
+            return fut.result()
+        finally:
+            fut.release()
+            if update is not None:
+                update(1)
+
+    def run_on_workers(self, fn: Callable[[], R]) -> dict[str, R]:
+        """``fn()`` on every worker (e.g. its peak memory); ``{worker address: result}``."""
+        return self.client.run(fn)
+
+    def close(self) -> None:
+        try:
+            self.client.close()
+        finally:
+            if self._cluster is not None:
+                self._cluster.close()
+
+    def __repr__(self) -> str:
+        where = self.scheduler or f"local cluster, {self.workers} workers"
+        return f"DaskEngine({where})"
+
+
+def open_engine(engine: str | Engine | None = "local", *, workers: int | None = None,
+                scheduler: str | None = None) -> Engine:
+    """The engine named by ``engine`` (``"local"`` or ``"dask"``), or ``engine`` itself.
+
+    ``scheduler`` implies ``"dask"``. Use as a context manager: a local cluster is shut down
+    when the block ends (an :class:`Engine` passed in is the caller's to close, and is returned
+    wrapped so that leaving the block does not close it).
+
+    Raises
+    ------
+    EngineError
+        Unknown engine name, Dask missing, or the scheduler unreachable.
+    """
+    if isinstance(engine, Engine):
+        return _Borrowed(engine)
+    name = "dask" if scheduler else (engine or "local")
+    if name == "local":
+        if workers not in (None, 1):
+            raise EngineError("--workers needs --engine dask (the local engine runs one unit at "
+                              "a time)")
+        return LocalEngine()
+    if name == "dask":
+        return DaskEngine(workers, scheduler)
+    raise EngineError(f"unknown engine {engine!r}; engines: {', '.join(ENGINES)}")
+
+
+class _Borrowed(Engine):
+    """A caller's engine, used without being closed."""
+
+    def __init__(self, inner: Engine):
+        self.inner = inner
+        self.name = inner.name
+
+    @property
+    def workers(self) -> int:
+        return self.inner.workers
+
+    def imap(self, fn, items, **kw):
+        return self.inner.imap(fn, items, **kw)
+
+    def __repr__(self) -> str:
+        return repr(self.inner)

@@ -1,0 +1,200 @@
+"""The engines (fpkit.engine): the local engine and a 2-worker local Dask cluster give the same
+tables, numbers and files on a small multi-building (multi-site) campaign, stage by stage."""
+
+from __future__ import annotations
+
+import dataclasses
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from fpkit.engine import EngineError, LocalEngine, open_engine
+from fpkit.errors import FpkitError
+from fpkit.io import dataset as dsio
+from fpkit.sim import SimConfig, simulate
+
+SMALL_CITY = SimConfig(n_sites=2, n_buildings=2, floors_min=2, floors_max=3, n_teaching=3,
+                       n_poster=14, poster_uploading=6, test_spots_per_floor=4)
+# columns that record when a run happened, not what it computed
+WHEN = ("ingested_at_ms", "quarantined_at_ms")
+
+
+def _square(x):
+    return x * x
+
+
+def _fail_on_three(x):
+    if x == 3:
+        raise FpkitError(f"unit {x} is bad")
+    return x
+
+
+# ------------------------------------------------------------------ the engine API, no Dask
+
+
+def test_local_engine_maps_in_order_and_imap_is_lazy():
+    eng = LocalEngine()
+    assert eng.map(_square, [3, 1, 2]) == [9, 1, 4]
+    seen = []
+    it = eng.imap(lambda x: seen.append(x) or x, iter([1, 2, 3]))
+    assert seen == []
+    assert next(it) == 1 and seen == [1]
+
+
+def test_open_engine_names_and_errors():
+    assert open_engine("local").name == "local"
+    assert open_engine(None).name == "local"
+    with pytest.raises(EngineError, match="unknown engine 'spark'"):
+        open_engine("spark")
+    with pytest.raises(EngineError, match="--workers needs --engine dask"):
+        open_engine("local", workers=2)
+    inner = LocalEngine()
+    with open_engine(inner) as eng:        # a caller's engine is used, not closed
+        assert eng.map(_square, [2]) == [4]
+
+
+def test_missing_dask_is_a_clear_error(monkeypatch):
+    monkeypatch.setitem(sys.modules, "distributed", None)     # as if not installed
+    with pytest.raises(EngineError, match=r'pip install "fpkit\[dask\]"'):
+        open_engine("dask", workers=2)
+
+
+def test_cli_refuses_workers_without_the_dask_engine(tmp_path):
+    from fpkit.cli import main
+    assert main(["process", str(tmp_path / "nowhere"), "--workers", "2"]) == 2
+
+
+def test_local_engine_imports_no_dask(tmp_path):
+    code = ("import sys; from fpkit.engine import open_engine\n"
+            "with open_engine('local') as e: e.map(abs, [-1])\n"
+            "print('distributed' in sys.modules or 'dask' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True).stdout.strip()
+    assert out == "False"
+
+
+def test_units_run_with_one_blas_thread_and_restore_the_callers():
+    from threadpoolctl import threadpool_info
+
+    def blas_threads(_):
+        return [i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"]
+    before = blas_threads(None)
+    assert set(LocalEngine().map(blas_threads, [0])[0]) <= {1}
+    assert blas_threads(None) == before
+
+
+# ------------------------------------------------------------------ Dask: same results
+
+dask_distributed = pytest.importorskip("distributed", reason="the Dask extra is not installed")
+
+
+@pytest.fixture(scope="module")
+def dask_engine():
+    eng = open_engine("dask", workers=2)
+    yield eng
+    eng.close()
+
+
+@pytest.fixture(scope="module")
+def city(tmp_path_factory):
+    """A small city simulated by the local engine: 2 sites x 2 buildings."""
+    out = tmp_path_factory.mktemp("city") / "campaign"
+    simulate(out, SMALL_CITY)
+    return out
+
+
+def _frame(ds: Path, name: str) -> pd.DataFrame:
+    return dsio.read_table(ds, name).drop(columns=[c for c in WHEN if c], errors="ignore")
+
+
+def _same_tables(a: Path, b: Path, names) -> None:
+    for name in names:
+        x, y = _frame(a, name), _frame(b, name)
+        assert len(x), f"{name} is empty: the comparison would prove nothing"
+        pd.testing.assert_frame_equal(x, y, check_exact=True, obj=name)
+
+
+@pytest.mark.slow
+def test_dask_engine_maps_in_order_and_passes_errors_through(dask_engine):
+    assert dask_engine.workers == 2
+    assert dask_engine.map(_square, list(range(20)), window=3) == [i * i for i in range(20)]
+    with pytest.raises(FpkitError, match="unit 3 is bad"):
+        dask_engine.map(_fail_on_three, [1, 2, 3, 4])
+
+
+@pytest.mark.slow
+def test_unreachable_scheduler_is_a_clear_error():
+    from fpkit.engine import DaskEngine
+    with pytest.raises(EngineError, match="cannot reach the Dask scheduler at tcp://127.0.0.1:9"):
+        DaskEngine(scheduler="tcp://127.0.0.1:9", timeout="2s")
+
+
+@pytest.mark.slow
+def test_simulated_city_is_the_same_on_dask(city, tmp_path, dask_engine):
+    simulate(tmp_path / "c", SMALL_CITY, engine=dask_engine)
+    files = sorted(p.relative_to(city) for p in city.rglob("*") if p.is_file())
+    assert files == sorted(p.relative_to(tmp_path / "c") for p in (tmp_path / "c").rglob("*")
+                           if p.is_file())
+    buildings = {p.parts[1] for p in files if p.parts[0] == "uploads"}
+    assert buildings == {"S001-ENG", "S001-SCI", "S002-ENG", "S002-SCI"}
+    for rel in files:
+        a, b = city / rel, tmp_path / "c" / rel
+        if rel.suffix == ".parquet":
+            pd.testing.assert_frame_equal(pd.read_parquet(a), pd.read_parquet(b), check_exact=True)
+        else:
+            assert a.read_bytes() == b.read_bytes(), rel
+
+
+@pytest.mark.slow
+def test_every_stage_gives_the_same_tables_on_dask(city, tmp_path, dask_engine):
+    from fpkit.io.ingestion import ingest
+    from fpkit.localize.data import load_training
+    from fpkit.localize.gp_localizer import GPLocalizer
+    from fpkit.processing import process
+    from fpkit.scores import score_dataset
+    from fpkit.survey.batch import plan_floors
+
+    side = dict(site=city / "site.geojson", participants=city / "participants.csv",
+                config=city / "campaign.toml")
+    runs = {}
+    for name, eng in (("local", "local"), ("dask", dask_engine)):
+        ds = tmp_path / name
+        rep = ingest([city / "uploads"], ds, progress=False, engine=eng, **side)
+        assert rep.new_submissions > 100
+        process(ds, progress=False, engine=eng)
+        score_dataset(ds, variant="awarded", write=True, engine=eng)
+        score_dataset(ds, write=True, engine=eng)
+        tr, buildings = load_training(ds)
+        model = GPLocalizer().fit(tr, buildings, engine=eng)
+        plans = plan_floors(dataset=ds, out=tmp_path / f"plans-{name}", engine=eng,
+                            budget_m=40.0, spacing_m=5.0, generations=5, population=20,
+                            floors=[("S001-ENG", 1), ("S002-SCI", 2), ("NOWHERE", 1)])
+        runs[name] = (ds, rep, model, plans)
+
+    (a, ra, ma, pa_), (b, rb, mb, pb) = runs["local"], runs["dask"]
+    assert dataclasses.replace(ra, seconds=0, dataset=None) == \
+        dataclasses.replace(rb, seconds=0, dataset=None)
+    _same_tables(a, b, ("submissions", "wifi", "imu", "phone_steps", "steps",
+                        "reading_labels", "validity", "fingerprints", "fingerprint_rss",
+                        "scores"))
+    assert set(_frame(a, "submissions")["building_id"]) == {"S001-ENG", "S001-SCI",
+                                                             "S002-ENG", "S002-SCI"}
+    assert sorted(ma.floors_) == sorted(mb.floors_) and len(ma.floors_) >= 6
+    for key, fa in ma.floors_.items():
+        fb = mb.floors_[key]
+        for field in ("grid_xy", "mu", "s2", "sf2", "mean", "lengthscale", "noise_ratio"):
+            assert np.array_equal(np.asarray(getattr(fa, field)),
+                                  np.asarray(getattr(fb, field))), (key, field)
+    cols = [c for c in pa_.columns if c != "seconds"]
+    pd.testing.assert_frame_equal(pa_[cols], pb[cols], check_exact=True)
+    # the floor that cannot be planned has its reason; the others have plans
+    bad = pa_[pa_["building_id"] == "NOWHERE"].iloc[0]
+    assert "unknown building 'NOWHERE'" in bad["error"] and pd.isna(bad["folder"])
+    good = pa_[pa_["error"].isna()]
+    assert len(good) == 2 and (good["gain_nats"] > 0).all()
+    assert all((tmp_path / "plans-dask" / f / "plan.json").is_file() for f in good["folder"])
+    assert pd.read_parquet(tmp_path / "plans-dask" / "floors.parquet").shape == pb.shape
