@@ -341,3 +341,30 @@ def test_localize_refuses_rss_no_phone_reports(tmp_path):
     with pytest.raises(LocalizeError, match=r"rss_dbm outside \[-120, 0\] dBm, which no phone "
                        r"reports, in 1 row\(s\), e.g. rows \[1\] \(values \[50.0\]\)"):
         read_test(f)
+
+
+def test_read_partition_reads_one_floor_in_both_formats(tmp_path):
+    """A worker's read of one floor: the rows read_table gives for that building and floor,
+    special names included; format-1 datasets too."""
+    ups = [pack(0, building="_lab"), pack(1, building="ETB", floor=2),
+           pack(2, building="ETB", floor=2), pack(3, building="a=b", floor=-1),
+           pack(4, building="ETB", floor=3)]
+    ds = tmp_path / "ds"
+    write_tree(tmp_path / "t", ups)
+    ingest([tmp_path / "t"], ds)
+
+    def check():
+        wifi = read_table(ds, "wifi")
+        for b, f in (("_lab", 1), ("ETB", 2), ("ETB", 3), ("a=b", -1)):
+            part = dsio.read_partition(ds, "wifi", {"building_id": b, "floor": f})
+            mb = wifi["building_id"].isna() if b is None else wifi["building_id"] == b
+            mf = wifi["floor"].isna() if f is None else wifi["floor"] == f
+            want = wifi[(mb & mf).fillna(False).astype(bool)].reset_index(drop=True)
+            assert len(part) == len(want) > 0
+            pd.testing.assert_frame_equal(part, want)
+        assert dsio.read_partition(ds, "wifi", {"building_id": "ETB", "floor": 9}).empty
+        with pytest.raises(dsio.DatasetError, match="not partitioned"):
+            dsio.read_partition(ds, "validity", {"building_id": "ETB", "floor": 2})
+    check()
+    _to_format_1(ds)
+    check()

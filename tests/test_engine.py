@@ -16,6 +16,7 @@ from fpkit.engine import EngineError, LocalEngine, open_engine
 from fpkit.errors import FpkitError
 from fpkit.io import dataset as dsio
 from fpkit.sim import SimConfig, simulate
+from fpkit.survey.batch import dataset_floors
 
 SMALL_CITY = SimConfig(n_sites=2, n_buildings=2, floors_min=2, floors_max=3, n_teaching=3,
                        n_poster=14, poster_uploading=6, test_spots_per_floor=4)
@@ -66,6 +67,26 @@ def test_missing_dask_is_a_clear_error(monkeypatch):
 def test_cli_refuses_workers_without_the_dask_engine(tmp_path):
     from fpkit.cli import main
     assert main(["process", str(tmp_path / "nowhere"), "--workers", "2"]) == 2
+
+
+def test_plan_survey_all_floors_from_the_command_line(demo_dataset, tmp_path, capsys):
+    from fpkit.cli import main
+    out = tmp_path / "plans"
+    args = ["--quiet", "plan-survey", str(demo_dataset.ds), "--all-floors", "--building", "ENG",
+            "--budget", "30", "--spacing", "5", "--population", "10", "--generations", "2",
+            "--out", str(out)]
+    assert main(args) == 0
+    table = pd.read_parquet(out / "floors.parquet")
+    assert table["building_id"].eq("ENG").all() and table["error"].isna().all()
+    assert sorted(table["floor"]) == [f for _, f in dataset_floors(demo_dataset.ds, "ENG")]
+    assert all((out / f / "plan.json").is_file() for f in table["folder"])
+    assert "floors planned" in capsys.readouterr().out
+    assert main(args) == 2                          # an earlier batch: only with --overwrite
+    assert main(args + ["--overwrite"]) == 0
+    assert main(["plan-survey", str(demo_dataset.ds), "--building", "ENG", "--floor", "1",
+                 "--budget", "30", "--out", str(tmp_path / "one"), "--engine", "dask"]) == 2
+    assert main(["plan-survey", str(demo_dataset.ds), "--all-floors", "--floor", "1",
+                 "--budget", "30", "--out", str(tmp_path / "x")]) == 2
 
 
 def test_local_engine_imports_no_dask(tmp_path):

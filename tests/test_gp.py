@@ -57,3 +57,22 @@ def test_kernels_and_errors():
     c = np.array([[2.0, 0.5], [0.5, 1.0]])
     assert gp.gaussian_entropy(c) == pytest.approx(
         0.5 * np.log(np.linalg.det(c)) + (1 + np.log(2 * np.pi)))
+
+
+def test_block_cholesky_grows_as_the_dense_factor():
+    """Appending blocks gives the factor of the bordered matrix; solves match the dense ones."""
+    from scipy.linalg import cholesky, solve_triangular
+    rng = np.random.default_rng(3)
+    x = rng.uniform(0, 30, (23, 2))
+    k = gp.kernel_matrix(x, x, variance=50, lengthscale=20, kernel="exponential") + 10 * np.eye(23)
+    f = gp.BlockCholesky()
+    for lo, hi in ((0, 5), (5, 6), (6, 17), (17, 23)):
+        cross = f.solve(k[:lo, lo:hi]) if lo else np.zeros((0, hi - lo))
+        new = cholesky(k[lo:hi, lo:hi] - cross.T @ cross, lower=True)
+        f.append(cross, new)
+        dense = cholesky(k[:hi, :hi], lower=True)
+        np.testing.assert_allclose(f.dense(), dense, atol=1e-10)
+        rhs = rng.normal(size=(hi, 3))
+        np.testing.assert_allclose(f.solve(rhs), solve_triangular(dense, rhs, lower=True),
+                                   atol=1e-10)
+    assert f.n == 23

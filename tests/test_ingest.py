@@ -414,3 +414,27 @@ def test_module_roundtrip_preserves_values_exactly(tmp_path):
     lin = imu[imu.sensor == "linear_acceleration"].iloc[0]
     assert (lin.x, lin.y, lin.z, lin.t_boot_us) == (1.5, -2.5, 0.25, 7)
     assert DataPack.FromString((tmp_path / "t" / "a.pbf").read_bytes()) == m
+
+
+def test_decoding_units_group_files_in_order_and_keep_streams_apart(tmp_path, monkeypatch):
+    """Units (what an engine's worker decodes) depend on the files alone: consecutive upload
+    files up to the batch size, each stream file a unit of its own read by the writer; copies
+    across units are still merged and conflicts still caught, in the files' order."""
+    from fpkit.io import ingestion
+    from fpkit.io.sources import Limits, discover
+    monkeypatch.setattr(ingestion, "BATCH_BYTES", 1)          # every upload a unit of its own
+    write_tree(tmp_path / "t", [pack(i) for i in range(3)])
+    write_stream(tmp_path / "s.pbs", [pack(1), pack(5)])      # a copy of 1 and a new one
+    changed = pack(2, n_scans=5)                             # same identity as 2, other content
+    write_upload(tmp_path / "u", "late.pbf", changed.SerializeToString())
+    found, _ = discover([tmp_path / "t", tmp_path / "s.pbs", tmp_path / "u"])
+    units = ingestion._units(found, Limits(), 0)
+    assert [u.stream for u in units] == [False, False, False, True, False]
+    assert [p for u in units for p, _ in u.files] == [p for p, _ in found]
+    rep = ingest([tmp_path / "t", tmp_path / "s.pbs", tmp_path / "u"], tmp_path / "ds")
+    assert (rep.new_submissions, rep.duplicates_merged) == (4, 1)
+    assert rep.quarantined == {"conflict": 1}
+    subs = read_table(tmp_path / "ds", "submissions")
+    assert len(subs) == 4 and subs["submission_id"].is_unique
+    wifi = read_table(tmp_path / "ds", "wifi")
+    assert wifi.groupby("submission_id").size().eq(12).all()   # the first version's rows only
