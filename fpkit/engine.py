@@ -98,6 +98,16 @@ class LocalEngine(Engine):
     """Every unit in this process, one after another (fpkit's default)."""
 
 
+#: glibc malloc settings of a local cluster's workers. Dask sets MALLOC_TRIM_THRESHOLD_=65536
+#: to hand memory back to the system early, which also fixes glibc's mmap threshold at 128 KiB:
+#: every larger array is then mapped and unmapped afresh, and fpkit's units (pandas frames, GP
+#: matrices) ran 1.3-1.9x slower on a worker than here. These values restore what glibc's
+#: dynamic threshold settles at in this process (arrays up to 32 MiB from the heap, trimmed past
+#: 128 MiB).
+WORKER_MALLOC = {"MALLOC_MMAP_THRESHOLD_": str(32 * 2**20),
+                 "MALLOC_TRIM_THRESHOLD_": str(128 * 2**20)}
+
+
 class DaskEngine(Engine):
     """Units as tasks on a ``dask.distributed`` cluster.
 
@@ -141,10 +151,17 @@ class DaskEngine(Engine):
                 raise EngineError(f"cannot reach the Dask scheduler at {scheduler}: {e}") \
                     from None
         else:
+            import dask
             n = workers or os.cpu_count() or 1
-            self._cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                                         dashboard_address=":0", memory_limit=memory_limit,
-                                         silence_logs=False)
+            # glibc reads its settings when a process starts: they must be in the environment
+            # the workers are spawned with (Dask's pre-spawn environment), set for this
+            # cluster's start only
+            spawn_env = {**dask.config.get("distributed.nanny.pre-spawn-environ", {}),
+                         **WORKER_MALLOC}
+            with dask.config.set({"distributed.nanny.pre-spawn-environ": spawn_env}):
+                self._cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                                             dashboard_address=":0", memory_limit=memory_limit,
+                                             silence_logs=False)
             self.client = Client(self._cluster, set_as_default=False)
         self.scheduler = scheduler
 
