@@ -27,7 +27,7 @@ Usage::
         [--buildings 25,50,100,200] [--engines local,dask1,dask2] [--stages ingest,process,fit]
         [--matrix full|lean]
 
-``--matrix lean`` runs Dask with 1 worker only at the smallest and largest campaign.
+``--matrix lean`` runs Dask with 1 worker only at the smallest campaign.
 """
 
 from __future__ import annotations
@@ -207,7 +207,7 @@ def main() -> None:
               f"{facts['upload_mib']:,.0f} MiB of uploads; largest floor "
               f"{facts['largest_floor_uploads']} uploads", flush=True)
         for e in chosen:
-            if args.matrix == "lean" and e == "dask1" and n not in (min(sizes), max(sizes)):
+            if args.matrix == "lean" and e == "dask1" and n != min(sizes):
                 continue
             engine, workers = engines[e]
             ds = work / f"{n}-{e}"

@@ -39,15 +39,35 @@ class FloorClassifier(BaseEstimator):
         t = train.subset(ok)
         bssids = sorted(t.rss["bssid"].unique())
         labels = sorted({k for k in keys if k is not None})
-        y = np.array([labels.index(k) for k in keys if k is not None])
-        return self.fit_arrays(t.matrix(bssids, self.fill_dbm), y, labels, bssids)
+        index = {k: i for i, k in enumerate(labels)}
+        y = np.array([index[k] for k in keys if k is not None])
+        return self.fit_arrays(self._offsets(t, bssids), y, labels, bssids)
 
-    def fit_arrays(self, X: np.ndarray, y: np.ndarray, labels: list[FloorKey],
+    def _offsets(self, fs: FingerprintSet, bssids: list[str]):
+        """``rss - fill_dbm`` of ``fs`` over ``bssids`` as a CSR matrix (zero: unheard or
+        an AP outside ``bssids``)."""
+        from scipy import sparse
+        row = pd.Index(fs.meta["fp_id"]).get_indexer(fs.rss["fp_id"])
+        col = pd.Index(bssids).get_indexer(fs.rss["bssid"])
+        ok = (row >= 0) & (col >= 0)
+        flat = row[ok].astype(np.int64) * max(len(bssids), 1) + col[ok]
+        v = fs.rss["rss_dbm"].to_numpy(float)[ok] - self.fill_dbm
+        # a reading given twice: the last one, as the dense matrix keeps it
+        last = len(flat) - 1 - np.unique(flat[::-1], return_index=True)[1]
+        flat, v = flat[last], v[last]
+        return sparse.csr_matrix((v, (flat // max(len(bssids), 1), flat % max(len(bssids), 1))),
+                                 shape=(len(fs), len(bssids)))
+
+    def fit_arrays(self, X, y: np.ndarray, labels: list[FloorKey],
                    bssids: list[str]) -> "FloorClassifier":
-        """Fit on a training matrix ``X`` (fingerprints x ``bssids``, dBm, unheard at
-        ``fill_dbm``) and label indices ``y`` into ``labels``."""
+        """Fit on a training matrix ``X`` (fingerprints x ``bssids``: sparse ``rss -
+        fill_dbm`` as :meth:`fit` builds it, or dense dBm with unheard at ``fill_dbm``, as
+        models saved before it held) and label indices ``y`` into ``labels``."""
+        from scipy import sparse
         from sklearn.neighbors import KNeighborsClassifier
-        self.X_, self.y_ = np.asarray(X), np.asarray(y)
+        if not sparse.issparse(X):
+            X = sparse.csr_matrix(np.asarray(X, float) - self.fill_dbm)
+        self.X_, self.y_ = X.tocsr(), np.asarray(y)
         self.labels_ = [tuple(k) for k in labels]
         self.bssids_ = list(bssids)
         self.clf_ = KNeighborsClassifier(n_neighbors=min(self.k, len(self.y_)))
@@ -55,14 +75,14 @@ class FloorClassifier(BaseEstimator):
         return self
 
     def predict(self, test: FingerprintSet) -> list[FloorKey]:
-        m = test.matrix(self.bssids_, self.fill_dbm)
+        m = self._offsets(test, self.bssids_)
         return [self.labels_[i] for i in self.clf_.predict(m)]
 
     def rank(self, test: FingerprintSet, n_neighbours: int = 50) -> list[list[FloorKey]]:
         """Every floor, most likely first, per test fingerprint: the k-NN vote's floor (as
         :meth:`predict`), then the floors of the next nearest training fingerprints in order
         of distance, then the rest (in label order)."""
-        m = test.matrix(self.bssids_, self.fill_dbm)
+        m = self._offsets(test, self.bssids_)
         first = self.clf_.predict(m)
         n = min(n_neighbours, len(self.y_))
         near = self.y_[self.clf_.kneighbors(m, n_neighbors=n, return_distance=False)]

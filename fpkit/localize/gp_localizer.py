@@ -571,7 +571,9 @@ class GPLocalizer(BaseEstimator):
             for name in ("grid_xy", "mu", "s2", "sf2", "mean", "lengthscale", "noise_ratio"):
                 arrays[f"f{i}_{name}"] = getattr(m, name)
         clf = self.floor_classifier_
-        arrays["clf_X"] = clf.X_
+        arrays["clf_X_data"], arrays["clf_X_indices"], arrays["clf_X_indptr"] = \
+            clf.X_.data, clf.X_.indices, clf.X_.indptr
+        arrays["clf_X_shape"] = np.asarray(clf.X_.shape)
         arrays["clf_y"] = clf.y_
         buildings = {bid: {"name": b.name, "floors": list(b.floors),
                            "frame": None if b.frame is None else
@@ -623,8 +625,14 @@ class GPLocalizer(BaseEstimator):
                     z[f"f{i}_sf2"], z[f"f{i}_mean"], z[f"f{i}_lengthscale"],
                     z[f"f{i}_noise_ratio"], f["n_train"], f["loglik"], f["fit_s"])
             c = h["classifier"]
+            if "clf_X" in z:            # dense dBm (models saved before the sparse matrix)
+                X = z["clf_X"]
+            else:
+                from scipy import sparse
+                X = sparse.csr_matrix((z["clf_X_data"], z["clf_X_indices"],
+                                       z["clf_X_indptr"]), shape=tuple(z["clf_X_shape"]))
             self.floor_classifier_ = FloorClassifier(c["k"], c["fill_dbm"]).fit_arrays(
-                z["clf_X"], z["clf_y"], [tuple(l) for l in c["labels"]], c["bssids"])
+                X, z["clf_y"], [tuple(l) for l in c["labels"]], c["bssids"])
         self.buildings_ = {
             bid: Building(bid, v["name"], tuple(v["floors"]),
                           None if v["frame"] is None else LocalFrame(*v["frame"]),
