@@ -627,3 +627,18 @@ def test_cli_localize_needs_one_test_file(tmp_path, capsys):
     assert "give the test file: fpkit localize TEST [--train DATASET]" in capsys.readouterr().err
     assert main(["localize", "a.parquet", "--test", "b.parquet"]) == 2
     assert "give the test file once (TEST, or the older --test TEST)" in capsys.readouterr().err
+
+
+def test_split_by_floor_is_subset_by_floor(demo_dataset):
+    """The one-pass split the fit uses gives each floor the rows subset() gives it."""
+    from fpkit.localize.data import load_training
+    from fpkit.localize.floors import floor_keys
+    tr, _ = load_training(demo_dataset.ds, valid_only=False)
+    keys = floor_keys(tr.meta)
+    keys[0] = None                                   # a fingerprint without a floor
+    parts = tr.split(keys)
+    assert None not in parts and len(parts) >= 8
+    for key, part in parts.items():
+        ref = tr.subset(np.array([k == key for k in keys]))
+        pd.testing.assert_frame_equal(part.meta, ref.meta)
+        pd.testing.assert_frame_equal(part.rss, ref.rss)

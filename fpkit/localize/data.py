@@ -39,6 +39,22 @@ class FingerprintSet:
         m = self.meta[np.asarray(mask, bool)]
         return FingerprintSet(m.reset_index(drop=True), self.rss[self.rss.fp_id.isin(m.fp_id)])
 
+    def split(self, keys: list) -> dict:
+        """``{key: subset}`` for the distinct non-None ``keys`` (one per fingerprint, e.g.
+        :func:`fpkit.localize.floors.floor_keys`): the same sets as ``subset(keys == key)``
+        for each, in one pass over the readings instead of one per key."""
+        codes, uniq = pd.factorize(pd.Series([None if k is None else k for k in keys],
+                                             dtype=object), use_na_sentinel=True)
+        fp_code = pd.Series(codes, index=self.meta["fp_id"].to_numpy())
+        rss_code = fp_code.reindex(self.rss["fp_id"].to_numpy()).to_numpy()
+        meta_groups = pd.Series(np.arange(len(codes))).groupby(codes).indices
+        rss_groups = pd.Series(np.arange(len(rss_code))).groupby(rss_code).indices
+        out = {}
+        for c, key in enumerate(uniq):
+            m = self.meta.iloc[meta_groups.get(c, [])].reset_index(drop=True)
+            out[key] = FingerprintSet(m, self.rss.iloc[rss_groups.get(c, [])])
+        return out
+
     def matrix(self, bssids: list[str], fill_dbm: float) -> np.ndarray:
         """(n, len(bssids)) RSS matrix in ``meta`` order, unheard at ``fill_dbm``
         (:func:`fpkit.processing.fingerprint_matrix`)."""

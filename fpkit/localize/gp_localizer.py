@@ -282,9 +282,9 @@ class GPLocalizer(BaseEstimator):
                          kernel=self.kernel)                       # validates the name
         keys = floor_keys(train.meta)
         jobs, skipped = [], {}
-        for key in sorted({k for k in keys if k is not None}):
-            sel = np.array([k == key for k in keys])
-            part = train.subset(sel)
+        parts = train.split(keys)            # one pass over the readings, not one per floor
+        for key in sorted(parts):
+            part = parts[key]
             b = buildings.get(key[0])
             if b is None:
                 skipped[key] = f"building {key[0]!r} has no perimeter"
