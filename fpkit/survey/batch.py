@@ -137,7 +137,7 @@ def format_floors(table: pd.DataFrame) -> str:
     lines = [f"{'building':<10}{'floor':>6}{'vertices':>10}{'pilots':>8}{'gain nats':>11}"
              f"{'length m':>10}{'seconds':>9}"]
     for r in table.itertuples():
-        if r.error is not None and r.error == r.error:
+        if pd.notna(r.error):
             lines.append(f"{r.building_id:<10}{r.floor:>6}  not planned: {r.error}")
             continue
         lines.append(f"{r.building_id:<10}{r.floor:>6}{r.vertices:>10}{r.pilots:>8}"
