@@ -76,10 +76,23 @@ class Engine:
         for item in progress_bar(items, desc=desc, unit=unit, total=total, enabled=progress):
             yield run_unit(fn, item)
 
-    def map(self, fn: Callable[[T], R], items: Sequence[T], **kw) -> list[R]:
-        """``[fn(item) for item in items]``, run by the engine (keywords as :meth:`imap`)."""
+    def map(self, fn: Callable[[T], R], items: Sequence[T], *,
+            cost: Sequence[float] | None = None, **kw) -> list[R]:
+        """``[fn(item) for item in items]``, run by the engine (keywords as :meth:`imap`).
+
+        ``cost`` (a rough run time per item, any unit) lets a cluster start the costliest
+        items first, so that the last ones to finish are short and the workers finish
+        together. The results are the same, in the items' order, either way.
+        """
         items = list(items)
-        return list(self.imap(fn, items, total=len(items), **kw))
+        if cost is None or self.workers == 1:
+            return list(self.imap(fn, items, total=len(items), **kw))
+        order = sorted(range(len(items)), key=lambda i: -float(cost[i]))
+        out: list = [None] * len(items)
+        for i, r in zip(order, self.imap(fn, [items[i] for i in order], total=len(items),
+                                         **kw)):
+            out[i] = r
+        return out
 
     def close(self) -> None:
         """Release the engine's resources (a local cluster is shut down)."""
@@ -106,6 +119,17 @@ class LocalEngine(Engine):
 #: 128 MiB).
 WORKER_MALLOC = {"MALLOC_MMAP_THRESHOLD_": str(32 * 2**20),
                  "MALLOC_TRIM_THRESHOLD_": str(128 * 2**20)}
+
+#: Dask settings of a local cluster's workers. A worker runs its task in a thread beside its
+#: event loop, and every wake-up of that loop slows the task: the statistical profiler samples
+#: every 10 ms and the loop ticks every 20 ms, and a floor's GP fit ran 20-30% slower in a
+#: worker than here (as it did here in a thread beside an asyncio loop waking every 20 ms).
+#: fpkit's units are seconds long, so these diagnostics are coarsened; a cluster at
+#: ``scheduler`` keeps its own settings.
+WORKER_CONFIG = {"distributed.worker.profile.enabled": False,
+                 "distributed.admin.tick.interval": "1s",
+                 "distributed.admin.system-monitor.interval": "5s",
+                 "distributed.worker.memory.monitor-interval": "1s"}
 
 
 class DaskEngine(Engine):
@@ -158,7 +182,8 @@ class DaskEngine(Engine):
             # cluster's start only
             spawn_env = {**dask.config.get("distributed.nanny.pre-spawn-environ", {}),
                          **WORKER_MALLOC}
-            with dask.config.set({"distributed.nanny.pre-spawn-environ": spawn_env}):
+            with dask.config.set({"distributed.nanny.pre-spawn-environ": spawn_env,
+                                  **WORKER_CONFIG}):
                 self._cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
                                              dashboard_address=":0", memory_limit=memory_limit,
                                              silence_logs=False)

@@ -175,11 +175,14 @@ def correlation_matrix(a_xy, b_xy, *, lengthscale: float, kernel: str = "exponen
     return kernel_matrix(a_xy, b_xy, variance=1.0, lengthscale=lengthscale, kernel=kernel)
 
 
-def _factor(x_xy, lengthscale, ratio, kernel, counts=None):
-    r = correlation_matrix(x_xy, x_xy, lengthscale=lengthscale, kernel=kernel)
+def _factor(corr, ratio, counts=None, *, clean: bool = True):
+    """Lower Cholesky factor of ``corr + ratio diag(1 / counts)``. ``corr`` is not changed;
+    ``clean=False`` leaves cho_factor's unused upper triangle as it is (only triangular solves
+    and the diagonal read the factor then)."""
+    r = corr.copy()
     r[np.diag_indices_from(r)] += ratio if counts is None else ratio / counts
-    c, _ = cho_factor(r, lower=True, check_finite=False)
-    return np.tril(c)
+    c, _ = cho_factor(r, lower=True, overwrite_a=True, check_finite=False)
+    return np.tril(c) if clean else c
 
 
 def merge_duplicates(x_xy, y):
@@ -227,10 +230,19 @@ def profile_loglik(x_xy, y, *, lengthscale: float, noise_ratio: float,
         m)``, the distinct positions ``ux`` and their counts.
     """
     y = np.asarray(y, float)
-    n = len(y)
     ux, ybar, counts, scatter = merge_duplicates(x_xy, y)
+    corr = correlation_matrix(ux, ux, lengthscale=lengthscale, kernel=kernel)
+    return _profile_merged(ux, ybar, counts, scatter, len(y), corr, noise_ratio, mean)
+
+
+def _profile_merged(ux, ybar, counts, scatter, n: int, corr, noise_ratio: float, mean: str,
+                    *, clean: bool = True, alpha: bool = True):
+    """:func:`profile_loglik` of observations already merged (:func:`merge_duplicates`), with
+    the correlation matrix ``corr = C(ux, ux)`` given: a grid over (l, r) merges once and builds
+    one correlation matrix per l. ``alpha=False`` skips the back substitution (``alpha`` is
+    then None) when only the likelihood is wanted."""
     g = len(ux)
-    chol = _factor(ux, lengthscale, noise_ratio, kernel, counts)
+    chol = _factor(corr, noise_ratio, counts, clean=clean)
     if mean == "constant":
         u = solve_triangular(chol, np.ones(g), lower=True, check_finite=False)
         w = solve_triangular(chol, ybar, lower=True, check_finite=False)
@@ -245,8 +257,8 @@ def profile_loglik(x_xy, y, *, lengthscale: float, noise_ratio: float,
     sf2 = np.maximum(quad / n, 1e-12)
     logdet = chol_logdet(chol) + (n - g) * np.log(noise_ratio) + np.log(counts).sum()
     ll = -0.5 * (n * np.log(sf2) + logdet + n + n * np.log(2 * np.pi))
-    alpha = solve_triangular(chol.T, z, lower=False, check_finite=False)
-    return ll, sf2, m, chol, alpha, ux, counts
+    back = solve_triangular(chol.T, z, lower=False, check_finite=False) if alpha else None
+    return ll, sf2, m, chol, back, ux, counts
 
 
 def fit_hyperparameters(x_xy, y, *, kernel: str = "exponential", mean: str = "constant",
@@ -349,10 +361,20 @@ def fit_per_output(x_xy, y, *, kernel: str = "exponential", mean: str = "constan
     y2 = np.asarray(y, float).reshape(len(x_xy), -1)
     cells = [(ell, r) for ell in lengthscales for r in noise_ratios]
     ll = np.full((len(cells), y2.shape[1]), -np.inf)
+    # the same data in every cell: merged once, a distance matrix once, a correlation matrix
+    # per length scale (profile_loglik's numbers cell by cell, to LAPACK's rounding)
+    ux, ybar, counts, scatter = merge_duplicates(x_xy, y2)
+    dist = cdist(ux, ux)
+    k = KERNELS.get(kernel)
+    if k is None:
+        raise ValueError(f"unknown kernel {kernel!r}; known: {', '.join(KERNELS)}")
+    corr, corr_ell = None, None
     for i, (ell, r) in enumerate(cells):
+        if ell != corr_ell:
+            corr, corr_ell = k(dist, 1.0, ell), ell
         try:
-            ll[i] = profile_loglik(x_xy, y2, lengthscale=ell, noise_ratio=r, kernel=kernel,
-                                   mean=mean)[0]
+            ll[i] = _profile_merged(ux, ybar, counts, scatter, len(y2), corr, r, mean,
+                                    clean=False, alpha=False)[0]
         except np.linalg.LinAlgError:
             continue
     best = ll.argmax(axis=0)

@@ -368,3 +368,46 @@ def test_read_partition_reads_one_floor_in_both_formats(tmp_path):
     check()
     _to_format_1(ds)
     check()
+
+
+def test_tables_staged_by_other_writers_replace_whole_or_not_at_all(demo_copy):
+    """process's workers stage their floors' files in the transaction's replace folder: the
+    commit makes them the table (a table no worker wrote becomes empty with its columns), and
+    an aborted transaction leaves the old version in place."""
+    from fpkit.io import tables as T
+    from fpkit.processing import process
+    ds = demo_copy
+    first = process(ds, progress=False)
+    before = read_table(ds, "fingerprints")
+    assert len(before) and first.rows["fingerprints"] == len(before)
+    pd.testing.assert_frame_equal(first.fingerprints, before)
+    # two writers' files for one table, and a table nobody wrote
+    with dsio.transaction(ds) as txn:
+        part = before.iloc[:3]
+        for i, rows in enumerate((part.iloc[:2], part.iloc[2:])):
+            w = dsio.TableWriter(txn.replace_dir, f"{txn.run}-{i:05d}")
+            w.write(T.FINGERPRINTS, T.arrow_table(
+                T.FINGERPRINTS, {c.name: rows[c.name] for c in T.FINGERPRINTS.columns}))
+            w.close()
+        txn.replace_staged(T.FINGERPRINTS)
+        txn.replace_staged(T.STEPS)
+    pd.testing.assert_frame_equal(read_table(ds, "fingerprints"), part.reset_index(drop=True))
+    steps = pd.read_parquet(ds / "steps")
+    assert steps.empty and list(steps.columns) == [c.name for c in T.STEPS.columns]
+    # one table cannot be replaced both ways (the transaction is aborted)
+    with pytest.raises(ValueError, match="already replaced by rows"):
+        with dsio.transaction(ds) as txn:
+            txn.replace(T.STEPS, T.STEPS.schema.empty_table())
+            txn.replace_staged(T.STEPS)
+    # an aborted transaction: the staged files go, the committed table stays
+    with pytest.raises(RuntimeError, match="worker failed"):
+        with dsio.transaction(ds) as txn:
+            w = dsio.TableWriter(txn.replace_dir, f"{txn.run}-00000")
+            w.write(T.FINGERPRINTS, T.arrow_table(
+                T.FINGERPRINTS, {c.name: before.iloc[:1][c.name]
+                                 for c in T.FINGERPRINTS.columns}))
+            w.close()
+            txn.replace_staged(T.FINGERPRINTS)
+            raise RuntimeError("worker failed")
+    pd.testing.assert_frame_equal(read_table(ds, "fingerprints"), part.reset_index(drop=True))
+    assert not list(ds.glob(".staging-*"))

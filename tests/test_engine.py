@@ -46,6 +46,11 @@ def test_local_engine_maps_in_order_and_imap_is_lazy():
     assert next(it) == 1 and seen == [1]
 
 
+def test_map_with_costs_keeps_the_items_order():
+    eng = LocalEngine()
+    assert eng.map(_square, [3, 1, 2], cost=[1, 5, 2]) == [9, 1, 4]
+
+
 def test_open_engine_names_and_errors():
     assert open_engine("local").name == "local"
     assert open_engine(None).name == "local"
@@ -143,6 +148,9 @@ def _same_tables(a: Path, b: Path, names) -> None:
 def test_dask_engine_maps_in_order_and_passes_errors_through(dask_engine):
     assert dask_engine.workers == 2
     assert dask_engine.map(_square, list(range(20)), window=3) == [i * i for i in range(20)]
+    # costliest first on the cluster, results still in the items' order
+    cost = [(i * 7) % 11 for i in range(20)]
+    assert dask_engine.map(_square, list(range(20)), cost=cost) == [i * i for i in range(20)]
     with pytest.raises(FpkitError, match="unit 3 is bad"):
         dask_engine.map(_fail_on_three, [1, 2, 3, 4])
 

@@ -77,6 +77,27 @@ def test_gp_matches_scikit_learn():
     np.testing.assert_allclose(var[:, 0], sd ** 2, rtol=1e-6)
 
 
+@pytest.mark.parametrize("kernel", ["exponential", "matern52"])
+def test_grid_search_is_the_cell_by_cell_profile_likelihood(kernel):
+    """fit_per_output merges, measures distances and builds each length scale's correlation
+    once: the same likelihoods as profile_loglik in every cell (to rounding: LAPACK's last
+    bit can follow an array's memory alignment), hence the same cells."""
+    rng = np.random.default_rng(4)
+    x = np.repeat(rng.uniform(0, 30, (25, 2)), 2, axis=0)[:45]
+    y = rng.normal(-70, 6, (45, 4))
+    ells, ratios = (2.0, 7.0, 30.0), (0.01, 0.3, 3.0)
+    ell, ratio, top = gp.fit_per_output(x, y, kernel=kernel, lengthscales=ells,
+                                        noise_ratios=ratios)
+    cells = [(a, b) for a in ells for b in ratios]
+    ll = np.array([gp.profile_loglik(x, y, lengthscale=a, noise_ratio=b, kernel=kernel)[0]
+                   for a, b in cells])
+    best = ll.argmax(axis=0)
+    np.testing.assert_allclose(top, ll[best, np.arange(4)], rtol=1e-13, atol=0)
+    assert np.array_equal(ell, [cells[b][0] for b in best])
+    assert np.array_equal(ratio, [cells[b][1] for b in best])
+    assert len(set(best)) > 1            # the columns chose different cells
+
+
 @pytest.mark.parametrize("kernel", sorted(gp.KERNELS))
 def test_repeated_positions_are_merged_exactly(kernel):
     rng = np.random.default_rng(2)

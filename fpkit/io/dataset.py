@@ -488,6 +488,7 @@ class Transaction:
         self.staging.mkdir(parents=True)
         self.appends = TableWriter(self.staging / "append", self.run)
         self.replaced: dict[str, pa.Table] = {}
+        self.staged: set[str] = set()      # replaced by files others wrote into replace_dir
         self.files: dict[str, bytes] = {}
         self._journal_written = False
 
@@ -510,6 +511,21 @@ class Transaction:
         """Rewrite ``table`` whole with ``data`` (for the small tables: submissions, ...)."""
         self.replaced[table.name] = data
 
+    @property
+    def replace_dir(self) -> Path:
+        """Where the new versions of replaced tables are staged: ``<table>/<building>/<floor>/``
+        files below it (:class:`TableWriter` with this folder and a run name of its own, e.g.
+        on a worker that shares the file system) become the table with
+        :meth:`replace_staged`."""
+        return self.staging / "replace"
+
+    def replace_staged(self, table: Table) -> None:
+        """Rewrite ``table`` whole with the files written under :attr:`replace_dir` (none
+        written: the table becomes empty)."""
+        if table.name in self.replaced:
+            raise ValueError(f"table {table.name!r} is already replaced by rows")
+        self.staged.add(table.name)
+
     def put_file(self, name: str, data: bytes) -> None:
         """Write (or replace) the dataset's metadata file ``name`` on commit."""
         self.files[name] = data
@@ -526,18 +542,23 @@ class Transaction:
             w.write(TABLES[name], data)
             if not w.close():
                 w.write_empty(TABLES[name])
+        for name in sorted(self.staged):
+            folder = self.replace_dir / name
+            if not (folder.is_dir() and any(folder.rglob("*.parquet"))):
+                TableWriter(self.replace_dir, self.run).write_empty(TABLES[name])
+        replaced = sorted(set(self.replaced) | self.staged)
         (self.staging / "files").mkdir(exist_ok=True)
         for name, data in self.files.items():
             write_atomic(self.staging / "files" / name, data)
         old = read_manifest(self.path) if is_dataset(self.path) else {}
         tables = sorted(set(old.get("tables", [])) | {m.split("/")[0] for m in moves}
-                        | set(self.replaced))
+                        | set(replaced))
         manifest = {**old, "format": FORMAT, "version": FORMAT_VERSION, "tables": tables,
                     "created_at": old.get("created_at", time.strftime("%Y-%m-%dT%H:%M:%SZ",
                                                                       time.gmtime())),
                     "last_run": self.run, **(extra_manifest or {})}
         journal = {"run": self.run, "staging": self.staging_name, "trash": f".trash-{self.run}",
-                   "moves": moves, "replace": sorted(self.replaced), "files": sorted(self.files),
+                   "moves": moves, "replace": replaced, "files": sorted(self.files),
                    "manifest": manifest}
         with _commit_lock(self.path, shared=False):
             write_atomic(self.path / JOURNAL, json.dumps(journal).encode())

@@ -307,6 +307,8 @@ class GPLocalizer(BaseEstimator):
         params = self.get_params()
         t0 = time.perf_counter()
         packed = [(*j, params, self.seed + i) for i, j in enumerate(jobs)]
+        fitted = {j[0] for j in jobs}
+        classifier = None
         if engine is None and self.n_jobs != 1 and len(jobs) > 1:
             from joblib import Parallel, delayed
 
@@ -317,17 +319,36 @@ class GPLocalizer(BaseEstimator):
         else:
             from fpkit.engine import open_engine
             with open_engine(engine or "local") as eng:
-                models = eng.map(_fit_floor_job, packed, desc="fitting floors", unit="floor",
-                                 progress=progress)
+                # a floor's grid search: a Cholesky factor (n^3) and solves (n^2 per AP) per
+                # cell, n its fitting points
+                cost = [min(len(j[1]), self.max_fit_points) ** 2
+                        * (min(len(j[1]), self.max_fit_points) + len(j[3])) for j in jobs]
+                if eng.name == "local":
+                    models = eng.map(_fit_floor_job, packed, desc="fitting floors",
+                                     unit="floor", progress=progress, cost=cost)
+                else:
+                    # the floor classifier is fitted here while the workers fit the floors
+                    from concurrent.futures import ThreadPoolExecutor
+                    with ThreadPoolExecutor(1) as waiter:
+                        pending = waiter.submit(eng.map, _fit_floor_job, packed,
+                                                desc="fitting floors", unit="floor",
+                                                progress=progress, cost=cost)
+                        classifier = self._fit_classifier(train, keys, fitted)
+                        models = pending.result()
         self.floors_ = {j[0]: m for j, m in zip(jobs, models)}
         self.skipped_ = skipped
         self.buildings_ = {k[0]: buildings[k[0]] for k in self.floors_}
-        self.floor_classifier_ = FloorClassifier().fit(train.subset(
-            np.array([k in self.floors_ for k in keys])))
+        self.floor_classifier_ = classifier if classifier is not None else \
+            self._fit_classifier(train, keys, fitted)
         self.fit_seconds_ = time.perf_counter() - t0
         for k, v in skipped.items():
             log.info("floor %s/%s not modelled: %s", k[0], k[1], v)
         return self
+
+    @staticmethod
+    def _fit_classifier(train: FingerprintSet, keys: list, fitted: set) -> FloorClassifier:
+        """The k-NN floor classifier over the training fingerprints of the modelled floors."""
+        return FloorClassifier().fit(train.subset(np.array([k in fitted for k in keys])))
 
     # ------------------------------------------------------------------ predict
     def predict(self, test: FingerprintSet, *, chunk_cells: int = 4_000_000,

@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import logging
 import os
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import pandas as pd
@@ -40,16 +40,46 @@ log = logging.getLogger(__name__)
 DERIVED = ("steps", "reading_labels", "validity", "fingerprints", "fingerprint_rss")
 
 
-@dataclass
 class ProcessResult:
-    """What :func:`process` computed (the same frames it wrote)."""
+    """What :func:`process` computed and wrote.
 
-    steps: pd.DataFrame
-    reading_labels: pd.DataFrame
-    validity: pd.DataFrame
-    fingerprints: pd.DataFrame
-    fingerprint_rss: pd.DataFrame
-    summary: dict = field(default_factory=dict)
+    ``validity`` (a row per submission) and ``summary`` are held here. The other derived
+    tables, which grow with the campaign's readings, were written by whichever process ran
+    each floor and are read from the dataset when first asked for (``steps``,
+    ``reading_labels``, ``fingerprints``, ``fingerprint_rss``: :func:`fpkit.read_table`'s
+    frames); ``rows`` gives every table's row count without reading it.
+    """
+
+    def __init__(self, dataset: str | os.PathLike, validity: pd.DataFrame,
+                 rows: dict[str, int], summary: dict | None = None):
+        self.dataset = Path(dataset)
+        self.validity = validity
+        self.rows = dict(rows)
+        self.summary = summary or {}
+        self._frames: dict[str, pd.DataFrame] = {}
+
+    def table(self, name: str) -> pd.DataFrame:
+        """One derived table (``steps``, ``reading_labels``, ``validity``, ``fingerprints``,
+        ``fingerprint_rss``), read from the dataset on first use."""
+        if name == "validity":
+            return self.validity
+        if name not in DERIVED:
+            raise KeyError(f"{name!r} is not a derived table; tables: {', '.join(DERIVED)}")
+        if name not in self._frames:
+            self._frames[name] = dsio.read_table(self.dataset, name)
+        return self._frames[name]
+
+    steps = property(lambda self: self.table("steps"), doc="The ``steps`` table.")
+    reading_labels = property(lambda self: self.table("reading_labels"),
+                              doc="The ``reading_labels`` table.")
+    fingerprints = property(lambda self: self.table("fingerprints"),
+                            doc="The ``fingerprints`` table.")
+    fingerprint_rss = property(lambda self: self.table("fingerprint_rss"),
+                               doc="The ``fingerprint_rss`` table.")
+
+    def __repr__(self) -> str:
+        return (f"ProcessResult({str(self.dataset)!r}, "
+                + ", ".join(f"{k}={v:,}" for k, v in self.rows.items()) + ")")
 
 
 def partitions(subs: pd.DataFrame) -> list[tuple[str | None, int | None]]:
@@ -60,16 +90,11 @@ def partitions(subs: pd.DataFrame) -> list[tuple[str | None, int | None]]:
     return sorted(keys, key=lambda k: (k[0] is None, k[0] or "", k[1] is None, k[1] or 0))
 
 
-def _mask(frame: pd.DataFrame, key: tuple[str | None, int | None]) -> pd.Series:
-    b, f = key
-    mb = frame["building_id"].isna() if b is None else frame["building_id"] == b
-    mf = frame["floor"].isna() if f is None else frame["floor"] == f
-    return (mb & mf).fillna(False).astype(bool)
-
-
 @dataclass(frozen=True)
 class _Part:
-    """One unit of :func:`process`: a building's floor, its submissions and side data."""
+    """One unit of :func:`process`: a building's floor, its submissions and side data, and
+    where to stage its tables (the transaction's ``replace`` folder, with a file-name tag of
+    its own)."""
 
     dataset: str
     key: tuple[str | None, int | None]
@@ -78,10 +103,12 @@ class _Part:
     buildings: dict
     config: CampaignConfig
     detect_kw: dict
+    staging: str
+    run: str
 
 
-def _process_part(part: _Part) -> dict[str, pd.DataFrame]:
-    """Every derived frame of one partition (runs on a worker: reads only the partition)."""
+def _derive(part: _Part) -> dict[str, pd.DataFrame]:
+    """Every derived frame of one partition (reads only the partition's raw rows)."""
     path, values = part.dataset, {"building_id": part.key[0], "floor": part.key[1]}
     subs, buildings, config = part.subs, part.buildings, part.config
     wifi = dsio.read_partition(path, "wifi", values, columns=[
@@ -101,20 +128,27 @@ def _process_part(part: _Part) -> dict[str, pd.DataFrame]:
     rl = add_latlon(rl.merge(subs[["submission_id", "building_id"]], on="submission_id"),
                     buildings)
     fp = add_latlon(fp, buildings)
-    cols = {"steps": T.STEPS, "reading_labels": T.READING_LABELS, "validity": T.VALIDITY,
-            "fingerprints": T.FINGERPRINTS, "fingerprint_rss": T.FINGERPRINT_RSS}
-    frames = {"steps": steps_t, "reading_labels": rl, "validity": val, "fingerprints": fp,
-              "fingerprint_rss": rss}
-    return {k: (frames[k] if len(frames[k]) else frames[k].reindex(
-        columns=[c.name for c in t.columns]))[[c.name for c in t.columns]]
-        for k, t in cols.items()}
+    return {"steps": steps_t, "reading_labels": rl, "validity": val, "fingerprints": fp,
+            "fingerprint_rss": rss}
 
 
-def _concat(parts: list[dict[str, pd.DataFrame]], name: str) -> pd.DataFrame:
-    frames = [p[name] for p in parts if len(p[name])]
-    if not frames:
-        return parts[0][name].iloc[:0] if parts else pd.DataFrame()
-    return pd.concat(frames, ignore_index=True)
+def _process_part(part: _Part) -> dict:
+    """Derive one partition's tables and stage them (runs on a worker, which writes its own
+    files: only the validity rows and counts come back to the committing process)."""
+    frames = _derive(part)
+    writer = dsio.TableWriter(Path(part.staging), part.run)
+    rows = {}
+    for name in DERIVED:
+        t, frame = T.TABLES[name], frames[name]
+        writer.write(t, T.arrow_table(t, {c.name: frame[c.name] for c in t.columns},
+                                      n_rows=len(frame)))
+        rows[name] = len(frame)
+    writer.close()
+    val = frames["validity"]
+    return {"validity": (val if len(val) else val.reindex(
+        columns=[c.name for c in T.VALIDITY.columns]))[[c.name for c in T.VALIDITY.columns]],
+        "rows": rows, "valid_fingerprints": int(frames["fingerprints"]["valid"].sum())
+        if len(frames["fingerprints"]) else 0}
 
 
 def process(dataset: str | os.PathLike, *, config: CampaignConfig | None = None,
@@ -169,34 +203,53 @@ def process(dataset: str | os.PathLike, *, config: CampaignConfig | None = None,
         if unknown:
             log.info("%s: buildings without a perimeter in site.geojson (their uploads are "
                      "marked outside_building): %s", path, ", ".join(map(repr, unknown)))
-        wp_sids = set(waypoints["submission_id"]) if len(waypoints) else set()
-        jobs = []
-        for key in partitions(subs):
-            ps = subs[_mask(subs, key)].reset_index(drop=True)
-            wp = waypoints[waypoints["submission_id"].isin(set(ps["submission_id"]) & wp_sids)] \
-                if wp_sids else waypoints
+        jobs, units = [], list(_by_partition(subs))
+        # each partition's waypoints, in the table's order
+        unit_of = {sid: i for i, (_, ps) in enumerate(units) for sid in ps["submission_id"]}
+        wp_rows = waypoints.groupby(waypoints["submission_id"].map(unit_of)).indices \
+            if len(waypoints) else {}
+        for i, (key, ps) in enumerate(units):
+            part_wp = waypoints.iloc[wp_rows[i]].reset_index(drop=True) if i in wp_rows \
+                else waypoints.iloc[:0]
             # every building: the location-fraud check measures a fix's distance to the campus
-            jobs.append(_Part(str(path), key, ps, wp, buildings, config, dict(detect_kw)))
-        parts = eng.map(_process_part, jobs, desc="process", unit="floor", progress=progress)
-        out = {name: _concat(parts, name) for name in DERIVED}
+            jobs.append(_Part(str(path), key, ps, part_wp, buildings, config, dict(detect_kw),
+                              str(txn.replace_dir), f"{txn.run}-{i:05d}"))
+        parts = eng.map(_process_part, jobs, desc="process", unit="floor", progress=progress,
+                        cost=[len(j.subs) for j in jobs])
         for name in DERIVED:
-            t = T.TABLES[name]
-            txn.replace(t, T.arrow_table(t, {c.name: out[name][c.name] for c in t.columns}))
+            txn.replace_staged(T.TABLES[name])
         txn.put_file("frames.json", frames_json(buildings))
-    val, fp = out["validity"], out["fingerprints"]
+    rows = {name: sum(p["rows"][name] for p in parts) for name in DERIVED}
+    val = pd.concat([p["validity"] for p in parts], ignore_index=True) if parts else \
+        pd.DataFrame(columns=[c.name for c in T.VALIDITY.columns])
+    fp = dsio.read_table(path, "fingerprints", columns=["submission_id"])
     summary = {"validity": validity_summary(val), "server": server_agreement(val),
-               "figures": campaign_figures(subs, val, fp), "unknown_buildings": unknown}
-    return ProcessResult(out["steps"], out["reading_labels"], val, fp, out["fingerprint_rss"],
-                         summary)
+               "figures": campaign_figures(subs, val, fp), "unknown_buildings": unknown,
+               "rows": rows,
+               "valid_fingerprints": sum(p["valid_fingerprints"] for p in parts)}
+    return ProcessResult(path, val, rows, summary)
+
+
+def _by_partition(subs: pd.DataFrame):
+    """``(key, submissions)`` per partition, in :func:`partitions`' order (one grouping pass,
+    not one scan of the submissions per partition)."""
+    b = subs["building_id"].astype(object).where(subs["building_id"].notna(), None)
+    f = subs["floor"].astype(object).where(subs["floor"].notna(), None)
+    groups: dict = {}
+    for i, k in enumerate(zip(b, f)):
+        key = (None if k[0] is None else str(k[0]), None if k[1] is None else int(k[1]))
+        groups.setdefault(key, []).append(i)
+    for key in partitions(subs):
+        yield key, subs.iloc[groups[key]].reset_index(drop=True)
 
 
 def format_summary(result: ProcessResult) -> str:
     """The printed summary of ``fpkit process``: Table 6.5-style validity, agreement with the
     server, and Table 6.2's figures."""
     s = result.summary
-    lines = [f"processed {len(result.validity)} submissions: {len(result.steps):,} steps, "
-             f"{len(result.fingerprints):,} fingerprints "
-             f"({int(result.fingerprints['valid'].sum()):,} from valid uploads)", "",
+    lines = [f"processed {len(result.validity)} submissions: {result.rows['steps']:,} steps, "
+             f"{result.rows['fingerprints']:,} fingerprints "
+             f"({s['valid_fingerprints']:,} from valid uploads)", "",
              "validity (Table 6.5; an upload can fail several checks):"]
     for r in s["validity"].itertuples():
         lines.append(f"  {r.check:<34} {r.uploads:>6}  {100 * r.share:5.1f}%")

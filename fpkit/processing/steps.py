@@ -19,6 +19,7 @@ resampled down to 15 Hz (the README quotes the figures).
 
 from __future__ import annotations
 
+import functools
 import logging
 
 import numpy as np
@@ -55,14 +56,21 @@ def _segments(t: np.ndarray, max_gap_ms: float) -> list[slice]:
     return [slice(int(s), int(e)) for s, e in zip(bounds[:-1], bounds[1:])]
 
 
+@functools.lru_cache(maxsize=16)
+def _lowpass(cutoff_hz: float) -> np.ndarray:
+    """The second-order Butterworth low-pass on the GRID_HZ grid (designed once per cut-off:
+    the design cost as much as the filtering). Callers must not change it (scipy's filter
+    needs a writeable array, so it is not frozen)."""
+    return signal.butter(2, cutoff_hz, fs=GRID_HZ, output="sos")
+
+
 def _peaks(t: np.ndarray, m: np.ndarray, cutoff_hz: float, min_period_s: float,
            min_prominence: float) -> np.ndarray:
     grid = np.arange(t[0], t[-1], 1000.0 / GRID_HZ)
     if len(grid) < 2 * GRID_HZ:                 # under 2 s: not enough for a filter and a run
         return np.empty(0)
     mg = np.interp(grid, t, m)
-    sos = signal.butter(2, cutoff_hz, fs=GRID_HZ, output="sos")
-    f = signal.sosfiltfilt(sos, mg - mg.mean())
+    f = signal.sosfiltfilt(_lowpass(float(cutoff_hz)), mg - mg.mean())
     p, _ = signal.find_peaks(f, distance=max(1, int(round(min_period_s * GRID_HZ))),
                              prominence=min_prominence)
     return grid[p]
