@@ -43,6 +43,13 @@ R = TypeVar("R")
 ENGINES = ("local", "dask")
 
 
+def _warm_up() -> None:
+    """Import the modules that fpkit's units use (on a new worker, before its first unit)."""
+    import fpkit.localize.gp_localizer  # noqa: F401
+    import fpkit.processing.pipeline  # noqa: F401
+    import fpkit.scores  # noqa: F401
+
+
 def run_unit(fn: Callable[[T], R], item: T) -> R:
     """``fn(item)`` with numpy's BLAS on one thread, as every engine runs a unit.
 
@@ -80,17 +87,20 @@ class Engine:
             cost: Sequence[float] | None = None, **kw) -> list[R]:
         """``[fn(item) for item in items]``, run by the engine (keywords as :meth:`imap`).
 
-        ``cost`` (a rough run time per item, any unit) lets a cluster start the costliest
-        items first, so that the last ones to finish are short and the workers finish
-        together. The results are the same, in the items' order, either way.
+        ``items`` is read item by item as the units are sent, so a sequence that builds each
+        item when it is indexed overlaps that work with the workers'. ``cost`` (a rough run
+        time per item, any unit) lets a cluster start the costliest items first, so that the
+        last ones to finish are short and the workers finish together. The results are the
+        same, in the items' order, either way.
         """
-        items = list(items)
-        if cost is None or self.workers == 1:
-            return list(self.imap(fn, items, total=len(items), **kw))
-        order = sorted(range(len(items)), key=lambda i: -float(cost[i]))
-        out: list = [None] * len(items)
-        for i, r in zip(order, self.imap(fn, [items[i] for i in order], total=len(items),
-                                         **kw)):
+        if not isinstance(items, Sequence):
+            items = list(items)
+        n = len(items)
+        order = range(n) if cost is None or self.workers == 1 else \
+            sorted(range(n), key=lambda i: -float(cost[i]))
+        out: list = [None] * n
+        # items are read one by one as units are sent (a lazy sequence builds each when due)
+        for i, r in zip(order, self.imap(fn, (items[i] for i in order), total=n, **kw)):
             out[i] = r
         return out
 
@@ -188,6 +198,12 @@ class DaskEngine(Engine):
                                              dashboard_address=":0", memory_limit=memory_limit,
                                              silence_logs=False)
             self.client = Client(self._cluster, set_as_default=False)
+            # new workers import fpkit's stages now, while this process reads its data,
+            # rather than inside their first units
+            from distributed import fire_and_forget
+            fire_and_forget([self.client.submit(_warm_up, pure=False, workers=[w],
+                                                allow_other_workers=False)
+                             for w in self.client.scheduler_info()["workers"]])
         self.scheduler = scheduler
 
     @property

@@ -56,6 +56,7 @@ import json
 import logging
 import os
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -151,6 +152,22 @@ def _fit_floor(key, xy, Y, bssids, building, params: dict, seed: int) -> FloorMo
 
 
 DEVICE_SAMPLE = 200
+class _FloorJobs(Sequence):
+    """The packed jobs of :meth:`GPLocalizer.fit`, each built (its training matrix) when an
+    engine sends it, so that building them overlaps the workers' fitting."""
+
+    def __init__(self, jobs: list, params: dict, seed: int, fill_dbm: float):
+        self.jobs, self.params, self.seed, self.fill = jobs, params, seed, fill_dbm
+
+    def __len__(self) -> int:
+        return len(self.jobs)
+
+    def __getitem__(self, i: int) -> tuple:
+        key, part, bssids, b = self.jobs[i]
+        return (key, part.meta[["x_m", "y_m"]].to_numpy(float), part.matrix(bssids, self.fill),
+                bssids, b, self.params, self.seed + i)
+
+
 def _fit_floor_job(job: tuple) -> FloorModel:
     """:func:`_fit_floor` of one packed job (a unit of an engine's map)."""
     return _fit_floor(*job)
@@ -297,8 +314,7 @@ class GPLocalizer(BaseEstimator):
             if not bssids:
                 skipped[key] = f"no AP heard in {self.min_heard}+ fingerprints"
                 continue
-            xy = part.meta[["x_m", "y_m"]].to_numpy(float)
-            jobs.append((key, xy, part.matrix(bssids, self.unheard_dbm), bssids, b))
+            jobs.append((key, part, bssids, b))
         if not jobs:
             why = ("; ".join(f"{k[0]}/{k[1]}: {v}" for k, v in skipped.items()) if skipped
                    else "no training fingerprint has a building and floor")
@@ -306,7 +322,7 @@ class GPLocalizer(BaseEstimator):
                                       f"({why})")
         params = self.get_params()
         t0 = time.perf_counter()
-        packed = [(*j, params, self.seed + i) for i, j in enumerate(jobs)]
+        packed = _FloorJobs(jobs, params, self.seed, self.unheard_dbm)
         fitted = {j[0] for j in jobs}
         classifier = None
         if engine is None and self.n_jobs != 1 and len(jobs) > 1:
@@ -322,7 +338,7 @@ class GPLocalizer(BaseEstimator):
                 # a floor's grid search: a Cholesky factor (n^3) and solves (n^2 per AP) per
                 # cell, n its fitting points
                 cost = [min(len(j[1]), self.max_fit_points) ** 2
-                        * (min(len(j[1]), self.max_fit_points) + len(j[3])) for j in jobs]
+                        * (min(len(j[1]), self.max_fit_points) + len(j[2])) for j in jobs]
                 if eng.name == "local":
                     models = eng.map(_fit_floor_job, packed, desc="fitting floors",
                                      unit="floor", progress=progress, cost=cost)
