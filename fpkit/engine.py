@@ -43,11 +43,19 @@ R = TypeVar("R")
 ENGINES = ("local", "dask")
 
 
+#: The libraries fpkit's units import: most of a unit's first-time cost on a new worker.
+WARM_UP = ("numpy", "pandas", "pyarrow.parquet", "scipy.linalg", "scipy.signal", "scipy.spatial",
+           "scipy.optimize", "sklearn.neighbors")
+
+
 def _warm_up() -> None:
-    """Import the modules that fpkit's units use (on a new worker, before its first unit)."""
-    import fpkit.localize.gp_localizer  # noqa: F401
-    import fpkit.processing.pipeline  # noqa: F401
-    import fpkit.scores  # noqa: F401
+    """Import :data:`WARM_UP` (on a new worker, before its first unit)."""
+    import importlib
+    for name in WARM_UP:
+        try:
+            importlib.import_module(name)
+        except ImportError:
+            pass
 
 
 def run_unit(fn: Callable[[T], R], item: T) -> R:
