@@ -206,8 +206,8 @@ class DaskEngine(Engine):
                                              dashboard_address=":0", memory_limit=memory_limit,
                                              silence_logs=False)
             self.client = Client(self._cluster, set_as_default=False)
-            # new workers import fpkit's stages now, while this process reads its data,
-            # rather than inside their first units
+            # new workers import the libraries of fpkit's units now, while this process reads
+            # its data, rather than inside their first units
             from distributed import fire_and_forget
             fire_and_forget([self.client.submit(_warm_up, pure=False, workers=[w],
                                                 allow_other_workers=False)

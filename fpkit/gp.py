@@ -57,11 +57,16 @@ def kernel_matrix(a_xy: np.ndarray, b_xy: np.ndarray, *, variance: float, length
     ValueError
         Unknown kernel name (the message lists the known ones).
     """
+    return _kernel(kernel)(cdist(np.atleast_2d(a_xy), np.atleast_2d(b_xy)), variance,
+                           lengthscale)
+
+
+def _kernel(name: str):
+    """The kernel function ``k(r, sf2, ell)`` named ``name`` (ValueError listing the known)."""
     try:
-        k = KERNELS[kernel]
+        return KERNELS[name]
     except KeyError:
-        raise ValueError(f"unknown kernel {kernel!r}; known: {', '.join(KERNELS)}") from None
-    return k(cdist(np.atleast_2d(a_xy), np.atleast_2d(b_xy)), variance, lengthscale)
+        raise ValueError(f"unknown kernel {name!r}; known: {', '.join(KERNELS)}") from None
 
 
 def _chol_lower(m: np.ndarray) -> np.ndarray:
@@ -365,9 +370,7 @@ def fit_per_output(x_xy, y, *, kernel: str = "exponential", mean: str = "constan
     # per length scale (profile_loglik's numbers cell by cell, to LAPACK's rounding)
     ux, ybar, counts, scatter = merge_duplicates(x_xy, y2)
     dist = cdist(ux, ux)
-    k = KERNELS.get(kernel)
-    if k is None:
-        raise ValueError(f"unknown kernel {kernel!r}; known: {', '.join(KERNELS)}")
+    k = _kernel(kernel)
     corr, corr_ell = None, None
     for i, (ell, r) in enumerate(cells):
         if ell != corr_ell:

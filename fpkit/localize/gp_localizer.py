@@ -52,6 +52,7 @@ the test data or, when absent, from the floor whose model explains the fingerpri
 
 from __future__ import annotations
 
+import functools
 import json
 import logging
 import os
@@ -151,7 +152,6 @@ def _fit_floor(key, xy, Y, bssids, building, params: dict, seed: int) -> FloorMo
                       time.perf_counter() - t0)
 
 
-DEVICE_SAMPLE = 200
 class _FloorJobs(Sequence):
     """The packed jobs of :meth:`GPLocalizer.fit`, each built (its training matrix) when an
     engine sends it, so that building them overlaps the workers' fitting."""
@@ -166,6 +166,9 @@ class _FloorJobs(Sequence):
         key, part, bssids, b = self.jobs[i]
         return (key, part.meta[["x_m", "y_m"]].to_numpy(float), part.matrix(bssids, self.fill),
                 bssids, b, self.params, self.seed + i)
+
+
+DEVICE_SAMPLE = 200
 
 
 def _fit_floor_job(job: tuple) -> FloorModel:
@@ -339,16 +342,16 @@ class GPLocalizer(BaseEstimator):
                 # cell, n its fitting points
                 cost = [min(len(j[1]), self.max_fit_points) ** 2
                         * (min(len(j[1]), self.max_fit_points) + len(j[2])) for j in jobs]
+                fit_all = functools.partial(eng.map, _fit_floor_job, packed,
+                                            desc="fitting floors", unit="floor",
+                                            progress=progress, cost=cost)
                 if eng.name == "local":
-                    models = eng.map(_fit_floor_job, packed, desc="fitting floors",
-                                     unit="floor", progress=progress, cost=cost)
+                    models = fit_all()
                 else:
                     # the floor classifier is fitted here while the workers fit the floors
                     from concurrent.futures import ThreadPoolExecutor
                     with ThreadPoolExecutor(1) as waiter:
-                        pending = waiter.submit(eng.map, _fit_floor_job, packed,
-                                                desc="fitting floors", unit="floor",
-                                                progress=progress, cost=cost)
+                        pending = waiter.submit(fit_all)
                         classifier = self._fit_classifier(train, keys, fitted)
                         models = pending.result()
         self.floors_ = {j[0]: m for j, m in zip(jobs, models)}

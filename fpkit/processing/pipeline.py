@@ -85,8 +85,19 @@ class ProcessResult:
 def partitions(subs: pd.DataFrame) -> list[tuple[str | None, int | None]]:
     """The ``(building_id, floor)`` partitions of ``subs``, sorted (missing values last):
     the units of :func:`process`'s work."""
-    keys = {(None if pd.isna(b) else str(b), None if pd.isna(f) else int(f))
-            for b, f in zip(subs["building_id"], subs["floor"])}
+    return _sorted_keys(_groups(subs))
+
+
+def _groups(subs: pd.DataFrame) -> dict[tuple[str | None, int | None], list[int]]:
+    """Row positions of ``subs`` per ``(building_id, floor)`` key (None for a missing value)."""
+    groups: dict = {}
+    for i, (b, f) in enumerate(zip(subs["building_id"], subs["floor"])):
+        key = (None if pd.isna(b) else str(b), None if pd.isna(f) else int(f))
+        groups.setdefault(key, []).append(i)
+    return groups
+
+
+def _sorted_keys(keys) -> list[tuple[str | None, int | None]]:
     return sorted(keys, key=lambda k: (k[0] is None, k[0] or "", k[1] is None, k[1] or 0))
 
 
@@ -225,7 +236,6 @@ def process(dataset: str | os.PathLike, *, config: CampaignConfig | None = None,
     fp = dsio.read_table(path, "fingerprints", columns=["submission_id"])
     summary = {"validity": validity_summary(val), "server": server_agreement(val),
                "figures": campaign_figures(subs, val, fp), "unknown_buildings": unknown,
-               "rows": rows,
                "valid_fingerprints": sum(p["valid_fingerprints"] for p in parts)}
     return ProcessResult(path, val, rows, summary)
 
@@ -233,13 +243,8 @@ def process(dataset: str | os.PathLike, *, config: CampaignConfig | None = None,
 def _by_partition(subs: pd.DataFrame):
     """``(key, submissions)`` per partition, in :func:`partitions`' order (one grouping pass,
     not one scan of the submissions per partition)."""
-    b = subs["building_id"].astype(object).where(subs["building_id"].notna(), None)
-    f = subs["floor"].astype(object).where(subs["floor"].notna(), None)
-    groups: dict = {}
-    for i, k in enumerate(zip(b, f)):
-        key = (None if k[0] is None else str(k[0]), None if k[1] is None else int(k[1]))
-        groups.setdefault(key, []).append(i)
-    for key in partitions(subs):
+    groups = _groups(subs)
+    for key in _sorted_keys(groups):
         yield key, subs.iloc[groups[key]].reset_index(drop=True)
 
 
