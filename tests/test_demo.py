@@ -75,13 +75,38 @@ def _page_text(index: Path) -> str:
     return re.sub(r"dataset \S+ ·", "dataset ·", t)
 
 
+_NUMBER = re.compile(r"-?\d+(?:\.\d+)?(?:[eE][-+]?\d+)?")
+
+
+def _same_up_to_rounding(fresh: str, committed: str, rtol: float = 1e-3) -> bool:
+    """The same text, numbers with a fraction allowed to differ by ``rtol`` or one unit of
+    their last printed digit, whole numbers (counts, times) not at all. The pipeline's
+    floating point differs in the last bits between CPUs (numpy's AVX-512 and AVX2 code
+    paths), and a GP fit's optimiser carries that to about 1e-5 of a mean error; a changed
+    word, row or value is still caught."""
+    if _NUMBER.split(fresh) != _NUMBER.split(committed):
+        return False
+    for a, b in zip(_NUMBER.findall(fresh), _NUMBER.findall(committed)):
+        if a == b:
+            continue
+        x, y = float(a), float(b)
+        frac = b.split(".")[1] if "." in b and "e" not in b.lower() else ""
+        if not frac.strip("0"):                     # whole numbers (counts, times) exactly
+            return False
+        if abs(x - y) > max(rtol * abs(y), 1.0001 * 10.0 ** -len(frac)):
+            return False
+    return True
+
+
 def _same_report(fresh: Path, committed: Path) -> None:
     stale = "reports/demo-campaign is stale: run python notebooks/refresh.py --report"
     assert sorted(p.name for p in (fresh / "figures").iterdir()) == \
         sorted(p.name for p in (committed / "figures").iterdir()), stale
     for t in sorted((committed / "tables").iterdir()):
-        assert (fresh / "tables" / t.name).read_text() == t.read_text(), (t.name, stale)
-    assert _page_text(fresh / "index.html") == _page_text(committed / "index.html"), stale
+        assert _same_up_to_rounding((fresh / "tables" / t.name).read_text(), t.read_text()), \
+            (t.name, stale)
+    assert _same_up_to_rounding(_page_text(fresh / "index.html"),
+                                _page_text(committed / "index.html")), stale
 
 
 def test_report_comparison_sees_a_changed_page(tmp_path):
@@ -93,6 +118,17 @@ def test_report_comparison_sees_a_changed_page(tmp_path):
                     encoding="utf-8")
     with pytest.raises(AssertionError, match="stale"):
         _same_report(tmp_path / "r", REPORT)
+
+
+def test_rounding_tolerance_sees_a_changed_number():
+    assert _same_up_to_rounding("mean 2.5762356604527246 m, 12 fps",
+                                "mean 2.576231660042213 m, 12 fps")       # CPU noise
+    assert _same_up_to_rounding("error 2.58 m", "error 2.57 m")          # last printed digit
+    assert not _same_up_to_rounding("error 2.60 m", "error 2.57 m")
+    assert not _same_up_to_rounding("12 fps", "13 fps")
+    assert not _same_up_to_rounding("t 1570378820078.0", "t 1570378820079.0")
+    assert not _same_up_to_rounding("mean 2.59 m", "median 2.59 m")
+    assert not _same_up_to_rounding("2.5, 3.1", "2.5, 3.1, 4.0")
 
 
 def test_demo_refuses_a_foreign_folder(tmp_path):

@@ -389,7 +389,10 @@ def _simulate_upload(rng, cfg: SimConfig, slot: Slot, ap, rp, scorer: _Scorer, t
     if u() < cfg.outside_rate:
         errs.append(("outside_building", "label marked outside the building"))
         lab0 = _outside(rng, b)
-    to_ll = lambda v, fr=b.frame: tuple(float(c) for c in fr.to_latlon(v[0], v[1]))  # noqa
+    # labels as a map click gives them, to 1e-7 degrees (about 1 cm): the frame's trigonometry
+    # differs in the last bit between CPUs (numpy's AVX-512 and AVX2 paths), the files must not
+    def to_ll(v, fr=b.frame):
+        return tuple(round(float(c), 7) for c in fr.to_latlon(v[0], v[1]))
     coarse = None
     if fraud:
         coarse = to_ll(np.array([u(5000, 40000), u(5000, 40000)]))
