@@ -143,7 +143,7 @@ def run_instance(name: str, g: FloorGraph, pilots: np.ndarray, kernel: dict, bud
     print("| budget (m) | greedy (Alg. 1) | greedy-plus | RG (QP-RG, I = 2) "
           "| GA Table 3.2: pop 100 / 200, 5 gen (mean, s) "
           f"| GA Ch. 4: pop 100, {ch4_generations} gen, no polish (mean / worst, s) "
-          "| GA fpkit default: 50 gen + polish (mean / worst / best, s) "
+          "| GA fpkit default: 10 gen + local search (mean / worst / best, s) "
           "| exact: walk <= bound (s) | GA default below best known | GA fitness vs dense |")
     print("|---|---|---|---|---|---|---|---|---|---|")
     rows = []

@@ -515,7 +515,8 @@ def _add_plan_survey(sub) -> None:
     p.add_argument("--sample-spacing", type=float, default=0.5, metavar="M",
                    help="sample interval along walks, m (default 0.5)")
     p.add_argument("--population", type=int, default=100, help="GA population (default 100)")
-    p.add_argument("--generations", type=int, default=50, help="GA generations (default 50)")
+    p.add_argument("--generations", type=int, help="GA generations (default 10, then the local "
+                   "search; 50 with --walkers, whose walks are planned given the others)")
     p.add_argument("--time-limit", type=float, default=600.0, metavar="S",
                    help="exact: stop searching after S seconds (default 600; per budget), "
                    "reporting the best walk and a proven bound on any walk's gain. A single "

@@ -571,6 +571,11 @@ def test_local_search_only_improves_and_keeps_the_walk_feasible():
     check_walk(pr, w2)
     assert val2 >= val - 1e-12
     assert iterated_local_search(pr, w, np.random.default_rng(0), rounds=5) == (w2, val2)
+    for share in (0.0, 1.0):        # ruins by cuts only, by detours only
+        w3, val3 = iterated_local_search(pr, w, np.random.default_rng(1), rounds=8,
+                                         detour_share=share)
+        check_walk(pr, w3)
+        assert val3 >= val - 1e-12 and val3 == pytest.approx(u.gain(w3), rel=1e-12)
     ex = plan(pr, "exact")
     assert val2 <= ex.gain_nats + 1e-9
     # GA's polish never loses what the generations found
@@ -578,6 +583,34 @@ def test_local_search_only_improves_and_keeps_the_walk_feasible():
     pol = plan(pr, "ga", seed=3, population=20, generations=3)
     assert pol.gain_nats >= raw.gain_nats - 1e-12
     check_walk(pr, pol.walk)
+
+
+def test_best_addition_is_the_largest_marginal_gain_of_every_addition():
+    from fpkit.survey.improve import _additions, _best_addition
+    g = grid(5, 4)
+    u = PathUtility(g, pilot_xy=np.array([[2.0, 2.0], [8.0, 6.0]]), **KW)
+    pr = SurveyProblem(g, 0, 19, 40.0, u)
+    walk = g.shortest(0, 19)
+    room = 40.0 - g.walk_length(walk)
+    cands, at = _additions(pr, walk, room)
+    assert len(cands) == len(at) > 20 and len(set(at)) > 3
+    for c, x in zip(cands, at):
+        check_walk(pr, c)
+        assert x in walk and g.walk_length(c) <= 40.0 + 1e-9
+    # brute force: the gain of each longer walk less the walk's own (the chain rule)
+    brute = u.gains(cands) - u.gain(walk)
+    dg, best = _best_addition(pr, walk, room)
+    assert dg == pytest.approx(brute.max(), rel=1e-9)
+    assert u.gain(best) - u.gain(walk) == pytest.approx(brute.max(), rel=1e-9)
+    # the per-vertex blocks are the whole conditioned matrices' diagonal blocks
+    base = u.walk_counts(walk)
+    pts = np.arange(len(base))
+    blocks = [np.array([0, 3, 7]), np.arange(20, 45), np.array([5])]
+    C, Q = u.conditioned(base, pts)
+    Cs, Qs = u.conditioned(base, pts, blocks=blocks)
+    for b, Cb, Qb in zip(blocks, Cs, Qs):
+        np.testing.assert_allclose(Cb, C[np.ix_(b, b)], rtol=1e-10, atol=1e-10)
+        np.testing.assert_allclose(Qb, Q[np.ix_(b, b)], rtol=1e-10, atol=1e-10)
 
 
 def test_survey_field_judges_walks_by_localization_error():

@@ -18,6 +18,14 @@ def plan(problem, method: str = "ga", seed: int | None = 0, **options):
     ``memory`` (traversals its bound remembers);
     ``rg``: ``depth`` (1 or 2).
     """
+    from fpkit._threads import one_blas_thread
+    # thousands of products of a few hundred rows: one BLAS thread is faster (ETB floor 1 at
+    # 200 m: GA 62 s against 100 s on two threads) and the same bits on any machine
+    with one_blas_thread():
+        return _plan(problem, method, seed, **options)
+
+
+def _plan(problem, method: str, seed: int | None, **options):
     from fpkit.errors import PlanError
     progress = options.pop("progress", False)
     if method == "greedy":

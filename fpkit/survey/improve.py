@@ -25,6 +25,8 @@ graphs the walk is returned as it is.
 
 from __future__ import annotations
 
+import weakref
+
 import numpy as np
 
 from fpkit import gp
@@ -53,21 +55,37 @@ def _closed_walks(g, x: int) -> list[list[int]]:
     return out
 
 
-def _additions(problem: SurveyProblem, walk: list[int], room: float):
-    """Walks that insert one closed walk at a first visit of a vertex, within ``room`` m."""
+_LOOPS: dict[int, tuple[weakref.ref, dict]] = {}     # id(graph) -> (the graph, its loops)
+
+
+def _loops(g, x: int) -> list[tuple[list[int], float]]:
+    """:func:`_closed_walks` at ``x`` with their lengths (m), made once per graph and vertex
+    (graphs are unhashable dataclasses: kept by identity, dropped with the graph)."""
+    ref, per_graph = _LOOPS.get(id(g), (None, None))
+    if ref is None or ref() is not g:
+        per_graph = {}
+        _LOOPS[id(g)] = (weakref.ref(g, lambda _, k=id(g): _LOOPS.pop(k, None)), per_graph)
+    if x not in per_graph:
+        per_graph[x] = [(loop, g.walk_length([x, *loop, x])) for loop in _closed_walks(g, x)]
+    return per_graph[x]
+
+
+def _additions(problem: SurveyProblem, walk: list[int], room: float
+               ) -> tuple[list[list[int]], list[int]]:
+    """Walks that insert one closed walk at a first visit of a vertex, within ``room`` m, and
+    the vertex each inserts at."""
     g = problem.graph
     seen: set = set()
-    out = []
+    out, at = [], []
     for i, x in enumerate(walk):
         if x in seen:
             continue
         seen.add(x)
-        for loop in _closed_walks(g, x):
-            path = [x, *loop, x]
-            L = g.walk_length(path)
+        for loop, L in _loops(g, x):
             if L <= room + EPS:
                 out.append(walk[:i + 1] + loop + [x] + walk[i + 1:])
-    return out
+                at.append(x)
+    return out, at
 
 
 def _shortenings(problem: SurveyProblem, walk: list[int], window: int = 8):
@@ -100,23 +118,41 @@ def _reroutes(problem: SurveyProblem, walk: list[int]):
 
 def _best_addition(problem: SurveyProblem, walk: list[int], room: float
                    ) -> tuple[float, list[int] | None]:
-    """The addition with the largest marginal gain given ``walk`` (and that gain)."""
+    """The addition with the largest marginal gain given ``walk`` (and that gain).
+
+    The additions at one vertex touch only points near it, so the covariances given the walk
+    are formed for each vertex's points only (one block per vertex, not the whole
+    neighbourhood of the walk squared), and the additions with as many new points are scored
+    as one stack of small log-determinants."""
     u = problem.utility
-    cands = _additions(problem, walk, room)
+    cands, at = _additions(problem, walk, room)
     if not cands:
         return 0.0, None
     base = u.walk_counts(walk)
     deltas = [u.walk_counts(c) - base for c in cands]
-    pts = np.flatnonzero(np.any(np.stack(deltas) > 0, axis=0))
-    C, Q = u.conditioned(base, pts)
-    where = -np.ones(len(base), np.int64)
-    where[pts] = np.arange(len(pts))
+    idxs = [np.flatnonzero(d) for d in deltas]
+    groups: dict[int, list[int]] = {}
+    for k, x in enumerate(at):
+        groups.setdefault(x, []).append(k)
+    members = [groups[x] for x in groups]
+    group_pts = [np.unique(np.concatenate([idxs[k] for k in ks])) for ks in members]
+    pts = np.unique(np.concatenate(group_pts))
+    blocks = [np.searchsorted(pts, gp_) for gp_ in group_pts]
+    Cs, Qs = u.conditioned(base, pts, blocks=blocks)
     gains = np.empty(len(cands))
-    for k, d in enumerate(deltas):
-        idx = np.flatnonzero(d)
-        loc = where[idx]
-        noise = np.diag(u.noise / d[idx])
-        gains[k] = gp.gaussian_mi(C[np.ix_(loc, loc)] + noise, Q[np.ix_(loc, loc)] + noise)
+    for ks, gpts, C, Q in zip(members, group_pts, Cs, Qs):
+        by_size: dict[int, list[int]] = {}
+        for k in ks:
+            by_size.setdefault(len(idxs[k]), []).append(k)
+        for m, same in by_size.items():
+            loc = np.searchsorted(gpts, np.stack([idxs[k] for k in same]))   # (b, m)
+            noise = u.noise / np.stack([deltas[k][idxs[k]] for k in same])    # (b, m)
+            diag = np.arange(m)
+            p = C[loc[:, :, None], loc[:, None, :]]
+            q = Q[loc[:, :, None], loc[:, None, :]]
+            p[:, diag, diag] += noise
+            q[:, diag, diag] += noise
+            gains[same] = gp.gaussian_mi(p, q)
     k = int(np.argmax(gains))
     return float(gains[k]), cands[k]
 
@@ -146,7 +182,7 @@ def improve_walk(problem: SurveyProblem, walk, *, max_rounds: int = 200, swaps: 
         room = B - g.walk_length(walk)
         dg, added = _best_addition(problem, walk, room)
         if added is not None and dg > tol:
-            walk, gain = added, u.gain(added)
+            walk, gain = added, gain + dg       # the chain rule: no re-scoring of the walk
             continue
         best = (gain + tol, None)
         short = _shortenings(problem, walk)
@@ -165,16 +201,23 @@ def improve_walk(problem: SurveyProblem, walk, *, max_rounds: int = 200, swaps: 
                     best = (float(vals[k] + dg), w2)
         if best[1] is None:
             break
-        walk, gain = best[1], u.gain(best[1])
-    return walk, gain
+        walk, gain = best[1], best[0]
+    return walk, u.gain(walk)
 
 
 def iterated_local_search(problem: SurveyProblem, walk, rng: np.random.Generator, *,
-                          rounds: int = 20, tol: float = 1e-9) -> tuple[list[int], float]:
-    """Iterated local search: ``rounds`` times, cut a random stretch of the best walk so far
-    short (a shortest path between two of its vertices 3-12 steps apart: the ruin), hill-climb
-    the result (:func:`improve_walk`: the recreate) and keep it when it gains more."""
-    g = problem.graph
+                          rounds: int = 20, tol: float = 1e-9, ruin: int = 12,
+                          detour_share: float = 0.5) -> tuple[list[int], float]:
+    """Iterated local search: ``rounds`` times, ruin the best walk so far, hill-climb the
+    result (:func:`improve_walk`: the recreate) and keep it when it gains more.
+
+    The ruin replaces a random stretch of the walk (its ends 3 to ``ruin`` steps apart): by
+    a shortest path between its ends (a cut, which frees length for the recreate), or, in a
+    ``detour_share`` of the rounds, by shortest paths through a random vertex off the
+    stretch that the budget allows (a detour, which moves the walk to another part of the
+    floor: a local optimum that loops round one block is left for the loop round another,
+    which no cut-and-add sequence reaches while every step must gain)."""
+    g, B = problem.graph, problem.budget_m
     best, best_gain = improve_walk(problem, walk, tol=tol)
     if not problem.utility.lattice:
         return best, best_gain
@@ -182,8 +225,17 @@ def iterated_local_search(problem: SurveyProblem, walk, rng: np.random.Generator
         if len(best) < 5:
             break
         i = int(rng.integers(0, len(best) - 3))
-        j = min(len(best) - 1, i + int(rng.integers(3, 13)))
-        ruined = best[:i] + g.shortest(best[i], best[j]) + best[j + 1:]
+        j = min(len(best) - 1, i + int(rng.integers(3, max(4, ruin + 1))))
+        a, b = best[i], best[j]
+        seg = g.shortest(a, b)
+        if rng.random() < detour_share:
+            room = B - g.walk_length(best) + g.walk_length(best[i:j + 1])
+            via = np.flatnonzero(g.dist[a] + g.dist[:, b] <= room + EPS)
+            via = np.setdiff1d(via, best[i:j + 1])
+            if len(via):
+                v = int(via[rng.integers(len(via))])
+                seg = g.shortest(a, v) + g.shortest(v, b)[1:]
+        ruined = best[:i] + seg + best[j + 1:]
         w, val = improve_walk(problem, ruined, tol=tol)
         if val > best_gain + tol:
             best, best_gain = w, val

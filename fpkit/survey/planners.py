@@ -227,13 +227,15 @@ def greedy_plus(problem: SurveyProblem, batch: int = 16) -> Plan:
 @dataclass
 class GAParams:
     """GA settings. Tournaments of 10 and 90% of the offspring mutated are Table 3.2's; the
-    population of 100 is one of Table 3.2's two (100 and 200); 50 generations is the setting of
-    the thesis's later comparisons (Sec. 4.3.5: 50 for Area One, 100 for Area Two), where
-    Table 3.2 runs 5 (:meth:`table_3_2`). The other fields are the choices the thesis leaves
-    open (module docstring)."""
+    population of 100 is one of Table 3.2's two (100 and 200). The thesis's later comparisons
+    run 50 generations (Sec. 4.3.5: 50 for Area One, 100 for Area Two) and Table 3.2 runs 5
+    (:meth:`table_3_2`); fpkit's default runs 10 and spends the time on the local search
+    (``polish``, then ``ils_rounds`` from each of ``ils_starts`` distinct polished walks),
+    which finds more than further generations do. The other fields are the choices the
+    thesis leaves open (module docstring)."""
 
     population: int = 100
-    generations: int = 50
+    generations: int = 10
     tournament: int = 10
     mutation_share: float = 0.9
     pairs: int | None = None          # crossovers per generation (default: population)
@@ -241,7 +243,9 @@ class GAParams:
     elite_share: float = 0.1          # parents kept ahead of the offspring in each update
     immigrant_share: float = 0.2      # fresh Alg. 2 walks added to the offspring each generation
     polish: int = 3                   # best final walks hill-climbed (fpkit.survey.improve)
-    ils_rounds: int = 20              # then ruin-and-recreate rounds on the best (0: none)
+    ils_rounds: int = 40              # then ruin-and-recreate rounds on each start (0: none)
+    ils_starts: int = 1               # distinct polished walks the ruin-and-recreate starts from
+    ils_ruin: int = 12                # most steps one ruin cuts short
 
     @classmethod
     def table_3_2(cls, population: int = 100) -> GAParams:
@@ -407,18 +411,23 @@ def ga(problem: SurveyProblem, params: GAParams = GAParams(), seed: int | None =
     if params.polish and not given:
         from fpkit.survey.improve import improve_walk, iterated_local_search
         order = np.argsort(fit)[::-1][:params.polish]
+        polished: dict[float, list[int]] = {}      # local optima by gain, best first
         for i in order:
             w, val = improve_walk(problem, pop[i])
+            polished.setdefault(round(val, 10), w)
             if val > fit[k] + 1e-12:
                 pop.append(w)
                 fit.append(val)
                 k = len(pop) - 1
         if params.ils_rounds:
-            w, val = iterated_local_search(problem, pop[k], rng, rounds=params.ils_rounds)
-            if val > fit[k] + 1e-12:
-                pop.append(w)
-                fit.append(val)
-                k = len(pop) - 1
+            starts = [polished[v] for v in sorted(polished, reverse=True)][:params.ils_starts]
+            for w0 in starts:
+                w, val = iterated_local_search(problem, w0, rng, rounds=params.ils_rounds,
+                                               ruin=params.ils_ruin)
+                if val > fit[k] + 1e-12:
+                    pop.append(w)
+                    fit.append(val)
+                    k = len(pop) - 1
         history.append(fit[k] - base)
     gain = fit[k] - base
     return Plan("ga", [pop[k]], u.base_nats + fit[k], gain, [_walk_len(g, pop[k])],
@@ -431,7 +440,7 @@ def ga(problem: SurveyProblem, params: GAParams = GAParams(), seed: int | None =
 
 def plan_walkers(graph: FloorGraph, utility: PathUtility, starts: list[int],
                  budgets: list[float], depots: list[int], *, method: str = "joint-ga",
-                 params: GAParams = GAParams(), seed: int | None = 0, rounds: int = 3) -> Plan:
+                 params: GAParams | None = None, seed: int | None = 0, rounds: int = 3) -> Plan:
     """Walks for N walkers from ``starts`` with their ``budgets``, each ending at any of
     ``depots``, maximising the joint utility (5.2.1).
 
@@ -444,6 +453,8 @@ def plan_walkers(graph: FloorGraph, utility: PathUtility, starts: list[int],
     """
     if len(starts) != len(budgets):
         raise PlanError(f"{len(starts)} walkers but {len(budgets)} budgets")
+    if params is None:      # a walk planned given the others gets no local search
+        params = GAParams(generations=50)
     t0 = time.perf_counter()
     problems = [SurveyProblem(graph, s, None, b, utility, ends=tuple(depots))
                 for s, b in zip(starts, budgets)]

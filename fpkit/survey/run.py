@@ -371,7 +371,7 @@ def plan_survey(*, budget_m: float | str | list[float] | None,
                 method: str = "ga", walkers: int = 1, budgets: list[float] | None = None,
                 depots: list[str] | None = None, spacing_m: float = 2.5,
                 sample_m: float = 0.5, seed: int = 0, population: int = 100,
-                generations: int = 50, time_limit_s: float = 600.0,
+                generations: int | None = None, time_limit_s: float = 600.0,
                 score_file: str | os.PathLike | None = None,
                 config: CampaignConfig | None = None, overwrite: bool = False,
                 progress: bool | None = False) -> SurveyResult:
@@ -431,10 +431,12 @@ def plan_survey(*, budget_m: float | str | list[float] | None,
         if len(bl) != walkers:
             raise SurveyError(f"--walkers {walkers} needs {walkers} budgets, got {len(bl)}")
         starts = [dep[i % len(dep)] for i in range(walkers)]
+        # walkers planned given the others get no local search: the GA's own 50 generations
         result = plan_walkers(graph, u, starts, bl, dep, method=planner,
-                              params=GAParams(population, generations), seed=seed)
+                              params=GAParams(population, generations or 50), seed=seed)
     else:
         method = planner
+        generations = generations or GAParams().generations
         opts = {"ga": dict(population=population, generations=generations),
                 "exact": dict(time_limit_s=time_limit_s), "greedy": {}, "greedy-plus": {},
                 "rg": {}}[method]

@@ -163,13 +163,15 @@ class PathUtility:
             c[b] += 1
         return c
 
-    def conditioned(self, counts: np.ndarray, points: np.ndarray
-                    ) -> tuple[np.ndarray, np.ndarray]:
+    def conditioned(self, counts: np.ndarray, points: np.ndarray, blocks=None):
         """``Sigma_PP|D,S`` and ``Sigma_PP|V,D,S`` over universe points ``points`` (lattice
         graphs), given a walk's samples ``S`` as a count vector over the universe (``c``
         samples at one point: noise ``sn2 / c``): one Cholesky factor of the walk's block and
         two triangular solves, so the marginal gain of further samples at ``points`` is a
-        small log-determinant read from them."""
+        small log-determinant read from them.
+
+        ``blocks`` (a list of index arrays into ``points``): only those diagonal blocks of
+        the two matrices, as two lists, rather than the whole ``P x P`` matrices."""
         idx = np.flatnonzero(counts)
         pts = np.asarray(points, np.int64)
         out = []
@@ -178,7 +180,10 @@ class PathUtility:
             A[np.diag_indices_from(A)] += self.noise / counts[idx]
             L = cholesky(A, lower=True, check_finite=False)
             X = solve_triangular(L, M[np.ix_(idx, pts)], lower=True, check_finite=False)
-            out.append(M[np.ix_(pts, pts)] - X.T @ X)
+            if blocks is None:
+                out.append(M[np.ix_(pts, pts)] - X.T @ X)
+            else:
+                out.append([M[np.ix_(pts[b], pts[b])] - X[:, b].T @ X[:, b] for b in blocks])
         return out[0], out[1]
 
     # ---- scoring ------------------------------------------------------------------------------
