@@ -37,6 +37,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from fpkit._threads import one_blas_thread
 from fpkit.errors import PlanError  # noqa: F401 (re-exported)
 from fpkit.progress import progress_bar
 from fpkit.survey.graph import EPS, FloorGraph
@@ -451,6 +452,14 @@ def plan_walkers(graph: FloorGraph, utility: PathUtility, starts: list[int],
     block-coordinate ascent: each walker re-planned by GA given all the others (seeded with its
     current walk, so the joint utility never decreases) until a round improves nothing.
     """
+    with one_blas_thread():         # many small products, as in fpkit.survey.plan
+        return _plan_walkers(graph, utility, starts, budgets, depots, method=method,
+                             params=params, seed=seed, rounds=rounds)
+
+
+def _plan_walkers(graph: FloorGraph, utility: PathUtility, starts: list[int],
+                  budgets: list[float], depots: list[int], *, method: str,
+                  params: GAParams | None, seed: int | None, rounds: int) -> Plan:
     if len(starts) != len(budgets):
         raise PlanError(f"{len(starts)} walkers but {len(budgets)} budgets")
     if params is None:      # a walk planned given the others gets no local search
