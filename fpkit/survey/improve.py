@@ -29,9 +29,9 @@ import weakref
 
 import numpy as np
 
-from fpkit import gp
 from fpkit.survey.graph import EPS
 from fpkit.survey.problem import SurveyProblem
+from fpkit.survey.utility import stacked_gain
 
 
 def _closed_walks(g, x: int) -> list[list[int]]:
@@ -134,7 +134,7 @@ def _best_addition(problem: SurveyProblem, walk: list[int], room: float
     groups: dict[int, list[int]] = {}
     for k, x in enumerate(at):
         groups.setdefault(x, []).append(k)
-    members = [groups[x] for x in groups]
+    members = list(groups.values())
     group_pts = [np.unique(np.concatenate([idxs[k] for k in ks])) for ks in members]
     pts = np.unique(np.concatenate(group_pts))
     blocks = [np.searchsorted(pts, gp_) for gp_ in group_pts]
@@ -144,15 +144,10 @@ def _best_addition(problem: SurveyProblem, walk: list[int], room: float
         by_size: dict[int, list[int]] = {}
         for k in ks:
             by_size.setdefault(len(idxs[k]), []).append(k)
-        for m, same in by_size.items():
+        for same in by_size.values():
             loc = np.searchsorted(gpts, np.stack([idxs[k] for k in same]))   # (b, m)
             noise = u.noise / np.stack([deltas[k][idxs[k]] for k in same])    # (b, m)
-            diag = np.arange(m)
-            p = C[loc[:, :, None], loc[:, None, :]]
-            q = Q[loc[:, :, None], loc[:, None, :]]
-            p[:, diag, diag] += noise
-            q[:, diag, diag] += noise
-            gains[same] = gp.gaussian_mi(p, q)
+            gains[same] = stacked_gain(C, Q, loc, noise)
     k = int(np.argmax(gains))
     return float(gains[k]), cands[k]
 

@@ -225,6 +225,11 @@ def greedy_plus(problem: SurveyProblem, batch: int = 16) -> Plan:
 # genetic algorithm (Sec. 3.2.2)
 
 
+# a walker planned given the others gets no local search (ga's polish), so the GA runs the
+# thesis's 50 generations (Sec. 4.3.5) there rather than GAParams' default
+WALKER_GENERATIONS = 50
+
+
 @dataclass
 class GAParams:
     """GA settings. Tournaments of 10 and 90% of the offspring mutated are Table 3.2's; the
@@ -412,7 +417,7 @@ def ga(problem: SurveyProblem, params: GAParams = GAParams(), seed: int | None =
     if params.polish and not given:
         from fpkit.survey.improve import improve_walk, iterated_local_search
         order = np.argsort(fit)[::-1][:params.polish]
-        polished: dict[float, list[int]] = {}      # local optima by gain, best first
+        polished: dict[float, list[int]] = {}      # distinct local optima, keyed by gain
         for i in order:
             w, val = improve_walk(problem, pop[i])
             polished.setdefault(round(val, 10), w)
@@ -462,8 +467,8 @@ def _plan_walkers(graph: FloorGraph, utility: PathUtility, starts: list[int],
                   params: GAParams | None, seed: int | None, rounds: int) -> Plan:
     if len(starts) != len(budgets):
         raise PlanError(f"{len(starts)} walkers but {len(budgets)} budgets")
-    if params is None:      # a walk planned given the others gets no local search
-        params = GAParams(generations=50)
+    if params is None:
+        params = GAParams(generations=WALKER_GENERATIONS)
     t0 = time.perf_counter()
     problems = [SurveyProblem(graph, s, None, b, utility, ends=tuple(depots))
                 for s, b in zip(starts, budgets)]

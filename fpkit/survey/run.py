@@ -37,6 +37,7 @@ from fpkit.survey.graph import (
 )
 from fpkit.survey.methods import survey_method
 from fpkit.survey.planners import (
+    WALKER_GENERATIONS,
     GAParams,
     Plan,
     PlanError,
@@ -431,9 +432,9 @@ def plan_survey(*, budget_m: float | str | list[float] | None,
         if len(bl) != walkers:
             raise SurveyError(f"--walkers {walkers} needs {walkers} budgets, got {len(bl)}")
         starts = [dep[i % len(dep)] for i in range(walkers)]
-        # walkers planned given the others get no local search: the GA's own 50 generations
         result = plan_walkers(graph, u, starts, bl, dep, method=planner,
-                              params=GAParams(population, generations or 50), seed=seed)
+                              params=GAParams(population, generations or WALKER_GENERATIONS),
+                              seed=seed)
     else:
         method = planner
         generations = generations or GAParams().generations

@@ -57,6 +57,19 @@ def walk_samples(graph: FloorGraph, walk, spacing_m: float = 0.5) -> np.ndarray:
     return a[k] + t * (b[k] - a[k])
 
 
+def stacked_gain(c: np.ndarray, q: np.ndarray, loc: np.ndarray, noise: np.ndarray
+                 ) -> np.ndarray:
+    """Gains (nats) of ``b`` sample sets of ``m`` points each, as one stack: ``loc`` (b, m)
+    indexes the points in ``c`` (their covariance not given the field) and ``q`` (given it),
+    ``noise`` (b, m) is each sample's noise variance (dBm^2)."""
+    diag = np.arange(loc.shape[1])
+    p1 = c[loc[:, :, None], loc[:, None, :]]
+    p2 = q[loc[:, :, None], loc[:, None, :]]
+    p1[:, diag, diag] += noise
+    p2[:, diag, diag] += noise
+    return gp.gaussian_mi(p1, p2)
+
+
 class PathUtility:
     """Scores walks on a floor graph by (3.1.8).
 
@@ -163,7 +176,8 @@ class PathUtility:
             c[b] += 1
         return c
 
-    def conditioned(self, counts: np.ndarray, points: np.ndarray, blocks=None):
+    def conditioned(self, counts: np.ndarray, points: np.ndarray,
+                    blocks: list[np.ndarray] | None = None):
         """``Sigma_PP|D,S`` and ``Sigma_PP|V,D,S`` over universe points ``points`` (lattice
         graphs), given a walk's samples ``S`` as a count vector over the universe (``c``
         samples at one point: noise ``sn2 / c``): one Cholesky factor of the walk's block and
@@ -234,15 +248,10 @@ class PathUtility:
                 continue
             idx = np.flatnonzero(c)
             todo.setdefault(len(idx), []).append((i, idx, c[idx]))
-        for k, items in todo.items():
+        for items in todo.values():
             idx = np.stack([it[1] for it in items])
             noise = self.noise / np.stack([it[2] for it in items]).astype(float)
-            diag = np.arange(k)
-            p = self.C_D[idx[:, :, None], idx[:, None, :]]
-            q = self.C_VD[idx[:, :, None], idx[:, None, :]]
-            p[:, diag, diag] += noise
-            q[:, diag, diag] += noise
-            g = gp.gaussian_mi(p, q)
+            g = stacked_gain(self.C_D, self.C_VD, idx, noise)
             self.stats["factorised"] += len(items)
             for (i, _, _), val in zip(items, g):
                 out[i] = float(val)
