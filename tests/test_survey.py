@@ -613,6 +613,29 @@ def test_best_addition_is_the_largest_marginal_gain_of_every_addition():
         np.testing.assert_allclose(Qb, Q[np.ix_(b, b)], rtol=1e-10, atol=1e-10)
 
 
+def test_gain_changes_equal_rescoring_walks_that_drop_and_add_samples():
+    from fpkit.survey.improve import _reroutes, _shortenings
+    g = grid(5, 4)
+    u = PathUtility(g, pilot_xy=np.array([[2.0, 2.0], [8.0, 6.0]]), **KW)
+    pr = SurveyProblem(g, 0, 0, 60.0, u)
+    # a walk with a U-turn, a detour and a revisited stretch, so every kind of change occurs
+    walk = [0, 1] + g.shortest(0, 13) + g.shortest(13, 2)[1:] + g.shortest(2, 0)[1:]
+    assert g.is_walk(walk)
+    others = _shortenings(pr, walk) + _reroutes(pr, walk) + [g.shortest(0, 19), [0, 1, 0]]
+    assert len(others) > 10
+    base = u.walk_counts(walk)
+    new = [u.walk_counts(w) for w in others]
+    # some samples only removed, some only added, some both
+    kinds = {(bool((c < base).any()), bool((c > base).any())) for c in new}
+    assert {(True, False), (True, True)} <= kinds
+    got = u.gain_changes(base, new)
+    np.testing.assert_allclose(got, u.gains(others) - u.gain(walk), rtol=1e-9, atol=1e-10)
+    # more samples never lose information; the walk itself changes nothing
+    assert u.gain_changes(base, [base + 1, base])[0] > 0
+    assert u.gain_changes(base, [base])[0] == 0.0
+    assert u.gain_changes(base, []).shape == (0,)
+
+
 def test_survey_field_judges_walks_by_localization_error():
     from fpkit.survey.evaluate import SurveyField, random_walk
     g = grid(5, 4)

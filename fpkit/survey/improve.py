@@ -14,8 +14,10 @@ Moves, tried in this order in every round:
 2. **Swap**: shorten the walk somewhere (replace a stretch by a shortest path: a spur, a
    U-turn or a detour removed) and spend what it frees on the best addition elsewhere; or
    **reroute** a stretch ``x -> y -> z`` through another common neighbour of ``x`` and ``z``
-   (same length). The shortened walks are scored in one batch and the few best are tried
-   with every addition that fits.
+   (same length). The shortened and rerouted walks are scored together from the walk's own
+   conditioning (the samples each drops and adds: two small determinants per walk,
+   :meth:`fpkit.survey.utility.PathUtility.gain_changes`), and the few best shortenings are
+   tried with every addition that fits.
 
 The search stops when no move improves the walk by more than ``tol`` nats, or after
 ``max_rounds``. It needs a lattice graph (every edge a whole number of sample spacings; the
@@ -152,7 +154,7 @@ def _best_addition(problem: SurveyProblem, walk: list[int], room: float
     return float(gains[k]), cands[k]
 
 
-def improve_walk(problem: SurveyProblem, walk, *, max_rounds: int = 200, swaps: int = 6,
+def improve_walk(problem: SurveyProblem, walk, *, max_rounds: int = 200, swaps: int = 3,
                  tol: float = 1e-9) -> tuple[list[int], float]:
     """Hill-climb ``walk`` (module docstring); returns the improved walk and its gain (nats).
 
@@ -182,13 +184,15 @@ def improve_walk(problem: SurveyProblem, walk, *, max_rounds: int = 200, swaps: 
         best = (gain + tol, None)
         short = _shortenings(problem, walk)
         rer = _reroutes(problem, walk)
+        # both scored from the walk's own conditioning (PathUtility.gain_changes)
+        vals = gain + u.gain_changes(u.walk_counts(walk),
+                                     [u.walk_counts(w) for w in short + rer])
         if rer:
-            vals = u.gains(rer)
-            k = int(np.argmax(vals))
-            if vals[k] > best[0]:
-                best = (float(vals[k]), rer[k])
+            k = int(np.argmax(vals[len(short):]))
+            if vals[len(short) + k] > best[0]:
+                best = (float(vals[len(short) + k]), rer[k])
         if short:
-            vals = u.gains(short)
+            vals = vals[:len(short)]
             for k in np.argsort(-vals)[:swaps]:
                 w = short[int(k)]
                 dg, w2 = _best_addition(problem, w, B - g.walk_length(w))

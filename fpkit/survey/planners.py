@@ -249,8 +249,8 @@ class GAParams:
     elite_share: float = 0.1          # parents kept ahead of the offspring in each update
     immigrant_share: float = 0.2      # fresh Alg. 2 walks added to the offspring each generation
     polish: int = 3                   # best final walks hill-climbed (fpkit.survey.improve)
-    ils_rounds: int = 40              # then ruin-and-recreate rounds on each start (0: none)
-    ils_starts: int = 1               # distinct polished walks the ruin-and-recreate starts from
+    ils_rounds: int = 30              # then ruin-and-recreate rounds on each start (0: none)
+    ils_starts: int = 3               # distinct polished walks the ruin-and-recreate starts from
     ils_ruin: int = 12                # most steps one ruin cuts short
 
     @classmethod

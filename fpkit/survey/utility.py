@@ -200,6 +200,38 @@ class PathUtility:
                 out.append([M[np.ix_(pts[b], pts[b])] - X[:, b].T @ X[:, b] for b in blocks])
         return out[0], out[1]
 
+    def gain_changes(self, counts: np.ndarray, others: list[np.ndarray]) -> np.ndarray:
+        """``gain(other) - gain(counts)`` (nats) for each count vector in ``others`` (lattice
+        graphs), all from one conditioning on ``counts``: samples added, removed or both.
+
+        With ``W`` the diagonal of sample precisions (``c / sn2`` per universe point), the
+        gain is ``1/2 ln|I + Sigma_D W| - 1/2 ln|I + Sigma_V,D W|``; changing ``W`` by
+        ``Delta`` on the points ``K`` whose counts differ multiplies each determinant by
+        ``|I + Delta_K Sigma_KK|S|`` (the matrix determinant lemma), ``Sigma|S`` the covariance
+        given the current samples (:meth:`conditioned`). So a walk that drops one stretch and
+        gains another is scored by two ``|K| x |K|`` determinants rather than by factorising
+        its own samples."""
+        if not others:
+            return np.zeros(0)
+        counts = np.asarray(counts)
+        diffs = [np.flatnonzero(o != counts) for o in others]
+        if not any(len(d) for d in diffs):
+            return np.zeros(len(others))
+        pts = np.unique(np.concatenate(diffs))
+        c1, c2 = self.conditioned(counts, pts)
+        out = np.zeros(len(others))
+        by_size: dict[int, list[int]] = {}
+        for i, d in enumerate(diffs):
+            if len(d):
+                by_size.setdefault(len(d), []).append(i)
+        for m, same in by_size.items():
+            loc = np.searchsorted(pts, np.stack([diffs[i] for i in same]))          # (b, m)
+            delta = np.stack([others[i][diffs[i]] - counts[diffs[i]] for i in same]) / self.noise
+            sel = (loc[:, :, None], loc[:, None, :])
+            ld = [np.linalg.slogdet(np.eye(m) + delta[:, :, None] * c[sel])[1] for c in (c1, c2)]
+            out[same] = 0.5 * (ld[0] - ld[1])
+        return out
+
     # ---- scoring ------------------------------------------------------------------------------
     def _gain_from(self, c1: np.ndarray, c2: np.ndarray, noise: np.ndarray) -> float:
         return gp.gaussian_mi(c1 + np.diag(noise), c2 + np.diag(noise))
