@@ -141,12 +141,31 @@ def campaign_facts(campaign: Path, buildings: list[str]) -> dict:
             "upload_mib": sizes / 2**20, "largest_floor_uploads": int(per_floor.max())}
 
 
+def _same_column(x, y) -> bool:
+    """Two Arrow columns equal value for value (NaN equal to NaN, nulls in the same rows)."""
+    import numpy as np
+    import pyarrow as pa
+    if x.type != y.type or len(x) != len(y):
+        return False
+    if x.equals(y):
+        return True
+    if not pa.types.is_floating(x.type):
+        return False
+    x, y = x.combine_chunks(), y.combine_chunks()
+    return (np.array_equal(x.is_null().to_numpy(zero_copy_only=False),
+                           y.is_null().to_numpy(zero_copy_only=False))
+            and np.array_equal(x.to_numpy(zero_copy_only=False),
+                               y.to_numpy(zero_copy_only=False), equal_nan=True))
+
+
 def compare(a: Path, b: Path) -> list[str]:
-    """Tables of two datasets that differ (run timestamps aside), and the models."""
+    """Tables of two datasets that differ (run timestamps aside), and the models.
+
+    Compared one column at a time in Arrow, so memory is one column of each campaign (a
+    whole-table comparison in pandas took 21 GB at 200 buildings)."""
     import pickle
 
     import numpy as np
-    import pandas as pd
 
     from fpkit.io import dataset as dsio
     bad = []
@@ -154,13 +173,11 @@ def compare(a: Path, b: Path) -> list[str]:
                  "validity", "fingerprints", "fingerprint_rss", "scores"):
         if not (a / name).exists() and not (b / name).exists():
             continue
-        x = dsio.read_table(a, name).drop(columns=["ingested_at_ms", "quarantined_at_ms"],
-                                          errors="ignore")
-        y = dsio.read_table(b, name).drop(columns=["ingested_at_ms", "quarantined_at_ms"],
-                                          errors="ignore")
-        try:
-            pd.testing.assert_frame_equal(x, y, check_exact=True)
-        except AssertionError:
+        ta, tb = dsio.open_table(a, name), dsio.open_table(b, name)
+        cols = [c for c in ta.schema.names if c not in ("ingested_at_ms", "quarantined_at_ms")]
+        if ta.schema != tb.schema or ta.count_rows() != tb.count_rows() or not all(
+                _same_column(ta.to_table(columns=[c]).column(c),
+                             tb.to_table(columns=[c]).column(c)) for c in cols):
             bad.append(name)
     ma = pickle.loads((a / "bench-model.pkl").read_bytes())
     mb = pickle.loads((b / "bench-model.pkl").read_bytes())
