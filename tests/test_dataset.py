@@ -411,3 +411,27 @@ def test_tables_staged_by_other_writers_replace_whole_or_not_at_all(demo_copy):
             raise RuntimeError("worker failed")
     pd.testing.assert_frame_equal(read_table(ds, "fingerprints"), part.reset_index(drop=True))
     assert not list(ds.glob(".staging-*"))
+
+
+def test_files_staged_by_others_are_adopted_filtered_or_refused(tmp_path):
+    """Files a worker writes into a transaction's append folder join the table on commit
+    (``adopt``); ``filter_staged`` keeps a file's rows of the given submissions only (the file
+    goes when none is left); a file that is not there is refused by name."""
+    write_tree(tmp_path / "t", [pack(i) for i in range(2)])
+    ingest([tmp_path / "t"], tmp_path / "ds")
+    wifi = read_table(tmp_path / "ds", "wifi")
+    ids = sorted(wifi["submission_id"].unique())
+    extra = pa.Table.from_pandas(wifi, preserve_index=False)
+    with dsio.transaction(tmp_path / "ds") as txn:
+        w = dsio.TableWriter(txn.append_dir, f"{txn.run}-u000000")
+        w.write(TABLES["wifi"], extra)
+        files = w.close()
+        assert files and all(f.startswith("wifi/") for f in files)
+        t = TABLES["wifi"]
+        kept = [f for f in files if dsio.filter_staged(txn.append_dir / f, t, {ids[0]})]
+        assert all(not (txn.append_dir / f).exists() for f in set(files) - set(kept))
+        txn.adopt(kept)
+        with pytest.raises(dsio.DatasetError, match="staged file wifi/nowhere.parquet"):
+            txn.adopt(["wifi/nowhere.parquet"])
+    after = read_table(tmp_path / "ds", "wifi")
+    assert len(after) == len(wifi) + (wifi["submission_id"] == ids[0]).sum()

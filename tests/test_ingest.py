@@ -1,5 +1,6 @@
 """fpkit ingest: tables, errors, idempotence, increments, conflicts and crash safety."""
 
+import dataclasses
 import json
 import math
 import os
@@ -7,6 +8,7 @@ import os
 import numpy as np
 import pandas as pd
 import pyarrow.dataset as pads
+import pyarrow.parquet as pq
 import pytest
 
 from fpkit.cli import main
@@ -438,3 +440,38 @@ def test_decoding_units_group_files_in_order_and_keep_streams_apart(tmp_path, mo
     assert len(subs) == 4 and subs["submission_id"].is_unique
     wifi = read_table(tmp_path / "ds", "wifi")
     assert wifi.groupby("submission_id").size().eq(12).all()   # the first version's rows only
+
+
+def test_decoded_rows_are_staged_by_the_decoder_and_copies_filtered_out(tmp_path):
+    """A unit's decoder writes its batches' rows as files in the transaction's append folder
+    (what a Dask worker does), so only file names go back; the writer adopts them, and a batch
+    holding a copy of a submission already in the dataset has the copy's rows filtered out of
+    its files."""
+    import fpkit.io.ingestion as ing
+    from fpkit.io.sources import Limits, discover
+    write_tree(tmp_path / "a", [pack(i) for i in range(3)])
+    first = ingest([tmp_path / "a"], tmp_path / "ds")
+    assert first.rows["wifi"] == 3 * 12
+    # what a decoder returns: staged file names and row counts, no tables
+    found, _ = discover([tmp_path / "a"])
+    staging = tmp_path / "staging"
+    [unit] = ing._units(found, Limits(), 0)
+    [d] = ing._decode_unit(dataclasses.replace(unit, staging=str(staging), run="r-u000000"))
+    assert d.tables == () and d.table_rows == {"wifi": 36, "imu": d.table_rows["imu"],
+                                                "phone_steps": d.table_rows["phone_steps"]}
+    assert d.staged and all((staging / rel).is_file() for rel in d.staged)
+    assert sum(pq.read_table(staging / rel).num_rows for rel in d.staged
+               if rel.startswith("wifi/")) == 36
+    # one batch: a copy of upload 1 (already in the dataset) and a new upload 7
+    write_tree(tmp_path / "b", [pack(1), pack(7)])
+    rep = ingest([tmp_path / "b"], tmp_path / "ds")
+    assert (rep.new_submissions, rep.already_ingested + rep.duplicates_merged) == (1, 1)
+    assert rep.rows["wifi"] == 12
+    wifi = read_table(tmp_path / "ds", "wifi")
+    assert len(wifi) == 4 * 12 and wifi.groupby("submission_id").size().eq(12).all()
+    assert not list((tmp_path / "ds").glob(".staging-*"))
+    # a batch of copies only leaves no file behind
+    n_files = len(list((tmp_path / "ds" / "wifi").rglob("*.parquet")))
+    rep = ingest([tmp_path / "b"], tmp_path / "ds")
+    assert rep.new_submissions == 0 and rep.rows["wifi"] == 0
+    assert len(list((tmp_path / "ds" / "wifi").rglob("*.parquet"))) == n_files

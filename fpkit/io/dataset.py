@@ -364,6 +364,24 @@ def _encoding_options(schema: pa.Schema) -> dict:
     return {"use_dictionary": strings, "column_encoding": floats}
 
 
+def filter_staged(f: Path, table: Table, keep, *, compression: str = "zstd",
+                  row_group_rows: int = 131_072) -> int:
+    """Keep only the rows of the staged file ``f`` of ``table`` whose ``submission_id`` is in
+    ``keep``: rewritten in place with the encoding :class:`TableWriter` gives its files, or
+    deleted when no row is left. Returns the rows kept."""
+    data = pq.read_table(f, schema=table.schema)
+    kept = data.filter(pc.is_in(data.column("submission_id"),
+                                pa.array(sorted(keep), pa.string())))
+    if kept.num_rows == data.num_rows:
+        return kept.num_rows
+    if kept.num_rows:
+        pq.write_table(kept, f, compression=compression, row_group_size=row_group_rows,
+                       **_encoding_options(table.schema))
+    else:
+        f.unlink()
+    return kept.num_rows
+
+
 class TableWriter:
     """Buffers rows of one run per table and partition, writes row groups into a staging folder.
 
@@ -487,6 +505,7 @@ class Transaction:
         self.staging = self.path / self.staging_name
         self.staging.mkdir(parents=True)
         self.appends = TableWriter(self.staging / "append", self.run)
+        self.adopted: list[str] = []       # appended files others wrote into append_dir
         self.replaced: dict[str, pa.Table] = {}
         self.staged: set[str] = set()      # replaced by files others wrote into replace_dir
         self.files: dict[str, bytes] = {}
@@ -512,6 +531,22 @@ class Transaction:
         self.replaced[table.name] = data
 
     @property
+    def append_dir(self) -> Path:
+        """Where new files of appended tables are staged: a :class:`TableWriter` with this
+        folder and a run name of its own (e.g. on a worker that shares the file system)
+        writes ``<table>/<building>/<floor>/`` files below it, and :meth:`adopt` adds them
+        to the commit."""
+        return self.staging / "append"
+
+    def adopt(self, files: list[str]) -> None:
+        """Add files written under :attr:`append_dir` (paths relative to it, as
+        :meth:`TableWriter.close` returns them) to the tables they are in."""
+        for rel in files:
+            if not (self.append_dir / rel).is_file():
+                raise DatasetError(f"{self.path}: staged file {rel} is missing")
+        self.adopted.extend(files)
+
+    @property
     def replace_dir(self) -> Path:
         """Where the new versions of replaced tables are staged: ``<table>/<building>/<floor>/``
         files below it (:class:`TableWriter` with this folder and a run name of its own, e.g.
@@ -532,7 +567,7 @@ class Transaction:
 
     def commit(self, extra_manifest: dict | None = None) -> None:
         """Make the staged changes the dataset, atomically as far as readers of tables go."""
-        moves = self.appends.close()
+        moves = self.appends.close() + self.adopted
         written = {m.split("/")[0] for m in moves}
         for name in sorted(self.appends.touched - written):
             if not (self.path / name).is_dir() or not any((self.path / name).rglob("*.parquet")):

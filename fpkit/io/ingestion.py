@@ -10,6 +10,7 @@ buffers, not by the number of files.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import hashlib
 import logging
 import os
@@ -20,7 +21,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import pyarrow as pa
-import pyarrow.compute as pc
 from tqdm.auto import tqdm
 
 from fpkit.engine import Engine, LocalEngine, open_engine
@@ -52,6 +52,7 @@ from fpkit.io.tables import (
     RSS_MAX_DBM,
     RSS_MIN_DBM,
     SUBMISSIONS,
+    TABLES,
     WIFI,
 )
 
@@ -206,9 +207,11 @@ def ingest(sources: list[str | os.PathLike], out: str | os.PathLike, *,
     engine, workers, scheduler
         Where upload files are decoded (:func:`fpkit.engine.open_engine`): ``"local"``
         (default) or ``"dask"``. Workers decode batches of files (about 8 MiB each, at most
-        twice the workers' number in flight, so memory stays bounded); this process alone
-        decides what is new, a copy or a conflict, in the files' order, and writes, so the
-        dataset is the same whichever engine ran. Stream files (``.pbs``) are read here.
+        twice the workers' number in flight, so memory stays bounded) and stage their rows
+        as parquet files in the dataset's staging folder (it must be on a file system the
+        workers share); this process alone decides what is new, a copy or a conflict, in the
+        files' order, keeps or filters the staged files, and commits, so the dataset is the
+        same whichever engine ran. Stream files (``.pbs``) are read here.
 
     Returns
     -------
@@ -269,6 +272,8 @@ class _Decoded:
     rejected: dict = field(default_factory=dict)  # sid -> Rejection
     out_of_range: dict = field(default_factory=dict)  # sid -> (n_out, n_all, levels)
     tables: tuple = ()                            # wifi, imu, phone_steps (decoded copies only)
+    staged: list = field(default_factory=list)    # the tables' files, once staged (_stage)
+    table_rows: dict = field(default_factory=dict)  # table name -> rows staged
 
 
 def _decode_records(items, limits: Limits, now_ms: int) -> Iterator[_Decoded]:
@@ -341,17 +346,35 @@ class _Unit:
     limits: Limits
     now_ms: int
     stream: bool = False   # a stream file: read here, batch by batch, not sent to a worker
+    staging: str = ""      # the transaction's append folder: decoded rows are staged there
+    run: str = ""          # the unit's file-name tag (its batches' files sort in unit order)
+
+
+def _stage(d: _Decoded, staging: Path, run: str) -> _Decoded:
+    """Write a decoded batch's wifi, imu and phone_steps rows as parquet files under
+    ``staging`` (the transaction's append folder, shared with the workers), so that only
+    their names cross to the writer, which adopts them or filters them (:func:`_ingest_into`)."""
+    if d.tables:
+        w = dsio.TableWriter(staging, run)
+        for table, data in zip((WIFI, IMU, PHONE_STEPS), d.tables):
+            w.write(table, data)
+            d.table_rows[table.name] = data.num_rows
+        d.staged, d.tables = w.close(), ()
+    return d
 
 
 def _decode_unit(unit: _Unit) -> list[_Decoded]:
-    """Decode a unit's files (runs on a worker); a stream unit is left to the writer."""
+    """Decode a unit's files and stage their rows (runs on a worker); a stream unit is left
+    to the writer."""
     if unit.stream:
         return []
     items = (item for p, root in unit.files for item in iter_records(p, root, unit.limits))
-    return list(_decode_records(items, unit.limits, unit.now_ms))
+    return [_stage(d, Path(unit.staging), f"{unit.run}-{b:03d}")
+            for b, d in enumerate(_decode_records(items, unit.limits, unit.now_ms))]
 
 
-def _units(found: list, limits: Limits, now_ms: int) -> list[_Unit]:
+def _units(found: list, limits: Limits, now_ms: int,
+           sizes: dict[str, int] | None = None) -> list[_Unit]:
     """Upload files grouped in order into units of up to ``BATCH_BYTES``; each stream file a
     unit of its own. The grouping depends on the files alone, so every engine decodes the same
     batches and writes the same tables."""
@@ -366,7 +389,7 @@ def _units(found: list, limits: Limits, now_ms: int) -> list[_Unit]:
             units.append(_Unit(((p, root),), limits, now_ms, stream=True))
             continue
         group.append((p, root))
-        size += _size(p)
+        size += sizes[p] if sizes is not None else _size(p)
         if size >= BATCH_BYTES:
             units.append(_Unit(tuple(group), limits, now_ms))
             group, size = [], 0
@@ -381,8 +404,10 @@ def _ingest_into(txn: dsio.Transaction, found: list, skipped: list[str], side: t
     """The body of :func:`ingest`, under the dataset's writer lock: everything read of the
     dataset (its submissions, quarantine, side files) is the state this commit replaces.
 
-    Decoding runs on ``eng`` (batches of upload files); this process alone decides what is
-    new, a copy or a conflict, in the files' order, and writes."""
+    Decoding runs on ``eng`` (batches of upload files), which also stages each batch's rows as
+    parquet files in the transaction's append folder; this process alone decides what is new,
+    a copy or a conflict, in the files' order, adopts the staged files (a batch with copies in
+    it has its files filtered first) and commits."""
     path = txn.path
     eng = eng or LocalEngine()
     _cfg, files, part_rows, buildings = side
@@ -471,28 +496,38 @@ def _ingest_into(txn: dsio.Transaction, found: list, skipped: list[str], side: t
                     f"the upload's other {n_all - n_out} readings ingested", ev.data, False,
                     sid, now_ms))
             new_rows[sid] = d.rows[sid]
-        if not d.tables:
+        if not d.staged:
             return
         decoded = set(d.rows)
         keep = decoded & set(new)
-        for table, data in zip((WIFI, IMU, PHONE_STEPS), d.tables):
-            if keep != decoded and data.num_rows:
-                data = data.filter(pc.is_in(data.column("submission_id"),
-                                            pa.array(sorted(keep), pa.string())))
-            txn.append(table, data)
-            report.rows[table.name] += data.num_rows
+        if keep == decoded:             # the usual case: every decoded upload is new
+            txn.adopt(d.staged)
+            report.rows.update(d.table_rows)
+            return
+        kept = []
+        for rel in d.staged:            # copies of earlier uploads: their rows leave the files
+            table = TABLES[rel.split("/")[0]]
+            n = dsio.filter_staged(txn.append_dir / rel, table, keep)
+            if n:
+                kept.append(rel)
+                report.rows[table.name] += n
+        txn.adopt(kept)
 
-    units = _units(found, limits, now_ms)
-    total = sum(_size(p) for p, _ in found)
+    sizes = {p: _size(p) for p, _ in found}       # one stat per file (55,000 at city scale)
+    units = [dataclasses.replace(u, staging=str(txn.append_dir), run=f"{txn.run}-u{i:06d}")
+             for i, u in enumerate(_units(found, limits, now_ms, sizes))]
+    total = sum(sizes.values())
     with tqdm(total=total, unit="B", unit_scale=True, desc="ingest",
               disable=(None if progress is None else not progress), leave=False) as bar:
         for unit, batches in zip(units, eng.imap(_decode_unit, units, desc="ingest")):
             if unit.stream:   # read here, a batch at a time: memory bounded by the batch
                 p, root = unit.files[0]
-                batches = _decode_records(iter_records(p, root, limits), limits, now_ms)
+                batches = (_stage(d, txn.append_dir, f"{unit.run}-{b:03d}") for b, d in
+                           enumerate(_decode_records(iter_records(p, root, limits), limits,
+                                                     now_ms)))
             for d in batches:
                 commit_batch(d)
-            bar.update(sum(_size(p) for p, _ in unit.files))
+            bar.update(sum(sizes[p] for p, _ in unit.files))
     flush_quarantine()
     for table in (WIFI, IMU, PHONE_STEPS, QUARANTINE):  # every table exists, empty or not
         txn.append(table, table.schema.empty_table())

@@ -21,6 +21,7 @@ import os
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 import pyarrow.compute as pc
 
@@ -244,8 +245,18 @@ def _by_partition(subs: pd.DataFrame):
     """``(key, submissions)`` per partition, in :func:`partitions`' order (one grouping pass,
     not one scan of the submissions per partition)."""
     groups = _groups(subs)
-    for key in _sorted_keys(groups):
-        yield key, subs.iloc[groups[key]].reset_index(drop=True)
+    keys = _sorted_keys(groups)
+    # one reordering of the whole table, then a slice per partition: taking each partition's
+    # rows on its own cost 12 ms per partition on the Arrow-backed columns (one chunk per
+    # stored file), 7 of the 9 s before the first floor could start at 200 buildings
+    order = np.concatenate([np.asarray(groups[k], np.int64) for k in keys]) if keys else \
+        np.zeros(0, np.int64)
+    ordered = subs.iloc[order]
+    at = 0
+    for key in keys:
+        n = len(groups[key])
+        yield key, ordered.iloc[at:at + n].reset_index(drop=True)
+        at += n
 
 
 def format_summary(result: ProcessResult) -> str:
