@@ -364,8 +364,13 @@ def _encoding_options(schema: pa.Schema) -> dict:
     return {"use_dictionary": strings, "column_encoding": floats}
 
 
-def filter_staged(f: Path, table: Table, keep, *, compression: str = "zstd",
-                  row_group_rows: int = 131_072) -> int:
+#: How :class:`TableWriter` (and :func:`filter_staged`, rewriting its files) writes parquet.
+COMPRESSION = "zstd"
+ROW_GROUP_ROWS = 131_072
+
+
+def filter_staged(f: Path, table: Table, keep, *, compression: str = COMPRESSION,
+                  row_group_rows: int = ROW_GROUP_ROWS) -> int:
     """Keep only the rows of the staged file ``f`` of ``table`` whose ``submission_id`` is in
     ``keep``: rewritten in place with the encoding :class:`TableWriter` gives its files, or
     deleted when no row is left. Returns the rows kept."""
@@ -390,8 +395,8 @@ class TableWriter:
     groups of about ``row_group_rows`` rows.
     """
 
-    def __init__(self, staging: Path, run: str, *, row_group_rows: int = 131_072,
-                 max_buffered_rows: int = 1_000_000, compression: str = "zstd"):
+    def __init__(self, staging: Path, run: str, *, row_group_rows: int = ROW_GROUP_ROWS,
+                 max_buffered_rows: int = 1_000_000, compression: str = COMPRESSION):
         self.staging = staging
         self.run = run
         self.row_group_rows = row_group_rows
