@@ -30,6 +30,7 @@ from fpkit.localize import (
 )
 from fpkit.localize.calibration import (
     fit_device_transform,
+    fit_sensitivity,
     loglik_fixed,
     loglik_grid,
     unheard_logprob,
@@ -371,6 +372,56 @@ def test_a_predicted_floor_sharing_no_ap_falls_back_to_the_next_that_does():
         assert np.isfinite(p.at["q", "x_m"]) and pd.isna(p.at["q", "reason"])
 
 
+def test_sensitivity_fit_by_brute_force_and_recovery():
+    """A device reporting an AP with probability (1 - eps) Phi((mu - tau) / s): the fitted
+    level is the brute-force argmax of the Bernoulli log-likelihood, and close to tau."""
+    from scipy.stats import norm
+    rng = np.random.default_rng(11)
+    mu = rng.uniform(-105, -50, 3000)
+    s2 = rng.uniform(16, 49, 3000)
+    heard = rng.uniform(size=3000) < 0.95 * norm.cdf((mu + 87.0) / np.sqrt(s2))
+    levels = np.arange(-100, -74.9, 0.5)
+    est = fit_sensitivity(heard, mu, s2, levels=levels, miss_prob=0.05)
+    brute = []
+    for t in levels:
+        p = 0.95 * norm.cdf((mu - t) / np.sqrt(s2))
+        brute.append(np.log(np.where(heard, p, 1 - p)).sum())
+    assert est == levels[int(np.argmax(brute))]
+    assert abs(est + 87.0) <= 1.5
+
+
+def test_floor_scores_fit_one_censoring_level_per_device(caplog):
+    """Two phones locate on one map: one reports what the survey phone did, the other nothing
+    below -70 dBm. Each gets its own level (the deaf one a higher one), its rows are scored
+    exactly as at that fixed level, and fingerprints without a device model at
+    ``sensitivity_dbm``."""
+    import logging
+    import re
+    b, rss, fpset, train_xy = _floor(seed=3)
+    model = GPLocalizer(grid_m=2.0).fit(fpset(train_xy, rss(train_xy), "t"), {"B": b})
+    xy = train_xy[::3] + 1.0
+    deaf = rss(xy)
+    deaf[deaf < -70] = np.nan
+    parts = [fpset(xy, rss(xy), "k", device="keen"), fpset(xy, deaf, "d", device="deaf"),
+             fpset(xy, rss(xy), "n", device=None)]
+    test = FingerprintSet(pd.concat([p.meta for p in parts], ignore_index=True),
+                          pd.concat([p.rss for p in parts]))
+    with caplog.at_level(logging.INFO, logger="fpkit.localize.gp_localizer"):
+        _, scores = model.floor_scores(test)
+    level = {m.group(1): float(m.group(2)) for m in (
+        re.search(r"device (\w+): floor-score censoring level (\S+) dBm", r.getMessage())
+        for r in caplog.records) if m}
+    assert set(level) == {"keen", "deaf"} and level["deaf"] >= level["keen"] + 5
+    n = len(xy)
+    for i, tau in enumerate([level["keen"], level["deaf"], model.sensitivity_dbm]):
+        model.floor_sensitivity = tau
+        np.testing.assert_allclose(scores[i * n:(i + 1) * n], model.floor_scores(parts[i])[1],
+                                   rtol=1e-5)
+    model.floor_sensitivity = "loud"
+    with pytest.raises(LocalizeError, match="floor_sensitivity"):
+        model.predict(test)
+
+
 def test_floors_by_likelihood_compare_every_floor_on_the_same_aps():
     """Two floors over one building: floor 1 hears APs 0-14, floor 2 hears 10-29. A
     fingerprint from either floor, its floor hidden, is scored on both models over all 30 APs
@@ -395,6 +446,7 @@ def test_floors_by_likelihood_compare_every_floor_on_the_same_aps():
         fpset(xy, q2, "q", building=None, floor=pd.NA)
     test = FingerprintSet(pd.concat([s1.meta, s2.meta], ignore_index=True),
                           pd.concat([s1.rss, s2.rss]))
+    model.floor_sensitivity = -100.0       # the device's own level: next test
     keys, scores = model.floor_scores(test)
     assert keys == [("B", 1), ("B", 2)]
     truth = np.repeat([0, 1], len(xy))
@@ -482,6 +534,14 @@ def test_model_file_round_trip_and_refusals(tmp_path):
     np.savez(tmp_path / "v1.npz", **arrays)
     v1 = GPLocalizer.load(tmp_path / "v1.npz")
     assert (v1.unheard, v1.calibration, v1.estimate) == ("fill", "fingerprint", "map")
+    # a version-2 file (before per-device floor levels) scores floors at its sensitivity
+    assert again.floor_sensitivity == "device"
+    h2 = json.loads(bytes(dict(np.load(f))["header"]).decode())
+    h2["version"] = 2
+    del h2["params"]["floor_sensitivity"]
+    arrays["header"] = np.frombuffer(json.dumps(h2).encode(), dtype=np.uint8)
+    np.savez(tmp_path / "v2.npz", **arrays)
+    assert GPLocalizer.load(tmp_path / "v2.npz").floor_sensitivity == -100.0
     h["version"] = 99
     arrays["header"] = np.frombuffer(json.dumps(h).encode(), dtype=np.uint8)
     np.savez(tmp_path / "v99.npz", **arrays)
@@ -641,6 +701,28 @@ def test_across_time_on_real_data_the_default_beats_knn(tmp_path):
     e_uncal = gp_model.predict(test)["error_m"].mean()
     assert p["error_m"].mean() < 0.85 * e_knn, (p["error_m"].mean(), e_knn)
     assert p["error_m"].mean() <= e_uncal
+
+
+def test_hidden_floors_on_real_data_a_level_per_device_beats_one_level(tmp_path):
+    """UJIIndoorLoc, phone 10 held out, building and floor hidden. It reports fewer of the
+    mapped APs than the other 15 phones did: scored at one fixed level it gets 86% of floors
+    right, with its own level over 92%."""
+    import_fingerprints([real_data("ujiindoorloc", "trainingData.csv.gz")], "ujiindoorloc",
+                        tmp_path / "uji")
+    data, buildings = load_training(tmp_path / "uji")
+    held = (data.meta["device_model"] == "phone10").to_numpy()
+    test = data.subset(held)
+    truth = list(zip(test.meta["building_id"], test.meta["floor"].astype(int)))
+    hidden = FingerprintSet(test.meta.assign(
+        building_id=None, floor=pd.array([pd.NA] * len(test), dtype="Int32")), test.rss)
+    model = GPLocalizer(n_jobs=2).fit(data.subset(~held), buildings)
+    hit = {}
+    for level in ("device", -100.0):
+        model.floor_sensitivity = level
+        p = model.predict(hidden)
+        hit[level] = np.mean([(b, f) == t for b, f, t in zip(p["building_id"], p["floor"],
+                                                              truth)])
+    assert hit["device"] >= 0.92 and hit["device"] >= hit[-100.0] + 0.05, hit
 
 
 def test_cli_localize_needs_one_test_file(tmp_path, capsys):

@@ -132,6 +132,38 @@ class _Stats:
         return self.const - 0.5 * (np.maximum(q, 0.0) / (a * a) + 2 * self.M * np.log(a))
 
 
+def fit_sensitivity(heard: np.ndarray, mu: np.ndarray, s2: np.ndarray, *,
+                    levels: np.ndarray, miss_prob: float = 0.05) -> float:
+    """The censoring level ``tau`` under which a device's reports are most likely, dBm.
+
+    Each (fingerprint, AP) pair is a Bernoulli trial of the censored model of
+    :func:`unheard_logprob`: reported with probability ``(1 - eps) Phi((mu - tau) / s)``, where
+    ``mu`` and ``s2`` are the map's prediction at the fingerprint's (estimated) point. The
+    level among ``levels`` with the largest summed log-likelihood is returned (ties: the
+    lowest).
+
+    Parameters
+    ----------
+    heard : bool array (P,)
+        Whether the device reported the AP.
+    mu, s2 : arrays (P,)
+        The map's predictive mean (dBm) and variance (dBm^2) there.
+    levels : array (L,)
+        Candidate levels, dBm.
+    miss_prob : float
+        ``eps``, as in :func:`unheard_logprob`.
+    """
+    h = np.asarray(heard, bool)[None, :]
+    mu = np.asarray(mu, float)[None, :]
+    s = np.sqrt(np.asarray(s2, float))[None, :]
+    tau = np.asarray(levels, float)[:, None]
+    up = np.log1p(-miss_prob) + log_ndtr((mu - tau) / s)
+    down = unheard_logprob(np.broadcast_to(mu, up.shape), np.broadcast_to(s[0] ** 2, up.shape),
+                           sensitivity_dbm=tau, miss_prob=miss_prob)
+    ll = np.where(h, up, down).sum(axis=1)
+    return float(np.asarray(levels, float)[int(np.argmax(ll))])
+
+
 class FixedTransformLikelihood:
     """Log-likelihood of fingerprints at every reference point of one map, for a given device
     transform per fingerprint (the map's side is built once, then reused for every batch).

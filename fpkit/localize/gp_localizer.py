@@ -47,7 +47,8 @@ prior, with the log-likelihood divided by ``temperature`` (independent APs overc
 evidence; the tempered posterior spreads over the points that explain the fingerprint about as
 well). ``estimate="map"``: the single most likely point (6.4.5). Building and floor come from
 the test data or, when absent, from the floor whose model explains the fingerprint best
-(:meth:`GPLocalizer.floor_scores`; ``floor_method="knn"``: a k-NN vote).
+(:meth:`GPLocalizer.floor_scores`, at a censoring level fitted per device model:
+``floor_sensitivity``; ``floor_method="knn"``: a k-NN vote).
 """
 
 from __future__ import annotations
@@ -71,6 +72,7 @@ from fpkit.localize.base import assemble
 from fpkit.localize.calibration import (
     FixedTransformLikelihood,
     fit_device_transform,
+    fit_sensitivity,
     loglik_grid,
     unheard_logprob,
 )
@@ -80,7 +82,7 @@ from fpkit.progress import progress_bar
 
 log = logging.getLogger(__name__)
 MODEL_FORMAT = "fpkit-gp-localizer"
-MODEL_VERSION = 2
+MODEL_VERSION = 3
 # a version-1 file (before the censored model) behaves as it did: these settings were implied
 _V1_PARAMS = {"unheard": "fill", "calibration": "fingerprint", "estimate": "map",
               "floor_method": "knn"}
@@ -234,6 +236,11 @@ class GPLocalizer(BaseEstimator):
         For fingerprints without building and floor: the floor whose model explains the
         fingerprint best (:meth:`floor_scores`; with ``unheard="censored"``), or a k-NN vote
         of the training fingerprints.
+    floor_sensitivity : "device" or float
+        The censoring level ``tau`` of the floor scores (:meth:`floor_scores`), dBm.
+        ``"device"``: one per device model in the test data, estimated from which of the
+        model's APs its fingerprints heard at their most likely points
+        (:func:`fpkit.localize.calibration.fit_sensitivity`); a number fixes it.
     n_jobs : int
         Floors fitted in parallel (joblib threads).
     seed : int
@@ -254,7 +261,7 @@ class GPLocalizer(BaseEstimator):
                  hyper: str = "per_ap", refine: bool = False, min_std_dbm: float = 5.0,
                  calib_min_dbm: float | None = -95.0, min_calib_readings: int = 8,
                  support_m: float | str | None = "auto", floor_method: str = "likelihood",
-                 n_jobs: int = 1, seed: int = 0):
+                 floor_sensitivity: float | str = "device", n_jobs: int = 1, seed: int = 0):
         self.kernel, self.mean, self.grid_m = kernel, mean, grid_m
         self.min_heard, self.unheard_dbm, self.unheard = min_heard, unheard_dbm, unheard
         self.sensitivity_dbm, self.miss_prob = sensitivity_dbm, miss_prob
@@ -267,7 +274,7 @@ class GPLocalizer(BaseEstimator):
         self.hyper, self.refine, self.min_std_dbm = hyper, refine, min_std_dbm
         self.calib_min_dbm, self.support_m = calib_min_dbm, support_m
         self.min_calib_readings = min_calib_readings
-        self.floor_method = floor_method
+        self.floor_method, self.floor_sensitivity = floor_method, floor_sensitivity
 
     def _check_params(self) -> None:
         for name, allowed in (("unheard", ("censored", "fill")),
@@ -281,6 +288,11 @@ class GPLocalizer(BaseEstimator):
             raise LocalizeError(f"temperature must be positive, not {self.temperature}")
         if not 0 < self.miss_prob <= 1:
             raise LocalizeError(f"miss_prob must be in (0, 1], not {self.miss_prob}")
+        if self.floor_sensitivity != "device" and not (
+                isinstance(self.floor_sensitivity, (int, float))
+                and np.isfinite(self.floor_sensitivity)):
+            raise LocalizeError(f"floor_sensitivity must be 'device' or a level in dBm, not "
+                                f"{self.floor_sensitivity!r}")
 
     # ------------------------------------------------------------------ fit
     def fit(self, train: FingerprintSet, buildings: dict[str, Building], *,
@@ -433,46 +445,115 @@ class GPLocalizer(BaseEstimator):
         The floors are compared on the same APs, all the model knows: an AP that a floor's
         survey did not hear (in ``min_heard`` fingerprints) has a flat map on that floor, at
         ``unheard_dbm`` with ``min_std_dbm``. A strong reading of it is strong evidence against
-        the floor, and not hearing it costs what not hearing an AP at that level costs. (On
-        UJIIndoorLoc, leave one phone out with building and floor hidden: 91.1% floors right
-        against 86.4% for the k-NN vote; leaving the unheard ones out gave 83.8%.)
+        the floor, and not hearing it costs what not hearing an AP at that level costs.
+
+        Not hearing an AP the map predicts costs what the device's censoring level says
+        (``floor_sensitivity``): with ``"device"``, each device model's level is fitted to
+        which of the model's APs its fingerprints (at most 200 of them) reported at their most
+        likely points on their best floor, scored first at ``sensitivity_dbm``
+        (:func:`~fpkit.localize.calibration.fit_sensitivity`, levels up to 25 dB above).
+        Phones differ: on UJIIndoorLoc, leave one phone out with building and floor hidden,
+        the best fixed level for one phone ranges from -100 to -77 dBm. Fingerprints without
+        a device model are scored at ``sensitivity_dbm``.
 
         Returns
         -------
         (floors, scores)
             The fitted floors (sorted) and a (n_test, n_floors) array.
         """
-        from scipy.special import logsumexp
         self._check_fitted()
+        taus = self._floor_levels(test, chunk_cells)
+        keys, out, _ = self._scores_at(test, taus, chunk_cells)
+        return keys, out
+
+    def _scores_at(self, test: FingerprintSet, taus: np.ndarray, chunk_cells: int,
+                   best: bool = False):
+        """Floor scores with censoring level ``taus[i]`` for fingerprint i; with ``best``, also
+        the index of each floor's most likely reference point (n_test, n_floors)."""
+        from scipy.special import logsumexp
         keys = sorted(self.floors_)
         universe = set().union(*(f.bssids for f in self.floors_.values()))
         heard_aps = sorted(set(test.rss["bssid"]) & universe)
         flat = (self.unheard_dbm, self.min_std_dbm ** 2)
-        flat_unheard = float(self._unheard_logp(np.array(flat[0]), np.array(flat[1])))
         out = np.full((len(test), len(keys)), -np.inf)
+        arg = np.zeros((len(test), len(keys)), np.int64) if best else None
+        levels = np.unique(taus)
         for fi, key in enumerate(keys):
             fm = self.floors_[key]
             known = set(fm.bssids)
             extra = [ap for ap in heard_aps if ap not in known]
-            mu, s2, _, ulp = self._floor_terms(fm)
+            mu, s2, _, _ = self._floor_terms(fm)
             g = len(mu)
             pad = (g, len(extra))
-            ulp = self._unheard_logp(mu, s2) if ulp is None else ulp
-            lik = FixedTransformLikelihood(
-                np.concatenate([mu, np.full(pad, flat[0])], axis=1),
-                np.concatenate([s2, np.full(pad, flat[1])], axis=1),
-                unheard_logp=np.concatenate([ulp, np.full(pad, flat_unheard)], axis=1),
-                dtype=np.float32)
-            # the floor's flat APs that no test fingerprint heard: each costs flat_unheard
-            rest = flat_unheard * (len(universe) - len(known) - len(extra))
             obs = test.matrix(fm.bssids + extra, np.nan)
             heard = np.isfinite(obs)
-            step = max(1, chunk_cells // max(g, 1))
-            for s in range(0, len(test), step):
-                r = slice(s, s + step)
-                out[r, fi] = logsumexp(lik(obs[r], heard[r]).astype(float), axis=1) \
-                    - np.log(g) + rest
-        return keys, out
+            mu_all = np.concatenate([mu, np.full(pad, flat[0])], axis=1)
+            s2_all = np.concatenate([s2, np.full(pad, flat[1])], axis=1)
+            for tau in levels:
+                rows = np.flatnonzero(taus == tau)
+                ulp = unheard_logprob(mu, s2, sensitivity_dbm=tau, miss_prob=self.miss_prob)
+                flat_unheard = float(unheard_logprob(np.array(flat[0]), np.array(flat[1]),
+                                                     sensitivity_dbm=tau,
+                                                     miss_prob=self.miss_prob))
+                lik = FixedTransformLikelihood(
+                    mu_all, s2_all,
+                    unheard_logp=np.concatenate([ulp, np.full(pad, flat_unheard)], axis=1),
+                    dtype=np.float32)
+                # the floor's flat APs that no test fingerprint heard: each costs flat_unheard
+                rest = flat_unheard * (len(universe) - len(known) - len(extra))
+                step = max(1, chunk_cells // max(g, 1))
+                for s in range(0, len(rows), step):
+                    r = rows[s:s + step]
+                    L = lik(obs[r], heard[r]).astype(float)
+                    out[r, fi] = logsumexp(L, axis=1) - np.log(g) + rest
+                    if best:
+                        arg[r, fi] = L.argmax(axis=1)
+        return keys, out, arg
+
+    def _floor_levels(self, test: FingerprintSet, chunk_cells: int) -> np.ndarray:
+        """The censoring level of each fingerprint's floor scores, dBm (n_test,)."""
+        n = len(test)
+        tau0 = float(self.sensitivity_dbm)
+        if self.floor_sensitivity != "device":
+            return np.full(n, float(self.floor_sensitivity))
+        taus = np.full(n, tau0)
+        if "device_model" not in test.meta or n == 0:
+            return taus
+        dev = test.meta["device_model"].to_numpy(object)
+        known = ~pd.isna(test.meta["device_model"]).to_numpy()
+        rng = np.random.default_rng(self.seed)
+        sample = np.zeros(n, bool)
+        for d in pd.unique(dev[known]):
+            members = np.flatnonzero(known & (dev == d))
+            if len(members) > DEVICE_SAMPLE:
+                members = rng.choice(members, DEVICE_SAMPLE, replace=False)
+            sample[members] = True
+        if not sample.any():
+            return taus
+        sub = test.subset(sample)
+        keys, scores, arg = self._scores_at(sub, np.full(len(sub), tau0), chunk_cells,
+                                            best=True)
+        top = scores.argmax(axis=1)
+        sub_dev = dev[sample]
+        pooled: dict = {}
+        for fi in np.unique(top):
+            fm = self.floors_[keys[fi]]
+            mu, s2, _, _ = self._floor_terms(fm)
+            rows = np.flatnonzero(top == fi)
+            heard = np.isfinite(sub.subset(np.isin(np.arange(len(sub)), rows))
+                                .matrix(fm.bssids, np.nan))
+            pts = arg[rows, fi]
+            for d in np.unique(sub_dev[rows]):
+                sel = sub_dev[rows] == d
+                pooled.setdefault(d, []).append((heard[sel].ravel(), mu[pts[sel]].ravel(),
+                                                 s2[pts[sel]].ravel()))
+        levels = tau0 + np.arange(0.0, 25.0 + 1e-9, 0.5)
+        for d, chunks in pooled.items():
+            h, m, v = (np.concatenate(c) for c in zip(*chunks))
+            tau = fit_sensitivity(h, m, v, levels=levels, miss_prob=self.miss_prob)
+            taus[known & (dev == d)] = tau
+            log.info("device %s: floor-score censoring level %.1f dBm", d, tau)
+        return taus
 
     # the observation model of one floor
     def _unheard_logp(self, mu, s2):
@@ -655,6 +736,9 @@ class GPLocalizer(BaseEstimator):
                                 f"this fpkit reads ({MODEL_VERSION}); upgrade fpkit")
         if h.get("version", 1) == 1:
             p = {**_V1_PARAMS, **{k: v for k, v in p.items() if k != "top_k"}}
+        if h.get("version", 1) <= 2:
+            # before floor_sensitivity (version 3), floors were scored at the sensitivity
+            p.setdefault("floor_sensitivity", p.get("sensitivity_dbm", -100.0))
         p["a_bounds"], p["b_bounds"] = tuple(p["a_bounds"]), tuple(p["b_bounds"])
         self = cls(**p)
         with np.load(path, allow_pickle=False) as z:
