@@ -10,15 +10,17 @@ Parts (``--parts``, default all):
     ``datasets/mdcc-campaign.toml``): per floor with 20+ valid point fingerprints from 2+
     devices, leave one device out: test on its valid point fingerprints, train on everything
     valid (point and path) from the other devices of that floor. Also the issue's reference:
-    WKNN (k = 3, -100 dBm) on point fingerprints only.
+    WKNN (k = 3, -100 dBm) on point fingerprints only. Then floors hidden: each device's valid
+    point fingerprints against a model of the whole campus fitted on the other devices'.
 ``uji``
     UJIIndoorLoc training set: leave one phone out (train on the other 15 phones), per
-    building/floor as given, plus the floor classifier's hit rate with building and floor hidden.
+    building/floor as given, plus the floor rules' hit rates with building and floor hidden (the
+    GP's floor scores at a level per device and at one level, the k-NN vote).
     Errors in the data set's Web-Mercator metres (about 1.3x ground metres).
 ``ujilt``
     UJI long-term (the months in ``../shared``, 01 and 25): within a month (train the Galaxy
     S3's trn01, test its tst01-05), the Galaxy A5's tst06-10 of month 25 against the S3's map,
-    and across time (month 01's map, month 25's tests).
+    and across time (month 01's map, month 25's tests); each also with the floor hidden.
 ``speed``
     One synthetic floor (200 APs, 2,000 reference points): prediction throughput with
     calibration on one core against a straightforward implementation (scikit-learn
@@ -94,6 +96,29 @@ def table(results: dict[str, list], title: str, extra: dict | None = None) -> No
               f"{s['p80_m']:.2f} | {sum(p[1] for p in parts):.1f} |")
 
 
+FLOOR_LEVELS = {"GP likelihood, level per device (default)": "device",
+                "GP likelihood, one level (-100 dBm)": -100.0}
+
+
+def hidden_floors(gp: GPLocalizer, test) -> dict[str, np.ndarray]:
+    """Building+floor hits of ``gp`` on ``test`` with its building and floor hidden, at each
+    floor-score level of :data:`FLOOR_LEVELS` (the model is left at its default)."""
+    import pandas as pd
+
+    from fpkit.localize import FingerprintSet
+    truth = list(zip(test.meta["building_id"], test.meta["floor"].astype(int)))
+    hidden = FingerprintSet(test.meta.assign(
+        building_id=None, floor=pd.array([pd.NA] * len(test), dtype="Int32")), test.rss)
+    out = {}
+    for name, level in FLOOR_LEVELS.items():
+        gp.floor_sensitivity = level
+        p = gp.predict(hidden)
+        out[name] = np.array([(b, f) == t for b, f, t in zip(p["building_id"], p["floor"],
+                                                             truth)])
+    gp.floor_sensitivity = "device"
+    return out
+
+
 def part_demo() -> None:
     from fpkit.io import ingest
     from fpkit.localize import read_test
@@ -153,6 +178,25 @@ def part_mdcc() -> None:
     for row in per_floor:
         print(f"| {row[0]} | {row[1]} | {row[2]} | " + " | ".join(f"{v:.1f}" for v in row[3:])
               + " |")
+    # floors hidden: each device's valid point fingerprints against the whole campus's model of
+    # the other devices' valid fingerprints
+    hits: dict[str, list] = {k: [] for k in FLOOR_LEVELS}
+    devices = 0
+    for dev in sorted(train.meta["device_model"].dropna().unique()):
+        mine = (train.meta["device_model"] == dev).to_numpy()
+        te = mine & (mode == "point").to_numpy()
+        if te.sum() < 5:
+            continue
+        devices += 1
+        gp = GPLocalizer().fit(train.subset(~mine), buildings)
+        for k, v in hidden_floors(gp, train.subset(te)).items():
+            hits[k].append(v)
+    print(f"\nFloors hidden, leave one device out over the campus ({devices} devices with 5+ "
+          f"valid point fingerprints):\n")
+    print("| floor rule | test fps | building+floor hit |")
+    print("|---|---|---|")
+    for k, v in hits.items():
+        print(f"| {k} | {sum(map(len, v))} | {np.concatenate(v).mean():.4f} |")
 
 
 def part_uji() -> None:
@@ -165,7 +209,7 @@ def part_uji() -> None:
 
     from fpkit.localize import FingerprintSet
     res = {m: [] for m in METHODS}
-    floors = {"k-NN vote (k = 3)": [], "GP likelihood (default)": []}
+    floors = {"k-NN vote (k = 3)": [], **{k: [] for k in FLOOR_LEVELS}}
     buildings_hit = {k: [] for k in floors}
     hidden_err = []
     for ph in sorted(train.meta["device_model"].unique()):
@@ -179,10 +223,14 @@ def part_uji() -> None:
         gp = models["gp"]
         hidden = FingerprintSet(test.meta.assign(
             building_id=None, floor=pd.array([pd.NA] * len(test), dtype="Int32")), test.rss)
+        gp.floor_sensitivity = -100.0
+        fixed = gp.predict(hidden)
+        gp.floor_sensitivity = "device"
         ph_pred = gp.predict(hidden)
+        names = list(FLOOR_LEVELS)
         for name, pred in (("k-NN vote (k = 3)", gp.floor_classifier_.predict(test)),
-                           ("GP likelihood (default)",
-                            list(zip(ph_pred["building_id"], ph_pred["floor"])))):
+                           (names[0], list(zip(ph_pred["building_id"], ph_pred["floor"]))),
+                           (names[1], list(zip(fixed["building_id"], fixed["floor"])))):
             floors[name] += [p == t for p, t in zip(pred, truth)]
             buildings_hit[name] += [p[0] == t[0] for p, t in zip(pred, truth)]
         right = np.array([(b_, f_) == t for b_, f_, t in
@@ -229,11 +277,14 @@ def part_ujilt() -> None:
              (tr25, b25, a25)),
             ("across time: train month 01 S3 trn01, test month 25 S3 tst01-05",
              (tr01, b01, t25))):
-        r = run_methods(tr, b, te)
+        models: dict = {}
+        r = run_methods(tr, b, te, models)
         if "within" in title:
             for k, v in r.items():
                 within.setdefault(k, []).append(v)
         table({k: [v] for k, v in r.items()}, f"UJI long-term {title}")
+        print("\nFloors (3 and 5) hidden: " + "; ".join(
+            f"{k} {v.mean():.4f}" for k, v in hidden_floors(models["gp"], te).items()))
     table(within, "UJI long-term, within a month: months 01 and 25 pooled")
 
 
