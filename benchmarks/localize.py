@@ -100,23 +100,31 @@ FLOOR_LEVELS = {"GP likelihood, level per device (default)": "device",
                 "GP likelihood, one level (-100 dBm)": -100.0}
 
 
-def hidden_floors(gp: GPLocalizer, test) -> dict[str, np.ndarray]:
-    """Building+floor hits of ``gp`` on ``test`` with its building and floor hidden, at each
+def hidden_predictions(gp: GPLocalizer, test) -> dict:
+    """``gp``'s predictions of ``test`` with its building and floor hidden, at each
     floor-score level of :data:`FLOOR_LEVELS` (the model is left at its default)."""
     import pandas as pd
 
     from fpkit.localize import FingerprintSet
-    truth = list(zip(test.meta["building_id"], test.meta["floor"].astype(int)))
     hidden = FingerprintSet(test.meta.assign(
         building_id=None, floor=pd.array([pd.NA] * len(test), dtype="Int32")), test.rss)
     out = {}
     for name, level in FLOOR_LEVELS.items():
         gp.floor_sensitivity = level
-        p = gp.predict(hidden)
-        out[name] = np.array([(b, f) == t for b, f, t in zip(p["building_id"], p["floor"],
-                                                             truth)])
+        out[name] = gp.predict(hidden)
     gp.floor_sensitivity = "device"
     return out
+
+
+def floor_hits(pred, test) -> np.ndarray:
+    """Whether each predicted (building, floor) is the test fingerprint's."""
+    truth = zip(test.meta["building_id"], test.meta["floor"].astype(int))
+    return np.array([(b, f) == t for b, f, t in zip(pred["building_id"], pred["floor"], truth)])
+
+
+def hidden_floors(gp: GPLocalizer, test) -> dict[str, np.ndarray]:
+    """Building+floor hits of :func:`hidden_predictions`."""
+    return {k: floor_hits(p, test) for k, p in hidden_predictions(gp, test).items()}
 
 
 def part_demo() -> None:
@@ -205,9 +213,6 @@ def part_uji() -> None:
         import_fingerprints([SHARED / "ujiindoorloc" / "trainingData.csv.gz"], "ujiindoorloc",
                             Path(tmp) / "uji")
         train, buildings = load_training(Path(tmp) / "uji")
-    import pandas as pd
-
-    from fpkit.localize import FingerprintSet
     res = {m: [] for m in METHODS}
     floors = {"k-NN vote (k = 3)": [], **{k: [] for k in FLOOR_LEVELS}}
     buildings_hit = {k: [] for k in floors}
@@ -221,20 +226,14 @@ def part_uji() -> None:
             res[k].append(v)
         truth = list(zip(test.meta["building_id"], test.meta["floor"].astype(int)))
         gp = models["gp"]
-        hidden = FingerprintSet(test.meta.assign(
-            building_id=None, floor=pd.array([pd.NA] * len(test), dtype="Int32")), test.rss)
-        gp.floor_sensitivity = -100.0
-        fixed = gp.predict(hidden)
-        gp.floor_sensitivity = "device"
-        ph_pred = gp.predict(hidden)
-        names = list(FLOOR_LEVELS)
+        hidden = hidden_predictions(gp, test)
         for name, pred in (("k-NN vote (k = 3)", gp.floor_classifier_.predict(test)),
-                           (names[0], list(zip(ph_pred["building_id"], ph_pred["floor"]))),
-                           (names[1], list(zip(fixed["building_id"], fixed["floor"])))):
+                           *((k, list(zip(p["building_id"], p["floor"])))
+                             for k, p in hidden.items())):
             floors[name] += [p == t for p, t in zip(pred, truth)]
             buildings_hit[name] += [p[0] == t[0] for p, t in zip(pred, truth)]
-        right = np.array([(b_, f_) == t for b_, f_, t in
-                          zip(ph_pred["building_id"], ph_pred["floor"], truth)])
+        ph_pred = hidden[next(iter(FLOOR_LEVELS))]            # the default
+        right = floor_hits(ph_pred, test)
         hidden_err.append(np.where(right, np.hypot(ph_pred["x_m"] - test.meta["x_m"],
                                                    ph_pred["y_m"] - test.meta["y_m"]), np.nan))
         print(f"  {ph}: {te.sum()} fps, " + ", ".join(

@@ -173,6 +173,22 @@ class _FloorJobs(Sequence):
 DEVICE_SAMPLE = 200
 
 
+def _device_sample(labels: np.ndarray, seed: int, eligible: np.ndarray | None = None
+                   ) -> np.ndarray:
+    """At most :data:`DEVICE_SAMPLE` of the ``eligible`` rows of each label (seeded), as a
+    mask. A device's transform or censoring level is estimated from them: plenty of readings
+    for a parameter or two, and the cost stays bounded whatever the size of the test set."""
+    eligible = np.ones(len(labels), bool) if eligible is None else eligible
+    rng = np.random.default_rng(seed)
+    sample = np.zeros(len(labels), bool)
+    for g in np.unique(labels[eligible]):
+        members = np.flatnonzero(eligible & (labels == g))
+        if len(members) > DEVICE_SAMPLE:
+            members = rng.choice(members, DEVICE_SAMPLE, replace=False)
+        sample[members] = True
+    return sample
+
+
 def _fit_floor_job(job: tuple) -> FloorModel:
     """:func:`_fit_floor` of one packed job (a unit of an engine's map)."""
     return _fit_floor(*job)
@@ -489,19 +505,19 @@ class GPLocalizer(BaseEstimator):
             heard = np.isfinite(obs)
             mu_all = np.concatenate([mu, np.full(pad, flat[0])], axis=1)
             s2_all = np.concatenate([s2, np.full(pad, flat[1])], axis=1)
+            n_rest = len(universe) - len(known) - len(extra)
+            step = max(1, chunk_cells // max(g, 1))
             for tau in levels:
                 rows = np.flatnonzero(taus == tau)
-                ulp = unheard_logprob(mu, s2, sensitivity_dbm=tau, miss_prob=self.miss_prob)
-                flat_unheard = float(unheard_logprob(np.array(flat[0]), np.array(flat[1]),
-                                                     sensitivity_dbm=tau,
-                                                     miss_prob=self.miss_prob))
+                ulp = self._unheard_logp(mu, s2, tau)
+                flat_unheard = float(self._unheard_logp(np.array(flat[0]), np.array(flat[1]),
+                                                        tau))
                 lik = FixedTransformLikelihood(
                     mu_all, s2_all,
                     unheard_logp=np.concatenate([ulp, np.full(pad, flat_unheard)], axis=1),
                     dtype=np.float32)
                 # the floor's flat APs that no test fingerprint heard: each costs flat_unheard
-                rest = flat_unheard * (len(universe) - len(known) - len(extra))
-                step = max(1, chunk_cells // max(g, 1))
+                rest = flat_unheard * n_rest
                 for s in range(0, len(rows), step):
                     r = rows[s:s + step]
                     L = lik(obs[r], heard[r]).astype(float)
@@ -521,13 +537,7 @@ class GPLocalizer(BaseEstimator):
             return taus
         dev = test.meta["device_model"].to_numpy(object)
         known = ~pd.isna(test.meta["device_model"]).to_numpy()
-        rng = np.random.default_rng(self.seed)
-        sample = np.zeros(n, bool)
-        for d in pd.unique(dev[known]):
-            members = np.flatnonzero(known & (dev == d))
-            if len(members) > DEVICE_SAMPLE:
-                members = rng.choice(members, DEVICE_SAMPLE, replace=False)
-            sample[members] = True
+        sample = _device_sample(dev, self.seed, known)
         if not sample.any():
             return taus
         sub = test.subset(sample)
@@ -540,8 +550,7 @@ class GPLocalizer(BaseEstimator):
             fm = self.floors_[keys[fi]]
             mu, s2, _, _ = self._floor_terms(fm)
             rows = np.flatnonzero(top == fi)
-            heard = np.isfinite(sub.subset(np.isin(np.arange(len(sub)), rows))
-                                .matrix(fm.bssids, np.nan))
+            heard = np.isfinite(sub.matrix(fm.bssids, np.nan)[rows])
             pts = arg[rows, fi]
             for d in np.unique(sub_dev[rows]):
                 sel = sub_dev[rows] == d
@@ -556,9 +565,10 @@ class GPLocalizer(BaseEstimator):
         return taus
 
     # the observation model of one floor
-    def _unheard_logp(self, mu, s2):
-        return unheard_logprob(mu, s2, sensitivity_dbm=self.sensitivity_dbm,
-                               miss_prob=self.miss_prob)
+    def _unheard_logp(self, mu, s2, tau: float | None = None):
+        """:func:`unheard_logprob` at ``tau`` (default: ``sensitivity_dbm``)."""
+        return unheard_logprob(mu, s2, miss_prob=self.miss_prob,
+                               sensitivity_dbm=self.sensitivity_dbm if tau is None else tau)
 
     def _floor_terms(self, fm: FloorModel):
         """The map's side of the observation model, built once per floor and predict call:
@@ -631,16 +641,7 @@ class GPLocalizer(BaseEstimator):
         dev = test.meta["device_model"] if "device_model" in test.meta else pd.Series([None] * n)
         group = np.array([f"device:{d}" if d is not None and not pd.isna(d) else f"fp:{i}"
                           for i, d in enumerate(dev)], dtype=object)
-        # a device's transform is estimated from at most DEVICE_SAMPLE of its fingerprints
-        # (seeded): plenty of readings for two parameters, and the cost of the rounds stays
-        # bounded whatever the size of the test set
-        rng = np.random.default_rng(self.seed)
-        sample = np.zeros(n, bool)
-        for g in np.unique(group):
-            members = np.flatnonzero(group == g)
-            if len(members) > DEVICE_SAMPLE:
-                members = rng.choice(members, DEVICE_SAMPLE, replace=False)
-            sample[members] = True
+        sample = _device_sample(group, self.seed)
         masks = [sample[rows] for _, rows, _, _ in parts]
         parts = [(key, rows[m], obs[m], heard[m])
                  for (key, rows, obs, heard), m in zip(parts, masks) if m.any()]
