@@ -427,7 +427,8 @@ def test_floors_by_likelihood_compare_every_floor_on_the_same_aps():
     fingerprint from either floor, its floor hidden, is scored on both models over all 30 APs
     (an AP a floor never heard has a flat map at the unheard level there): its own floor wins,
     where the k-NN vote and the likelihood agree, and the scores are log-likelihoods averaged
-    over the reference points (checked against a direct computation)."""
+    over the reference points and the fingerprint attenuations (checked against a direct
+    computation)."""
     from scipy.special import logsumexp
     b, rss, fpset, train_xy = _floor(seed=5)
     b = Building("B", "test", (1, 2), None, b.perimeter_xy)
@@ -463,10 +464,28 @@ def test_floors_by_likelihood_compare_every_floor_on_the_same_aps():
     mu[:, cols], s2[:, cols] = fm.mu, np.maximum(fm.s2, 25.0)
     o = test.matrix(aps, np.nan)
     h = np.isfinite(o)
-    ll = loglik_fixed(np.where(h, o, -100.0), mu, s2, a=1.0, b=0.0, heard=h,
-                      unheard_logp=unheard_logprob(mu, s2))
-    np.testing.assert_allclose(scores[:, 0], logsumexp(ll, axis=1) - np.log(len(mu)),
-                               rtol=1e-4)
+    assert model.floor_attenuation_db == (0.0, 3.0, 6.0)
+    deltas = np.array([0.0, 3.0, 6.0])
+    prior = np.exp(-0.5 * (deltas / model.floor_attenuation_sd_db) ** 2)
+    per_delta = []
+    for delta, w in zip(deltas, prior / prior.sum()):
+        # attenuated by delta: the map reads delta above the phone, and the phone's level
+        # (-100) is -100 + delta on the map's scale
+        ll = loglik_fixed(np.where(h, o + delta, -100.0), mu, s2, a=1.0, b=0.0, heard=h,
+                          unheard_logp=unheard_logprob(mu, s2, sensitivity_dbm=-100 + delta))
+        per_delta.append(np.log(w) + logsumexp(ll, axis=1) - np.log(len(mu)))
+    np.testing.assert_allclose(scores[:, 0], logsumexp(per_delta, axis=0), rtol=1e-4)
+    model.floor_attenuation_db = (0.0,)
+    np.testing.assert_allclose(model.floor_scores(test)[1][:, 0], per_delta[0] - np.log(
+        prior[0] / prior.sum()), rtol=1e-4)
+    for bad in ((), ("3 dB",), (np.nan,)):
+        model.floor_attenuation_db = bad
+        with pytest.raises(LocalizeError, match="floor_attenuation_db"):
+            model.predict(test)
+    model.floor_attenuation_db, model.floor_attenuation_sd_db = (0.0, 3.0, 6.0), 0.0
+    with pytest.raises(LocalizeError, match="floor_attenuation_sd_db"):
+        model.predict(test)
+    model.floor_attenuation_sd_db = 6.0
     model.floor_method = "knn"
     assert (model.predict(test)["floor"].to_numpy() == truth + 1).all()
 
@@ -542,6 +561,14 @@ def test_model_file_round_trip_and_refusals(tmp_path):
     arrays["header"] = np.frombuffer(json.dumps(h2).encode(), dtype=np.uint8)
     np.savez(tmp_path / "v2.npz", **arrays)
     assert GPLocalizer.load(tmp_path / "v2.npz").floor_sensitivity == -100.0
+    # a version-3 file (before the fingerprint attenuations) scores floors without them
+    assert again.floor_attenuation_db == (0.0, 3.0, 6.0)
+    h3 = json.loads(bytes(dict(np.load(f))["header"]).decode())
+    h3["version"] = 3
+    del h3["params"]["floor_attenuation_db"], h3["params"]["floor_attenuation_sd_db"]
+    arrays["header"] = np.frombuffer(json.dumps(h3).encode(), dtype=np.uint8)
+    np.savez(tmp_path / "v3.npz", **arrays)
+    assert GPLocalizer.load(tmp_path / "v3.npz").floor_attenuation_db == (0.0,)
     h["version"] = 99
     arrays["header"] = np.frombuffer(json.dumps(h).encode(), dtype=np.uint8)
     np.savez(tmp_path / "v99.npz", **arrays)
@@ -705,8 +732,9 @@ def test_across_time_on_real_data_the_default_beats_knn(tmp_path):
 
 def test_hidden_floors_on_real_data_a_level_per_device_beats_one_level(tmp_path):
     """UJIIndoorLoc, phone 10 held out, building and floor hidden. It reports fewer of the
-    mapped APs than the other 15 phones did: scored at one fixed level it gets 86% of floors
-    right, with its own level over 92%."""
+    mapped APs than the other 15 phones did: scored at one fixed level (and no fingerprint
+    attenuation) it gets 86% of floors right, with its own level over 92%, and with its own
+    level and the attenuations over 97% (measured: 85.9%, 93.4%, 98.4%)."""
     import_fingerprints([real_data("ujiindoorloc", "trainingData.csv.gz")], "ujiindoorloc",
                         tmp_path / "uji")
     data, buildings = load_training(tmp_path / "uji")
@@ -717,12 +745,13 @@ def test_hidden_floors_on_real_data_a_level_per_device_beats_one_level(tmp_path)
         building_id=None, floor=pd.array([pd.NA] * len(test), dtype="Int32")), test.rss)
     model = GPLocalizer(n_jobs=2).fit(data.subset(~held), buildings)
     hit = {}
-    for level in ("device", -100.0):
-        model.floor_sensitivity = level
+    for level, att in (("device", (0.0,)), (-100.0, (0.0,)), ("device", (0.0, 3.0, 6.0))):
+        model.floor_sensitivity, model.floor_attenuation_db = level, att
         p = model.predict(hidden)
-        hit[level] = np.mean([(b, f) == t for b, f, t in zip(p["building_id"], p["floor"],
-                                                              truth)])
-    assert hit["device"] >= 0.92 and hit["device"] >= hit[-100.0] + 0.05, hit
+        hit[level, len(att)] = np.mean([(b, f) == t for b, f, t in zip(
+            p["building_id"], p["floor"], truth)])
+    assert hit["device", 1] >= 0.92 and hit["device", 1] >= hit[-100.0, 1] + 0.05, hit
+    assert hit["device", 3] >= 0.97 and hit["device", 3] >= hit["device", 1] + 0.03, hit
 
 
 def test_cli_localize_needs_one_test_file(tmp_path, capsys):

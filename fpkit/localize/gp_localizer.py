@@ -82,7 +82,7 @@ from fpkit.progress import progress_bar
 
 log = logging.getLogger(__name__)
 MODEL_FORMAT = "fpkit-gp-localizer"
-MODEL_VERSION = 3
+MODEL_VERSION = 4
 # a version-1 file (before the censored model) behaves as it did: these settings were implied
 _V1_PARAMS = {"unheard": "fill", "calibration": "fingerprint", "estimate": "map",
               "floor_method": "knn"}
@@ -257,6 +257,13 @@ class GPLocalizer(BaseEstimator):
         ``"device"``: one per device model in the test data, estimated from which of the
         model's APs its fingerprints heard at their most likely points
         (:func:`fpkit.localize.calibration.fit_sensitivity`); a number fixes it.
+    floor_attenuation_db : tuple of float
+        Attenuations ``delta`` of a whole fingerprint (a body or a pocket between phone and
+        APs) over which the floor scores are averaged, dB (:meth:`floor_scores`); ``(0.0,)``:
+        none.
+    floor_attenuation_sd_db : float
+        Scale of the attenuations' prior, ``p(delta) ~ exp(-delta^2 / 2 sd^2)`` over the grid,
+        dB.
     n_jobs : int
         Floors fitted in parallel (joblib threads).
     seed : int
@@ -277,7 +284,9 @@ class GPLocalizer(BaseEstimator):
                  hyper: str = "per_ap", refine: bool = False, min_std_dbm: float = 5.0,
                  calib_min_dbm: float | None = -95.0, min_calib_readings: int = 8,
                  support_m: float | str | None = "auto", floor_method: str = "likelihood",
-                 floor_sensitivity: float | str = "device", n_jobs: int = 1, seed: int = 0):
+                 floor_sensitivity: float | str = "device",
+                 floor_attenuation_db: tuple[float, ...] = (0.0, 3.0, 6.0),
+                 floor_attenuation_sd_db: float = 6.0, n_jobs: int = 1, seed: int = 0):
         self.kernel, self.mean, self.grid_m = kernel, mean, grid_m
         self.min_heard, self.unheard_dbm, self.unheard = min_heard, unheard_dbm, unheard
         self.sensitivity_dbm, self.miss_prob = sensitivity_dbm, miss_prob
@@ -291,6 +300,8 @@ class GPLocalizer(BaseEstimator):
         self.calib_min_dbm, self.support_m = calib_min_dbm, support_m
         self.min_calib_readings = min_calib_readings
         self.floor_method, self.floor_sensitivity = floor_method, floor_sensitivity
+        self.floor_attenuation_db = floor_attenuation_db
+        self.floor_attenuation_sd_db = floor_attenuation_sd_db
 
     def _check_params(self) -> None:
         for name, allowed in (("unheard", ("censored", "fill")),
@@ -309,6 +320,15 @@ class GPLocalizer(BaseEstimator):
                 and np.isfinite(self.floor_sensitivity)):
             raise LocalizeError(f"floor_sensitivity must be 'device' or a level in dBm, not "
                                 f"{self.floor_sensitivity!r}")
+        att = np.asarray(self.floor_attenuation_db, dtype=object).ravel()
+        if not len(att) or not all(isinstance(x, (int, float)) and np.isfinite(x)
+                                   for x in att):
+            raise LocalizeError("floor_attenuation_db must be a non-empty list of "
+                                f"attenuations in dB, not {self.floor_attenuation_db!r}")
+        if not (isinstance(self.floor_attenuation_sd_db, (int, float))
+                and self.floor_attenuation_sd_db > 0):
+            raise LocalizeError("floor_attenuation_sd_db must be positive, not "
+                                f"{self.floor_attenuation_sd_db!r}")
 
     # ------------------------------------------------------------------ fit
     def fit(self, train: FingerprintSet, buildings: dict[str, Building], *,
@@ -472,6 +492,17 @@ class GPLocalizer(BaseEstimator):
         the best fixed level for one phone ranges from -100 to -77 dBm. Fingerprints without
         a device model are scored at ``sensitivity_dbm``.
 
+        A whole fingerprint can read weaker than the map: the body or a pocket between the
+        phone and every AP. With the fingerprint attenuated by ``delta`` dB, a reading ``y``
+        is the map's ``y + delta``, and the device (reporting above its level ``tau``) misses
+        every AP below ``tau + delta`` on the map's scale. The score is the likelihood
+        averaged over ``delta`` in ``floor_attenuation_db`` under a Gaussian prior
+        (``floor_attenuation_sd_db``). On UJIIndoorLoc leave one phone out (building and
+        floor hidden), 0, 3 and 6 dB took the floor hit rate from 92.07% to 92.35% of
+        fingerprints and the building hit rate from 99.29% to 99.52%; most of the buildings
+        won back were phone 13's weak scans (every reading -84 to -96 dBm). Averaging over
+        -12 to 12 dB, or a prior fitted per device, did no better.
+
         Returns
         -------
         (floors, scores)
@@ -479,14 +510,21 @@ class GPLocalizer(BaseEstimator):
         """
         self._check_fitted()
         taus = self._floor_levels(test, chunk_cells)
-        keys, out, _ = self._scores_at(test, taus, chunk_cells)
+        keys, out, _ = self._scores_at(test, taus, chunk_cells,
+                                       attenuations=self.floor_attenuation_db)
         return keys, out
 
     def _scores_at(self, test: FingerprintSet, taus: np.ndarray, chunk_cells: int,
-                   best: bool = False):
-        """Floor scores with censoring level ``taus[i]`` for fingerprint i; with ``best``, also
-        the index of each floor's most likely reference point (n_test, n_floors)."""
+                   best: bool = False, attenuations=(0.0,)):
+        """Floor scores with censoring level ``taus[i]`` for fingerprint i, averaged over the
+        fingerprint ``attenuations`` (dB; prior :meth:`_attenuation_prior`); with ``best`` (one
+        attenuation only), also the index of each floor's most likely reference point
+        (n_test, n_floors)."""
         from scipy.special import logsumexp
+        deltas = np.unique(np.asarray(attenuations, float).ravel())
+        log_prior = self._attenuation_prior(deltas)
+        if best and len(deltas) != 1:
+            raise ValueError("best points need a single attenuation")
         keys = sorted(self.floors_)
         universe = set().union(*(f.bssids for f in self.floors_.values()))
         heard_aps = sorted(set(test.rss["bssid"]) & universe)
@@ -507,11 +545,12 @@ class GPLocalizer(BaseEstimator):
             s2_all = np.concatenate([s2, np.full(pad, flat[1])], axis=1)
             n_rest = len(universe) - len(known) - len(extra)
             step = max(1, chunk_cells // max(g, 1))
-            for tau in levels:
+            for tau, delta in ((t, d) for t in levels for d in deltas):
                 rows = np.flatnonzero(taus == tau)
-                ulp = self._unheard_logp(mu, s2, tau)
+                # attenuated by delta: readings delta below the map, misses below tau + delta
+                ulp = self._unheard_logp(mu, s2, tau + delta)
                 flat_unheard = float(self._unheard_logp(np.array(flat[0]), np.array(flat[1]),
-                                                        tau))
+                                                        tau + delta))
                 lik = FixedTransformLikelihood(
                     mu_all, s2_all,
                     unheard_logp=np.concatenate([ulp, np.full(pad, flat_unheard)], axis=1),
@@ -520,11 +559,19 @@ class GPLocalizer(BaseEstimator):
                 rest = flat_unheard * n_rest
                 for s in range(0, len(rows), step):
                     r = rows[s:s + step]
-                    L = lik(obs[r], heard[r]).astype(float)
-                    out[r, fi] = logsumexp(L, axis=1) - np.log(g) + rest
+                    L = lik(obs[r] + delta, heard[r]).astype(float)
+                    sc = logsumexp(L, axis=1) - np.log(g) + rest + log_prior[deltas == delta][0]
+                    out[r, fi] = np.logaddexp(out[r, fi], sc)
                     if best:
                         arg[r, fi] = L.argmax(axis=1)
         return keys, out, arg
+
+    def _attenuation_prior(self, deltas: np.ndarray) -> np.ndarray:
+        """Log prior of the fingerprint attenuations ``deltas`` (dB): Gaussian of scale
+        ``floor_attenuation_sd_db``, normalised over the grid."""
+        from scipy.special import logsumexp
+        lp = -0.5 * (deltas / float(self.floor_attenuation_sd_db)) ** 2
+        return lp - logsumexp(lp)
 
     def _floor_levels(self, test: FingerprintSet, chunk_cells: int) -> np.ndarray:
         """The censoring level of each fingerprint's floor scores, dBm (n_test,)."""
@@ -740,6 +787,11 @@ class GPLocalizer(BaseEstimator):
         if h.get("version", 1) <= 2:
             # before floor_sensitivity (version 3), floors were scored at the sensitivity
             p.setdefault("floor_sensitivity", p.get("sensitivity_dbm", -100.0))
+        if h.get("version", 1) <= 3:
+            # before the fingerprint attenuations (version 4), floors were scored without
+            p.setdefault("floor_attenuation_db", (0.0,))
+        if "floor_attenuation_db" in p:
+            p["floor_attenuation_db"] = tuple(p["floor_attenuation_db"])
         p["a_bounds"], p["b_bounds"] = tuple(p["a_bounds"]), tuple(p["b_bounds"])
         self = cls(**p)
         with np.load(path, allow_pickle=False) as z:
