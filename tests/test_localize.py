@@ -331,9 +331,13 @@ def test_unknown_floor_and_no_common_ap_get_a_reason_and_the_rest_are_located():
                                          "device_model": "x", "x_m": [1.0], "y_m": [1.0]}),
                            pd.DataFrame({"fp_id": ["z"], "bssid": ["ff:ff"], "rss_dbm": [-50.0]}))
     nofloor = fpset(train_xy[3:4], rss(train_xy[3:4]), "n", building=None, floor=pd.NA)
-    test = FingerprintSet(pd.concat([g.meta for g in (good, other, alien, nofloor)],
-                                    ignore_index=True),
-                          pd.concat([g.rss for g in (good, other, alien, nofloor)]))
+    # fingerprints that heard nothing, one on a given floor and one without building and floor
+    empty = FingerprintSet(pd.concat([fpset(train_xy[:1], rss(train_xy[:1]), "e").meta,
+                                      nofloor.meta.assign(fp_id="h0")], ignore_index=True),
+                           nofloor.rss.iloc[:0])
+    parts = (good, other, alien, nofloor, empty)
+    test = FingerprintSet(pd.concat([g.meta for g in parts], ignore_index=True),
+                          pd.concat([g.rss for g in parts]))
     for loc in (model, WKNNLocalizer(k=2, weights="uniform").fit(
             fpset(train_xy, rss(train_xy), "t"), {"B": b})):
         p = loc.predict(test).set_index("fp_id")
@@ -341,6 +345,9 @@ def test_unknown_floor_and_no_common_ap_get_a_reason_and_the_rest_are_located():
         assert p.at["n0", "floor_source"] == "predicted" and p.at["n0", "floor"] == 1
         assert "unknown building/floor 'B'/7" in p.at["u0", "reason"]
         assert "no AP in common" in p.at["z", "reason"] and np.isnan(p.at["z", "x_m"])
+        assert (p.loc[["e0", "h0"], "reason"] == "no readings: the fingerprint heard no "
+                "access point").all() and p.loc[["e0", "h0"], "x_m"].isna().all()
+        assert p.at["e0", "floor"] == 1 and pd.isna(p.at["h0", "building_id"])
 
 
 def test_a_predicted_floor_sharing_no_ap_falls_back_to_the_next_that_does():

@@ -12,6 +12,15 @@ from fpkit.localize.data import FingerprintSet, LocalizeError
 FloorKey = tuple[str, int]
 
 
+NO_READINGS = "no readings: the fingerprint heard no access point"
+
+
+def reading_counts(test: FingerprintSet) -> np.ndarray:
+    """Readings per fingerprint of ``test``, in ``meta`` order (n,)."""
+    per = test.rss.groupby("fp_id").size()
+    return per.reindex(test.meta["fp_id"].to_numpy()).fillna(0).to_numpy(np.int64)
+
+
 def floor_keys(meta: pd.DataFrame) -> list[FloorKey | None]:
     out = []
     for b, f in zip(meta["building_id"], meta["floor"]):
@@ -102,11 +111,14 @@ def resolve_floors(test: FingerprintSet, known: set, classifier: FloorClassifier
     APs of each floor's model) is given and that floor's model shares no AP with the
     fingerprint, the next floor in the classifier's ranking that shares one
     (:meth:`FloorClassifier.rank`), so that a fingerprint is located somewhere rather than
-    nowhere. Returns per fingerprint: the floor key (None when it cannot be located), where it
-    came from (``"given"`` or ``"predicted"``), and the reason when it is None.
+    nowhere. A fingerprint without building and floor that has no readings at all gets no
+    floor (there is nothing to choose one by). Returns per fingerprint: the floor key (None
+    when it cannot be located), where it came from (``"given"`` or ``"predicted"``), and the
+    reason when it is None.
     """
     given = floor_keys(test.meta)
-    need = [i for i, k in enumerate(given) if k is None]
+    empty = reading_counts(test) == 0
+    need = [i for i, k in enumerate(given) if k is None and not empty[i]]
     predicted = {}
     if need and classifier is not None:
         sub = test.subset(np.isin(np.arange(len(test)), need))
@@ -127,7 +139,8 @@ def resolve_floors(test: FingerprintSet, known: set, classifier: FloorClassifier
             source.append("given")
         if k is None:
             keys.append(None)
-            reason.append("no building/floor given and no classifier")
+            reason.append(NO_READINGS if empty[i] else
+                          "no building/floor given and no classifier")
         elif k not in known:
             keys.append(None)
             b = test.meta.at[i, "building_id"]

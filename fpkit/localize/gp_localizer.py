@@ -77,7 +77,13 @@ from fpkit.localize.calibration import (
     unheard_logprob,
 )
 from fpkit.localize.data import FingerprintSet, LocalizeError, NoTrainingDataError
-from fpkit.localize.floors import FloorClassifier, floor_keys, resolve_floors
+from fpkit.localize.floors import (
+    NO_READINGS,
+    FloorClassifier,
+    floor_keys,
+    reading_counts,
+    resolve_floors,
+)
 from fpkit.progress import progress_bar
 
 log = logging.getLogger(__name__)
@@ -442,6 +448,7 @@ class GPLocalizer(BaseEstimator):
             else self.floor_classifier_
         keys, source, reason = resolve_floors(test, set(self.floors_), ranker, aps=aps)
         n = len(test)
+        empty = reading_counts(test) == 0
         xy = np.full((n, 2), np.nan)
         a = np.full(n, np.nan)
         b = np.full(n, np.nan)
@@ -457,7 +464,8 @@ class GPLocalizer(BaseEstimator):
             common = heard.sum(axis=1)
             n_common[idx] = common
             for i in idx[common == 0]:
-                reason[i] = f"no AP in common with the {key[0]}/{key[1]} model"
+                reason[i] = NO_READINGS if empty[i] else \
+                    f"no AP in common with the {key[0]}/{key[1]} model"
             ok = common > 0
             if ok.any():
                 parts.append((key, idx[ok], np.where(heard[ok], obs[ok], self.unheard_dbm),

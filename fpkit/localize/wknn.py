@@ -28,7 +28,13 @@ from sklearn.base import BaseEstimator
 from fpkit.buildings import Building
 from fpkit.localize.base import assemble
 from fpkit.localize.data import FingerprintSet, LocalizeError, NoTrainingDataError
-from fpkit.localize.floors import FloorClassifier, floor_keys, resolve_floors
+from fpkit.localize.floors import (
+    NO_READINGS,
+    FloorClassifier,
+    floor_keys,
+    reading_counts,
+    resolve_floors,
+)
 
 REPRESENTATIONS = ("raw", "positive", "exponential", "powed")
 
@@ -175,6 +181,7 @@ class WKNNLocalizer(BaseEstimator):
         n = len(test)
         xy = np.full((n, 2), np.nan)
         n_common = np.zeros(n, np.int64)
+        empty = reading_counts(test) == 0
         for key in sorted({k for k in keys if k is not None}):
             idx = np.array([i for i, k in enumerate(keys) if k == key])
             bssids, X, xytr, _ = self.floors_[key]
@@ -182,7 +189,8 @@ class WKNNLocalizer(BaseEstimator):
             common = np.isfinite(obs).sum(axis=1)
             n_common[idx] = common
             for i in idx[common == 0]:
-                reason[i] = f"no AP in common with the {key[0]}/{key[1]} training data"
+                reason[i] = NO_READINGS if empty[i] else \
+                    f"no AP in common with the {key[0]}/{key[1]} training data"
             ok = common > 0
             if ok.any():
                 rep, fill = self.representation_, self.unheard_dbm_
