@@ -442,6 +442,28 @@ def test_decoding_units_group_files_in_order_and_keep_streams_apart(tmp_path, mo
     assert wifi.groupby("submission_id").size().eq(12).all()   # the first version's rows only
 
 
+def test_a_conflict_keeps_its_bytes_read_again_or_says_the_file_changed(tmp_path):
+    """The decoder drops the bytes of records it accepts; for a conflict the writer reads the
+    record again from its file, and when the file changed in between, the quarantine row says
+    so instead of holding other bytes."""
+    import fpkit.io.ingestion as ing
+    from fpkit.io.sources import Limits, discover
+    root = tmp_path / "tree"
+    b = pack(1)
+    b.rssItems[0].level = -20
+    write_upload(root, "B1/1/b.pbf", b.SerializeToString())
+    found, _ = discover([root])
+    [unit] = ing._units(found, Limits(), 0)
+    [d] = ing._decode_unit(dataclasses.replace(unit, staging=str(tmp_path / "st"), run="r"))
+    [ev] = [ev for kind, ev in d.events if kind == "seen"]
+    assert ev.data is None
+    assert ing._raw_of(ev, Limits()) == (b.SerializeToString(), "")
+    b.rssItems[0].level = -30
+    (root / "B1/1/b.pbf").write_bytes(b.SerializeToString())
+    raw, note = ing._raw_of(ev, Limits())
+    assert raw == b"" and "changed during the ingest" in note and "b.pbf" in note
+
+
 def test_decoded_rows_are_staged_by_the_decoder_and_copies_filtered_out(tmp_path):
     """A unit's decoder writes its batches' rows as files in the transaction's append folder
     (what a Dask worker does), so only file names go back; the writer adopts them, and a batch
@@ -460,6 +482,9 @@ def test_decoded_rows_are_staged_by_the_decoder_and_copies_filtered_out(tmp_path
     assert d.tables == () and d.table_rows == {"wifi": 36, "imu": d.table_rows["imu"],
                                                 "phone_steps": d.table_rows["phone_steps"]}
     assert d.staged and all((staging / rel).is_file() for rel in d.staged)
+    # nor the uploads' bytes (the writer reads a record again only for a conflict)
+    seen = [ev for kind, ev in d.events if kind == "seen"]
+    assert len(seen) == 3 and all(ev.data is None and ev.size > 0 for ev in seen)
     assert sum(pq.read_table(staging / rel).num_rows for rel in d.staged
                if rel.startswith("wifi/")) == 36
     # one batch: a copy of upload 1 (already in the dataset) and a new upload 7

@@ -43,7 +43,15 @@ from fpkit.io.decode import (
     identity_id,
     submission_row,
 )
-from fpkit.io.sources import Bad, Limits, discover, is_stream, iter_records, parse_header
+from fpkit.io.sources import (
+    Bad,
+    Limits,
+    Record,
+    discover,
+    is_stream,
+    iter_records,
+    parse_header,
+)
 from fpkit.io.tables import (
     IMU,
     PARTICIPANTS,
@@ -248,17 +256,37 @@ def ingest(sources: list[str | os.PathLike], out: str | os.PathLike, *,
 
 @dataclass
 class _Seen:
-    """An accepted record as the writer needs it (decided on there: new, copy or conflict)."""
+    """An accepted record as the writer needs it (decided on there: new, copy or conflict).
+
+    ``data`` (the message's bytes) is kept only where the decoder already knows the record
+    goes to quarantine (rejected by the columnar decoder, or readings out of range); else it
+    is None, so that a worker does not send every upload's bytes back to the writer, which
+    reads the record again from its file in the rare case of a conflict (:func:`_raw_of`)."""
 
     submission_id: str
     sha256: str
     source: str
     index: int
     offset: int
-    data: bytes
+    size: int
+    data: bytes | None
     building_id: str | None
     participant: str
     start_ms: int
+
+
+def _raw_of(ev: _Seen, limits: Limits) -> tuple[bytes, str]:
+    """The bytes of a record the decoder did not keep, read again from its file; and a note
+    for the quarantine's detail when they cannot be had (the file changed since)."""
+    if ev.data is not None:
+        return ev.data, ""
+    for rec in iter_records(ev.source, "", limits):
+        if isinstance(rec, Record) and rec.index == ev.index:
+            if hashlib.sha256(rec.data).hexdigest() == ev.sha256:
+                return rec.data, ""
+            break
+    return b"", (f"; record {ev.index} of {ev.source} changed during the ingest, so its bytes "
+                 "are not kept here")
 
 
 @dataclass
@@ -299,6 +327,10 @@ def _decode_records(items, limits: Limits, now_ms: int) -> Iterator[_Decoded]:
                           int(cols.n_steps[k]))
                 out.rows[a.submission_id] = submission_row(a, counts, now_ms)
             out.tables = (cols.wifi, cols.imu, cols.phone_steps)
+        for kind, ev in out.events:      # the writer needs the bytes of quarantined ones only
+            if kind == "seen" and ev.submission_id not in out.rejected \
+                    and ev.submission_id not in out.out_of_range:
+                ev.data = None
         return out
 
     for item in items:
@@ -325,8 +357,8 @@ def _decode_records(items, limits: Limits, now_ms: int) -> Iterator[_Decoded]:
             continue
         a = accept(msg, rec.data, rec.source, rec.origin, rec.index, rec.offset)
         out.events.append(("seen", _Seen(a.submission_id, a.sha256, rec.source, rec.index,
-                                         rec.offset, rec.data, a.building_id, msg.macID,
-                                         msg.startTime)))
+                                         rec.offset, len(rec.data), rec.data, a.building_id,
+                                         msg.macID, msg.startTime)))
         if a.submission_id not in in_batch:
             in_batch.add(a.submission_id)
             batch.append(a)
@@ -458,11 +490,12 @@ def _ingest_into(txn: dsio.Transaction, found: list, skipped: list[str], side: t
             sid = ev.submission_id
             if sid in known_sha:
                 if known_sha[sid] != ev.sha256:
+                    raw, note = _raw_of(ev, limits)
                     quarantine(_quarantine_row(
-                        ev.source, ev.index, ev.offset, len(ev.data), "conflict",
+                        ev.source, ev.index, ev.offset, ev.size, "conflict",
                         f"submission {sid} (participant {ev.participant!r}, start "
                         f"{ev.start_ms}) is already in the dataset with different content; "
-                        "the first version is kept", ev.data, False, sid, now_ms))
+                        f"the first version is kept{note}", raw, False, sid, now_ms))
                     continue
                 srcs = sources_of[sid]
                 if any(src == ev.source for src, _, _ in srcs):
@@ -482,7 +515,7 @@ def _ingest_into(txn: dsio.Transaction, found: list, skipped: list[str], side: t
             if rej is not None:
                 known_sha.pop(sid, None)
                 for src, index, offset in sources_of.pop(sid):
-                    quarantine(_quarantine_row(src, index, offset, len(ev.data), rej.reason,
+                    quarantine(_quarantine_row(src, index, offset, ev.size, rej.reason,
                                                rej.detail, ev.data, False, sid, now_ms))
                 continue
             oor = d.out_of_range.get(sid)
@@ -490,7 +523,7 @@ def _ingest_into(txn: dsio.Transaction, found: list, skipped: list[str], side: t
                 n_out, n_all, levels = oor
                 src, index, offset = sources_of[sid][0]
                 quarantine(_quarantine_row(
-                    src, index, offset, len(ev.data), "invalid_value",
+                    src, index, offset, ev.size, "invalid_value",
                     f"{n_out} of {n_all} readings have an RSS no phone reports (outside "
                     f"[{RSS_MIN_DBM}, {RSS_MAX_DBM}] dBm; e.g. {levels}); they are left out and "
                     f"the upload's other {n_all - n_out} readings ingested", ev.data, False,
