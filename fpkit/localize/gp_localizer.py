@@ -56,6 +56,7 @@ from __future__ import annotations
 import functools
 import json
 import logging
+import numbers
 import os
 import time
 from collections.abc import Sequence
@@ -327,8 +328,8 @@ class GPLocalizer(BaseEstimator):
             raise LocalizeError(f"floor_sensitivity must be 'device' or a level in dBm, not "
                                 f"{self.floor_sensitivity!r}")
         att = np.asarray(self.floor_attenuation_db, dtype=object).ravel()
-        if not len(att) or not all(isinstance(x, (int, float)) and np.isfinite(x)
-                                   for x in att):
+        if not len(att) or not all(isinstance(x, numbers.Real) and not isinstance(x, bool)
+                                   and np.isfinite(x) for x in att):
             raise LocalizeError("floor_attenuation_db must be a non-empty list of "
                                 f"attenuations in dB, not {self.floor_attenuation_db!r}")
         if not (isinstance(self.floor_attenuation_sd_db, (int, float))
@@ -757,7 +758,10 @@ class GPLocalizer(BaseEstimator):
                            [b.frame.lat0_deg, b.frame.lon0_deg],
                            "perimeter_xy": b.perimeter_xy.tolist()}
                      for bid, b in self.buildings_.items()}
-        header = {"format": MODEL_FORMAT, "version": MODEL_VERSION, "params": self.get_params(),
+        params = self.get_params()
+        params["floor_attenuation_db"] = [float(x) for x in np.ravel(
+            params["floor_attenuation_db"])]                    # JSON, whatever sequence it was
+        header = {"format": MODEL_FORMAT, "version": MODEL_VERSION, "params": params,
                   "floors": floors, "buildings": buildings,
                   "classifier": {"k": clf.k, "fill_dbm": clf.fill_dbm, "bssids": clf.bssids_,
                                  "labels": [list(l) for l in clf.labels_]}}
