@@ -536,6 +536,10 @@ def test_model_file_round_trip_and_refusals(tmp_path):
     f = model.save(tmp_path / "m.npz")
     again = GPLocalizer.load(f)
     pd.testing.assert_frame_equal(model.predict(test), again.predict(test))
+    model.floor_attenuation_db = np.arange(0, 9, 3)           # any real sequence, saved as JSON
+    assert GPLocalizer.load(model.save(tmp_path / "m2.npz")).floor_attenuation_db == \
+        (0.0, 3.0, 6.0)
+    model.floor_attenuation_db = (0.0, 3.0, 6.0)
     with np.load(f, allow_pickle=False) as z:                  # arrays and JSON only
         assert json.loads(bytes(z["header"]).decode())["format"] == "fpkit-gp-localizer"
     other = tmp_path / "notes.npz"
