@@ -554,7 +554,8 @@ class GPLocalizer(BaseEstimator):
             s2_all = np.concatenate([s2, np.full(pad, flat[1])], axis=1)
             n_rest = len(universe) - len(known) - len(extra)
             step = max(1, chunk_cells // max(g, 1))
-            for tau, delta in ((t, d) for t in levels for d in deltas):
+            for tau, (delta, lp_delta) in ((t, d) for t in levels
+                                           for d in zip(deltas, log_prior)):
                 rows = np.flatnonzero(taus == tau)
                 # attenuated by delta: readings delta below the map, misses below tau + delta
                 ulp = self._unheard_logp(mu, s2, tau + delta)
@@ -569,7 +570,7 @@ class GPLocalizer(BaseEstimator):
                 for s in range(0, len(rows), step):
                     r = rows[s:s + step]
                     L = lik(obs[r] + delta, heard[r]).astype(float)
-                    sc = logsumexp(L, axis=1) - np.log(g) + rest + log_prior[deltas == delta][0]
+                    sc = logsumexp(L, axis=1) - np.log(g) + rest + lp_delta
                     out[r, fi] = np.logaddexp(out[r, fi], sc)
                     if best:
                         arg[r, fi] = L.argmax(axis=1)
