@@ -170,7 +170,7 @@ def run_instance(name: str, g: FloorGraph, pilots: np.ndarray, kernel: dict, bud
             default.append(plan(SurveyProblem(g, 0, 0, B, u2), "ga", seed=sd))
         dv = [r.gain_nats for r in default]
         limit = exact_limit(B) if callable(exact_limit) else exact_limit
-        ex = plan(pr, "exact", time_limit_s=limit,
+        ex = plan(pr, "exact", time_limit_s=limit, ga_first=False,
                   incumbent=max(default, key=lambda r: r.gain_nats).walk) if limit > 0 else None
         best_known = max([max(dv), gp.gain_nats] + ([ex.gain_nats] if ex else []))
         if ex is not None and ex.optimal:

@@ -176,8 +176,9 @@ def test_exact_equals_brute_force(start, end, budget):
     walks = all_walks(g, start, {end}, budget)
     vals = u.gains(walks)
     dense_best = max(u.dense(w) for w in walks)
-    for memory in (None, 2, 3):        # the bound's programme remembering 1, 2, 3 traversals
-        p = plan(pr, "exact", memory=memory)
+    for memory, order in itertools.product((None, 2, 3), ("best-first", "depth-first")):
+        # the bound's programme remembering 1, 2, 3 traversals; either search order
+        p = plan(pr, "exact", memory=memory, order=order)
         assert p.optimal
         assert p.utility_nats == pytest.approx(dense_best, rel=1e-7)
         assert p.gain_nats == pytest.approx(vals.max(), rel=1e-9)
@@ -462,8 +463,9 @@ def test_exact_bound_is_never_below_the_optimum(start, end, budget):
     pr = SurveyProblem(g, start, end, budget, u)
     best = float(max(u.gains(all_walks(g, start, {end}, budget))))
     stopped = 0
-    for limit, memory in itertools.product((1, 2, 4, 8, 16, 32, 64, 10**6), (1, 2, 3)):
-        p = plan(pr, "exact", node_limit=limit, memory=memory)
+    for limit, memory, order in itertools.product((1, 2, 4, 8, 16, 32, 64, 10**6), (1, 2, 3),
+                                                  ("best-first", "depth-first")):
+        p = plan(pr, "exact", node_limit=limit, memory=memory, order=order)
         assert p.gain_nats <= best + 1e-9
         assert p.bound_nats >= best - 1e-9
         assert p.bound_nats >= p.gain_nats
@@ -473,7 +475,7 @@ def test_exact_bound_is_never_below_the_optimum(start, end, budget):
         else:
             stopped += 1
             assert "node limit" in p.message and p.gap > 0
-    assert p.optimal and stopped >= 6
+    assert p.optimal and stopped >= 12
 
 
 def test_budget_sweep_equals_separate_runs_and_never_decreases():
@@ -675,3 +677,109 @@ def test_exact_on_a_corridor_with_short_edges_equals_brute_force():
         for limit in (1, 3, 10, 30):
             q = plan(pr, "exact", node_limit=limit)
             assert q.bound_nats >= best - 1e-9 and q.gain_nats <= best + 1e-9
+
+
+def _node_bounds(pr, memory, keep_residual=True):
+    """Every bound the exact search computes, with the walk it was computed for (no
+    incumbent, no limits: a full search)."""
+    from fpkit.survey.exact import _Search
+
+    class Recording(_Search):
+        def _dfs(self, walk, *a):
+            self._walk = tuple(walk)
+            return super()._dfs(walk, *a)
+
+        def _bound(self, *a):
+            b = super()._bound(*a)
+            self.rec.append((self._walk, b))
+            return b
+
+        def _keep_residual(self, edges):
+            if keep_residual:
+                super()._keep_residual(edges)
+
+    s = Recording(pr, 600, 10**7, memory)
+    s.rec = []
+    s.run()
+    return s.rec
+
+
+@pytest.mark.parametrize("start,end,budget,memory", [(0, 0, 15.0, 1), (0, 8, 12.5, 1),
+                                                     (4, 4, 17.5, 1), (0, 0, 15.0, 2),
+                                                     (4, 4, 15.0, 3)])
+def test_exact_bound_at_every_node_is_above_every_continuation(start, end, budget, memory):
+    """The bound the search prunes with, at every node it computes one for, is at least the
+    best gain of any walk that continues that node's walk (brute force), and keeping the
+    residual blocks makes it tighter than the white-noise surrogate alone."""
+    g = grid(3, 3)
+    u = PathUtility(g, pilot_xy=np.array([[1.0, 4.0], [4.5, 0.5]]), **KW)
+    pr = SurveyProblem(g, start, end, budget, u)
+    walks = all_walks(g, start, {end}, budget)
+    gains = u.gains(walks)
+    tight = _node_bounds(pr, memory)
+    loose = dict(_node_bounds(pr, memory, keep_residual=False))
+    assert len(tight) > 10
+    tighter = 0
+    for prefix, b in tight:
+        n = len(prefix)
+        best = max(float(x) for w, x in zip(walks, gains) if tuple(w[:n]) == prefix)
+        assert b >= best - 1e-9, (prefix, b, best)
+        if prefix in loose:
+            assert b <= loose[prefix] + 1e-9
+            tighter += b < loose[prefix] - 1e-3
+    assert tighter >= len(tight) // 2
+
+
+def test_residual_blocks_keep_the_rest_positive_semidefinite():
+    """``Q - blockdiag(B_e) >= 0`` for the optimised blocks and for the one-``beta`` fallback,
+    and the optimised ones keep more."""
+    from fpkit.survey.exact import residual_blocks
+    g = grid(4, 3)
+    u = PathUtility(g, pilot_xy=np.array([[3.0, 2.0]]), **KW)
+    interior = np.stack(u.edge_interior)
+    Q = u.C_VD
+    kept = []
+    for max_points in (10**6, 1):
+        V, lam = residual_blocks(Q, interior, max_points=max_points)
+        B = np.zeros_like(Q)
+        for e, ix in enumerate(interior):
+            B[np.ix_(ix, ix)] = V[e] @ np.diag(lam[e]) @ V[e].T
+            # each block is a share (0, 1) of the residual's own block
+            share = lam[e] / np.linalg.eigvalsh(Q[np.ix_(ix, ix)])
+            assert np.all(share > 0) and np.all(share < 1) and np.ptp(share) < 1e-6
+        assert np.linalg.eigvalsh(Q - B).min() >= -1e-9 * np.abs(Q).max()
+        kept.append(lam.sum())
+    assert kept[0] > 1.05 * kept[1]
+
+
+def test_exact_starts_from_ga_on_long_budgets_and_refuses_bad_options(monkeypatch):
+    """By default the exact search runs GA first when the budget fits more traversals than
+    ``GA_FIRST_TRAVERSALS`` (here lowered to 2), and still proves the brute-force optimum;
+    ``ga_first`` overrides the rule; an unknown order is refused by name."""
+    import fpkit.survey.exact as exact
+    import fpkit.survey.planners as planners
+    g = grid(3, 3)
+    u = PathUtility(g, pilot_xy=np.array([[1.0, 4.0], [4.5, 0.5]]), **KW)
+    pr = SurveyProblem(g, 0, 0, 15.0, u)
+    best = float(max(u.gains(all_walks(g, 0, {0}, 15.0))))
+    calls = []
+    real_ga = planners.ga
+
+    def counting_ga(*a, **k):
+        calls.append(1)
+        return real_ga(*a, **k)
+
+    monkeypatch.setattr(planners, "ga", counting_ga)
+    plan(pr, "exact")
+    assert not calls                              # 6 traversals: below the threshold
+    monkeypatch.setattr(exact, "GA_FIRST_TRAVERSALS", 2)
+    p = plan(pr, "exact")
+    assert calls and p.optimal and p.gain_nats == pytest.approx(best, rel=1e-9)
+    calls.clear()
+    plan(pr, "exact", ga_first=False)
+    assert not calls
+    monkeypatch.setattr(exact, "GA_FIRST_TRAVERSALS", 24)
+    plan(pr, "exact", ga_first=True)
+    assert calls
+    with pytest.raises(PlanError, match="order"):
+        plan(pr, "exact", order="breadth-first")

@@ -138,14 +138,16 @@ def downdate(C, p, keep, sn):
 
 @numba.njit(cache=True, nogil=True)
 def walk_bound(C, S_first, loc_first, S_prev, S_next, loc_prev, loc_next, head_end, nr, m,
-               e_min, r, sn, best0):
+               e_min, r, sn, best0, sub_first, sub_pair):
     """Best sum over walks of up to ``m`` traversals of each traversal's information in the
-    covariance ``C`` (the exact planner passes the target-explained part) given the traversal
-    before it; the first traversals (rows ``S_first`` at
-    positions ``loc_first``) are given A alone. Direction ``j`` may end the walk after ``i``
-    traversals when ``i * e_min + head_end[j] <= r``. ``best0``: the value of stopping now."""
-    w0 = field_info(C, S_first, sn)
-    w = cond_field_info(C, S_prev, S_next, sn)
+    covariance ``C`` (the exact planner passes the target-explained part plus the residual
+    blocks it keeps) given the traversal before it, less ``sub_pair`` (the same traversal's
+    information in the kept residual alone); the first traversals (rows ``S_first`` at
+    positions ``loc_first``, less ``sub_first``) are given A alone. Direction ``j`` may end the
+    walk after ``i`` traversals when ``i * e_min + head_end[j] <= r``. ``best0``: the value of
+    stopping now."""
+    w0 = field_info(C, S_first, sn) - sub_first
+    w = cond_field_info(C, S_prev, S_next, sn) - sub_pair
     val = np.full(nr, -np.inf)
     for t in range(len(loc_first)):
         val[loc_first[t]] = w0[t]

@@ -11,39 +11,64 @@ Children are tried in order of their own gain, so good incumbents come early.
 
 Bound. For a partial walk with samples ``A`` (pilots included) and room for at most ``m`` more
 edge traversals, write the field at the continuation's samples as its regression on the
-targets plus a residual, ``f_T = L f_V + r_T`` (given ``y_A``; ``r_T`` independent of ``f_V``).
-Observing ``r_T`` as well can only add information, and ``y_T - r_T = L f_V + noise`` is a
-white-noise observation of ``f_V``, so
+targets plus a residual, ``f_T = L f_V + r_T`` (given ``y_A``; ``r_T`` independent of ``f_V``,
+covariance ``R = Sigma|V,A``). Split the residual into two independent parts,
+``r = r_a + r_b``, with ``r_b`` block-diagonal over the edges' interior points (covariance
+``B = blockdiag(B_e)``, ``R - B >= 0``; the residual vanishes at the targets, the vertices).
+Observing ``r_a`` as well can only add information, so
 
-    MI(f_V; y_T | y_A) <= MI(f_V; y_T, r_T | y_A) = MI(f_V; L f_V + e_T | y_A) =: g(T).
+    MI(f_V; y_T | y_A) <= MI(f_V; y_T, r_a | y_A) = MI(f_V; L f_V + r_b + e_T | y_A) =: g(T),
 
-The surrogate ``g`` is the information of white-noise samples of a Gaussian field whose
-covariance is the *target-explained* part ``P = Sigma|A - Sigma|V,A`` (PSD), so it is monotone
-and submodular in the multiset of samples (log-determinant of a sum of rank-one terms). By the
-chain rule and submodularity, with ``T = T_1 u ... u T_m`` (traversal ``i`` samples its edge's
-interior points and its head vertex),
+    g(T) = 1/2 ln|P_TT + B_TT + sn I| - 1/2 ln|B_TT + sn I|,   P = Sigma|A - Sigma|V,A.
+
+Given ``f_V`` the edges' observations in ``g`` are independent, and one edge traversed ``c``
+times is one observation of noise ``B_e + sn / c`` (its eigenvalues ``b + sn / c``, whose
+precisions are concave in ``c``), so ``g`` is monotone and DR-submodular in the traversal
+counts: each traversal's information given earlier ones only shrinks as more are given. By the
+chain rule, with ``T = T_1 u ... u T_m`` (traversal ``i`` samples its edge's interior points
+and its head vertex),
 
     g(T) = sum_i [g(T_1..T_i) - g(T_1..T_(i-1))] <= sum_i [g(T_(i-1) u T_i) - g(T_(i-1))],
 
-a sum of terms of two consecutive traversal directions: traversal ``i``'s information in
-``P`` given the traversal before it. The best sum over walks of up to ``m`` traversals that
-can still reach the end is a small dynamic programme over directions
-(:func:`fpkit.survey._kernels.walk_bound` on ``P``). The bound rests on data processing, the
-chain rule and the surrogate's submodularity, not on submodularity of the target MI itself
-(which fails for samples off the targets), so the search is exact: when it finishes, the
-incumbent is optimal (``Plan.optimal``). It is tighter than the same programme on the field's
-own information (``Sigma|A`` instead of ``P``): on Area One at 30 m, 8.1 nats against 11.7
-at the root (the optimum is 6.2), which took the 50 m proof from 305 s to 4 s. On graphs of
-short edges (few samples per traversal) the programme remembers the last ``h`` traversals
+a sum of terms of two consecutive traversal directions: traversal ``i``'s information given
+the traversal before it. The best sum over walks of up to ``m`` traversals that can still reach
+the end is a small dynamic programme over directions (:func:`fpkit.survey._kernels.walk_bound`
+on ``P + B``, each term less its information in ``B`` alone). The bound rests on data
+processing, the chain rule and the surrogate's DR-submodularity, not on submodularity of the
+target MI itself (which fails for samples off the targets), so the search is exact: when it
+finishes, the incumbent is optimal (``Plan.optimal``).
+
+How much residual is kept. ``B = 0`` is the white-noise surrogate of earlier versions (the
+information if the whole residual off the targets were known); ``B = R`` would be exact but is
+allowed only if the residual did not correlate across edges, which it does. The search keeps
+``B_e = beta_e R_ee`` with the ``beta`` of :func:`residual_blocks` chosen once at the root
+(largest ``sum beta_e`` with ``R - B >= 0``), and at a node the same blocks given the walk so
+far: in the split model an edge's block after ``c`` traversals has eigenvalues
+``b sn / (c b + sn)``, and conditioning on ``r_a`` too only shrinks covariance, so
+``R_node - B_node >= 0`` holds at every node and nothing but the edge counts is carried. Root
+bounds, white-noise surrogate -> kept blocks: ETB floor 1 of the real campaign (5 m grid,
+0.5 m samples) 12.33 -> 11.55 nats at 100 m (optimum 10.26) and 24.19 -> 22.76 at 200 m (best
+known walk 20.50); Area One 7.93 -> 7.09 at 30 m (optimum 6.18) and 13.03 -> 11.79 at 50 m
+(optimum 10.40), whose proof went from 9.0 s to 1.5 s.
+
+Both surrogates are tighter than the same programme on the field's own information
+(``Sigma|A`` instead of ``P``): on Area One at 30 m the white-noise one gave 8.1 nats against
+11.7 at the root, which took the 50 m proof from 305 s to 4 s. On graphs
+of short edges (few samples per traversal) the programme remembers the last ``h`` traversals
 instead of one (states are runs of ``h`` directions; the same submodularity argument), which
 tightens it where one traversal says little (:meth:`_Search._segments`).
 
 Anytime. A search stopped by its time or node limit still certifies its walk: every
-continuation it left unexplored (the siblings still waiting on the stack at each depth, and
-the node where it stopped) is bounded as above, and the largest of those bounds, or the
+continuation it left unexplored is bounded as above, and the largest of those bounds, or the
 walk's own gain if larger, is ``Plan.bound_nats``: no walk within the budget gains more.
 ``Plan.gap`` is ``(bound - gain) / bound``; a stopped search whose open bounds are all below
-its walk is a proof too.
+its walk is a proof too. The default order is best-first (:meth:`_Search.run_best_first`):
+the open walk of the highest bound is expanded next, so that largest open bound falls as fast
+as the bound allows; on ETB floor 1 at 200 m, after 300 s, the gap was 3.0% against 7.7%
+depth-first with the same bound (13.2% with the white-noise surrogate). Depth-first
+(:meth:`_Search.run`; the open walks are the siblings still waiting at each depth) does less
+work per node and proved the 100 m optimum in 29 s against 49 s, so ``order="depth-first"``
+suits searches expected to finish.
 
 The per-node state is the conditional covariance of the universe of sample points given ``A``
 (and given ``A`` and ``f_V``), updated by a rank-k downdate per traversal (a k x k Cholesky and
@@ -53,15 +78,112 @@ log-determinants read from it.
 
 from __future__ import annotations
 
+import heapq
 import logging
 import time
+from collections import OrderedDict
 
 import numpy as np
+from scipy.linalg import LinAlgError, cho_solve, cholesky, eigh
 
 from fpkit.survey import _kernels as K
 from fpkit.survey.planners import EPS, Plan, PlanError, SurveyProblem, greedy_plus
 
 log = logging.getLogger(__name__)
+
+
+def residual_blocks(Q: np.ndarray, interior: np.ndarray, *, max_points: int = 1600,
+                    tol: float = 1e-10) -> tuple[np.ndarray, np.ndarray]:
+    """Per-edge blocks of the residual covariance the bound may keep (module docstring):
+    ``B_e = beta_e Q_ee`` on each edge's interior points, with ``beta`` as large as it can be
+    while ``Q - blockdiag(B_e)`` stays positive semidefinite.
+
+    Parameters
+    ----------
+    Q : array (n, n)
+        Residual covariance of the field given the targets (and pilots), dBm^2, over the
+        universe of sample points; rows of the targets are zero.
+    interior : int array (E, q)
+        Each edge's interior points (rows of ``Q``); only these edges get a block.
+    max_points : int
+        Above ``E q`` points one common ``beta`` (the smallest eigenvalue of the normalised
+        residual) replaces the per-edge optimisation (a log-barrier Newton method whose steps
+        cost ``(E q)^3``).
+
+    Returns
+    -------
+    V : array (E, q, q)
+        Eigenvectors of each block (columns).
+    lam : array (E, q)
+        Its eigenvalues, dBm^2 (``beta_e`` times the residual block's); zero for edges that
+        keep nothing.
+
+    Normalising by the blocks, ``M = W^T Q W`` with ``W = blockdiag(Q_ee^(-1/2))`` has identity
+    diagonal blocks, and ``Q - blockdiag(beta_e Q_ee) >= 0`` iff ``M - diag(beta) >= 0``.
+    ``beta`` maximises ``sum_e beta_e`` under that constraint (an SDP), solved along the
+    central path of ``sum_e beta_e + mu (ln|M - diag(beta)| + 0.01 sum_e ln beta_e (1 - beta_e))``
+    for ``mu`` = 1, 0.1, 0.01, each step a Newton step with backtracking that keeps the
+    constraint's Cholesky factor. On ETB floor 1 (145 edges of 9 points) one common ``beta``
+    would be 0.352; the optimised ones average 0.44, which lowers the root bound at 200 m
+    from 22.91 to 22.54 nats.
+    """
+    E, q = interior.shape
+    V = np.zeros((E, q, q))
+    lam = np.zeros((E, q))
+    if E == 0 or q == 0:
+        return V, lam
+    idx = interior.ravel()
+    Q4 = Q[np.ix_(idx, idx)].reshape(E, q, E, q)
+    w, vecs = np.linalg.eigh(Q4[np.arange(E), :, np.arange(E), :])
+    V[:] = vecs
+    ok = w.min(axis=1) > tol * max(float(w.max()), 1e-300)
+    if not ok.any():
+        return V, lam
+    e_ok = np.flatnonzero(ok)
+    n = len(e_ok)
+    Wm = vecs[e_ok] / np.sqrt(w[e_ok])[:, None, :]                 # (n, q, q): Q_ee^-1/2 basis
+    M = np.einsum("eai,eafb,fbj->eifj", Wm, Q4[np.ix_(e_ok, range(q), e_ok, range(q))], Wm,
+                  optimize=True).reshape(n * q, n * q)
+    M = 0.5 * (M + M.T)
+
+    def factor(beta):
+        try:
+            return cholesky(M - np.diag(np.repeat(beta, q)), lower=True, check_finite=False)
+        except LinAlgError:
+            return None
+
+    lam_min = float(eigh(M, subset_by_index=[0, 0], eigvals_only=True)[0])
+    if lam_min <= tol:
+        return V, lam
+    beta = np.full(n, 0.5 * lam_min)
+    if n * q <= max_points:
+        eye = np.eye(n * q)
+        for mu in (1.0, 0.1, 0.01):
+            c = 0.01 * mu
+            for _ in range(25):
+                L = factor(beta)
+                Xi = cho_solve((L, True), eye, check_finite=False)
+                tr = np.einsum("eiei->e", Xi.reshape(n, q, n, q))
+                H = mu * (Xi ** 2).reshape(n, q, n, q).sum(axis=(1, 3))
+                H[np.diag_indices(n)] += c * (1 / beta ** 2 + 1 / (1 - beta) ** 2)
+                grad = 1.0 - mu * tr + c * (1 / beta - 1 / (1 - beta))
+                step = np.linalg.solve(H, grad)
+                t = 1.0
+                while t > 1e-8:
+                    nb = beta + t * step
+                    if (nb > 0).all() and (nb < 1).all() and factor(nb) is not None:
+                        beta = nb
+                        break
+                    t /= 2
+                if step @ grad < 1e-6 * mu:
+                    break
+    else:
+        beta[:] = (1 - 1e-3) * lam_min
+    beta *= 1 - 1e-6
+    if factor(beta) is None:                  # never expected: the factor held at every step
+        return V, lam
+    lam[e_ok] = beta[:, None] * w[e_ok]
+    return V, lam
 
 
 class _Search:
@@ -98,6 +220,13 @@ class _Search:
         pairs = [(p_, d_) for p_ in range(2 * E) for d_ in self.out_dirs[self.dir_head[p_]]]
         self.pair_prev = np.array([a for a, _ in pairs], np.int64)
         self.pair_next = np.array([b for _, b in pairs], np.int64)
+        # earlier traversals of the next one's edge within the pair (a U-turn: 1)
+        self.pair_prior = (self.dir_edge[self.pair_prev] == self.dir_edge[self.pair_next]
+                           ).astype(np.int64)
+        self.interior = np.stack([np.asarray(x, np.int64) for x in u.edge_interior])
+        # residual blocks the bound keeps (eigenvectors, eigenvalues at the root), set by run()
+        self.res_V = np.zeros((E, k - 1, k - 1))
+        self.res_lam = np.zeros((E, k - 1))
         self._segments(memory)
         self.best_gain = -np.inf
         self.best_walk: list[int] | None = None
@@ -106,6 +235,9 @@ class _Search:
         self.pruned_seen = 0
         self.seen: set = set()
         self.gave_up = ""
+        # best-first: covariances of the most recently made children kept for their expansion
+        self.cache_bytes = 512 * 2 ** 20
+        self._tick = 0
 
     def _segments(self, memory: int | None) -> None:
         """Runs of ``h`` consecutive traversal directions, the states of the bound's programme
@@ -140,6 +272,13 @@ class _Search:
                 td.append(int(d))
         self.seg_prev, self.seg_next = np.array(tp, np.int64), np.array(tn, np.int64)
         self.seg_step = np.array(td, np.int64)
+        # earlier traversals of each traversal's edge within its run, and of a step's edge
+        # within the run before it
+        e = self.dir_edge[self.seg_dirs]
+        self.seg_prior = np.array([[int((q[:t] == q[t]).sum()) for t in range(self.h)]
+                                   for q in e], np.int64)
+        self.seg_step_prior = (e[self.seg_prev] == self.dir_edge[self.seg_step][:, None]
+                               ).sum(axis=1).astype(np.int64)
 
     def offer(self, walk, gain) -> None:
         if gain > self.best_gain + 1e-12:
@@ -165,6 +304,7 @@ class _Search:
         ids = np.union1d(ids, [start])
         C = u.C_D[np.ix_(ids, ids)]
         Q = u.C_VD[np.ix_(ids, ids)]
+        self._keep_residual(np.unique(self.dir_edge[self._reach(start, r)]))
         pos = -np.ones(len(u.universe_xy), np.int64)
         pos[ids] = np.arange(len(ids))
         p0 = pos[[start]]
@@ -176,7 +316,47 @@ class _Search:
         self.open_bound = self._dfs([start], r, ids, C, Q, gain0,
                                     np.zeros(len(self.g.edges), np.int16))
 
-    def _bound(self, v, r, pos, C, Q, gain) -> float:
+    def _keep_residual(self, edges: np.ndarray) -> None:
+        """The residual blocks the bound keeps on the edges a walk can reach (module
+        docstring), when the targets' own rows of the residual vanish (targets at the
+        vertices, the default); else none, and the bound is the white-noise surrogate's."""
+        Q = self.u.C_VD
+        vert = np.unique(self.g.edges)
+        scale = max(float(np.max(np.diag(self.u.C_D))), 1e-300)
+        if not len(edges) or self.k < 2 or np.max(np.abs(np.diag(Q)[vert])) > 1e-6 * scale:
+            return
+        V, lam = residual_blocks(Q, self.interior[edges])
+        self.res_V[edges], self.res_lam[edges] = V, lam
+        log.debug("exact: residual blocks kept on %d edges (mean share %.3f)", len(edges),
+                  float(lam.sum() / max(np.trace(Q[np.ix_(self.interior[edges].ravel(),
+                                                           self.interior[edges].ravel())]),
+                                        1e-300)))
+
+    def _residual_terms(self, edges, counts, pos, P):
+        """Adds the kept residual blocks, given the walk so far, to ``P`` (in place) on the
+        interior points of ``edges``, and returns ``J`` (E, h + 2): ``J[e, j]`` is the
+        information of ``j`` more traversals of edge ``e`` in those blocks alone, nats.
+
+        After ``c`` traversals of an edge (noise ``sn`` on each of its points each time), its
+        block has the root block's eigenvectors and eigenvalues ``l sn / (c l + sn)``, so
+        nothing but the edge counts is carried from node to node."""
+        J = np.zeros((len(self.dir_edge) // 2, self.h + 2))
+        lam0 = self.res_lam[edges]
+        live = lam0.max(axis=1) > 0
+        if not live.any():
+            return J
+        edges, lam0 = edges[live], lam0[live]
+        sn = self.noise
+        lam = lam0 * sn / (counts[edges].astype(float)[:, None] * lam0 + sn)
+        Vb = self.res_V[edges]
+        blocks = np.einsum("eij,ej,ekj->eik", Vb, lam, Vb)
+        ix = pos[self.interior[edges]]
+        P[ix[:, :, None], ix[:, None, :]] += blocks
+        j = np.arange(self.h + 2, dtype=float)
+        J[edges] = 0.5 * np.log1p(j[None, :, None] * lam[:, None, :] / sn).sum(axis=2)
+        return J
+
+    def _bound(self, v, r, pos, C, Q, gain, counts) -> float:
         """``gain`` plus the best sum, over walks of the remaining traversals from ``v``, of
         each traversal's surrogate information (in ``P = C - Q``, the target-explained
         covariance given A) given the traversal before it (module docstring; a dynamic
@@ -191,12 +371,16 @@ class _Search:
         ok = (loc[self.pair_prev] >= 0) & (loc[self.pair_next] >= 0)
         pp, pn = self.pair_prev[ok], self.pair_next[ok]
         P = C - Q
+        J = self._residual_terms(np.unique(self.dir_edge[rd]), counts, pos, P)
+        de = self.dir_edge
+        j = self.pair_prior[ok]
+        sub_pair = J[de[pn], j + 1] - J[de[pn], j]
         end0 = 0.0 if v in self.ends else -np.inf
         short = m if self.h == 1 else min(m, self.h - 1)
         best = K.walk_bound(P, pos[self.dir_samples[first]], loc[first],
                             pos[self.dir_samples[pp]], pos[self.dir_samples[pn]], loc[pp],
                             loc[pn], self.dend[self.dir_head[rd]], len(rd), short, self.e_min,
-                            float(r), self.noise, end0)
+                            float(r), self.noise, end0, J[de[first], 1], sub_pair)
         if self.h > 1 and m >= self.h:
             # walks of h traversals or more: states are runs of h directions, each next
             # traversal given the h before it (submodularity again)
@@ -211,20 +395,24 @@ class _Search:
             tp, tn, td = self.seg_prev[tok], self.seg_next[tok], self.seg_step[tok]
             if len(first_s):
                 lim = float(r) - (self.h - 1) * self.e_min
+                se, sp = de[self.seg_dirs[first_s]], self.seg_prior[first_s]
+                sub_first = (np.take_along_axis(J[se], sp[:, :, None] + 1, 2)
+                             - np.take_along_axis(J[se], sp[:, :, None], 2)).sum(axis=(1, 2))
+                jt = self.seg_step_prior[tok]
                 long = K.walk_bound(P, pos[self.seg_samples[first_s]], sl[first_s],
                                     pos[self.seg_samples[tp]], pos[self.dir_samples[td]],
                                     sl[tp], sl[tn],
                                     self.dend[self.dir_head[self.seg_dirs[okseg, -1]]],
                                     len(okseg), m - self.h + 1, self.e_min, lim, self.noise,
-                                    -np.inf)
+                                    -np.inf, sub_first, J[de[td], jt + 1] - J[de[td], jt])
                 best = max(best, long)
         return gain + best if np.isfinite(best) else gain
 
-    def _leaf_bound(self, v, r, pos, C, Q, gain) -> float:
+    def _leaf_bound(self, v, r, pos, C, Q, gain, counts) -> float:
         """The best any continuation of the walk at ``v`` can reach: for a node with room for one
         more traversal only, its best finishing traversal; else :meth:`_bound`."""
         if r >= 2 * self.e_min - EPS:
-            return self._bound(v, r, pos, C, Q, gain)
+            return self._bound(v, r, pos, C, Q, gain, counts)
         dirs = self.out_dirs[v]
         dirs = dirs[(self.dir_len[dirs] + self.dend[self.dir_head[dirs]] <= r + EPS)
                     & np.isin(self.dir_head[dirs], list(self.ends))]
@@ -233,6 +421,99 @@ class _Search:
             best = max(best, gain + float(K.step_gains(C, Q, pos[self.dir_samples[dirs]],
                                                        self.noise).max()))
         return best
+
+    def run_best_first(self) -> None:
+        """Best-first branch and bound: always expand the open walk of the highest bound, so
+        the largest open bound, the certificate of a stopped search, falls as fast as the bound
+        allows. An open walk keeps only its walk, edge counts and gain; its covariances are the
+        ones made with it if they are still in a small cache of the latest children
+        (``cache_bytes``), else made again from the walk (:meth:`PathUtility.conditioned`);
+        its children's come by rank-k downdates, as in the depth-first search. (Diving into
+        the best child first, as MIP solvers do, found no better walks on Area Two and left a
+        looser certificate on ETB floor 1: 3.5% against 3.0% after 300 s at 200 m.)"""
+        u, start, r0 = self.u, self.p.start, self.p.budget_m
+        E = len(self.g.edges)
+        self._keep_residual(np.unique(self.dir_edge[self._reach(start, r0)]))
+        gain0 = float(u.gain([start]))
+        if start in self.ends:
+            self.offer([start], gain0)
+        counts0 = np.zeros(E, np.int16)
+        ids = np.union1d(self._points(self._reach(start, r0)), [start])
+        C, Q = u.conditioned(u.walk_counts([start]), ids)
+        pos = -np.ones(len(u.universe_xy), np.int64)
+        pos[ids] = np.arange(len(ids))
+        self.root_bound = self._leaf_bound(start, float(r0), pos, C, Q, gain0, counts0)
+        heap = [(-self.root_bound, 0, [start], float(r0), counts0, gain0)]
+        cache: OrderedDict = OrderedDict()      # tick -> (ids, C, Q) of recent children
+        cached = 0
+        while heap and -heap[0][0] > self.best_gain + 1e-9:
+            if self.nodes > self.node_limit:
+                self.gave_up = "node limit"
+            elif time.perf_counter() > self.deadline:
+                self.gave_up = "time limit"
+            if self.gave_up:
+                break
+            negb, tk, walk, r, counts, gain = heapq.heappop(heap)
+            if tk in cache:
+                ids, C, Q = cache.pop(tk)
+                cached -= C.nbytes + Q.nbytes
+            else:
+                ids = np.union1d(self._points(self._reach(walk[-1], r)), [walk[-1]])
+                C, Q = u.conditioned(u.walk_counts(walk), ids)
+            for child, c_ids, C2, Q2 in self._children(walk, r, counts, gain, ids, C, Q):
+                heapq.heappush(heap, child)
+                cache[child[1]] = (c_ids, C2, Q2)
+                cached += C2.nbytes + Q2.nbytes
+            while cached > self.cache_bytes and len(cache) > 1:
+                _, (_, c_old, q_old) = cache.popitem(last=False)
+                cached -= c_old.nbytes + q_old.nbytes
+        open_b = [-h[0] for h in heap if -h[0] > self.best_gain + 1e-9]
+        self.open_bound = max(open_b) if open_b else -np.inf
+
+    def _children(self, walk, r, counts, gain, ids, C, Q):
+        """The open children of a walk (heap entries ``(-bound, tick, walk, r, counts,
+        gain)`` with their covariances), offering those that end the walk as solutions;
+        children whose bound is no better than the incumbent are dropped."""
+        u, v = self.u, walk[-1]
+        dirs = self.out_dirs[v]
+        dirs = dirs[self.dir_len[dirs] + self.dend[self.dir_head[dirs]] <= r + EPS]
+        if not len(dirs):
+            return
+        pos = -np.ones(len(u.universe_xy), np.int64)
+        pos[ids] = np.arange(len(ids))
+        P = pos[self.dir_samples[dirs]]
+        dgs = K.step_gains(C, Q, P, self.noise)
+        for c in np.argsort(-dgs, kind="stable"):
+            d, dg = int(dirs[c]), float(dgs[c])
+            e, head = int(self.dir_edge[d]), int(self.dir_head[d])
+            c2 = counts.copy()
+            c2[e] += 1
+            key = (head, c2.tobytes())
+            if key in self.seen:
+                self.pruned_seen += 1
+                continue
+            self.seen.add(key)
+            walk2 = walk + [head]
+            if head in self.ends:
+                self.offer(walk2, gain + dg)
+            r2 = r - float(self.dir_len[d])
+            if r2 < self.e_min - EPS:
+                continue
+            keep_ids = self._points(self._reach(head, r2))
+            if not len(keep_ids):
+                continue
+            self.nodes += 1
+            keep = pos[keep_ids]
+            C2 = K.downdate(C, P[c], keep, self.noise)
+            Q2 = K.downdate(Q, P[c], keep, self.noise)
+            pos2 = -np.ones(len(u.universe_xy), np.int64)
+            pos2[keep_ids] = np.arange(len(keep_ids))
+            b = self._leaf_bound(head, r2, pos2, C2, Q2, gain + dg, c2)
+            if b > self.best_gain + 1e-9:
+                self._tick += 1
+                yield (-b, self._tick, walk2, r2, c2, gain + dg), keep_ids, C2, Q2
+            else:
+                self.pruned_bound += 1
 
     def _dfs(self, walk, r, ids, C, Q, gain, counts) -> float:
         """Search below the walk; returns an upper bound on the gain of the continuations left
@@ -247,13 +528,13 @@ class _Search:
             elif self.nodes % 256 == 0 and time.perf_counter() > self.deadline:
                 self.gave_up = "time limit"
         if self.gave_up:
-            return self._leaf_bound(v, r, pos, C, Q, gain)
+            return self._leaf_bound(v, r, pos, C, Q, gain, counts)
         dirs = self.out_dirs[v]
         dirs = dirs[self.dir_len[dirs] + self.dend[self.dir_head[dirs]] <= r + EPS]
         if not len(dirs):
             return -np.inf
         last = r < 2 * self.e_min - EPS          # room for one more traversal only
-        if not last and self._bound(v, r, pos, C, Q, gain) <= self.best_gain + 1e-9:
+        if not last and self._bound(v, r, pos, C, Q, gain, counts) <= self.best_gain + 1e-9:
             self.pruned_bound += 1
             return -np.inf
         P = pos[self.dir_samples[dirs]]                       # (children, k)
@@ -286,7 +567,7 @@ class _Search:
             if self.gave_up:                      # unexplored: its bound is all we know
                 pos2 = -np.ones(len(self.u.universe_xy), np.int64)
                 pos2[keep_ids] = np.arange(len(keep_ids))
-                sub = self._leaf_bound(head, r2, pos2, C2, Q2, gain + dg)
+                sub = self._leaf_bound(head, r2, pos2, C2, Q2, gain + dg, counts)
             else:
                 self.seen.add(key)
                 sub = self._dfs(walk, r2, keep_ids, C2, Q2, gain + dg, counts)
@@ -296,9 +577,14 @@ class _Search:
         return open_bound
 
 
+#: Budgets of more traversals than this start the exact search from GA's walk by default.
+GA_FIRST_TRAVERSALS = 24
+
+
 def branch_and_bound(problem: SurveyProblem, *, seed: int | None = 0,
                      time_limit_s: float = 600.0, node_limit: int = 50_000_000,
-                     incumbent: list[int] | None = None, memory: int | None = None) -> Plan:
+                     incumbent: list[int] | None = None, ga_first: bool | None = None,
+                     memory: int | None = None, order: str = "best-first") -> Plan:
     """The optimal walk (module docstring), or the best found when a limit stops the search
     (``optimal`` False, ``message`` says which limit).
 
@@ -309,22 +595,42 @@ def branch_and_bound(problem: SurveyProblem, *, seed: int | None = 0,
     time_limit_s, node_limit : limits of the search.
     incumbent : list of int, optional
         A known walk (e.g. from GA) to start from; greedy-plus's walk is used as well.
+    ga_first : bool, optional
+        Run GA (default settings, ``seed``) first and start from its walk too; its time counts
+        in ``time_limit_s``. Default: when the budget fits more than
+        :data:`GA_FIRST_TRAVERSALS` traversals, where the best-first search alone finds good
+        walks late (on Area Two at 140 m its walk after 60 s was greedy-plus's, 8% below
+        GA's). Pass False when ``incumbent`` already is GA's walk.
     memory : int, optional
         Traversals the bound's programme remembers (default: chosen from the samples per
         edge, :meth:`_Search._segments`).
+    order : {"best-first", "depth-first"}
+        Which open walk to expand next: the one of the highest bound (the default; the
+        certificate of a stopped search falls fastest), or the last one made (less work per
+        node: no covariances made again from the walk).
     """
     t0 = time.perf_counter()
-    search = _Search(problem, time_limit_s, node_limit, memory)
+    if order not in ("best-first", "depth-first"):
+        raise PlanError(f"order must be 'best-first' or 'depth-first', not {order!r}")
     u = problem.utility
+    if ga_first is None:
+        ga_first = problem.budget_m > GA_FIRST_TRAVERSALS * float(problem.graph.length_m.min())
+    first = None
+    if ga_first:
+        from fpkit.survey.planners import ga
+        first = ga(problem, seed=seed).walk
+    search = _Search(problem, max(0.0, time_limit_s - (time.perf_counter() - t0)), node_limit,
+                     memory)
     start = greedy_plus(problem)
     search.offer(start.walk, start.gain_nats)
-    if incumbent is not None:
-        search.offer(incumbent, u.gain(incumbent))
+    for walk in (first, incumbent):
+        if walk is not None:
+            search.offer(walk, u.gain(walk))
     import sys
     old = sys.getrecursionlimit()
     sys.setrecursionlimit(max(old, 10_000))
     try:
-        search.run()
+        search.run() if order == "depth-first" else search.run_best_first()
     finally:
         sys.setrecursionlimit(old)
     walk = search.best_walk

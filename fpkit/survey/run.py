@@ -456,7 +456,7 @@ def plan_survey(*, budget_m: float | str | list[float] | None,
             if method == "exact":     # GA's walk as the first incumbent: more pruning early
                 first = plan(problem, "ga", seed=seed, population=population,
                              generations=generations)
-                opts["incumbent"] = first.walk
+                opts["incumbent"], opts["ga_first"] = first.walk, False
             result = plan(problem, method, seed=seed, progress=progress, **opts)
             check_walk(problem, result.walk)
     targets = u.target_xy
