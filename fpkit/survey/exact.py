@@ -296,24 +296,38 @@ class _Search:
         mask[self.dir_tail[dirs]] = True
         return np.flatnonzero(mask)
 
-    def run(self) -> None:
-        u = self.u
-        start = self.p.start
-        r = self.p.budget_m
-        ids = self._points(self._reach(start, r))
-        ids = np.union1d(ids, [start])
+    def _positions(self, ids: np.ndarray) -> np.ndarray:
+        """Row of each universe point in matrices over ``ids`` (-1: not there)."""
+        pos = -np.ones(len(self.u.universe_xy), np.int64)
+        pos[ids] = np.arange(len(ids))
+        return pos
+
+    def _moves(self, v: int, r: float) -> np.ndarray:
+        """Directions out of ``v`` after which a walk with ``r`` metres left can still end."""
+        dirs = self.out_dirs[v]
+        return dirs[self.dir_len[dirs] + self.dend[self.dir_head[dirs]] <= r + EPS]
+
+    def _start(self):
+        """The root: keeps the residual blocks on the reachable edges, offers the start when
+        it may end the walk, and returns the points a walk can sample, their covariances
+        given the start's sample, and its gain."""
+        u, start, r = self.u, self.p.start, self.p.budget_m
+        reach = self._reach(start, r)
+        self._keep_residual(np.unique(self.dir_edge[reach]))
+        ids = np.union1d(self._points(reach), [start])
         C = u.C_D[np.ix_(ids, ids)]
         Q = u.C_VD[np.ix_(ids, ids)]
-        self._keep_residual(np.unique(self.dir_edge[self._reach(start, r)]))
-        pos = -np.ones(len(u.universe_xy), np.int64)
-        pos[ids] = np.arange(len(ids))
-        p0 = pos[[start]]
+        p0 = self._positions(ids)[[start]]
         gain0 = float(K.step_gains(C, Q, p0[None, :], self.noise)[0])
         every = np.arange(len(ids))
         C, Q = K.downdate(C, p0, every, self.noise), K.downdate(Q, p0, every, self.noise)
         if start in self.ends:
             self.offer([start], gain0)
-        self.open_bound = self._dfs([start], r, ids, C, Q, gain0,
+        return ids, C, Q, gain0
+
+    def run(self) -> None:
+        ids, C, Q, gain0 = self._start()
+        self.open_bound = self._dfs([self.p.start], self.p.budget_m, ids, C, Q, gain0,
                                     np.zeros(len(self.g.edges), np.int16))
 
     def _keep_residual(self, edges: np.ndarray) -> None:
@@ -328,9 +342,7 @@ class _Search:
         V, lam = residual_blocks(Q, self.interior[edges])
         self.res_V[edges], self.res_lam[edges] = V, lam
         log.debug("exact: residual blocks kept on %d edges (mean share %.3f)", len(edges),
-                  float(lam.sum() / max(np.trace(Q[np.ix_(self.interior[edges].ravel(),
-                                                           self.interior[edges].ravel())]),
-                                        1e-300)))
+                  float(lam.sum() / max(np.diag(Q)[self.interior[edges]].sum(), 1e-300)))
 
     def _residual_terms(self, edges, counts, pos, P):
         """Adds the kept residual blocks, given the walk so far, to ``P`` (in place) on the
@@ -431,19 +443,12 @@ class _Search:
         its children's come by rank-k downdates, as in the depth-first search. (Diving into
         the best child first, as MIP solvers do, found no better walks on Area Two and left a
         looser certificate on ETB floor 1: 3.5% against 3.0% after 300 s at 200 m.)"""
-        u, start, r0 = self.u, self.p.start, self.p.budget_m
-        E = len(self.g.edges)
-        self._keep_residual(np.unique(self.dir_edge[self._reach(start, r0)]))
-        gain0 = float(u.gain([start]))
-        if start in self.ends:
-            self.offer([start], gain0)
-        counts0 = np.zeros(E, np.int16)
-        ids = np.union1d(self._points(self._reach(start, r0)), [start])
-        C, Q = u.conditioned(u.walk_counts([start]), ids)
-        pos = -np.ones(len(u.universe_xy), np.int64)
-        pos[ids] = np.arange(len(ids))
-        self.root_bound = self._leaf_bound(start, float(r0), pos, C, Q, gain0, counts0)
-        heap = [(-self.root_bound, 0, [start], float(r0), counts0, gain0)]
+        u, start, r0 = self.u, self.p.start, float(self.p.budget_m)
+        ids, C, Q, gain0 = self._start()
+        counts0 = np.zeros(len(self.g.edges), np.int16)
+        self.root_bound = self._leaf_bound(start, r0, self._positions(ids), C, Q, gain0,
+                                           counts0)
+        heap = [(-self.root_bound, 0, [start], r0, counts0, gain0)]
         cache: OrderedDict = OrderedDict()      # tick -> (ids, C, Q) of recent children
         cached = 0
         while heap and -heap[0][0] > self.best_gain + 1e-9:
@@ -474,13 +479,10 @@ class _Search:
         """The open children of a walk (heap entries ``(-bound, tick, walk, r, counts,
         gain)`` with their covariances), offering those that end the walk as solutions;
         children whose bound is no better than the incumbent are dropped."""
-        u, v = self.u, walk[-1]
-        dirs = self.out_dirs[v]
-        dirs = dirs[self.dir_len[dirs] + self.dend[self.dir_head[dirs]] <= r + EPS]
+        dirs = self._moves(walk[-1], r)
         if not len(dirs):
             return
-        pos = -np.ones(len(u.universe_xy), np.int64)
-        pos[ids] = np.arange(len(ids))
+        pos = self._positions(ids)
         P = pos[self.dir_samples[dirs]]
         dgs = K.step_gains(C, Q, P, self.noise)
         for c in np.argsort(-dgs, kind="stable"):
@@ -506,9 +508,7 @@ class _Search:
             keep = pos[keep_ids]
             C2 = K.downdate(C, P[c], keep, self.noise)
             Q2 = K.downdate(Q, P[c], keep, self.noise)
-            pos2 = -np.ones(len(u.universe_xy), np.int64)
-            pos2[keep_ids] = np.arange(len(keep_ids))
-            b = self._leaf_bound(head, r2, pos2, C2, Q2, gain + dg, c2)
+            b = self._leaf_bound(head, r2, self._positions(keep_ids), C2, Q2, gain + dg, c2)
             if b > self.best_gain + 1e-9:
                 self._tick += 1
                 yield (-b, self._tick, walk2, r2, c2, gain + dg), keep_ids, C2, Q2
@@ -520,8 +520,7 @@ class _Search:
         unexplored when a limit stopped the search (-inf when none were left)."""
         self.nodes += 1
         v = walk[-1]
-        pos = -np.ones(len(self.u.universe_xy), np.int64)
-        pos[ids] = np.arange(len(ids))
+        pos = self._positions(ids)
         if not self.gave_up:
             if self.nodes > self.node_limit:
                 self.gave_up = "node limit"
@@ -529,8 +528,7 @@ class _Search:
                 self.gave_up = "time limit"
         if self.gave_up:
             return self._leaf_bound(v, r, pos, C, Q, gain, counts)
-        dirs = self.out_dirs[v]
-        dirs = dirs[self.dir_len[dirs] + self.dend[self.dir_head[dirs]] <= r + EPS]
+        dirs = self._moves(v, r)
         if not len(dirs):
             return -np.inf
         last = r < 2 * self.e_min - EPS          # room for one more traversal only
@@ -565,9 +563,8 @@ class _Search:
             if head in self.ends:
                 self.offer(walk, gain + dg)
             if self.gave_up:                      # unexplored: its bound is all we know
-                pos2 = -np.ones(len(self.u.universe_xy), np.int64)
-                pos2[keep_ids] = np.arange(len(keep_ids))
-                sub = self._leaf_bound(head, r2, pos2, C2, Q2, gain + dg, counts)
+                sub = self._leaf_bound(head, r2, self._positions(keep_ids), C2, Q2, gain + dg,
+                                       counts)
             else:
                 self.seen.add(key)
                 sub = self._dfs(walk, r2, keep_ids, C2, Q2, gain + dg, counts)
