@@ -25,9 +25,16 @@ Usage::
 
     python benchmarks/scale.py [--campaign /tmp/fpkit-city] [--work /tmp/fpkit-scale]
         [--buildings 25,50,100,200] [--engines local,dask1,dask2] [--stages ingest,process,fit]
-        [--matrix full|lean]
+        [--matrix full|lean] [--repeat R]
 
-``--matrix lean`` runs Dask with 1 worker only at the smallest campaign.
+``--matrix lean`` runs Dask with 1 worker only at the smallest campaign. ``--repeat R`` runs
+every stage R times per engine, the engines taking turns (local, Dask, Dask, local, ...), and
+reports medians: this machine's speed drifts by up to 1.5x over minutes, so one run's ratio
+moves by as much as the effects measured.
+
+The growth section divides each stage's time by its work too (ingest: MiB of uploads;
+process: uploads; fit: the sum over floors of n^2 (n + APs)), since sites differ in size: a
+GP fit is cubic in its floor's size, so a campaign of bigger floors costs more per building.
 """
 
 from __future__ import annotations
@@ -100,7 +107,13 @@ def child(args) -> None:
             from fpkit.localize.gp_localizer import GPLocalizer
             tr, buildings = load_training(ds)
             m = GPLocalizer().fit(tr, buildings, engine=eng)
-            out.update(floors=len(m.floors_))
+            # the fit's work: per floor, a Cholesky factor (n^3) and solves (n^2 per AP) for
+            # each cell of the grid search, n its fitting points (the engine's cost estimate)
+            ns = {k: min(f.n_train, m.max_fit_points) for k, f in m.floors_.items()}
+            out.update(floors=len(m.floors_),
+                       fit_work=float(sum(n * n * (n + len(m.floors_[k].bssids))
+                                          for k, n in ns.items())),
+                       floor_fit_s=float(sum(f.fit_s for f in m.floors_.values())))
             (ds / "bench-model.pkl").write_bytes(pickle.dumps(
                 {k: (f.mu, f.s2, f.sf2, f.mean, f.lengthscale, f.noise_ratio)
                  for k, f in m.floors_.items()}))
@@ -197,6 +210,8 @@ def main() -> None:
     ap.add_argument("--engines", default="local,dask1,dask2")
     ap.add_argument("--stages", default="ingest,process,fit")
     ap.add_argument("--matrix", choices=["full", "lean"], default="full")
+    ap.add_argument("--repeat", type=int, default=1,
+                    help="runs of every stage per engine, engines in turn (default 1)")
     args = ap.parse_args()
     if args.child:
         child(args)
@@ -215,73 +230,116 @@ def main() -> None:
     stages = args.stages.split(",")
     engines = {"local": ("local", None), "dask1": ("dask", 1), "dask2": ("dask", 2)}
     chosen = [e for e in args.engines.split(",")]
-    print(f"machine: {os.cpu_count()} cores; python {sys.version.split()[0]}")
-    results = {}
+    print(f"machine: {os.cpu_count()} cores; python {sys.version.split()[0]}; "
+          f"{args.repeat} run(s) of every stage")
+    results: dict[tuple, list[dict]] = {}
+    facts_of = {}
     for n in sizes:
         bs = all_b[:n]
-        facts = campaign_facts(campaign, bs)
+        facts = facts_of[n] = campaign_facts(campaign, bs)
         print(f"\n== {n} buildings: {facts['floors']} floors, {facts['uploads']:,} uploads, "
               f"{facts['upload_mib']:,.0f} MiB of uploads; largest floor "
               f"{facts['largest_floor_uploads']} uploads", flush=True)
-        for e in chosen:
-            if args.matrix == "lean" and e == "dask1" and n != min(sizes):
-                continue
-            engine, workers = engines[e]
-            ds = work / f"{n}-{e}"
-            for stage in stages:
-                r = run_stage(stage, engine, workers, ds, campaign, bs)
-                results[(n, e, stage)] = r
-                w = "-" if r["worker_mib"] is None else f"{r['worker_mib']:,.0f}"
-                print(f"  {e:<6} {stage:<8} {r['seconds']:8.1f} s   writer {r['writer_s']:6.1f} s"
-                      f"   driver {r['driver_mib']:7,.0f} MiB   worker {w:>6} MiB   (cluster "
-                      f"start {r['cluster_start_s']:.1f} s)"
-                      + "".join(f"  {k} {r[k]:,}" for k in ("uploads", "rows", "fingerprints",
-                                                            "floors", "scored") if k in r),
-                      flush=True)
-    print("\n== summary: wall time (s) per stage; speed-up over local in brackets")
-    head = f"{'buildings':>9} {'stage':<8}" + "".join(f"{e:>16}" for e in chosen)
-    print(head)
+        runs = [e for e in chosen
+                if not (args.matrix == "lean" and e == "dask1" and n != min(sizes))]
+        for rep in range(args.repeat):
+            # engines in turn, the order reversed every other round (local, dask, dask,
+            # local, ...), so that a drift of the machine's speed weighs on both alike
+            for e in (runs if rep % 2 == 0 else runs[::-1]):
+                engine, workers = engines[e]
+                ds = work / f"{n}-{e}"
+                for stage in stages:
+                    r = run_stage(stage, engine, workers, ds, campaign, bs)
+                    results.setdefault((n, e, stage), []).append(r)
+                    w = "-" if r["worker_mib"] is None else f"{r['worker_mib']:,.0f}"
+                    tag = f"[{rep + 1}/{args.repeat}] " if args.repeat > 1 else ""
+                    print(f"  {tag}{e:<6} {stage:<8} {r['seconds']:8.1f} s   writer "
+                          f"{r['writer_s']:6.1f} s   driver {r['driver_mib']:7,.0f} MiB   "
+                          f"worker {w:>6} MiB   (cluster start {r['cluster_start_s']:.1f} s)"
+                          + "".join(f"  {k} {r[k]:,}" for k in (
+                              "uploads", "rows", "fingerprints", "floors", "scored")
+                              if k in r), flush=True)
+
+    import numpy as np
+
+    def sec(n, e, stage):
+        """Median wall time of a stage's runs (s), or None."""
+        rs = results.get((n, e, stage))
+        return float(np.median([r["seconds"] for r in rs])) if rs else None
+
+    print("\n== summary: wall time (s) per stage" + (
+        f", median of {args.repeat} runs [fastest-slowest]" if args.repeat > 1 else "")
+        + "; speed-up over local in brackets")
+    print(f"{'buildings':>9} {'stage':<8}" + "".join(f"{e:>26}" for e in chosen))
     for n in sizes:
         for stage in stages:
-            base = results.get((n, "local", stage))
+            base = sec(n, "local", stage)
             cells = []
             for e in chosen:
-                r = results.get((n, e, stage))
-                if r is None:
-                    cells.append(f"{'-':>16}")
+                t = sec(n, e, stage)
+                if t is None:
+                    cells.append(f"{'-':>26}")
                     continue
-                sp = f" ({base['seconds'] / r['seconds']:.2f}x)" if base and e != "local" else ""
-                cells.append(f"{r['seconds']:>9.1f}{sp:>7}")
+                sp = f" ({base / t:.2f}x)" if base and e != "local" else ""
+                ts = [r["seconds"] for r in results[(n, e, stage)]]
+                rng = f" [{min(ts):.0f}-{max(ts):.0f}]" if len(ts) > 1 else ""
+                cells.append(f"{t:>9.1f}{rng:>10}{sp:>7}")
             print(f"{n:>9} {stage:<8}" + "".join(cells))
+    both_stages = [s for s in ("process", "fit") if s in stages]
     for e in chosen:
-        both = [(n, results.get((n, e, "process")), results.get((n, e, "fit"))) for n in sizes]
-        both = [(n, p["seconds"] + f["seconds"]) for n, p, f in both if p and f]
-        base = [(n, results[(n, "local", "process")]["seconds"]
-                 + results[(n, "local", "fit")]["seconds"]) for n in sizes
-                if (n, "local", "process") in results and (n, "local", "fit") in results]
-        if e != "local" and both and base:
-            n, t = both[-1]
-            tb = dict(base).get(n)
-            if tb:
-                print(f"process + fit at {n} buildings, {e}: {t:.1f} s, {tb / t:.2f}x the "
-                      "local engine")
-    print("\n== growth with buildings: seconds per building relative to the smallest campaign "
-          "(1.00 = proportional), and the affine fit t = a + b N (a: fixed cost, e.g. imports "
-          "and the cluster's start; worst point off the fit)")
-    import numpy as np
+        if e == "local" or not both_stages:
+            continue
+        n = max(x for x in sizes if (x, e, both_stages[0]) in results)
+        t = sum(sec(n, e, s) for s in both_stages)
+        tb = sum(sec(n, "local", s) or np.nan for s in both_stages)
+        line = (f"{' + '.join(both_stages)} at {n} buildings, {e}: {t:.1f} s, "
+                f"{tb / t:.2f}x the local engine (medians)")
+        local_runs = [sum(results[(n, "local", s)][i]["seconds"] for s in both_stages)
+                      for i in range(len(results.get((n, "local", both_stages[0]), [])))]
+        runs_e = [sum(results[(n, e, s)][i]["seconds"] for s in both_stages)
+                  for i in range(len(results[(n, e, both_stages[0])]))]
+        if len(local_runs) > 1 and len(local_runs) == len(runs_e):
+            line += "; round by round: " + ", ".join(
+                f"{a / b:.2f}x" for a, b in zip(local_runs, runs_e))
+        print(line)
+
+    # a stage's work, by which its cost is expected to grow: ingest reads and decodes the
+    # uploads' bytes, process derives every upload, fit factors every floor's GP (the sum over
+    # floors of n^2 (n + APs), n its fitting points: cubic in a floor's size, so a campaign of
+    # bigger floors costs more per building)
+    def work(n, stage):
+        if stage == "ingest":
+            return facts_of[n]["upload_mib"]
+        if stage == "fit":
+            rs = results.get((n, "local", "fit")) or next(
+                (v for (m, _, s), v in results.items() if m == n and s == "fit"), None)
+            return rs[0].get("fit_work") if rs else None
+        return facts_of[n]["uploads"]
+    unit = {"ingest": "MiB of uploads", "fit": "n^2 (n + APs) summed over floors"}
+    print("\n== growth with buildings: seconds per building, and per unit of the stage's work "
+          "(ingest: MiB of uploads; process, score: uploads; fit: n^2 (n + APs) summed over "
+          "floors), relative to the smallest campaign (1.00 = proportional); the affine fit "
+          "t = a + b W against the work W (a: fixed cost, e.g. imports and the cluster's "
+          "start; worst point off the fit)")
+    for stage in stages:
+        ws = [work(n, stage) for n in sizes]
+        print(f"  {stage}: work " + ", ".join(
+            f"{n}: {w:.4g}" for n, w in zip(sizes, ws) if w is not None)
+              + f" ({unit.get(stage, 'uploads')})")
     for e in chosen:
         for stage in stages:
-            pts = [(n, results[(n, e, stage)]["seconds"]) for n in sizes if (n, e, stage)
-                   in results]
+            pts = [(n, sec(n, e, stage), work(n, stage)) for n in sizes
+                   if (n, e, stage) in results and work(n, stage)]
             if len(pts) < 2:
                 continue
-            n0, t0 = pts[0]
-            ns, ts = np.array([p[0] for p in pts], float), np.array([p[1] for p in pts])
-            b, a = np.polyfit(ns, ts, 1)
-            off = np.max(np.abs(ts - (a + b * ns)) / ts)
-            print(f"  {e:<6} {stage:<8} " + "  ".join(f"{n}: {(t / n) / (t0 / n0):.2f}"
-                                                    for n, t in pts)
-                  + f"   | a = {a:.1f} s, b = {b:.2f} s/building, worst {100 * off:.1f}% off")
+            n0, t0, w0 = pts[0]
+            ws, ts = np.array([p[2] for p in pts], float), np.array([p[1] for p in pts])
+            b, a = np.polyfit(ws, ts, 1)
+            off = np.max(np.abs(ts - (a + b * ws)) / ts)
+            print(f"  {e:<6} {stage:<8} per building "
+                  + " ".join(f"{(t / n) / (t0 / n0):.2f}" for n, t, _ in pts)
+                  + "   per work " + " ".join(f"{(t / w) / (t0 / w0):.2f}" for _, t, w in pts)
+                  + f"   | a = {a:.1f} s, worst {100 * off:.1f}% off")
     big = max(sizes)
     if "local" in chosen and "dask2" in chosen and "fit" in stages and "ingest" in stages:
         bad = compare(work / f"{big}-local", work / f"{big}-dask2")

@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import logging
 import os
+import time
 from collections import deque
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from typing import Any, TypeVar
@@ -41,6 +42,12 @@ T = TypeVar("T")
 R = TypeVar("R")
 
 ENGINES = ("local", "dask")
+
+#: How often (s) a wait on a Dask unit checks that the cluster still has workers, and how long
+#: (s) a local cluster may have none (a nanny restarts a crashed worker within a few seconds)
+#: before the wait ends in an :class:`EngineError`.
+POLL_S = 5.0
+NO_WORKERS_S = 20.0
 
 
 #: The libraries fpkit's units import: most of a unit's first-time cost on a new worker.
@@ -184,6 +191,7 @@ class DaskEngine(Engine):
         if workers is not None and workers < 1:
             raise EngineError(f"workers must be at least 1, not {workers}")
         self._cluster = None
+        self._warm: list = []
         if scheduler:
             if workers is not None:
                 log.info("--workers is ignored with --scheduler (the cluster has its own)")
@@ -207,12 +215,54 @@ class DaskEngine(Engine):
                                              silence_logs=False)
             self.client = Client(self._cluster, set_as_default=False)
             # new workers import the libraries of fpkit's units now, while this process reads
-            # its data, rather than inside their first units
-            from distributed import fire_and_forget
-            fire_and_forget([self.client.submit(_warm_up, pure=False, workers=[w],
-                                                allow_other_workers=False)
-                             for w in self.client.scheduler_info()["workers"]])
+            # its data, rather than inside their first units. The first unit is sent only once
+            # they are done (see _ready): a worker unpickles a task in its event loop's thread
+            # while the warm-up imports in its task thread, and two threads importing one
+            # package with circular imports (scipy.spatial) can see it half-initialised and
+            # fail, which kills the worker
+            self._warm = [self.client.submit(_warm_up, pure=False, workers=[w],
+                                             allow_other_workers=False)
+                          for w in self.client.scheduler_info()["workers"]]
         self.scheduler = scheduler
+
+    def _ready(self) -> None:
+        """Wait for the new workers' warm-up (once), before the first unit is sent."""
+        warm, self._warm = self._warm, []
+        for fut in warm:
+            try:
+                self._result(fut)
+            except EngineError:
+                raise
+            except Exception as e:  # an import error is the unit's to report, not the warm-up's
+                log.debug("warm-up of a worker failed: %s", e)
+            finally:
+                fut.release()
+
+    def _result(self, fut) -> Any:
+        """``fut.result()``, but a clear error, not a wait without end, if the local cluster
+        has lost every worker (a worker that stops cleanly is not restarted by its nanny)."""
+        idle_since = None
+        warned = False
+        while True:
+            try:
+                return fut.result(timeout=POLL_S)
+            except TimeoutError:
+                pass
+            if self.client.scheduler_info().get("workers"):
+                idle_since = None
+                continue
+            now = time.monotonic()
+            idle_since = idle_since or now
+            if self._cluster is None:
+                if not warned:
+                    log.warning("no worker is connected to the Dask scheduler at %s; waiting "
+                                "for one", self.scheduler)
+                    warned = True
+            elif now - idle_since >= NO_WORKERS_S:
+                raise EngineError(
+                    f"every worker of the local Dask cluster has stopped, for "
+                    f"{now - idle_since:.0f} s, and none is restarting (the log above says "
+                    f"why); no unit can run")
 
     @property
     def workers(self) -> int:
@@ -222,6 +272,7 @@ class DaskEngine(Engine):
     def imap(self, fn, items, *, window=None, desc="work", unit="unit", progress=False,
              total=None):
         window = max(1, window or 2 * self.workers)
+        self._ready()
         pending: deque = deque()
         bar = progress_bar(iter(()), desc=desc, unit=unit, total=total, enabled=progress)
         update = getattr(bar, "update", None)
@@ -238,11 +289,10 @@ class DaskEngine(Engine):
             if hasattr(bar, "close"):
                 bar.close()
 
-    @staticmethod
-    def _take(pending: deque, update) -> Any:
+    def _take(self, pending: deque, update) -> Any:
         fut = pending.popleft()
         try:
-            return fut.result()
+            return self._result(fut)
         finally:
             fut.release()
             if update is not None:

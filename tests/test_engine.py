@@ -156,6 +156,30 @@ def test_dask_engine_maps_in_order_and_passes_errors_through(dask_engine):
 
 
 @pytest.mark.slow
+def test_a_cluster_that_lost_every_worker_is_a_clear_error_not_a_hang(monkeypatch):
+    import time
+
+    import fpkit.engine as engine
+    monkeypatch.setattr(engine, "POLL_S", 0.5)
+    monkeypatch.setattr(engine, "NO_WORKERS_S", 2.0)
+    with open_engine("dask", workers=1) as eng:
+        assert eng.map(_square, [1, 2, 3]) == [1, 4, 9]  # after the worker's warm-up
+        assert not eng._warm
+        # a worker that stops cleanly (as one does when the scheduler forgets it) takes its
+        # nanny with it: nothing restarts it
+        eng._cluster.scale(0)
+        t = time.monotonic()
+        while eng.client.scheduler_info()["workers"] and time.monotonic() - t < 20:
+            time.sleep(0.1)
+        assert not eng.client.scheduler_info()["workers"]
+        t = time.monotonic()
+        with pytest.raises(EngineError, match="every worker of the local Dask cluster has "
+                                              "stopped"):
+            eng.map(_square, [4])
+        assert time.monotonic() - t < 30
+
+
+@pytest.mark.slow
 def test_unreachable_scheduler_is_a_clear_error():
     from fpkit.engine import DaskEngine
     with pytest.raises(EngineError, match="cannot reach the Dask scheduler at tcp://127.0.0.1:9"):
