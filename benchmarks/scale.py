@@ -307,7 +307,7 @@ def main() -> None:
     # uploads' bytes, process derives every upload, fit factors every floor's GP (the sum over
     # floors of n^2 (n + APs), n its fitting points: cubic in a floor's size, so a campaign of
     # bigger floors costs more per building)
-    def work(n, stage):
+    def work_of(n, stage):
         if stage == "ingest":
             return facts_of[n]["upload_mib"]
         if stage == "fit":
@@ -322,14 +322,14 @@ def main() -> None:
           "t = a + b W against the work W (a: fixed cost, e.g. imports and the cluster's "
           "start; worst point off the fit)")
     for stage in stages:
-        ws = [work(n, stage) for n in sizes]
+        ws = [work_of(n, stage) for n in sizes]
         print(f"  {stage}: work " + ", ".join(
             f"{n}: {w:.4g}" for n, w in zip(sizes, ws) if w is not None)
               + f" ({unit.get(stage, 'uploads')})")
     for e in chosen:
         for stage in stages:
-            pts = [(n, sec(n, e, stage), work(n, stage)) for n in sizes
-                   if (n, e, stage) in results and work(n, stage)]
+            pts = [(n, sec(n, e, stage), work_of(n, stage)) for n in sizes
+                   if (n, e, stage) in results and work_of(n, stage)]
             if len(pts) < 2:
                 continue
             n0, t0, w0 = pts[0]
