@@ -104,15 +104,12 @@ def child(args) -> None:
             import pickle
 
             from fpkit.localize.data import load_training
-            from fpkit.localize.gp_localizer import GPLocalizer
+            from fpkit.localize.gp_localizer import GPLocalizer, fit_work
             tr, buildings = load_training(ds)
             m = GPLocalizer().fit(tr, buildings, engine=eng)
-            # the fit's work: per floor, a Cholesky factor (n^3) and solves (n^2 per AP) for
-            # each cell of the grid search, n its fitting points (the engine's cost estimate)
-            ns = {k: min(f.n_train, m.max_fit_points) for k, f in m.floors_.items()}
             out.update(floors=len(m.floors_),
-                       fit_work=float(sum(n * n * (n + len(m.floors_[k].bssids))
-                                          for k, n in ns.items())),
+                       fit_work=float(sum(fit_work(f.n_train, len(f.bssids), m.max_fit_points)
+                                          for f in m.floors_.values())),
                        floor_fit_s=float(sum(f.fit_s for f in m.floors_.values())))
             (ds / "bench-model.pkl").write_bytes(pickle.dumps(
                 {k: (f.mu, f.s2, f.sf2, f.mean, f.lengthscale, f.noise_ratio)
@@ -258,7 +255,9 @@ def main() -> None:
                           f"worker {w:>6} MiB   (cluster start {r['cluster_start_s']:.1f} s)"
                           + "".join(f"  {k} {r[k]:,}" for k in (
                               "uploads", "rows", "fingerprints", "floors", "scored")
-                              if k in r), flush=True)
+                              if k in r)
+                          + (f"  floors' own fits {r['floor_fit_s']:.1f} s"
+                             if "floor_fit_s" in r else ""), flush=True)
 
     import numpy as np
 
@@ -286,6 +285,12 @@ def main() -> None:
                 cells.append(f"{t:>9.1f}{rng:>10}{sp:>7}")
             print(f"{n:>9} {stage:<8}" + "".join(cells))
     both_stages = [s for s in ("process", "fit") if s in stages]
+
+    def round_totals(n, e):
+        """Seconds of process + fit in each round of an engine."""
+        return [sum(results[(n, e, s)][i]["seconds"] for s in both_stages)
+                for i in range(len(results.get((n, e, both_stages[0]), [])))]
+
     for e in chosen:
         if e == "local" or not both_stages:
             continue
@@ -294,10 +299,7 @@ def main() -> None:
         tb = sum(sec(n, "local", s) or np.nan for s in both_stages)
         line = (f"{' + '.join(both_stages)} at {n} buildings, {e}: {t:.1f} s, "
                 f"{tb / t:.2f}x the local engine (medians)")
-        local_runs = [sum(results[(n, "local", s)][i]["seconds"] for s in both_stages)
-                      for i in range(len(results.get((n, "local", both_stages[0]), [])))]
-        runs_e = [sum(results[(n, e, s)][i]["seconds"] for s in both_stages)
-                  for i in range(len(results[(n, e, both_stages[0])]))]
+        local_runs, runs_e = round_totals(n, "local"), round_totals(n, e)
         if len(local_runs) > 1 and len(local_runs) == len(runs_e):
             line += "; round by round: " + ", ".join(
                 f"{a / b:.2f}x" for a, b in zip(local_runs, runs_e))

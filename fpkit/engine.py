@@ -252,7 +252,8 @@ class DaskEngine(Engine):
                 idle_since = None
                 continue
             now = time.monotonic()
-            idle_since = idle_since or now
+            if idle_since is None:
+                idle_since = now
             if self._cluster is None:
                 if not warned:
                     log.warning("no worker is connected to the Dask scheduler at %s; waiting "

@@ -196,6 +196,14 @@ def _device_sample(labels: np.ndarray, seed: int, eligible: np.ndarray | None = 
     return sample
 
 
+def fit_work(n_train: int, n_aps: int, max_fit_points: int) -> int:
+    """A floor's fitting work: its grid search's Cholesky factor (n^3) and solves (n^2 per AP)
+    per cell, n = min(n_train, max_fit_points) its fitting points (the engines' cost of a
+    floor)."""
+    n = min(n_train, max_fit_points)
+    return n * n * (n + n_aps)
+
+
 def _fit_floor_job(job: tuple) -> FloorModel:
     """:func:`_fit_floor` of one packed job (a unit of an engine's map)."""
     return _fit_floor(*job)
@@ -393,10 +401,7 @@ class GPLocalizer(BaseEstimator):
         else:
             from fpkit.engine import open_engine
             with open_engine(engine or "local") as eng:
-                # a floor's grid search: a Cholesky factor (n^3) and solves (n^2 per AP) per
-                # cell, n its fitting points
-                cost = [min(len(j[1]), self.max_fit_points) ** 2
-                        * (min(len(j[1]), self.max_fit_points) + len(j[2])) for j in jobs]
+                cost = [fit_work(len(j[1]), len(j[2]), self.max_fit_points) for j in jobs]
                 fit_all = functools.partial(eng.map, _fit_floor_job, packed,
                                             desc="fitting floors", unit="floor",
                                             progress=progress, cost=cost)
