@@ -15,8 +15,9 @@ Parts (``--parts``, default all):
 ``uji``
     UJIIndoorLoc training set: leave one phone out (train on the other 15 phones), per
     building/floor as given, plus the floor rules' hit rates with building and floor hidden (the
-    GP's floor scores at a level per device with and without fingerprint attenuations, at one
-    level, and the k-NN vote).
+    GP's floor posteriors with and without the neighbour consensus, its floor scores at a
+    level per device with and without fingerprint attenuations, at one level, and the k-NN
+    vote).
     Errors in the data set's Web-Mercator metres (about 1.3x ground metres).
 ``ujilt``
     UJI long-term (the months in ``../shared``, 01 and 25): within a month (train the Galaxy
@@ -97,11 +98,16 @@ def table(results: dict[str, list], title: str, extra: dict | None = None) -> No
               f"{s['p80_m']:.2f} | {sum(p[1] for p in parts):.1f} |")
 
 
-# floor-score settings compared with the building and floor hidden: (level, attenuations)
-FLOOR_LEVELS = {"GP likelihood, level per device, attenuations 0/3/6 dB (default)":
-                ("device", (0.0, 3.0, 6.0)),
-                "GP likelihood, level per device, no attenuation": ("device", (0.0,)),
-                "GP likelihood, one level (-100 dBm), no attenuation": (-100.0, (0.0,))}
+# floor-score settings compared with the building and floor hidden: (level, attenuations,
+# neighbours in the consensus)
+FLOOR_LEVELS = {"GP likelihood, level per device, attenuations 0/3/6 dB, 10 neighbours "
+                "(default)": ("device", (0.0, 3.0, 6.0), 10),
+                "GP likelihood, level per device, attenuations 0/3/6 dB, each on its own":
+                ("device", (0.0, 3.0, 6.0), 0),
+                "GP likelihood, level per device, no attenuation, each on its own":
+                ("device", (0.0,), 0),
+                "GP likelihood, one level (-100 dBm), no attenuation, each on its own":
+                (-100.0, (0.0,), 0)}
 
 
 def hidden_predictions(gp: GPLocalizer, test) -> dict:
@@ -113,11 +119,11 @@ def hidden_predictions(gp: GPLocalizer, test) -> dict:
     hidden = FingerprintSet(test.meta.assign(
         building_id=None, floor=pd.array([pd.NA] * len(test), dtype="Int32")), test.rss)
     out = {}
-    was = gp.floor_sensitivity, gp.floor_attenuation_db
-    for name, (level, att) in FLOOR_LEVELS.items():
-        gp.floor_sensitivity, gp.floor_attenuation_db = level, att
+    was = gp.floor_sensitivity, gp.floor_attenuation_db, gp.floor_neighbours
+    for name, (level, att, k) in FLOOR_LEVELS.items():
+        gp.floor_sensitivity, gp.floor_attenuation_db, gp.floor_neighbours = level, att, k
         out[name] = gp.predict(hidden)
-    gp.floor_sensitivity, gp.floor_attenuation_db = was
+    gp.floor_sensitivity, gp.floor_attenuation_db, gp.floor_neighbours = was
     return out
 
 

@@ -35,6 +35,7 @@ from fpkit.localize.calibration import (
     loglik_grid,
     unheard_logprob,
 )
+from fpkit.localize.floors import smooth_floor_posteriors
 from fpkit.localize.run import localize, write_predictions
 from fpkit.localize.wknn import REPRESENTATIONS, represent
 from tests.conftest import real_data
@@ -497,6 +498,89 @@ def test_floors_by_likelihood_compare_every_floor_on_the_same_aps():
     assert (model.predict(test)["floor"].to_numpy() == truth + 1).all()
 
 
+def test_floor_consensus_is_mean_field_on_the_neighbour_graph_by_hand():
+    """Neighbour consensus against a loop-by-loop computation: each fingerprint's k nearest
+    others (Euclidean), weights coupling * exp(-d^2 / 2 scale^2), mean-field rounds from the
+    tempered posteriors. Three scans of one spot outvote the weak evidence of a fourth;
+    a scan far from every other keeps its own floor; k = 0 is each fingerprint's own
+    posterior, and a row no floor explains is uniform."""
+    from scipy.special import log_softmax
+    rng = np.random.default_rng(4)
+    spot = np.array([40.0, 30.0, 0.0, 20.0])
+    X = np.vstack([spot + rng.normal(0, 2, (4, 4)), [[0.0, 0.0, 150.0, 100.0]]])
+    S = np.array([[-50.0, -60.0], [-52.0, -62.0], [-51.0, -59.0], [-60.0, -57.0],
+                  [-70.0, -64.0]])           # scan 3 alone reads closer to floor 1
+    k, c, h, T, it = 3, 1.0, 100.0, 3.0, 3
+    got = smooth_floor_posteriors(S, X, k=k, coupling=c, scale_db=h, temperature=T,
+                                  iterations=it)
+    L = log_softmax(S / T, axis=1)
+    out = L.copy()
+    for _ in range(it):
+        q = np.exp(out)
+        new = np.empty_like(L)
+        for i in range(len(X)):
+            d = np.array([np.linalg.norm(X[i] - X[j]) if j != i else np.inf
+                          for j in range(len(X))])
+            field = sum(c * np.exp(-0.5 * (d[j] / h) ** 2) * q[j] for j in np.argsort(d)[:k])
+            new[i] = L[i] + field
+        out = new - np.log(np.exp(new).sum(axis=1, keepdims=True))
+    np.testing.assert_allclose(got, out, rtol=1e-10)
+    assert list(L.argmax(axis=1)) == [0, 0, 0, 1, 1]
+    assert list(got.argmax(axis=1)) == [0, 0, 0, 0, 1]
+    np.testing.assert_allclose(smooth_floor_posteriors(S, X, k=0, temperature=T), L)
+    dead = smooth_floor_posteriors(np.array([[-np.inf, -np.inf], [-1.0, -2.0]]),
+                                   np.eye(2), k=0)
+    np.testing.assert_allclose(dead[0], np.log([0.5, 0.5]))
+    one = smooth_floor_posteriors(S[:1], X[:1], k=10)            # nobody to agree with
+    np.testing.assert_allclose(one, log_softmax(S[:1], axis=1))
+
+
+def test_floor_posteriors_predict_a_test_set_s_floors_together():
+    """``GPLocalizer.floor_posteriors`` is the floor scores, tempered, through the neighbour
+    consensus over the test set's readings (dB above -105 dBm); predictions with the floor
+    hidden follow it, ``floor_neighbours=0`` ranks by the scores alone, and bad settings
+    are named."""
+    from scipy.special import log_softmax
+
+    from fpkit.localize.floors import NEIGHBOUR_FILL_DBM, rss_offsets
+    b, rss, fpset, train_xy = _floor(seed=5)
+    b = Building("B", "test", (1, 2), None, b.perimeter_xy)
+    v1, v2 = rss(train_xy), rss(train_xy)
+    v1[:, 15:] = np.nan
+    v2[:, :10] = np.nan
+    t1, t2 = fpset(train_xy, v1, "a", floor=1), fpset(train_xy, v2, "b", floor=2)
+    train = FingerprintSet(pd.concat([t1.meta, t2.meta], ignore_index=True),
+                           pd.concat([t1.rss, t2.rss]))
+    model = GPLocalizer(grid_m=2.0).fit(train, {"B": b})
+    xy = train_xy[::5] + 1.0
+    q = rss(xy)
+    q[:, :10] = np.nan
+    n = len(xy) // 2                    # two phones: neighbours only among a phone's own
+    parts = [fpset(xy[:n], q[:n], "p", building=None, floor=pd.NA, device="one"),
+             fpset(xy[n:], q[n:], "q", building=None, floor=pd.NA, device=None)]
+    test = FingerprintSet(pd.concat([p.meta for p in parts], ignore_index=True),
+                          pd.concat([p.rss for p in parts]))
+    keys, scores = model.floor_scores(test)
+    _, post = model.floor_posteriors(test)
+    X = rss_offsets(test, sorted(set(test.rss["bssid"])), NEIGHBOUR_FILL_DBM)
+    for rows in (np.arange(n), np.arange(n, len(xy))):
+        np.testing.assert_allclose(post[rows], smooth_floor_posteriors(
+            scores[rows], X[rows], k=10, coupling=1.0, scale_db=100.0,
+            temperature=model.temperature))
+    assert not np.allclose(post, smooth_floor_posteriors(scores, X, k=10, temperature=3.0))
+    assert (post.argmax(axis=1) == 1).all()
+    assert (model.predict(test)["floor"] == 2).all()
+    model.floor_neighbours = 0
+    np.testing.assert_allclose(model.floor_posteriors(test)[1],
+                               log_softmax(scores / model.temperature, axis=1))
+    for name, bad in (("floor_neighbours", -1), ("floor_neighbours", 2.5),
+                      ("floor_coupling", -1.0), ("floor_neighbour_scale_db", 0.0)):
+        setattr(model, name, bad)
+        with pytest.raises(LocalizeError, match=name):
+            model.predict(test)
+        setattr(model, name, GPLocalizer().get_params()[name])
+
+
 def test_wknn_hand_case():
     ring = np.array([[0, 0], [10, 0], [10, 10], [0, 10], [0, 0]], float)
     b = Building("B", "b", (1,), None, ring)
@@ -580,6 +664,15 @@ def test_model_file_round_trip_and_refusals(tmp_path):
     arrays["header"] = np.frombuffer(json.dumps(h3).encode(), dtype=np.uint8)
     np.savez(tmp_path / "v3.npz", **arrays)
     assert GPLocalizer.load(tmp_path / "v3.npz").floor_attenuation_db == (0.0,)
+    # a version-4 file (before the neighbour consensus) predicts each floor on its own
+    assert again.floor_neighbours == 10
+    h4 = json.loads(bytes(dict(np.load(f))["header"]).decode())
+    h4["version"] = 4
+    for name in ("floor_neighbours", "floor_coupling", "floor_neighbour_scale_db"):
+        del h4["params"][name]
+    arrays["header"] = np.frombuffer(json.dumps(h4).encode(), dtype=np.uint8)
+    np.savez(tmp_path / "v4.npz", **arrays)
+    assert GPLocalizer.load(tmp_path / "v4.npz").floor_neighbours == 0
     h["version"] = 99
     arrays["header"] = np.frombuffer(json.dumps(h).encode(), dtype=np.uint8)
     np.savez(tmp_path / "v99.npz", **arrays)
@@ -754,7 +847,7 @@ def test_hidden_floors_on_real_data_a_level_per_device_beats_one_level(tmp_path)
     truth = list(zip(test.meta["building_id"], test.meta["floor"].astype(int)))
     hidden = FingerprintSet(test.meta.assign(
         building_id=None, floor=pd.array([pd.NA] * len(test), dtype="Int32")), test.rss)
-    model = GPLocalizer(n_jobs=2).fit(data.subset(~held), buildings)
+    model = GPLocalizer(n_jobs=2, floor_neighbours=0).fit(data.subset(~held), buildings)
     hit = {}
     for level, att in (("device", (0.0,)), (-100.0, (0.0,)), ("device", (0.0, 3.0, 6.0))):
         model.floor_sensitivity, model.floor_attenuation_db = level, att
@@ -763,6 +856,29 @@ def test_hidden_floors_on_real_data_a_level_per_device_beats_one_level(tmp_path)
             p["building_id"], p["floor"], truth)])
     assert hit["device", 1] >= 0.92 and hit["device", 1] >= hit[-100.0, 1] + 0.05, hit
     assert hit["device", 3] >= 0.97 and hit["device", 3] >= hit["device", 1] + 0.03, hit
+
+
+def test_hidden_floors_on_real_data_neighbours_agree(tmp_path):
+    """UJIIndoorLoc, phone 19 held out, building and floor hidden. Alone, many of its scans
+    on building 2's floor 4 read closer to floor 3; predicted together with the scans that
+    read like them (10 neighbours), more of them agree on their floor (measured: 80.0% of
+    floors on their own, 82.8% together)."""
+    import_fingerprints([real_data("ujiindoorloc", "trainingData.csv.gz")], "ujiindoorloc",
+                        tmp_path / "uji")
+    data, buildings = load_training(tmp_path / "uji")
+    held = (data.meta["device_model"] == "phone19").to_numpy()
+    test = data.subset(held)
+    truth = list(zip(test.meta["building_id"], test.meta["floor"].astype(int)))
+    hidden = FingerprintSet(test.meta.assign(
+        building_id=None, floor=pd.array([pd.NA] * len(test), dtype="Int32")), test.rss)
+    model = GPLocalizer(n_jobs=2).fit(data.subset(~held), buildings)
+    hit = {}
+    for k in (0, 10):
+        model.floor_neighbours = k
+        p = model.predict(hidden)
+        assert p["x_m"].notna().all()
+        hit[k] = np.mean([(b, f) == t for b, f, t in zip(p["building_id"], p["floor"], truth)])
+    assert hit[10] >= 0.82 and hit[10] >= hit[0] + 0.02, hit
 
 
 def test_cli_localize_needs_one_test_file(tmp_path, capsys):

@@ -28,6 +28,88 @@ def floor_keys(meta: pd.DataFrame) -> list[FloorKey | None]:
     return out
 
 
+def rss_offsets(fs: FingerprintSet, bssids: list[str], fill_dbm: float):
+    """``rss - fill_dbm`` of ``fs`` over ``bssids`` as a CSR matrix, fingerprints (in
+    ``meta`` order) x APs, dB; zero where the AP was not heard or is not in ``bssids``. A
+    reading given twice counts once (the last one, as :meth:`FingerprintSet.matrix` keeps
+    it)."""
+    from scipy import sparse
+    row = pd.Index(fs.meta["fp_id"]).get_indexer(fs.rss["fp_id"])
+    col = pd.Index(bssids).get_indexer(fs.rss["bssid"])
+    ok = (row >= 0) & (col >= 0)
+    width = max(len(bssids), 1)
+    flat = row[ok].astype(np.int64) * width + col[ok]
+    v = fs.rss["rss_dbm"].to_numpy(float)[ok] - fill_dbm
+    last = len(flat) - 1 - np.unique(flat[::-1], return_index=True)[1]
+    flat, v = flat[last], v[last]
+    return sparse.csr_matrix((v, (flat // width, flat % width)), shape=(len(fs), len(bssids)))
+
+
+# neighbour consensus of floor posteriors (:func:`smooth_floor_posteriors`)
+NEIGHBOUR_FILL_DBM = -105.0      # an unheard AP in the neighbour search: below any reading
+CONSENSUS_ITERATIONS = 3
+
+
+def smooth_floor_posteriors(log_lik: np.ndarray, features, *, k: int = 10,
+                            coupling: float = 1.0, scale_db: float = 100.0,
+                            temperature: float = 1.0,
+                            iterations: int = CONSENSUS_ITERATIONS) -> np.ndarray:
+    """Floor posteriors of a set of fingerprints that agree with their neighbours'.
+
+    Fingerprints that read alike were most likely taken on the same floor: a phone's scans
+    at one spot, or at spots a few metres apart. Each fingerprint's floor is a node of a
+    Potts-model Markov random field over the set: its own evidence is the tempered
+    likelihood ``log_lik / temperature`` (uniform prior over floors), and it is coupled to
+    its ``k`` nearest fingerprints in RSS space (Euclidean over ``features``) with weight
+    ``coupling * exp(-d^2 / 2 scale_db^2)``. Mean-field inference, ``iterations`` rounds
+    from the uncoupled posteriors ``q_i``::
+
+        log q_i(f) = log_lik_i(f) / temperature + sum_j w_ij q_j(f) - log Z_i
+
+    A fingerprint with no close neighbour (weights near 0) keeps its own posterior, so the
+    consensus fades as the set thins out; ``k = 0`` or ``coupling = 0`` turns it off.
+
+    Parameters
+    ----------
+    log_lik : (n, n_floors) array
+        ``ln p(o_i | floor)``, nats; ``-inf`` for a floor that cannot explain a fingerprint.
+        A row with no finite entry is a uniform posterior.
+    features : (n, n_aps) array or sparse matrix
+        The fingerprints' readings, dB above a common floor (e.g. :func:`rss_offsets` at
+        :data:`NEIGHBOUR_FILL_DBM`), 0 where unheard.
+    k : int
+        Neighbours per fingerprint (fewer when the set is smaller).
+    coupling : float
+        Weight of a neighbour at distance 0, nats per unit of its posterior.
+    scale_db : float
+        Scale of the neighbour weight's decay with the RSS-space distance, dB.
+    temperature : float
+        Divisor of the log-likelihood (independent APs overcount the evidence).
+
+    Returns
+    -------
+    (n, n_floors) array
+        Normalised log posteriors, nats.
+    """
+    from scipy.special import log_softmax
+    L = np.asarray(log_lik, float) / float(temperature)
+    dead = ~np.isfinite(L).any(axis=1)
+    L[dead] = 0.0
+    L = log_softmax(L, axis=1)
+    n = len(L)
+    k = min(int(k), n - 1)
+    if k <= 0 or coupling == 0 or iterations <= 0:
+        return L
+    from sklearn.neighbors import NearestNeighbors
+    dist, ind = NearestNeighbors(n_neighbors=k).fit(features).kneighbors()
+    w = float(coupling) * np.exp(-0.5 * (dist / float(scale_db)) ** 2)
+    out = L
+    for _ in range(iterations):
+        q = np.exp(out)
+        out = log_softmax(L + np.einsum("nk,nkf->nf", w, q[ind]), axis=1)
+    return out
+
+
 class FloorClassifier(BaseEstimator):
     """Building and floor of a fingerprint: k nearest training fingerprints in RSS space
     (Euclidean over the union of training APs, unheard at ``fill_dbm``), majority vote.
@@ -53,19 +135,8 @@ class FloorClassifier(BaseEstimator):
         return self.fit_arrays(self._offsets(t, bssids), y, labels, bssids)
 
     def _offsets(self, fs: FingerprintSet, bssids: list[str]):
-        """``rss - fill_dbm`` of ``fs`` over ``bssids`` as a CSR matrix (zero: unheard or
-        an AP outside ``bssids``)."""
-        from scipy import sparse
-        row = pd.Index(fs.meta["fp_id"]).get_indexer(fs.rss["fp_id"])
-        col = pd.Index(bssids).get_indexer(fs.rss["bssid"])
-        ok = (row >= 0) & (col >= 0)
-        flat = row[ok].astype(np.int64) * max(len(bssids), 1) + col[ok]
-        v = fs.rss["rss_dbm"].to_numpy(float)[ok] - self.fill_dbm
-        # a reading given twice: the last one, as the dense matrix keeps it
-        last = len(flat) - 1 - np.unique(flat[::-1], return_index=True)[1]
-        flat, v = flat[last], v[last]
-        return sparse.csr_matrix((v, (flat // max(len(bssids), 1), flat % max(len(bssids), 1))),
-                                 shape=(len(fs), len(bssids)))
+        """``rss - fill_dbm`` of ``fs`` over ``bssids`` (:func:`rss_offsets`)."""
+        return rss_offsets(fs, bssids, self.fill_dbm)
 
     def fit_arrays(self, X, y: np.ndarray, labels: list[FloorKey],
                    bssids: list[str]) -> "FloorClassifier":
