@@ -24,8 +24,10 @@ def _shows_image(cell) -> bool:
 
 @pytest.mark.slow
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.name for p in NOTEBOOKS])
-def test_notebook_runs_and_shows_its_figures(path):
+def test_notebook_runs_and_shows_its_figures(path, tmp_path, monkeypatch):
     pytest.importorskip("nbclient")
+    # the notebooks write into tempfile.mkdtemp() folders: here, pytest's own temporary folder
+    monkeypatch.setenv("TMPDIR", str(tmp_path))
     sys.path.insert(0, str(ROOT / "notebooks"))
     try:
         from refresh import execute

@@ -61,8 +61,9 @@ def smooth_floor_posteriors(log_lik: np.ndarray, features, *, k: int = 10,
     Potts-model Markov random field over the set: its own evidence is the tempered
     likelihood ``log_lik / temperature`` (uniform prior over floors), and it is coupled to
     its ``k`` nearest fingerprints in RSS space (Euclidean over ``features``) with weight
-    ``coupling * exp(-d^2 / 2 scale_db^2)``. Mean-field inference, ``iterations`` rounds
-    from the uncoupled posteriors ``q_i``::
+    ``coupling * exp(-d^2 / 2 scale_db^2)`` (the k-nearest-neighbour graph is not
+    symmetric: i listens to its neighbours whether or not they list i). Mean-field
+    inference, ``iterations`` rounds from the uncoupled posteriors ``q_i``::
 
         log q_i(f) = log_lik_i(f) / temperature + sum_j w_ij q_j(f) - log Z_i
 
@@ -98,7 +99,7 @@ def smooth_floor_posteriors(log_lik: np.ndarray, features, *, k: int = 10,
     L = log_softmax(L, axis=1)
     n = len(L)
     k = min(int(k), n - 1)
-    if k <= 0 or coupling == 0 or iterations <= 0:
+    if k <= 0 or coupling == 0 or iterations <= 0 or features.shape[1] == 0:
         return L
     from sklearn.neighbors import NearestNeighbors
     dist, ind = NearestNeighbors(n_neighbors=k).fit(features).kneighbors()
