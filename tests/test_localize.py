@@ -430,6 +430,20 @@ def test_floor_scores_fit_one_censoring_level_per_device(caplog):
         model.predict(test)
 
 
+def _two_floors(seed: int = 5):
+    """Two floors over one building, fitted: floor 1 hears APs 0-14, floor 2 APs 10-29.
+    Returns (model, rss, fpset, train_xy) as :func:`_floor`."""
+    b, rss, fpset, train_xy = _floor(seed=seed)
+    b = Building("B", "test", (1, 2), None, b.perimeter_xy)
+    v1, v2 = rss(train_xy), rss(train_xy)
+    v1[:, 15:] = np.nan
+    v2[:, :10] = np.nan
+    t1, t2 = fpset(train_xy, v1, "a", floor=1), fpset(train_xy, v2, "b", floor=2)
+    train = FingerprintSet(pd.concat([t1.meta, t2.meta], ignore_index=True),
+                           pd.concat([t1.rss, t2.rss]))
+    return GPLocalizer(grid_m=2.0).fit(train, {"B": b}), rss, fpset, train_xy
+
+
 def test_floors_by_likelihood_compare_every_floor_on_the_same_aps():
     """Two floors over one building: floor 1 hears APs 0-14, floor 2 hears 10-29. A
     fingerprint from either floor, its floor hidden, is scored on both models over all 30 APs
@@ -438,15 +452,7 @@ def test_floors_by_likelihood_compare_every_floor_on_the_same_aps():
     over the reference points and the fingerprint attenuations (checked against a direct
     computation)."""
     from scipy.special import logsumexp
-    b, rss, fpset, train_xy = _floor(seed=5)
-    b = Building("B", "test", (1, 2), None, b.perimeter_xy)
-    v1, v2 = rss(train_xy), rss(train_xy)
-    v1[:, 15:] = np.nan
-    v2[:, :10] = np.nan
-    t1, t2 = fpset(train_xy, v1, "a", floor=1), fpset(train_xy, v2, "b", floor=2)
-    train = FingerprintSet(pd.concat([t1.meta, t2.meta], ignore_index=True),
-                           pd.concat([t1.rss, t2.rss]))
-    model = GPLocalizer(grid_m=2.0).fit(train, {"B": b})
+    model, rss, fpset, train_xy = _two_floors()
     xy = train_xy[::9] + 1.0
     q1, q2 = rss(xy), rss(xy)
     q1[:, 15:] = np.nan
@@ -543,15 +549,7 @@ def test_floor_posteriors_predict_a_test_set_s_floors_together():
     from scipy.special import log_softmax
 
     from fpkit.localize.floors import NEIGHBOUR_FILL_DBM, rss_offsets
-    b, rss, fpset, train_xy = _floor(seed=5)
-    b = Building("B", "test", (1, 2), None, b.perimeter_xy)
-    v1, v2 = rss(train_xy), rss(train_xy)
-    v1[:, 15:] = np.nan
-    v2[:, :10] = np.nan
-    t1, t2 = fpset(train_xy, v1, "a", floor=1), fpset(train_xy, v2, "b", floor=2)
-    train = FingerprintSet(pd.concat([t1.meta, t2.meta], ignore_index=True),
-                           pd.concat([t1.rss, t2.rss]))
-    model = GPLocalizer(grid_m=2.0).fit(train, {"B": b})
+    model, rss, fpset, train_xy = _two_floors()
     xy = train_xy[::5] + 1.0
     q = rss(xy)
     q[:, :10] = np.nan
@@ -834,19 +832,26 @@ def test_across_time_on_real_data_the_default_beats_knn(tmp_path):
     assert p["error_m"].mean() <= e_uncal
 
 
+def _uji_phone_held_out(tmp_path, phone: str):
+    """UJIIndoorLoc's training set imported, and ``phone``'s fingerprints with building and
+    floor hidden: (data, buildings, hidden test set, true (building, floor) per row)."""
+    import_fingerprints([real_data("ujiindoorloc", "trainingData.csv.gz")], "ujiindoorloc",
+                        tmp_path / "uji")
+    data, buildings = load_training(tmp_path / "uji")
+    test = data.subset((data.meta["device_model"] == phone).to_numpy())
+    truth = list(zip(test.meta["building_id"], test.meta["floor"].astype(int)))
+    hidden = FingerprintSet(test.meta.assign(
+        building_id=None, floor=pd.array([pd.NA] * len(test), dtype="Int32")), test.rss)
+    return data, buildings, hidden, truth
+
+
 def test_hidden_floors_on_real_data_a_level_per_device_beats_one_level(tmp_path):
     """UJIIndoorLoc, phone 10 held out, building and floor hidden. It reports fewer of the
     mapped APs than the other 15 phones did: scored at one fixed level (and no fingerprint
     attenuation) it gets 86% of floors right, with its own level over 92%, and with its own
     level and the attenuations over 97% (measured: 85.9%, 93.4%, 98.4%)."""
-    import_fingerprints([real_data("ujiindoorloc", "trainingData.csv.gz")], "ujiindoorloc",
-                        tmp_path / "uji")
-    data, buildings = load_training(tmp_path / "uji")
+    data, buildings, hidden, truth = _uji_phone_held_out(tmp_path, "phone10")
     held = (data.meta["device_model"] == "phone10").to_numpy()
-    test = data.subset(held)
-    truth = list(zip(test.meta["building_id"], test.meta["floor"].astype(int)))
-    hidden = FingerprintSet(test.meta.assign(
-        building_id=None, floor=pd.array([pd.NA] * len(test), dtype="Int32")), test.rss)
     model = GPLocalizer(n_jobs=2, floor_neighbours=0).fit(data.subset(~held), buildings)
     hit = {}
     for level, att in (("device", (0.0,)), (-100.0, (0.0,)), ("device", (0.0, 3.0, 6.0))):
@@ -863,14 +868,8 @@ def test_hidden_floors_on_real_data_neighbours_agree(tmp_path):
     on building 2's floor 4 read closer to floor 3; predicted together with the scans that
     read like them (10 neighbours), more of them agree on their floor (measured: 80.0% of
     floors on their own, 82.8% together)."""
-    import_fingerprints([real_data("ujiindoorloc", "trainingData.csv.gz")], "ujiindoorloc",
-                        tmp_path / "uji")
-    data, buildings = load_training(tmp_path / "uji")
+    data, buildings, hidden, truth = _uji_phone_held_out(tmp_path, "phone19")
     held = (data.meta["device_model"] == "phone19").to_numpy()
-    test = data.subset(held)
-    truth = list(zip(test.meta["building_id"], test.meta["floor"].astype(int)))
-    hidden = FingerprintSet(test.meta.assign(
-        building_id=None, floor=pd.array([pd.NA] * len(test), dtype="Int32")), test.rss)
     model = GPLocalizer(n_jobs=2).fit(data.subset(~held), buildings)
     hit = {}
     for k in (0, 10):
