@@ -567,10 +567,10 @@ class GPLocalizer(BaseEstimator):
         rate from 92.5% to 93.6%, and with one scan per surveyed spot kept from 92.2% to
         94.1%; with 3% of the scans kept (about 40 per phone) it still gained (90.3% to
         92.0%). Of 37 settings tried, these were within 0.05 points of the best on average
-        over these densities. Neighbours are sought among the
-        fingerprints of the same device model (those without one form one group): with the
-        16 phones' one-scan-per-spot sets scored as one test set, neighbours of any phone
-        gave 92.9% and neighbours of the same phone 94.1% (92.3% alone).
+        over these densities. Neighbours are sought among the fingerprints of the same
+        device model (those without one form one group): with the 16 phones'
+        one-scan-per-spot sets scored as one test set, neighbours of any phone gave 92.9%
+        and neighbours of the same phone 94.1% (92.3% alone).
 
         Returns
         -------
@@ -578,6 +578,8 @@ class GPLocalizer(BaseEstimator):
             The fitted floors (sorted) and a (n_test, n_floors) array of normalised log
             posteriors, nats (uniform for a fingerprint no floor can explain).
         """
+        self._check_fitted()
+        self._check_params()
         keys, scores = self.floor_scores(test, chunk_cells=chunk_cells)
         features = rss_offsets(test, sorted(set(test.rss["bssid"])), NEIGHBOUR_FILL_DBM)
         post = np.empty_like(scores)
