@@ -90,11 +90,12 @@ from fpkit.localize.floors import (
     rss_offsets,
     smooth_floor_posteriors,
 )
+from fpkit.localize.wknn import WKNNFloor, WKNNLocalizer, floor_cv_errors
 from fpkit.progress import progress_bar
 
 log = logging.getLogger(__name__)
 MODEL_FORMAT = "fpkit-gp-localizer"
-MODEL_VERSION = 5
+MODEL_VERSION = 6
 # a version-1 file (before the censored model) behaves as it did: these settings were implied
 _V1_PARAMS = {"unheard": "fill", "calibration": "fingerprint", "estimate": "map",
               "floor_method": "knn"}
@@ -170,16 +171,22 @@ class _FloorJobs(Sequence):
     """The packed jobs of :meth:`GPLocalizer.fit`, each built (its training matrix) when an
     engine sends it, so that building them overlaps the workers' fitting."""
 
-    def __init__(self, jobs: list, params: dict, seed: int, fill_dbm: float):
+    def __init__(self, jobs: list, params: dict, seed: int, fill_dbm: float,
+                 companion: tuple | None = None):
         self.jobs, self.params, self.seed, self.fill = jobs, params, seed, fill_dbm
+        self.companion = companion           # (WKNN floors, settings grid, cv folds) or None
 
     def __len__(self) -> int:
         return len(self.jobs)
 
     def __getitem__(self, i: int) -> tuple:
         key, part, bssids, b = self.jobs[i]
+        cv = None
+        if self.companion is not None:
+            floors, grid, folds = self.companion
+            cv = (floors[key], grid, folds, self.seed)
         return (key, part.meta[["x_m", "y_m"]].to_numpy(float), part.matrix(bssids, self.fill),
-                bssids, b, self.params, self.seed + i)
+                bssids, b, self.params, self.seed + i, cv)
 
 
 DEVICE_SAMPLE = 200
@@ -209,9 +216,16 @@ def fit_work(n_train: int, n_aps: int, max_fit_points: int) -> int:
     return n * n * (n + n_aps)
 
 
-def _fit_floor_job(job: tuple) -> FloorModel:
-    """:func:`_fit_floor` of one packed job (a unit of an engine's map)."""
-    return _fit_floor(*job)
+def _fit_floor_job(job: tuple) -> tuple[FloorModel, tuple | None]:
+    """:func:`_fit_floor` of one packed job (a unit of an engine's map), and the WKNN
+    companion's cross-validated errors on the floor (:func:`~fpkit.localize.wknn.
+    floor_cv_errors`; None without a companion)."""
+    *fit, cv = job
+    model = _fit_floor(*fit)
+    if cv is None:
+        return model, None
+    floor, grid, folds, seed = cv
+    return model, floor_cv_errors(floor, fit[0], grid, folds, seed)
 
 
 class GPLocalizer(BaseEstimator):
@@ -292,6 +306,11 @@ class GPLocalizer(BaseEstimator):
         Weight of a neighbour at RSS distance 0, nats.
     floor_neighbour_scale_db : float
         Scale of a neighbour weight's decay with the RSS distance, dB.
+    wknn_weight : float
+        The estimate is ``(1 - wknn_weight)`` times the GP's plus ``wknn_weight`` times a
+        WKNN companion's (:class:`~fpkit.localize.wknn.WKNNLocalizer` on the same training
+        fingerprints, its settings cross-validated as it does, located on the same floor);
+        0: the GP's alone, and no companion is fitted.
     n_jobs : int
         Floors fitted in parallel (joblib threads).
     seed : int
@@ -316,7 +335,7 @@ class GPLocalizer(BaseEstimator):
                  floor_attenuation_db: tuple[float, ...] = (0.0, 3.0, 6.0),
                  floor_attenuation_sd_db: float = 6.0, floor_neighbours: int = 10,
                  floor_coupling: float = 1.0, floor_neighbour_scale_db: float = 100.0,
-                 n_jobs: int = 1, seed: int = 0):
+                 wknn_weight: float = 0.2, n_jobs: int = 1, seed: int = 0):
         self.kernel, self.mean, self.grid_m = kernel, mean, grid_m
         self.min_heard, self.unheard_dbm, self.unheard = min_heard, unheard_dbm, unheard
         self.sensitivity_dbm, self.miss_prob = sensitivity_dbm, miss_prob
@@ -334,6 +353,7 @@ class GPLocalizer(BaseEstimator):
         self.floor_attenuation_sd_db = floor_attenuation_sd_db
         self.floor_neighbours, self.floor_coupling = floor_neighbours, floor_coupling
         self.floor_neighbour_scale_db = floor_neighbour_scale_db
+        self.wknn_weight = wknn_weight
 
     def _check_params(self) -> None:
         for name, allowed in (("unheard", ("censored", "fill")),
@@ -368,6 +388,8 @@ class GPLocalizer(BaseEstimator):
         if not (_real(self.floor_neighbour_scale_db) and self.floor_neighbour_scale_db > 0):
             raise LocalizeError("floor_neighbour_scale_db must be positive, not "
                                 f"{self.floor_neighbour_scale_db!r}")
+        if not (_real(self.wknn_weight) and 0 <= self.wknn_weight <= 1):
+            raise LocalizeError(f"wknn_weight must be in [0, 1], not {self.wknn_weight!r}")
 
     # ------------------------------------------------------------------ fit
     def fit(self, train: FingerprintSet, buildings: dict[str, Building], *,
@@ -412,7 +434,11 @@ class GPLocalizer(BaseEstimator):
                                       f"({why})")
         params = self.get_params()
         t0 = time.perf_counter()
-        packed = _FloorJobs(jobs, params, self.seed, self.unheard_dbm)
+        companion = None
+        if self.wknn_weight > 0:
+            wknn = WKNNLocalizer(seed=self.seed)
+            companion = ({j[0]: WKNNFloor.of(j[1]) for j in jobs}, wknn.grid(), wknn.cv_folds)
+        packed = _FloorJobs(jobs, params, self.seed, self.unheard_dbm, companion)
         fitted = {j[0] for j in jobs}
         classifier = None
         if engine is None and self.n_jobs != 1 and len(jobs) > 1:
@@ -438,11 +464,21 @@ class GPLocalizer(BaseEstimator):
                         pending = waiter.submit(fit_all)
                         classifier = self._fit_classifier(train, keys, fitted)
                         models = pending.result()
-        self.floors_ = {j[0]: m for j, m in zip(jobs, models)}
+        self.floors_ = {j[0]: m for j, (m, _) in zip(jobs, models)}
         self.skipped_ = skipped
         self.buildings_ = {k[0]: buildings[k[0]] for k in self.floors_}
         self.floor_classifier_ = classifier if classifier is not None else \
             self._fit_classifier(train, keys, fitted)
+        self.wknn_ = None
+        if companion is not None:
+            cv = {j[0]: c for j, (_, c) in zip(jobs, models)}
+            self.wknn_ = wknn.fit_floors(companion[0], cv, self.buildings_,
+                                         self.floor_classifier_)
+            for fl in self.wknn_.floors_.values():
+                fl.devices = None                    # needed for the cross-validation only
+            log.info("WKNN companion: %s, k = %d, %s, unheard %g dBm (cross-validated %.2f m)",
+                     self.wknn_.representation_, self.wknn_.k_, self.wknn_.weights_,
+                     self.wknn_.unheard_dbm_, self.wknn_.cv_error_)
         self.fit_seconds_ = time.perf_counter() - t0
         for k, v in skipped.items():
             log.info("floor %s/%s not modelled: %s", k[0], k[1], v)
@@ -508,6 +544,11 @@ class GPLocalizer(BaseEstimator):
                 (a_dev[rows], b_dev[rows])
             est, _, la, lb, lbest = self._locate(fm, obs, heard, fixed, chunk_cells)
             xy[rows], a[rows], b[rows], ll[rows] = est, la, lb, lbest
+        w = float(self.wknn_weight)
+        if w > 0 and getattr(self, "wknn_", None) is not None:
+            xw, _ = self.wknn_.locate_on(test, keys)
+            both = np.isfinite(xy[:, 0]) & np.isfinite(xw[:, 0])
+            xy[both] = (1.0 - w) * xy[both] + w * xw[both]
         return assemble(test, keys, source, reason, xy, a, b, ll, n_common, self.buildings_)
 
     def floor_scores(self, test: FingerprintSet, *, chunk_cells: int = 4_000_000
@@ -831,6 +872,9 @@ class GPLocalizer(BaseEstimator):
                   "floors": floors, "buildings": buildings,
                   "classifier": {"k": clf.k, "fill_dbm": clf.fill_dbm, "bssids": clf.bssids_,
                                  "labels": [list(l) for l in clf.labels_]}}
+        if getattr(self, "wknn_", None) is not None:
+            w_arrays, header["wknn"] = self.wknn_.to_arrays("w")
+            arrays.update(w_arrays)
         arrays["header"] = np.frombuffer(json.dumps(header).encode(), dtype=np.uint8)
         tmp = path.with_name(path.name + ".tmp.npz")
         np.savez_compressed(tmp, **arrays)
@@ -871,6 +915,9 @@ class GPLocalizer(BaseEstimator):
         if h.get("version", 1) <= 4:
             # before the neighbour consensus (version 5), each fingerprint's floor was its own
             p.setdefault("floor_neighbours", 0)
+        if h.get("version", 1) <= 5:
+            # before the WKNN companion (version 6), the estimate was the GP's alone
+            p.setdefault("wknn_weight", 0.0)
         if "floor_attenuation_db" in p:
             p["floor_attenuation_db"] = tuple(p["floor_attenuation_db"])
         p["a_bounds"], p["b_bounds"] = tuple(p["a_bounds"]), tuple(p["b_bounds"])
@@ -891,11 +938,13 @@ class GPLocalizer(BaseEstimator):
                                        z["clf_X_indptr"]), shape=tuple(z["clf_X_shape"]))
             self.floor_classifier_ = FloorClassifier(c["k"], c["fill_dbm"]).fit_arrays(
                 X, z["clf_y"], [tuple(l) for l in c["labels"]], c["bssids"])
-        self.buildings_ = {
-            bid: Building(bid, v["name"], tuple(v["floors"]),
-                          None if v["frame"] is None else LocalFrame(*v["frame"]),
-                          np.asarray(v["perimeter_xy"], float))
-            for bid, v in h["buildings"].items()}
+            self.buildings_ = {
+                bid: Building(bid, v["name"], tuple(v["floors"]),
+                              None if v["frame"] is None else LocalFrame(*v["frame"]),
+                              np.asarray(v["perimeter_xy"], float))
+                for bid, v in h["buildings"].items()}
+            self.wknn_ = None if "wknn" not in h else WKNNLocalizer.from_arrays(
+                z, h["wknn"], "w", self.buildings_, self.floor_classifier_)
         self.skipped_ = {}
         return self
 

@@ -21,6 +21,8 @@ k = 1 for memorising them).
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 import pandas as pd
 from sklearn.base import BaseEstimator
@@ -34,6 +36,7 @@ from fpkit.localize.floors import (
     floor_keys,
     reading_counts,
     resolve_floors,
+    rss_offsets,
 )
 
 REPRESENTATIONS = ("raw", "positive", "exponential", "powed")
@@ -117,86 +120,221 @@ class WKNNLocalizer(BaseEstimator):
         self.k_grid, self.cv_folds, self.min_train, self.seed = k_grid, cv_folds, min_train, seed
 
     def fit(self, train: FingerprintSet, buildings: dict[str, Building]) -> "WKNNLocalizer":
-        if self.representation is not None:
-            represent(np.zeros((1, 1)), self.representation, -100.0)  # checks the name
         keys = floor_keys(train.meta)
-        self.floors_ = {}
-        for key in sorted({k for k in keys if k is not None}):
-            part = train.subset(np.array([k == key for k in keys]))
-            if len(part) < self.min_train:
-                continue
-            bssids = sorted(part.rss["bssid"].unique())
-            self.floors_[key] = (bssids, part.matrix(bssids, np.nan),
-                                 part.meta[["x_m", "y_m"]].to_numpy(float),
-                                 part.meta["device_model"].to_numpy(object))
-        if not self.floors_:
+        floors = {}
+        parts = train.split(keys)
+        for key in sorted(parts):
+            if len(parts[key]) >= self.min_train:
+                floors[key] = WKNNFloor.of(parts[key])
+        if not floors:
             raise NoTrainingDataError(f"no fingerprints to train on: no floor has "
                                       f"{self.min_train}+ training fingerprints with building "
                                       "and floor")
-        self.buildings_ = {k[0]: buildings.get(k[0]) for k in self.floors_}
-        self.buildings_ = {k: v for k, v in self.buildings_.items() if v is not None}
-        self.floor_classifier_ = FloorClassifier().fit(train)
-        ks = [self.k] if self.k else list(self.k_grid)
-        ws = [self.weights] if self.weights else ["distance", "uniform"]
-        reps = [self.representation] if self.representation else list(REPRESENTATIONS)
-        fills = [self.unheard_dbm] if self.unheard_dbm is not None else list(self.unheard_grid)
-        if len(ks) * len(ws) * len(reps) * len(fills) == 1:
-            self.k_, self.weights_, self.representation_ = ks[0], ws[0], reps[0]
-            self.unheard_dbm_, self.cv_error_ = fills[0], np.nan
-            return self
-        rng = np.random.default_rng(self.seed)
-        errs = {(f, r, k, w): [] for f in fills for r in reps for k in ks for w in ws}
-        for _bssids, X, xy, dev in self.floors_.values():
-            devices = pd.unique(dev[pd.notna(dev)])
-            if len(devices) >= 2:
-                groups = pd.factorize(dev)[0]
-            else:  # folds of positions: repeats at one spot never straddle train and test
-                spot = pd.factorize(pd.Series(map(tuple, np.round(xy, 1))))[0]
-                groups = rng.permutation(spot.max() + 1)[spot] % self.cv_folds
-            for g in np.unique(groups):
-                te = groups == g
-                if te.all() or not te.any():
-                    continue
-                for f in fills:
-                    for r in reps:
-                        R = represent(X, r, f)
-                        nn, dist = _neighbours(R[~te], R[te], max(ks))
-                        for k in ks:
-                            for w in ws:
-                                p = _positions(nn, dist, xy[~te], k, w)
-                                errs[(f, r, k, w)].extend(np.hypot(*(p - xy[te]).T))
-        means = {kw: np.mean(v) for kw, v in errs.items() if v}
-        if not means:
-            best, self.cv_error_ = (fills[0], reps[0], ks[0], ws[0]), np.nan
+        grid = self.grid()
+        cv = None if grid.size == 1 else {
+            key: floor_cv_errors(fl, key, grid, self.cv_folds, self.seed)
+            for key, fl in floors.items()}
+        return self.fit_floors(floors, cv, buildings, FloorClassifier().fit(train))
+
+    def grid(self) -> "SettingsGrid":
+        """The settings to choose from: what is not given, over its candidates."""
+        if self.representation is not None:
+            represent(np.zeros((1, 1)), self.representation, -100.0)  # checks the name
+        return SettingsGrid(
+            fills=(self.unheard_dbm,) if self.unheard_dbm is not None else
+            tuple(self.unheard_grid),
+            reps=(self.representation,) if self.representation else REPRESENTATIONS,
+            ks=(self.k,) if self.k else tuple(self.k_grid),
+            weights=(self.weights,) if self.weights else ("distance", "uniform"))
+
+    def fit_floors(self, floors: dict, cv: dict | None, buildings: dict[str, Building],
+                   classifier: FloorClassifier) -> "WKNNLocalizer":
+        """Fit from floors already gathered (:class:`WKNNFloor` per (building, floor)), their
+        cross-validated errors (:func:`floor_cv_errors` per floor; None when :meth:`grid` has
+        one setting) and a floor classifier: the settings with the least mean error over all
+        floors' held-out fingerprints."""
+        self.floors_ = dict(floors)
+        self.buildings_ = {k[0]: buildings[k[0]] for k in self.floors_ if k[0] in buildings}
+        self.floor_classifier_ = classifier
+        grid = self.grid()
+        settings = grid.settings()
+        if cv is None or grid.size == 1:
+            best, self.cv_error_ = settings[0], np.nan
         else:
-            best, self.cv_error_ = min(means.items(), key=lambda t: t[1])
+            sums = sum(c[0] for c in cv.values())
+            counts = sum(c[1] for c in cv.values())
+            if not np.any(counts):
+                best, self.cv_error_ = settings[0], np.nan
+            else:
+                mean = np.where(counts > 0, sums / np.maximum(counts, 1), np.inf)
+                i = int(np.argmin(mean))
+                best, self.cv_error_ = settings[i], float(mean[i])
         self.unheard_dbm_, self.representation_, self.k_, self.weights_ = best
         return self
 
     def predict(self, test: FingerprintSet):
-        if not hasattr(self, "floors_"):
-            raise LocalizeError("this WKNNLocalizer is not fitted yet")
+        self._check_fitted()
         keys, source, reason = resolve_floors(test, set(self.floors_), self.floor_classifier_,
-                                              aps={k: set(v[0]) for k, v in self.floors_.items()})
-        n = len(test)
-        xy = np.full((n, 2), np.nan)
-        n_common = np.zeros(n, np.int64)
+                                              aps={k: set(v.bssids)
+                                                   for k, v in self.floors_.items()})
+        xy, n_common = self.locate_on(test, keys)
         empty = reading_counts(test) == 0
-        for key in sorted({k for k in keys if k is not None}):
-            idx = np.array([i for i, k in enumerate(keys) if k == key])
-            bssids, X, xytr, _ = self.floors_[key]
-            obs = test.subset(np.isin(np.arange(n), idx)).matrix(bssids, np.nan)
-            common = np.isfinite(obs).sum(axis=1)
-            n_common[idx] = common
-            for i in idx[common == 0]:
+        for i, k in enumerate(keys):
+            if k is not None and n_common[i] == 0:
                 reason[i] = NO_READINGS if empty[i] else \
-                    f"no AP in common with the {key[0]}/{key[1]} training data"
-            ok = common > 0
-            if ok.any():
-                rep, fill = self.representation_, self.unheard_dbm_
-                nn, dist = _neighbours(represent(X, rep, fill), represent(obs[ok], rep, fill),
-                                       self.k_)
-                xy[idx[ok]] = _positions(nn, dist, xytr, self.k_, self.weights_)
+                    f"no AP in common with the {k[0]}/{k[1]} training data"
+        n = len(test)
         one = np.where(np.isfinite(xy[:, 0]), 1.0, np.nan)
         return assemble(test, keys, source, reason, xy, one, 0 * one, np.full(n, np.nan),
                         n_common, self.buildings_)
+
+    def locate_on(self, test: FingerprintSet, keys: list) -> tuple[np.ndarray, np.ndarray]:
+        """Positions of ``test``'s fingerprints on the floors ``keys`` (one per fingerprint,
+        None: not located), m (n, 2; NaN where not located), and how many of each
+        fingerprint's APs the floor's training data heard (n,)."""
+        self._check_fitted()
+        n = len(test)
+        xy = np.full((n, 2), np.nan)
+        n_common = np.zeros(n, np.int64)
+        rep, fill = self.representation_, self.unheard_dbm_
+        for key in sorted({k for k in keys if k is not None and k in self.floors_}):
+            idx = np.array([i for i, k in enumerate(keys) if k == key])
+            fl = self.floors_[key]
+            obs = test.subset(np.isin(np.arange(n), idx)).matrix(fl.bssids, np.nan)
+            common = np.isfinite(obs).sum(axis=1)
+            n_common[idx] = common
+            ok = common > 0
+            if ok.any():
+                nn, dist = _neighbours(represent(fl.dense(), rep, fill),
+                                       represent(obs[ok], rep, fill), self.k_)
+                xy[idx[ok]] = _positions(nn, dist, fl.xy, self.k_, self.weights_)
+        return xy, n_common
+
+    def _check_fitted(self) -> None:
+        if not hasattr(self, "floors_"):
+            raise LocalizeError("this WKNNLocalizer is not fitted yet")
+
+    # the fitted state as arrays (a GP model file holds its WKNN companion)
+    def to_arrays(self, prefix: str) -> tuple[dict[str, np.ndarray], dict]:
+        """The fitted floors and settings as ``{name: array}`` (names start with ``prefix``)
+        and a JSON-able header; :meth:`from_arrays` reads them back."""
+        self._check_fitted()
+        arrays, floors = {}, []
+        for i, (key, fl) in enumerate(sorted(self.floors_.items())):
+            floors.append({"building_id": key[0], "floor": key[1], "bssids": fl.bssids})
+            arrays[f"{prefix}{i}_data"] = fl.X.data
+            arrays[f"{prefix}{i}_indices"] = fl.X.indices
+            arrays[f"{prefix}{i}_indptr"] = fl.X.indptr
+            arrays[f"{prefix}{i}_xy"] = fl.xy
+        header = {"params": {k: (list(v) if isinstance(v, tuple) else v)
+                             for k, v in self.get_params().items()},
+                  "chosen": [self.unheard_dbm_, self.representation_, self.k_, self.weights_],
+                  "cv_error": None if np.isnan(self.cv_error_) else self.cv_error_,
+                  "floors": floors}
+        return arrays, header
+
+    @classmethod
+    def from_arrays(cls, z, header: dict, prefix: str, buildings: dict[str, Building],
+                    classifier: FloorClassifier) -> "WKNNLocalizer":
+        """A fitted WKNNLocalizer from :meth:`to_arrays`' output (``z``: the arrays)."""
+        from scipy import sparse
+        p = {k: (tuple(v) if isinstance(v, list) else v) for k, v in header["params"].items()}
+        self = cls(**p)
+        floors = {}
+        for i, f in enumerate(header["floors"]):
+            xy = z[f"{prefix}{i}_xy"]
+            X = sparse.csr_matrix((z[f"{prefix}{i}_data"], z[f"{prefix}{i}_indices"],
+                                   z[f"{prefix}{i}_indptr"]), shape=(len(xy), len(f["bssids"])))
+            floors[(f["building_id"], int(f["floor"]))] = WKNNFloor(list(f["bssids"]), X, xy,
+                                                                   None)
+        self.floors_ = floors
+        self.buildings_ = {k[0]: buildings[k[0]] for k in floors if k[0] in buildings}
+        self.floor_classifier_ = classifier
+        f, r, k, w = header["chosen"]
+        self.unheard_dbm_, self.representation_, self.k_, self.weights_ = float(f), r, int(k), w
+        self.cv_error_ = np.nan if header["cv_error"] is None else float(header["cv_error"])
+        return self
+
+
+# a training reading is kept as its height above this level (any reading is above it)
+STORE_FLOOR_DBM = -200.0
+
+
+@dataclass
+class WKNNFloor:
+    """One floor's training fingerprints: ``X`` (fingerprints x ``bssids``, CSR float32,
+    ``rss - STORE_FLOOR_DBM``, 0: unheard), positions ``xy`` (m) and device models (for
+    the cross-validation; None once fitted)."""
+
+    bssids: list[str]
+    X: object
+    xy: np.ndarray
+    devices: np.ndarray | None
+
+    @classmethod
+    def of(cls, part: FingerprintSet) -> "WKNNFloor":
+        bssids = sorted(part.rss["bssid"].unique())
+        X = rss_offsets(part, bssids, STORE_FLOOR_DBM).astype(np.float32)
+        return cls(bssids, X, part.meta[["x_m", "y_m"]].to_numpy(float),
+                   part.meta["device_model"].to_numpy(object))
+
+    def dense(self) -> np.ndarray:
+        """The readings, dBm (fingerprints x APs; NaN: unheard)."""
+        D = self.X.toarray().astype(float)
+        D[D == 0] = np.nan
+        return D + STORE_FLOOR_DBM
+
+
+@dataclass(frozen=True)
+class SettingsGrid:
+    """Candidate WKNN settings: unheard levels (dBm), representations, k, weightings."""
+
+    fills: tuple
+    reps: tuple
+    ks: tuple
+    weights: tuple
+
+    @property
+    def size(self) -> int:
+        return len(self.fills) * len(self.reps) * len(self.ks) * len(self.weights)
+
+    def settings(self) -> list[tuple]:
+        """Every (unheard_dbm, representation, k, weights), in a fixed order."""
+        return [(f, r, k, w) for f in self.fills for r in self.reps for k in self.ks
+                for w in self.weights]
+
+
+def floor_cv_errors(floor: WKNNFloor, key: tuple, grid: SettingsGrid, cv_folds: int,
+                    seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """One floor's grouped cross-validation: the summed position errors (m) of its held-out
+    fingerprints and their number, per setting of ``grid`` (in :meth:`SettingsGrid.settings`
+    order). Groups are the floor's devices when it has several, else ``cv_folds`` folds of
+    positions, drawn with a generator seeded by ``seed`` and the floor's key (so a floor's
+    folds do not depend on which other floors are fitted)."""
+    import zlib
+    settings = grid.settings()
+    index = {s: i for i, s in enumerate(settings)}
+    sums, counts = np.zeros(len(settings)), np.zeros(len(settings), np.int64)
+    X, xy, dev = floor.dense(), floor.xy, floor.devices
+    devices = pd.unique(dev[pd.notna(dev)]) if dev is not None else []
+    if len(devices) >= 2:
+        groups = pd.factorize(dev)[0]
+    else:  # folds of positions: repeats at one spot never straddle train and test
+        rng = np.random.default_rng([seed, zlib.crc32(f"{key[0]}/{key[1]}".encode())])
+        spot = pd.factorize(pd.Series(map(tuple, np.round(xy, 1))))[0]
+        groups = rng.permutation(spot.max() + 1)[spot] % cv_folds
+    for g in np.unique(groups):
+        te = groups == g
+        if te.all() or not te.any():
+            continue
+        for f in grid.fills:
+            for r in grid.reps:
+                R = represent(X, r, f)
+                nn, dist = _neighbours(R[~te], R[te], max(grid.ks))
+                for k in grid.ks:
+                    for w in grid.weights:
+                        p = _positions(nn, dist, xy[~te], k, w)
+                        i = index[(f, r, k, w)]
+                        sums[i] += np.hypot(*(p - xy[te]).T).sum()
+                        counts[i] += int(te.sum())
+    return sums, counts
