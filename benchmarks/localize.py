@@ -50,9 +50,10 @@ from fpkit.localize import GPLocalizer, WKNNLocalizer, load_training  # noqa: E4
 from fpkit.localize.evaluate import summarize  # noqa: E402
 
 SHARED = Path(os.environ.get("FPKIT_SHARED_DATA", ROOT.parent / "shared" / "data"))
-METHODS = ("GP (default: censored, per-device calibration)", "GP, per-fingerprint calibration",
-           "GP uncalibrated", "GP, thesis observation model (fill, MAP)", "WKNN (tuned)",
-           "WKNN k=3 (untuned)")
+METHODS = ("GP (default: censored, per-device calibration, 0.2 WKNN companion)",
+           "GP alone (wknn_weight 0)", "GP, per-fingerprint calibration",
+           "GP uncalibrated", "GP uncalibrated, alone", "GP, thesis observation model (fill, MAP)",
+           "WKNN (tuned)", "WKNN k=3 (untuned)")
 
 
 def run_methods(train, buildings, test, models: dict | None = None
@@ -62,12 +63,14 @@ def run_methods(train, buildings, test, models: dict | None = None
     t0 = time.perf_counter()
     gp = GPLocalizer().fit(train, buildings)
     t_fit = time.perf_counter() - t0
-    for name, change in ((METHODS[0], {}), (METHODS[1], {"calibration": "fingerprint"}),
-                         (METHODS[2], {"calibrate": False}),
-                         (METHODS[3], {"unheard": "fill", "estimate": "map",
-                                       "calibration": "fingerprint"})):
+    for name, change in ((METHODS[0], {}), (METHODS[1], {"wknn_weight": 0.0}),
+                         (METHODS[2], {"calibration": "fingerprint"}),
+                         (METHODS[3], {"calibrate": False}),
+                         (METHODS[4], {"calibrate": False, "wknn_weight": 0.0}),
+                         (METHODS[5], {"unheard": "fill", "estimate": "map",
+                                       "calibration": "fingerprint", "wknn_weight": 0.0})):
         gp.set_params(**{"calibrate": True, "calibration": "device", "unheard": "censored",
-                         "estimate": "mean", **change})
+                         "estimate": "mean", "wknn_weight": 0.2, **change})
         t1 = time.perf_counter()
         out[name] = (gp.predict(test)["error_m"].to_numpy(), t_fit + time.perf_counter() - t1)
     t3 = time.perf_counter()
@@ -82,7 +85,8 @@ def run_methods(train, buildings, test, models: dict | None = None
     out["WKNN k=3 (untuned)"] = (k3.predict(test)["error_m"].to_numpy(),
                                  time.perf_counter() - t4)
     if models is not None:
-        gp.set_params(calibrate=True, calibration="device", unheard="censored", estimate="mean")
+        gp.set_params(calibrate=True, calibration="device", unheard="censored", estimate="mean",
+                      wknn_weight=0.2)
         models.update(gp=gp, wknn=wk)
     return out
 

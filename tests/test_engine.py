@@ -242,6 +242,10 @@ def test_every_stage_gives_the_same_tables_on_dask(city, tmp_path, dask_engine):
         for field in ("grid_xy", "mu", "s2", "sf2", "mean", "lengthscale", "noise_ratio"):
             assert np.array_equal(np.asarray(getattr(fa, field)),
                                   np.asarray(getattr(fb, field))), (key, field)
+    # the WKNN companion, cross-validated in the same units: the same choice and error
+    ca, cb = ma.wknn_, mb.wknn_
+    assert (ca.k_, ca.weights_, ca.representation_, ca.unheard_dbm_, ca.cv_error_) == \
+        (cb.k_, cb.weights_, cb.representation_, cb.unheard_dbm_, cb.cv_error_)
     cols = [c for c in pa_.columns if c != "seconds"]
     pd.testing.assert_frame_equal(pa_[cols], pb[cols], check_exact=True)
     # the floor that cannot be planned has its reason; the others have plans

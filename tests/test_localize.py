@@ -287,7 +287,8 @@ def test_posterior_mean_and_map_estimates():
     train = fpset(train_xy, rss(train_xy), "t")
     xy = train_xy[::4] + 1.0
     test = fpset(xy, rss(xy, noise=1.0), "q")
-    mean = GPLocalizer(grid_m=1.0).fit(train, {"B": b})
+    mean = GPLocalizer(grid_m=1.0, wknn_weight=0.0).fit(train, {"B": b})   # the GP's own
+    assert mean.wknn_ is None
     pm = mean.predict(test)
     mean.estimate = "map"
     pmap = mean.predict(test)
@@ -307,8 +308,8 @@ def test_posterior_mean_and_map_estimates():
 def test_fingerprint_at_a_reference_point_is_located_there():
     b, rss, fpset, train_xy = _floor(seed=3)
     train = fpset(train_xy, rss(train_xy, noise=0.0), "t")
-    model = GPLocalizer(grid_m=2.0, calibrate=False, support_m=None, estimate="map").fit(
-        train, {"B": b})
+    model = GPLocalizer(grid_m=2.0, calibrate=False, support_m=None, estimate="map",
+                        wknn_weight=0.0).fit(train, {"B": b})
     fm = model.floors_[("B", 1)]
     pts = fm.grid_xy[[10, 100, 200]]
     test = FingerprintSet(
@@ -320,6 +321,41 @@ def test_fingerprint_at_a_reference_point_is_located_there():
                       "rss_dbm": fm.mu[[10, 100, 200]].ravel().astype(float)}))
     p = model.predict(test)
     np.testing.assert_allclose(p[["x_m", "y_m"]].to_numpy(), pts)
+
+
+def test_the_estimate_blends_the_gp_with_its_wknn_companion():
+    """The default estimate is 0.8 x the GP's + 0.2 x a WKNN companion's, located on the same
+    floor: the companion is the tuned WKNNLocalizer of the same training fingerprints (same
+    settings, same positions), fitted in the floors' fit units; ``wknn_weight=0`` is the GP
+    alone and fits no companion; the weight is checked."""
+    b, rss, fpset, train_xy = _floor(seed=6)
+    rng = np.random.default_rng(0)
+    train_xy = np.vstack([train_xy, train_xy + rng.normal(0, 0.5, train_xy.shape)])
+    train = fpset(train_xy, rss(train_xy), "t")
+    xy = train_xy[::7] + 1.0
+    test = fpset(xy, rss(xy, a=0.9, bb=-4), "q")
+    model = GPLocalizer(grid_m=2.0).fit(train, {"B": b})
+    assert model.wknn_weight == 0.2
+    alone = GPLocalizer(grid_m=2.0, wknn_weight=0.0).fit(train, {"B": b})
+    assert alone.wknn_ is None
+    wk = WKNNLocalizer().fit(train, {"B": b})
+    c = model.wknn_
+    assert (c.k_, c.weights_, c.representation_, c.unheard_dbm_) == \
+        (wk.k_, wk.weights_, wk.representation_, wk.unheard_dbm_)
+    assert c.cv_error_ == pytest.approx(wk.cv_error_)
+    p, g, w = model.predict(test), alone.predict(test), wk.predict(test)
+    np.testing.assert_allclose(p[["x_m", "y_m"]].to_numpy(),
+                               0.8 * g[["x_m", "y_m"]].to_numpy()
+                               + 0.2 * w[["x_m", "y_m"]].to_numpy(), atol=1e-9)
+    pd.testing.assert_frame_equal(p[["a", "b", "loglik", "floor"]],
+                                  g[["a", "b", "loglik", "floor"]])
+    model.wknn_weight = 0.0
+    np.testing.assert_allclose(model.predict(test)[["x_m", "y_m"]].to_numpy(),
+                               g[["x_m", "y_m"]].to_numpy())
+    for bad in (-0.1, 1.5, "half"):
+        model.wknn_weight = bad
+        with pytest.raises(LocalizeError, match="wknn_weight"):
+            model.predict(test)
 
 
 def test_unknown_floor_and_no_common_ap_get_a_reason_and_the_rest_are_located():
@@ -671,6 +707,15 @@ def test_model_file_round_trip_and_refusals(tmp_path):
     arrays["header"] = np.frombuffer(json.dumps(h4).encode(), dtype=np.uint8)
     np.savez(tmp_path / "v4.npz", **arrays)
     assert GPLocalizer.load(tmp_path / "v4.npz").floor_neighbours == 0
+    # a version-5 file (before the WKNN companion) gives the GP's own estimate
+    assert again.wknn_weight == 0.2 and again.wknn_ is not None
+    h5 = json.loads(bytes(dict(np.load(f))["header"]).decode())
+    h5["version"] = 5
+    del h5["params"]["wknn_weight"], h5["wknn"]
+    arrays["header"] = np.frombuffer(json.dumps(h5).encode(), dtype=np.uint8)
+    np.savez(tmp_path / "v5.npz", **arrays)
+    v5 = GPLocalizer.load(tmp_path / "v5.npz")
+    assert v5.wknn_weight == 0.0 and v5.wknn_ is None
     h["version"] = 99
     arrays["header"] = np.frombuffer(json.dumps(h).encode(), dtype=np.uint8)
     np.savez(tmp_path / "v99.npz", **arrays)
@@ -826,10 +871,14 @@ def test_across_time_on_real_data_the_default_beats_knn(tmp_path):
     assert p["x_m"].notna().all()
     knn = WKNNLocalizer(k=3, weights="distance", representation="raw", unheard_dbm=-105.0)
     e_knn = knn.fit(train, buildings).predict(test)["error_m"].mean()
+    assert p["error_m"].mean() < 0.85 * e_knn, (p["error_m"].mean(), e_knn)
+    # the GP alone: calibrated beats uncalibrated; the WKNN companion helps the calibrated GP
+    # (measured: 2.48 m default, 2.50 the GP alone, 2.56 uncalibrated, k-NN 3.37)
+    gp_model.wknn_weight = 0.0
+    e_alone = gp_model.predict(test)["error_m"].mean()
     gp_model.calibrate = False
     e_uncal = gp_model.predict(test)["error_m"].mean()
-    assert p["error_m"].mean() < 0.85 * e_knn, (p["error_m"].mean(), e_knn)
-    assert p["error_m"].mean() <= e_uncal
+    assert p["error_m"].mean() <= e_alone <= e_uncal, (p["error_m"].mean(), e_alone, e_uncal)
 
 
 def _uji_phone_held_out(tmp_path, phone: str):

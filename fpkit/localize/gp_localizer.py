@@ -45,7 +45,12 @@ Estimate
 ``estimate="mean"`` (default): the posterior mean over the reference points under a uniform
 prior, with the log-likelihood divided by ``temperature`` (independent APs overcount the
 evidence; the tempered posterior spreads over the points that explain the fingerprint about as
-well). ``estimate="map"``: the single most likely point (6.4.5). Building and floor come from
+well). ``estimate="map"``: the single most likely point (6.4.5). Either is then moved
+``wknn_weight`` (0.2) of the way towards the estimate of a WKNN companion
+(:class:`~fpkit.localize.wknn.WKNNLocalizer` on the same training fingerprints, its settings
+cross-validated in the floors' fit units, on the same floor): the GP smooths a floor and k-NN
+remembers exact spots, and their blend beat both on every validation split (see
+``benchmarks/localize.py``). Building and floor come from
 the test data or, when absent, from the floor whose model explains the fingerprint best
 (:meth:`GPLocalizer.floor_scores`, at a censoring level fitted per device model:
 ``floor_sensitivity``), each fingerprint's floor posterior pulled towards those of the test
