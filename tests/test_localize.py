@@ -338,6 +338,10 @@ def test_the_estimate_blends_the_gp_with_its_wknn_companion():
     assert model.wknn_weight == 0.2
     alone = GPLocalizer(grid_m=2.0, wknn_weight=0.0).fit(train, {"B": b})
     assert alone.wknn_ is None
+    alone.wknn_weight = 0.2                   # no companion to blend with: said, not ignored
+    with pytest.raises(LocalizeError, match="fitted without a WKNN companion"):
+        alone.predict(test)
+    alone.wknn_weight = 0.0
     wk = WKNNLocalizer().fit(train, {"B": b})
     c = model.wknn_
     assert (c.k_, c.weights_, c.representation_, c.unheard_dbm_) == \

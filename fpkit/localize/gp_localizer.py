@@ -550,7 +550,11 @@ class GPLocalizer(BaseEstimator):
             est, _, la, lb, lbest = self._locate(fm, obs, heard, fixed, chunk_cells)
             xy[rows], a[rows], b[rows], ll[rows] = est, la, lb, lbest
         w = float(self.wknn_weight)
-        if w > 0 and getattr(self, "wknn_", None) is not None:
+        if w > 0:
+            if getattr(self, "wknn_", None) is None:
+                raise LocalizeError(f"wknn_weight is {w:g} but this model was fitted without a "
+                                    "WKNN companion (wknn_weight=0); refit it with the weight "
+                                    "set, or set wknn_weight=0")
             xw, _ = self.wknn_.locate_on(test, keys)
             both = np.isfinite(xy[:, 0]) & np.isfinite(xw[:, 0])
             xy[both] = (1.0 - w) * xy[both] + w * xw[both]
