@@ -616,7 +616,7 @@ class GPLocalizer(BaseEstimator):
         that heard an AP), 10 neighbours (coupling 1 nat, scale 100 dB) took the floor hit
         rate from 92.5% to 93.6%, and with one scan per surveyed spot kept from 92.2% to
         94.1%; with 3% of the scans kept (about 40 per phone) it still gained (90.3% to
-        92.0%). Of 37 settings tried, these were within 0.05 points of the best on average
+        92.0%). Of 36 settings tried, these were within 0.05 points of the best on average
         over these densities. Neighbours are sought among the fingerprints of the same
         device model (those without one form one group): with the 16 phones'
         one-scan-per-spot sets scored as one test set, neighbours of any phone gave 92.9%
