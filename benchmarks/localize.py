@@ -63,14 +63,16 @@ def run_methods(train, buildings, test, models: dict | None = None
     t0 = time.perf_counter()
     gp = GPLocalizer().fit(train, buildings)
     t_fit = time.perf_counter() - t0
+    # the prediction-time settings the variants change, at their defaults
+    default = {k: gp.get_params()[k]
+               for k in ("calibrate", "calibration", "unheard", "estimate", "wknn_weight")}
     for name, change in ((METHODS[0], {}), (METHODS[1], {"wknn_weight": 0.0}),
                          (METHODS[2], {"calibration": "fingerprint"}),
                          (METHODS[3], {"calibrate": False}),
                          (METHODS[4], {"calibrate": False, "wknn_weight": 0.0}),
                          (METHODS[5], {"unheard": "fill", "estimate": "map",
                                        "calibration": "fingerprint", "wknn_weight": 0.0})):
-        gp.set_params(**{"calibrate": True, "calibration": "device", "unheard": "censored",
-                         "estimate": "mean", "wknn_weight": 0.2, **change})
+        gp.set_params(**{**default, **change})
         t1 = time.perf_counter()
         out[name] = (gp.predict(test)["error_m"].to_numpy(), t_fit + time.perf_counter() - t1)
     t3 = time.perf_counter()
@@ -85,8 +87,7 @@ def run_methods(train, buildings, test, models: dict | None = None
     out["WKNN k=3 (untuned)"] = (k3.predict(test)["error_m"].to_numpy(),
                                  time.perf_counter() - t4)
     if models is not None:
-        gp.set_params(calibrate=True, calibration="device", unheard="censored", estimate="mean",
-                      wknn_weight=0.2)
+        gp.set_params(**default)
         models.update(gp=gp, wknn=wk)
     return out
 

@@ -479,8 +479,6 @@ class GPLocalizer(BaseEstimator):
             cv = {j[0]: c for j, (_, c) in zip(jobs, models)}
             self.wknn_ = wknn.fit_floors(companion[0], cv, self.buildings_,
                                          self.floor_classifier_)
-            for fl in self.wknn_.floors_.values():
-                fl.devices = None                    # needed for the cross-validation only
             log.info("WKNN companion: %s, k = %d, %s, unheard %g dBm (cross-validated %.2f m)",
                      self.wknn_.representation_, self.wknn_.k_, self.wknn_.weights_,
                      self.wknn_.unheard_dbm_, self.wknn_.cv_error_)

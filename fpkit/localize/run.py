@@ -137,6 +137,6 @@ def localize(test: str | os.PathLike, *, train: str | os.PathLike | None = None,
                  pred["error_m"].to_numpy()}), fig)
     name = method if method != "gp" else (f"gp, calibrated per {loc.calibration}" if calibrate
                                           else "gp, uncalibrated")
-    if method == "gp" and loc.wknn_weight > 0 and getattr(loc, "wknn_", None) is not None:
+    if method == "gp" and loc.wknn_weight > 0:
         name += f", {loc.wknn_weight:g} WKNN companion"
     return LocalizeResult(pred, outp, fig, table, {"fit": t1 - t0, "predict": t2 - t1}, name)

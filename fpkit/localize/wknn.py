@@ -21,7 +21,7 @@ k = 1 for memorising them).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import pandas as pd
@@ -152,8 +152,9 @@ class WKNNLocalizer(BaseEstimator):
         """Fit from floors already gathered (:class:`WKNNFloor` per (building, floor)), their
         cross-validated errors (:func:`floor_cv_errors` per floor; None when :meth:`grid` has
         one setting) and a floor classifier: the settings with the least mean error over all
-        floors' held-out fingerprints."""
-        self.floors_ = dict(floors)
+        floors' held-out fingerprints. The fitted floors keep no device models (they served
+        the cross-validation only)."""
+        self.floors_ = {k: replace(fl, devices=None) for k, fl in floors.items()}
         self.buildings_ = {k[0]: buildings[k[0]] for k in self.floors_ if k[0] in buildings}
         self.floor_classifier_ = classifier
         grid = self.grid()
@@ -264,7 +265,7 @@ STORE_FLOOR_DBM = -200.0
 class WKNNFloor:
     """One floor's training fingerprints: ``X`` (fingerprints x ``bssids``, CSR float32,
     ``rss - STORE_FLOOR_DBM``, 0: unheard), positions ``xy`` (m) and device models (for
-    the cross-validation; None once fitted)."""
+    the cross-validation; None in a fitted :class:`WKNNLocalizer`)."""
 
     bssids: list[str]
     X: object
