@@ -29,7 +29,17 @@ Parts (``--parts``, default all):
     ``GaussianProcessRegressor`` per AP, ``scipy.optimize.minimize`` per reference point for
     (a, b)) in the same run; and the fit time of all UJIIndoorLoc floors.
 
-Usage: ``python benchmarks/localize.py [--parts demo,mdcc,uji,ujilt,speed]``.
+``sparse``
+    UJIIndoorLoc leave one phone out with 15% of the training fingerprints kept (a sparse,
+    crowdsourced survey).
+``recovery``
+    Device transforms recovered on the simulator: a floor surveyed by identity phones, test
+    phones of known transforms (:func:`fpkit.sim.fingerprints.calibration_survey`).
+
+Every split also runs scikit-learn's ``ExtraTreesRegressor`` (200 trees, per floor) and prints
+the default's error-radius coverage.
+
+Usage: ``python benchmarks/localize.py [--parts recovery,demo,mdcc,uji,sparse,ujilt,speed]``.
 """
 
 from __future__ import annotations
@@ -53,7 +63,36 @@ SHARED = Path(os.environ.get("FPKIT_SHARED_DATA", ROOT.parent / "shared" / "data
 METHODS = ("GP (default: censored, per-device calibration, 0.2 WKNN companion)",
            "GP alone (wknn_weight 0)", "GP, per-fingerprint calibration",
            "GP uncalibrated", "GP uncalibrated, alone", "GP, thesis observation model (fill, MAP)",
-           "WKNN (tuned)", "WKNN k=3 (untuned)")
+           "WKNN (tuned)", "WKNN k=3 (untuned)", "ExtraTrees (200 trees, per floor)")
+COVERAGE: dict[str, list] = {}      # split -> [(errors, radius50, radius95)] of the default
+
+
+def extra_trees(train, test, seed: int = 0) -> np.ndarray:
+    """What a data scientist tries first: scikit-learn's ``ExtraTreesRegressor`` (200 trees) of
+    (x, y) on the RSS (dB above -105 dBm, unheard 0), one per floor of the training data, the
+    test fingerprint's floor as given. Errors, m (NaN where the floor has no training data)."""
+    from sklearn.ensemble import ExtraTreesRegressor
+
+    from fpkit.localize.floors import floor_keys
+    err = np.full(len(test), np.nan)
+    tk, qk = floor_keys(train.meta), floor_keys(test.meta)
+    tparts, qparts = train.split(tk), test.split(qk)
+    rows = {}
+    for i, k in enumerate(qk):
+        rows.setdefault(k, []).append(i)
+    for key, q in qparts.items():
+        if key not in tparts or len(tparts[key]) < 2:
+            continue
+        t = tparts[key]
+        aps = sorted(set(t.rss["bssid"]))
+        X = np.nan_to_num(t.matrix(aps, np.nan) + 105.0, nan=0.0).clip(min=0.0)
+        Xq = np.nan_to_num(q.matrix(aps, np.nan) + 105.0, nan=0.0).clip(min=0.0)
+        m = ExtraTreesRegressor(n_estimators=200, random_state=seed, n_jobs=2).fit(
+            X, t.meta[["x_m", "y_m"]].to_numpy(float))
+        xy = m.predict(Xq)
+        truth = q.meta[["x_m", "y_m"]].to_numpy(float)
+        err[rows[key]] = np.hypot(*(xy - truth).T)
+    return err
 
 
 def run_methods(train, buildings, test, models: dict | None = None
@@ -74,7 +113,12 @@ def run_methods(train, buildings, test, models: dict | None = None
                                        "calibration": "fingerprint", "wknn_weight": 0.0})):
         gp.set_params(**{**default, **change})
         t1 = time.perf_counter()
-        out[name] = (gp.predict(test)["error_m"].to_numpy(), t_fit + time.perf_counter() - t1)
+        pred = gp.predict(test)
+        out[name] = (pred["error_m"].to_numpy(), t_fit + time.perf_counter() - t1)
+        if not change:
+            out["_coverage"] = pred[["error_m", "radius50_m", "radius95_m"]].to_numpy()
+            out["_transforms"] = pred.assign(device_model=test.meta["device_model"].to_numpy()
+                                             if "device_model" in test.meta else None)
     t3 = time.perf_counter()
     wk = WKNNLocalizer().fit(train, buildings)
     out["WKNN (tuned)"] = (wk.predict(test)["error_m"].to_numpy(), time.perf_counter() - t3)
@@ -86,6 +130,9 @@ def run_methods(train, buildings, test, models: dict | None = None
         train, buildings)
     out["WKNN k=3 (untuned)"] = (k3.predict(test)["error_m"].to_numpy(),
                                  time.perf_counter() - t4)
+    t5 = time.perf_counter()
+    out["ExtraTrees (200 trees, per floor)"] = (extra_trees(train, test),
+                                               time.perf_counter() - t5)
     if models is not None:
         gp.set_params(**default)
         models.update(gp=gp, wknn=wk)
@@ -93,6 +140,8 @@ def run_methods(train, buildings, test, models: dict | None = None
 
 
 def table(results: dict[str, list], title: str, extra: dict | None = None) -> None:
+    cov = results.pop("_coverage", None)
+    results.pop("_transforms", None)
     print(f"\n### {title}\n")
     print("| method | n | mean m | median m | 80th pct m | time s |")
     print("|---|---|---|---|---|---|")
@@ -101,6 +150,19 @@ def table(results: dict[str, list], title: str, extra: dict | None = None) -> No
         s = summarize(e)
         print(f"| {name} | {s['n']} | {s['mean_m']:.2f} | {s['median_m']:.2f} | "
               f"{s['p80_m']:.2f} | {sum(p[1] for p in parts):.1f} |")
+    if cov is not None:
+        c = np.concatenate(cov) if isinstance(cov, list) else cov
+        c = c[np.isfinite(c[:, 0])]
+        COVERAGE[title] = c
+        print(f"\nDefault's error radii: the truth within radius50_m for {np.mean(c[:, 0] <= c[:, 1]):.3f}"
+              f", within radius95_m for {np.mean(c[:, 0] <= c[:, 2]):.3f} of {len(c)} fingerprints"
+              f" (median radius95_m {np.median(c[:, 2]):.1f} m)")
+
+
+def gather(results: dict, r: dict) -> None:
+    """Append one fold's :func:`run_methods` output to ``results`` (lists per method)."""
+    for k, v in r.items():
+        results.setdefault(k, []).append(v)
 
 
 # floor-score settings compared with the building and floor hidden: (level, attenuations,
@@ -156,6 +218,16 @@ def part_demo() -> None:
         train, buildings = load_training(ds)
     test = read_test(demo / "test.parquet", buildings)
     r = run_methods(train, buildings, test)
+    import pandas as pd
+    truth = pd.read_parquet(demo / "truth" / "test_phones.parquet").set_index("device_model")
+    print("\nDemo test phones: fitted transform against the simulator's truth\n")
+    print("| phone | true (a, b) | fitted (a, b) | da | d(a y + b) at -70 dBm |")
+    print("|---|---|---|---|---|")
+    for dev, g in r["_transforms"].dropna(subset=["a"]).groupby("device_model"):
+        a, b = g["a"].iloc[0], g["b"].iloc[0]
+        ta, tb = truth.loc[dev, "gain_a"], truth.loc[dev, "offset_b_db"]
+        print(f"| {dev} | ({ta:.3f}, {tb:+.1f} dB) | ({a:.3f}, {b:+.1f} dB) | {a - ta:+.3f} | "
+              f"{(a - ta) * -70 + b - tb:+.2f} dB |")
     table({k: [v] for k, v in r.items()}, "Demo campaign (simulated): train on its valid "
           "fingerprints, test test.parquet (three phones not in the survey)")
 
@@ -185,8 +257,7 @@ def part_mdcc() -> None:
             if te.sum() == 0 or tr.sum() < 10:
                 continue
             r = run_methods(train.subset(tr), buildings, train.subset(te))
-            for k, v in r.items():
-                res[k].append(v)
+            gather(res, r)
             t0 = time.perf_counter()
             w = WKNNLocalizer(k=3, weights="distance").fit(
                 train.subset(tr & (mode == "point")), buildings)
@@ -238,8 +309,7 @@ def part_uji() -> None:
         test = train.subset(te)
         models: dict = {}
         r = run_methods(train.subset(~te), buildings, test, models)
-        for k, v in r.items():
-            res[k].append(v)
+        gather(res, r)
         truth = list(zip(test.meta["building_id"], test.meta["floor"].astype(int)))
         gp = models["gp"]
         hidden = hidden_predictions(gp, test)
@@ -253,7 +323,7 @@ def part_uji() -> None:
         hidden_err.append(np.where(right, np.hypot(ph_pred["x_m"] - test.meta["x_m"],
                                                    ph_pred["y_m"] - test.meta["y_m"]), np.nan))
         print(f"  {ph}: {te.sum()} fps, " + ", ".join(
-            f"{k} {np.nanmean(v[0]):.2f}" for k, v in r.items())
+            f"{k} {np.nanmean(v[0]):.2f}" for k, v in r.items() if not k.startswith("_"))
             + f"; floor hit, hidden: {right.mean():.3f}", flush=True)
     table(res, "UJIIndoorLoc training set: leave one phone out (16 folds), building and floor "
                "given, Web-Mercator m")
@@ -265,6 +335,42 @@ def part_uji() -> None:
     e = np.concatenate(hidden_err)
     print(f"\nGP default with building and floor hidden: {np.isfinite(e).sum()} fingerprints on "
           f"the right floor, mean error there {np.nanmean(e):.2f} m")
+
+
+def transforms_vs_true_positions(gp: GPLocalizer, test, pred, title: str) -> None:
+    """The fitted transform of each device against the same estimator given the true
+    positions (its E step replaced by the reference point nearest the truth): what the data
+    say of the device's transform, locations aside."""
+    from fpkit.localize.calibration import TransformEvidence, fit_device_transform
+    from fpkit.localize.floors import floor_keys
+    keys = floor_keys(test.meta)
+    dev = test.meta["device_model"].to_numpy()
+    for d in np.unique(dev):
+        ev = TransformEvidence()
+        low = np.inf
+        for key in sorted({k for k in keys if k in gp.floors_}):
+            sel = (dev == d) & np.array([k == key for k in keys])
+            if not sel.any():
+                continue
+            fm = gp.floors_[key]
+            sub = test.subset(sel)
+            obs = sub.matrix(fm.bssids, np.nan)
+            heard = np.isfinite(obs)
+            low = min(low, np.nanmin(np.where(heard, obs, np.nan)))
+            mu, s2, transform, _ = gp._floor_terms(fm)
+            xy = sub.meta[["x_m", "y_m"]].to_numpy(float)
+            nn = np.argmin(((fm.grid_xy[None] - xy[:, None]) ** 2).sum(-1), axis=1)
+            post = np.zeros((len(xy), len(fm.grid_xy)))
+            post[np.arange(len(xy)), nn] = 1.0
+            cells = mu > gp.device_fit_min_dbm
+            ev.add(post, obs, heard, mu, s2, cells if transform is None else cells & transform)
+        a0, b0, _ = fit_device_transform(ev, tau=low - 0.5, miss_prob=gp.miss_prob, prior=None,
+                                         a_bounds=gp.a_bounds, b_bounds=gp.b_bounds)
+        g = pred[pred["device_model"] == d].dropna(subset=["a"])
+        a, b = g["a"].iloc[0], g["b"].iloc[0]
+        print(f"\n{title}, {d}: fitted (a, b) = ({a:.3f}, {b:+.2f} dB), at the true positions "
+              f"({a0:.3f}, {b0:+.2f} dB): a y + b at -70 dBm {a * -70 + b:.2f} against "
+              f"{a0 * -70 + b0:.2f} dBm")
 
 
 def _lt(tmp: Path, month: str, sets: list[str], name: str):
@@ -295,8 +401,8 @@ def part_ujilt() -> None:
         models: dict = {}
         r = run_methods(tr, b, te, models)
         if "within" in title:
-            for k, v in r.items():
-                within.setdefault(k, []).append(v)
+            gather(within, r)
+        transforms_vs_true_positions(models["gp"], te, r["_transforms"], title)
         table({k: [v] for k, v in r.items()}, f"UJI long-term {title}")
         print("\nFloors (3 and 5) hidden: " + "; ".join(
             f"{k} {v.mean():.4f}" for k, v in hidden_floors(models["gp"], te).items()))
@@ -413,13 +519,68 @@ def part_speed() -> None:
               f"{time.perf_counter() - t0:.1f} s with n_jobs={jobs}")
 
 
+def part_sparse() -> None:
+    """UJIIndoorLoc leave one phone out with a sparse survey: 15% of the other phones'
+    fingerprints kept (seeded), building and floor given."""
+    from fpkit.importers.fingerprint_sets import import_fingerprints
+    with tempfile.TemporaryDirectory() as tmp:
+        import_fingerprints([SHARED / "ujiindoorloc" / "trainingData.csv.gz"], "ujiindoorloc",
+                            Path(tmp) / "uji")
+        train, buildings = load_training(Path(tmp) / "uji")
+    rng = np.random.default_rng(0)
+    keep = rng.uniform(size=len(train)) < 0.15
+    res: dict = {}
+    for ph in sorted(train.meta["device_model"].unique()):
+        te = (train.meta["device_model"] == ph).to_numpy()
+        gather(res, run_methods(train.subset(~te & keep), buildings, train.subset(te)))
+    table(res, f"UJIIndoorLoc, sparse survey: leave one phone out (16 folds), 15% of the "
+               f"training fingerprints kept ({int((keep).sum()):,} of {len(train):,} before "
+               f"the held-out phone's), building and floor given, Web-Mercator m")
+
+
+def part_recovery() -> None:
+    """Transform recovery on the simulator (:func:`fpkit.sim.fingerprints.calibration_survey`):
+    a floor surveyed by identity phones, five test phones per seed with a in [0.85, 1.15],
+    b in [-12, 12] dB, thresholds in [-92, -86] dBm, 30 fingerprints each."""
+    from fpkit.sim.fingerprints import TestPhone, calibration_survey
+    rows = []
+    for seed in range(10):
+        rng = np.random.default_rng(100 + seed)
+        phones = [TestPhone(f"p{i}", float(rng.uniform(0.85, 1.15)), float(rng.uniform(-12, 12)),
+                            float(rng.uniform(-92, -86))) for i in range(5)]
+        train, b, test = calibration_survey(seed, phones, n_test=30)
+        gp = GPLocalizer().fit(train, b)
+        p = gp.predict(test)
+        unc = gp.set_params(calibrate=False).predict(test)["error_m"].mean()
+        dev = test.meta["device_model"].to_numpy()
+        for ph in phones:
+            g = p[(dev == ph.device_model) & p["a"].notna().to_numpy()]
+            a, bb = g["a"].iloc[0], g["b"].iloc[0]
+            rows.append((seed, ph.device_model, ph.gain, ph.offset_db, a, bb, a - ph.gain,
+                         (a - ph.gain) * -70 + bb - ph.offset_db, g["error_m"].mean(),
+                         p["error_m"].mean(), unc))
+    r = np.array([x[2:] for x in rows], float)
+    da, d70 = np.abs(r[:, 4]), np.abs(r[:, 5])
+    print(f"\n### Transform recovery on the simulator ({len(rows)} phones, 10 seeds)\n")
+    print(f"|da|: mean {da.mean():.3f}, p90 {np.quantile(da, 0.9):.3f}, max {da.max():.3f}; "
+          f"within 0.05: {np.mean(da <= 0.05):.2f}")
+    print(f"|d(a y + b)| at -70 dBm: mean {d70.mean():.2f}, p90 {np.quantile(d70, 0.9):.2f}, "
+          f"max {d70.max():.2f} dB; within 1.5 dB: {np.mean(d70 <= 1.5):.2f}")
+    print(f"both within tolerance: {np.mean((da <= 0.05) & (d70 <= 1.5)):.2f}")
+    per_seed = {x[0]: (x[9], x[10]) for x in rows}
+    e = np.array(list(per_seed.values()))
+    print(f"mean error calibrated {e[:, 0].mean():.2f} m, uncalibrated {e[:, 1].mean():.2f} m "
+          f"(calibrated better on {int((e[:, 0] < e[:, 1]).sum())} of {len(e)} seeds)")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--parts", default="demo,mdcc,uji,ujilt,speed")
+    ap.add_argument("--parts", default="recovery,demo,mdcc,uji,sparse,ujilt,speed")
     args = ap.parse_args()
     for part in args.parts.split(","):
         t0 = time.perf_counter()
-        parts = {"demo": part_demo, "mdcc": part_mdcc, "uji": part_uji, "ujilt": part_ujilt,
+        parts = {"recovery": part_recovery, "demo": part_demo, "mdcc": part_mdcc,
+                 "uji": part_uji, "sparse": part_sparse, "ujilt": part_ujilt,
                  "speed": part_speed}
         parts[part]()
         print(f"\n({part}: {time.perf_counter() - t0:.0f} s)", flush=True)

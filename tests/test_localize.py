@@ -29,8 +29,11 @@ from fpkit.localize import (
     read_test,
 )
 from fpkit.localize.calibration import (
+    TransformEvidence,
+    TransformPrior,
     fit_device_transform,
     fit_sensitivity,
+    pooled_prior,
     loglik_fixed,
     loglik_grid,
     unheard_logprob,
@@ -192,15 +195,63 @@ def test_censored_likelihood_by_brute_force():
         unheard_logprob(mu, s2, miss_prob=0.0)
 
 
-def test_device_transform_is_weighted_least_squares():
-    rng = np.random.default_rng(0)
-    m = rng.uniform(-90, -40, 200)
-    o = 0.9 * m - 7 + rng.normal(0, 0.5, 200)
-    a, b = fit_device_transform(o, m, np.full(200, 25.0))
-    assert a == pytest.approx(0.9, abs=0.01) and b == pytest.approx(-7, abs=0.6)
-    assert fit_device_transform(o[:5], m[:5], np.ones(5)) == (1.0, 0.0)     # too few
-    a, b = fit_device_transform(0.5 * m - 60, m, np.ones(200))              # off the box
-    assert a == 0.8 and b == -20.0
+def _tobit_sample(a, b, tau, n=200, m=10, seed=0):
+    """A device reading ``a y + b`` (noise scaled by ``a``) of a map ``N(mu, 25)``: ``n``
+    fingerprints, each at its own known point, over ``m`` APs, reporting only readings above
+    ``tau``. Returns (posteriors, readings, heard, mu, s2) for :class:`TransformEvidence`."""
+    rng = np.random.default_rng(seed)
+    mu = rng.uniform(-95, -40, (n, m))
+    o = a * (mu + rng.normal(0, 5.0, mu.shape)) + b
+    heard = o > tau
+    return np.eye(n), np.where(heard, o, 0.0), heard, mu, np.full((n, m), 25.0)
+
+
+@pytest.mark.parametrize("a,b", [(0.88, -9.0), (1.12, 8.0), (1.0, 0.0)])
+def test_device_transform_censored_em_recovers_a_truncated_line(a, b):
+    """Readings below the phone's level are lost: least squares on what was heard flattens
+    the line (the weak end is read high); the censored model recovers (a, b), and the
+    misses alone (no readings' levels) still say which way b lies."""
+    post, obs, H, mu, s2 = _tobit_sample(a, b, tau=-88.0)
+    ev = TransformEvidence().add(post, obs, H, mu, s2)
+    fa, fb, hess = fit_device_transform(ev, tau=-88.0, miss_prob=1e-6, prior=None)
+    assert fa == pytest.approx(a, abs=0.04)
+    assert fa * -70 + fb == pytest.approx(a * -70 + b, abs=1.0)
+    assert np.all(np.linalg.eigvalsh(hess) > 0)                  # a proper optimum
+    # the heard readings alone (misses ignored: eps = 1) give the flattened line
+    na, nb, _ = fit_device_transform(ev, tau=-88.0, miss_prob=1.0, prior=None)
+    if b < 0:
+        assert na < a - 0.04
+
+
+def test_device_transform_prior_and_pooled_spread():
+    """Little evidence stays at the identity, much evidence gets the device's own transform;
+    the pooled prior's spread follows the devices' scatter beyond their own noise."""
+    post, obs, H, mu, s2 = _tobit_sample(1.1, 6.0, tau=-200.0, n=300)
+    few = TransformEvidence().add(post[:1], obs[:1], H[:1], mu, s2)
+    many = TransformEvidence().add(post, obs, H, mu, s2)
+    tight = TransformPrior(sd_a=0.02, sd_b=1.0)
+    a_few, b_few, _ = fit_device_transform(few, tau=-200.0, prior=tight, temperature=3.0)
+    a_many, b_many, _ = fit_device_transform(many, tau=-200.0, prior=TransformPrior(),
+                                             temperature=3.0)
+    assert abs(a_few - 1) < 0.03 and abs(b_few) < 1.5
+    assert a_many * -70 + b_many == pytest.approx(1.1 * -70 + 6, abs=1.0)
+    H0 = np.eye(2) * 1e8                                           # precise estimates
+    wide = pooled_prior([(1.2, 10.0, H0), (0.8, -10.0, H0)] * 5, TransformPrior(0.1, 8.0))
+    narrow = pooled_prior([(1.0, 0.0, H0)] * 10, TransformPrior(0.1, 8.0))
+    assert wide.sd_a > 0.15 and wide.sd_b > 9 and narrow.sd_a < 0.05 and narrow.sd_b < 4
+    assert pooled_prior([], TransformPrior(0.1, 8.0)) == TransformPrior(0.1, 8.0)
+
+
+def test_device_transform_evidence_ignores_aps_nobody_heard():
+    """An AP that none of the fingerprints reported is taken as gone, not as evidence that
+    the device reads low: its misses add nothing."""
+    post = np.full((2, 3), 1 / 3)
+    obs = np.array([[-60.0, 0.0], [-62.0, 0.0]])
+    H = np.array([[True, False], [True, False]])
+    mu = np.array([[-60.0, -50.0]] * 3)
+    ev = TransformEvidence().add(post, obs, H, mu, np.full((3, 2), 25.0))
+    assert sum(len(c) for c, _, _ in ev.cells) == 0
+    assert ev.n_readings == pytest.approx(2.0)
 
 
 # ------------------------------------------------------------------ a synthetic floor
@@ -299,7 +350,10 @@ def test_posterior_mean_and_map_estimates():
     assert all(tuple(r) in grid for r in pmap[["x_m", "y_m"]].to_numpy())
     assert np.median(np.hypot(pm.x_m - pmap.x_m, pm.y_m - pmap.y_m)) < 2.0
     assert pm["error_m"].mean() < 2.5 and pmap["error_m"].mean() < 2.5
-    # a hot posterior (temperature -> 0) is the MAP point
+    # a hot posterior (temperature -> 0) is the MAP point (at the same transforms: the
+    # device transforms' EM weighs its evidence by the temperature too)
+    mean.calibrate = False
+    pmap = mean.predict(test)
     mean.estimate, mean.temperature = "mean", 1e-6
     np.testing.assert_allclose(mean.predict(test)[["x_m", "y_m"]].to_numpy(),
                                pmap[["x_m", "y_m"]].to_numpy(), atol=1e-6)
@@ -953,3 +1007,57 @@ def test_split_by_floor_is_subset_by_floor(demo_dataset):
         ref = tr.subset(np.array([k == key for k in keys]))
         pd.testing.assert_frame_equal(part.meta, ref.meta)
         pd.testing.assert_frame_equal(part.rss, ref.rss)
+
+
+def test_transforms_recovered_on_a_map_surveyed_by_identity_phones():
+    """The simulator's radio model surveyed by identity phones; five test phones of known
+    transforms (a in [0.85, 1.15], b in [-12, 12] dB, their own thresholds), 30 fingerprints
+    each. Checked against what the estimator reaches on these seeds (benchmarks/localize.py
+    --parts recovery over 10 seeds: |da| mean 0.047, |d(a y + b)| at -70 dBm mean 1.4 dB),
+    and calibration must beat none."""
+    from fpkit.sim.fingerprints import TestPhone, calibration_survey
+    da, d70, gain = [], [], []
+    for seed in (0, 2):
+        rng = np.random.default_rng(100 + seed)
+        phones = [TestPhone(f"p{i}", float(rng.uniform(0.85, 1.15)),
+                            float(rng.uniform(-12, 12)), float(rng.uniform(-92, -86)))
+                  for i in range(5)]
+        train, b, test = calibration_survey(seed, phones, n_test=30)
+        gp = GPLocalizer().fit(train, b)
+        p = gp.predict(test)
+        dev = test.meta["device_model"].to_numpy()
+        for ph in phones:
+            g = p[(dev == ph.device_model) & p["a"].notna().to_numpy()]
+            assert g["a"].nunique() == 1                          # one transform per device
+            a, bb = g["a"].iloc[0], g["b"].iloc[0]
+            da.append(a - ph.gain)
+            d70.append((a - ph.gain) * -70 + bb - ph.offset_db)
+        gain.append(gp.set_params(calibrate=False).predict(test)["error_m"].mean()
+                    - p["error_m"].mean())
+    da, d70 = np.abs(da), np.abs(d70)
+    assert np.median(da) <= 0.05 and da.max() <= 0.11
+    assert np.median(d70) <= 1.5 and np.mean(d70 <= 1.5) >= 0.6
+    assert min(gain) > 0.5                                         # metres
+
+
+def test_predictions_carry_error_radii_and_floor_probabilities():
+    """radius50_m <= radius95_m, both at least half the grid; the floor's probability is 1
+    where given and the floor posterior where predicted; on a synthetic floor the 95% radius
+    covers most truths."""
+    b, rss, fpset, train_xy = _floor(seed=2)
+    train = fpset(train_xy, rss(train_xy), "t")
+    model = GPLocalizer(grid_m=1.0, min_std_dbm=2.0).fit(train, {"B": b})
+    xy = np.random.default_rng(5).uniform([2, 2], [58, 28], (60, 2))
+    test = fpset(xy, rss(xy), "q")
+    p = model.predict(test)
+    assert (p["radius50_m"] <= p["radius95_m"]).all() and (p["radius50_m"] >= 0.5).all()
+    assert (p["floor_prob"] == 1.0).all()
+    assert np.mean(p["error_m"] <= p["radius95_m"]) >= 0.8
+    hidden = FingerprintSet(test.meta.assign(building_id=None,
+                                             floor=pd.array([pd.NA] * len(test), dtype="Int32")),
+                            test.rss)
+    q = model.predict(hidden)
+    assert q["floor_prob"].between(0, 1).all() and (q["floor_source"] == "predicted").all()
+    w = WKNNLocalizer().fit(train, {"B": b}).predict(test)
+    assert w["radius95_m"].isna().all() and (w["floor_prob"] == 1.0).all()
+    assert list(w.columns) == list(p.columns)

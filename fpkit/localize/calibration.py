@@ -55,6 +55,8 @@ are a handful of (T, M) x (M, G) matrix products.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 from scipy.special import log_ndtr
 
@@ -329,32 +331,183 @@ def loglik_grid(obs: np.ndarray, mu: np.ndarray, s2: np.ndarray, *,
     return best_ll, best_a, best_b
 
 
-def fit_device_transform(obs: np.ndarray, mu: np.ndarray, s2: np.ndarray, *,
-                         a_bounds=(0.8, 1.2), b_bounds=(-20.0, 20.0),
-                         min_readings: int = 20) -> tuple[float, float]:
-    """One device's (a, b): weighted least squares of its readings on the map.
+class TransformEvidence:
+    """What one device's fingerprints say about its transform (a, b), with their positions
+    unknown: the expected complete-data log-likelihood of the EM step of
+    :func:`fit_device_transform`.
 
-    Parameters
-    ----------
-    obs, mu, s2 : arrays (n,)
-        The device's transformable readings (dBm) and, at each reading's located point, the
-        map's mean (dBm) and variance (dBm^2).
-    min_readings : int
-        Fewer readings: the identity (1, 0).
+    Each fingerprint ``i`` has a posterior ``r_iv`` over its floor's reference points ``v``.
+    Where the map holds a real signal (``transform[v, j]``), the device observes
+    ``a y + b`` of the map's ``y ~ N(mu_vj, s2_vj)`` and reports it when it exceeds its
+    censoring level ``tau`` (in its own reported dBm), so
+
+    - a heard reading ``o_ij`` contributes ``sum_v r_iv log N(o_ij; a mu_vj + b, a^2 s2_vj)``,
+    - a missed AP contributes
+      ``sum_v r_iv log(eps + (1 - eps) Phi((tau - a mu_vj - b) / (a s_vj)))``:
+
+    a Tobit model, so readings lost below the phone's sensitivity do not flatten the line, and
+    which APs were heard speaks for the offset as well as their levels do. Only APs that some
+    of the fingerprints added together heard count as missed: an AP none of them reported is
+    gone since the survey (or out of their reach), which says nothing of the device. The heard part is
+    seven sums (the Gaussian's sufficient statistics), the missed part a weight per map cell.
+    Evidence from several floors adds up (:meth:`add`).
+    """
+
+    def __init__(self):
+        self.heard = np.zeros(7)          # N, Sw, Sx, Sxx, Sy, Syy, Sxy
+        self.cells: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []   # (c, mu, s)
+        self.n_fingerprints = 0
+
+    def add(self, post: np.ndarray, obs: np.ndarray, heard: np.ndarray, mu: np.ndarray,
+            s2: np.ndarray, transform: np.ndarray | None = None) -> "TransformEvidence":
+        """Add fingerprints of one floor.
+
+        Parameters
+        ----------
+        post : array (T, G)
+            Each fingerprint's posterior over the floor's reference points (rows sum to 1).
+        obs, heard : arrays (T, M)
+            Readings (dBm; any value where not heard) and which were reported.
+        mu, s2 : arrays (G, M)
+            The map's predictive means (dBm) and variances (dBm^2).
+        transform : bool array (G, M), optional
+            The cells that count (the map holds a real signal); default all.
+        """
+        post = np.asarray(post, float)
+        H = np.asarray(heard, bool)
+        o = np.where(H, np.asarray(obs, float), 0.0)
+        Hf = H.astype(float)
+        S = np.ones(mu.shape) if transform is None else np.asarray(transform, float)
+        W = S / np.asarray(s2, float)
+        P0, P1, P2, P3 = (post @ S, post @ W, post @ (W * mu), post @ (W * mu * mu))
+        self.heard += [np.sum(Hf * P0), np.sum(Hf * P1), np.sum(Hf * P2), np.sum(Hf * P3),
+                       np.sum(o * P1), np.sum(o * o * P1), np.sum(o * P2)]
+        # misses of an AP that none of these fingerprints heard say that the AP is gone (or
+        # out of reach of the whole set), not how the device reads: they do not count
+        c = (post.T @ (1.0 - Hf)) * S * H.any(axis=0)[None, :]   # (G, M) expected misses
+        keep = c > 1e-6
+        self.cells.append((c[keep], np.asarray(mu, float)[keep],
+                           np.sqrt(np.asarray(s2, float)[keep])))
+        self.n_fingerprints += len(post)
+        return self
+
+    @property
+    def n_readings(self) -> float:
+        """Expected number of heard readings that count."""
+        return float(self.heard[0])
+
+    def loglik(self, a: float, b: float, *, tau: float, miss_prob: float,
+               scale2: float = 1.0) -> float:
+        """The expected log-likelihood at (a, b), nats (up to a constant), with the map's
+        predictive variances scaled by ``scale2``."""
+        N, Sw, Sx, Sxx, Sy, Syy, Sxy = self.heard
+        q = Syy - 2 * a * Sxy - 2 * b * Sy + a * a * Sxx + 2 * a * b * Sx + b * b * Sw
+        ll = -0.5 * max(q, 0.0) / scale2 - 0.5 * N * np.log(scale2)
+        if miss_prob < 1:
+            k = np.sqrt(scale2)
+            for c, m, s in self.cells:
+                z = (tau - a * m - b) / (k * s)
+                ll += float(c @ np.logaddexp(np.log(miss_prob),
+                                             np.log1p(-miss_prob) + log_ndtr(z)))
+        return float(ll)
+
+
+@dataclass(frozen=True)
+class TransformPrior:
+    """Gaussian prior of a device transform, centred on the identity: ``a ~ N(1, sd_a^2)``,
+    ``b ~ N(0, sd_b^2)`` (dB)."""
+
+    sd_a: float = 0.1
+    sd_b: float = 8.0
+
+    def logpdf(self, a: float, b: float) -> float:
+        return -0.5 * (((a - 1.0) / self.sd_a) ** 2 + (b / self.sd_b) ** 2)
+
+
+def fit_device_transform(evidence: TransformEvidence, *, tau: float, miss_prob: float = 0.05,
+                         prior: TransformPrior | None = TransformPrior(),
+                         temperature: float = 1.0, a_bounds=(0.8, 1.2),
+                         b_bounds=(-20.0, 20.0), start=(1.0, 0.0)
+                         ) -> tuple[float, float, np.ndarray]:
+    """The M step: the device's (a, b) of highest posterior given its evidence.
+
+    The device reads ``N(a mu + b, k s2)`` of the map's ``N(mu, s2)``: the scale ``k`` of the
+    residuals is a free nuisance parameter, profiled out (in [0.04, 4]). The thesis's
+    ``a^2 s2`` (6.4.4) ties the residuals' scale to the slope, so a map whose variances are
+    off (a floored standard deviation, correlated fading) biases ``a`` towards the value that
+    fits the residuals' size rather than the readings' trend; freeing ``k`` leaves ``a`` to
+    the trend. Maximises ``loglik(a, b, k) / temperature + log prior(a, b)`` over the box
+    (L-BFGS-B from ``start``). ``temperature`` divides the evidence as the localizer's
+    posterior does (independent APs overcount it), so a device with few fingerprints stays
+    near the identity and one with many gets its own transform.
 
     Returns
     -------
-    (a, b)
-        ``a`` clipped to its box, then ``b`` the weighted mean residual clipped to its box.
+    (a, b, hessian)
+        The optimum and the 2 x 2 Hessian of the negative log-likelihood in (a, b) there
+        (``k`` at its optimum; the information the fingerprints hold about (a, b)).
     """
-    obs, mu = np.asarray(obs, float), np.asarray(mu, float)
-    if len(obs) < min_readings:
-        return 1.0, 0.0
-    w = 1.0 / np.asarray(s2, float)
-    sw = w.sum()
-    mx, my = (w @ mu) / sw, (w @ obs) / sw
-    vxx = w @ (mu - mx) ** 2
-    a = (w @ ((mu - mx) * (obs - my))) / vxx if vxx > 0 else 1.0
-    a = float(np.clip(a, *a_bounds))
-    b = float(np.clip(my - a * mx, *b_bounds))
-    return a, b
+    from scipy.optimize import minimize
+
+    def nll(a, b, logk):
+        return -evidence.loglik(a, b, tau=tau, miss_prob=miss_prob,
+                                scale2=float(np.exp(logk))) / temperature
+
+    # parameters scaled alike for the optimiser: a in units of 0.01, b in dB, ln k
+    def f(u):
+        a, b = u[0] / 100.0, u[1]
+        return nll(a, b, u[2]) - (prior.logpdf(a, b) if prior is not None else 0.0)
+
+    x0 = np.clip(np.asarray(start, float), [a_bounds[0], b_bounds[0]],
+                 [a_bounds[1], b_bounds[1]])
+    res = minimize(f, (x0[0] * 100.0, x0[1], 0.0), method="L-BFGS-B",
+                   bounds=[(a_bounds[0] * 100.0, a_bounds[1] * 100.0), b_bounds,
+                           (np.log(0.04), np.log(4.0))])
+    a, b, logk = float(res.x[0] / 100.0), float(res.x[1]), float(res.x[2])
+    H = _hessian(lambda p: nll(p[0], p[1], logk), np.array([a, b]), np.array([1e-3, 0.1]))
+    return a, b, H
+
+
+def _hessian(f, x: np.ndarray, h: np.ndarray) -> np.ndarray:
+    """Central-difference Hessian of ``f`` at ``x`` with steps ``h``."""
+    n = len(x)
+    H = np.empty((n, n))
+    E = np.diag(h)
+    for i in range(n):
+        for j in range(i, n):
+            H[i, j] = H[j, i] = (f(x + E[i] + E[j]) - f(x + E[i] - E[j])
+                                 - f(x - E[i] + E[j]) + f(x - E[i] - E[j])) / (4 * h[i] * h[j])
+    return H
+
+
+def pooled_prior(estimates: list[tuple[float, float, np.ndarray]],
+                 base: TransformPrior = TransformPrior(), pseudo_devices: float = 2.0
+                 ) -> TransformPrior:
+    """The prior's spread learned across devices (empirical Bayes, method of moments).
+
+    Each device's estimate scatters around the identity by the prior's spread plus its own
+    sampling variance (the inverse of its Hessian): ``E (a_d - 1)^2 = sd_a^2 + var_d``. The
+    spread is the mean of ``(a_d - 1)^2 - var_d`` over devices, pooled with ``base`` counted
+    as ``pseudo_devices`` devices (so one or two devices keep the base prior).
+
+    Parameters
+    ----------
+    estimates : list of (a, b, hessian)
+        :func:`fit_device_transform` of each device.
+    """
+    if not estimates:
+        return base
+    dev = []
+    for a, b, H in estimates:
+        try:
+            var = np.diag(np.linalg.inv(H + 1e-9 * np.eye(2)))
+        except np.linalg.LinAlgError:
+            var = np.array([np.inf, np.inf])
+        var = np.where(np.isfinite(var) & (var > 0), var, np.inf)
+        dev.append(np.maximum(np.array([(a - 1.0) ** 2, b * b]) - var, 0.0))
+    dev = np.array(dev)
+    n = len(dev)
+    v = (pseudo_devices * np.array([base.sd_a ** 2, base.sd_b ** 2]) + dev.sum(axis=0)) \
+        / (pseudo_devices + n)
+    return TransformPrior(sd_a=float(np.sqrt(max(v[0], 1e-6))),
+                          sd_b=float(np.sqrt(max(v[1], 1e-4))))

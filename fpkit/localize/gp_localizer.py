@@ -79,9 +79,12 @@ from fpkit.buildings import Building, reference_grid
 from fpkit.localize.base import assemble
 from fpkit.localize.calibration import (
     FixedTransformLikelihood,
+    TransformEvidence,
+    TransformPrior,
     fit_device_transform,
     fit_sensitivity,
     loglik_grid,
+    pooled_prior,
     unheard_logprob,
 )
 from fpkit.localize.data import FingerprintSet, LocalizeError, NoTrainingDataError
@@ -331,7 +334,9 @@ class GPLocalizer(BaseEstimator):
                  sensitivity_dbm: float = -100.0, miss_prob: float = 0.05,
                  calibrate: bool = True, calibration: str = "device", device_iters: int = 3,
                  a_bounds: tuple[float, float] = (0.8, 1.2),
-                 b_bounds: tuple[float, float] = (-20.0, 20.0), estimate: str = "mean",
+                 b_bounds: tuple[float, float] = (-20.0, 20.0),
+                 device_prior: str = "pooled", device_fit_min_dbm: float = -85.0,
+                 device_prior_sd: tuple[float, float] = (0.1, 8.0), estimate: str = "mean",
                  temperature: float = 3.0, max_fit_points: int = 800, min_train: int = 10,
                  hyper: str = "per_ap", refine: bool = False, min_std_dbm: float = 5.0,
                  calib_min_dbm: float | None = -95.0, min_calib_readings: int = 8,
@@ -340,13 +345,16 @@ class GPLocalizer(BaseEstimator):
                  floor_attenuation_db: tuple[float, ...] = (0.0, 3.0, 6.0),
                  floor_attenuation_sd_db: float = 6.0, floor_neighbours: int = 10,
                  floor_coupling: float = 1.0, floor_neighbour_scale_db: float = 100.0,
-                 wknn_weight: float = 0.2, n_jobs: int = 1, seed: int = 0):
+                 wknn_weight: float = 0.2, radius_temperature: float = 10.0, n_jobs: int = 1,
+                 seed: int = 0):
         self.kernel, self.mean, self.grid_m = kernel, mean, grid_m
         self.min_heard, self.unheard_dbm, self.unheard = min_heard, unheard_dbm, unheard
         self.sensitivity_dbm, self.miss_prob = sensitivity_dbm, miss_prob
         self.calibrate, self.calibration, self.device_iters = calibrate, calibration, \
             device_iters
         self.a_bounds, self.b_bounds = a_bounds, b_bounds
+        self.device_prior, self.device_prior_sd = device_prior, device_prior_sd
+        self.device_fit_min_dbm = device_fit_min_dbm
         self.estimate, self.temperature = estimate, temperature
         self.max_fit_points, self.min_train, self.n_jobs, self.seed = \
             max_fit_points, min_train, n_jobs, seed
@@ -359,6 +367,7 @@ class GPLocalizer(BaseEstimator):
         self.floor_neighbours, self.floor_coupling = floor_neighbours, floor_coupling
         self.floor_neighbour_scale_db = floor_neighbour_scale_db
         self.wknn_weight = wknn_weight
+        self.radius_temperature = radius_temperature
 
     def _check_params(self) -> None:
         for name, allowed in (("unheard", ("censored", "fill")),
@@ -541,22 +550,30 @@ class GPLocalizer(BaseEstimator):
                               heard[ok]))
         if self.calibrate and self.calibration == "device":
             a_dev, b_dev = self._device_transforms(test, parts, chunk_cells)
-        for key, rows, obs, heard in parts:
-            fm = self.floors_[key]
-            fixed = None if not self.calibrate or self.calibration == "fingerprint" else \
-                (a_dev[rows], b_dev[rows])
-            est, _, la, lb, lbest = self._locate(fm, obs, heard, fixed, chunk_cells)
-            xy[rows], a[rows], b[rows], ll[rows] = est, la, lb, lbest
         w = float(self.wknn_weight)
+        xw = None
         if w > 0:
             if getattr(self, "wknn_", None) is None:
                 raise LocalizeError(f"wknn_weight is {w:g} but this model was fitted without a "
                                     "WKNN companion (wknn_weight=0); refit it with the weight "
                                     "set, or set wknn_weight=0")
             xw, _ = self.wknn_.locate_on(test, keys)
-            both = np.isfinite(xy[:, 0]) & np.isfinite(xw[:, 0])
-            xy[both] = (1.0 - w) * xy[both] + w * xw[both]
-        return assemble(test, keys, source, reason, xy, a, b, ll, n_common, self.buildings_)
+        radius = np.full((n, 2), np.nan)
+        for key, rows, obs, heard in parts:
+            fm = self.floors_[key]
+            fixed = None if not self.calibrate or self.calibration == "fingerprint" else \
+                (a_dev[rows], b_dev[rows])
+            est, _, la, lb, lbest, rad = self._locate(
+                fm, obs, heard, fixed, chunk_cells,
+                towards=None if xw is None else (xw[rows], w))
+            xy[rows], a[rows], b[rows], ll[rows], radius[rows] = est, la, lb, lbest, rad
+        floor_prob = np.where(np.array(source) == "given", 1.0, np.nan)
+        post = getattr(ranker, "posteriors", {})
+        for i, (fid, k) in enumerate(zip(test.meta["fp_id"], keys)):
+            if source[i] == "predicted" and k is not None and fid in post:
+                floor_prob[i] = post[fid].get(k, np.nan)
+        return assemble(test, keys, source, reason, xy, a, b, ll, n_common, self.buildings_,
+                        radius=radius, floor_prob=floor_prob)
 
     def floor_scores(self, test: FingerprintSet, *, chunk_cells: int = 4_000_000
                      ) -> tuple[list[tuple[str, int]], np.ndarray]:
@@ -770,14 +787,17 @@ class GPLocalizer(BaseEstimator):
             cache[("fixed", id(fm))] = lik
         return lik
 
-    def _locate(self, fm: FloorModel, obs, heard, fixed, chunk_cells):
-        """Estimates (n, 2), most likely point (n,), a, b (n,) and the log-likelihood at the
-        most likely point (n,) of one floor's fingerprints; ``fixed`` = (a, b) per row or None
-        (per-fingerprint calibration when ``calibrate``)."""
+    def _locate(self, fm: FloorModel, obs, heard, fixed, chunk_cells, towards=None):
+        """Estimates (n, 2), most likely point (n,), a, b (n,), the log-likelihood at the
+        most likely point (n,) and the error radii (n, 2) of one floor's fingerprints;
+        ``fixed`` = (a, b) per row or None (per-fingerprint calibration when
+        ``calibrate``); ``towards`` = (points (n, 2), weight): the estimate moved that share
+        of the way to each finite point (the WKNN companion's)."""
         mu, s2, transform, ulp = self._floor_terms(fm)
         n = len(obs)
         est = np.empty((n, 2))
         best = np.empty(n, np.int64)
+        radius = np.empty((n, 2))
         out_a, out_b, out_ll = np.ones(n), np.zeros(n), np.empty(n)
         step = max(1, chunk_cells // max(len(fm.grid_xy), 1))
         for s in range(0, n, step):
@@ -798,46 +818,129 @@ class GPLocalizer(BaseEstimator):
                 out_a[r], out_b[r] = A[ar, k], B[ar, k]
             elif fixed is not None:
                 out_a[r], out_b[r] = fixed[0][r], fixed[1][r]
-            if self.estimate == "mean":
-                w = np.exp((L - L[ar, k][:, None]) / self.temperature)
-                est[r] = (w @ fm.grid_xy) / w.sum(axis=1, keepdims=True)
-            else:
-                est[r] = fm.grid_xy[k]
-        return est, best, out_a, out_b, out_ll
+            w = np.exp((L - L[ar, k][:, None]) / self.temperature)
+            w /= w.sum(axis=1, keepdims=True)
+            e = (w @ fm.grid_xy) if self.estimate == "mean" else fm.grid_xy[k]
+            if towards is not None:
+                pts, share = towards
+                p = pts[r]
+                ok = np.isfinite(p[:, 0])
+                e[ok] = (1.0 - share) * e[ok] + share * p[ok]
+            est[r] = e
+            wr = np.exp((L - L[ar, k][:, None]) / float(self.radius_temperature))
+            radius[r] = self._radii(fm.grid_xy, wr / wr.sum(axis=1, keepdims=True), e)
+        return est, best, out_a, out_b, out_ll, radius
+
+    def _radii(self, grid_xy: np.ndarray, w: np.ndarray, est: np.ndarray) -> np.ndarray:
+        """The radii (n, 2) around ``est`` that hold 50% and 95% of each fingerprint's
+        posterior ``w`` (n, G) over the reference points, at least half the grid spacing, m."""
+        d = np.hypot(grid_xy[None, :, 0] - est[:, None, 0], grid_xy[None, :, 1] - est[:, None, 1])
+        order = np.argsort(d, axis=1)
+        ds = np.take_along_axis(d, order, axis=1)
+        cw = np.cumsum(np.take_along_axis(w, order, axis=1), axis=1)
+        out = np.empty((len(w), 2))
+        for j, q in enumerate((0.5, 0.95)):
+            i = np.minimum((cw < q).sum(axis=1), d.shape[1] - 1)
+            out[:, j] = ds[np.arange(len(w)), i]
+        return np.maximum(out, 0.5 * float(self.grid_m))
+
+    def _posterior(self, fm: FloorModel, obs, heard, a, b) -> np.ndarray:
+        """Each fingerprint's tempered posterior over the floor's reference points (T, G)
+        at the transforms (a, b) (arrays (T,)): the weights of the ``estimate="mean"``."""
+        L = self._fixed_likelihood(fm)(obs, heard, a, b).astype(float)
+        L -= L.max(axis=1, keepdims=True)
+        w = np.exp(L / self.temperature)
+        return w / w.sum(axis=1, keepdims=True)
+
+    def _transform_starts(self, parts, group, a_dev, b_dev) -> dict:
+        """Each device's EM start: the (a, b) of a coarse grid that maximises its
+        fingerprints' marginal likelihood over the reference points (sets ``a_dev``,
+        ``b_dev`` in place). EM from the identity converges towards positions that fit the
+        identity; the grid sees a phone reading 15 dB high as such from the start."""
+        from scipy.special import logsumexp
+        a_grid = np.linspace(self.a_bounds[0], self.a_bounds[1], 5)
+        b_grid = np.arange(self.b_bounds[0], self.b_bounds[1] + 1e-9, 2.5)
+        totals: dict = {}
+        for key, rows, obs, heard in parts:
+            lik = self._fixed_likelihood(self.floors_[key])
+            gr = group[rows]
+            for ai, a in enumerate(a_grid):
+                for bi, b in enumerate(b_grid):
+                    L = lik(obs, heard, a, b).astype(float)
+                    m = logsumexp(L / self.temperature, axis=1)
+                    for g in np.unique(gr):
+                        t = totals.setdefault(g, np.zeros((len(a_grid), len(b_grid))))
+                        t[ai, bi] += m[gr == g].sum()
+        start = {}
+        for g, t in totals.items():
+            if (group == g).sum() < 2:
+                continue
+            ai, bi = np.unravel_index(np.argmax(t), t.shape)
+            start[g] = (float(a_grid[ai]), float(b_grid[bi]))
+            a_dev[group == g], b_dev[group == g] = start[g]
+        return start
 
     def _device_transforms(self, test: FingerprintSet, parts, chunk_cells):
-        """One (a, b) per device model (fingerprints without one: each its own), by
-        ``device_iters`` rounds of locating with the current transforms and regressing the
-        device's transformable readings on the map at the most likely points."""
+        """One (a, b) per device model (fingerprints without one: each its own) by EM over
+        the reference points (:func:`~fpkit.localize.calibration.fit_device_transform`):
+        ``device_iters`` rounds of (E) each fingerprint's tempered posterior over its
+        floor's points at the current transforms, (M) the transform of highest posterior
+        under the censored model of its readings and misses, with a prior at the identity
+        whose spread is learned across the test set's devices
+        (:func:`~fpkit.localize.calibration.pooled_prior`)."""
         n = len(test)
         dev = test.meta["device_model"] if "device_model" in test.meta else pd.Series([None] * n)
         group = np.array([f"device:{d}" if d is not None and not pd.isna(d) else f"fp:{i}"
                           for i, d in enumerate(dev)], dtype=object)
+        # each device's censoring level: its weakest report (readings are whole dBm)
+        tau: dict = {}
+        for _, rows, obs, heard in parts:
+            low = np.where(heard, obs, np.inf).min(axis=1)
+            for g in np.unique(group[rows]):
+                tau[g] = min(tau.get(g, np.inf), float(low[group[rows] == g].min()) - 0.5)
         sample = _device_sample(group, self.seed)
         masks = [sample[rows] for _, rows, _, _ in parts]
         parts = [(key, rows[m], obs[m], heard[m])
                  for (key, rows, obs, heard), m in zip(parts, masks) if m.any()]
         a_dev, b_dev = np.ones(n), np.zeros(n)
+        base = TransformPrior(sd_a=float(self.device_prior_sd[0]),
+                              sd_b=float(self.device_prior_sd[1]))
+        prior = base
+        start = self._transform_starts(parts, group, a_dev, b_dev)
         for _ in range(max(1, self.device_iters)):
-            pooled: dict[str, list] = {}
+            evidence: dict[str, TransformEvidence] = {}
             for key, rows, obs, heard in parts:
                 fm = self.floors_[key]
                 mu, s2, transform, _ = self._floor_terms(fm)
-                _, best, *_ = self._locate(fm, obs, heard, (a_dev[rows], b_dev[rows]),
-                                           chunk_cells)
-                use = heard & (True if transform is None else transform[best])
-                for g in np.unique(group[rows]):
-                    sel = group[rows] == g
-                    u = use[sel]
-                    bi = np.broadcast_to(best[sel][:, None], u.shape)[u]
-                    ji = np.nonzero(u)[1]
-                    pooled.setdefault(g, []).append((obs[sel][u], mu[bi, ji], s2[bi, ji]))
-            for g, chunks in pooled.items():
-                o, m, v = (np.concatenate(c) for c in zip(*chunks))
-                ga, gb = fit_device_transform(o, m, v, a_bounds=self.a_bounds,
-                                              b_bounds=self.b_bounds)
+                fit_cells = mu > self.device_fit_min_dbm
+                if transform is not None:
+                    fit_cells &= transform
+                step = max(1, chunk_cells // max(len(fm.grid_xy), 1))
+                for s in range(0, len(rows), step):
+                    r = slice(s, s + step)
+                    post = self._posterior(fm, obs[r], heard[r], a_dev[rows[r]], b_dev[rows[r]])
+                    gr = group[rows[r]]
+                    for g in np.unique(gr):
+                        sel = gr == g
+                        evidence.setdefault(g, TransformEvidence()).add(
+                            post[sel], obs[r][sel], heard[r][sel], mu, s2, fit_cells)
+            fits = {}
+            for g, ev in evidence.items():
+                if ev.n_readings < 20:
+                    continue            # too little to move the prior's identity
+                fits[g] = fit_device_transform(
+                    ev, tau=tau[g], miss_prob=self.miss_prob, prior=prior,
+                    temperature=self.temperature, a_bounds=self.a_bounds,
+                    b_bounds=self.b_bounds, start=start.get(g, (1.0, 0.0)))
                 sel = group == g
-                a_dev[sel], b_dev[sel] = ga, gb
+                a_dev[sel], b_dev[sel] = fits[g][:2]
+                start[g] = fits[g][:2]
+            if self.device_prior == "pooled":
+                prior = pooled_prior([f for g, f in fits.items() if g.startswith("device:")],
+                                     base)
+        for g, (ga, gb, _) in fits.items():
+            log.info("%s: a = %.3f, b = %+.1f dB (censoring level %.1f dBm)", g, ga, gb, tau[g])
+        self.device_prior_ = prior
         return a_dev, b_dev
 
     def _check_fitted(self):
@@ -978,9 +1081,12 @@ class _LikelihoodRanker:
 
     def __init__(self, model: GPLocalizer, chunk_cells: int):
         self.model, self.chunk_cells = model, chunk_cells
+        self.posteriors: dict = {}          # fp_id -> {floor key: posterior} of the last rank
 
     def rank(self, test: FingerprintSet) -> list[list[tuple[str, int]]]:
         keys, post = self.model.floor_posteriors(test, chunk_cells=self.chunk_cells)
+        self.posteriors = {fid: dict(zip(keys, row))
+                           for fid, row in zip(test.meta["fp_id"], post)}
         order = np.argsort(-post, axis=1, kind="stable")
         return [[keys[j] for j in row] for row in order]
 

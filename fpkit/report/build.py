@@ -416,6 +416,9 @@ def _section_localization(c: _Campaign, w: _Writer) -> None:
             t67 = error_table(pred, dev)
             t67.index.name = "building/floor"
             page.table(t67.round(2))
+            if any(col[1] == "cov95" for col in t67.columns):
+                page.text("cov95: the share of test fingerprints whose true position lies "
+                          "within the prediction's 95% error radius (radius95_m).", "note")
             save_table("table_6_7", t67)
             p = save_fig("localization_cdf",
                          F.error_cdf_plot({"predictions": pred["error_m"].to_numpy()}))
