@@ -154,8 +154,9 @@ def table(results: dict[str, list], title: str, extra: dict | None = None) -> No
         c = np.concatenate(cov) if isinstance(cov, list) else cov
         c = c[np.isfinite(c[:, 0])]
         COVERAGE[title] = c
-        print(f"\nDefault's error radii: the truth within radius50_m for {np.mean(c[:, 0] <= c[:, 1]):.3f}"
-              f", within radius95_m for {np.mean(c[:, 0] <= c[:, 2]):.3f} of {len(c)} fingerprints"
+        print(f"\nDefault's error radii: the truth within radius50_m for "
+              f"{np.mean(c[:, 0] <= c[:, 1]):.3f}, within radius95_m for "
+              f"{np.mean(c[:, 0] <= c[:, 2]):.3f} of {len(c)} fingerprints"
               f" (median radius95_m {np.median(c[:, 2]):.1f} m)")
 
 

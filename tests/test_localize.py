@@ -33,9 +33,9 @@ from fpkit.localize.calibration import (
     TransformPrior,
     fit_device_transform,
     fit_sensitivity,
-    pooled_prior,
     loglik_fixed,
     loglik_grid,
+    pooled_prior,
     unheard_logprob,
 )
 from fpkit.localize.floors import smooth_floor_posteriors

@@ -348,8 +348,9 @@ class TransformEvidence:
     a Tobit model, so readings lost below the phone's sensitivity do not flatten the line, and
     which APs were heard speaks for the offset as well as their levels do. Only APs that some
     of the fingerprints added together heard count as missed: an AP none of them reported is
-    gone since the survey (or out of their reach), which says nothing of the device. The heard part is
-    seven sums (the Gaussian's sufficient statistics), the missed part a weight per map cell.
+    gone since the survey (or out of their reach), which says nothing of the device. The
+    heard part is seven sums (the Gaussian's sufficient statistics), the missed part a weight
+    per map cell.
     Evidence from several floors adds up (:meth:`add`).
     """
 
