@@ -365,7 +365,7 @@ def transforms_vs_true_positions(gp: GPLocalizer, test, pred, title: str) -> Non
             post[np.arange(len(xy)), nn] = 1.0
             cells = mu > gp.device_fit_min_dbm
             ev.add(post, obs, heard, mu, s2, cells if transform is None else cells & transform)
-        a0, b0, _ = fit_device_transform(ev, tau=low - 0.5, miss_prob=gp.miss_prob, prior=None,
+        a0, b0, *_ = fit_device_transform(ev, tau=low - 0.5, miss_prob=gp.miss_prob, prior=None,
                                          a_bounds=gp.a_bounds, b_bounds=gp.b_bounds)
         g = pred[pred["device_model"] == d].dropna(subset=["a"])
         a, b = g["a"].iloc[0], g["b"].iloc[0]

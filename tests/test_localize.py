@@ -213,12 +213,12 @@ def test_device_transform_censored_em_recovers_a_truncated_line(a, b):
     misses alone (no readings' levels) still say which way b lies."""
     post, obs, H, mu, s2 = _tobit_sample(a, b, tau=-88.0)
     ev = TransformEvidence().add(post, obs, H, mu, s2)
-    fa, fb, hess = fit_device_transform(ev, tau=-88.0, miss_prob=1e-6, prior=None)
+    fa, fb, hess, _ = fit_device_transform(ev, tau=-88.0, miss_prob=1e-6, prior=None)
     assert fa == pytest.approx(a, abs=0.04)
     assert fa * -70 + fb == pytest.approx(a * -70 + b, abs=1.0)
     assert np.all(np.linalg.eigvalsh(hess) > 0)                  # a proper optimum
     # the heard readings alone (misses ignored: eps = 1) give the flattened line
-    na, nb, _ = fit_device_transform(ev, tau=-88.0, miss_prob=1.0, prior=None)
+    na, nb, *_ = fit_device_transform(ev, tau=-88.0, miss_prob=1.0, prior=None)
     if b < 0:
         assert na < a - 0.04
 
@@ -230,8 +230,8 @@ def test_device_transform_prior_and_pooled_spread():
     few = TransformEvidence().add(post[:1], obs[:1], H[:1], mu, s2)
     many = TransformEvidence().add(post, obs, H, mu, s2)
     tight = TransformPrior(sd_a=0.02, sd_b=1.0)
-    a_few, b_few, _ = fit_device_transform(few, tau=-200.0, prior=tight, temperature=3.0)
-    a_many, b_many, _ = fit_device_transform(many, tau=-200.0, prior=TransformPrior(),
+    a_few, b_few, *_ = fit_device_transform(few, tau=-200.0, prior=tight, temperature=3.0)
+    a_many, b_many, *_ = fit_device_transform(many, tau=-200.0, prior=TransformPrior(),
                                              temperature=3.0)
     assert abs(a_few - 1) < 0.03 and abs(b_few) < 1.5
     assert a_many * -70 + b_many == pytest.approx(1.1 * -70 + 6, abs=1.0)

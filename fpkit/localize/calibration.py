@@ -56,6 +56,7 @@ are a handful of (T, M) x (M, G) matrix products.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from scipy.special import log_ndtr
@@ -418,18 +419,57 @@ class TransformPrior:
     """Gaussian prior of a device transform, centred on the identity: ``a ~ N(1, sd_a^2)``,
     ``b ~ N(0, sd_b^2)`` (dB)."""
 
-    sd_a: float = 0.1
-    sd_b: float = 8.0
+    sd_a: float = 0.2
+    sd_b: float = 10.0
 
     def logpdf(self, a: float, b: float) -> float:
         return -0.5 * (((a - 1.0) / self.sd_a) ** 2 + (b / self.sd_b) ** 2)
 
 
+class DeviceTransform(NamedTuple):
+    """A device's fitted transform: ``a``, ``b`` (dB), the 2 x 2 Hessian of the negative
+    log-likelihood in (a, b) at the optimum, and the residual scale ``scale2`` (``k``)."""
+
+    a: float
+    b: float
+    hessian: np.ndarray
+    scale2: float
+
+
+def device_loglik(obs: np.ndarray, heard: np.ndarray, mu: np.ndarray, s2: np.ndarray, *,
+                  a: float, b: float, scale2: float, tau: float, miss_prob: float
+                  ) -> np.ndarray:
+    """Log-likelihood (T, G) of one device's fingerprints at every reference point under the
+    censored model of :class:`TransformEvidence`, on every map cell: a heard reading
+    ``log N(o; a mu + b, k s2)``, a missed AP ``log(eps + (1 - eps) Phi((tau - a mu - b) /
+    sqrt(k s2)))`` (``k`` = ``scale2``). The E step of :func:`fit_device_transform`'s EM
+    weighs the reference points by it, so that positions and transform come from one model
+    (a phone reading 10 dB high that hears APs the map has at its fill level is not pulled
+    towards them, and a phone reading low is not pushed away from the APs it misses).
+
+    Parameters
+    ----------
+    obs, heard : arrays (T, M)
+        Readings (dBm; any value where not heard) and which were reported.
+    mu, s2 : arrays (G, M)
+        The map's predictive means (dBm) and variances (dBm^2).
+    """
+    H = np.asarray(heard, float)
+    o = np.where(H > 0, np.asarray(obs, float) - b, 0.0)           # o - b where heard
+    W = 1.0 / np.asarray(s2, float)
+    k = float(scale2)
+    q = (o * o) @ W.T - 2.0 * a * (o @ (W * mu).T) + a * a * (H @ (W * mu * mu).T)
+    logs = H @ np.log(2 * np.pi * k * np.asarray(s2, float)).T
+    z = (tau - a * mu - b) / np.sqrt(k * np.asarray(s2, float))
+    ulp = np.logaddexp(np.log(miss_prob), np.log1p(-miss_prob) + log_ndtr(z)) \
+        if miss_prob < 1 else np.zeros_like(z)
+    return -0.5 * (q / k + logs) + (1.0 - H) @ ulp.T
+
+
 def fit_device_transform(evidence: TransformEvidence, *, tau: float, miss_prob: float = 0.05,
                          prior: TransformPrior | None = TransformPrior(),
                          temperature: float = 1.0, a_bounds=(0.8, 1.2),
-                         b_bounds=(-20.0, 20.0), start=(1.0, 0.0)
-                         ) -> tuple[float, float, np.ndarray]:
+                         b_bounds=(-20.0, 20.0), start=(1.0, 0.0)) -> DeviceTransform:
     """The M step: the device's (a, b) of highest posterior given its evidence.
 
     The device reads ``N(a mu + b, k s2)`` of the map's ``N(mu, s2)``: the scale ``k`` of the
@@ -444,9 +484,9 @@ def fit_device_transform(evidence: TransformEvidence, *, tau: float, miss_prob: 
 
     Returns
     -------
-    (a, b, hessian)
-        The optimum and the 2 x 2 Hessian of the negative log-likelihood in (a, b) there
-        (``k`` at its optimum; the information the fingerprints hold about (a, b)).
+    DeviceTransform
+        The optimum, the 2 x 2 Hessian of the negative log-likelihood in (a, b) there (``k``
+        at its optimum; the information the fingerprints hold about (a, b)) and ``k``.
     """
     from scipy.optimize import minimize
 
@@ -466,7 +506,7 @@ def fit_device_transform(evidence: TransformEvidence, *, tau: float, miss_prob: 
                            (np.log(0.04), np.log(4.0))])
     a, b, logk = float(res.x[0] / 100.0), float(res.x[1]), float(res.x[2])
     H = _hessian(lambda p: nll(p[0], p[1], logk), np.array([a, b]), np.array([1e-3, 0.1]))
-    return a, b, H
+    return DeviceTransform(a, b, H, float(np.exp(logk)))
 
 
 def _hessian(f, x: np.ndarray, h: np.ndarray) -> np.ndarray:
@@ -493,13 +533,13 @@ def pooled_prior(estimates: list[tuple[float, float, np.ndarray]],
 
     Parameters
     ----------
-    estimates : list of (a, b, hessian)
+    estimates : list of :class:`DeviceTransform` (or (a, b, hessian) tuples)
         :func:`fit_device_transform` of each device.
     """
     if not estimates:
         return base
     dev = []
-    for a, b, H in estimates:
+    for a, b, H, *_ in estimates:
         try:
             var = np.diag(np.linalg.inv(H + 1e-9 * np.eye(2)))
         except np.linalg.LinAlgError:

@@ -33,10 +33,10 @@ Observation model (:mod:`fpkit.localize.calibration`)
 Calibration
 -----------
 ``calibration="device"`` (default): one transform per device model in the test data, shared by
-its fingerprints: locate them (at most 200 per device, a seeded sample), regress the device's
-readings at the located points on the map
-(weighted least squares, ``a`` and ``b`` clipped to ``a_bounds`` / ``b_bounds``), relocate;
-``device_iters`` rounds. Fingerprints with no device model are each their own device.
+its fingerprints (at most 200 per device, a seeded sample, estimate it), by EM over the
+reference points under a censored model of the device's readings and misses with a prior at the
+identity (:mod:`fpkit.localize.calibration`, ``docs/science.md`` sec. 8); ``a`` and ``b`` in
+``a_bounds`` / ``b_bounds``. Fingerprints with no device model are each their own device.
 ``calibration="fingerprint"``: the thesis's (6.4.5), the transform maximised with the position
 for every fingerprint and point (solved exactly). ``calibrate=False`` fixes a = 1, b = 0.
 
@@ -81,6 +81,7 @@ from fpkit.localize.calibration import (
     FixedTransformLikelihood,
     TransformEvidence,
     TransformPrior,
+    device_loglik,
     fit_device_transform,
     fit_sensitivity,
     loglik_grid,
@@ -265,7 +266,22 @@ class GPLocalizer(BaseEstimator):
     calibration : {"device", "fingerprint"}
         One transform per device model in the test data, or per fingerprint (6.4.5).
     device_iters : int
-        Locate-and-regress rounds of the per-device transform.
+        EM rounds of the per-device transform (:meth:`_device_transforms`).
+    device_prior : {"pooled", "fixed"}
+        The transforms' prior at the identity: its spread re-estimated across the test set's
+        devices (:func:`~fpkit.localize.calibration.pooled_prior`), or ``device_prior_sd``.
+    device_prior_sd : (float, float)
+        The prior's standard deviations of ``a`` and ``b`` (dB), or the base of the pooled
+        one (counted as two devices).
+    device_fit_min_dbm : float
+        Map cells whose mean is above this enter a device's transform fit, dBm (below, the
+        map mixes readings with the training fill).
+    device_estep : {"censored", "localizer"}
+        The E step's posterior over reference points: the censored model of the M step on
+        every cell (:func:`~fpkit.localize.calibration.device_loglik`), or the localizer's
+        own likelihood.
+    device_temperature : float
+        Divisor of the E step's log-likelihood.
     a_bounds, b_bounds : (float, float)
         Box for a and b (dBm).
     estimate : {"mean", "map"}
@@ -314,6 +330,10 @@ class GPLocalizer(BaseEstimator):
         Weight of a neighbour at RSS distance 0, nats.
     floor_neighbour_scale_db : float
         Scale of a neighbour weight's decay with the RSS distance, dB.
+    radius_temperature : float
+        Divisor of the log-likelihood in the posterior that gives the error radii
+        ``radius50_m``, ``radius95_m`` (the circles around the estimate holding 50% and 95% of
+        it).
     wknn_weight : float
         The estimate is ``(1 - wknn_weight)`` times the GP's plus ``wknn_weight`` times a
         WKNN companion's (:class:`~fpkit.localize.wknn.WKNNLocalizer` on the same training
@@ -336,7 +356,8 @@ class GPLocalizer(BaseEstimator):
                  a_bounds: tuple[float, float] = (0.8, 1.2),
                  b_bounds: tuple[float, float] = (-20.0, 20.0),
                  device_prior: str = "pooled", device_fit_min_dbm: float = -85.0,
-                 device_prior_sd: tuple[float, float] = (0.1, 8.0), estimate: str = "mean",
+                 device_estep: str = "censored", device_temperature: float = 2.0,
+                 device_prior_sd: tuple[float, float] = (0.2, 10.0), estimate: str = "mean",
                  temperature: float = 3.0, max_fit_points: int = 800, min_train: int = 10,
                  hyper: str = "per_ap", refine: bool = False, min_std_dbm: float = 5.0,
                  calib_min_dbm: float | None = -95.0, min_calib_readings: int = 8,
@@ -355,6 +376,8 @@ class GPLocalizer(BaseEstimator):
         self.a_bounds, self.b_bounds = a_bounds, b_bounds
         self.device_prior, self.device_prior_sd = device_prior, device_prior_sd
         self.device_fit_min_dbm = device_fit_min_dbm
+        self.device_estep = device_estep
+        self.device_temperature = device_temperature
         self.estimate, self.temperature = estimate, temperature
         self.max_fit_points, self.min_train, self.n_jobs, self.seed = \
             max_fit_points, min_train, n_jobs, seed
@@ -372,13 +395,23 @@ class GPLocalizer(BaseEstimator):
     def _check_params(self) -> None:
         for name, allowed in (("unheard", ("censored", "fill")),
                               ("calibration", ("device", "fingerprint")),
+                              ("device_prior", ("pooled", "fixed")),
+                              ("device_estep", ("censored", "localizer")),
                               ("estimate", ("mean", "map")),
                               ("floor_method", ("likelihood", "knn"))):
             if getattr(self, name) not in allowed:
                 raise LocalizeError(f"{name} must be one of {', '.join(allowed)}, not "
                                     f"{getattr(self, name)!r}")
-        if not self.temperature > 0:
-            raise LocalizeError(f"temperature must be positive, not {self.temperature}")
+        for name in ("temperature", "device_temperature", "radius_temperature"):
+            if not (_real(getattr(self, name)) and getattr(self, name) > 0):
+                raise LocalizeError(f"{name} must be positive, not {getattr(self, name)!r}")
+        sd = np.asarray(self.device_prior_sd, dtype=object).ravel()
+        if len(sd) != 2 or not all(_real(x) and x > 0 for x in sd):
+            raise LocalizeError("device_prior_sd must be two positive numbers (a, b in dB), "
+                                f"not {self.device_prior_sd!r}")
+        if not _real(self.device_fit_min_dbm):
+            raise LocalizeError("device_fit_min_dbm must be a level in dBm, not "
+                                f"{self.device_fit_min_dbm!r}")
         if not 0 < self.miss_prob <= 1:
             raise LocalizeError(f"miss_prob must be in (0, 1], not {self.miss_prob}")
         if self.floor_sensitivity != "device" and not (
@@ -852,7 +885,7 @@ class GPLocalizer(BaseEstimator):
         w = np.exp(L / self.temperature)
         return w / w.sum(axis=1, keepdims=True)
 
-    def _transform_starts(self, parts, group, a_dev, b_dev) -> dict:
+    def _transform_starts(self, parts, group, a_dev, b_dev, tau) -> dict:
         """Each device's EM start: the (a, b) of a coarse grid that maximises its
         fingerprints' marginal likelihood over the reference points (sets ``a_dev``,
         ``b_dev`` in place). EM from the identity converges towards positions that fit the
@@ -862,15 +895,26 @@ class GPLocalizer(BaseEstimator):
         b_grid = np.arange(self.b_bounds[0], self.b_bounds[1] + 1e-9, 2.5)
         totals: dict = {}
         for key, rows, obs, heard in parts:
-            lik = self._fixed_likelihood(self.floors_[key])
+            fm = self.floors_[key]
+            lik = self._fixed_likelihood(fm)
+            mu, s2, _, _ = self._floor_terms(fm)
             gr = group[rows]
+            groups = [g for g in np.unique(gr) if (group == g).sum() >= 2]
             for ai, a in enumerate(a_grid):
                 for bi, b in enumerate(b_grid):
-                    L = lik(obs, heard, a, b).astype(float)
-                    m = logsumexp(L / self.temperature, axis=1)
-                    for g in np.unique(gr):
+                    if self.device_estep == "localizer":
+                        m = logsumexp(lik(obs, heard, a, b).astype(float) / self.temperature,
+                                      axis=1)
+                    for g in groups:
+                        sel = gr == g
+                        if self.device_estep == "censored":
+                            L = device_loglik(obs[sel], heard[sel], mu, s2, a=a, b=b,
+                                              scale2=1.0, tau=tau[g], miss_prob=self.miss_prob)
+                            mg = logsumexp(L / self.device_temperature, axis=1)
+                        else:
+                            mg = m[sel]
                         t = totals.setdefault(g, np.zeros((len(a_grid), len(b_grid))))
-                        t[ai, bi] += m[gr == g].sum()
+                        t[ai, bi] += mg.sum()
         start = {}
         for g, t in totals.items():
             if (group == g).sum() < 2:
@@ -883,11 +927,13 @@ class GPLocalizer(BaseEstimator):
     def _device_transforms(self, test: FingerprintSet, parts, chunk_cells):
         """One (a, b) per device model (fingerprints without one: each its own) by EM over
         the reference points (:func:`~fpkit.localize.calibration.fit_device_transform`):
-        ``device_iters`` rounds of (E) each fingerprint's tempered posterior over its
-        floor's points at the current transforms, (M) the transform of highest posterior
-        under the censored model of its readings and misses, with a prior at the identity
-        whose spread is learned across the test set's devices
-        (:func:`~fpkit.localize.calibration.pooled_prior`)."""
+        from the best cell of a coarse grid (:meth:`_transform_starts`), ``device_iters``
+        rounds of (E) each fingerprint's posterior over its floor's points at the current
+        transform (``device_estep``, tempered by ``device_temperature``), (M) the transform
+        of highest posterior under the censored model of its readings and misses, with a
+        prior at the identity whose spread is learned across the test set's devices
+        (:func:`~fpkit.localize.calibration.pooled_prior`). A device's censoring level is its
+        weakest report less 0.5 dB (readings are whole dBm)."""
         n = len(test)
         dev = test.meta["device_model"] if "device_model" in test.meta else pd.Series([None] * n)
         group = np.array([f"device:{d}" if d is not None and not pd.isna(d) else f"fp:{i}"
@@ -906,7 +952,8 @@ class GPLocalizer(BaseEstimator):
         base = TransformPrior(sd_a=float(self.device_prior_sd[0]),
                               sd_b=float(self.device_prior_sd[1]))
         prior = base
-        start = self._transform_starts(parts, group, a_dev, b_dev)
+        start = self._transform_starts(parts, group, a_dev, b_dev, tau)
+        scale2: dict = {}
         for _ in range(max(1, self.device_iters)):
             evidence: dict[str, TransformEvidence] = {}
             for key, rows, obs, heard in parts:
@@ -918,12 +965,22 @@ class GPLocalizer(BaseEstimator):
                 step = max(1, chunk_cells // max(len(fm.grid_xy), 1))
                 for s in range(0, len(rows), step):
                     r = slice(s, s + step)
-                    post = self._posterior(fm, obs[r], heard[r], a_dev[rows[r]], b_dev[rows[r]])
                     gr = group[rows[r]]
+                    if self.device_estep == "localizer":
+                        post = self._posterior(fm, obs[r], heard[r], a_dev[rows[r]],
+                                               b_dev[rows[r]])
                     for g in np.unique(gr):
                         sel = gr == g
+                        if self.device_estep == "censored":
+                            i0 = rows[r][sel][0]
+                            L = device_loglik(obs[r][sel], heard[r][sel], mu, s2, a=a_dev[i0],
+                                              b=b_dev[i0], scale2=scale2.get(g, 1.0),
+                                              tau=tau[g], miss_prob=self.miss_prob)
+                            ps = _softmax(L / self.device_temperature)
+                        else:
+                            ps = post[sel]
                         evidence.setdefault(g, TransformEvidence()).add(
-                            post[sel], obs[r][sel], heard[r][sel], mu, s2, fit_cells)
+                            ps, obs[r][sel], heard[r][sel], mu, s2, fit_cells)
             fits = {}
             for g, ev in evidence.items():
                 if ev.n_readings < 20:
@@ -935,10 +992,11 @@ class GPLocalizer(BaseEstimator):
                 sel = group == g
                 a_dev[sel], b_dev[sel] = fits[g][:2]
                 start[g] = fits[g][:2]
+                scale2[g] = fits[g].scale2
             if self.device_prior == "pooled":
                 prior = pooled_prior([f for g, f in fits.items() if g.startswith("device:")],
                                      base)
-        for g, (ga, gb, _) in fits.items():
+        for g, (ga, gb, *_) in fits.items():
             log.info("%s: a = %.3f, b = %+.1f dB (censoring level %.1f dBm)", g, ga, gb, tau[g])
         self.device_prior_ = prior
         return a_dev, b_dev
@@ -1033,6 +1091,8 @@ class GPLocalizer(BaseEstimator):
         if "floor_attenuation_db" in p:
             p["floor_attenuation_db"] = tuple(p["floor_attenuation_db"])
         p["a_bounds"], p["b_bounds"] = tuple(p["a_bounds"]), tuple(p["b_bounds"])
+        if "device_prior_sd" in p:
+            p["device_prior_sd"] = tuple(p["device_prior_sd"])
         self = cls(**p)
         with np.load(path, allow_pickle=False) as z:
             self.floors_ = {}
@@ -1068,6 +1128,12 @@ def _device_groups(test: FingerprintSet) -> list[np.ndarray]:
         return [np.arange(len(test))]
     codes = pd.factorize(test.meta["device_model"], use_na_sentinel=False)[0]
     return [np.flatnonzero(codes == c) for c in np.unique(codes)]
+
+
+def _softmax(L: np.ndarray) -> np.ndarray:
+    """Rows of ``exp(L)`` normalised to sum to 1."""
+    w = np.exp(L - L.max(axis=1, keepdims=True))
+    return w / w.sum(axis=1, keepdims=True)
 
 
 def _real(x) -> bool:
