@@ -1035,9 +1035,42 @@ def test_transforms_recovered_on_a_map_surveyed_by_identity_phones():
         gain.append(gp.set_params(calibrate=False).predict(test)["error_m"].mean()
                     - p["error_m"].mean())
     da, d70 = np.abs(da), np.abs(d70)
-    assert np.median(da) <= 0.05 and da.max() <= 0.11
-    assert np.median(d70) <= 1.5 and np.mean(d70 <= 1.5) >= 0.6
+    assert np.mean(da <= 0.05) >= 0.7 and da.max() <= 0.11
+    assert np.mean(d70 <= 1.5) >= 0.8 and d70.max() <= 2.5
     assert min(gain) > 0.5                                         # metres
+
+
+def test_device_loglik_is_the_censored_model_cell_by_cell():
+    """The E step's likelihood against a direct sum over APs: heard readings Gaussian of
+    mean a mu + b and variance k s2, missed ones the censored probability."""
+    from scipy.stats import norm
+
+    from fpkit.localize.calibration import device_loglik
+    rng = np.random.default_rng(3)
+    mu = rng.uniform(-95, -45, (4, 6))
+    s2 = rng.uniform(25, 60, (4, 6))
+    obs = rng.uniform(-90, -40, (3, 6))
+    heard = rng.uniform(size=(3, 6)) < 0.6
+    a, b, k, tau, eps = 1.1, -4.0, 0.7, -91.0, 0.05
+    L = device_loglik(np.where(heard, obs, 0.0), heard, mu, s2, a=a, b=b, scale2=k, tau=tau,
+                      miss_prob=eps)
+    for i in range(3):
+        for v in range(4):
+            m, sd = a * mu[v] + b, np.sqrt(k * s2[v])
+            want = np.where(heard[i], norm.logpdf(obs[i], m, sd),
+                            np.log(eps + (1 - eps) * norm.cdf((tau - m) / sd))).sum()
+            assert L[i, v] == pytest.approx(want, rel=1e-9)
+
+
+@pytest.mark.parametrize("name,value", [("device_prior", "wide"), ("device_estep", "both"),
+                                        ("device_temperature", 0.0),
+                                        ("device_prior_sd", (0.1,)),
+                                        ("device_prior_sd", (0.1, -1.0)),
+                                        ("radius_temperature", "hot"),
+                                        ("device_fit_min_dbm", None)])
+def test_device_settings_are_checked_by_name(name, value):
+    with pytest.raises(LocalizeError, match=name):
+        GPLocalizer(**{name: value})._check_params()
 
 
 def test_predictions_carry_error_radii_and_floor_probabilities():

@@ -46,8 +46,10 @@ free, ``a`` clipped to its box) has its ``b`` inside the box it is the answer (t
 unimodal and bounds the constrained objective from above); the other six candidates are
 evaluated only where it does not.
 
-One transform per device (:func:`fit_device_transform`) is the alternative: the readings of all
-of a device's fingerprints, at their located points, regressed on the map.
+One transform per device is the alternative (:class:`TransformEvidence`,
+:func:`fit_device_transform`, :func:`device_loglik`, :func:`pooled_prior`): EM over the
+reference points of all of a device's fingerprints, under a censored model of its readings and
+misses with a free residual scale and a prior at the identity (``docs/science.md`` sec. 8).
 
 Everything is vectorised over test fingerprints and reference points: the sufficient statistics
 are a handful of (T, M) x (M, G) matrix products.

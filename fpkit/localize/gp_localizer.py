@@ -885,10 +885,10 @@ class GPLocalizer(BaseEstimator):
         w = np.exp(L / self.temperature)
         return w / w.sum(axis=1, keepdims=True)
 
-    def _transform_starts(self, parts, group, a_dev, b_dev, tau) -> dict:
+    def _transform_starts(self, parts, group, a_dev, b_dev, tau, prior) -> dict:
         """Each device's EM start: the (a, b) of a coarse grid that maximises its
-        fingerprints' marginal likelihood over the reference points (sets ``a_dev``,
-        ``b_dev`` in place). EM from the identity converges towards positions that fit the
+        fingerprints' marginal likelihood over the reference points times the prior (sets
+        ``a_dev``, ``b_dev`` in place). EM from the identity converges towards positions that fit the
         identity; the grid sees a phone reading 15 dB high as such from the start."""
         from scipy.special import logsumexp
         a_grid = np.linspace(self.a_bounds[0], self.a_bounds[1], 5)
@@ -916,10 +916,11 @@ class GPLocalizer(BaseEstimator):
                         t = totals.setdefault(g, np.zeros((len(a_grid), len(b_grid))))
                         t[ai, bi] += mg.sum()
         start = {}
+        log_prior = prior.logpdf(a_grid[:, None], b_grid[None, :])
         for g, t in totals.items():
             if (group == g).sum() < 2:
                 continue
-            ai, bi = np.unravel_index(np.argmax(t), t.shape)
+            ai, bi = np.unravel_index(np.argmax(t + log_prior), t.shape)
             start[g] = (float(a_grid[ai]), float(b_grid[bi]))
             a_dev[group == g], b_dev[group == g] = start[g]
         return start
@@ -952,7 +953,7 @@ class GPLocalizer(BaseEstimator):
         base = TransformPrior(sd_a=float(self.device_prior_sd[0]),
                               sd_b=float(self.device_prior_sd[1]))
         prior = base
-        start = self._transform_starts(parts, group, a_dev, b_dev, tau)
+        start = self._transform_starts(parts, group, a_dev, b_dev, tau, prior)
         scale2: dict = {}
         for _ in range(max(1, self.device_iters)):
             evidence: dict[str, TransformEvidence] = {}
@@ -983,8 +984,9 @@ class GPLocalizer(BaseEstimator):
                             ps, obs[r][sel], heard[r][sel], mu, s2, fit_cells)
             fits = {}
             for g, ev in evidence.items():
-                if ev.n_readings < 20:
-                    continue            # too little to move the prior's identity
+                if ev.n_readings < 20:      # too little to move the prior's identity
+                    a_dev[group == g], b_dev[group == g] = 1.0, 0.0
+                    continue
                 fits[g] = fit_device_transform(
                     ev, tau=tau[g], miss_prob=self.miss_prob, prior=prior,
                     temperature=self.temperature, a_bounds=self.a_bounds,
