@@ -1066,7 +1066,8 @@ def test_device_loglik_is_the_censored_model_cell_by_cell():
                                         ("device_temperature", 0.0),
                                         ("device_prior_sd", (0.1,)),
                                         ("device_prior_sd", (0.1, -1.0)),
-                                        ("radius_temperature", "hot"),
+                                        ("radius_disagreement", (1.0,)),
+                                        ("radius_disagreement", (1.0, -2.0)),
                                         ("device_fit_min_dbm", None)])
 def test_device_settings_are_checked_by_name(name, value):
     with pytest.raises(LocalizeError, match=name):

@@ -330,10 +330,11 @@ class GPLocalizer(BaseEstimator):
         Weight of a neighbour at RSS distance 0, nats.
     floor_neighbour_scale_db : float
         Scale of a neighbour weight's decay with the RSS distance, dB.
-    radius_temperature : float
-        Divisor of the log-likelihood in the posterior that gives the error radii
-        ``radius50_m``, ``radius95_m`` (the circles around the estimate holding 50% and 95% of
-        it).
+    radius_disagreement : (float, float)
+        The error radii ``radius50_m``, ``radius95_m`` are ``sqrt(r^2 + (c d)^2)``: ``r`` the
+        radius holding 50% / 95% of the posterior over reference points, ``d`` the distance
+        between the GP's and the WKNN companion's estimates, ``c`` these two factors (0 without
+        a companion).
     wknn_weight : float
         The estimate is ``(1 - wknn_weight)`` times the GP's plus ``wknn_weight`` times a
         WKNN companion's (:class:`~fpkit.localize.wknn.WKNNLocalizer` on the same training
@@ -366,7 +367,8 @@ class GPLocalizer(BaseEstimator):
                  floor_attenuation_db: tuple[float, ...] = (0.0, 3.0, 6.0),
                  floor_attenuation_sd_db: float = 6.0, floor_neighbours: int = 10,
                  floor_coupling: float = 1.0, floor_neighbour_scale_db: float = 100.0,
-                 wknn_weight: float = 0.2, radius_temperature: float = 10.0, n_jobs: int = 1,
+                 wknn_weight: float = 0.2,
+                 radius_disagreement: tuple[float, float] = (0.5, 2.5), n_jobs: int = 1,
                  seed: int = 0):
         self.kernel, self.mean, self.grid_m = kernel, mean, grid_m
         self.min_heard, self.unheard_dbm, self.unheard = min_heard, unheard_dbm, unheard
@@ -390,7 +392,7 @@ class GPLocalizer(BaseEstimator):
         self.floor_neighbours, self.floor_coupling = floor_neighbours, floor_coupling
         self.floor_neighbour_scale_db = floor_neighbour_scale_db
         self.wknn_weight = wknn_weight
-        self.radius_temperature = radius_temperature
+        self.radius_disagreement = radius_disagreement
 
     def _check_params(self) -> None:
         for name, allowed in (("unheard", ("censored", "fill")),
@@ -402,9 +404,13 @@ class GPLocalizer(BaseEstimator):
             if getattr(self, name) not in allowed:
                 raise LocalizeError(f"{name} must be one of {', '.join(allowed)}, not "
                                     f"{getattr(self, name)!r}")
-        for name in ("temperature", "device_temperature", "radius_temperature"):
+        for name in ("temperature", "device_temperature"):
             if not (_real(getattr(self, name)) and getattr(self, name) > 0):
                 raise LocalizeError(f"{name} must be positive, not {getattr(self, name)!r}")
+        rd = np.asarray(self.radius_disagreement, dtype=object).ravel()
+        if len(rd) != 2 or not all(_real(x) and x >= 0 for x in rd):
+            raise LocalizeError("radius_disagreement must be two factors >= 0 (50%, 95%), "
+                                f"not {self.radius_disagreement!r}")
         sd = np.asarray(self.device_prior_sd, dtype=object).ravel()
         if len(sd) != 2 or not all(_real(x) and x > 0 for x in sd):
             raise LocalizeError("device_prior_sd must be two positive numbers (a, b in dB), "
@@ -854,19 +860,25 @@ class GPLocalizer(BaseEstimator):
             w = np.exp((L - L[ar, k][:, None]) / self.temperature)
             w /= w.sum(axis=1, keepdims=True)
             e = (w @ fm.grid_xy) if self.estimate == "mean" else fm.grid_xy[k]
+            apart = np.zeros(len(e))
             if towards is not None:
                 pts, share = towards
                 p = pts[r]
                 ok = np.isfinite(p[:, 0])
+                apart[ok] = np.hypot(*(e[ok] - p[ok]).T)
                 e[ok] = (1.0 - share) * e[ok] + share * p[ok]
             est[r] = e
-            wr = np.exp((L - L[ar, k][:, None]) / float(self.radius_temperature))
-            radius[r] = self._radii(fm.grid_xy, wr / wr.sum(axis=1, keepdims=True), e)
+            radius[r] = self._radii(fm.grid_xy, w, e, apart)
         return est, best, out_a, out_b, out_ll, radius
 
-    def _radii(self, grid_xy: np.ndarray, w: np.ndarray, est: np.ndarray) -> np.ndarray:
-        """The radii (n, 2) around ``est`` that hold 50% and 95% of each fingerprint's
-        posterior ``w`` (n, G) over the reference points, at least half the grid spacing, m."""
+    def _radii(self, grid_xy: np.ndarray, w: np.ndarray, est: np.ndarray,
+               apart: np.ndarray) -> np.ndarray:
+        """The error radii (n, 2) at 50% and 95%, m: ``sqrt(r_q^2 + (c_q d)^2)``, where
+        ``r_q`` is the radius around ``est`` holding the share q of the tempered posterior
+        ``w`` (n, G) over the reference points, ``d`` (``apart``, n) the distance between the
+        GP's estimate and the WKNN companion's, ``c_q`` = ``radius_disagreement``; at least
+        half the grid spacing. The posterior alone knows the map's noise, not the map's
+        mistakes; where two estimators that err differently disagree, one of them is wrong."""
         d = np.hypot(grid_xy[None, :, 0] - est[:, None, 0], grid_xy[None, :, 1] - est[:, None, 1])
         order = np.argsort(d, axis=1)
         ds = np.take_along_axis(d, order, axis=1)
@@ -874,7 +886,8 @@ class GPLocalizer(BaseEstimator):
         out = np.empty((len(w), 2))
         for j, q in enumerate((0.5, 0.95)):
             i = np.minimum((cw < q).sum(axis=1), d.shape[1] - 1)
-            out[:, j] = ds[np.arange(len(w)), i]
+            out[:, j] = np.hypot(ds[np.arange(len(w)), i],
+                                 float(self.radius_disagreement[j]) * apart)
         return np.maximum(out, 0.5 * float(self.grid_m))
 
     def _posterior(self, fm: FloorModel, obs, heard, a, b) -> np.ndarray:
@@ -888,8 +901,9 @@ class GPLocalizer(BaseEstimator):
     def _transform_starts(self, parts, group, a_dev, b_dev, tau, prior) -> dict:
         """Each device's EM start: the (a, b) of a coarse grid that maximises its
         fingerprints' marginal likelihood over the reference points times the prior (sets
-        ``a_dev``, ``b_dev`` in place). EM from the identity converges towards positions that fit the
-        identity; the grid sees a phone reading 15 dB high as such from the start."""
+        ``a_dev``, ``b_dev`` in place). EM from the identity converges towards positions
+        that fit the identity; the grid sees a phone reading 15 dB high as such from the
+        start."""
         from scipy.special import logsumexp
         a_grid = np.linspace(self.a_bounds[0], self.a_bounds[1], 5)
         b_grid = np.arange(self.b_bounds[0], self.b_bounds[1] + 1e-9, 2.5)
@@ -1093,8 +1107,9 @@ class GPLocalizer(BaseEstimator):
         if "floor_attenuation_db" in p:
             p["floor_attenuation_db"] = tuple(p["floor_attenuation_db"])
         p["a_bounds"], p["b_bounds"] = tuple(p["a_bounds"]), tuple(p["b_bounds"])
-        if "device_prior_sd" in p:
-            p["device_prior_sd"] = tuple(p["device_prior_sd"])
+        for name in ("device_prior_sd", "radius_disagreement"):
+            if name in p:
+                p[name] = tuple(p[name])
         self = cls(**p)
         with np.load(path, allow_pickle=False) as z:
             self.floors_ = {}
