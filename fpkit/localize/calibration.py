@@ -390,8 +390,13 @@ class TransformEvidence:
         # out of reach of the whole set), not how the device reads: they do not count
         c = (post.T @ (1.0 - Hf)) * S * H.any(axis=0)[None, :]   # (G, M) expected misses
         keep = c > 1e-6
-        self.cells.append((c[keep], np.asarray(mu, float)[keep],
-                           np.sqrt(np.asarray(s2, float)[keep])))
+        # the misses' term depends on a cell only through (mu, s): cells binned to 0.1 dB
+        # and 0.02 dB share one evaluation (their weights summed)
+        m_bin = np.round(np.asarray(mu, float)[keep] / 0.1).astype(np.int64)
+        s_bin = np.round(np.sqrt(np.asarray(s2, float)[keep]) / 0.02).astype(np.int64)
+        key, inv = np.unique(np.stack([m_bin, s_bin], axis=1), axis=0, return_inverse=True)
+        self.cells.append((np.bincount(inv.ravel(), weights=c[keep], minlength=len(key)),
+                           key[:, 0] * 0.1, key[:, 1] * 0.02))
         self.n_fingerprints += len(post)
         return self
 
@@ -466,6 +471,32 @@ def device_loglik(obs: np.ndarray, heard: np.ndarray, mu: np.ndarray, s2: np.nda
     ulp = np.logaddexp(np.log(miss_prob), np.log1p(-miss_prob) + log_ndtr(z)) \
         if miss_prob < 1 else np.zeros_like(z)
     return -0.5 * (q / k + logs) + (1.0 - H) @ ulp.T
+
+
+class DeviceLikelihood:
+    """:func:`device_loglik` of one set of fingerprints at many (a, b), scale 1: the heard
+    readings' part is a quadratic in (a, b) whose coefficients (six (T, G) matrices) are
+    computed once; only the misses' part is evaluated per (a, b)."""
+
+    def __init__(self, obs, heard, mu, s2):
+        H = np.asarray(heard, float)
+        o = np.where(H > 0, np.asarray(obs, float), 0.0)
+        s2 = np.asarray(s2, float)
+        W = 1.0 / s2
+        Wm = W * mu
+        self.O2, self.O1, self.H0 = (o * o) @ W.T, o @ W.T, H @ W.T
+        self.OM, self.HM, self.HM2 = o @ Wm.T, H @ Wm.T, H @ (Wm * mu).T
+        self.LG = H @ np.log(2 * np.pi * s2).T
+        self.miss = 1.0 - H
+        self.mu, self.s = np.asarray(mu, float), np.sqrt(s2)
+
+    def __call__(self, a: float, b: float, *, tau: float, miss_prob: float) -> np.ndarray:
+        q = (self.O2 - 2 * b * self.O1 + b * b * self.H0
+             - 2 * a * (self.OM - b * self.HM) + a * a * self.HM2)
+        z = (tau - a * self.mu - b) / self.s
+        ulp = np.logaddexp(np.log(miss_prob), np.log1p(-miss_prob) + log_ndtr(z)) \
+            if miss_prob < 1 else np.zeros_like(z)
+        return -0.5 * (q + self.LG) + self.miss @ ulp.T
 
 
 def fit_device_transform(evidence: TransformEvidence, *, tau: float, miss_prob: float = 0.05,

@@ -78,6 +78,7 @@ from fpkit import gp
 from fpkit.buildings import Building, reference_grid
 from fpkit.localize.base import assemble
 from fpkit.localize.calibration import (
+    DeviceLikelihood,
     FixedTransformLikelihood,
     TransformEvidence,
     TransformPrior,
@@ -904,38 +905,52 @@ class GPLocalizer(BaseEstimator):
         ``a_dev``, ``b_dev`` in place). EM from the identity converges towards positions
         that fit the identity; the grid sees a phone reading 15 dB high as such from the
         start."""
-        from scipy.special import logsumexp
+        def logsumexp(L, axis):
+            m = L.max(axis=axis, keepdims=True)
+            return (np.log(np.exp(L - m).sum(axis=axis, keepdims=True)) + m).squeeze(axis)
+
         a_grid = np.linspace(self.a_bounds[0], self.a_bounds[1], 5)
         b_grid = np.arange(self.b_bounds[0], self.b_bounds[1] + 1e-9, 2.5)
-        totals: dict = {}
+        terms: dict = {}                     # group -> its per-floor marginal likelihoods
         for key, rows, obs, heard in parts:
             fm = self.floors_[key]
-            lik = self._fixed_likelihood(fm)
             mu, s2, _, _ = self._floor_terms(fm)
             gr = group[rows]
-            groups = [g for g in np.unique(gr) if (group == g).sum() >= 2]
-            for ai, a in enumerate(a_grid):
-                for bi, b in enumerate(b_grid):
-                    if self.device_estep == "localizer":
-                        m = logsumexp(lik(obs, heard, a, b).astype(float) / self.temperature,
-                                      axis=1)
-                    for g in groups:
-                        sel = gr == g
-                        if self.device_estep == "censored":
-                            L = device_loglik(obs[sel], heard[sel], mu, s2, a=a, b=b,
-                                              scale2=1.0, tau=tau[g], miss_prob=self.miss_prob)
-                            mg = logsumexp(L / self.device_temperature, axis=1)
-                        else:
-                            mg = m[sel]
-                        t = totals.setdefault(g, np.zeros((len(a_grid), len(b_grid))))
-                        t[ai, bi] += mg.sum()
+            for g in np.unique(gr):
+                if (group == g).sum() < 2:
+                    continue
+                sel = gr == g
+                if self.device_estep == "censored":
+                    dl = DeviceLikelihood(obs[sel], heard[sel], mu, s2)
+
+                    def f(a, b, dl=dl, g=g):
+                        L = dl(a, b, tau=tau[g], miss_prob=self.miss_prob)
+                        return logsumexp(L / self.device_temperature, axis=1).sum()
+                else:
+                    def f(a, b, lik=self._fixed_likelihood(fm), o=obs[sel], h=heard[sel]):
+                        L = lik(o, h, a, b).astype(float)
+                        return logsumexp(L / self.temperature, axis=1).sum()
+                terms.setdefault(g, []).append(f)
         start = {}
-        log_prior = prior.logpdf(a_grid[:, None], b_grid[None, :])
-        for g, t in totals.items():
-            if (group == g).sum() < 2:
-                continue
-            ai, bi = np.unravel_index(np.argmax(t + log_prior), t.shape)
-            start[g] = (float(a_grid[ai]), float(b_grid[bi]))
+        for g, fs in terms.items():
+            seen: dict = {}
+
+            def score(i, j):
+                if (i, j) not in seen:
+                    a, b = a_grid[i], b_grid[j]
+                    seen[(i, j)] = sum(f(a, b) for f in fs) + prior.logpdf(a, b)
+                return seen[(i, j)]
+            # every other lattice point, then uphill on the lattice from the best
+            best = max(((i, j) for i in range(0, len(a_grid), 2)
+                        for j in range(0, len(b_grid), 2)), key=lambda ij: score(*ij))
+            while True:
+                nb = [(best[0] + di, best[1] + dj) for di in (-1, 0, 1) for dj in (-1, 0, 1)
+                      if 0 <= best[0] + di < len(a_grid) and 0 <= best[1] + dj < len(b_grid)]
+                top = max(nb, key=lambda ij: score(*ij))
+                if score(*top) <= score(*best):
+                    break
+                best = top
+            start[g] = (float(a_grid[best[0]]), float(b_grid[best[1]]))
             a_dev[group == g], b_dev[group == g] = start[g]
         return start
 
