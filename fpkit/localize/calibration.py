@@ -85,8 +85,39 @@ def unheard_logprob(mu: np.ndarray, s2: np.ndarray, *, sensitivity_dbm: float = 
     if not 0 < miss_prob <= 1:
         raise ValueError(f"miss_prob must be in (0, 1], not {miss_prob}")
     z = (sensitivity_dbm - np.asarray(mu, float)) / np.sqrt(np.asarray(s2, float))
-    return np.logaddexp(np.log(miss_prob), np.log1p(-miss_prob) + log_ndtr(z)) \
-        if miss_prob < 1 else np.zeros_like(z)
+    return miss_logprob(z, miss_prob)
+
+
+def miss_logprob(z: np.ndarray, miss_prob: float) -> np.ndarray:
+    """``ln(eps + (1 - eps) Phi(z))``: the log-probability of a miss whose signal lies ``z``
+    standard deviations below the censoring level's reach (``z = (tau - m) / s``)."""
+    z = np.asarray(z, float)
+    if miss_prob >= 1:
+        return np.zeros_like(z)
+    return np.logaddexp(np.log(miss_prob), np.log1p(-miss_prob) + log_ndtr(z))
+
+
+class CellBins:
+    """The cells (G, M) of one map grouped by their (mu, s), rounded to 0.1 dB and 0.02 dB:
+    a miss's log-probability depends on a cell only through them, so one evaluation per bin
+    serves every cell that shares it (a floor of 4,000 points and 200 APs has about a tenth
+    as many bins as cells). ``index`` (G, M) gives each cell's bin, ``mu`` and ``s`` (n_bins,)
+    the bins' values (dBm)."""
+
+    MU_STEP, S_STEP = 0.1, 0.02
+
+    def __init__(self, mu: np.ndarray, s2: np.ndarray):
+        m = np.round(np.asarray(mu, float) / self.MU_STEP).astype(np.int64)
+        s = np.round(np.sqrt(np.asarray(s2, float)) / self.S_STEP).astype(np.int64)
+        m0, s0 = (int(m.min()), int(s.min())) if m.size else (0, 0)
+        ns = int(s.max()) - s0 + 1 if s.size else 1
+        key, inv = np.unique(((m - m0) * ns + (s - s0)).ravel(), return_inverse=True)
+        self.index = inv.reshape(m.shape).astype(np.int32)
+        self.mu = (key // ns + m0) * self.MU_STEP
+        self.s = (key % ns + s0) * self.S_STEP
+
+    def __len__(self) -> int:
+        return len(self.mu)
 
 
 def _stationary(A, B, C, M):
@@ -363,7 +394,8 @@ class TransformEvidence:
         self.n_fingerprints = 0
 
     def add(self, post: np.ndarray, obs: np.ndarray, heard: np.ndarray, mu: np.ndarray,
-            s2: np.ndarray, transform: np.ndarray | None = None) -> "TransformEvidence":
+            s2: np.ndarray, transform: np.ndarray | None = None,
+            bins: CellBins | None = None) -> "TransformEvidence":
         """Add fingerprints of one floor.
 
         Parameters
@@ -376,6 +408,8 @@ class TransformEvidence:
             The map's predictive means (dBm) and variances (dBm^2).
         transform : bool array (G, M), optional
             The cells that count (the map holds a real signal); default all.
+        bins : CellBins, optional
+            ``CellBins(mu, s2)``, if already built for the floor.
         """
         post = np.asarray(post, float)
         H = np.asarray(heard, bool)
@@ -383,20 +417,25 @@ class TransformEvidence:
         Hf = H.astype(float)
         S = np.ones(mu.shape) if transform is None else np.asarray(transform, float)
         W = S / np.asarray(s2, float)
-        P0, P1, P2, P3 = (post @ S, post @ W, post @ (W * mu), post @ (W * mu * mu))
+        # the expectations over the reference points in float32 (relative rounding ~1e-7)
+        M = mu.shape[1]
+        p32 = post.astype(np.float32)
+        P0, P1, P2, P3 = np.split(
+            (p32 @ np.concatenate([S, W, W * mu, W * mu * mu], axis=1).astype(np.float32)
+             ).astype(float), [M, 2 * M, 3 * M], axis=1)
         self.heard += [np.sum(Hf * P0), np.sum(Hf * P1), np.sum(Hf * P2), np.sum(Hf * P3),
                        np.sum(o * P1), np.sum(o * o * P1), np.sum(o * P2)]
         # misses of an AP that none of these fingerprints heard say that the AP is gone (or
         # out of reach of the whole set), not how the device reads: they do not count
-        c = (post.T @ (1.0 - Hf)) * S * H.any(axis=0)[None, :]   # (G, M) expected misses
+        c = (p32.T @ (1.0 - Hf).astype(np.float32)).astype(float) * S \
+            * H.any(axis=0)[None, :]                                     # (G, M) expected misses
         keep = c > 1e-6
-        # the misses' term depends on a cell only through (mu, s): cells binned to 0.1 dB
-        # and 0.02 dB share one evaluation (their weights summed)
-        m_bin = np.round(np.asarray(mu, float)[keep] / 0.1).astype(np.int64)
-        s_bin = np.round(np.sqrt(np.asarray(s2, float)[keep]) / 0.02).astype(np.int64)
-        key, inv = np.unique(np.stack([m_bin, s_bin], axis=1), axis=0, return_inverse=True)
-        self.cells.append((np.bincount(inv.ravel(), weights=c[keep], minlength=len(key)),
-                           key[:, 0] * 0.1, key[:, 1] * 0.02))
+        # the misses' term depends on a cell only through (mu, s) (:class:`CellBins`): their
+        # weights summed per bin
+        bins = CellBins(mu, s2) if bins is None else bins
+        w = np.bincount(bins.index[keep], weights=c[keep], minlength=len(bins))
+        used = w > 0
+        self.cells.append((w[used], bins.mu[used], bins.s[used]))
         self.n_fingerprints += len(post)
         return self
 
@@ -415,9 +454,7 @@ class TransformEvidence:
         if miss_prob < 1:
             k = np.sqrt(scale2)
             for c, m, s in self.cells:
-                z = (tau - a * m - b) / (k * s)
-                ll += float(c @ np.logaddexp(np.log(miss_prob),
-                                             np.log1p(-miss_prob) + log_ndtr(z)))
+                ll += float(c @ miss_logprob((tau - a * m - b) / (k * s), miss_prob))
         return float(ll)
 
 
@@ -443,16 +480,19 @@ class DeviceTransform(NamedTuple):
     scale2: float
 
 
-def device_loglik(obs: np.ndarray, heard: np.ndarray, mu: np.ndarray, s2: np.ndarray, *,
-                  a: float, b: float, scale2: float, tau: float, miss_prob: float
-                  ) -> np.ndarray:
+class DeviceLikelihood:
     """Log-likelihood (T, G) of one device's fingerprints at every reference point under the
-    censored model of :class:`TransformEvidence`, on every map cell: a heard reading
+    censored model of :class:`TransformEvidence`, at any (a, b, k): a heard reading
     ``log N(o; a mu + b, k s2)``, a missed AP ``log(eps + (1 - eps) Phi((tau - a mu - b) /
-    sqrt(k s2)))`` (``k`` = ``scale2``). The E step of :func:`fit_device_transform`'s EM
-    weighs the reference points by it, so that positions and transform come from one model
-    (a phone reading 10 dB high that hears APs the map has at its fill level is not pulled
-    towards them, and a phone reading low is not pushed away from the APs it misses).
+    sqrt(k s2)))``. The E step of :func:`fit_device_transform`'s EM weighs the reference
+    points by it, so that positions and transform come from one model (a phone reading 10 dB
+    high that hears APs the map has at its fill level is not pulled towards them, and a phone
+    reading low is not pushed away from the APs it misses).
+
+    The heard readings' part is a quadratic in (a, b) whose coefficients (six (T, G)
+    matrices) are computed once; the misses' part is evaluated per (a, b, k), on every cell,
+    or once per bin of ``bins`` (:class:`CellBins`; their rounding moves a cell's term by
+    about 1e-3 nats).
 
     Parameters
     ----------
@@ -460,43 +500,65 @@ def device_loglik(obs: np.ndarray, heard: np.ndarray, mu: np.ndarray, s2: np.nda
         Readings (dBm; any value where not heard) and which were reported.
     mu, s2 : arrays (G, M)
         The map's predictive means (dBm) and variances (dBm^2).
+    bins : CellBins, optional
+        The map's cells binned by (mu, s); None evaluates the misses cell by cell.
     """
-    H = np.asarray(heard, float)
-    o = np.where(H > 0, np.asarray(obs, float) - b, 0.0)           # o - b where heard
-    W = 1.0 / np.asarray(s2, float)
-    k = float(scale2)
-    q = (o * o) @ W.T - 2.0 * a * (o @ (W * mu).T) + a * a * (H @ (W * mu * mu).T)
-    logs = H @ np.log(2 * np.pi * k * np.asarray(s2, float)).T
-    z = (tau - a * mu - b) / np.sqrt(k * np.asarray(s2, float))
-    ulp = np.logaddexp(np.log(miss_prob), np.log1p(-miss_prob) + log_ndtr(z)) \
-        if miss_prob < 1 else np.zeros_like(z)
-    return -0.5 * (q / k + logs) + (1.0 - H) @ ulp.T
 
-
-class DeviceLikelihood:
-    """:func:`device_loglik` of one set of fingerprints at many (a, b), scale 1: the heard
-    readings' part is a quadratic in (a, b) whose coefficients (six (T, G) matrices) are
-    computed once; only the misses' part is evaluated per (a, b)."""
-
-    def __init__(self, obs, heard, mu, s2):
+    def __init__(self, obs: np.ndarray, heard: np.ndarray, mu: np.ndarray, s2: np.ndarray,
+                 bins: CellBins | None = None):
+        # binned: the products in float32 (their rounding about 1e-2 nats over 200 APs)
+        dt = np.float32 if bins is not None else float
         H = np.asarray(heard, float)
         o = np.where(H > 0, np.asarray(obs, float), 0.0)
         s2 = np.asarray(s2, float)
+        mu = np.asarray(mu, float)
         W = 1.0 / s2
         Wm = W * mu
-        self.O2, self.O1, self.H0 = (o * o) @ W.T, o @ W.T, H @ W.T
-        self.OM, self.HM, self.HM2 = o @ Wm.T, H @ Wm.T, H @ (Wm * mu).T
-        self.LG = H @ np.log(2 * np.pi * s2).T
-        self.miss = 1.0 - H
-        self.mu, self.s = np.asarray(mu, float), np.sqrt(s2)
+        T = len(H)
+        # the seven (T, G) coefficient matrices in three products
+        OW = np.concatenate([o * o, o]).astype(dt) @ W.T.astype(dt)
+        self.O2, self.O1 = OW[:T], OW[T:]
+        self.OM = o.astype(dt) @ Wm.T.astype(dt)
+        HH = H.astype(dt) @ np.concatenate([W, Wm, Wm * mu, np.log(2 * np.pi * s2)]).T.astype(dt)
+        self.H0, self.HM, self.HM2, self.LG = np.split(HH, 4, axis=1)
+        self.n_heard = H.sum(axis=1)[:, None]
+        self.miss = np.ascontiguousarray((1.0 - H).astype(dt))
+        self.bins = bins
+        if bins is None:
+            self.mu, self.s = mu, np.sqrt(s2)
 
-    def __call__(self, a: float, b: float, *, tau: float, miss_prob: float) -> np.ndarray:
+    def subset(self, rows: np.ndarray) -> "DeviceLikelihood":
+        """The same likelihood of some of the fingerprints (``rows``: a mask or indices)."""
+        sub = object.__new__(DeviceLikelihood)
+        sub.__dict__.update(self.__dict__)
+        for name in ("O2", "O1", "H0", "OM", "HM", "HM2", "LG", "n_heard", "miss"):
+            setattr(sub, name, getattr(self, name)[rows])
+        return sub
+
+    def __call__(self, a: float, b: float, *, tau: float, miss_prob: float,
+                 scale2: float = 1.0) -> np.ndarray:
+        k = float(scale2)
         q = (self.O2 - 2 * b * self.O1 + b * b * self.H0
              - 2 * a * (self.OM - b * self.HM) + a * a * self.HM2)
-        z = (tau - a * self.mu - b) / self.s
-        ulp = np.logaddexp(np.log(miss_prob), np.log1p(-miss_prob) + log_ndtr(z)) \
-            if miss_prob < 1 else np.zeros_like(z)
-        return -0.5 * (q + self.LG) + self.miss @ ulp.T
+        heard = -0.5 * (q / k + self.LG + self.n_heard * np.log(k))
+        if miss_prob >= 1:
+            return heard
+        sk = np.sqrt(k)
+        if self.bins is None:
+            ulp = miss_logprob((tau - a * self.mu - b) / (sk * self.s), miss_prob)
+        else:
+            table = miss_logprob((tau - a * self.bins.mu - b) / (sk * self.bins.s), miss_prob)
+            ulp = np.take(table.astype(np.float32), self.bins.index)
+        return heard + self.miss @ ulp.T
+
+
+def device_loglik(obs: np.ndarray, heard: np.ndarray, mu: np.ndarray, s2: np.ndarray, *,
+                  a: float, b: float, scale2: float, tau: float, miss_prob: float
+                  ) -> np.ndarray:
+    """:class:`DeviceLikelihood` of one set of fingerprints at one (a, b, k), cell by cell
+    (``k`` = ``scale2``); arrays as there."""
+    return DeviceLikelihood(obs, heard, mu, s2)(a, b, tau=tau, miss_prob=miss_prob,
+                                                scale2=scale2)
 
 
 def fit_device_transform(evidence: TransformEvidence, *, tau: float, miss_prob: float = 0.05,

@@ -78,11 +78,11 @@ from fpkit import gp
 from fpkit.buildings import Building, reference_grid
 from fpkit.localize.base import assemble
 from fpkit.localize.calibration import (
+    CellBins,
     DeviceLikelihood,
     FixedTransformLikelihood,
     TransformEvidence,
     TransformPrior,
-    device_loglik,
     fit_device_transform,
     fit_sensitivity,
     loglik_grid,
@@ -200,10 +200,11 @@ class _FloorJobs(Sequence):
 
 
 DEVICE_SAMPLE = 200
+DEVICE_START_SAMPLE = 50   # of them, the fingerprints that choose the EM's start
 
 
-def _device_sample(labels: np.ndarray, seed: int, eligible: np.ndarray | None = None
-                   ) -> np.ndarray:
+def _device_sample(labels: np.ndarray, seed: int, eligible: np.ndarray | None = None,
+                   size: int = DEVICE_SAMPLE) -> np.ndarray:
     """At most :data:`DEVICE_SAMPLE` of the ``eligible`` rows of each label (seeded), as a
     mask. A device's transform or censoring level is estimated from them: plenty of readings
     for a parameter or two, and the cost stays bounded whatever the size of the test set."""
@@ -212,8 +213,8 @@ def _device_sample(labels: np.ndarray, seed: int, eligible: np.ndarray | None = 
     sample = np.zeros(len(labels), bool)
     for g in np.unique(labels[eligible]):
         members = np.flatnonzero(eligible & (labels == g))
-        if len(members) > DEVICE_SAMPLE:
-            members = rng.choice(members, DEVICE_SAMPLE, replace=False)
+        if len(members) > size:
+            members = rng.choice(members, size, replace=False)
         sample[members] = True
     return sample
 
@@ -701,7 +702,6 @@ class GPLocalizer(BaseEstimator):
         fingerprint ``attenuations`` (dB; prior :meth:`_attenuation_prior`); with ``best`` (one
         attenuation only), also the index of each floor's most likely reference point
         (n_test, n_floors)."""
-        from scipy.special import logsumexp
         deltas = np.unique(np.asarray(attenuations, float).ravel())
         log_prior = self._attenuation_prior(deltas)
         if best and len(deltas) != 1:
@@ -742,7 +742,7 @@ class GPLocalizer(BaseEstimator):
                 for s in range(0, len(rows), step):
                     r = rows[s:s + step]
                     L = lik(obs[r] + delta, heard[r]).astype(float)
-                    sc = logsumexp(L, axis=1) - np.log(g) + rest + lp_delta
+                    sc = _logsumexp_rows(L) - np.log(g) + rest + lp_delta
                     out[r, fi] = np.logaddexp(out[r, fi], sc)
                     if best:
                         arg[r, fi] = L.argmax(axis=1)
@@ -751,9 +751,8 @@ class GPLocalizer(BaseEstimator):
     def _attenuation_prior(self, deltas: np.ndarray) -> np.ndarray:
         """Log prior of the fingerprint attenuations ``deltas`` (dB): Gaussian of scale
         ``floor_attenuation_sd_db``, normalised over the grid."""
-        from scipy.special import logsumexp
         lp = -0.5 * (deltas / float(self.floor_attenuation_sd_db)) ** 2
-        return lp - logsumexp(lp)
+        return lp - _logsumexp_rows(lp[None, :])[0]
 
     def _floor_levels(self, test: FingerprintSet, chunk_cells: int) -> np.ndarray:
         """The censoring level of each fingerprint's floor scores, dBm (n_test,)."""
@@ -880,57 +879,62 @@ class GPLocalizer(BaseEstimator):
         GP's estimate and the WKNN companion's, ``c_q`` = ``radius_disagreement``; at least
         half the grid spacing. The posterior alone knows the map's noise, not the map's
         mistakes; where two estimators that err differently disagree, one of them is wrong."""
-        d = np.hypot(grid_xy[None, :, 0] - est[:, None, 0], grid_xy[None, :, 1] - est[:, None, 1])
-        order = np.argsort(d, axis=1)
-        ds = np.take_along_axis(d, order, axis=1)
-        cw = np.cumsum(np.take_along_axis(w, order, axis=1), axis=1)
-        out = np.empty((len(w), 2))
+        # the posterior's mass by distance, in rings a tenth of the grid spacing wide (a
+        # histogram per row, no sort; points of weight below 1e-12 left out); a radius is
+        # the outer edge of the ring where the cumulative mass reaches q
+        res = 0.1 * float(self.grid_m)
+        n = len(w)
+        r, c = np.nonzero(w > 1e-12)
+        d = np.hypot(grid_xy[c, 0] - est[r, 0], grid_xy[c, 1] - est[r, 1])
+        nb = int(d.max() / res) + 2 if d.size else 1
+        cw = np.bincount(r * nb + (d / res).astype(np.int64), weights=w[r, c],
+                         minlength=n * nb).reshape(n, nb)
+        cw = np.cumsum(cw, axis=1)
+        out = np.empty((n, 2))
         for j, q in enumerate((0.5, 0.95)):
-            i = np.minimum((cw < q).sum(axis=1), d.shape[1] - 1)
-            out[:, j] = np.hypot(ds[np.arange(len(w)), i],
-                                 float(self.radius_disagreement[j]) * apart)
+            i = np.minimum((cw < q * cw[:, -1:]).sum(axis=1), nb - 1)
+            out[:, j] = np.hypot((i + 1) * res, float(self.radius_disagreement[j]) * apart)
         return np.maximum(out, 0.5 * float(self.grid_m))
 
     def _posterior(self, fm: FloorModel, obs, heard, a, b) -> np.ndarray:
         """Each fingerprint's tempered posterior over the floor's reference points (T, G)
         at the transforms (a, b) (arrays (T,)): the weights of the ``estimate="mean"``."""
         L = self._fixed_likelihood(fm)(obs, heard, a, b).astype(float)
-        L -= L.max(axis=1, keepdims=True)
-        w = np.exp(L / self.temperature)
-        return w / w.sum(axis=1, keepdims=True)
+        return _softmax(L / self.temperature)
 
-    def _transform_starts(self, parts, group, a_dev, b_dev, tau, prior) -> dict:
-        """Each device's EM start: the (a, b) of a coarse grid that maximises its
-        fingerprints' marginal likelihood over the reference points times the prior (sets
-        ``a_dev``, ``b_dev`` in place). EM from the identity converges towards positions
-        that fit the identity; the grid sees a phone reading 15 dB high as such from the
-        start."""
-        def logsumexp(L, axis):
-            m = L.max(axis=axis, keepdims=True)
-            return (np.log(np.exp(L - m).sum(axis=axis, keepdims=True)) + m).squeeze(axis)
+    def _cell_bins(self, fm: FloorModel) -> CellBins:
+        """The floor's map cells binned by (mu, s) (built once per predict call)."""
+        cache = getattr(self, "_terms_cache", None)
+        if cache is not None and ("bins", id(fm)) in cache:
+            return cache[("bins", id(fm))]
+        mu, s2, _, _ = self._floor_terms(fm)
+        bins = CellBins(mu, s2)
+        if cache is not None:
+            cache[("bins", id(fm))] = bins
+        return bins
 
+    def _transform_starts(self, units, group, a_dev, b_dev, tau, prior, chosen) -> dict:
+        """Each device's EM start: the (a, b) of a coarse grid that maximises the marginal
+        likelihood over the reference points of its ``chosen`` fingerprints (a mask over all
+        rows; :data:`DEVICE_START_SAMPLE` per device) times the prior (sets ``a_dev``,
+        ``b_dev`` in place). EM from the identity converges towards positions that fit the
+        identity; the grid sees a phone reading 15 dB high as such from the start."""
         a_grid = np.linspace(self.a_bounds[0], self.a_bounds[1], 5)
         b_grid = np.arange(self.b_bounds[0], self.b_bounds[1] + 1e-9, 2.5)
         terms: dict = {}                     # group -> its per-floor marginal likelihoods
-        for key, rows, obs, heard in parts:
-            fm = self.floors_[key]
-            mu, s2, _, _ = self._floor_terms(fm)
-            gr = group[rows]
-            for g in np.unique(gr):
-                if (group == g).sum() < 2:
-                    continue
-                sel = gr == g
-                if self.device_estep == "censored":
-                    dl = DeviceLikelihood(obs[sel], heard[sel], mu, s2)
-
-                    def f(a, b, dl=dl, g=g):
-                        L = dl(a, b, tau=tau[g], miss_prob=self.miss_prob)
-                        return logsumexp(L / self.device_temperature, axis=1).sum()
-                else:
-                    def f(a, b, lik=self._fixed_likelihood(fm), o=obs[sel], h=heard[sel]):
-                        L = lik(o, h, a, b).astype(float)
-                        return logsumexp(L / self.temperature, axis=1).sum()
-                terms.setdefault(g, []).append(f)
+        for u in units:
+            mine = chosen[u.rows]
+            if (group == u.group).sum() < 2 or not mine.any():
+                continue
+            if self.device_estep == "censored":
+                def f(a, b, u=u, dl=u.likelihood().subset(mine)):
+                    L = dl(a, b, tau=tau[u.group], miss_prob=self.miss_prob)
+                    return _logsumexp_rows(L / self.device_temperature).sum()
+            else:
+                def f(a, b, u=u, lik=self._fixed_likelihood(self.floors_[u.key]), m=mine):
+                    L = lik(u.obs[m], u.heard[m], a, b).astype(float)
+                    return _logsumexp_rows(L / self.temperature).sum()
+            terms.setdefault(u.group, []).append(f)
         start = {}
         for g, fs in terms.items():
             seen: dict = {}
@@ -953,6 +957,21 @@ class GPLocalizer(BaseEstimator):
             start[g] = (float(a_grid[best[0]]), float(b_grid[best[1]]))
             a_dev[group == g], b_dev[group == g] = start[g]
         return start
+
+    def _device_units(self, parts, group) -> list["_DeviceUnit"]:
+        """The fingerprints of ``parts`` split by floor and group, each with its
+        :class:`~fpkit.localize.calibration.DeviceLikelihood` (kept for a device's sample,
+        built on use for a lone fingerprint)."""
+        units = []
+        for key, rows, obs, heard in parts:
+            fm = self.floors_[key]
+            mu, s2, _, _ = self._floor_terms(fm)
+            gr = group[rows]
+            for g in np.unique(gr):
+                sel = gr == g
+                units.append(_DeviceUnit(key, g, rows[sel], obs[sel], heard[sel], mu, s2,
+                                         self._cell_bins(fm), keep=g.startswith("device:")))
+        return units
 
     def _device_transforms(self, test: FingerprintSet, parts, chunk_cells):
         """One (a, b) per device model (fingerprints without one: each its own) by EM over
@@ -978,39 +997,32 @@ class GPLocalizer(BaseEstimator):
         masks = [sample[rows] for _, rows, _, _ in parts]
         parts = [(key, rows[m], obs[m], heard[m])
                  for (key, rows, obs, heard), m in zip(parts, masks) if m.any()]
+        units = self._device_units(parts, group)
         a_dev, b_dev = np.ones(n), np.zeros(n)
         base = TransformPrior(sd_a=float(self.device_prior_sd[0]),
                               sd_b=float(self.device_prior_sd[1]))
         prior = base
-        start = self._transform_starts(parts, group, a_dev, b_dev, tau, prior)
+        chosen = _device_sample(group, self.seed, sample, size=DEVICE_START_SAMPLE)
+        start = self._transform_starts(units, group, a_dev, b_dev, tau, prior, chosen)
         scale2: dict = {}
+        fits: dict = {}
         for _ in range(max(1, self.device_iters)):
             evidence: dict[str, TransformEvidence] = {}
-            for key, rows, obs, heard in parts:
-                fm = self.floors_[key]
+            for u in units:
+                fm = self.floors_[u.key]
                 mu, s2, transform, _ = self._floor_terms(fm)
                 fit_cells = mu > self.device_fit_min_dbm
                 if transform is not None:
                     fit_cells &= transform
-                step = max(1, chunk_cells // max(len(fm.grid_xy), 1))
-                for s in range(0, len(rows), step):
-                    r = slice(s, s + step)
-                    gr = group[rows[r]]
-                    if self.device_estep == "localizer":
-                        post = self._posterior(fm, obs[r], heard[r], a_dev[rows[r]],
-                                               b_dev[rows[r]])
-                    for g in np.unique(gr):
-                        sel = gr == g
-                        if self.device_estep == "censored":
-                            i0 = rows[r][sel][0]
-                            L = device_loglik(obs[r][sel], heard[r][sel], mu, s2, a=a_dev[i0],
-                                              b=b_dev[i0], scale2=scale2.get(g, 1.0),
-                                              tau=tau[g], miss_prob=self.miss_prob)
-                            ps = _softmax(L / self.device_temperature)
-                        else:
-                            ps = post[sel]
-                        evidence.setdefault(g, TransformEvidence()).add(
-                            ps, obs[r][sel], heard[r][sel], mu, s2, fit_cells)
+                g, i0 = u.group, u.rows[0]
+                if self.device_estep == "censored":
+                    L = u.likelihood()(a_dev[i0], b_dev[i0], tau=tau[g],
+                                       miss_prob=self.miss_prob, scale2=scale2.get(g, 1.0))
+                    ps = _softmax(L / self.device_temperature)
+                else:
+                    ps = self._posterior(fm, u.obs, u.heard, a_dev[u.rows], b_dev[u.rows])
+                evidence.setdefault(g, TransformEvidence()).add(
+                    ps, u.obs, u.heard, mu, s2, fit_cells, bins=u.bins)
             fits = {}
             for g, ev in evidence.items():
                 if ev.n_readings < 20:      # too little to move the prior's identity
@@ -1162,10 +1174,36 @@ def _device_groups(test: FingerprintSet) -> list[np.ndarray]:
     return [np.flatnonzero(codes == c) for c in np.unique(codes)]
 
 
+class _DeviceUnit:
+    """One group's (device's) fingerprints on one floor, for the device calibration's EM:
+    their rows, readings and the floor's map, and their
+    :class:`~fpkit.localize.calibration.DeviceLikelihood` (with the floor's
+    :class:`~fpkit.localize.calibration.CellBins`), kept between calls if ``keep``."""
+
+    def __init__(self, key, group, rows, obs, heard, mu, s2, bins, *, keep: bool):
+        self.key, self.group, self.rows, self.obs, self.heard = key, group, rows, obs, heard
+        self.mu, self.s2, self.bins, self.keep = mu, s2, bins, keep
+        self._lik = None
+
+    def likelihood(self) -> DeviceLikelihood:
+        if self._lik is not None:
+            return self._lik
+        lik = DeviceLikelihood(self.obs, self.heard, self.mu, self.s2, bins=self.bins)
+        if self.keep:
+            self._lik = lik
+        return lik
+
+
 def _softmax(L: np.ndarray) -> np.ndarray:
     """Rows of ``exp(L)`` normalised to sum to 1."""
     w = np.exp(L - L.max(axis=1, keepdims=True))
     return w / w.sum(axis=1, keepdims=True)
+
+
+def _logsumexp_rows(L: np.ndarray) -> np.ndarray:
+    """``log sum exp`` of each row of ``L`` (2-D, finite maxima)."""
+    m = L.max(axis=1, keepdims=True)
+    return np.log(np.exp(L - m).sum(axis=1)) + m[:, 0]
 
 
 def _real(x) -> bool:

@@ -84,6 +84,15 @@ def build_fingerprints(subs: pd.DataFrame, xy: pd.DataFrame, wifi: pd.DataFrame,
     return fp, rss
 
 
+def _positions(values: pd.Series, labels: list) -> np.ndarray:
+    """Each value's position in ``labels`` (-1 if absent): the distinct values looked up once
+    (a string index's lookup of every row is several times slower)."""
+    codes, uniques = pd.factorize(values)
+    where = pd.Index(labels).get_indexer(uniques)
+    return np.where(codes >= 0, where[np.maximum(codes, 0)], -1) if len(where) else \
+        np.full(len(codes), -1)
+
+
 def fingerprint_matrix(fingerprints: pd.DataFrame, rss: pd.DataFrame, *,
                        fill_dbm: float = -100.0, bssids: list[str] | None = None
                        ) -> tuple[np.ndarray, list[str], list[str]]:
@@ -107,8 +116,8 @@ def fingerprint_matrix(fingerprints: pd.DataFrame, rss: pd.DataFrame, *,
     fp_ids = fingerprints["fp_id"].tolist()
     if bssids is None:
         bssids = sorted(rss.loc[rss["fp_id"].isin(fp_ids), "bssid"].unique().tolist())
-    row = pd.Index(fp_ids).get_indexer(rss["fp_id"])
-    col = pd.Index(bssids).get_indexer(rss["bssid"])
+    row = _positions(rss["fp_id"], fp_ids)
+    col = _positions(rss["bssid"], bssids)
     ok = (row >= 0) & (col >= 0)
     m = np.full((len(fp_ids), len(bssids)), fill_dbm, dtype=float)
     m[row[ok], col[ok]] = rss["rss_dbm"].to_numpy(float)[ok]
