@@ -277,6 +277,7 @@ def part_mdcc() -> None:
     # floors hidden: each device's valid point fingerprints against the whole campus's model of
     # the other devices' valid fingerprints
     hits: dict[str, list] = {k: [] for k in FLOOR_LEVELS}
+    reachable = []              # the true floor was surveyed by another device
     devices = 0
     for dev in sorted(train.meta["device_model"].dropna().unique()):
         mine = (train.meta["device_model"] == dev).to_numpy()
@@ -285,14 +286,21 @@ def part_mdcc() -> None:
             continue
         devices += 1
         gp = GPLocalizer().fit(train.subset(~mine), buildings)
-        for k, v in hidden_floors(gp, train.subset(te)).items():
+        test = train.subset(te)
+        reachable.append(np.array([(b, int(f)) in gp.floors_ for b, f in
+                                   zip(test.meta["building_id"], test.meta["floor"])]))
+        for k, v in hidden_floors(gp, test).items():
             hits[k].append(v)
+    reach = np.concatenate(reachable)
     print(f"\nFloors hidden, leave one device out over the campus ({devices} devices with 5+ "
-          f"valid point fingerprints):\n")
-    print("| floor rule | test fps | building+floor hit |")
-    print("|---|---|---|")
+          f"valid point fingerprints); {reach.sum()} of {len(reach)} test fingerprints "
+          f"({reach.mean():.4f}) are on a floor another device surveyed (the hit rate's "
+          f"ceiling):\n")
+    print("| floor rule | test fps | building+floor hit | hit where reachable |")
+    print("|---|---|---|---|")
     for k, v in hits.items():
-        print(f"| {k} | {sum(map(len, v))} | {np.concatenate(v).mean():.4f} |")
+        h = np.concatenate(v)
+        print(f"| {k} | {len(h)} | {h.mean():.4f} | {h[reach].mean():.4f} |")
 
 
 def part_uji() -> None:

@@ -1091,7 +1091,18 @@ def test_predictions_carry_error_radii_and_floor_probabilities():
                                              floor=pd.array([pd.NA] * len(test), dtype="Int32")),
                             test.rss)
     q = model.predict(hidden)
-    assert q["floor_prob"].between(0, 1).all() and (q["floor_source"] == "predicted").all()
+    assert (q["floor_prob"] == 1.0).all() and (q["floor_source"] == "predicted").all()
+    # two floors: the second reads the first's APs 12 dB weaker; the probability of the
+    # predicted floor is the posterior's (exp of the log posterior), strictly inside (0, 1]
+    b2 = Building("B", "test", (1, 2), None, b.perimeter_xy)
+    upper = fpset(train_xy, rss(train_xy) - 12.0, "u", floor=2)
+    both = FingerprintSet(pd.concat([train.meta, upper.meta], ignore_index=True),
+                          pd.concat([train.rss, upper.rss], ignore_index=True))
+    model2 = GPLocalizer(grid_m=1.0, min_std_dbm=2.0).fit(both, {"B": b2})
+    q2 = model2.predict(hidden)
+    keys, logpost = model2.floor_posteriors(hidden)
+    assert np.allclose(q2["floor_prob"], np.exp(logpost.max(axis=1)))
+    assert q2["floor_prob"].between(0.5, 1.0).all() and (q2["floor"] == 1).mean() >= 0.9
     w = WKNNLocalizer().fit(train, {"B": b}).predict(test)
     assert w["radius95_m"].isna().all() and (w["floor_prob"] == 1.0).all()
     assert list(w.columns) == list(p.columns)

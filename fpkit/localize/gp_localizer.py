@@ -1217,11 +1217,11 @@ class _LikelihoodRanker:
 
     def __init__(self, model: GPLocalizer, chunk_cells: int):
         self.model, self.chunk_cells = model, chunk_cells
-        self.posteriors: dict = {}          # fp_id -> {floor key: posterior} of the last rank
+        self.posteriors: dict = {}      # fp_id -> {floor key: probability} of the last rank
 
     def rank(self, test: FingerprintSet) -> list[list[tuple[str, int]]]:
         keys, post = self.model.floor_posteriors(test, chunk_cells=self.chunk_cells)
-        self.posteriors = {fid: dict(zip(keys, row))
+        self.posteriors = {fid: dict(zip(keys, np.exp(row)))
                            for fid, row in zip(test.meta["fp_id"], post)}
         order = np.argsort(-post, axis=1, kind="stable")
         return [[keys[j] for j in row] for row in order]
