@@ -302,12 +302,14 @@ def test_calibration_recovers_a_known_device_and_the_position():
     assert (q["a"] == 1).all() and (q["b"] == 0).all()
 
 
-def test_one_transform_per_device_and_each_calibration_mode():
+@pytest.mark.parametrize("estep", ["censored", "localizer"])
+def test_one_transform_per_device_and_each_calibration_mode(estep):
     """Two devices (0.9 y - 12 and 1.1 y + 6): one transform each, shared by its fingerprints,
-    near the truth over the readings' range; every mode locates them better than none."""
+    near the truth over the readings' range, with either E step; every mode locates them
+    better than none."""
     b, rss, fpset, train_xy = _floor(seed=1)
     train = fpset(train_xy, rss(train_xy), "t")
-    model = GPLocalizer(grid_m=1.0, min_std_dbm=2.0).fit(train, {"B": b})
+    model = GPLocalizer(grid_m=1.0, min_std_dbm=2.0, device_estep=estep).fit(train, {"B": b})
     xy = train_xy[::3] + 0.5
     d1 = fpset(xy, rss(xy, a=0.9, bb=-12.0, noise=1.0), "p", device="one")
     d2 = fpset(xy, rss(xy, a=1.1, bb=6.0, noise=1.0), "q", device="two")
