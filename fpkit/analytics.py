@@ -105,15 +105,18 @@ def participant_summary(subs: pd.DataFrame, scores: pd.DataFrame | None = None,
     d = subs.copy()
     sc = scores.set_index("submission_id")["score"] if scores is not None and len(scores) \
         else pd.Series(dtype=float)
-    d["score"] = d["submission_id"].map(sc).fillna(0.0)
+    d["score"] = d["submission_id"].map(sc).astype(float).fillna(0.0)
     local = pd.to_datetime(d["start_ms"], unit="ms", utc=True).dt.tz_convert(tz)
     d["day"] = local.dt.strftime("%Y-%m-%d")
     d["hour"] = local.dt.strftime("%Y-%m-%d %H")
     d["bf"] = d["building_id"].astype(str) + "/" + d["floor"].astype(str)
+    d["is_path"] = (d["mode"] == "path").astype(np.int64)
+    d["is_point"] = (d["mode"] == "point").astype(np.int64)
     g = d.groupby("participant_id")
+    # column-wise aggregations keep their dtypes when there is no upload at all
     out = pd.DataFrame({
-        "submissions": g.size(), "paths": g["mode"].apply(lambda m: int((m == "path").sum())),
-        "points": g["mode"].apply(lambda m: int((m == "point").sum())),
+        "submissions": g.size().astype(np.int64), "paths": g["is_path"].sum(),
+        "points": g["is_point"].sum(),
         "score": g["score"].sum(), "bf_explored": g["bf"].nunique(),
         "active_days": g["day"].nunique(), "active_hours": g["hour"].nunique(),
         "first_ms": g["start_ms"].min(), "last_ms": g["start_ms"].max()})

@@ -65,6 +65,10 @@ class ReportError(FpkitError):
     """The report cannot be made (not a processed dataset, unusable output folder)."""
 
 
+class EmptyWindowError(ReportError, NoDataError):
+    """No upload falls in the report's window (the command line exits with status 4)."""
+
+
 # ---- survey planning ----------------------------------------------------------------------------
 
 class GraphError(FpkitError, ValueError):

@@ -168,6 +168,8 @@ def read_campaign_toml(path: str | os.PathLike) -> CampaignConfig:
             text = fh.read().decode("utf-8")
     except FileNotFoundError:
         raise ConfigError(f"{os.fspath(path)}: file not found") from None
+    except IsADirectoryError:
+        raise ConfigError(f"{os.fspath(path)}: a folder, not a campaign.toml file") from None
     return parse_campaign_toml(text, os.fspath(path))
 
 
@@ -251,12 +253,18 @@ def read_participants(path: str | os.PathLike, tz: ZoneInfo | None = None) -> li
     return rows
 
 
-def dataset_config(dataset: str | os.PathLike, config: CampaignConfig | None = None
-                   ) -> CampaignConfig:
-    """The campaign configuration a stage uses on ``dataset``: ``config`` when given, else the
-    dataset's own ``campaign.toml`` (copied there by ``fpkit ingest --config``), else the
-    thesis's defaults (:class:`CampaignConfig`)."""
+def dataset_config(dataset: str | os.PathLike,
+                   config: CampaignConfig | str | os.PathLike | None = None) -> CampaignConfig:
+    """The campaign configuration a stage uses on ``dataset``: ``config`` when given (a
+    :class:`CampaignConfig`, or the path of a ``campaign.toml``, as ``fpkit ingest`` takes
+    it), else the dataset's own ``campaign.toml`` (copied there by ``fpkit ingest
+    --config``), else the thesis's defaults (:class:`CampaignConfig`)."""
+    if isinstance(config, (str, os.PathLike)):
+        return read_campaign_toml(config)
     if config is not None:
+        if not isinstance(config, CampaignConfig):
+            raise ConfigError(f"config must be a CampaignConfig or the path of a "
+                              f"campaign.toml, not {type(config).__name__}")
         return config
     toml = Path(dataset) / "campaign.toml"
     return read_campaign_toml(toml) if toml.exists() else CampaignConfig()

@@ -108,7 +108,9 @@ class IngestReport:
                                      if q else ""),
         ]
         if self.unknown_buildings:
-            lines.append("  buildings not in the site file: " + ", ".join(self.unknown_buildings))
+            n = len(self.unknown_buildings)
+            lines.append(f"  {n} building{'s' if n > 1 else ''} not in the site file: "
+                         + ", ".join(repr(str(b)) for b in self.unknown_buildings))
         if q:
             lines.append(f"  see {self.dataset / 'quarantine'} "
                          "(fpkit.io.read_table(dataset, 'quarantine'))")
@@ -237,6 +239,13 @@ def ingest(sources: list[str | os.PathLike], out: str | os.PathLike, *,
     try:
         found, skipped = discover(list(sources))
     except FileNotFoundError as e:
+        raise IngestError(str(e)) from None
+    try:   # the side files checked before the dataset is touched: a bad one leaves nothing
+        if site is not None:
+            siteio.read_site(site)
+        if config is not None:
+            read_campaign_toml(config)
+    except (siteio.SiteError, ConfigError, FileNotFoundError) as e:
         raise IngestError(str(e)) from None
     with contextlib.ExitStack() as stack:
         try:

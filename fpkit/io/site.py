@@ -113,6 +113,9 @@ def read_site(path: str | os.PathLike) -> dict:
             d = json.load(fh)
     except FileNotFoundError:
         raise SiteError(f"{src}: site file not found") from None
+    except IsADirectoryError:
+        raise SiteError(f"{src}: a folder, not a site file (building_dict.json or GeoJSON)"
+                        ) from None
     except (json.JSONDecodeError, UnicodeDecodeError) as e:
         raise SiteError(f"{src}: not a JSON file ({e})") from None
     if not isinstance(d, dict):

@@ -39,7 +39,7 @@ from fpkit.analytics import (
     validity_summary,
 )
 from fpkit.buildings import load_buildings
-from fpkit.errors import ReportError  # noqa: F401 (re-exported)
+from fpkit.errors import EmptyWindowError, ReportError  # noqa: F401 (re-exported)
 from fpkit.io import dataset as dsio
 from fpkit.io.config import CampaignConfig, dataset_config
 from fpkit.localize.evaluate import error_table, summarize
@@ -92,6 +92,19 @@ def _prepare_out(out: Path, overwrite: bool) -> None:
                        clear=("index.html", "figures", "tables"))
     (out / "figures").mkdir(parents=True, exist_ok=True)
     (out / "tables").mkdir(parents=True, exist_ok=True)
+
+
+def _empty_window_text(path: Path, subs: pd.DataFrame, excluded: pd.DataFrame, tz: str,
+                       cfg: CampaignConfig, start: str | None, end: str | None) -> str:
+    """Why a report has no upload: the window, and where the dataset's uploads lie."""
+    text = f"{path}: no upload in the window {_window_text(cfg, start, end)}"
+    if subs.empty:
+        return text + " (the dataset holds no uploads)"
+    local = pd.to_datetime(subs["start_ms"], unit="ms", utc=True).dt.tz_convert(tz)
+    why = excluded["reason"].value_counts()
+    return (text + f"; the dataset's {len(subs)} uploads run from {local.min():%Y-%m-%d} to "
+            f"{local.max():%Y-%m-%d} ({tz}); left out: "
+            + ", ".join(f"{k} {v}" for k, v in why.items()))
 
 
 def _window_text(cfg: CampaignConfig, start: str | None, end: str | None) -> str:
@@ -470,6 +483,10 @@ def build_report(dataset: str | os.PathLike, out: str | os.PathLike, *,
                 dt.date.fromisoformat(d)
             except ValueError:
                 raise ReportError(f"{d!r} is not a YYYY-MM-DD date") from None
+    first = start_date or config.campaign.start_date
+    last = end_date or config.campaign.end_date
+    if first and last and dt.date.fromisoformat(first) > dt.date.fromisoformat(last):
+        raise ReportError(f"the window starts ({first}) after it ends ({last})")
     validity = dsio.read_table(path, "validity")
     if validity.empty:
         raise ReportError(f"{path}: no validity table (run fpkit process first)")
@@ -479,6 +496,19 @@ def build_report(dataset: str | os.PathLike, out: str | os.PathLike, *,
             pred = pd.read_parquet(predictions)
         except Exception as e:  # noqa: BLE001 - any unreadable file is the user's to fix
             raise ReportError(f"{predictions}: not a readable predictions file ({e})") from None
+        need = ["fp_id", "building_id", "floor", "floor_source", "x_m", "y_m", "reason"]
+        missing = [k for k in need if k not in pred.columns]
+        if missing:
+            have = ", ".join(map(str, pred.columns)) or "none"
+            cols = set(pred.columns)
+            hint = " (readings: a test file? pass what fpkit localize --out wrote)" \
+                if {"fp_id", "rss_dbm"} <= cols else \
+                " (a dataset's table? pass what fpkit localize --out wrote)" \
+                if "submission_id" in cols else ""
+            raise ReportError(f"{predictions}: not an fpkit localize result{hint}: no column "
+                              f"{', '.join(missing)}; its columns: {have}")
+        if pred.empty:
+            raise ReportError(f"{predictions}: no predictions in it (0 rows)")
     subs = dsio.read_table(path, "submissions")
     fp_all = dsio.read_table(path, "fingerprints")
     steps = dsio.read_table(path, "steps")
@@ -489,6 +519,9 @@ def build_report(dataset: str | os.PathLike, out: str | os.PathLike, *,
     if include_tests:
         info = type(info)(**{**info.__dict__, "test_participants": (), "test_buildings": ()})
     sel, excluded = select_uploads(subs, info, start_date=start_date, end_date=end_date)
+    if sel.empty:
+        raise EmptyWindowError(_empty_window_text(path, subs, excluded, tz, config, start_date,
+                                                  end_date))
     ids = set(sel["submission_id"])
     val = validity[validity["submission_id"].isin(ids)]
     valid_ids = set(val.loc[val["valid"], "submission_id"])

@@ -174,6 +174,10 @@ def dataset_pilots(dataset: Path, bid: str, floor: int) -> tuple[np.ndarray, np.
     positions (n, 2), m, and their RSS matrix (n, APs), dBm (None when there are none)."""
     from fpkit.io import dataset as dsio
     from fpkit.processing import fingerprint_matrix
+    if dsio.read_table(dataset, "validity").empty:
+        raise SurveyError(f"{dataset}: not processed (no validity table), so none of its "
+                          f"fingerprints is known to be valid as a pilot; run fpkit process "
+                          f"first, or give the pilots with --pilot")
     fp = dsio.read_table(dataset, "fingerprints")
     if fp.empty:
         return np.zeros((0, 2)), None

@@ -1,0 +1,112 @@
+"""Bad input at the command line: each case's exit status and the one message line it prints
+(``fpkit.cli``'s table of statuses), and the same inputs through the Python API."""
+
+from __future__ import annotations
+
+import re
+import shutil
+
+import pandas as pd
+import pytest
+
+from fpkit.cli import main
+from tests.conftest import DEMO
+
+# (case, argv with {ds} the processed demo dataset, {raw} an ingested but unprocessed one,
+#  {tmp} a scratch folder; status; a pattern the message line must match)
+CASES = [
+    ("report: a window with no upload",
+     ["report", "{ds}", "--start", "2019-12-25", "--end", "2019-12-25", "--out", "{tmp}/r"],
+     4, r"no upload in the window 2019-12-25 to 2019-12-25 .*uploads run from 2019-"),
+    ("report: a window that ends before it starts",
+     ["report", "{ds}", "--start", "2020-03-01", "--end", "2019-12-25", "--out", "{tmp}/r"],
+     2, r"the window starts \(2020-03-01\) after it ends \(2019-12-25\)"),
+    ("report: a test file as --predictions",
+     ["report", "{ds}", "--predictions", str(DEMO / "test.parquet"), "--out", "{tmp}/r"],
+     2, r"test.parquet: not an fpkit localize result \(readings: a test file.*no column "
+        r"floor_source, reason"),
+    ("report: a dataset table as --predictions",
+     ["report", "{ds}", "--predictions", "{ds}/wifi", "--out", "{tmp}/r"],
+     2, r"wifi: not an fpkit localize result \(a dataset's table.*no column fp_id"),
+    ("report: an empty folder as --predictions",
+     ["report", "{ds}", "--predictions", "{tmp}/empty", "--out", "{tmp}/r"],
+     2, r"empty: not an fpkit localize result: no column .*its columns: none"),
+    ("plan-survey: an unprocessed dataset's pilots",
+     ["plan-survey", "{raw}", "--building", "LIB", "--floor", "2", "--budget", "60",
+      "--out", "{tmp}/plan"],
+     2, r"not processed \(no validity table\).*run fpkit process first, or give the pilots "
+        r"with --pilot"),
+    ("process: a folder as --config",
+     ["process", "{raw}", "--config", "{tmp}"], 2, r"a folder, not a campaign.toml file"),
+    ("ingest: a folder as --site",
+     ["ingest", str(DEMO / "uploads"), "--out", "{tmp}/new", "--site", "{tmp}"],
+     2, r"a folder, not a site file"),
+]
+
+
+@pytest.fixture(scope="module")
+def raw_dataset(tmp_path_factory):
+    from fpkit.io import ingest
+    ds = tmp_path_factory.mktemp("raw") / "ds"
+    ingest([DEMO / "uploads"], ds, site=DEMO / "site.geojson", config=DEMO / "campaign.toml",
+           progress=False)
+    return ds
+
+
+@pytest.mark.parametrize("case,argv,status,pattern", CASES, ids=[c[0] for c in CASES])
+def test_bad_input_exit_status_and_message(case, argv, status, pattern, demo_dataset,
+                                           raw_dataset, tmp_path, capsys):
+    (tmp_path / "empty").mkdir()
+    args = [a.format(ds=demo_dataset.ds, raw=raw_dataset, tmp=tmp_path) for a in argv]
+    assert main(args) == status, case
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and re.search(pattern, err[0]), err
+    assert not (tmp_path / "r").exists() and not (tmp_path / "plan").exists()
+    assert not (tmp_path / "new").exists()
+
+
+def test_the_api_takes_a_config_path_as_ingest_does(demo_copy, tmp_path):
+    import fpkit
+    from fpkit.report import build_report
+    r = fpkit.process(demo_copy, config=DEMO / "campaign.toml", progress=False)
+    assert r is not None
+    rep = build_report(demo_copy, tmp_path / "rep", config=str(DEMO / "campaign.toml"))
+    assert rep.index.exists()
+    with pytest.raises(fpkit.FpkitError, match="CampaignConfig or the path"):
+        fpkit.process(demo_copy, config=3, progress=False)
+
+
+def test_an_empty_window_is_an_error_not_a_type_error(demo_dataset, tmp_path):
+    from fpkit.errors import NoDataError
+    from fpkit.report import build_report
+    with pytest.raises(NoDataError, match="no upload in the window"):
+        build_report(demo_dataset.ds, tmp_path / "r", start_date="2019-12-25",
+                     end_date="2019-12-25")
+
+
+def test_participant_summary_of_no_upload_keeps_its_dtypes():
+    from fpkit.analytics import participant_summary
+    subs = pd.DataFrame({"submission_id": pd.Series([], dtype=str),
+                         "participant_id": pd.Series([], dtype=str),
+                         "mode": pd.Series([], dtype=str),
+                         "building_id": pd.Series([], dtype=str),
+                         "floor": pd.Series([], dtype="Int32"),
+                         "start_ms": pd.Series([], dtype="int64")})
+    out, none = participant_summary(subs, pd.DataFrame({"submission_id": [], "score": []}))
+    assert out.empty and none.empty
+    for col in ("submissions", "paths", "points", "score", "score_per_submission"):
+        assert pd.api.types.is_numeric_dtype(out[col]), col
+
+
+def test_unknown_buildings_are_named_not_counted(tmp_path):
+    from fpkit.io import ingest
+    site = tmp_path / "site.geojson"
+    shutil.copy(DEMO / "site.geojson", site)
+    import json
+    d = json.loads(site.read_text())
+    keep = d["features"][1:]
+    gone = d["features"][0]["properties"]["building_id"]
+    site.write_text(json.dumps({**d, "features": keep}))
+    r = ingest([DEMO / "uploads"], tmp_path / "ds", site=site, progress=False)
+    line = [ln for ln in r.summary().splitlines() if "not in the site file" in ln]
+    assert line and f"'{gone}'" in line[0] and re.search(r"\d+ buildings? not in", line[0])
