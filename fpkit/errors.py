@@ -31,8 +31,16 @@ class DatasetBusy(DatasetError):
     """Another process is writing the dataset and the caller chose not to wait."""
 
 
+class EmptyDatasetError(DatasetError, NoDataError):
+    """The dataset holds no submission to work on (the command line exits with status 4)."""
+
+
 class IngestError(FpkitError):
     """Ingest cannot start (bad arguments, unusable output folder, invalid side files)."""
+
+
+class NoUploadsError(IngestError, NoDataError):
+    """The sources hold no upload or stream file (the command line exits with status 4)."""
 
 
 class ConfigError(FpkitError, ValueError):

@@ -38,10 +38,30 @@ CASES = [
         r"with --pilot"),
     ("process: a folder as --config",
      ["process", "{raw}", "--config", "{tmp}"], 2, r"a folder, not a campaign.toml file"),
+    ("ingest: a folder with no upload",
+     ["ingest", "{tmp}/empty", "--out", "{tmp}/new"], 4,
+     r"no upload or stream file in .*empty .*nothing written"),
+    ("ingest: a CSV given by name",
+     ["ingest", "{tmp}/table.csv", "--out", "{tmp}/new"], 2,
+     r"table.csv: not an upload or stream file .*fpkit import-fingerprints"),
+    ("process: a dataset whose only record was quarantined",
+     ["process", "{bad}"], 4, r"no submissions to process"),
     ("ingest: a folder as --site",
      ["ingest", str(DEMO / "uploads"), "--out", "{tmp}/new", "--site", "{tmp}"],
      2, r"a folder, not a site file"),
 ]
+
+
+@pytest.fixture(scope="module")
+def bad_dataset(tmp_path_factory):
+    """A dataset holding one quarantined record and no submission."""
+    from fpkit.io import ingest
+    root = tmp_path_factory.mktemp("bad")
+    (root / "up").mkdir()
+    (root / "up" / "broken.pbf").write_bytes(b"\x00not a datapack\xff" * 8)
+    r = ingest([root / "up"], root / "ds", progress=False)
+    assert sum(r.quarantined.values()) == 1 and r.total_submissions == 0
+    return root / "ds"
 
 
 @pytest.fixture(scope="module")
@@ -55,9 +75,11 @@ def raw_dataset(tmp_path_factory):
 
 @pytest.mark.parametrize("case,argv,status,pattern", CASES, ids=[c[0] for c in CASES])
 def test_bad_input_exit_status_and_message(case, argv, status, pattern, demo_dataset,
-                                           raw_dataset, tmp_path, capsys):
+                                           raw_dataset, bad_dataset, tmp_path, capsys):
     (tmp_path / "empty").mkdir()
-    args = [a.format(ds=demo_dataset.ds, raw=raw_dataset, tmp=tmp_path) for a in argv]
+    (tmp_path / "table.csv").write_text("x_m,y_m\n1,2\n")
+    args = [a.format(ds=demo_dataset.ds, raw=raw_dataset, bad=bad_dataset, tmp=tmp_path)
+            for a in argv]
     assert main(args) == status, case
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and re.search(pattern, err[0]), err
@@ -110,3 +132,8 @@ def test_unknown_buildings_are_named_not_counted(tmp_path):
     r = ingest([DEMO / "uploads"], tmp_path / "ds", site=site, progress=False)
     line = [ln for ln in r.summary().splitlines() if "not in the site file" in ln]
     assert line and f"'{gone}'" in line[0] and re.search(r"\d+ buildings? not in", line[0])
+
+
+def test_every_table_reads_with_pandas_without_a_participants_file(raw_dataset):
+    p = pd.read_parquet(raw_dataset / "participants")
+    assert p.empty and list(p.columns)[:2] == ["participant_id", "registered_at_ms"]

@@ -24,7 +24,7 @@ import pyarrow as pa
 from tqdm.auto import tqdm
 
 from fpkit.engine import Engine, LocalEngine, open_engine
-from fpkit.errors import IngestError  # noqa: F401 (re-exported)
+from fpkit.errors import IngestError, NoUploadsError  # noqa: F401 (re-exported)
 from fpkit.io import dataset as dsio
 from fpkit.io import site as siteio
 from fpkit.io.config import (
@@ -240,6 +240,12 @@ def ingest(sources: list[str | os.PathLike], out: str | os.PathLike, *,
         found, skipped = discover(list(sources))
     except FileNotFoundError as e:
         raise IngestError(str(e)) from None
+    if not found:
+        raise NoUploadsError(
+            f"no upload or stream file in {', '.join(map(os.fspath, sources)) or 'no source'}"
+            f" (names ending in .pbf, .pbf.err, .pbs or .pbs.gz"
+            + (f"; {len(skipped)} other files skipped, e.g. {skipped[0]}" if skipped else "")
+            + "); nothing written")
     try:   # the side files checked before the dataset is touched: a bad one leaves nothing
         if site is not None:
             siteio.read_site(site)
@@ -582,6 +588,9 @@ def _ingest_into(txn: dsio.Transaction, found: list, skipped: list[str], side: t
     txn.replace(SUBMISSIONS, pa.Table.from_pylist(subs, schema=SUBMISSIONS.full_schema))
     if part_rows is not None:
         txn.replace(PARTICIPANTS, pa.Table.from_pylist(part_rows, schema=PARTICIPANTS.schema))
+    elif not (txn.path / PARTICIPANTS.name).exists():
+        # no participants file: the table exists, empty, as every table does
+        txn.replace(PARTICIPANTS, PARTICIPANTS.schema.empty_table())
     for name, data in files.items():
         txn.put_file(name, data)
     report.new_submissions = len(new_rows)

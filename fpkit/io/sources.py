@@ -28,6 +28,7 @@ from pathlib import Path
 
 from google.protobuf.message import DecodeError
 
+from fpkit.errors import IngestError
 from fpkit.schema import DataPack, DataPackHeader
 
 log = logging.getLogger(__name__)
@@ -129,6 +130,8 @@ def discover(sources: list[str | os.PathLike]) -> tuple[list[tuple[str, str]], l
     ------
     FileNotFoundError
         A source does not exist.
+    IngestError
+        A file given by name is neither an upload nor a stream.
     """
     files: list[tuple[str, str]] = []
     skipped: list[str] = []
@@ -143,6 +146,11 @@ def discover(sources: list[str | os.PathLike]) -> tuple[list[tuple[str, str]], l
                     (found if is_upload(p) or is_stream(p) else skipped).append(p)
             files.extend((p, src) for p in sorted(found))
         elif os.path.isfile(src):
+            if not (is_upload(src) or is_stream(src)):
+                raise IngestError(
+                    f"{src}: not an upload or stream file (names end in "
+                    f"{', '.join(UPLOAD_SUFFIXES + STREAM_SUFFIXES)}); fingerprint tables "
+                    f"(CSV, UJIIndoorLoc, ...) are read by fpkit import-fingerprints")
             root = os.path.dirname(src)
             files.append((src, root))
         else:

@@ -28,6 +28,7 @@ import pyarrow.compute as pc
 from fpkit.analytics import campaign_figures, server_agreement, validity_summary
 from fpkit.buildings import add_latlon, frames_json, load_buildings
 from fpkit.engine import Engine, open_engine
+from fpkit.errors import EmptyDatasetError
 from fpkit.io import dataset as dsio
 from fpkit.io import tables as T
 from fpkit.io.config import CampaignConfig, dataset_config
@@ -208,7 +209,8 @@ def process(dataset: str | os.PathLike, *, config: CampaignConfig | None = None,
             open_engine(engine, workers=workers, scheduler=scheduler) as eng:
         subs = dsio.read_table(path, "submissions")
         if subs.empty:
-            raise dsio.DatasetError(f"{path}: no submissions to process")
+            raise EmptyDatasetError(f"{path}: no submissions to process (ingest uploads "
+                                    f"into it first)")
         waypoints = dsio.read_table(path, "waypoints")
         buildings = load_buildings(path)
         unknown = sorted(set(subs["building_id"].dropna().astype(str)) - set(buildings))
