@@ -289,6 +289,9 @@ def _add_localize(sub) -> None:
 
 
 def _cmd_localize(args) -> int:
+    from fpkit.outputs import check_predictions_out
+    if args.out:       # before the localizer's imports (seconds) and the work
+        check_predictions_out(args.out, overwrite=args.overwrite, error=UsageError)
     from fpkit.localize.run import localize
 
     if args.test and args.test_option and args.test != args.test_option:
@@ -442,9 +445,11 @@ def _add_report(sub) -> None:
 
 
 def _cmd_report(args) -> int:
+    from fpkit.outputs import check_output_dir
+    out = args.out or Path("reports") / Path(args.dataset).resolve().name
+    check_output_dir(out, command="report", overwrite=args.overwrite, error=UsageError)
     from fpkit.report import build_report
 
-    out = args.out or Path("reports") / Path(args.dataset).resolve().name
     r = build_report(args.dataset, out, config=_read_config(args), start_date=args.start,
                      end_date=args.end, include_tests=args.include_tests,
                      predictions=args.predictions, max_heatmaps=args.max_heatmaps,
@@ -640,10 +645,10 @@ def main(argv: list[str] | None = None) -> int:
         print(f"fpkit {args.command}: busy: {e}", file=sys.stderr)
         return EXIT_BUSY
     except NoDataError as e:
-        print(f"fpkit {args.command}: nothing to do: {e}", file=sys.stderr)
+        print(f"fpkit {args.command}: nothing to do: {e.cli_message or e}", file=sys.stderr)
         return EXIT_NO_DATA
     except FpkitError as e:            # every error about the user's input, UsageError too
-        print(f"fpkit {args.command}: error: {e}", file=sys.stderr)
+        print(f"fpkit {args.command}: error: {e.cli_message or e}", file=sys.stderr)
         return EXIT_USAGE
     except (FileNotFoundError, IsADirectoryError, NotADirectoryError, PermissionError) as e:
         print(f"fpkit {args.command}: error: {e.strerror or e}: {e.filename}", file=sys.stderr)

@@ -13,7 +13,16 @@ from __future__ import annotations
 
 
 class FpkitError(Exception):
-    """Input fpkit cannot use; the message says which and why."""
+    """Input fpkit cannot use; the message says which and why.
+
+    ``cli_message``, when given, is what the command line prints instead: the same words with
+    the command's option where the message names a Python keyword (``--overwrite`` for
+    ``overwrite=True``).
+    """
+
+    def __init__(self, *args, cli_message: str | None = None):
+        super().__init__(*args)
+        self.cli_message = cli_message
 
 
 class NoDataError(FpkitError):

@@ -46,10 +46,29 @@ CASES = [
      r"table.csv: not an upload or stream file .*fpkit import-fingerprints"),
     ("process: a dataset whose only record was quarantined",
      ["process", "{bad}"], 4, r"no submissions to process"),
+    ("localize: --out an earlier result, no --overwrite",
+     ["localize", str(DEMO / "test.parquet"), "--train", "{ds}", "--out", "{tmp}/old.parquet"],
+     2, r"old.parquet exists \(an earlier fpkit localize result\); pass --overwrite to "
+        r"replace it$"),
+    ("report: --out an earlier report, no --overwrite",
+     ["report", "{ds}", "--out", "{tmp}/old_report"],
+     2, r"old_report holds an earlier fpkit report output; pass --overwrite to replace it$"),
     ("ingest: a folder as --site",
      ["ingest", str(DEMO / "uploads"), "--out", "{tmp}/new", "--site", "{tmp}"],
      2, r"a folder, not a site file"),
 ]
+
+
+def _earlier_outputs(tmp):
+    """An earlier report folder and an earlier predictions file in ``tmp``."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    from fpkit.outputs import PREDICTIONS_MARK, marker_path
+    (tmp / "old_report").mkdir()
+    marker_path(tmp / "old_report", "report").write_text("earlier")
+    t = pa.table({"fp_id": ["a"]}).replace_schema_metadata({b"fpkit": PREDICTIONS_MARK})
+    pq.write_table(t, tmp / "old.parquet")
 
 
 @pytest.fixture(scope="module")
@@ -78,6 +97,7 @@ def test_bad_input_exit_status_and_message(case, argv, status, pattern, demo_dat
                                            raw_dataset, bad_dataset, tmp_path, capsys):
     (tmp_path / "empty").mkdir()
     (tmp_path / "table.csv").write_text("x_m,y_m\n1,2\n")
+    _earlier_outputs(tmp_path)
     args = [a.format(ds=demo_dataset.ds, raw=raw_dataset, bad=bad_dataset, tmp=tmp_path)
             for a in argv]
     assert main(args) == status, case
@@ -96,6 +116,16 @@ def test_the_api_takes_a_config_path_as_ingest_does(demo_copy, tmp_path):
     assert rep.index.exists()
     with pytest.raises(fpkit.FpkitError, match="CampaignConfig or the path"):
         fpkit.process(demo_copy, config=3, progress=False)
+
+
+def test_the_api_names_its_keyword_where_the_cli_names_its_option(demo_dataset, tmp_path):
+    from fpkit.localize.run import localize
+    from fpkit.report import ReportError, build_report
+    _earlier_outputs(tmp_path)
+    with pytest.raises(ReportError, match=r"pass overwrite=True to replace it$"):
+        build_report(demo_dataset.ds, tmp_path / "old_report")
+    with pytest.raises(Exception, match=r"pass overwrite=True to replace it$"):
+        localize(DEMO / "test.parquet", train=demo_dataset.ds, out=tmp_path / "old.parquet")
 
 
 def test_an_empty_window_is_an_error_not_a_type_error(demo_dataset, tmp_path):

@@ -100,7 +100,7 @@ def test_report_window_tests_and_output_safety(demo, tmp_path, capsys):
     assert 0 < r.summary["uploads"] < demo.report.summary["uploads"]
     assert sum(k.startswith("heatmap_") for k in r.figures) == 1
     (out / "figures" / "stale.png").write_bytes(b"x")
-    with pytest.raises(ReportError, match="pass --overwrite"):
+    with pytest.raises(ReportError, match="pass overwrite=True"):
         build_report(ds, out, max_heatmaps=0)         # an earlier report is kept ...
     build_report(ds, out, max_heatmaps=0, overwrite=True)   # ... unless told
     assert not (out / "figures" / "stale.png").exists()

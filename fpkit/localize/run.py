@@ -14,8 +14,7 @@ from fpkit.localize.data import LocalizeError, load_training, read_test
 from fpkit.localize.evaluate import error_table, format_error_table, summarize
 from fpkit.localize.gp_localizer import GPLocalizer
 from fpkit.localize.wknn import WKNNLocalizer
-
-PRED_META = b"fpkit-predictions"
+from fpkit.outputs import PREDICTIONS_MARK, check_predictions_out
 
 
 @dataclass
@@ -53,20 +52,10 @@ class LocalizeResult:
 def write_predictions(pred: pd.DataFrame, out: Path, *, overwrite: bool = False) -> Path:
     """Write predictions as parquet; never replaces a file fpkit did not write (or, without
     ``overwrite``, any file)."""
-    out = Path(out)
-    if out.exists():
-        try:
-            mine = (pq.read_schema(out).metadata or {}).get(b"fpkit") == PRED_META
-        except Exception:  # noqa: BLE001 - not parquet at all
-            mine = False
-        if not mine:
-            raise LocalizeError(f"{out} exists and was not written by fpkit localize; not "
-                                f"overwriting it (choose another --out)")
-        if not overwrite:
-            raise LocalizeError(f"{out} exists (an earlier fpkit localize result); pass "
-                                f"--overwrite to replace it")
+    out = check_predictions_out(out, overwrite=overwrite, error=LocalizeError)
     table = pa.Table.from_pandas(pred, preserve_index=False)
-    table = table.replace_schema_metadata({**(table.schema.metadata or {}), b"fpkit": PRED_META})
+    table = table.replace_schema_metadata({**(table.schema.metadata or {}),
+                                           b"fpkit": PREDICTIONS_MARK})
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_name(out.name + ".tmp")
     pq.write_table(table, tmp)
@@ -92,6 +81,9 @@ def localize(test: str | os.PathLike, *, train: str | os.PathLike | None = None,
     import time
     if model is None and train is None:
         raise LocalizeError("give a training dataset (--train) or a fitted model (--model)")
+    if out:
+        # refused before the work, not after
+        check_predictions_out(out, overwrite=overwrite, error=LocalizeError)
     t0 = time.perf_counter()
     if model is not None:
         if method != "gp":

@@ -43,7 +43,7 @@ from fpkit.errors import EmptyWindowError, ReportError  # noqa: F401 (re-exporte
 from fpkit.io import dataset as dsio
 from fpkit.io.config import CampaignConfig, dataset_config
 from fpkit.localize.evaluate import error_table, summarize
-from fpkit.outputs import prepare_output_dir
+from fpkit.outputs import check_output_dir, prepare_output_dir
 from fpkit.report.html import Page
 from fpkit.scores import (
     awarded_leaderboard,
@@ -476,6 +476,7 @@ def build_report(dataset: str | os.PathLike, out: str | os.PathLike, *,
     path, out = Path(dataset), Path(out)
     if not dsio.is_dataset(path):
         raise ReportError(f"{path} is not an fpkit dataset (run fpkit ingest first)")
+    check_output_dir(out, command="report", overwrite=overwrite, error=ReportError)
     config = dataset_config(path, config)
     for d in (start_date, end_date):
         if d is not None:
