@@ -55,9 +55,31 @@ class _Formatter(argparse.HelpFormatter):
         return super()._fill_text(text, width, indent)
 
 
+class _Parser(argparse.ArgumentParser):
+    """A parser whose errors are one line, as every other fpkit error (the usage is one
+    ``--help`` away)."""
+
+    def error(self, message: str):
+        self.exit(EXIT_USAGE, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+def _count(minimum: int):
+    """An argparse type: a whole number >= ``minimum``."""
+    def parse(text: str) -> int:
+        try:
+            v = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+        if v < minimum:
+            raise argparse.ArgumentTypeError(f"{v} is below {minimum}")
+        return v
+    parse.__name__ = f"whole number >= {minimum}"
+    return parse
+
+
 def _common() -> argparse.ArgumentParser:
     """The options every command takes (also accepted before the command)."""
-    p = argparse.ArgumentParser(add_help=False)
+    p = _Parser(add_help=False)
     g = p.add_argument_group("output")
     g.add_argument("-q", "--quiet", action="store_true", default=argparse.SUPPRESS,
                    help="no progress bars, no log messages below warnings")
@@ -95,7 +117,7 @@ def _engine(p, what: str) -> None:
     g.add_argument("--engine", choices=["local", "dask"], default="local",
                    help="local: this process (default); dask: a local Dask cluster, or the one "
                    "at --scheduler")
-    g.add_argument("--workers", type=int, metavar="N", help="worker processes of the local "
+    g.add_argument("--workers", type=_count(1), metavar="N", help="worker processes of the local "
                    "Dask cluster (default: the machine's cores)")
     g.add_argument("--scheduler", metavar="ADDRESS", help="an existing Dask cluster's "
                    "scheduler, e.g. tcp://10.0.0.5:8786 (implies --engine dask; its workers "
@@ -359,7 +381,7 @@ def _add_score(sub) -> None:
     _config(p, "the dataset's own ([scoring] parameters)")
     p.add_argument("--all-submissions", action="store_true",
                    help="score invalid submissions too")
-    p.add_argument("--top", type=int, default=15, help="leaderboard rows to print")
+    p.add_argument("--top", type=_count(1), default=15, help="leaderboard rows to print")
     p.add_argument("--heatmaps", metavar="DIR", help="write each floor's heatmap (posterior "
                    "variance given every survey location) as heatmap_<building>_<floor>.png "
                    "and .geojson into DIR")
@@ -438,7 +460,7 @@ def _add_report(sub) -> None:
                    "(test_participants, test_buildings of campaign.toml)")
     p.add_argument("--predictions", metavar="FILE", help="an fpkit localize result to report "
                    "(Table 6.7 and the error CDF when it has truth)")
-    p.add_argument("--max-heatmaps", type=int, default=6, metavar="N",
+    p.add_argument("--max-heatmaps", type=_count(0), default=6, metavar="N",
                    help="heatmaps of the N floors with the most scored uploads (default 6)")
     _engine(p, "the per-floor scoring")
     p.set_defaults(func=_cmd_report)
@@ -511,7 +533,7 @@ def _add_plan_survey(sub) -> None:
                    "walks jointly, seq-ga walker by walker (SEQ-ALLOC-GA); greedy (Alg. 1), "
                    "greedy-plus, exact (branch and bound; prints its proven bound and gap) "
                    "and rg (recursive greedy, QP-RG) plan one walker")
-    p.add_argument("--walkers", type=int, default=1, metavar="N", help="number of surveyors")
+    p.add_argument("--walkers", type=_count(1), default=1, metavar="N", help="number of surveyors")
     p.add_argument("--budgets", type=_floats, metavar="B1,B2,...", help="each walker's budget")
     p.add_argument("--depots", metavar="ID,ID,...", help="depots walkers start from and may "
                    "end at (default the start)")
@@ -519,9 +541,10 @@ def _add_plan_survey(sub) -> None:
                    help="grid graph spacing, m (default 2.5)")
     p.add_argument("--sample-spacing", type=float, default=0.5, metavar="M",
                    help="sample interval along walks, m (default 0.5)")
-    p.add_argument("--population", type=int, default=100, help="GA population (default 100)")
-    p.add_argument("--generations", type=int, help="GA generations (default 10, then the local "
-                   "search; 50 with --walkers, whose walks are planned given the others)")
+    p.add_argument("--population", type=_count(2), default=100,
+                   help="GA population (default 100)")
+    p.add_argument("--generations", type=_count(0), help="GA generations (default 10, then the "
+                   "local search; 50 with --walkers, whose walks are planned given the others)")
     p.add_argument("--time-limit", type=float, default=600.0, metavar="S",
                    help="exact: stop searching after S seconds (default 600; per budget), "
                    "reporting the best walk and a proven bound on any walk's gain. A single "
@@ -602,7 +625,7 @@ def _cmd_demo(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="fpkit", formatter_class=_Formatter, parents=[_common()],
         description="Offline data analysis and localization for crowdsourced Wi-Fi "
         "fingerprints. Run 'fpkit COMMAND --help' for a command's options.",

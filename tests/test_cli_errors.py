@@ -53,10 +53,26 @@ CASES = [
     ("report: --out an earlier report, no --overwrite",
      ["report", "{ds}", "--out", "{tmp}/old_report"],
      2, r"old_report holds an earlier fpkit report output; pass --overwrite to replace it$"),
+    ("localize: --seed not a number",
+     ["localize", str(DEMO / "test.parquet"), "--train", "{ds}", "--seed", "abc"],
+     2, r"^fpkit localize: error: argument --seed: invalid int value: 'abc' \(see fpkit "
+        r"localize --help\)$"),
+    ("plan-survey: --floor not a number",
+     ["plan-survey", "{ds}", "--floor", "two"], 2, r"argument --floor: invalid int value"),
+    ("score: --top below 1",
+     ["score", "{ds}", "--top", "-3"], 2, r"argument --top: -3 is below 1"),
     ("ingest: a folder as --site",
      ["ingest", str(DEMO / "uploads"), "--out", "{tmp}/new", "--site", "{tmp}"],
      2, r"a folder, not a site file"),
 ]
+
+
+def _status(args: list[str]) -> int:
+    """``fpkit ARGS``'s exit status (argparse's errors exit through SystemExit)."""
+    try:
+        return main(args)
+    except SystemExit as e:
+        return int(e.code)
 
 
 def _earlier_outputs(tmp):
@@ -100,7 +116,7 @@ def test_bad_input_exit_status_and_message(case, argv, status, pattern, demo_dat
     _earlier_outputs(tmp_path)
     args = [a.format(ds=demo_dataset.ds, raw=raw_dataset, bad=bad_dataset, tmp=tmp_path)
             for a in argv]
-    assert main(args) == status, case
+    assert _status(args) == status, case
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and re.search(pattern, err[0]), err
     assert not (tmp_path / "r").exists() and not (tmp_path / "plan").exists()
