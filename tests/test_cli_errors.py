@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import json
 import re
 import shutil
 
@@ -61,10 +62,25 @@ CASES = [
      ["plan-survey", "{ds}", "--floor", "two"], 2, r"argument --floor: invalid int value"),
     ("score: --top below 1",
      ["score", "{ds}", "--top", "-3"], 2, r"argument --top: -3 is below 1"),
+    ("plan-survey: exact on a graph that is not a grid",
+     ["plan-survey", "--graph", "{tmp}/graph.json", "--variance", "30", "--lengthscale", "8",
+      "--noise", "4", "--budget", "20", "--method", "exact", "--out", "{tmp}/plan"],
+     2, r"exact planning needs a grid graph.*use --method ga$"),
+    ("plan-survey: --building without a dataset or site",
+     ["plan-survey", "--graph", "{tmp}/graph.json", "--building", "LIB", "--floor", "2",
+      "--variance", "30", "--lengthscale", "8", "--noise", "4", "--budget", "20",
+      "--out", "{tmp}/plan"],
+     2, r"--building LIB needs the buildings: give a DATASET or --site FILE"),
     ("ingest: a folder as --site",
      ["ingest", str(DEMO / "uploads"), "--out", "{tmp}/new", "--site", "{tmp}"],
      2, r"a folder, not a site file"),
 ]
+
+
+# a corridor graph with edges of several lengths (as the simulator's floor graphs have)
+GRAPH = {"nodes": [{"id": 0, "x_m": 0, "y_m": 0}, {"id": 1, "x_m": 3.7, "y_m": 0},
+                   {"id": 2, "x_m": 3.7, "y_m": 5.2}, {"id": 3, "x_m": 9.1, "y_m": 5.2}],
+         "edges": [[0, 1], [1, 2], [2, 3]]}
 
 
 def _status(args: list[str]) -> int:
@@ -114,6 +130,7 @@ def test_bad_input_exit_status_and_message(case, argv, status, pattern, demo_dat
     (tmp_path / "empty").mkdir()
     (tmp_path / "table.csv").write_text("x_m,y_m\n1,2\n")
     _earlier_outputs(tmp_path)
+    (tmp_path / "graph.json").write_text(json.dumps(GRAPH))
     args = [a.format(ds=demo_dataset.ds, raw=raw_dataset, bad=bad_dataset, tmp=tmp_path)
             for a in argv]
     assert _status(args) == status, case
@@ -138,6 +155,7 @@ def test_the_api_names_its_keyword_where_the_cli_names_its_option(demo_dataset, 
     from fpkit.localize.run import localize
     from fpkit.report import ReportError, build_report
     _earlier_outputs(tmp_path)
+    (tmp_path / "graph.json").write_text(json.dumps(GRAPH))
     with pytest.raises(ReportError, match=r"pass overwrite=True to replace it$"):
         build_report(demo_dataset.ds, tmp_path / "old_report")
     with pytest.raises(Exception, match=r"pass overwrite=True to replace it$"):
@@ -170,7 +188,6 @@ def test_unknown_buildings_are_named_not_counted(tmp_path):
     from fpkit.io import ingest
     site = tmp_path / "site.geojson"
     shutil.copy(DEMO / "site.geojson", site)
-    import json
     d = json.loads(site.read_text())
     keep = d["features"][1:]
     gone = d["features"][0]["properties"]["building_id"]
@@ -183,3 +200,11 @@ def test_unknown_buildings_are_named_not_counted(tmp_path):
 def test_every_table_reads_with_pandas_without_a_participants_file(raw_dataset):
     p = pd.read_parquet(raw_dataset / "participants")
     assert p.empty and list(p.columns)[:2] == ["participant_id", "registered_at_ms"]
+
+
+def test_the_ga_plans_on_a_graph_the_exact_planner_refuses(tmp_path, capsys):
+    (tmp_path / "graph.json").write_text(json.dumps(GRAPH))
+    assert _status(["plan-survey", "--graph", str(tmp_path / "graph.json"), "--variance", "30",
+                    "--lengthscale", "8", "--noise", "4", "--budget", "20",
+                    "--out", str(tmp_path / "plan")]) == 0
+    assert (tmp_path / "plan" / "plan.json").exists()

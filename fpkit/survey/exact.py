@@ -191,9 +191,10 @@ class _Search:
                  memory: int | None = None):
         u = problem.utility
         if not u.lattice:
-            raise PlanError("exact planning needs a graph whose edges are whole multiples of "
-                            f"the sample spacing ({u.spacing_m:g} m), e.g. a grid graph with "
-                            "--spacing a multiple of it")
+            raise PlanError("exact planning needs a grid graph: edges of one length, a whole "
+                            f"multiple of the sample spacing ({u.spacing_m:g} m), as the grid "
+                            "over a floor (a dataset or --site, --spacing a multiple of it) "
+                            "has; for another graph use --method ga")
         self.p, self.u, self.g = problem, u, problem.graph
         g = self.g
         self.noise = u.noise
@@ -206,7 +207,8 @@ class _Search:
         # samples of traversing edge e forwards (a -> b: interior + b) and backwards (+ a)
         k = max(len(x) for x in u.edge_interior) + 1
         if any(len(x) + 1 != k for x in u.edge_interior):
-            raise PlanError("exact planning needs edges of equal length (a grid graph)")
+            raise PlanError("exact planning needs a grid graph: edges of one length (this "
+                            "graph's differ); for another graph use --method ga")
         self.k = k
         fwd = np.array([np.r_[u.edge_interior[e], g.edges[e, 1]] for e in range(E)], np.int64)
         bwd = np.array([np.r_[u.edge_interior[e], g.edges[e, 0]] for e in range(E)], np.int64)

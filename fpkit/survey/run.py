@@ -306,6 +306,9 @@ def _floor_graph(dataset, site, building, floor, graph_file, spacing_m: float,
     else:
         buildings = {}
     if building is not None:
+        if dataset is None and site is None:
+            raise SurveyError(f"--building {building} needs the buildings: give a DATASET or "
+                              f"--site FILE (a --graph alone plans without a building)")
         if str(building) not in buildings:
             known = ", ".join(sorted(buildings)) or "none"
             raise SurveyError(f"unknown building {building!r} (known: {known})")
