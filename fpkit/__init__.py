@@ -15,15 +15,22 @@ The stages, by name (each imported on first use, so ``import fpkit`` stays fast)
 Names (``help(fpkit.<name>)`` for each):
 
 - ingest and datasets: ``ingest``, ``read_table``, ``open_table``, ``transaction``, ``read_site``,
-  ``describe`` (the tables' columns, units and dtypes), ``import_fingerprints``, ``ingest_ilc``;
-- processing: ``process``, ``detect_steps``, ``check_validity``, ``fingerprint_matrix``;
+  ``load_buildings``, ``describe`` (the tables' columns, units and dtypes),
+  ``import_fingerprints``, ``ingest_ilc``, ``read_campaign_toml``, ``init_campaign`` (a
+  commented ``campaign.toml``, what ``fpkit init`` writes);
+- processing: ``process``, ``format_summary``, ``detect_steps``, ``check_validity``,
+  ``fingerprint_matrix``;
 - localization: ``GPLocalizer``, ``WKNNLocalizer``, ``FloorClassifier``, ``load_training``,
-  ``read_test``, ``localize_file`` (what ``fpkit localize`` runs);
+  ``read_test``, ``error_table``, ``format_error_table``, ``localize_file`` (what
+  ``fpkit localize`` runs);
 - analytics and reports: ``score`` (= ``score_dataset``), ``leaderboard``,
-  ``participant_summary``, ``table_6_2``, ``build_report``, ``plotting`` (every figure);
+  ``participant_summary``, ``select_uploads``, ``score_group_table``, ``recruitment_table``,
+  ``survey_locations``, ``table_6_2``, ``build_report``, ``plotting`` (every figure);
 - survey planning: ``plan``, ``plan_budgets``, ``SurveyField``, ``plan_survey``,
-  ``SurveyProblem``, ``PathUtility``, ``FloorGraph``;
-- simulation and the demo: ``simulate``, ``SimConfig``, ``run_demo``;
+  ``SurveyProblem``, ``PathUtility``, ``FloorGraph``, ``grid_graph``, ``walk_samples``,
+  ``random_walk``, ``dataset_pilots``, ``pilot_hyperparameters``, ``Hyper``, ``SurveyResult``;
+- simulation and the demo: ``simulate``, ``SimConfig``, ``run_demo``, ``demo_campaign`` (the
+  bundled demo campaign's folder, in a checkout or an installed fpkit);
 - engines (where per-floor work runs; README "Scaling"): ``open_engine``, ``LocalEngine``,
   ``DaskEngine``, and ``plan_floors`` (plan-survey for every floor);
 - errors: ``FpkitError`` (the base of every error fpkit raises on bad input) and its children;
@@ -75,12 +82,15 @@ _LAZY: dict[str, tuple[str, str | None]] = {
     "ingest_ilc": ("fpkit.importers.ilc", "ingest_ilc"),
     "CampaignConfig": ("fpkit.io.config", "CampaignConfig"),
     "read_campaign_toml": ("fpkit.io.config", "read_campaign_toml"),
+    "init_campaign": ("fpkit.io.campaign_init", "init_campaign"),
+    "load_buildings": ("fpkit.buildings", "load_buildings"),
     # processing
     "process": ("fpkit.processing.pipeline", "process"),
     "ProcessResult": ("fpkit.processing.pipeline", "ProcessResult"),
     "detect_steps": ("fpkit.processing.steps", "detect_steps"),
     "check_validity": ("fpkit.processing.validity", "check_validity"),
     "fingerprint_matrix": ("fpkit.processing.fingerprints", "fingerprint_matrix"),
+    "format_summary": ("fpkit.processing.pipeline", "format_summary"),
     # localization
     "GPLocalizer": ("fpkit.localize.gp_localizer", "GPLocalizer"),
     "WKNNLocalizer": ("fpkit.localize.wknn", "WKNNLocalizer"),
@@ -89,6 +99,8 @@ _LAZY: dict[str, tuple[str, str | None]] = {
     "load_training": ("fpkit.localize.data", "load_training"),
     "read_test": ("fpkit.localize.data", "read_test"),
     "localize_file": ("fpkit.localize.run", "localize"),
+    "error_table": ("fpkit.localize.evaluate", "error_table"),
+    "format_error_table": ("fpkit.localize.evaluate", "format_error_table"),
     # analytics and reports
     "score": ("fpkit.scores", "score_dataset"),
     "score_dataset": ("fpkit.scores", "score_dataset"),
@@ -96,6 +108,10 @@ _LAZY: dict[str, tuple[str, str | None]] = {
     "leaderboard": ("fpkit.scores", "leaderboard"),
     "participant_summary": ("fpkit.analytics", "participant_summary"),
     "table_6_2": ("fpkit.analytics", "table_6_2"),
+    "select_uploads": ("fpkit.analytics", "select_uploads"),
+    "score_group_table": ("fpkit.analytics", "score_group_table"),
+    "recruitment_table": ("fpkit.analytics", "recruitment_table"),
+    "survey_locations": ("fpkit.scores", "survey_locations"),
     "build_report": ("fpkit.report.build", "build_report"),
     # survey planning
     "plan": ("fpkit.survey", "plan"),
@@ -105,10 +121,18 @@ _LAZY: dict[str, tuple[str, str | None]] = {
     "plan_survey": ("fpkit.survey.run", "plan_survey"),
     "PathUtility": ("fpkit.survey.utility", "PathUtility"),
     "FloorGraph": ("fpkit.survey.graph", "FloorGraph"),
+    "grid_graph": ("fpkit.survey.graph", "grid_graph"),
+    "walk_samples": ("fpkit.survey.utility", "walk_samples"),
+    "random_walk": ("fpkit.survey.evaluate", "random_walk"),
+    "dataset_pilots": ("fpkit.survey.run", "dataset_pilots"),
+    "pilot_hyperparameters": ("fpkit.survey.run", "pilot_hyperparameters"),
+    "Hyper": ("fpkit.survey.run", "Hyper"),
+    "SurveyResult": ("fpkit.survey.run", "SurveyResult"),
     # simulation and the demo
     "simulate": ("fpkit.sim.campaign", "simulate"),
     "SimConfig": ("fpkit.sim.campaign", "SimConfig"),
     "run_demo": ("fpkit.demo", "run_demo"),
+    "demo_campaign": ("fpkit.demo", "find_demo_campaign"),
     # engines
     "open_engine": ("fpkit.engine", "open_engine"),
     "LocalEngine": ("fpkit.engine", "LocalEngine"),

@@ -343,23 +343,41 @@ def _add_import_fingerprints(sub) -> None:
         help="import a public fingerprint data set as a dataset",
         description="Write fingerprint files of a public data set (ujiindoorloc: "
         "trainingData.csv/validationData.csv; uji-longterm: a set's rss/crd/tms files or "
-        "prefix, e.g. db/25/trn01) as a new dataset with fingerprints, fingerprint_rss and a "
+        "prefix, e.g. db/25/trn01) or your own matrix (wide: a CSV row per fingerprint, "
+        "a column per AP) as a new dataset with fingerprints, fingerprint_rss and a "
         "planar site (each building's data footprint padded), so fpkit localize --train works "
         "on it. Positions are kept in the data set's own metres.")
     p.add_argument("files", nargs="+", metavar="FILE")
-    p.add_argument("--format", required=True, choices=["ujiindoorloc", "uji-longterm"])
+    p.add_argument("--format", required=True, choices=["ujiindoorloc", "uji-longterm", "wide"],
+                   help="wide: your own CSV, one row per fingerprint, a column per AP")
     p.add_argument("--out", required=True, metavar="DATASET", help="new or empty folder")
     p.add_argument("--pad", type=float, default=5.0, metavar="M",
                    help="footprint padding, m (default 5)")
+    g = p.add_argument_group("wide files (--format wide)")
+    g.add_argument("--x-col", default="x_m", metavar="NAME", help="x position, m (default x_m)")
+    g.add_argument("--y-col", default="y_m", metavar="NAME", help="y position, m (default y_m)")
+    g.add_argument("--floor-col", default="floor", metavar="NAME",
+                   help="floor (default floor; 'none': every fingerprint on floor 0)")
+    g.add_argument("--building-col", metavar="NAME", help="building id (default: one building, "
+                   "'site')")
+    g.add_argument("--device-col", metavar="NAME", help="device model")
+    g.add_argument("--id-col", metavar="NAME", help="fingerprint id (default FILE-row)")
+    g.add_argument("--ap-prefix", metavar="TEXT", help="AP columns are those starting with "
+                   "TEXT (default: every other column)")
+    g.add_argument("--not-heard", type=float, default=100.0, metavar="V",
+                   help="the value of an AP not heard, besides empty cells (default 100)")
     _no_wait(p)
     p.set_defaults(func=_cmd_import_fingerprints)
 
 
 def _cmd_import_fingerprints(args) -> int:
-    from fpkit.importers.fingerprint_sets import import_fingerprints
-
+    from fpkit.importers.fingerprint_sets import WideColumns, import_fingerprints
+    cols = WideColumns(x=args.x_col, y=args.y_col,
+                       floor=None if args.floor_col.lower() == "none" else args.floor_col,
+                       building=args.building_col, device=args.device_col, fp_id=args.id_col,
+                       ap_prefix=args.ap_prefix, not_heard=args.not_heard)
     r = import_fingerprints(args.files, args.format, args.out, pad_m=args.pad,
-                            wait=not args.no_wait)
+                            wait=not args.no_wait, columns=cols)
     print(f"imported {r['fingerprints']:,} fingerprints ({r['readings']:,} readings) into "
           f"{Path(args.out).resolve()}; buildings: "
           + ", ".join(f"{b} ({n:,})" for b, n in r["buildings"].items()))
@@ -462,6 +480,10 @@ def _add_report(sub) -> None:
                    "(Table 6.7 and the error CDF when it has truth)")
     p.add_argument("--max-heatmaps", type=_count(0), default=6, metavar="N",
                    help="heatmaps of the N floors with the most scored uploads (default 6)")
+    p.add_argument("--pseudonymize", metavar="SALT", help="replace every participant id by "
+                   "a stable pseudonym (p- and 10 hex digits of SHA-256 of SALT and the id; "
+                   "keep SALT secret, reuse it to keep reports comparable) and leave out the "
+                   "upload file names, for a report shared outside the team")
     _engine(p, "the per-floor scoring")
     p.set_defaults(func=_cmd_report)
 
@@ -475,7 +497,8 @@ def _cmd_report(args) -> int:
     r = build_report(args.dataset, out, config=_read_config(args), start_date=args.start,
                      end_date=args.end, include_tests=args.include_tests,
                      predictions=args.predictions, max_heatmaps=args.max_heatmaps,
-                     overwrite=args.overwrite, progress=_progress(args), **_engine_kw(args))
+                     overwrite=args.overwrite, progress=_progress(args),
+                     pseudonymize=args.pseudonymize, **_engine_kw(args))
     print(r.text())
     return EXIT_OK
 
@@ -603,6 +626,37 @@ def _cmd_plan_survey(args) -> int:
     return EXIT_OK
 
 
+def _add_init(sub) -> None:
+    p = _parser(
+        sub, "init",
+        "fpkit init campaign.toml --site building_dict.json --name 'McMaster 2019' "
+        "--timezone America/Toronto --campus-ssid eduroam --campus-ssid MacSecure",
+        help="start a campaign: write a commented campaign.toml and check the site file",
+        description="Write FILE (default campaign.toml): every key of the campaign "
+        "configuration with its meaning, unit and default, the given values set; with --site, "
+        "read the site file as fpkit ingest would and list its buildings and floors. Notes "
+        "say what a check will not do with these settings (no campus SSIDs: no location-fraud "
+        "test by network).")
+    p.add_argument("file", nargs="?", default="campaign.toml", metavar="FILE",
+                   help="the campaign.toml to write (default ./campaign.toml)")
+    p.add_argument("--site", metavar="FILE", help="site file to check (building_dict.json or "
+                   "GeoJSON)")
+    p.add_argument("--name", help="the campaign's name")
+    p.add_argument("--timezone", metavar="TZ", help="IANA time zone, e.g. America/Toronto")
+    p.add_argument("--campus-ssid", action="append", default=[], metavar="SSID",
+                   help="a campus Wi-Fi network name (repeat for each)")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing FILE")
+    p.set_defaults(func=_cmd_init)
+
+
+def _cmd_init(args) -> int:
+    from fpkit.io.campaign_init import init_campaign
+    r = init_campaign(args.file, site=args.site, name=args.name, timezone=args.timezone,
+                      campus_ssids=tuple(args.campus_ssid), overwrite=args.overwrite)
+    print(r.summary())
+    return EXIT_OK
+
+
 def _add_demo(sub) -> None:
     p = _parser(
         sub, "demo", 'fpkit demo --out fpkit-demo',
@@ -629,12 +683,14 @@ def build_parser() -> argparse.ArgumentParser:
         prog="fpkit", formatter_class=_Formatter, parents=[_common()],
         description="Offline data analysis and localization for crowdsourced Wi-Fi "
         "fingerprints. Run 'fpkit COMMAND --help' for a command's options.",
-        epilog="the stages, in order: ingest, process, localize, score, report, plan-survey "
+        epilog="the stages, in order: (init,) ingest, process, localize, score, report, "
+        "plan-survey "
         "(fpkit demo runs the first five on the bundled demo campaign)\n\nexit statuses:\n"
         + "".join(f"  {k:>3}  {v}\n" for k, v in EXIT_STATUSES.items())
         + "\nexample:\n  fpkit demo && fpkit report fpkit-demo/dataset --overwrite\n")
     parser.add_argument("--version", action="version", version=f"fpkit {__version__}")
     sub = parser.add_subparsers(title="commands", dest="command", metavar="COMMAND")
+    _add_init(sub)
     _add_ingest(sub)
     _add_process(sub)
     _add_import_traces(sub)

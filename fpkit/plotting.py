@@ -86,10 +86,41 @@ def floor_figsize(building: Building, width_in: float = 8.0) -> tuple[float, flo
 
 
 def floor_outline(ax, building: Building) -> None:
-    """Draw a building's perimeter on ``ax`` in its frame: equal axes, metres east/north."""
+    """Draw a building's perimeter on ``ax`` in its frame: equal axes, metres east/north.
+
+    The data stay in the building's frame (``x_m``, ``y_m`` of the tables, whose origin is
+    the perimeter's first vertex, so coordinates can be negative); the ticks count metres from
+    the south-west corner of the perimeter's bounding box, so both axes start at 0."""
+    from matplotlib.ticker import FuncFormatter, Locator, MaxNLocator
+
+    class FromCorner(Locator):
+        """Round ticks counted from ``origin``, none before it."""
+
+        def __init__(self, origin: float):
+            self.origin, self.base = origin, MaxNLocator(nbins=6, steps=[1, 2, 2.5, 5, 10])
+
+        def __call__(self):
+            lo, hi = self.axis.get_view_interval()
+            t = self.base.tick_values(max(lo - self.origin, 0.0), hi - self.origin)
+            return self.origin + t[t >= 0]
+
     ax.plot(*np.vstack([building.perimeter_xy, building.perimeter_xy[:1]]).T, color="k", lw=1)
     ax.set_aspect("equal")
-    ax.set(xlabel="x (m, east)", ylabel="y (m, north)")
+    x0, y0, _, _ = building.bounds()
+    for axis, origin in ((ax.xaxis, x0), (ax.yaxis, y0)):
+        axis.set_major_locator(FromCorner(origin))
+        axis.set_major_formatter(FuncFormatter(lambda v, _, o=origin: f"{v - o:.4g}"))
+    ax.set(xlabel="m east of the south-west corner", ylabel="m north of it")
+
+
+def floor_title(ax, text: str) -> None:
+    """``text`` as ``ax``'s title, wrapped to the axes' width (a long building name does not
+    run off the figure)."""
+    import textwrap
+    fig = ax.get_figure()
+    width_in = fig.get_figwidth() * ax.get_position().width
+    chars = max(30, int(width_in * 72 / (0.6 * float(ax.title.get_fontsize()))))
+    ax.set_title(textwrap.fill(text, chars))
 
 
 def grid_image(grid_xy: np.ndarray, values: np.ndarray) -> tuple[np.ndarray, tuple]:
@@ -123,8 +154,8 @@ def heatmap_plot(grid_xy: np.ndarray, variance: np.ndarray, building: Building, 
     if locations is not None and len(locations):
         ax.scatter(locations[:, 0], locations[:, 1], s=3, color="c", label="survey locations")
         ax.legend(loc="upper right", fontsize=8, framealpha=0.85)
-    ax.set_title(title or f"{building.name}, floor {floor}: posterior std of the radio field "
-                          "(dB)")
+    floor_title(ax, title or f"{building.name}, floor {floor}: posterior std of the radio "
+                             "field (dB)")
     fig.colorbar(im, ax=ax, label="posterior std (dB)", shrink=0.9)
     return fig
 
@@ -394,7 +425,7 @@ def path_positions_figure(building: Building, floor: int | None, label_xy: np.nd
         ax.scatter(fp_xy[:, 0], fp_xy[:, 1], s=40, marker="x", color=PATH_COLOR,
                    label=f"scan positions ({len(fp_xy)})", zorder=4)
     where = "no floor named" if floor is None else f"floor {floor}"
-    ax.set_title(title or f"{building.name}, {where}: a path upload's scan positions")
+    floor_title(ax, title or f"{building.name}, {where}: a path upload's scan positions")
     if own:
         fig.legend(loc="outside lower center", ncol=5, frameon=False)
     else:

@@ -26,9 +26,9 @@ NOTEBOOKS = sorted((ROOT / "notebooks").glob("*.ipynb"))
 REPORT = ROOT / "reports" / "demo-campaign"
 
 
-def execute(path: Path, timeout: int = 900):
-    """Run a notebook top to bottom in a fresh kernel without MPLBACKEND; return it with its
-    outputs (the file is not written)."""
+def execute(path: Path, timeout: int = 900, cwd: Path | None = None):
+    """Run a notebook top to bottom in a fresh kernel without MPLBACKEND, in ``cwd`` (default
+    the notebook's folder); return it with its outputs (the file is not written)."""
     import nbclient
     import nbformat
     nb = nbformat.read(path, as_version=4)
@@ -39,7 +39,8 @@ def execute(path: Path, timeout: int = 900):
         [str(ROOT)] + ([saved["PYTHONPATH"]] if saved["PYTHONPATH"] else []))
     try:
         nbclient.NotebookClient(nb, timeout=timeout, kernel_name="python3",
-                                resources={"metadata": {"path": str(path.parent)}}).execute()
+                                resources={"metadata": {"path": str(cwd or path.parent)}}
+                                ).execute()
     finally:
         for k, v in saved.items():
             if v is None:

@@ -208,3 +208,14 @@ def test_the_ga_plans_on_a_graph_the_exact_planner_refuses(tmp_path, capsys):
                     "--lengthscale", "8", "--noise", "4", "--budget", "20",
                     "--out", str(tmp_path / "plan")]) == 0
     assert (tmp_path / "plan" / "plan.json").exists()
+
+
+def test_table_6_7_numbers_sit_under_their_headers():
+    from fpkit.localize.evaluate import format_error_table
+    cols = pd.MultiIndex.from_tuples([(d, k) for d in ("phone", "all")
+                                      for k in ("mean_m", "p80_m", "n", "cov95")])
+    t = pd.DataFrame([[2.5, 3.25, 12, 0.9, 2.5, 3.25, 12, 0.9]], index=["B/1"], columns=cols)
+    head, sub, row = format_error_table(t).splitlines()
+    for label, value in (("mean", "2.50"), ("p80", "3.25"), ("n", "12"), ("cov95", "0.90")):
+        ends = [m.end() for m in re.finditer(rf"\b{label}\b", sub)]
+        assert ends == [m.end() for m in re.finditer(re.escape(value), row)], label

@@ -33,14 +33,35 @@ def test_notebook_runs_and_shows_its_figures(path, tmp_path, monkeypatch):
         from refresh import execute
     finally:
         sys.path.pop(0)
-    nb = execute(path, timeout=600)
-    errors = [o for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", [])
-              if o.get("output_type") == "error"]
-    assert not errors
+    elsewhere = tmp_path / "elsewhere"        # run outside the checkout, as a user would
+    elsewhere.mkdir()
+    nb = execute(path, timeout=600, cwd=elsewhere)
+    outputs = [o for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", [])]
+    assert not [o for o in outputs if o.get("output_type") == "error"]
+    warned = [o["text"] for o in outputs if o.get("name") == "stderr" and "Warning" in o["text"]]
+    assert not warned, warned
+    # the notebook's scratch folder is gone, and it wrote nothing where it ran
+    assert not list(tmp_path.glob("fpkit-nb*")) and not list(elsewhere.iterdir())
     drawing = _drawing_cells(nb)
     assert drawing, "a notebook without a figure?"
     blank = [i for i in drawing if not _shows_image(nb.cells[i])]
     assert not blank, f"cells {blank} draw but show no image in an inline kernel"
+
+
+@pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.name for p in NOTEBOOKS])
+def test_notebooks_use_the_public_names(path):
+    """Notebooks import what the README teaches: ``fpkit`` and its top-level names (and the
+    ``fpkit.plotting`` figures), not internal modules."""
+    nbformat = pytest.importorskip("nbformat")
+    import fpkit
+    nb = nbformat.read(path, as_version=4)
+    src = "\n".join(c.source for c in nb.cells if c.cell_type == "code")
+    deep = re.findall(r"^\s*(?:from|import) (fpkit\.[\w.]+)", src, re.M)
+    assert set(deep) <= {"fpkit.plotting"}, deep
+    for block in re.findall(r"^from fpkit import \(?([^)\n]*(?:\n[^)\n]*)*?)\)?$", src, re.M):
+        for name in (n.strip() for n in block.replace("\n", ",").split(",")):
+            if name:
+                assert hasattr(fpkit, name), name
 
 
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.name for p in NOTEBOOKS])

@@ -53,7 +53,11 @@ def test_demo_report_has_every_section_figure_and_table(demo):
         assert r.tables[name].exists()
     # every figure is embedded (self-contained: no file or network reference)
     assert html.count('src="data:image/png;base64,') == len(r.figures)
-    assert not re.search(r'(src|href)="(?!data:|#)', html)
+    assert not re.search(r'src="(?!data:)', html)
+    # links: the page's own anchors, and every table's CSV beside it
+    files = set(re.findall(r'href="(?!#)([^"]*)"', html))
+    assert files == {f"tables/{p.name}" for p in r.tables.values()}
+    assert all((r.index.parent / f).exists() for f in files)
     for title in ("Table 6.2", "Table 6.5", "Table 6.3", "Table 6.4", "Table 6.7", "Fig. 6.5",
                   "Fig. 6.6", "Fig. 6.7", "Fig. 6.8", "Fig. 6.9", "Fig. 6.10", "Heatmap"):
         assert title in html, title
@@ -170,3 +174,24 @@ def test_report_renders_in_headless_chromium(demo, tmp_path):
     shot = shots / "report.png"
     res = _chromium([f"--screenshot={shot}", "--window-size=1280,4000"], demo.report.index)
     assert res.returncode == 0 and shot.stat().st_size > 50_000
+
+
+def test_a_pseudonymized_report_names_no_participant(demo_dataset, tmp_path):
+    """Every participant id becomes a stable salted pseudonym; the upload file names (which
+    carry the ids) are left out; the scores and ranking are those of the plain report."""
+    from fpkit.report.build import pseudonym
+    ds = demo_dataset.ds
+    ids = set(read_table(ds, "submissions")["participant_id"].dropna())
+    plain = build_report(ds, tmp_path / "plain", max_heatmaps=0)
+    pseud = build_report(ds, tmp_path / "p1", max_heatmaps=0, pseudonymize="s3cret")
+    texts = [pseud.index.read_text()] + [p.read_text() for p in pseud.tables.values()]
+    leaked = {i for i in ids for t in texts if i in t}
+    assert not leaked, sorted(leaked)[:5]
+    lb0 = pd.read_csv(plain.tables["leaderboard"])
+    lb1 = pd.read_csv(pseud.tables["leaderboard"])
+    col = next(c for c in lb0.columns if "participant" in c)
+    assert list(lb1[col]) == [pseudonym("s3cret", p) for p in lb0[col]]
+    assert lb1.drop(columns=[col]).equals(lb0.drop(columns=[col]))
+    assert pseudonym("s3cret", "a") == pseudonym("s3cret", "a") != pseudonym("other", "a")
+    with pytest.raises(ReportError, match="non-empty salt"):
+        build_report(ds, tmp_path / "p2", pseudonymize="")

@@ -19,7 +19,15 @@ Formats
     ``"library"``; the device is the Samsung Galaxy S3, except month 25's ``trn02`` and
     ``tst06``-``tst10``, taken with a Galaxy A5 (2017) (the data set's changelog).
 
-Both are planar: ``site.geojson`` gets, per building, the convex hull of its fingerprints padded
+``wide``
+    Your own fingerprint matrix, one CSV row per fingerprint (:class:`WideColumns` names the
+    columns): its position (``x_m``, ``y_m``, metres in any planar frame), optionally floor,
+    building, device model and an id; every other column (or those starting with
+    ``ap_prefix``) is an access point, its values RSS in dBm, ``not_heard`` (default ``100``;
+    empty cells too) where the AP was not heard. A reading outside [-120, 0] dBm is an error
+    naming the file, row and column.
+
+All are planar: ``site.geojson`` gets, per building, the convex hull of its fingerprints padded
 by ``pad_m`` metres as ``perimeter_xy`` (no geo-reference; no lat/lon downstream).
 """
 
@@ -29,6 +37,7 @@ import gzip
 import json
 import os
 import re
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
@@ -37,7 +46,7 @@ import pandas as pd
 from fpkit.errors import FingerprintFormatError  # noqa: F401 (re-exported)
 
 NOT_DETECTED = 100
-FORMATS = ("ujiindoorloc", "uji-longterm")
+FORMATS = ("ujiindoorloc", "uji-longterm", "wide")
 _A5_SETS = {"trn02", "tst06", "tst07", "tst08", "tst09", "tst10"}
 
 
@@ -82,6 +91,89 @@ def read_ujiindoorloc(path: str | os.PathLike) -> tuple[pd.DataFrame, pd.DataFra
         "y_m": df["LATITUDE"].astype(float), "t_ms": df["TIMESTAMP"].astype(float) * 1000,
         "mode": "point", "device_model": "phone" + df["PHONEID"].astype(int).astype(str),
         "valid": True, "n_aps": pd.Series(ids).map(heard).fillna(0).astype(np.int32).values,
+        "n_scans": np.int32(1), "label_method": "dataset"})
+    return fp, long
+
+
+@dataclass(frozen=True)
+class WideColumns:
+    """The columns of a ``wide`` fingerprint CSV (None: absent; then every fingerprint gets
+    ``floor`` 0, building ``"site"``, no device model and ids ``<file stem>-<row>``)."""
+
+    x: str = "x_m"
+    y: str = "y_m"
+    floor: str | None = "floor"
+    building: str | None = None
+    device: str | None = None
+    fp_id: str | None = None
+    ap_prefix: str | None = None      # AP columns: those starting with it (None: all others)
+    not_heard: float = 100.0          # the value of an AP not heard (empty cells are too)
+
+
+def read_wide(path: str | os.PathLike, cols: WideColumns = WideColumns()
+              ) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """``(fingerprints, fingerprint_rss)`` frames of a ``wide`` CSV (module docstring)."""
+    path = Path(path)
+    df = _read_csv(path)
+    named = [c for c in (cols.x, cols.y, cols.floor, cols.building, cols.device, cols.fp_id)
+             if c is not None]
+    miss = [c for c in named if c not in df.columns]
+    if miss:
+        raise FingerprintFormatError(f"{path}: no column {', '.join(map(repr, miss))} (columns: "
+                                     f"{', '.join(map(str, df.columns[:12]))}"
+                                     f"{', ...' if len(df.columns) > 12 else ''})")
+    aps = [c for c in df.columns if c not in named
+           and (cols.ap_prefix is None or str(c).startswith(cols.ap_prefix))]
+    if not aps:
+        raise FingerprintFormatError(f"{path}: no access-point columns"
+                                     + (f" starting with {cols.ap_prefix!r}"
+                                        if cols.ap_prefix else ""))
+    for c in (cols.x, cols.y):
+        v = pd.to_numeric(df[c], errors="coerce")
+        bad = ~np.isfinite(v.to_numpy(float))
+        if bad.any():
+            raise FingerprintFormatError(f"{path}: data row {int(np.flatnonzero(bad)[0]) + 1}: "
+                                         f"{c} = {str(df[c].iloc[int(np.flatnonzero(bad)[0])])!r}"
+                                         " is not a number")
+    try:
+        rss = df[aps].apply(pd.to_numeric, errors="raise").to_numpy(float)
+    except (ValueError, TypeError) as e:
+        raise FingerprintFormatError(f"{path}: an access-point column holds a value that is "
+                                     f"not a number ({e})") from None
+    rss = np.where(np.isnan(rss) | (rss == cols.not_heard), NOT_DETECTED, rss)
+    heard = rss != NOT_DETECTED
+    bad = heard & ((rss < -120) | (rss > 0))
+    if bad.any():
+        r, c = np.argwhere(bad)[0]
+        raise FingerprintFormatError(
+            f"{path}: data row {r + 1}, column {aps[c]!r}: {rss[r, c]:g} is not an RSS in "
+            f"[-120, 0] dBm (the not-heard value is {cols.not_heard:g}: --not-heard)")
+    stem = path.name.split(".")[0]
+    ids = (df[cols.fp_id].astype(str).to_numpy(object) if cols.fp_id is not None else
+           np.array([f"{stem}-{i}" for i in range(len(df))], dtype=object))
+    # AP names as fpkit keeps BSSIDs: lower case (a test file's are read so)
+    names = [str(a).strip().lower() for a in aps]
+    if len(set(names)) < len(names):
+        dup = next(n for n in names if names.count(n) > 1)
+        raise FingerprintFormatError(f"{path}: two access-point columns are both {dup!r} in "
+                                     "lower case")
+    long = _long(rss, ids, names)
+    n_heard = long.groupby("fp_id").size()
+    floor = (pd.to_numeric(df[cols.floor], errors="coerce") if cols.floor is not None
+             else pd.Series(np.zeros(len(df))))
+    if floor.isna().any() or (floor != floor.round()).any():
+        i = int(np.flatnonzero((floor.isna() | (floor != floor.round())).to_numpy())[0])
+        raise FingerprintFormatError(f"{path}: data row {i + 1}: floor "
+                                     f"{str(df[cols.floor].iloc[i])!r} is not a whole number")
+    fp = pd.DataFrame({
+        "fp_id": ids, "submission_id": ids, "participant_id": stem,
+        "building_id": (df[cols.building].astype(str) if cols.building is not None
+                        else pd.Series(["site"] * len(df))).to_numpy(object),
+        "floor": floor.astype(np.int32).to_numpy(), "x_m": df[cols.x].astype(float).to_numpy(),
+        "y_m": df[cols.y].astype(float).to_numpy(), "t_ms": np.nan, "mode": "point",
+        "device_model": (df[cols.device].astype(str).to_numpy(object) if cols.device is not None
+                         else None),
+        "valid": True, "n_aps": pd.Series(ids).map(n_heard).fillna(0).astype(np.int32).values,
         "n_scans": np.int32(1), "label_method": "dataset"})
     return fp, long
 
@@ -135,9 +227,11 @@ def footprint(xy: np.ndarray, pad_m: float = 5.0) -> list[list[float]]:
 
 
 def import_fingerprints(files: list[str | os.PathLike], fmt: str, out: str | os.PathLike, *,
-                        pad_m: float = 5.0, wait: bool = True) -> dict:
+                        pad_m: float = 5.0, wait: bool = True,
+                        columns: WideColumns = WideColumns()) -> dict:
     """Write fingerprint files of format ``fmt`` as a new dataset (see the module docstring).
     ``wait``: queue behind another writer of ``out`` (else :class:`~fpkit.io.dataset.DatasetBusy`).
+    ``columns``: the columns of a ``wide`` file.
 
     Returns ``{"fingerprints": n, "readings": m, "buildings": {...}}``.
 
@@ -154,8 +248,11 @@ def import_fingerprints(files: list[str | os.PathLike], fmt: str, out: str | os.
 
     if fmt not in FORMATS:
         raise FingerprintFormatError(f"unknown format {fmt!r}; known: {', '.join(FORMATS)}")
-    reader = read_ujiindoorloc if fmt == "ujiindoorloc" else read_uji_longterm
-    parts = [reader(f) for f in files]
+    if fmt == "wide":
+        parts = [read_wide(f, columns) for f in files]
+    else:
+        reader = read_ujiindoorloc if fmt == "ujiindoorloc" else read_uji_longterm
+        parts = [reader(f) for f in files]
     fp = pd.concat([p[0] for p in parts], ignore_index=True)
     rss = pd.concat([p[1] for p in parts], ignore_index=True)
     dup = fp["fp_id"].duplicated()
@@ -179,8 +276,9 @@ def import_fingerprints(files: list[str | os.PathLike], fmt: str, out: str | os.
             c.name: rss[c.name] for c in T.FINGERPRINT_RSS.columns}))
         txn.put_file("site.geojson", siteio.dumps({"type": "FeatureCollection",
                                                    "features": features}))
-        txn.put_file("import.json", (json.dumps({"format": fmt, "files": [str(f) for f in files],
-                                                 "fingerprints": len(fp)}, indent=1) + "\n")
-                     .encode())
+        meta = {"format": fmt, "files": [str(f) for f in files], "fingerprints": len(fp)}
+        if fmt == "wide":
+            meta["columns"] = asdict(columns)
+        txn.put_file("import.json", (json.dumps(meta, indent=1) + "\n").encode())
     return {"fingerprints": len(fp), "readings": len(rss),
             "buildings": {str(b): int(n) for b, n in fp.groupby("building_id").size().items()}}

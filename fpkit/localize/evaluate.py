@@ -71,7 +71,8 @@ def format_error_table(table: pd.DataFrame) -> str:
     cov = any(c[1] == "cov95" for c in table.columns)
     w = 29 if cov else 22
     head = f"{'building/floor':<16}" + "".join(f"{d[:w - 4]:>{w}}" for d in devices)
-    sub = f"{'':<16}" + "".join(f"{'mean  p80    n' + (' cov95' if cov else ''):>{w}}"
+    # each label right-aligned over its column, as the numbers are
+    sub = f"{'':<16}" + "".join(f"{'mean':>8}{'p80':>7}{'n':>7}" + (f"{'cov95':>7}" if cov else "")
                                  for _ in devices)
     lines = [head, sub]
     for idx, r in table.iterrows():

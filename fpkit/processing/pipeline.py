@@ -237,9 +237,16 @@ def process(dataset: str | os.PathLike, *, config: CampaignConfig | None = None,
     val = pd.concat([p["validity"] for p in parts], ignore_index=True) if parts else \
         pd.DataFrame(columns=[c.name for c in T.VALIDITY.columns])
     fp = dsio.read_table(path, "fingerprints", columns=["submission_id"])
+    not_run = []
+    if not config.campaign.campus_ssids:
+        not_run.append("location fraud by network: campaign.toml lists no campus_ssids, so "
+                       "only the coarse-fix distance was checked (fpkit init writes the key)")
+    for why in not_run:
+        log.info("%s: check not run: %s", path, why)
     summary = {"validity": validity_summary(val), "server": server_agreement(val),
                "figures": campaign_figures(subs, val, fp), "unknown_buildings": unknown,
-               "valid_fingerprints": sum(p["valid_fingerprints"] for p in parts)}
+               "valid_fingerprints": sum(p["valid_fingerprints"] for p in parts),
+               "not_run": not_run}
     return ProcessResult(path, val, rows, summary)
 
 
@@ -271,6 +278,8 @@ def format_summary(result: ProcessResult) -> str:
              "validity (Table 6.5; an upload can fail several checks):"]
     for r in s["validity"].itertuples():
         lines.append(f"  {r.check:<34} {r.uploads:>6}  {100 * r.share:5.1f}%")
+    for why in s.get("not_run", []):
+        lines.append(f"  not run: {why}")
     srv = s["server"]
     if "server: erroneous" in srv.columns:
         lines += ["", "fpkit's verdict against the server's erroneous/ folder:",

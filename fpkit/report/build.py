@@ -94,6 +94,33 @@ def _prepare_out(out: Path, overwrite: bool) -> None:
     (out / "tables").mkdir(parents=True, exist_ok=True)
 
 
+def pseudonym(salt: str, participant_id: str) -> str:
+    """A participant's stable pseudonym under ``salt``: ``p-`` and 10 hex digits of
+    SHA-256 of the salt and the id (not reversible without the salt)."""
+    import hashlib
+    h = hashlib.sha256(f"{salt}\x00{participant_id}".encode()).hexdigest()
+    return f"p-{h[:10]}"
+
+
+def _pseudonymized(salt: str, subs, fp, participants, validity, info):
+    """The report's inputs with every participant id replaced by :func:`pseudonym` (the test
+    participants of ``info`` too) and the upload file names dropped."""
+    if not salt:
+        raise ReportError("pseudonymize needs a non-empty salt (a secret the team keeps)")
+
+    def swap(df):
+        if "participant_id" in df.columns and len(df):
+            df = df.copy()
+            df["participant_id"] = df["participant_id"].map(
+                lambda p: None if p is None or pd.isna(p) else pseudonym(salt, str(p)))
+        return df
+
+    subs = swap(subs).drop(columns=["source_files"], errors="ignore")
+    info = type(info)(**{**info.__dict__, "test_participants": tuple(
+        pseudonym(salt, p) for p in info.test_participants)})
+    return subs, swap(fp), swap(participants), swap(validity), info
+
+
 def _empty_window_text(path: Path, subs: pd.DataFrame, excluded: pd.DataFrame, tz: str,
                        cfg: CampaignConfig, start: str | None, end: str | None) -> str:
     """Why a report has no upload: the window, and where the dataset's uploads lie."""
@@ -203,9 +230,11 @@ class _Writer:
         return p
 
     def table(self, name: str, df: pd.DataFrame, index: bool = True) -> None:
+        """Write ``df`` as ``tables/<name>.csv`` and link it from the page where it stands."""
         p = self.out / "tables" / f"{name}.csv"
         df.to_csv(p, index=index)
         self.tables[name] = p
+        self.page.file_link(f"tables/{name}.csv", f"{name}.csv ({len(df):,} rows)")
 
 
 def _section_summary(c: _Campaign, w: _Writer) -> dict:
@@ -446,7 +475,8 @@ def build_report(dataset: str | os.PathLike, out: str | os.PathLike, *,
                  end_date: str | None = None, include_tests: bool = False,
                  predictions: str | os.PathLike | None = None, max_heatmaps: int = 6,
                  overwrite: bool = False, progress: bool = False, engine=None,
-                 workers: int | None = None, scheduler: str | None = None) -> ReportResult:
+                 workers: int | None = None, scheduler: str | None = None,
+                 pseudonymize: str | None = None) -> ReportResult:
     """Write the campaign report of a processed dataset into ``out`` (see the module docstring).
 
     Parameters
@@ -467,6 +497,11 @@ def build_report(dataset: str | os.PathLike, out: str | os.PathLike, *,
         Heatmaps of at most this many floors (those with the most scored submissions).
     engine, workers, scheduler
         Where the per-floor scoring runs (:func:`fpkit.engine.open_engine`; default here).
+    pseudonymize : str, optional
+        A secret salt: every participant id in the report becomes ``p-`` and 10 hex digits
+        of SHA-256(salt, id) (:func:`pseudonym`; the same salt gives the same ids in every
+        report, so reports stay comparable), and the upload file names (which carry the ids)
+        are left out, so the report can be shared outside the team.
 
     Raises
     ------
@@ -516,6 +551,9 @@ def build_report(dataset: str | os.PathLike, out: str | os.PathLike, *,
     participants = dsio.read_table(path, "participants")
     buildings = load_buildings(path)
     info = config.campaign
+    if pseudonymize is not None:
+        subs, fp_all, participants, validity, info = _pseudonymized(
+            pseudonymize, subs, fp_all, participants, validity, info)
     tz = info.timezone
     if include_tests:
         info = type(info)(**{**info.__dict__, "test_participants": (), "test_buildings": ()})

@@ -32,6 +32,7 @@ table.sortable th{cursor:pointer} table.sortable th:after{content:" \\2195";colo
 tr:nth-child(even) td{background:#fafbfc}
 .scroll{max-height:28em;overflow:auto;display:inline-block;max-width:100%}
 p.note{color:#555;font-size:.9em}
+p.file{font-size:.82em;margin:-.9em 0 1.2em} p.file a{color:#1f5fa8}
 """
 
 SORT_JS = """
@@ -109,6 +110,10 @@ class Page:
 
     def table(self, df: pd.DataFrame, **kw) -> None:
         self.parts.append(table_html(df, **kw))
+
+    def file_link(self, href: str, label: str) -> None:
+        """A link to a file beside the page (a table's CSV)."""
+        self.parts.append(f'<p class="file"><a href="{esc(href)}">{esc(label)}</a></p>')
 
     def figure(self, png: Path, caption: str, alt: str) -> None:
         data = base64.b64encode(Path(png).read_bytes()).decode("ascii")
