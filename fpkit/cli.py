@@ -480,6 +480,9 @@ def _add_report(sub) -> None:
                    "(Table 6.7 and the error CDF when it has truth)")
     p.add_argument("--max-heatmaps", type=_count(0), default=6, metavar="N",
                    help="heatmaps of the N floors with the most scored uploads (default 6)")
+    p.add_argument("--since", metavar="YYYY-MM-DD", help="add a section: what is new since "
+                   "that day (uploads, rejection rate and reasons, new participants, rewards "
+                   "newly earned)")
     p.add_argument("--pseudonymize", metavar="SALT", help="replace every participant id by "
                    "a stable pseudonym (p- and 10 hex digits of SHA-256 of SALT and the id; "
                    "keep SALT secret, reuse it to keep reports comparable) and leave out the "
@@ -498,7 +501,7 @@ def _cmd_report(args) -> int:
                      end_date=args.end, include_tests=args.include_tests,
                      predictions=args.predictions, max_heatmaps=args.max_heatmaps,
                      overwrite=args.overwrite, progress=_progress(args),
-                     pseudonymize=args.pseudonymize, **_engine_kw(args))
+                     pseudonymize=args.pseudonymize, since=args.since, **_engine_kw(args))
     print(r.text())
     return EXIT_OK
 

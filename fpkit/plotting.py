@@ -431,3 +431,42 @@ def path_positions_figure(building: Building, floor: int | None, label_xy: np.nd
     else:
         ax.legend(fontsize=8)
     return fig
+
+
+@_styled
+def participant_figure(uploads: pd.DataFrame, scores: pd.DataFrame, tz: str, *,
+                       threshold: float = 30.0, title: str = "", ax=None):
+    """One participant's campaign: uploads over time (valid and rejected, cumulative) and
+    their awarded score history against the reward ``threshold``.
+
+    ``uploads``: ``start_ms`` and ``valid`` per upload; ``scores``: ``t_ms`` and ``score``
+    (the awarded scores). Returns the figure."""
+    import matplotlib.dates as mdates
+    fig, (a1, a2) = _subplots(ax, figsize=(8.0, 2.8), ncols=2)
+    u = uploads.assign(t=_local_dates(uploads["start_ms"], tz).to_numpy()).sort_values("t")
+    for ok, colour, label in ((True, POINT_COLOR, "valid"), (False, "#c0392b", "rejected")):
+        g = u[u["valid"].fillna(False).astype(bool) == ok]
+        if len(g):
+            a1.step(g["t"], np.arange(1, len(g) + 1), where="post", color=colour, label=label)
+    a1.set(title="uploads (cumulative)", ylabel="uploads")
+    if len(u):
+        a1.legend(loc="upper left", fontsize=8)
+    sc = scores.assign(t=_local_dates(scores["t_ms"], tz).to_numpy()).sort_values("t")
+    if len(sc):
+        a2.step(sc["t"], sc["score"].cumsum(), where="post", color=PATH_COLOR)
+    a2.axhline(threshold, color="0.5", ls="--", lw=1, label=f"reward ({threshold:g})")
+    a2.set(title="awarded score (cumulative)", ylabel="score")
+    a2.legend(loc="upper left", fontsize=8)
+    t_all = pd.concat([u["t"], sc["t"]]) if len(sc) else u["t"]
+    for a in (a1, a2):               # few date ticks, concise labels: quick to draw
+        if len(t_all) and (t_all.max() - t_all.min()) < pd.Timedelta(days=1):
+            mid = t_all.min() + (t_all.max() - t_all.min()) / 2
+            a.set_xlim(mid - pd.Timedelta(hours=12), mid + pd.Timedelta(hours=12))
+        loc = mdates.AutoDateLocator(minticks=2, maxticks=4)
+        a.xaxis.set_major_locator(loc)
+        a.xaxis.set_major_formatter(mdates.ConciseDateFormatter(loc))
+    if getattr(fig, "_fpkit_own", False):
+        fig.subplots_adjust(left=0.08, right=0.98, bottom=0.16, top=0.86, wspace=0.28)
+    if title:
+        fig.suptitle(title)
+    return fig

@@ -26,7 +26,23 @@ REQUIRE_CHROMIUM = os.environ.get("FPKIT_REQUIRE_CHROMIUM") == "1"
 # and are laid out with a non-zero size.
 CHECK_HEAD = """<script>window.__errors=[];
 window.addEventListener('error',function(e){window.__errors.push(String(e.message||
-(e.target&&(e.target.src||e.target.href))||'error'));},true);</script>"""
+(e.target&&(e.target.src||e.target.href))||'error'));},true);
+var __ce=console.error;console.error=function(){window.__errors.push('console.error: '+
+Array.prototype.join.call(arguments,' '));__ce.apply(console,arguments);};</script>"""
+
+# Injected after the page: works the campaign map's filters as a user would and writes what
+# was drawn after each step into <body data-map>.
+MAP_PROBE = """<script>window.addEventListener('load',function(){
+var el=document.getElementById('campaign-map'),$=function(i){return document.getElementById(i);};
+function drawn(){return JSON.parse(el.getAttribute('data-drawn'));}
+function set(id,v){$(id).value=v;$(id).dispatchEvent(new Event('change'));}
+var r={all:drawn()};
+set('m-building',__B);r.building=drawn();
+set('m-floor',__F);r.floor=drawn();
+set('m-from','2019-10-01');set('m-to','2019-10-31');r.october=drawn();
+set('m-from','');set('m-to','');set('m-part',__P);r.participant=drawn();
+r.errors=window.__errors;r.canvas=el.querySelectorAll('canvas').length;
+document.body.setAttribute('data-map',JSON.stringify(r));});</script>"""
 CHECK_BODY = """<script>window.addEventListener('load',function(){
 var im=Array.prototype.slice.call(document.images);
 var shown=im.filter(function(i){var r=i.getBoundingClientRect();
@@ -54,10 +70,16 @@ def test_demo_report_has_every_section_figure_and_table(demo):
     # every figure is embedded (self-contained: no file or network reference)
     assert html.count('src="data:image/png;base64,') == len(r.figures)
     assert not re.search(r'src="(?!data:)', html)
-    # links: the page's own anchors, and every table's CSV beside it
-    files = set(re.findall(r'href="(?!#)([^"]*)"', html))
-    assert files == {f"tables/{p.name}" for p in r.tables.values()}
+    # links: the page's own anchors, every table's CSV and every participant's page
+    markup = re.sub(r"<script\b.*?</script>", "", html, flags=re.S)   # the page, not its code
+    files = set(re.findall(r'href="(?!#)([^"]*)"', markup))
+    pages = {f for f in files if f.startswith("participants/")}
+    assert files - pages == {f"tables/{p.name}" for p in r.tables.values()}
+    assert len(pages) == r.summary["participants"]
     assert all((r.index.parent / f).exists() for f in files)
+    one = (r.index.parent / sorted(pages)[0]).read_text()
+    assert "Rejected uploads" in one and 'src="data:image/png;base64,' in one
+    assert not re.search(r'src="(?!data:)', one)
     for title in ("Table 6.2", "Table 6.5", "Table 6.3", "Table 6.4", "Table 6.7", "Fig. 6.5",
                   "Fig. 6.6", "Fig. 6.7", "Fig. 6.8", "Fig. 6.9", "Fig. 6.10", "Heatmap"):
         assert title in html, title
@@ -176,6 +198,53 @@ def test_report_renders_in_headless_chromium(demo, tmp_path):
     assert res.returncode == 0 and shot.stat().st_size > 50_000
 
 
+@pytest.mark.skipif(CHROMIUM is None and not REQUIRE_CHROMIUM,
+                    reason="no chromium on this machine (.ci/run installs it)")
+def test_the_campaign_map_loads_and_its_filters_change_what_is_drawn(demo, tmp_path):
+    """In headless Chromium: no console error; every filter draws exactly the uploads and
+    fingerprints the report's data say it should; a chosen floor shows its heatmap."""
+    assert CHROMIUM is not None, "FPKIT_REQUIRE_CHROMIUM=1 but no chromium is installed"
+    page = demo.report.index.read_text()
+    m = re.search(r'<script type="application/json" id="map-data">(.*?)</script>', page, re.S)
+    assert m, "no campaign map in the report"
+    data = json.loads(m.group(1).replace("<\\/", "</"))
+    ups = data["uploads"]
+    b = max({u["b"] for u in ups}, key=lambda x: sum(u["b"] == x for u in ups))
+    f = max({u["f"] for u in ups if u["b"] == b and u["f"] is not None},
+            key=lambda x: sum(u["b"] == b and u["f"] == x for u in ups))
+    p = max({u["p"] for u in ups}, key=lambda x: sum(u["p"] == x for u in ups))
+    probe = demo.report.out / "map-check.html"
+    probe.write_text(page.replace("</head>", CHECK_HEAD + "</head>", 1).replace(
+        "</body>", MAP_PROBE.replace("__B", json.dumps(b)).replace("__F", json.dumps(str(f)))
+        .replace("__P", json.dumps(p)) + "</body>", 1))
+    try:
+        dom = _chromium(["--dump-dom"], probe)
+    finally:
+        probe.unlink()
+    got = re.search(r'data-map="([^"]*)"', dom.stdout)
+    assert got, "the map probe did not run: " + dom.stderr[-1500:]
+    r = json.loads(got.group(1).replace("&quot;", '"'))
+    assert r["errors"] == [] and r["canvas"] >= 1
+    G = data["fingerprints"]
+    oct_ = [u for u in ups if u["b"] == b and u["f"] == f and "2019-10-01" <= u["t"][:10]
+            <= "2019-10-31"]
+    assert r["all"]["uploads"] == len(ups) and r["all"]["fingerprints"] == len(G["x"])
+    assert r["building"]["uploads"] == sum(u["b"] == b for u in ups) < len(ups)
+    assert r["floor"]["uploads"] == sum(u["b"] == b and u["f"] == f for u in ups)
+    assert r["floor"]["cells"] == sum(len(h["x"]) for h in data["heat"]
+                                      if h["b"] == b and h["f"] == f) > 0
+    assert r["floor"]["fingerprints"] == sum(1 for i in range(len(G["x"]))
+                                             if G["b"][i] == b and G["f"][i] == f)
+    assert r["october"]["uploads"] == len(oct_) < r["floor"]["uploads"]
+    assert r["participant"]["uploads"] == sum(u["b"] == b and u["f"] == f and u["p"] == p
+                                              for u in ups)
+    shots = Path(os.environ.get("FPKIT_ARTIFACTS", tmp_path))
+    shots.mkdir(parents=True, exist_ok=True)
+    res = _chromium([f"--screenshot={shots / 'map.png'}", "--window-size=1280,1400"],
+                    demo.report.index)
+    assert res.returncode == 0
+
+
 def test_a_pseudonymized_report_names_no_participant(demo_dataset, tmp_path):
     """Every participant id becomes a stable salted pseudonym; the upload file names (which
     carry the ids) are left out; the scores and ranking are those of the plain report."""
@@ -195,3 +264,26 @@ def test_a_pseudonymized_report_names_no_participant(demo_dataset, tmp_path):
     assert pseudonym("s3cret", "a") == pseudonym("s3cret", "a") != pseudonym("other", "a")
     with pytest.raises(ReportError, match="non-empty salt"):
         build_report(ds, tmp_path / "p2", pseudonymize="")
+
+
+def test_new_since_counts_what_arrived_after_the_date(demo_dataset, tmp_path):
+    """Since before the first upload: everything is new and every reward newly earned; since
+    after the last: nothing; in between, the parts add up to the whole."""
+    ds = demo_dataset.ds
+    early = build_report(ds, tmp_path / "a", max_heatmaps=0, since="2019-01-01").summary
+    assert early["since"]["uploads"] == early["uploads"]
+    assert early["since"]["newly_rewarded"] == early["rewarded"]
+    assert early["since"]["new_participants"] == early["participants"]
+    late = build_report(ds, tmp_path / "b", max_heatmaps=0, since="2021-01-01").summary["since"]
+    assert late == {"uploads": 0, "rejected": 0, "new_participants": 0, "newly_rewarded": 0}
+    mid = build_report(ds, tmp_path / "c", max_heatmaps=0, since="2019-11-01")
+    val = read_table(ds, "validity").set_index("submission_id")
+    subs = read_table(ds, "submissions")
+    html = mid.index.read_text()
+    assert "New since 2019-11-01" in html and 0 < mid.summary["since"]["uploads"] < \
+        mid.summary["uploads"]
+    new = pd.read_csv(mid.tables["since_rejections"])
+    assert new["uploads"].sum() == mid.summary["since"]["rejected"] <= int(
+        (~val.loc[subs["submission_id"], "valid"]).sum())
+    with pytest.raises(ReportError, match="not a YYYY-MM-DD"):
+        build_report(ds, tmp_path / "d", since="Nov 1")

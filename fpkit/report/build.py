@@ -44,7 +44,7 @@ from fpkit.io import dataset as dsio
 from fpkit.io.config import CampaignConfig, dataset_config
 from fpkit.localize.evaluate import error_table, summarize
 from fpkit.outputs import check_output_dir, prepare_output_dir
-from fpkit.report.html import Page
+from fpkit.report.html import Page, esc
 from fpkit.scores import (
     awarded_leaderboard,
     leaderboard,
@@ -89,7 +89,7 @@ def _shown(path: Path) -> str:
 
 def _prepare_out(out: Path, overwrite: bool) -> None:
     prepare_output_dir(out, command="report", overwrite=overwrite, error=ReportError,
-                       clear=("index.html", "figures", "tables"))
+                       clear=("index.html", "figures", "tables", "participants"))
     (out / "figures").mkdir(parents=True, exist_ok=True)
     (out / "tables").mkdir(parents=True, exist_ok=True)
 
@@ -234,7 +234,8 @@ class _Writer:
         p = self.out / "tables" / f"{name}.csv"
         df.to_csv(p, index=index)
         self.tables[name] = p
-        self.page.file_link(f"tables/{name}.csv", f"{name}.csv ({len(df):,} rows)")
+        self.page.file_link(f"tables/{name}.csv",
+                            f"{name}.csv ({len(df):,} row{'' if len(df) == 1 else 's'})")
 
 
 def _section_summary(c: _Campaign, w: _Writer) -> dict:
@@ -380,6 +381,64 @@ def _section_behaviour(c: _Campaign, w: _Writer) -> None:
     p = save_fig("fig_6_5_registrations", F.registrations_figure(
         sel, participants if len(participants) else None, tz))
     page.figure(p, "Fig. 6.5: participants over time.", "registrations over time")
+    pages = _participant_pages(c, w)
+    if pages:
+        page.heading("Each participant's page")
+        page.text("Uploads over time, the rejected ones with their reasons, and the score "
+                  "history: " + str(len(pages)) + " pages in participants/.", "note")
+        page.raw('<p class="plinks">' + " ".join(
+            f'<a href="participants/{esc(f)}">{esc(pid)}</a>' for pid, f in pages) + "</p>")
+
+
+def _participant_pages(c: _Campaign, w: _Writer) -> list[tuple[str, str]]:
+    """``participants/<id>.html`` for every participant with an upload (self-contained,
+    like the report): their uploads over time, rejected uploads with the reasons, and the
+    awarded score history. Returns (participant, file name) pairs."""
+    import re
+    folder = w.out / "participants"
+    folder.mkdir(exist_ok=True)
+    val = c.val.set_index("submission_id")
+    aw = c.awarded
+    out, used = [], set()
+    for pid, g in c.sel.groupby("participant_id", sort=True):
+        name = re.sub(r"[^A-Za-z0-9._-]", "_", str(pid))[:60] or "participant"
+        while name in used:
+            name += "_"
+        used.add(name)
+        u = g.assign(valid=g["submission_id"].map(val["valid"]).fillna(False).astype(bool),
+                     reason=g["submission_id"].map(val["reason"]))
+        s = aw[aw["participant_id"] == pid] if len(aw) else aw
+        total = float(s["score"].sum()) if len(s) else 0.0
+        pg = Page(f"Participant {pid}", f"{c.config.campaign.name} · back to the "
+                  "campaign report: ../index.html")
+        pg.cards([("uploads", f"{len(u)}"), ("valid", f"{int(u['valid'].sum())}"),
+                  ("awarded score", f"{total:.1f}"),
+                  ("reward", "reached" if total >= c.threshold else
+                   f"{c.threshold - total:.1f} to go")])
+        png = folder / f"{name}.png"
+        F.save(F.participant_figure(u, s if len(s) else pd.DataFrame(
+            {"t_ms": [], "score": []}), c.tz, threshold=c.threshold), png)
+        pg.figure(png, "Uploads over time and the awarded score history.", "participant")
+        local = pd.to_datetime(u["start_ms"], unit="ms", utc=True).dt.tz_convert(c.tz)
+        table = pd.DataFrame({
+            "time": local.dt.strftime("%Y-%m-%d %H:%M").to_numpy(),
+            "building/floor": (u["building_id"].astype(str) + "/"
+                               + u["floor"].astype(str)).to_numpy(),
+            "mode": u["mode"].to_numpy(), "valid": u["valid"].map({True: "yes", False: "no"}),
+            "reason rejected": u["reason"].fillna("").to_numpy(),
+            "awarded score": u["submission_id"].map(
+                s.groupby("submission_id")["score"].sum() if len(s) else {}).round(2)
+            .to_numpy()}).sort_values("time")
+        rejected = table[table["valid"] == "no"]
+        pg.heading(f"Rejected uploads ({len(rejected)})")
+        if len(rejected):
+            pg.table(rejected, index=False)
+        pg.heading("Every upload")
+        pg.table(table, index=False, sortable=True, scroll=True)
+        (folder / f"{name}.html").write_text(pg.render(), encoding="utf-8")
+        png.unlink()                       # embedded in the page
+        out.append((str(pid), f"{name}.html"))
+    return out
 
 
 def _section_fingerprints(c: _Campaign, w: _Writer) -> None:
@@ -447,6 +506,61 @@ def _section_heatmaps(c: _Campaign, w: _Writer) -> None:
         page.text("No valid, located upload to draw a heatmap from.", "note")
 
 
+def _section_since(c: _Campaign, w: _Writer, since: str) -> dict:
+    """New since a date: uploads, rejections, new participants, rewards newly earned."""
+    page = w.page
+    page.section(f"New since {since}", "since")
+    t0 = pd.Timestamp(dt.date.fromisoformat(since)).tz_localize(c.tz)
+    t0_ms = t0.value // 1_000_000
+    new = c.sel[c.sel["start_ms"] >= t0_ms]
+    before = c.sel[c.sel["start_ms"] < t0_ms]
+    v = c.val[c.val["submission_id"].isin(set(new["submission_id"]))]
+    rejected = v[~v["valid"]]
+    newcomers = sorted(set(new["participant_id"].dropna()) - set(before["participant_id"]))
+    aw = c.awarded
+    t_col = "t_ms" if "t_ms" in aw else None
+    total = aw.groupby("participant_id")["score"].sum() if len(aw) else pd.Series(dtype=float)
+    old = (aw[aw[t_col] < t0_ms].groupby("participant_id")["score"].sum()
+           if t_col and len(aw) else pd.Series(dtype=float))
+    crossed = sorted(p for p, s in total.items()
+                     if s >= c.threshold and old.get(p, 0.0) < c.threshold)
+    out = {"uploads": len(new), "rejected": len(rejected), "new_participants": len(newcomers),
+           "newly_rewarded": len(crossed)}
+    rate = f" ({100 * len(rejected) / len(new):.1f}%)" if len(new) else ""
+    page.cards([("uploads since " + since, f"{len(new):,}"),
+                ("rejected", f"{len(rejected):,}{rate}"),
+                ("new participants", f"{len(newcomers):,}"),
+                (f"newly reaching {c.threshold:g} (awarded)", f"{len(crossed):,}")])
+    if len(rejected):
+        why = rejected["reason"].fillna("unknown").value_counts().rename_axis("reason") \
+            .rename("uploads").to_frame()
+        page.table(why)
+        w.table("since_rejections", why)
+    if crossed:
+        t = pd.DataFrame({"participant": crossed,
+                          "awarded total before": [round(old.get(p, 0.0), 1) for p in crossed],
+                          "awarded total now": [round(float(total[p]), 1) for p in crossed]})
+        page.table(t, index=False)
+        w.table("since_rewards", t, index=False)
+    return out
+
+
+def _section_map(c: _Campaign, w: _Writer) -> None:
+    """The interactive campaign map (:mod:`fpkit.report.campaign_map`)."""
+    from fpkit.report.campaign_map import map_data, map_html
+    page = w.page
+    page.section("Campaign map", "map")
+    data = map_data(c, c.tz)
+    if data is None:
+        page.text("No map: no building of this site is geo-referenced (an imported data set's "
+                  "planar site).", "note")
+        return
+    page.text("Buildings, uploads (blue: valid, red: rejected; a path as its labelled line; "
+              "hover for details), coverage (the valid uploads' fingerprints) and the score "
+              "heatmap of a chosen floor. Works offline; no map tiles.", "note")
+    page.raw(map_html(data))
+
+
 def _section_localization(c: _Campaign, w: _Writer) -> None:
     """Localization: Table 6.7 and the error CDF (with predictions)."""
     page, save_fig, save_table = w.page, w.fig, w.table
@@ -476,7 +590,7 @@ def build_report(dataset: str | os.PathLike, out: str | os.PathLike, *,
                  predictions: str | os.PathLike | None = None, max_heatmaps: int = 6,
                  overwrite: bool = False, progress: bool = False, engine=None,
                  workers: int | None = None, scheduler: str | None = None,
-                 pseudonymize: str | None = None) -> ReportResult:
+                 pseudonymize: str | None = None, since: str | None = None) -> ReportResult:
     """Write the campaign report of a processed dataset into ``out`` (see the module docstring).
 
     Parameters
@@ -497,6 +611,10 @@ def build_report(dataset: str | os.PathLike, out: str | os.PathLike, *,
         Heatmaps of at most this many floors (those with the most scored submissions).
     engine, workers, scheduler
         Where the per-floor scoring runs (:func:`fpkit.engine.open_engine`; default here).
+    since : str, optional
+        ``YYYY-MM-DD``: a section "New since" that date (campaign time zone): the uploads
+        since then, their rejection rate and reasons, new participants, and the rewards newly
+        earned (participants whose awarded total crossed the threshold since then).
     pseudonymize : str, optional
         A secret salt: every participant id in the report becomes ``p-`` and 10 hex digits
         of SHA-256(salt, id) (:func:`pseudonym`; the same salt gives the same ids in every
@@ -519,6 +637,11 @@ def build_report(dataset: str | os.PathLike, out: str | os.PathLike, *,
                 dt.date.fromisoformat(d)
             except ValueError:
                 raise ReportError(f"{d!r} is not a YYYY-MM-DD date") from None
+    if since is not None:
+        try:
+            dt.date.fromisoformat(since)
+        except ValueError:
+            raise ReportError(f"since {since!r} is not a YYYY-MM-DD date") from None
     first = start_date or config.campaign.start_date
     last = end_date or config.campaign.end_date
     if first and last and dt.date.fromisoformat(first) > dt.date.fromisoformat(last):
@@ -595,6 +718,9 @@ def build_report(dataset: str | os.PathLike, out: str | os.PathLike, *,
                   psum_awarded, labels)
     w = _Writer(out, page)
     c.summary = _section_summary(c, w)
+    if since is not None:
+        c.summary["since"] = _section_since(c, w, since)
+    _section_map(c, w)
     _section_tables(c, w)
     _section_scores(c, w)
     _section_behaviour(c, w)

@@ -111,6 +111,10 @@ class Page:
     def table(self, df: pd.DataFrame, **kw) -> None:
         self.parts.append(table_html(df, **kw))
 
+    def raw(self, html: str) -> None:
+        """An HTML fragment built elsewhere (its own escaping done)."""
+        self.parts.append(html)
+
     def file_link(self, href: str, label: str) -> None:
         """A link to a file beside the page (a table's CSV)."""
         self.parts.append(f'<p class="file"><a href="{esc(href)}">{esc(label)}</a></p>')

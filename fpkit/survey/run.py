@@ -174,12 +174,15 @@ def dataset_pilots(dataset: Path, bid: str, floor: int) -> tuple[np.ndarray, np.
     positions (n, 2), m, and their RSS matrix (n, APs), dBm (None when there are none)."""
     from fpkit.io import dataset as dsio
     from fpkit.processing import fingerprint_matrix
-    if dsio.read_table(dataset, "validity").empty:
-        raise SurveyError(f"{dataset}: not processed (no validity table), so none of its "
-                          f"fingerprints is known to be valid as a pilot; run fpkit process "
-                          f"first, or give the pilots with --pilot")
     fp = dsio.read_table(dataset, "fingerprints")
     if fp.empty:
+        # uploads ingested but never processed: none is known to be valid (an imported
+        # fingerprint set has fingerprints and no uploads)
+        if dsio.read_table(dataset, "validity").empty and \
+                not dsio.read_table(dataset, "submissions").empty:
+            raise SurveyError(f"{dataset}: not processed (no validity table), so none of its "
+                              f"fingerprints is known to be valid as a pilot; run fpkit process "
+                              f"first, or give the pilots with --pilot")
         return np.zeros((0, 2)), None
     fp = fp[(fp["building_id"].astype(str) == bid) & (fp["floor"] == floor) & fp["valid"]]
     fp = fp.dropna(subset=["x_m", "y_m"])
