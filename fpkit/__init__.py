@@ -31,7 +31,7 @@ Names (``help(fpkit.<name>)`` for each):
   ``random_walk``, ``dataset_pilots``, ``pilot_hyperparameters``, ``Hyper``, ``SurveyResult``;
 - simulation and the demo: ``simulate``, ``SimConfig``, ``run_demo``, ``demo_campaign`` (the
   bundled demo campaign's folder, in a checkout or an installed fpkit);
-- engines (where per-floor work runs; README "Scaling"): ``open_engine``, ``LocalEngine``,
+- engines (where per-floor work runs; docs/cli.md "Scaling"): ``open_engine``, ``LocalEngine``,
   ``DaskEngine``, and ``plan_floors`` (plan-survey for every floor);
 - errors: ``FpkitError`` (the base of every error fpkit raises on bad input) and its children;
 - subpackages: ``io``, ``importers``, ``processing``, ``localize``, ``gp``, ``scores``,

@@ -6,7 +6,7 @@ TEST``); ``--out`` names the output; ``--config FILE`` replaces the dataset's ca
 ``--seed`` makes random choices repeatable; ``-q/--quiet`` drops progress bars and log
 messages below warnings, ``-v/--verbose`` adds them. Each ``--help`` ends with an example.
 
-Exit statuses (:data:`EXIT_STATUSES`, the README's table): each means one thing.
+Exit statuses (:data:`EXIT_STATUSES`, the table in docs/cli.md): each means one thing.
 """
 
 from __future__ import annotations

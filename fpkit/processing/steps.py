@@ -14,7 +14,7 @@ no peak above ``min_prominence``.
 
 ``benchmarks/steps.py`` measures the count error and the timing of the detected events against
 the Oxford step-counter validation set's ground truth, at the recordings' own rate and
-resampled down to 15 Hz (the README quotes the figures).
+resampled down to 15 Hz (docs/cli.md quotes the figures).
 """
 
 from __future__ import annotations
