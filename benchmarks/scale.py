@@ -351,4 +351,5 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    from _results import run
+    run("scale", main)

@@ -171,4 +171,5 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    from _results import run
+    run("steps", main)

@@ -62,6 +62,7 @@ def main() -> None:
         r = process(ds, progress=False)
         t2 = time.perf_counter()
         subs = read_table(ds, "submissions")
+        fps = r.fingerprints          # read while the dataset exists (the result reads lazily)
     print(f"ingest {t1 - t0:.1f} s, process {t2 - t1:.1f} s ({len(subs)} submissions)\n")
     d = r.validity.merge(subs[["submission_id", "start_ms", "end_ms", "n_scans"]],
                          on="submission_id")
@@ -72,7 +73,7 @@ def main() -> None:
            "window, server-accepted": d[window & d.server_flag.isna()]}
 
     print("## Table 6.2: fingerprint characteristics\n")
-    rows = {k: table_62(v, r.validity, r.fingerprints) for k, v in sel.items()}
+    rows = {k: table_62(v, r.validity, fps) for k, v in sel.items()}
     keys = list(next(iter(rows.values())))
     print("| | " + " | ".join(sel) + " | thesis |")
     print("|---|" + "---|" * (len(sel) + 1))
@@ -115,4 +116,5 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    from _results import run
+    run("validity", main)
