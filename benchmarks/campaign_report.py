@@ -93,7 +93,8 @@ def main() -> None:
     t1 = time.perf_counter()
     r = process(ds, config=cfg, progress=False)
     t2 = time.perf_counter()
-    rep = build_report(ds, ROOT / "benchmarks" / "out" / "mdcc-report", config=cfg)
+    rep = build_report(ds, ROOT / "benchmarks" / "out" / "mdcc-report", config=cfg,
+                       overwrite=True)          # its own output folder, rewritten each run
     t3 = time.perf_counter()
     print(f"ingest {t1 - t0:.1f} s, process {t2 - t1:.1f} s, report {t3 - t2:.1f} s "
           f"({len(rep.figures)} figures, {len(rep.tables)} tables): {rep.index}\n")
