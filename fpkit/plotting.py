@@ -462,7 +462,7 @@ def participant_figure(uploads: pd.DataFrame, scores: pd.DataFrame, tz: str, *,
         if len(t_all) and (t_all.max() - t_all.min()) < pd.Timedelta(days=1):
             mid = t_all.min() + (t_all.max() - t_all.min()) / 2
             a.set_xlim(mid - pd.Timedelta(hours=12), mid + pd.Timedelta(hours=12))
-        loc = mdates.AutoDateLocator(minticks=2, maxticks=4)
+        loc = mdates.AutoDateLocator(minticks=3)
         a.xaxis.set_major_locator(loc)
         a.xaxis.set_major_formatter(mdates.ConciseDateFormatter(loc))
     if getattr(fig, "_fpkit_own", False):

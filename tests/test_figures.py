@@ -34,3 +34,20 @@ def test_a_long_title_stays_on_the_figure_and_the_axes_start_at_zero():
         labels = [t.get_text() for t in axis.get_ticklabels() if t.get_text()]
         values = [float(v.replace("\u2212", "-")) for v in labels]
         assert min(values) == 0 and all(v >= 0 for v in values), labels
+
+
+def test_a_participant_figure_draws_any_time_span_without_a_warning():
+    import warnings
+
+    import pandas as pd
+    for span_h in (0.0, 0.5, 23, 25, 49, 400, 3000, 9000):
+        for k in (1, 2, 20):
+            t = 1.57e12 + np.linspace(0, span_h * 3.6e6, k)
+            up = pd.DataFrame({"start_ms": t, "valid": [i % 2 == 0 for i in range(k)]})
+            sc = pd.DataFrame({"t_ms": t + 1000, "score": np.ones(k)})
+            with warnings.catch_warnings():
+                warnings.simplefilter("error")
+                fig = plotting.participant_figure(up, sc, "America/Toronto")
+                fig.canvas.draw()
+            import matplotlib.pyplot as plt
+            plt.close(fig)
