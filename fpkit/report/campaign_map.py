@@ -1,12 +1,13 @@
 """The report's interactive campaign map: one HTML fragment, self-contained and offline.
 
 Drawn with Leaflet 1.9.4 (BSD-2-Clause, ``vendor/leaflet/``, 148 KB, inlined: no tile server,
-no CDN, so the page works from a USB stick; the small vector-only library was chosen over
-plotly (4.6 MB inline) and bokeh (about 1 MB)). Layers: the buildings' outlines; the uploads
-(a point upload at its label, a path upload as its labelled polyline; valid in blue, rejected
-in red, hover for participant, time, mode, verdict and score); the coverage (the valid
-uploads' fingerprints); the score heatmap (posterior standard deviation of the radio field on
-the scoring grid given every scored upload, drawn for one chosen building and floor).
+no CDN, so the page works from a USB stick; the small vector-only map library was preferred to
+plotting libraries whose offline bundles run to megabytes). Layers: the buildings' outlines;
+the uploads (a point upload at its label, a path upload as its labelled polyline; valid in
+blue, rejected in red, hover for participant, time, mode, verdict and score); the coverage
+(the valid uploads' fingerprints); the score heatmap (posterior standard deviation of the
+radio field on the scoring grid given every scored upload, drawn for one chosen building and
+floor).
 Filters: date range, building, floor, participant. The map container's ``data-drawn``
 attribute holds what is drawn (``{"uploads": n, "fingerprints": m, "cells": k}``).
 
