@@ -63,6 +63,19 @@ def _long(rss: np.ndarray, fp_ids: np.ndarray, names: list[str]) -> pd.DataFrame
                          "rss_dbm": rss[r, c].astype(np.float32), "n_heard": np.int32(1)})
 
 
+def _fingerprints(ids: np.ndarray, long: pd.DataFrame, *, participant, building, floor, x, y,
+                  t_ms, device) -> pd.DataFrame:
+    """The ``fingerprints`` rows of an imported set: one valid point fingerprint per id, its
+    own submission, of one scan, ``n_aps`` counted from its readings ``long``."""
+    heard = long.groupby("fp_id").size()
+    return pd.DataFrame({
+        "fp_id": ids, "submission_id": ids, "participant_id": participant,
+        "building_id": building, "floor": floor, "x_m": x, "y_m": y, "t_ms": t_ms,
+        "mode": "point", "device_model": device, "valid": True,
+        "n_aps": pd.Series(ids).map(heard).fillna(0).astype(np.int32).values,
+        "n_scans": np.int32(1), "label_method": "dataset"})
+
+
 def read_ujiindoorloc(path: str | os.PathLike) -> tuple[pd.DataFrame, pd.DataFrame]:
     """``(fingerprints, fingerprint_rss)`` frames of a UJIIndoorLoc CSV (module docstring)."""
     path = Path(path)
@@ -82,16 +95,12 @@ def read_ujiindoorloc(path: str | os.PathLike) -> tuple[pd.DataFrame, pd.DataFra
     ids = np.array([f"{stem}-{i}" for i in range(len(df))], dtype=object)
     rss = df[waps].to_numpy(float)
     long = _long(rss, ids, [w.lower() for w in waps])
-    heard = long.groupby("fp_id").size()
-    fp = pd.DataFrame({
-        "fp_id": ids, "submission_id": ids,
-        "participant_id": "user" + df["USERID"].astype(int).astype(str),
-        "building_id": df["BUILDINGID"].astype(int).astype(str),
-        "floor": df["FLOOR"].astype(np.int32), "x_m": df["LONGITUDE"].astype(float),
-        "y_m": df["LATITUDE"].astype(float), "t_ms": df["TIMESTAMP"].astype(float) * 1000,
-        "mode": "point", "device_model": "phone" + df["PHONEID"].astype(int).astype(str),
-        "valid": True, "n_aps": pd.Series(ids).map(heard).fillna(0).astype(np.int32).values,
-        "n_scans": np.int32(1), "label_method": "dataset"})
+    fp = _fingerprints(
+        ids, long, participant="user" + df["USERID"].astype(int).astype(str),
+        building=df["BUILDINGID"].astype(int).astype(str), floor=df["FLOOR"].astype(np.int32),
+        x=df["LONGITUDE"].astype(float), y=df["LATITUDE"].astype(float),
+        t_ms=df["TIMESTAMP"].astype(float) * 1000,
+        device="phone" + df["PHONEID"].astype(int).astype(str))
     return fp, long
 
 
@@ -158,23 +167,20 @@ def read_wide(path: str | os.PathLike, cols: WideColumns = WideColumns()
         raise FingerprintFormatError(f"{path}: two access-point columns are both {dup!r} in "
                                      "lower case")
     long = _long(rss, ids, names)
-    n_heard = long.groupby("fp_id").size()
     floor = (pd.to_numeric(df[cols.floor], errors="coerce") if cols.floor is not None
              else pd.Series(np.zeros(len(df))))
     if floor.isna().any() or (floor != floor.round()).any():
         i = int(np.flatnonzero((floor.isna() | (floor != floor.round())).to_numpy())[0])
         raise FingerprintFormatError(f"{path}: data row {i + 1}: floor "
                                      f"{str(df[cols.floor].iloc[i])!r} is not a whole number")
-    fp = pd.DataFrame({
-        "fp_id": ids, "submission_id": ids, "participant_id": stem,
-        "building_id": (df[cols.building].astype(str) if cols.building is not None
-                        else pd.Series(["site"] * len(df))).to_numpy(object),
-        "floor": floor.astype(np.int32).to_numpy(), "x_m": df[cols.x].astype(float).to_numpy(),
-        "y_m": df[cols.y].astype(float).to_numpy(), "t_ms": np.nan, "mode": "point",
-        "device_model": (df[cols.device].astype(str).to_numpy(object) if cols.device is not None
-                         else None),
-        "valid": True, "n_aps": pd.Series(ids).map(n_heard).fillna(0).astype(np.int32).values,
-        "n_scans": np.int32(1), "label_method": "dataset"})
+    fp = _fingerprints(
+        ids, long, participant=stem,
+        building=(df[cols.building].astype(str) if cols.building is not None
+                  else pd.Series(["site"] * len(df))).to_numpy(object),
+        floor=floor.astype(np.int32).to_numpy(), x=df[cols.x].astype(float).to_numpy(),
+        y=df[cols.y].astype(float).to_numpy(), t_ms=np.nan,
+        device=(df[cols.device].astype(str).to_numpy(object) if cols.device is not None
+                else None))
     return fp, long
 
 
@@ -207,13 +213,9 @@ def read_uji_longterm(path: str | os.PathLike) -> tuple[pd.DataFrame, pd.DataFra
     long = _long(rss, ids, [f"wap{j + 1:03d}" for j in range(rss.shape[1])])
     t_ms = (pd.to_datetime(pd.Series(tms), format="%Y%m%d%H%M%S%f", errors="coerce", utc=True)
             - pd.Timestamp(0, tz="UTC")) / pd.Timedelta(milliseconds=1)
-    heard = long.groupby("fp_id").size()
-    fp = pd.DataFrame({
-        "fp_id": ids, "submission_id": ids, "participant_id": f"{month}-{set_name}",
-        "building_id": "library", "floor": crd[:, 2].astype(np.int32), "x_m": crd[:, 0],
-        "y_m": crd[:, 1], "t_ms": t_ms.to_numpy(), "mode": "point", "device_model": device,
-        "valid": True, "n_aps": pd.Series(ids).map(heard).fillna(0).astype(np.int32).values,
-        "n_scans": np.int32(1), "label_method": "dataset"})
+    fp = _fingerprints(ids, long, participant=f"{month}-{set_name}", building="library",
+                       floor=crd[:, 2].astype(np.int32), x=crd[:, 0], y=crd[:, 1],
+                       t_ms=t_ms.to_numpy(), device=device)
     return fp, long
 
 

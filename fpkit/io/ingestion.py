@@ -117,13 +117,14 @@ class IngestReport:
         return "\n".join(lines)
 
 
-def _load_side_files(path: Path, site, participants, config):
-    """Read the optional inputs and check them against what the dataset already holds."""
+def _load_side_files(path: Path, site, participants, config, new_site, new_cfg):
+    """Check the optional inputs (``new_site``, ``new_cfg``: the ``site`` and ``config``
+    files as read) against what the dataset already holds, and read the participants."""
     files: dict[str, bytes] = {}
     # campaign configuration
     existing_cfg = path / "campaign.toml"
     if config is not None:
-        cfg = read_campaign_toml(config)
+        cfg = new_cfg
         text = Path(config).read_bytes()
         if existing_cfg.exists() and existing_cfg.read_bytes() != text:
             old = parse_campaign_toml(existing_cfg.read_text(), str(existing_cfg))
@@ -142,7 +143,6 @@ def _load_side_files(path: Path, site, participants, config):
     # site
     old_site = siteio.load_dataset_site(path)
     if site is not None:
-        new_site = siteio.read_site(site)
         merged = siteio.merge_sites(old_site, new_site, os.fspath(site))
         if merged != old_site:
             files["site.geojson"] = siteio.dumps(merged)
@@ -246,17 +246,15 @@ def ingest(sources: list[str | os.PathLike], out: str | os.PathLike, *,
             f" (names ending in .pbf, .pbf.err, .pbs or .pbs.gz"
             + (f"; {len(skipped)} other files skipped, e.g. {skipped[0]}" if skipped else "")
             + "); nothing written")
-    try:   # the side files checked before the dataset is touched: a bad one leaves nothing
-        if site is not None:
-            siteio.read_site(site)
-        if config is not None:
-            read_campaign_toml(config)
+    try:   # the side files read before the dataset is touched: a bad one leaves nothing
+        new_site = siteio.read_site(site) if site is not None else None
+        new_cfg = read_campaign_toml(config) if config is not None else None
     except (siteio.SiteError, ConfigError, FileNotFoundError) as e:
         raise IngestError(str(e)) from None
     with contextlib.ExitStack() as stack:
         try:
             txn = stack.enter_context(dsio.transaction(out, wait=wait, create=True))
-            side = _load_side_files(txn.path, site, participants, config)
+            side = _load_side_files(txn.path, site, participants, config, new_site, new_cfg)
         except dsio.DatasetBusy:
             raise
         except (dsio.DatasetError, siteio.SiteError, ConfigError, FileNotFoundError) as e:

@@ -590,7 +590,7 @@ class GPLocalizer(BaseEstimator):
                 parts.append((key, idx[ok], np.where(heard[ok], obs[ok], self.unheard_dbm),
                               heard[ok]))
         if self.calibrate and self.calibration == "device":
-            a_dev, b_dev = self._device_transforms(test, parts, chunk_cells)
+            a_dev, b_dev = self._device_transforms(test, parts)
         w = float(self.wknn_weight)
         xw = None
         if w > 0:
@@ -973,7 +973,7 @@ class GPLocalizer(BaseEstimator):
                                          self._cell_bins(fm), keep=g.startswith("device:")))
         return units
 
-    def _device_transforms(self, test: FingerprintSet, parts, chunk_cells):
+    def _device_transforms(self, test: FingerprintSet, parts):
         """One (a, b) per device model (fingerprints without one: each its own) by EM over
         the reference points (:func:`~fpkit.localize.calibration.fit_device_transform`):
         from the best cell of a coarse grid (:meth:`_transform_starts`), ``device_iters``

@@ -517,11 +517,9 @@ def _section_since(c: _Campaign, w: _Writer, since: str) -> dict:
     v = c.val[c.val["submission_id"].isin(set(new["submission_id"]))]
     rejected = v[~v["valid"]]
     newcomers = sorted(set(new["participant_id"].dropna()) - set(before["participant_id"]))
-    aw = c.awarded
-    t_col = "t_ms" if "t_ms" in aw else None
-    total = aw.groupby("participant_id")["score"].sum() if len(aw) else pd.Series(dtype=float)
-    old = (aw[aw[t_col] < t0_ms].groupby("participant_id")["score"].sum()
-           if t_col and len(aw) else pd.Series(dtype=float))
+    aw = c.awarded                          # its t_ms: when each upload arrived
+    total = aw.groupby("participant_id")["score"].sum()
+    old = aw[aw["t_ms"] < t0_ms].groupby("participant_id")["score"].sum()
     crossed = sorted(p for p, s in total.items()
                      if s >= c.threshold and old.get(p, 0.0) < c.threshold)
     out = {"uploads": len(new), "rejected": len(rejected), "new_participants": len(newcomers),
