@@ -9,12 +9,12 @@ uploads: participant ``test`` and building ``0``), processes it, writes the repo
 1. who and what the window covers, and what it leaves out;
 2. Table 6.2 (all covered uploads, the server-accepted ones, fpkit-valid ones) beside the thesis;
 3. Table 6.5 (covered uploads, and the server-accepted ones) beside the thesis;
-4. Table 6.3 with three scorings beside the thesis: (a) ``awarded``, the report's lead
-   (``fpkit.scores.VARIANTS``): every located upload in arrival order, at its labels and the
-   steps of its collection window, as the campaign's server scored it before any validity
-   check; (b) ``valid``: (6.1.1) over fpkit-valid uploads only, in collection order;
-   (c) ``scans``: every upload the server accepted, a path's S its scan (fingerprint)
-   positions instead of its step events.
+4. Table 6.3 with the three scorings (``fpkit.scores.VARIANTS``) beside the thesis:
+   ``awarded`` (the default everywhere: every located upload in arrival order, a point at its
+   label, a path at its scan positions), ``awarded-steps`` (a path at its step events) and
+   ``valid`` (fpkit-valid uploads only, in collection order);
+5. every row of Tables 6.2-6.5 beside the thesis with its cause
+   (:func:`fpkit.report.thesis.thesis_gaps`, the report's "Beside the thesis" section).
 
 Usage: ``python benchmarks/campaign_report.py [--keep DIR]`` (DIR: keep the dataset there).
 """
@@ -44,8 +44,10 @@ from fpkit.buildings import load_buildings  # noqa: E402
 from fpkit.io import ingest, read_table  # noqa: E402
 from fpkit.io.config import read_campaign_toml  # noqa: E402
 from fpkit.processing import process  # noqa: E402
+from fpkit.processing.labels import label_xy  # noqa: E402
 from fpkit.report import build_report  # noqa: E402
-from fpkit.scores import score_submissions, survey_locations  # noqa: E402
+from fpkit.report.thesis import thesis_gaps  # noqa: E402
+from fpkit.scores import score_uploads  # noqa: E402
 
 SHARED = Path(os.environ.get("FPKIT_SHARED_DATA", ROOT.parent / "shared" / "data"))
 THESIS_62 = {"scans": "4856", "fingerprints": "1404", "scan time (h)": "13.16",
@@ -134,14 +136,18 @@ def main() -> None:
 
     print("\n## Table 6.3 (participants by score)\n")
     buildings = load_buildings(ds)
-    both = pd.read_csv(rep.tables["scores"])
-    sc_valid, awarded = both[both.variant == "valid"], both[both.variant == "awarded"]
-    scan_locs = survey_locations(v, r.steps, fp, "scans")
-    scans = score_submissions(acc, scan_locs, buildings, cfg.scoring).scores
+    labels = label_xy(sel, buildings, read_table(ds, "waypoints"))
     variants = {}
-    for name, sc in (("awarded", awarded), ("valid", sc_valid), ("scans", scans)):
+    for name in ("awarded", "awarded-steps", "valid"):
+        sc = score_uploads(name, sel, validity=v, steps=r.steps, fingerprints=fp,
+                           labels=labels, buildings=buildings, params=cfg.scoring).scores
         psum, _ = participant_summary(sel, sc, None, tz=cfg.campaign.timezone)
         variants[name] = (score_group_table(psum), psum, sc)
+    report_scores = pd.read_csv(rep.tables["scores"])
+    same = report_scores[report_scores.variant == "awarded"].groupby("participant_id")[
+        "score"].sum().sub(variants["awarded"][2].groupby("participant_id")["score"].sum())
+    print(f"(the report's awarded totals equal these: largest difference "
+          f"{same.abs().max():.2e} over {len(same)} participants)\n")
     t = variants["valid"][0]
     for g in t.columns:
         print(f"### {g}\n")
@@ -159,6 +165,12 @@ def main() -> None:
               f"of a path {med.get('path', float('nan')):.2f}, of a point "
               f"{med.get('point', float('nan')):.2f}, per submission "
               f"{sc.score.mean():.2f} (mean)")
+
+    print("\n## Every row beside the thesis, with its cause\n")
+    gaps = thesis_gaps(sel, v, fp, labels, buildings,
+                       groups=variants["awarded"][0], scores=variants["awarded"][2],
+                       registered=False, recruitment=False)
+    print(md_table(list(gaps.columns), gaps.astype(str).values.tolist()))
     tmp.cleanup()
 
 

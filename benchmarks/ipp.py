@@ -25,7 +25,7 @@ samples, kernel matrices and two posterior covariances from scratch, via
 ``fpkit.gp.mutual_information``) on a random sample of them, timed in the same run.
 
 Budget sweeps (``sweep``): exact and GA over Area One's 30:50:5 in one call against five
-independent runs; then the thesis's 20 cases of Sec. 4.3.6 (Area One 30-50 m, Area Two
+independent runs; then the thesis's 20 cases of Sec. 4.3.5 (Area One 30-50 m, Area Two
 100-140 m, each as a tour and to another end), every budget of a case in one sweep, against
 greedy, greedy-plus and RG, counting the cases where a sweep's walk is the best of all.
 
@@ -34,8 +34,9 @@ Area One, surveyed in the simulator's radio field (``fpkit.survey.evaluate.Surve
 fields), the GP localizer fitted on pilots + walk, mean error at 200 test points; and the rank
 correlation of a walk's gain with its error.
 
-Several walkers (Sec. 5.2) on Area One: SEQ-ALLOC-GA against the joint GA with budgets that
-differ, in either order (mean of 3 seeds; walker i starts at depot i mod 2).
+Several walkers (Sec. 5.2) on Area One in the thesis's Sec. 5.4 settings (depots at vertex 7,
+or 7 and 19; budgets 15-30 m, equal and unequal): SEQ-ALLOC-GA as the thesis ran it against
+fpkit's joint GA (mean of 3 seeds; walker i starts at depot i mod the depots).
 
 Usage: ``python benchmarks/ipp.py [--parts one,two,real,sweep,localization,walkers]
 [--exact-limit S]``.
@@ -209,40 +210,51 @@ def run_instance(name: str, g: FloorGraph, pilots: np.ndarray, kernel: dict, bud
     return rows
 
 
+def _walkers_row(g, pilots, starts, budgets, depots, seeds) -> dict:
+    res = {}
+    for method in ("seq-ga", "joint-ga"):
+        vals, secs = [], []
+        for sd in seeds:
+            u = PathUtility(g, pilot_xy=pilots, **KERNEL)
+            t = time.perf_counter()
+            p = plan_walkers(g, u, starts, list(budgets), depots, method=method, seed=sd)
+            secs.append(time.perf_counter() - t)
+            vals.append(p.gain_nats)
+        res[method] = (np.mean(vals), np.mean(secs))
+    return res
+
+
 def run_walkers(seeds=(0, 1, 2)) -> None:
-    """Several surveyors on Area One (Sec. 5.2): depots at two opposite corners, budgets that
-    differ, given in either order; SEQ-ALLOC-GA (plans walkers in the given order) against the
-    joint GA (the same seeds)."""
+    """Several surveyors on Area One in the settings of the thesis's Sec. 5.4 (2.5 m edges,
+    budgets 15-30 m; charging stations, here depots, at vertex 7, or 7 and 19; every walker
+    starts at a depot): SEQ-ALLOC-GA as the thesis ran it (``seq-ga``: its GA, population 100,
+    50 generations, walkers in the given order) against fpkit's joint GA (orders tried, then
+    each walker re-planned given the others), the same seeds. The thesis's RL planners
+    (IQL-DIFFREWARDS, SEQ-ROLLOUT-DQN) are not in fpkit; its Figs. 5.5-5.8 show them level with
+    SEQ-ALLOC-GA on equal budgets and above it on unequal ones, which is where the joint GA's
+    margin over SEQ-ALLOC-GA is measured here."""
     g, pilots = area_one()
-    depots = [0, g.n - 1]
-    print("\n## Several walkers, Area One, depots at vertices 0 and 26 (opposite corners)\n")
-    print("| budgets in the given order (m) | SEQ-ALLOC-GA | joint GA | joint vs SEQ-ALLOC-GA |")
-    print("|---|---|---|---|")
-    params = GAParams(population=100, generations=50)
-    for budgets in ((10, 40), (40, 10), (10, 20, 40), (40, 20, 10), (20, 20, 20)):
-        starts = [depots[i % 2] for i in range(len(budgets))]
-        res = {}
-        for method in ("seq-ga", "joint-ga"):
-            vals, secs = [], []
-            for sd in seeds:
-                u = PathUtility(g, pilot_xy=pilots, **KERNEL)
-                t = time.perf_counter()
-                p = plan_walkers(g, u, starts, list(budgets), depots, method=method,
-                                 params=params, seed=sd)
-                secs.append(time.perf_counter() - t)
-                vals.append(p.gain_nats)
-            res[method] = (np.mean(vals), np.mean(secs))
+    print("\n## Several walkers, Area One, the thesis's Sec. 5.4 settings\n")
+    print("| walkers' budgets, in the given order (m) | depots | SEQ-ALLOC-GA (thesis's) "
+          "| joint GA (fpkit) | joint vs SEQ-ALLOC-GA |")
+    print("|---|---|---|---|---|")
+    cases = [((20, 20), (7,)), ((30, 30), (7,)), ((20, 20), (7, 19)),
+             ((30, 15, 15), (7,)), ((30, 15, 25), (7,)), ((30, 25, 15), (7, 19)),
+             ((15, 30, 20), (7, 19))]
+    for budgets, depots in cases:
+        starts = [depots[i % len(depots)] for i in range(len(budgets))]
+        res = _walkers_row(g, pilots, starts, budgets, list(depots), seeds)
         gain = 100 * (res["joint-ga"][0] / res["seq-ga"][0] - 1)
-        print(f"| {', '.join(map(str, budgets))} | {res['seq-ga'][0]:.4f} "
-              f"({res['seq-ga'][1]:.1f} s)"
-              f" | {res['joint-ga'][0]:.4f} ({res['joint-ga'][1]:.1f} s) | {gain:+.2f}% |",
+        print(f"| {', '.join(map(str, budgets))} | {', '.join(map(str, depots))} | "
+              f"{res['seq-ga'][0]:.4f} ({res['seq-ga'][1]:.1f} s) | "
+              f"{res['joint-ga'][0]:.4f} ({res['joint-ga'][1]:.1f} s) | {gain:+.2f}% |",
               flush=True)
 
 
 def run_sweeps(exact_limit: float) -> None:
     """Every budget in one call (issue 17; the need thesis Ch. 4's RL planners answer): the
     exact and GA sweeps against independent runs on Area One, then the thesis's 20 cases
-    (Sec. 4.3.6: Area One 30-50 m and Area Two 100-140 m, each as a tour and with another
+    (Sec. 4.3.5: Area One 30-50 m and Area Two 100-140 m, each as a tour and with another
     end), sweep against the other planners."""
     g1, p1 = area_one()
     budgets1 = [30.0, 35.0, 40.0, 45.0, 50.0]
@@ -271,7 +283,7 @@ def run_sweeps(exact_limit: float) -> None:
     cases = [("Area One", g1, p1, 0, 0, budgets1), ("Area One", g1, p1, 0, g1.n - 1, budgets1),
              ("Area Two", g2, p2, 0, 0, [100.0, 110.0, 120.0, 130.0, 140.0]),
              ("Area Two", g2, p2, 0, g2.n - 1, [100.0, 110.0, 120.0, 130.0, 140.0])]
-    print("\n## The thesis's 20 cases (Sec. 4.3.6), every budget of a case in one sweep\n")
+    print("\n## The thesis's 20 cases (Sec. 4.3.5), every budget of a case in one sweep\n")
     print("Non-tour ends: Area One the opposite corner (vertex 26), Area Two the stem's end "
           "(vertex 60). Exact sweep: each budget stopped after "
           f"{exact_limit:g} s (Area One) / 60 s (Area Two), started from the smaller budgets' "

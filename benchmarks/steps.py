@@ -5,10 +5,10 @@
    device, at the recordings' own rate (~100 Hz) and resampled to 100, 50, 25, 19 and 15 Hz
    (jittered sample times, 3 seeds), beside the authors' published algorithm and the phone's
    hardware counter; mean absolute percentage error (MAPE) overall and per phone position.
-2. Short bouts (the movement test of point collections, thesis Sec. 6.3: 3 steps make a
+2. Short bouts (the movement test of point collections, thesis Sec. 6.4.1: 3 step events make a
    point collection non-stationary): k = 3, 4, 5 consecutive true steps cut from each
    recording, with the recording's own standing segment (before its first step, or after its
-   last) before and after; recall of :func:`~fpkit.processing.steps.short_bout_steps` >= 3,
+   last) before and after; recall of :func:`~fpkit.processing.steps.step_events` >= 3,
    and its false alarms on the standing segments alone, at the own rate and at 15 Hz.
 3. The real campaign's path uploads (``../shared/data/mdcc``): the detected count during each
    collection against the phone's own step-detector events.
@@ -31,7 +31,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from fpkit.importers.oxford import read_validation_set  # noqa: E402
-from fpkit.processing.steps import detect_steps, short_bout_steps  # noqa: E402
+from fpkit.processing.steps import detect_steps, step_events  # noqa: E402
 
 SHARED = Path(os.environ.get("FPKIT_SHARED_DATA", ROOT.parent / "shared" / "data"))
 RATES = (None, 100, 50, 25, 19, 15)
@@ -79,7 +79,7 @@ def short_bouts(recs) -> None:
     for rate in (None, 15):
         res: dict = {}
         for kind, k, t, a in _bout_cases(recs, rate):
-            res.setdefault((kind, k), []).append(short_bout_steps(t, *a.T) >= 3)
+            res.setdefault((kind, k), []).append(step_events(t, *a.T) >= 3)
         cell = {key: f"{np.mean(v):.2f} ({int(np.sum(v))} of {len(v)})" for key, v in res.items()}
         print(f"| {'own (~100) Hz' if rate is None else f'{rate} Hz'} | {cell[('bout', 3)]} | "
               f"{cell[('bout', 4)]} | {cell[('bout', 5)]} | {cell[('standing', 0)]} |")

@@ -23,9 +23,10 @@ Names (``help(fpkit.<name>)`` for each):
 - localization: ``GPLocalizer``, ``WKNNLocalizer``, ``FloorClassifier``, ``load_training``,
   ``read_test``, ``error_table``, ``format_error_table``, ``localize_file`` (what
   ``fpkit localize`` runs);
-- analytics and reports: ``score`` (= ``score_dataset``), ``leaderboard``,
-  ``participant_summary``, ``select_uploads``, ``score_group_table``, ``recruitment_table``,
-  ``survey_locations``, ``table_6_2``, ``build_report``, ``plotting`` (every figure);
+- analytics and reports: ``score`` (= ``score_dataset``; awarded, over the campaign window),
+  ``leaderboard``, ``reward_table``, ``participant_summary``, ``select_uploads``,
+  ``score_group_table``, ``recruitment_table``, ``survey_locations``, ``table_6_2``,
+  ``build_report``, ``plotting`` (every figure);
 - survey planning: ``plan``, ``plan_budgets``, ``SurveyField``, ``plan_survey``,
   ``SurveyProblem``, ``PathUtility``, ``FloorGraph``, ``grid_graph``, ``walk_samples``,
   ``random_walk``, ``dataset_pilots``, ``pilot_hyperparameters``, ``Hyper``, ``SurveyResult``;
@@ -106,6 +107,7 @@ _LAZY: dict[str, tuple[str, str | None]] = {
     "score_dataset": ("fpkit.scores", "score_dataset"),
     "score_submissions": ("fpkit.scores", "score_submissions"),
     "leaderboard": ("fpkit.scores", "leaderboard"),
+    "reward_table": ("fpkit.scores", "reward_table"),
     "participant_summary": ("fpkit.analytics", "participant_summary"),
     "table_6_2": ("fpkit.analytics", "table_6_2"),
     "select_uploads": ("fpkit.analytics", "select_uploads"),

@@ -40,6 +40,22 @@ EXCLUSION_REASONS = ("test participant", "test building", "before the campaign w
                      "after the campaign window")
 
 
+def window_text(info: CampaignInfo, start_date: str | None = None,
+                end_date: str | None = None) -> str:
+    """The analysis window of :func:`select_uploads` in words: its dates (``start_date`` /
+    ``end_date`` over ``info``'s) in the campaign's time zone, and the test uploads it leaves
+    out."""
+    a = start_date or info.start_date
+    b = end_date or info.end_date
+    when = "all dates" if not a and not b else \
+        f"{a or 'the first upload'} to {b or 'the last upload'} ({info.timezone})"
+    tests = [f"participants {', '.join(info.test_participants)}" if info.test_participants
+             else "", f"buildings {', '.join(info.test_buildings)}" if info.test_buildings
+             else ""]
+    tests = [t for t in tests if t]
+    return when + (f", test uploads ({'; '.join(tests)}) left out" if tests else "")
+
+
 def select_uploads(subs: pd.DataFrame, info: CampaignInfo, *, start_date: str | None = None,
                    end_date: str | None = None) -> tuple[pd.DataFrame, pd.DataFrame]:
     """The uploads an analysis covers: the campaign window, test uploads left out.

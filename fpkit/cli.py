@@ -227,7 +227,7 @@ def _add_process(sub) -> None:
         help="steps, path labels, validity filters and fingerprints",
         description="Add the derived tables to an ingested dataset: steps (from the "
         "accelerometer, else the phone's step events), reading_labels (path uploads' readings "
-        "placed along the path from the steps), validity (thesis Sec. 6.3 filters, thresholds "
+        "placed along the path from the steps), validity (thesis Sec. 6.4.1 filters, thresholds "
         "from campaign.toml), fingerprints and fingerprint_rss, and frames.json (each building's "
         "local metric frame). Re-running replaces them; the raw tables are never touched.")
     p.add_argument("dataset", metavar="DATASET", help="dataset written by fpkit ingest")
@@ -387,22 +387,32 @@ def _cmd_import_fingerprints(args) -> int:
 def _add_score(sub) -> None:
     p = _parser(
         sub, "score", 'fpkit score ds --heatmaps heatmaps/',
-        help="contribution scores (6.1.1) and the leaderboard",
-        description="Score the uploads of a processed dataset by (6.1.1) twice: as the campaign "
-        "awarded them (every located upload in arrival order, at its labels and its "
-        "collection window's steps) and the valid ones only (collection order). Each is beta "
-        "times the mutual information between the floor grid's radio field and observations at "
-        "its locations (the point, or a path's step events), given everything surveyed on the "
-        "floor before it, with campaign.toml's [scoring] parameters (Table 6.1 by default). "
-        "Writes the scores table and prints the leaderboard with the reward threshold.")
+        help="contribution scores (6.1.1), the leaderboard and the reward list",
+        description="Score the uploads of a processed dataset's campaign window (campaign.toml's "
+        "dates, test uploads left out; the report covers the same) by (6.1.1): as the "
+        "campaign awarded them (every located upload in arrival order, a point at its label, "
+        "a path at its scan positions: the server's scale, by which rewards are paid) and the "
+        "valid ones only (collection order). Each is beta times the mutual information "
+        "between the floor grid's radio field and observations at its locations, given "
+        "everything surveyed on the floor before it, with campaign.toml's [scoring] "
+        "parameters (Table 6.1 by default). Writes the scores table and the reward list "
+        "(participant, score, uploads, rewarded) and prints the leaderboard.")
     p.add_argument("dataset", metavar="DATASET", help="a processed dataset")
-    _config(p, "the dataset's own ([scoring] parameters)")
+    _config(p, "the dataset's own ([campaign] window, [scoring] parameters)")
+    p.add_argument("--start", metavar="YYYY-MM-DD", help="first day covered (campaign time "
+                   "zone; default [campaign] start_date)")
+    p.add_argument("--end", metavar="YYYY-MM-DD", help="last day covered (default [campaign] "
+                   "end_date)")
+    p.add_argument("--all-uploads", action="store_true", help="score every upload: no "
+                   "window, test uploads included")
     p.add_argument("--all-submissions", action="store_true",
-                   help="score invalid submissions too")
+                   help="score invalid submissions too in the valid scoring")
+    p.add_argument("--rewards", metavar="FILE", help="where to write the reward list (CSV; "
+                   "default DATASET/rewards.csv, rewritten on each run)")
     p.add_argument("--top", type=_count(1), default=15, help="leaderboard rows to print")
     p.add_argument("--heatmaps", metavar="DIR", help="write each floor's heatmap (posterior "
-                   "variance given every survey location) as heatmap_<building>_<floor>.png "
-                   "and .geojson into DIR")
+                   "variance given every valid survey location) as "
+                   "heatmap_<building>_<floor>.png and .geojson into DIR")
     _no_wait(p)
     _engine(p, "scoring (floor by floor)")
     p.set_defaults(func=_cmd_score)
@@ -411,16 +421,21 @@ def _add_score(sub) -> None:
 def _cmd_score(args) -> int:
     from fpkit.engine import open_engine
     from fpkit.io.config import dataset_config
-    from fpkit.scores import awarded_leaderboard, score_dataset
+    from fpkit.scores import DEFAULT_VARIANT, awarded_leaderboard, reward_table, score_dataset
 
+    if args.all_uploads and (args.start or args.end):
+        raise UsageError("--all-uploads scores every upload; it takes no --start or --end")
+    rewards = Path(args.rewards) if args.rewards else Path(args.dataset) / "rewards.csv"
+    if rewards.is_dir():
+        raise UsageError(f"--rewards {rewards}: a folder, not a CSV file name")
     cfg = dataset_config(args.dataset, _read_config(args))
+    common = dict(config=cfg, window=not args.all_uploads, start_date=args.start,
+                  end_date=args.end, write=True, wait=not args.no_wait,
+                  progress=_progress(args))
     with open_engine(**_engine_kw(args)) as eng:
-        awarded = score_dataset(args.dataset, variant="awarded", params=cfg.scoring,
-                                write=True, wait=not args.no_wait, progress=_progress(args),
-                                engine=eng)
+        awarded = score_dataset(args.dataset, variant=DEFAULT_VARIANT, engine=eng, **common)
         r = score_dataset(args.dataset, variant="valid", valid_only=not args.all_submissions,
-                          params=cfg.scoring, write=True, wait=not args.no_wait,
-                          progress=_progress(args), engine=eng)
+                          engine=eng, **common)
     if args.heatmaps:
         import json
 
@@ -440,11 +455,13 @@ def _cmd_score(args) -> int:
                     grid, var, buildings[bid], floor, cfg.scoring.grid_m)))
         print(f"heatmaps of {len(r.heatmaps)} floors in {out.resolve()}")
     thr = cfg.scoring.reward_threshold
+    rewards.parent.mkdir(parents=True, exist_ok=True)
+    reward_table(awarded.scores, thr).to_csv(rewards, index=False)
     lb = awarded_leaderboard(awarded.scores, r.scores, thr)
-    print(f"scored {len(awarded.scores)} uploads as the campaign awarded them (arrival order, "
-          f"before validity) and {len(r.scores)} valid ones on {len(r.heatmaps)} floors; "
-          f"{int(lb.rewarded.sum())} of {len(lb)} participants reached {thr:g} "
-          f"({int((lb.valid_score >= thr).sum())} by the valid scores)")
+    print(awarded.headline(thr))
+    print(f"valid scores: {len(r.scores)} valid uploads scored on {len(r.heatmaps)} floors; "
+          f"{int((lb.valid_score >= thr).sum())} participants reach {thr:g} by them")
+    print(f"reward list: {rewards.resolve()}")
     print(f"{'rank':>4}  {'participant':<20}{'awarded':>9}{'uploads':>9}{'valid':>9}")
     for i, row in lb.head(args.top).iterrows():
         mark = "*" if row.rewarded else " "

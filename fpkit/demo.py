@@ -14,11 +14,12 @@ from pathlib import Path
 
 from fpkit.errors import DemoError  # noqa: F401 (re-exported)
 from fpkit.io import IngestReport, ingest
+from fpkit.io.config import dataset_config
 from fpkit.localize.run import LocalizeResult, localize
 from fpkit.outputs import prepare_output_dir
 from fpkit.processing import ProcessResult, format_summary, process
 from fpkit.report import ReportResult, build_report
-from fpkit.scores import ScoreResult, leaderboard, score_dataset
+from fpkit.scores import DEFAULT_VARIANT, ScoreResult, leaderboard, reward_table, score_dataset
 
 DEMO_DIR = "demo-campaign"
 
@@ -45,16 +46,17 @@ class DemoResult:
     report: ReportResult
 
     def summary(self) -> str:
-        lb = leaderboard(self.scores.scores)
+        thr = self.report.summary.get("threshold", 30.0)
+        lb = leaderboard(self.scores.scores, thr)
         board = "\n".join(f"  {i + 1:>2}. {r.participant_id:<12} {r.total_score:7.1f}"
                            for i, r in lb.head(5).iterrows())
         return (self.ingest.summary() + "\n\n" + format_summary(self.process) + "\n\n"
                 + self.localize.summary() + "\n\n"
-                + f"scores (6.1.1): {len(self.scores.scores)} valid submissions scored; "
-                  f"{int(lb.rewarded.sum())} of {len(lb)} participants reached 30\n"
-                + board + "\n\n" + self.report.text() + "\n\n"
+                + self.scores.headline(thr) + "\n" + board + "\n\n" + self.report.text()
+                + "\n\n"
                 f"demo finished; results in {self.out.resolve()}\n"
                 f"  dataset: {(self.out / 'dataset').resolve()}\n"
+                f"  rewards: {(self.out / 'dataset' / 'rewards.csv').resolve()}\n"
                 f"  report:  {self.report.index.resolve()} (open it in a browser)")
 
 
@@ -72,8 +74,11 @@ def run_demo(out: Path, *, progress: bool | None = False) -> DemoResult:
     located = localize(src / "test.parquet", train=out / "dataset",
                        out=out / "predictions.parquet", save_model=out / "model.npz",
                        progress=progress)
-    score_dataset(out / "dataset", variant="awarded", write=True, progress=progress)
-    scored = score_dataset(out / "dataset", write=True, progress=progress)
+    scored = score_dataset(out / "dataset", variant=DEFAULT_VARIANT, write=True,
+                           progress=progress)
+    score_dataset(out / "dataset", variant="valid", write=True, progress=progress)
+    threshold = dataset_config(out / "dataset").scoring.reward_threshold
+    reward_table(scored.scores, threshold).to_csv(out / "dataset" / "rewards.csv", index=False)
     rep = build_report(out / "dataset", out / "report", predictions=out / "predictions.parquet",
                        progress=progress)
     return DemoResult(out, report, processed, located, scored, rep)

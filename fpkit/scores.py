@@ -30,6 +30,7 @@ which the tests and ``benchmarks/scores.py`` compare it with.
 from __future__ import annotations
 
 import contextlib
+import datetime as dt
 import logging
 import os
 from dataclasses import dataclass
@@ -52,9 +53,24 @@ def floor_grid(building: Building, grid_m: float) -> np.ndarray:
 
 @dataclass
 class ScoreResult:
+    """Scores (one row per scored upload), each floor's heatmap and survey locations, and
+    what was scored: the ``variant`` (:data:`VARIANTS`), the upload ``window`` (text) and the
+    number of ``uploads`` in it (scored or not)."""
+
     scores: pd.DataFrame
     heatmaps: dict      # (building_id, floor) -> (grid_xy, variance)
     locations: dict = None   # (building_id, floor) -> all survey locations, (n, 2) m
+    variant: str = ""
+    window: str = ""
+    uploads: int | None = None
+
+    def headline(self, threshold: float = 30.0) -> str:
+        """One line naming the scoring and its window, with who reached ``threshold``."""
+        lb = leaderboard(self.scores, threshold)
+        name = self.variant or "scores"
+        return (f"{name} scores (6.1.1; {VARIANT_TEXT.get(self.variant, name)}), uploads "
+                f"{self.window or 'as given'}: {len(self.scores)} scored; "
+                f"{int(lb['rewarded'].sum())} of {len(lb)} participants reached {threshold:g}")
 
 
 def survey_locations(validity: pd.DataFrame, steps: pd.DataFrame,
@@ -79,21 +95,47 @@ def survey_locations(validity: pd.DataFrame, steps: pd.DataFrame,
     return out
 
 
-#: The two scorings: ``awarded`` is what the campaign's server computed when each upload
-#: arrived (every located upload, in arrival order, at its labels and the steps of its
-#: collection window; validity was checked later); ``valid`` is the scientific variant (valid
-#: uploads only, in collection order, points at their fingerprint).
-VARIANTS = ("awarded", "valid")
+#: The scorings. ``awarded`` (the default everywhere: :data:`DEFAULT_VARIANT`) is the campaign's
+#: server's scale: every located upload of the window, in arrival order, before any validity
+#: check, a point at its label and a path at its scan positions (the positions the server could
+#: compute from the upload: its scan times along the walked polyline), at its step events when
+#: it has no placed scan, else at its labels (:func:`awarded_locations`). ``awarded-steps`` is
+#: the same at a path's step events within its collection window (a step every ~0.7 m: about
+#: 4x the server's scale on the real campaign). ``valid`` is the scientific variant: valid
+#: uploads only, in collection order, a point at its fingerprint and a path at
+#: ``[scoring] path_locations``.
+VARIANTS = ("awarded", "awarded-steps", "valid")
+DEFAULT_VARIANT = "awarded"
+VARIANT_TEXT = {
+    "awarded": "every located upload in arrival order, a point at its label, a path at its "
+               "scan positions (the server's scale)",
+    "awarded-steps": "every located upload in arrival order, a point at its label, a path at "
+                     "its step events",
+    "valid": "valid uploads in collection order, a point at its fingerprint",
+}
 
 
-def awarded_locations(subs: pd.DataFrame, labels: pd.DataFrame, steps: pd.DataFrame
+def _check_variant(variant: str) -> None:
+    if variant not in VARIANTS:
+        raise ValueError(f"variant must be one of {', '.join(VARIANTS)}, not {variant!r}")
+
+
+def awarded_locations(subs: pd.DataFrame, labels: pd.DataFrame, steps: pd.DataFrame,
+                      fingerprints: pd.DataFrame | None = None, *, path_at: str = "scans"
                       ) -> dict[str, np.ndarray]:
     """S of each upload as the server saw it on arrival: a point upload's label position; a
-    path upload's step-event positions within its collection window ``[start_ms, end_ms]``
-    (none moved onto the path's ends), or its start and end labels when it has none there.
+    path upload's scan positions (``path_at="scans"``: its ``fingerprints`` rows, placed along
+    the walk by its step events) or its step-event positions within its collection window
+    ``[start_ms, end_ms]`` (``"steps"``; none moved onto the path's ends).
 
+    A path without a placed scan (no Wi-Fi readings) is at its step events, the positions the
+    server computed to place scans; one without those either at its start and end labels.
     ``labels`` is :func:`fpkit.processing.labels.label_xy` of ``subs`` (positions in the
     building's frame, m); uploads without a usable label get no locations."""
+    if path_at not in ("scans", "steps"):
+        raise ValueError(f"path_at must be 'scans' or 'steps', not {path_at!r}")
+    if path_at == "scans" and fingerprints is None:
+        raise ValueError("path_at='scans' needs the fingerprints table")
     lab = labels.set_index("submission_id")
     win = subs.set_index("submission_id")[["start_ms", "end_ms"]]
     st = steps.dropna(subset=["x_m", "y_m"])
@@ -102,7 +144,12 @@ def awarded_locations(subs: pd.DataFrame, labels: pd.DataFrame, steps: pd.DataFr
     lo = win["start_ms"].reindex(st["submission_id"]).to_numpy(float)
     hi = win["end_ms"].reindex(st["submission_id"]).to_numpy(float)
     st = st[(t >= lo) & (t <= hi)]
-    steps_of = {k: g[["x_m", "y_m"]].to_numpy(float) for k, g in st.groupby("submission_id")}
+    along = [{k: g[["x_m", "y_m"]].to_numpy(float) for k, g in st.groupby("submission_id")}]
+    if path_at == "scans":
+        fp = fingerprints.dropna(subset=["x_m", "y_m"])
+        fp = fp[fp["submission_id"].isin(win.index)]
+        along.insert(0, {k: g[["x_m", "y_m"]].to_numpy(float)
+                         for k, g in fp.groupby("submission_id")})
     out = {}
     for sid, mode in zip(subs["submission_id"], subs["mode"]):
         if sid not in lab.index:
@@ -110,8 +157,9 @@ def awarded_locations(subs: pd.DataFrame, labels: pd.DataFrame, steps: pd.DataFr
         r = lab.loc[sid]
         start = np.array([[r["start_x_m"], r["start_y_m"]]], float)
         if mode == "path":
-            if sid in steps_of:
-                out[sid] = steps_of[sid]
+            found = next((a[sid] for a in along if sid in a), None)
+            if found is not None:
+                out[sid] = found
                 continue
             start = np.vstack([start, [[r["end_x_m"], r["end_y_m"]]]])
         start = start[np.isfinite(start).all(axis=1)]
@@ -187,12 +235,44 @@ def score_submissions(subs: pd.DataFrame, locations: dict[str, np.ndarray],
 
 def score_awarded(subs: pd.DataFrame, labels: pd.DataFrame, steps: pd.DataFrame,
                   buildings: dict[str, Building], params: ScoringParams = ScoringParams(), *,
+                  fingerprints: pd.DataFrame | None = None, path_at: str = "scans",
                   progress: bool | None = False, engine=None) -> ScoreResult:
-    """The ``awarded`` variant (:data:`VARIANTS`): ``subs`` at the locations the server had
-    (:func:`awarded_locations`; ``labels`` from :func:`fpkit.processing.labels.label_xy`),
-    scored in arrival order."""
-    return score_submissions(subs, awarded_locations(subs, labels, steps), buildings, params,
-                             order="arrival", progress=progress, engine=engine)
+    """The ``awarded`` variants (:data:`VARIANTS`): ``subs`` at the locations the server had
+    (:func:`awarded_locations`; ``labels`` from :func:`fpkit.processing.labels.label_xy`;
+    ``path_at="scans"`` needs ``fingerprints``), scored in arrival order."""
+    locs = awarded_locations(subs, labels, steps, fingerprints, path_at=path_at)
+    return score_submissions(subs, locs, buildings, params, order="arrival", progress=progress,
+                             engine=engine)
+
+
+def score_uploads(variant: str, subs: pd.DataFrame, *, validity: pd.DataFrame,
+                  steps: pd.DataFrame, fingerprints: pd.DataFrame, labels: pd.DataFrame | None,
+                  buildings: dict[str, Building], params: ScoringParams = ScoringParams(),
+                  valid_only: bool = True, progress: bool | None = False, engine=None
+                  ) -> ScoreResult:
+    """One scoring (:data:`VARIANTS`) of the uploads ``subs`` (an analysis window's
+    ``submissions`` rows): what :func:`score_dataset`, ``fpkit score``, the demo and the report
+    all call, so one participant gets one total from each over the same window.
+
+    ``labels`` (:func:`fpkit.processing.labels.label_xy` of ``subs``) serves the awarded
+    variants; ``valid_only=False`` lets the ``valid`` variant score invalid uploads too."""
+    _check_variant(variant)
+    if variant.startswith("awarded"):
+        if labels is None:
+            raise ValueError(f"the {variant} scoring needs the uploads' labels (label_xy)")
+        result = score_awarded(subs, labels, steps, buildings, params,
+                               fingerprints=fingerprints,
+                               path_at="steps" if variant == "awarded-steps" else "scans",
+                               progress=progress, engine=engine)
+    else:
+        if valid_only:
+            subs = subs[subs["submission_id"].isin(
+                validity.loc[validity["valid"], "submission_id"])]
+        locs = survey_locations(validity, steps, fingerprints, params.path_locations)
+        result = score_submissions(subs, locs, buildings, params, progress=progress,
+                                   engine=engine)
+    result.variant = variant
+    return result
 
 
 def leaderboard(scores: pd.DataFrame, threshold: float = 30.0, variant: str | None = None
@@ -218,6 +298,19 @@ def leaderboard(scores: pd.DataFrame, threshold: float = 30.0, variant: str | No
                           ignore_index=True)
 
 
+def reward_table(scores: pd.DataFrame, threshold: float = 30.0, variant: str | None = None
+                 ) -> pd.DataFrame:
+    """The list an organiser pays by: ``participant_id``, ``score`` (total, rounded to 0.01),
+    ``uploads`` (scored uploads) and ``rewarded`` (``score >= threshold``, decided on the
+    unrounded total), ranked as :func:`leaderboard`. ``fpkit score`` writes it as
+    ``rewards.csv``; the report links the same table."""
+    lb = leaderboard(scores, threshold, variant)
+    return pd.DataFrame({"participant_id": lb["participant_id"].astype(str),
+                         "score": lb["total_score"].astype(float).round(2),
+                         "uploads": lb["submissions"].astype(int),
+                         "rewarded": lb["rewarded"].astype(bool)})
+
+
 def awarded_leaderboard(awarded: pd.DataFrame, valid: pd.DataFrame, threshold: float = 30.0
                         ) -> pd.DataFrame:
     """The campaign's leaderboard: participants by their awarded total (``awarded_score``,
@@ -231,53 +324,73 @@ def awarded_leaderboard(awarded: pd.DataFrame, valid: pd.DataFrame, threshold: f
     return lb
 
 
-def score_dataset(dataset: str | os.PathLike, *, variant: str = "valid",
+def score_dataset(dataset: str | os.PathLike, *, variant: str = DEFAULT_VARIANT,
                   valid_only: bool = True, params: ScoringParams | None = None,
-                  progress: bool | None = False, write: bool = False, wait: bool = True,
-                  engine=None, workers: int | None = None, scheduler: str | None = None
-                  ) -> ScoreResult:
-    """Scores of a processed dataset's uploads, by ``variant`` (:data:`VARIANTS`):
+                  config=None, window: bool = True, start_date: str | None = None,
+                  end_date: str | None = None, progress: bool | None = False,
+                  write: bool = False, wait: bool = True, engine=None,
+                  workers: int | None = None, scheduler: str | None = None) -> ScoreResult:
+    """Scores of a processed dataset's uploads, by ``variant`` (:data:`VARIANTS`; default
+    ``"awarded"``, the campaign's scale, as the CLI, the demo and the report use):
 
-    - ``"valid"``: the valid uploads (all with ``valid_only=False``) in collection order,
-      a point at its fingerprint, a path at its step events (:func:`survey_locations`);
     - ``"awarded"``: every located upload in arrival order at the locations the server had
-      (:func:`awarded_locations`), as the campaign scored them.
+      (:func:`awarded_locations`: a path at its scans); ``"awarded-steps"``: a path at its
+      step events instead;
+    - ``"valid"``: the valid uploads (all with ``valid_only=False``) in collection order,
+      a point at its fingerprint, a path at ``[scoring] path_locations``.
+
+    ``window`` (default) scores the uploads of the campaign window, test uploads left out
+    (:func:`fpkit.analytics.select_uploads` with ``config``'s ``[campaign]``, the dataset's
+    own by default; ``start_date`` / ``end_date`` override its dates), as the report does;
+    ``window=False`` scores every upload. The result's ``window`` says which.
 
     ``write`` stores the variant's rows in the ``scores`` table (column ``variant``; the other
-    variant's rows are kept), reading and writing under the dataset's writer lock (``wait``:
+    variants' rows are kept), reading and writing under the dataset's writer lock (``wait``:
     queue behind another writer, else :class:`~fpkit.io.dataset.DatasetBusy`). ``engine``,
     ``workers``, ``scheduler`` (:func:`fpkit.engine.open_engine`) say where the floors run."""
+    from fpkit.analytics import select_uploads, window_text
     from fpkit.engine import open_engine
-    if variant not in VARIANTS:
-        raise ValueError(f"variant must be one of {', '.join(VARIANTS)}, not {variant!r}")
+    _check_variant(variant)
+    from fpkit.errors import ConfigError, EmptyWindowError
     from fpkit.io import dataset as dsio
     from fpkit.io.config import dataset_config
+    for what, day in (("start_date", start_date), ("end_date", end_date)):
+        if day is not None:
+            try:
+                dt.date.fromisoformat(day)
+            except (TypeError, ValueError):
+                raise ConfigError(f"{what} {day!r} is not a YYYY-MM-DD date") from None
     path = Path(dataset)
+    cfg = dataset_config(path, config)
     if params is None:
-        params = dataset_config(path).scoring
+        params = cfg.scoring
     with (dsio.transaction(path, wait=wait) if write else contextlib.nullcontext()) as txn, \
             open_engine(engine, workers=workers, scheduler=scheduler) as eng:
         v = dsio.read_table(path, "validity")
         if v.empty:
             raise dsio.DatasetError(f"{path}: no validity table (run fpkit process first)")
         buildings = load_buildings(path)
-        steps = dsio.read_table(path, "steps")
-        if variant == "awarded":
+        subs = dsio.read_table(path, "submissions")
+        if window:
+            n_all = len(subs)
+            subs, _ = select_uploads(subs, cfg.campaign, start_date=start_date,
+                                     end_date=end_date)
+            if n_all and subs.empty:
+                raise EmptyWindowError(
+                    f"{path}: none of its {n_all} uploads is in the window "
+                    f"{window_text(cfg.campaign, start_date, end_date)} (score every upload "
+                    f"with window=False, fpkit score --all-uploads)")
+        labels = None
+        if variant.startswith("awarded"):
             from fpkit.processing.labels import label_xy
-            subs = dsio.read_table(path, "submissions")
             labels = label_xy(subs, buildings, dsio.read_table(path, "waypoints"))
-            result = score_awarded(subs, labels, steps, buildings, params, progress=progress,
-                                   engine=eng)
-        else:
-            subs = dsio.read_table(path, "submissions", columns=[
-                "submission_id", "participant_id", "building_id", "floor", "mode", "start_ms",
-                "end_ms"])
-            if valid_only:
-                subs = subs[subs["submission_id"].isin(v.loc[v["valid"], "submission_id"])]
-            locs = survey_locations(v, steps, dsio.read_table(path, "fingerprints"),
-                                    params.path_locations)
-            result = score_submissions(subs, locs, buildings, params, progress=progress,
-                                       engine=eng)
+        result = score_uploads(variant, subs, validity=v, steps=dsio.read_table(path, "steps"),
+                               fingerprints=dsio.read_table(path, "fingerprints"),
+                               labels=labels, buildings=buildings, params=params,
+                               valid_only=valid_only, progress=progress, engine=eng)
+        result.window = window_text(cfg.campaign, start_date, end_date) if window else \
+            "every upload (no window, test uploads included)"
+        result.uploads = len(subs)
         result.scores.insert(0, "variant", variant)
         if write:
             from fpkit.io import tables as T

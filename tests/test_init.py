@@ -47,12 +47,51 @@ def test_init_says_which_checks_cannot_run(tmp_path):
         init_campaign(tmp_path / "c.toml")
 
 
-def test_process_says_the_network_fraud_test_did_not_run(tmp_path, demo_dataset):
+def test_a_campaign_without_campus_ssids_is_said_so(tmp_path, demo_dataset, caplog):
+    """Ingest and process each warn once; the report's Table 6.5 marks the fraud row."""
+    import logging
+
+    import pandas as pd
+
     from fpkit.io import ingest
     from fpkit.processing import format_summary, process
+    from fpkit.report import build_report
     assert demo_dataset.processed.summary["not_run"] == []       # the demo lists its SSIDs
+    assert demo_dataset.ingest.notes == []
     ds = tmp_path / "ds"
-    ingest([DEMO / "uploads" / "SCI"], ds, site=DEMO / "site.geojson", progress=False)
-    r = process(ds, progress=False)
+    with caplog.at_level(logging.WARNING, logger="fpkit"):
+        rep = ingest([DEMO / "uploads" / "SCI"], ds, site=DEMO / "site.geojson",
+                     progress=False)
+    said = [r for r in caplog.records if "no campus_ssids" in r.getMessage()]
+    assert len(said) == 1 and rep.notes and "note: the campaign configuration lists no " \
+        "campus_ssids" in rep.summary()
+    caplog.clear()
+    with caplog.at_level(logging.WARNING, logger="fpkit"):
+        r = process(ds, progress=False)
+    assert len([x for x in caplog.records if "no campus_ssids" in x.getMessage()]) == 1
     assert r.summary["not_run"] and "no campus_ssids" in r.summary["not_run"][0]
-    assert "not run: location fraud by network" in format_summary(r)
+    assert "not run: the campaign configuration lists no campus_ssids" in format_summary(r)
+    out = build_report(ds, tmp_path / "rep")
+    t65 = pd.read_csv(out.tables["table_6_5"]).set_index("check")
+    assert "not run (no campus_ssids)" in t65.at["location fraud", "note"]
+    assert "network check not run (no campus_ssids)" in out.index.read_text()
+
+
+def test_docs_campaign_md_documents_every_key_and_the_register():
+    from pathlib import Path
+
+    from fpkit.io.config import read_campaign_toml
+    text = (Path(__file__).resolve().parents[1] / "docs" / "campaign.md").read_text()
+    sections = {s: text.index(f"## `[{s}]`") for s, _ in KEY_DOCS}
+    order = sorted(sections.values()) + [len(text)]
+    for s, k in KEY_DOCS:
+        start = sections[s]
+        end = min(o for o in order if o > start)
+        assert f"| `{k}` |" in text[start:end], f"[{s}] {k} is not documented"
+    for col in ("participant_id", "registered_at", "recruitment", "department"):
+        assert f"| `{col}` |" in text
+    # the example is the real campaign's file, as the benchmarks use it
+    real = read_campaign_toml(Path(__file__).resolve().parents[1] / "datasets" /
+                              "mdcc-campaign.toml")
+    for ssid in real.campaign.campus_ssids:
+        assert f'"{ssid}"' in text

@@ -319,15 +319,17 @@ def test_sensor_clock_on_another_time_base_is_realigned(caplog):
     assert "realigned" in caplog.text and "a (+131072.012 s)" in caplog.text
 
 
-def standing_then_bout(start_ms, n_steps, *, cadence=1.8, rate=50.0, seconds=12.0, seed=0):
+def standing_then_bout(start_ms, n_steps, *, cadence=1.8, rate=50.0, seconds=12.0, seed=0,
+                       bouts_at=(4.0,)):
     """A phone held still (gravity and sensor noise), ``n_steps`` steps at ``cadence`` from
-    4 s on, then still again: the accelerometer of a participant who shuffled a few steps
-    during a point collection."""
+    each of ``bouts_at`` (s), then still again: the accelerometer of a participant who
+    shuffled a few steps during a point collection."""
     rng = np.random.default_rng(seed)
     t = np.arange(0.0, seconds, 1 / rate)
     az = 9.81 + rng.normal(0, 0.05, len(t))
-    walking = (t >= 4.0) & (t < 4.0 + n_steps / cadence)
-    az[walking] += 2.0 * np.sin(2 * np.pi * cadence * (t[walking] - 4.0))
+    for t0 in bouts_at:
+        walking = (t >= t0) & (t < t0 + n_steps / cadence)
+        az[walking] += 2.0 * np.sin(2 * np.pi * cadence * (t[walking] - t0))
     xyz = np.column_stack([rng.normal(0, 0.05, len(t)), rng.normal(0, 0.05, len(t)), az])
     return ((start_ms - BOOT + t * 1000) * 1000).astype(np.int64), xyz
 
@@ -349,6 +351,8 @@ def test_short_movements_during_a_point_collection_are_seen(tmp_path, n):
                         accel=lambda s: standing_then_bout(s, 0, seed=1)),
         "two_steps": upload(3, "point", (30, 20), dur_s=12, read=read,
                             accel=lambda s: standing_then_bout(s, 2)),
+        "two_shuffles": upload(4, "point", (30, 20), dur_s=12, read=read,
+                               accel=lambda s: standing_then_bout(s, 2, bouts_at=(2.5, 8.0))),
     }
     tree = tmp_path / "uploads"
     for m in ups.values():
@@ -366,13 +370,17 @@ def test_short_movements_during_a_point_collection_are_seen(tmp_path, n):
     assert "(phone)" in v.loc["phone_events", "reason"]
     assert not v.loc["still", "moving_point"] and v.loc["still", "motion_steps"] == 0
     assert not v.loc["two_steps", "moving_point"] and v.loc["two_steps", "motion_steps"] < 3
+    # every step event of the collection counts, not the longest bout (Sec. 6.4.1)
+    assert v.loc["two_shuffles", "moving_point"] and v.loc["two_shuffles", "motion_steps"] == 4
     assert v.loc["accel_bout", "n_steps"] == 0     # the walking-run counter does not see it
 
 
-def test_short_bout_counter():
-    from fpkit.processing.steps import short_bout_steps
+def test_step_event_counter():
+    from fpkit.processing.steps import step_events
     for n in (3, 4, 5):
         t_us, xyz = standing_then_bout(BOOT, n)
-        assert short_bout_steps(t_us / 1000, *xyz.T) == n
+        assert step_events(t_us / 1000, *xyz.T) == n
+    t_us, xyz = standing_then_bout(BOOT, 2, bouts_at=(2.5, 8.0))
+    assert step_events(t_us / 1000, *xyz.T) == 4
     t_us, xyz = standing_then_bout(BOOT, 0)
-    assert short_bout_steps(t_us / 1000, *xyz.T) == 0
+    assert step_events(t_us / 1000, *xyz.T) == 0

@@ -10,6 +10,7 @@ import shutil
 import subprocess
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 import pytest
 
@@ -65,7 +66,7 @@ def test_demo_report_has_every_section_figure_and_table(demo):
         assert name in r.figures and r.figures[name].stat().st_size > 5000
     assert sum(k.startswith("heatmap_") for k in r.figures) == 6
     for name in ("table_6_2", "table_6_3", "table_6_4", "table_6_5", "table_6_7",
-                 "leaderboard", "participants", "scores"):
+                 "leaderboard", "participants", "scores", "rewards", "thesis_gaps"):
         assert r.tables[name].exists()
     # every figure is embedded (self-contained: no file or network reference)
     assert html.count('src="data:image/png;base64,') == len(r.figures)
@@ -117,6 +118,48 @@ def test_report_numbers_are_the_library_functions(demo):
     assert lb["awarded_score"].is_monotonic_decreasing
     assert s["rewarded"] == int((lb["awarded_score"] >= 30).sum())
     assert s["rewarded_valid"] == int((lb["valid_score"] >= 30).sum())
+
+
+def test_beside_the_thesis_every_row_has_a_cause_from_the_data(demo):
+    """Each row of Tables 6.2-6.5 beside the thesis, with its cause; the figures are the
+    campaign's own (the demo has a register, so Table 6.4 and T_r2fs are not 'absent')."""
+    from fpkit.analytics import select_uploads
+    from fpkit.io.config import read_campaign_toml
+    from fpkit.report.thesis import THESIS_62, THESIS_65
+    ds = demo.out / "dataset"
+    cfg = read_campaign_toml(ds / "campaign.toml")
+    sel, _ = select_uploads(read_table(ds, "submissions"), cfg.campaign)
+    acc = sel[sel["server_flag"].isna()]
+    gaps = pd.read_csv(demo.report.tables["thesis_gaps"])
+    rows = set(gaps["row"])
+    assert set(THESIS_65) <= rows and {"scans", "fingerprints", "point rounds"} <= rows
+    assert gaps["cause"].str.len().min() > 40
+    g = gaps.set_index("row")
+    assert int(g.at["point rounds", "this campaign"]) == int((acc["mode"] == "point").sum())
+    assert int(g.at["scans", "this campaign"]) == int(acc["n_scans"].sum())
+    assert int(g.at["scans", "thesis"]) == THESIS_62["scans"]
+    v = read_table(ds, "validity").set_index("submission_id").loc[acc["submission_id"]]
+    n_out = int(v["outside_building"].sum())
+    assert g.at["labels outside buildings", "this campaign"].startswith(f"{n_out} (")
+    assert f"of the {n_out} flagged" in g.at["labels outside buildings", "cause"]
+    assert "T_r2fs rows" not in rows and "all rows" not in rows
+    assert "Beside the thesis" in demo.report.index.read_text()
+
+
+def test_labels_in_another_building_are_named():
+    from fpkit.buildings import Building
+    from fpkit.geo import LocalFrame
+    from fpkit.report.thesis import in_other_building
+    f = LocalFrame(43.26, -79.92)
+    sq = lambda x0: np.array([(x0, 0.0), (x0 + 20, 0.0), (x0 + 20, 20.0), (x0, 20.0),  # noqa
+                              (x0, 0.0)])
+    bs = {k: Building(k, k, (1,), f, sq(x0)) for k, x0 in (("A", 0.0), ("B", 100.0))}
+    lat, lon = f.to_latlon(np.array([10.0, 110.0, 60.0]), np.array([10.0, 10.0, 10.0]))
+    subs = pd.DataFrame({"submission_id": ["in_own", "in_other", "nowhere"],
+                         "building_id": ["A", "A", "A"], "start_lat_deg": lat,
+                         "start_lon_deg": lon})
+    got = in_other_building(subs, bs)
+    assert pd.isna(got["in_own"]) and got["in_other"] == "B" and pd.isna(got["nowhere"])
 
 
 def test_report_window_tests_and_output_safety(demo, tmp_path, capsys):

@@ -126,8 +126,9 @@ def test_survey_locations_steps_or_scans():
 
 
 def test_awarded_locations_are_what_the_server_had():
-    """A point at its label; a path at the steps of its collection window only (a step after
-    the end is not moved onto the path's end); a path without a step there at its labels."""
+    """A point at its label; a path at its scans (awarded) or at the steps of its collection
+    window only (awarded-steps: a step after the end is not moved onto the path's end); a path
+    without one there at its labels."""
     from fpkit.scores import awarded_locations
     subs = pd.DataFrame({"submission_id": ["pt", "pa", "pb"], "mode": ["point", "path", "path"],
                          "start_ms": [0.0, 0.0, 0.0], "end_ms": [10_000.0] * 3})
@@ -137,10 +138,59 @@ def test_awarded_locations_are_what_the_server_had():
     steps = pd.DataFrame({"submission_id": ["pa", "pa", "pa", "pb"],
                           "t_ms": [1000.0, 5000.0, 12_000.0, 11_000.0],
                           "x_m": [2.1, 5.0, 8.0, 9.0], "y_m": [2.6, 5.0, 8.5, 9.5]})
-    locs = awarded_locations(subs, labels, steps)
+    fps = pd.DataFrame({"submission_id": ["pt", "pa", "pa", "pb"],
+                        "x_m": [1.0, 3.0, 7.0, np.nan], "y_m": [1.5, 3.0, 7.0, np.nan]})
+    locs = awarded_locations(subs, labels, steps, path_at="steps")
     np.testing.assert_array_equal(locs["pt"], [[1.0, 1.5]])
     np.testing.assert_array_equal(locs["pa"], [[2.1, 2.6], [5.0, 5.0]])
     np.testing.assert_array_equal(locs["pb"], [[3.0, 3.5], [9.0, 9.5]])
+    locs = awarded_locations(subs, labels, steps, fps)
+    np.testing.assert_array_equal(locs["pt"], [[1.0, 1.5]])
+    np.testing.assert_array_equal(locs["pa"], [[3.0, 3.0], [7.0, 7.0]])
+    np.testing.assert_array_equal(locs["pb"], [[3.0, 3.5], [9.0, 9.5]])
+    # a path without a placed scan is at its window's step events
+    locs = awarded_locations(subs, labels, steps, fps[fps["submission_id"] != "pa"])
+    np.testing.assert_array_equal(locs["pa"], [[2.1, 2.6], [5.0, 5.0]])
+    with pytest.raises(ValueError, match="needs the fingerprints"):
+        awarded_locations(subs, labels, steps)
+
+
+def test_every_entry_point_gives_one_participant_one_total(demo_run, tmp_path, capsys):
+    """The demo's printout, fpkit.score(), fpkit score (its printout and rewards.csv) and the
+    report (its leaderboard and reward list) agree on every participant's total, over the same
+    campaign window, under one named scoring."""
+    import re
+    import shutil
+
+    import fpkit
+    ds = shutil.copytree(demo_run.out / "dataset", tmp_path / "ds")
+    api = leaderboard(fpkit.score(ds).scores).set_index("participant_id")["total_score"]
+    assert fpkit.score(ds).variant == "awarded"
+    demo = leaderboard(demo_run.scores.scores).set_index("participant_id")["total_score"]
+    pd.testing.assert_series_equal(api, demo)
+    printed = demo_run.summary()
+    assert "awarded scores" in printed and "2019-09-03 to 2020-01-31" in printed
+    for pid, total in re.findall(r"^\s+\d+\. (\S+)\s+([\d.]+)$", printed, re.M):
+        assert abs(api[pid] - float(total)) < 0.051
+    assert main(["score", str(ds), "--rewards", str(tmp_path / "r.csv"), "--top", "60"]) == 0
+    out = capsys.readouterr().out
+    assert "awarded scores" in out and "2019-09-03 to 2020-01-31" in out
+    rows = re.findall(r"^\s+\d+\s+(\S+)\s+([\d.]+)\s+\d+\s+[\d.]+", out, re.M)
+    assert len(rows) == len(api)
+    for pid, total in rows:
+        assert abs(api[pid] - float(total)) < 0.051
+    for csv in (tmp_path / "r.csv", ds / "rewards.csv",
+                demo_run.out / "report" / "tables" / "rewards.csv"):
+        r = pd.read_csv(csv).set_index("participant_id")
+        np.testing.assert_allclose(r["score"].reindex(api.index), api, atol=0.005)
+        assert (r["rewarded"].reindex(api.index) == (api >= 30)).all()
+    lb = pd.read_csv(demo_run.out / "report" / "tables" / "leaderboard.csv")
+    np.testing.assert_allclose(lb.set_index("participant_id")["awarded_score"]
+                               .reindex(api.index), api, atol=0.005)
+    # another window is named, and changes the answer the same way everywhere
+    part = fpkit.score(ds, end_date="2019-10-31")
+    assert "2019-09-03 to 2019-10-31" in part.window and len(part.scores) < len(demo_run.scores
+                                                                             .scores)
 
 
 def test_leaderboard_of_several_variants_needs_one():
@@ -154,7 +204,8 @@ def test_leaderboard_of_several_variants_needs_one():
 
 def test_unknown_variant_and_order_are_refused(tmp_path):
     from fpkit.scores import score_dataset
-    with pytest.raises(ValueError, match="variant must be one of awarded, valid, not 'server'"):
+    with pytest.raises(ValueError, match="variant must be one of awarded, awarded-steps, "
+                                         "valid, not 'server'"):
         score_dataset(tmp_path, variant="server")
     with pytest.raises(ValueError, match="order must be 'start' or 'arrival', not 'upload'"):
         score_submissions(pd.DataFrame(), {}, {}, order="upload")

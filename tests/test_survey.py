@@ -168,6 +168,75 @@ def test_held_karp_is_the_shortest_order():
     assert cost(o) == pytest.approx(cost([0, *best, 6]))
 
 
+def test_exact_insertions_are_the_shortest_orders_with_each_candidate():
+    """Insertions gives, for every candidate, the brute-force shortest order through the
+    required vertices and it, for tours and open walks."""
+    from fpkit.survey.orders import Insertions, order_cost
+    rng = np.random.default_rng(3)
+    for _ in range(8):
+        p = rng.uniform(0, 10, (10, 2))
+        d = np.hypot(*(p[:, None] - p[None]).transpose(2, 0, 1))
+        s, t = 0, int(rng.integers(0, 10))
+        req = [v for v in rng.choice(10, 5, replace=False).tolist() if v not in (s, t)]
+        ins = Insertions(d, s, t, req)
+        for v in set(range(10)) - set(req) - {s, t}:
+            best = min(order_cost(d, [s, *o, t]) for o in itertools.permutations(req + [v]))
+            o = ins.order(v)
+            assert sorted(o[1:-1]) == sorted(req + [v]) and (o[0], o[-1]) == (s, t)
+            assert order_cost(d, o) == pytest.approx(best) == ins.length(v)
+
+
+def test_greedy_orders_exactly_and_says_when_it_cannot():
+    """Alg. 1's walks are the shortest through every vertex on the path (each round's walk
+    is as long as Held-Karp's order); with no time for exact orders it falls back and says."""
+    from fpkit.survey.planners import greedy
+    g = grid(4, 4)
+    u = PathUtility(g, pilot_xy=np.array([[1.0, 4.0], [6.5, 6.5]]), **KW)
+    pr = SurveyProblem(g, 0, 0, 30.0, u)
+    p = greedy(pr)
+    assert p.message == "every order exact"
+    w = p.walk
+    req = sorted(set(w) - {0})
+    o = held_karp(g.dist, 0, 0, req)
+    assert g.walk_length(w) == pytest.approx(sum(g.dist[a, b] for a, b in zip(o[:-1], o[1:])))
+    q = greedy(pr, order_time_s=0.0)
+    assert "ordered by insertion + 2-opt, not exactly" in q.message
+
+
+def test_the_thesis_ga_is_table_3_2_without_fpkits_additions(monkeypatch):
+    """GAParams.thesis / table_3_2: tournaments of 10, 90% mutated, offspring and parents
+    merged (no elite rule, immigrants, distinct-utility rule, spur or local search); seq-ga
+    plans with it by default."""
+    import fpkit.survey.planners as planners
+    t = GAParams.table_3_2(200)
+    assert (t.population, t.generations, t.tournament, t.mutation_share) == (200, 5, 10, 0.9)
+    assert (t.elite_share, t.immigrant_share, t.polish, t.ils_rounds, t.distinct, t.spur) == \
+        (1.0, 0.0, 0, 0, False, False)
+    # a corridor has no detour for Fig. 3.2: the thesis's mutation leaves the walk alone
+    line = FloorGraph([0, 1, 2, 3], np.array([[0.0, 0], [1, 0], [2, 0], [3, 0]]),
+                      [(0, 1), (1, 2), (2, 3)], [1.0] * 3)
+    rng = np.random.default_rng(0)
+    assert mutate(line, [0, 1, 2, 3], rng, spur=False) is None
+    assert mutate(line, [0, 1, 2, 3], rng) is not None
+    # no immigrants: Alg. 2 makes the first population only
+    g = grid(3, 3)
+    u = PathUtility(g, pilot_xy=np.array([[1.0, 4.0]]), **KW)
+    made = []
+    real_init = planners.init_chromosome
+    monkeypatch.setattr(planners, "init_chromosome",
+                        lambda *a, **k: made.append(1) or real_init(*a, **k))
+    planners.ga(SurveyProblem(g, 0, 0, 15.0, u), GAParams.thesis(population=20,
+                                                                   generations=3))
+    assert len(made) == 20
+    seen = []
+    real_ga = planners.ga
+    monkeypatch.setattr(planners, "ga", lambda pr, params, **k: seen.append(params) or
+                        real_ga(pr, params, **k))
+    plan_walkers(g, PathUtility(g, pilot_xy=np.array([[1.0, 4.0]]), **KW), [0, 8], [10, 10],
+                 [0, 8], method="seq-ga")
+    assert seen and all(p == GAParams.thesis() for p in seen)
+
+
 @pytest.mark.parametrize("start,end,budget", [(0, 0, 12.5), (0, 8, 12.5), (4, 4, 15.0)])
 def test_exact_equals_brute_force(start, end, budget):
     g = grid(3, 3)
@@ -289,6 +358,10 @@ def test_several_walkers_from_depots():
     again = plan_walkers(g, u, [0, 17], budgets, depots, method="joint-ga", params=params,
                          seed=2)
     assert again.walks == joint.walks
+    # the joint planner starts from SEQ-ALLOC-GA as the thesis ran it (same seed): never below
+    thesis = plan_walkers(g, u, [0, 17], budgets, depots, method="seq-ga", seed=2)
+    assert plan_walkers(g, u, [0, 17], budgets, depots, seed=2).gain_nats >= \
+        thesis.gain_nats - 1e-9
 
 
 # ---- the command line --------------------------------------------------------------------
@@ -431,14 +504,16 @@ def _area_one() -> tuple[FloorGraph, np.ndarray]:
 
 
 def test_greedy_is_algorithm_1_with_its_budget_plateau():
-    """Alg. 1 stops at the first best vertex that does not fit, so its utility stays the same
-    from 30 to 40 m on Area One (thesis Sec. 3.3.3.3); greedy-plus, which skips such
+    """Alg. 1 stops at the first best vertex that does not fit, so its utility can stay the
+    same as the budget grows (thesis Sec. 3.3.3.3: from 30 to 40 m on its Area One; here,
+    with exact orders, from 30 to 37.5 m, then a step at 40); greedy-plus, which skips such
     vertices, keeps improving."""
     g, pilots = _area_one()
     u = PathUtility(g, pilot_xy=pilots, variance=50.0, lengthscale=20.0, noise=10.0)
     lit = [plan(SurveyProblem(g, 0, 0, b, u), "greedy") for b in (30, 35, 40)]
     plus = [plan(SurveyProblem(g, 0, 0, b, u), "greedy-plus") for b in (30, 35, 40)]
-    assert lit[0].gain_nats == pytest.approx(lit[1].gain_nats) == pytest.approx(lit[2].gain_nats)
+    assert lit[0].gain_nats == pytest.approx(lit[1].gain_nats)
+    assert lit[2].gain_nats > lit[1].gain_nats + 1e-6
     assert plus[0].gain_nats < plus[1].gain_nats < plus[2].gain_nats
     assert all(q.gain_nats >= p.gain_nats - 1e-9 for p, q in zip(lit, plus))
     # every vertex of Alg. 1's walk was on it or added, and the walk fits its budget
@@ -752,11 +827,9 @@ def test_residual_blocks_keep_the_rest_positive_semidefinite():
     assert kept[0] > 1.05 * kept[1]
 
 
-def test_exact_starts_from_ga_on_long_budgets_and_refuses_bad_options(monkeypatch):
-    """By default the exact search runs GA first when the budget fits more traversals than
-    ``GA_FIRST_TRAVERSALS`` (here lowered to 2), and still proves the brute-force optimum;
-    ``ga_first`` overrides the rule; an unknown order is refused by name."""
-    import fpkit.survey.exact as exact
+def test_exact_starts_from_ga_on_every_budget_and_refuses_bad_options(monkeypatch):
+    """By default the exact search runs GA first, on every budget, and still proves the
+    brute-force optimum; ``ga_first=False`` skips it; an unknown order is refused by name."""
     import fpkit.survey.planners as planners
     g = grid(3, 3)
     u = PathUtility(g, pilot_xy=np.array([[1.0, 4.0], [4.5, 0.5]]), **KW)
@@ -770,16 +843,10 @@ def test_exact_starts_from_ga_on_long_budgets_and_refuses_bad_options(monkeypatc
         return real_ga(*a, **k)
 
     monkeypatch.setattr(planners, "ga", counting_ga)
-    plan(pr, "exact")
-    assert not calls                              # 6 traversals: below the threshold
-    monkeypatch.setattr(exact, "GA_FIRST_TRAVERSALS", 2)
     p = plan(pr, "exact")
     assert calls and p.optimal and p.gain_nats == pytest.approx(best, rel=1e-9)
     calls.clear()
     plan(pr, "exact", ga_first=False)
     assert not calls
-    monkeypatch.setattr(exact, "GA_FIRST_TRAVERSALS", 24)
-    plan(pr, "exact", ga_first=True)
-    assert calls
     with pytest.raises(PlanError, match="order"):
         plan(pr, "exact", order="breadth-first")

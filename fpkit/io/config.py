@@ -42,6 +42,12 @@ from zoneinfo import ZoneInfo, ZoneInfoNotFoundError
 
 from fpkit.errors import ConfigError  # noqa: F401 (re-exported)
 
+#: Said once by ingest and by process when the campaign configuration names no campus network.
+NO_CAMPUS_SSIDS = ("the campaign configuration lists no campus_ssids, so location fraud by "
+                   "network is not checked (only the coarse-fix distance is); give "
+                   "campaign.toml's [campaign] campus_ssids (fpkit init writes the key; "
+                   "docs/campaign.md)")
+
 
 @dataclass(frozen=True)
 class CampaignInfo:

@@ -28,6 +28,7 @@ from fpkit.errors import IngestError, NoUploadsError  # noqa: F401 (re-exported)
 from fpkit.io import dataset as dsio
 from fpkit.io import site as siteio
 from fpkit.io.config import (
+    NO_CAMPUS_SSIDS,
     CampaignConfig,
     ConfigError,
     dump_campaign_toml,
@@ -86,6 +87,7 @@ class IngestReport:
     quarantined: Counter = field(default_factory=Counter)
     unknown_buildings: list[str] = field(default_factory=list)
     seconds: float = 0.0
+    notes: list[str] = field(default_factory=list)   # checks the dataset cannot run, and why
 
     @property
     def exit_code(self) -> int:
@@ -114,6 +116,7 @@ class IngestReport:
         if q:
             lines.append(f"  see {self.dataset / 'quarantine'} "
                          "(fpkit.io.read_table(dataset, 'quarantine'))")
+        lines += [f"  note: {n}" for n in self.notes]
         return "\n".join(lines)
 
 
@@ -263,6 +266,9 @@ def ingest(sources: list[str | os.PathLike], out: str | os.PathLike, *,
         report = _ingest_into(txn, found, skipped, side, limits, progress, now_ms, eng)
     report.seconds = time.perf_counter() - t0
     report.unknown_buildings.sort()
+    if not side[0].campaign.campus_ssids:
+        report.notes.append(NO_CAMPUS_SSIDS)
+        log.warning("%s: %s", report.dataset, NO_CAMPUS_SSIDS)
     log.info("%s", report.summary())
     return report
 

@@ -5,7 +5,7 @@ One module per stage, in data-flow order:
 - :mod:`~fpkit.processing.steps`: steps from the accelerometer (or the phone's step events);
 - :mod:`~fpkit.processing.labels`: label positions in the building frame, path readings placed
   along the walked polyline from the step times;
-- :mod:`~fpkit.processing.validity`: the validity filters (thesis Sec. 6.3);
+- :mod:`~fpkit.processing.validity`: the validity filters (thesis Sec. 6.4.1);
 - :mod:`~fpkit.processing.fingerprints`: located fingerprints and their RSS matrix;
 - :mod:`~fpkit.processing.pipeline`: :func:`process`, which runs them on a dataset and stores
   the derived tables.

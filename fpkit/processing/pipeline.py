@@ -31,7 +31,7 @@ from fpkit.engine import Engine, open_engine
 from fpkit.errors import EmptyDatasetError
 from fpkit.io import dataset as dsio
 from fpkit.io import tables as T
-from fpkit.io.config import CampaignConfig, dataset_config
+from fpkit.io.config import NO_CAMPUS_SSIDS, CampaignConfig, dataset_config
 from fpkit.processing.fingerprints import build_fingerprints
 from fpkit.processing.labels import label_readings, label_xy, step_positions
 from fpkit.processing.steps import point_motion, submission_steps
@@ -239,10 +239,9 @@ def process(dataset: str | os.PathLike, *, config: CampaignConfig | None = None,
     fp = dsio.read_table(path, "fingerprints", columns=["submission_id"])
     not_run = []
     if not config.campaign.campus_ssids:
-        not_run.append("location fraud by network: campaign.toml lists no campus_ssids, so "
-                       "only the coarse-fix distance was checked (fpkit init writes the key)")
+        not_run.append(NO_CAMPUS_SSIDS)
     for why in not_run:
-        log.info("%s: check not run: %s", path, why)
+        log.warning("%s: check not run: %s", path, why)
     summary = {"validity": validity_summary(val), "server": server_agreement(val),
                "figures": campaign_figures(subs, val, fp), "unknown_buildings": unknown,
                "valid_fingerprints": sum(p["valid_fingerprints"] for p in parts),

@@ -164,41 +164,33 @@ def detect_steps(t_ms, ax, ay, az, *, cutoff_hz: float = 2.5, min_period_s: floa
 # ---- short bouts: motion during a point collection ----------------------------------------
 
 
-def short_bout_steps(t_ms, ax, ay, az, *, cutoff_hz: float = 2.5, min_step_s: float = 0.3,
-                     max_step_s: float = 1.2, min_prominence: float = 1.5,
-                     max_gap_ms: float = 500.0) -> int:
-    """The most steps in one walking bout of an accelerometer trace, however short.
+def step_events(t_ms, ax, ay, az, *, cutoff_hz: float = 2.5, min_step_s: float = 0.3,
+                min_prominence: float = 1.5, max_gap_ms: float = 500.0) -> int:
+    """Every step event of an accelerometer trace, however short the bouts they come in.
 
-    The same candidate peaks as :func:`detect_steps` (low-passed magnitude, one peak per
-    step), chained while consecutive peaks are ``min_step_s`` to ``max_step_s`` apart; there is
-    no regular-stride test, which needs a run of 6 (:func:`walking_runs`). A phone that stands,
-    takes 3 steps and stands again gives 3. ``min_prominence`` (m/s^2) is higher than
-    :func:`detect_steps`'s, so that handling a phone in place does not count (measured on the
-    Oxford recordings' bouts and standing segments: ``benchmarks/steps.py``).
+    The same candidate peaks as :func:`detect_steps` (low-passed magnitude, one peak per step,
+    at least ``min_step_s`` apart), counted over the whole trace: two 2-step shuffles give 4,
+    as the thesis counts step events in a point's collection period (Sec. 6.4.1). There is no
+    regular-stride test, which needs a run of 6 (:func:`walking_runs`). ``min_prominence``
+    (m/s^2) is higher than :func:`detect_steps`'s, so that handling a phone in place does not
+    count (measured on the Oxford recordings' bouts and standing segments:
+    ``benchmarks/steps.py``).
     """
     t, m = _clean(t_ms, ax, ay, az)
-    best = 0
+    n = 0
     for seg in _segments(t, max_gap_ms):
         if seg.stop - seg.start < 4:
             continue
-        p = _peaks(t[seg], m[seg], cutoff_hz, min_step_s, min_prominence)
-        if not len(p):
-            continue
-        d = np.diff(p) / 1000.0
-        run = 1
-        best = max(best, 1)
-        for ok in (d >= min_step_s) & (d <= max_step_s):
-            run = run + 1 if ok else 1
-            best = max(best, run)
-    return best
+        n += len(_peaks(t[seg], m[seg], cutoff_hz, min_step_s, min_prominence))
+    return n
 
 
 def point_motion(subs: pd.DataFrame, accel: pd.DataFrame, phone_steps: pd.DataFrame, **kw
                  ) -> dict[str, tuple[int, str]]:
-    """Step evidence during each point upload's collection (thesis Sec. 6.3: 3 steps make a
-    point collection non-stationary): the larger of the accelerometer's longest short bout
-    (:func:`short_bout_steps`, for uploads with ``MIN_ACCEL_SAMPLES`` samples) and the phone's
-    own step events between the start and the end. Returns ``{submission_id: (steps,
+    """Step evidence during each point upload's collection (thesis Sec. 6.4.1: 3 step events
+    make a point collection non-stationary): the larger of the accelerometer's step events
+    (:func:`step_events`, for uploads with ``MIN_ACCEL_SAMPLES`` samples) and the phone's own
+    step events between the start and the end. Returns ``{submission_id: (steps,
     source)}`` with ``source`` ``"accelerometer"`` or ``"phone"``, for uploads with any."""
     out: dict[str, tuple[int, str]] = {}
     pts = subs[subs["mode"] == "point"]
@@ -218,7 +210,7 @@ def point_motion(subs: pd.DataFrame, accel: pd.DataFrame, phone_steps: pd.DataFr
             w = (ta >= start) & (ta <= end)
             if w.sum() >= MIN_ACCEL_SAMPLES:
                 a = xyz[idx][w]
-                n_acc = short_bout_steps(ta[w], a[:, 0], a[:, 1], a[:, 2], **kw)
+                n_acc = step_events(ta[w], a[:, 0], a[:, 1], a[:, 2], **kw)
         j = ph.get(sid)
         if j is not None:
             tp = t_ph[j]

@@ -1,4 +1,4 @@
-"""Validity filters of a campaign's uploads (thesis Sec. 6.3, docs/science.md sec. 7)."""
+"""Validity filters of a campaign's uploads (thesis Sec. 6.4.1, docs/science.md sec. 7)."""
 
 from __future__ import annotations
 
@@ -21,7 +21,7 @@ def check_validity(subs: pd.DataFrame, xy: pd.DataFrame, wifi: pd.DataFrame,
                    params: ValidityParams = ValidityParams(),
                    campus_ssids: tuple[str, ...] = (),
                    motion: dict[str, tuple[int, str]] | None = None) -> pd.DataFrame:
-    """The validity filters of docs/science.md sec. 7 (thesis Sec. 6.3), one row per submission.
+    """The validity filters of docs/science.md sec. 7 (thesis Sec. 6.4.1), one row per submission.
 
     - ``outside_building``: the point, start or end label lies more than
       ``params.outside_tolerance_m`` outside the building's perimeter (or the building has none

@@ -37,6 +37,7 @@ from fpkit.analytics import (
     select_uploads,
     table_6_2,
     validity_summary,
+    window_text,
 )
 from fpkit.buildings import load_buildings
 from fpkit.errors import EmptyWindowError, ReportError  # noqa: F401 (re-exported)
@@ -46,11 +47,12 @@ from fpkit.localize.evaluate import error_table, summarize
 from fpkit.outputs import check_output_dir, prepare_output_dir
 from fpkit.report.html import Page, esc
 from fpkit.scores import (
+    DEFAULT_VARIANT,
+    VARIANT_TEXT,
     awarded_leaderboard,
     leaderboard,
-    score_awarded,
-    score_submissions,
-    survey_locations,
+    reward_table,
+    score_uploads,
 )
 
 log = logging.getLogger(__name__)
@@ -248,7 +250,8 @@ def _section_summary(c: _Campaign, w: _Writer) -> dict:
                "valid": len(valid_sel), "fingerprints": len(fpv), "km_walked": km,
                "excluded": len(excluded), "scored": len(sc),
                "rewarded": int(c.lb_awarded["rewarded"].sum()) if len(c.lb_awarded) else 0,
-               "rewarded_valid": int(lb["rewarded"].sum()) if len(lb) else 0}
+               "rewarded_valid": int(lb["rewarded"].sum()) if len(lb) else 0,
+               "threshold": c.threshold, "scoring": DEFAULT_VARIANT}
     page.section("Summary", "summary")
     cards = [("participants with uploads", f"{summary['participants']}"),
              ("uploads", f"{len(sel):,} ({int((sel['mode'] == 'path').sum())} path / "
@@ -296,6 +299,10 @@ def _section_tables(c: _Campaign, w: _Writer) -> None:
     page.section("Validity (Table 6.5)", "table-6-5")
     t65 = validity_summary(val).set_index("check")
     t65["share"] = (100 * t65["share"]).round(1).astype(str) + "%"
+    if not c.config.campaign.campus_ssids:
+        t65["note"] = ""
+        t65.loc["location fraud", "note"] = "network check not run (no campus_ssids); " \
+                                            "coarse-fix distance only"
     n_paths, n_points = int((val["mode"] == "path").sum()), int((val["mode"] == "point").sum())
     page.table(t65)
     page.text(f"An upload can fail several checks. Shares are of all {len(val)} covered uploads "
@@ -309,12 +316,10 @@ def _section_scores(c: _Campaign, w: _Writer) -> None:
     page, save_fig, save_table = w.page, w.fig, w.table
     config, sc, lb, threshold = c.config, c.sc, c.lb, c.threshold
     page.section("Contribution scores", "scores")
-    page.text("Two scorings. Awarded: what the campaign's server computed as each upload "
-              "arrived, before any validity check: every located upload, in arrival order, a "
-              "point at its label and a path at the step events of its collection window; "
-              "these are the scores participants saw and were rewarded by. Valid: the "
-              "scientific variant, the valid uploads only, in collection order, a point at its "
-              "fingerprint.", "note")
+    page.text(f"Two scorings. Awarded (the campaign's scale, and what fpkit score, the API "
+              f"and the demo print): {VARIANT_TEXT[DEFAULT_VARIANT]}, before any validity "
+              f"check, as the campaign's server scored each upload when it arrived; rewards "
+              f"follow it. Valid, the scientific variant: {VARIANT_TEXT['valid']}.", "note")
     p = save_fig("fig_6_6_scores", F.scores_figure(c.lb_awarded, threshold))
     page.figure(p, f"Fig. 6.6 (awarded): total score (6.1.1) per participant over the "
                    f"{len(c.awarded)} located uploads as the server scored them, with the "
@@ -323,15 +328,17 @@ def _section_scores(c: _Campaign, w: _Writer) -> None:
     page.figure(p, f"Fig. 6.6 (valid): total score per participant over the {len(sc)} valid, "
                    f"located uploads.", "scores of valid uploads")
     sp = config.scoring
-    med = sc.groupby("mode")["score"].median()
+    med = c.awarded.groupby("mode")["score"].median()
+    medv = sc.groupby("mode")["score"].median()
     where = 'step events' if sp.path_locations == 'steps' else 'scan positions'
     page.text(f"Each upload is scored given every earlier scored upload on its floor: a "
               f"{sp.grid_m:g} m "
               f"grid, sf2 = {sp.variance:g} dBm^2, length scale {sp.lengthscale_m:g} m, sn2 = "
-              f"{sp.noise:g} dBm^2, beta {sp.beta_point:g} (point) / {sp.beta_path:g} (path); a "
-              f"path's locations are its {where}. "
-              f"Median score of a path {med.get('path', float('nan')):.2f}, of a point "
-              f"{med.get('point', float('nan')):.2f}.", "note")
+              f"{sp.noise:g} dBm^2, beta {sp.beta_point:g} (point) / {sp.beta_path:g} (path). "
+              f"Median awarded score of a path {med.get('path', float('nan')):.2f} (at its "
+              f"scans), of a point {med.get('point', float('nan')):.2f}; valid (a path at its "
+              f"{where}): {medv.get('path', float('nan')):.2f} and "
+              f"{medv.get('point', float('nan')):.2f}.", "note")
     lbv = awarded_leaderboard(c.awarded, sc, threshold)
     lbv.index = np.arange(1, len(lbv) + 1)
     lbv.index.name = "rank"
@@ -340,7 +347,10 @@ def _section_scores(c: _Campaign, w: _Writer) -> None:
                  f"{threshold:g})")
     page.table(lbv, sortable=True, scroll=True)
     save_table("leaderboard", lbv)
-    save_table("scores", pd.concat([c.awarded.assign(variant="awarded"),
+    page.text(f"The reward list (participant, awarded score, uploads, rewarded at "
+              f">= {threshold:g}), as fpkit score writes it to rewards.csv:", "note")
+    save_table("rewards", reward_table(c.awarded, threshold), index=False)
+    save_table("scores", pd.concat([c.awarded.assign(variant=DEFAULT_VARIANT),
                                     sc.assign(variant="valid")], ignore_index=True),
                index=False)
 
@@ -388,6 +398,23 @@ def _section_behaviour(c: _Campaign, w: _Writer) -> None:
                   "history: " + str(len(pages)) + " pages in participants/.", "note")
         page.raw('<p class="plinks">' + " ".join(
             f'<a href="participants/{esc(f)}">{esc(pid)}</a>' for pid, f in pages) + "</p>")
+
+
+def _section_thesis(c: _Campaign, w: _Writer) -> None:
+    """Tables 6.2-6.5 beside the thesis's campaign, a cause per row."""
+    from fpkit.report.thesis import thesis_gaps
+    page = w.page
+    page.section("Beside the thesis (Tables 6.2-6.5)", "thesis")
+    gaps = thesis_gaps(c.sel, c.val, c.fp, c.labels, c.buildings,
+                       groups=score_group_table(c.psum_awarded), scores=c.awarded,
+                       registered=bool(c.psum["registered_at_ms"].notna().any()),
+                       recruitment=bool(c.psum["recruitment"].notna().any()))
+    page.text("The thesis's figures are of its own campaign (McMaster, autumn 2019); for "
+              "another campaign they are a reference, not a target. This campaign's figures are "
+              "over its server-accepted uploads when the server set some aside; each cause is "
+              "computed from the uploads.", "note")
+    page.table(gaps, index=False)
+    w.table("thesis_gaps", gaps, index=False)
 
 
 def _participant_pages(c: _Campaign, w: _Writer) -> list[tuple[str, str]]:
@@ -689,15 +716,14 @@ def build_report(dataset: str | os.PathLike, out: str | os.PathLike, *,
     fp = fp_all[fp_all["submission_id"].isin(ids)]
     fpv = fp[fp["submission_id"].isin(valid_ids)]
 
-    locs = survey_locations(val, steps, fp, config.scoring.path_locations)
     from fpkit.engine import open_engine
     from fpkit.processing import label_xy
     labels = label_xy(sel, buildings, dsio.read_table(path, "waypoints"))
     with open_engine(engine, workers=workers, scheduler=scheduler) as eng:
-        scored = score_submissions(valid_sel, locs, buildings, config.scoring,
-                                   progress=progress, engine=eng)
-        awarded = score_awarded(sel, labels, steps, buildings, config.scoring,
-                                progress=progress, engine=eng).scores
+        tabs = dict(validity=val, steps=steps, fingerprints=fp, labels=labels,
+                    buildings=buildings, params=config.scoring, progress=progress, engine=eng)
+        scored = score_uploads("valid", sel, **tabs)
+        awarded = score_uploads(DEFAULT_VARIANT, sel, **tabs).scores
     sc = scored.scores
     threshold = config.scoring.reward_threshold
     lb = leaderboard(sc, threshold)
@@ -707,7 +733,7 @@ def build_report(dataset: str | os.PathLike, out: str | os.PathLike, *,
 
     _prepare_out(out, overwrite)
     page = Page(f"Campaign report: {info.name}",
-                f"dataset {_shown(path)} · window {_window_text(config, start_date, end_date)}"
+                f"dataset {_shown(path)} · window {window_text(info, start_date, end_date)}"
                 f" · generated {dt.datetime.now(dt.UTC):%Y-%m-%d %H:%M} UTC by fpkit "
                 f"{__version__}")
     c = _Campaign(path, config, tz, sel, excluded, val, validity, valid_sel, fp, fpv, steps,
@@ -722,6 +748,7 @@ def build_report(dataset: str | os.PathLike, out: str | os.PathLike, *,
     _section_tables(c, w)
     _section_scores(c, w)
     _section_behaviour(c, w)
+    _section_thesis(c, w)
     _section_fingerprints(c, w)
     _section_heatmaps(c, w)
     _section_localization(c, w)

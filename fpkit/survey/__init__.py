@@ -15,7 +15,7 @@ def plan(problem, method: str = "ga", seed: int | None = 0, **options):
     ``generations``, ``tournament``, ``mutation_share``, ``polish`` (final walks
     hill-climbed), ``initial`` (walks for the first population);
     ``exact``: ``time_limit_s``, ``node_limit``, ``incumbent`` (a walk to start from),
-    ``ga_first`` (start from GA's walk too; default on budgets of many traversals),
+    ``ga_first`` (start from GA's walk too; default on every budget),
     ``memory`` (traversals its bound remembers), ``order`` (``best-first`` or
     ``depth-first``);
     ``rg``: ``depth`` (1 or 2).

@@ -576,13 +576,9 @@ class _Search:
         return open_bound
 
 
-#: Budgets of more traversals than this start the exact search from GA's walk by default.
-GA_FIRST_TRAVERSALS = 24
-
-
 def branch_and_bound(problem: SurveyProblem, *, seed: int | None = 0,
                      time_limit_s: float = 600.0, node_limit: int = 50_000_000,
-                     incumbent: list[int] | None = None, ga_first: bool | None = None,
+                     incumbent: list[int] | None = None, ga_first: bool = True,
                      memory: int | None = None, order: str = "best-first") -> Plan:
     """The optimal walk (module docstring), or the best found when a limit stops the search
     (``optimal`` False, ``message`` says which limit).
@@ -594,12 +590,11 @@ def branch_and_bound(problem: SurveyProblem, *, seed: int | None = 0,
     time_limit_s, node_limit : limits of the search.
     incumbent : list of int, optional
         A known walk (e.g. from GA) to start from; greedy-plus's walk is used as well.
-    ga_first : bool, optional
-        Run GA (default settings, ``seed``) first and start from its walk too; its time counts
-        in ``time_limit_s``. Default: when the budget fits more than
-        :data:`GA_FIRST_TRAVERSALS` traversals, where the best-first search alone finds good
-        walks late (on Area Two at 140 m its walk after 60 s was greedy-plus's, 8% below
-        GA's). Pass False when ``incumbent`` already is GA's walk.
+    ga_first : bool
+        Run GA (default settings, ``seed``) first and start from its walk too (the default,
+        on every budget); its time counts in ``time_limit_s``. A search stopped by its limit
+        then returns GA's walk at least, where the best-first search alone can stop below
+        it. Pass False when ``incumbent`` already is GA's walk.
     memory : int, optional
         Traversals the bound's programme remembers (default: chosen from the samples per
         edge, :meth:`_Search._segments`).
@@ -612,8 +607,6 @@ def branch_and_bound(problem: SurveyProblem, *, seed: int | None = 0,
     if order not in ("best-first", "depth-first"):
         raise PlanError(f"order must be 'best-first' or 'depth-first', not {order!r}")
     u = problem.utility
-    if ga_first is None:
-        ga_first = problem.budget_m > GA_FIRST_TRAVERSALS * float(problem.graph.length_m.min())
     first = None
     if ga_first:
         from fpkit.survey.planners import ga

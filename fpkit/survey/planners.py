@@ -6,10 +6,11 @@ and gain (nats), lengths (m), run time and, for ``exact``, whether optimality wa
 
 - ``greedy``: Alg. 1 as the thesis writes it (:func:`greedy`): the vertex of best marginal
   benefit-cost ratio added while the shortest walk through every vertex of the path and it
-  fits the budget; the search stops at the first best vertex that does not fit.
+  fits the budget; the search stops at the first best vertex that does not fit. Its orders
+  are exact (:class:`fpkit.survey.orders.Insertions`) within a size and time guard.
 - ``greedy-plus``: fpkit's greedy (:func:`greedy_plus`): the walk through the chosen vertices
-  only, over-budget candidates skipped, lazy re-scoring in batches. Orders for both: exact
-  Held-Karp up to :data:`EXACT_ORDER_MAX` vertices, cheapest insertion + 2-opt beyond.
+  only, over-budget candidates skipped, lazy re-scoring in batches; orders exact Held-Karp up
+  to :data:`EXACT_ORDER_MAX` vertices, cheapest insertion + 2-opt beyond.
 - ``ga``: Sec. 3.2.2: Alg. 2 initialisation, tournaments of 10, single-point crossover at a
   common vertex, local-extension mutation (Fig. 3.2) of 90% of the offspring, population and
   generations as parameters. Where the thesis is silent (:class:`GAParams`): one crossover
@@ -20,18 +21,20 @@ and gain (nats), lengths (m), run time and, for ``exact``, whether optimality wa
   each generation are fresh Alg. 2 walks. Without the last two, walks that use the whole
   budget can no longer change (extension only lengthens them), so the search stalls below the
   optimum (``benchmarks/ipp.py`` compares seeds against the exact planner).
-  ``GAParams(elite_share=1, immigrant_share=0)`` is the plain (mu + lambda) update.
-- ``exact``: :func:`fpkit.survey.exact.branch_and_bound`.
+  :meth:`GAParams.thesis` (and :meth:`GAParams.table_3_2`) is the thesis's GA alone.
+- ``exact``: :func:`fpkit.survey.exact.branch_and_bound`, started from GA's walk.
 
-- Several walkers (Sec. 5.2): :func:`plan_walkers` (``seq-ga``, the SEQ-ALLOC-GA baseline, and
-  ``joint-ga``, block-coordinate re-planning of each walker given the others).
+- Several walkers (Sec. 5.2): :func:`plan_walkers` (``seq-ga``, the SEQ-ALLOC-GA baseline as
+  the thesis ran it, and ``joint-ga``, block-coordinate re-planning of each walker given the
+  others).
 
-Learned planners (thesis Ch. 4-5) would be one more ``method`` with the same inputs and
-output.
+The thesis's learned planners (Ch. 4-5) are not here (docs/science.md sec. 3 says what
+replaces them); one would be one more ``method`` with the same inputs and output.
 """
 
 from __future__ import annotations
 
+import logging
 import time
 from dataclasses import dataclass
 
@@ -42,132 +45,80 @@ from fpkit.errors import PlanError  # noqa: F401 (re-exported)
 from fpkit.progress import progress_bar
 from fpkit.survey.graph import EPS, FloorGraph
 from fpkit.survey.methods import WALKER_METHODS
+from fpkit.survey.orders import (  # noqa: F401 (re-exported)
+    EXACT_ORDER_MAX,
+    INSERTION_MAX,
+    Insertions,
+    expand,
+    held_karp,
+    insertion_order,
+    order_cost,
+    order_through,
+)
 from fpkit.survey.problem import Plan, SurveyProblem  # noqa: F401 (re-exported)
 from fpkit.survey.utility import PathUtility
 
-EXACT_ORDER_MAX = 9
+log = logging.getLogger(__name__)
 
-
-# ------------------------------------------------------------------------------------------
-# orders through required vertices (the Steiner TSP of Alg. 1) on the metric closure
-
-
-def _order_cost(dist, order) -> float:
-    return float(sum(dist[a, b] for a, b in zip(order[:-1], order[1:])))
-
-
-def held_karp(dist: np.ndarray, s: int, t: int, req: list[int]) -> list[int]:
-    """The shortest order s -> req (all, any order) -> t on a metric ``dist`` (exact DP)."""
-    req = [v for v in dict.fromkeys(req) if v not in (s, t)]
-    k = len(req)
-    if k == 0:
-        return [s, t]
-    d = dist[np.ix_(req, req)]
-    full = 1 << k
-    cost = np.full((full, k), np.inf)
-    parent = -np.ones((full, k), np.int64)
-    for j in range(k):
-        cost[1 << j, j] = dist[s, req[j]]
-    for mask in range(1, full):
-        row = cost[mask]
-        if not np.isfinite(row).any():
-            continue
-        outside = [j for j in range(k) if not mask >> j & 1]
-        if not outside:
-            continue
-        inside = [i for i in range(k) if mask >> i & 1]
-        sub = row[inside][:, None] + d[np.ix_(inside, outside)]
-        best = sub.argmin(axis=0)
-        for col, j in enumerate(outside):
-            nm = mask | (1 << j)
-            c = sub[best[col], col]
-            if c < cost[nm, j]:
-                cost[nm, j] = c
-                parent[nm, j] = inside[best[col]]
-    last = cost[full - 1] + dist[req, t]
-    j = int(np.argmin(last))
-    mask, order = full - 1, []
-    while j >= 0:
-        order.append(req[j])
-        pj = parent[mask, j]
-        mask ^= 1 << j
-        j = int(pj)
-    return [s, *order[::-1], t]
-
-
-def _two_opt(dist, order) -> list[int]:
-    order = list(order)
-    improved = True
-    while improved:
-        improved = False
-        for i in range(1, len(order) - 2):
-            for j in range(i + 1, len(order) - 1):
-                a, b, c, d = order[i - 1], order[i], order[j], order[j + 1]
-                if dist[a, c] + dist[b, d] < dist[a, b] + dist[c, d] - 1e-9:
-                    order[i:j + 1] = order[i:j + 1][::-1]
-                    improved = True
-    return order
-
-
-def order_through(dist, s: int, t: int, req: list[int]) -> list[int]:
-    """A short order visiting ``req``: exact while small, insertion + 2-opt beyond."""
-    req = [v for v in dict.fromkeys(req) if v not in (s, t)]
-    if len(req) <= EXACT_ORDER_MAX:
-        return held_karp(dist, s, t, req)
-    order = [s, t]
-    for v in req:
-        inc = [dist[order[i], v] + dist[v, order[i + 1]] - dist[order[i], order[i + 1]]
-               for i in range(len(order) - 1)]
-        i = int(np.argmin(inc))
-        order.insert(i + 1, v)
-    return _two_opt(dist, order)
-
-
-def expand(graph: FloorGraph, order: list[int]) -> list[int]:
-    """A walk (adjacent vertices) through ``order`` by shortest paths."""
-    walk = [order[0]]
-    for a, b in zip(order[:-1], order[1:]):
-        if a != b:
-            walk += graph.shortest(a, b)[1:]
-    return walk
+#: seconds Alg. 1 may spend on exact orders before it falls back to insertion + 2-opt
+GREEDY_ORDER_TIME_S = 120.0
 
 
 # ------------------------------------------------------------------------------------------
 # greedy (Alg. 1) and greedy-plus
 
 
-def greedy(problem: SurveyProblem) -> Plan:
+def greedy(problem: SurveyProblem, order_time_s: float = GREEDY_ORDER_TIME_S) -> Plan:
     """Alg. 1 of the thesis (Sec. 3.2.1), as written: start from the shortest path
     ``v_s -> v_t``; in each round, every vertex ``v_c`` not on the path is scored by its
     marginal benefit-cost ratio ``MBCR = (f_D(P_c) - f_D(P)) / (len(P_c) - len(P))``, with
     ``P_c`` the shortest walk from ``v_s`` to ``v_t`` through every vertex already on the path
-    and ``v_c`` (a Steiner TSP: :func:`order_through`); the best one is added when its walk
-    fits the budget, and the search stops when it does not. No candidate is skipped for
-    being over budget and no ratio is assumed to fall, so the result is the thesis's
-    baseline, budget plateaus included (:func:`greedy_plus` is fpkit's improvement)."""
+    and ``v_c`` (a Steiner TSP, which the thesis solves exactly with Concorde); the best one is
+    added when its walk fits the budget, and the search stops when it does not. No candidate
+    is skipped for being over budget and no ratio is assumed to fall, so the result is the
+    thesis's baseline, budget plateaus included (:func:`greedy_plus` is fpkit's improvement).
+
+    The orders are exact (:class:`fpkit.survey.orders.Insertions`) while the path holds at
+    most :data:`~fpkit.survey.orders.INSERTION_MAX` vertices besides its ends and the exact
+    orders have taken under ``order_time_s`` seconds; past either, a round's orders come from
+    insertion + 2-opt and the plan's ``message`` says how many rounds did."""
     g, u, B = problem.graph, problem.utility, problem.budget_m
     t0 = time.perf_counter()
     s = problem.start
     t = min(problem.ends, key=lambda e: g.dist[s, e])
     walk = expand(g, [s, t])
     length, value = g.walk_length(walk), u.gain(walk)
+    spent, rounds, heuristic = 0.0, 0, 0
     while length <= B + EPS:
         on_path = set(walk)
         cands = [v for v in range(g.n) if v not in on_path]
         if not cands:
             break
         req = sorted(on_path - {s, t})
-        orders = [order_through(g.dist, s, t, req + [v]) for v in cands]
+        rounds += 1
+        if len(req) <= INSERTION_MAX and spent < order_time_s:
+            t1 = time.perf_counter()
+            ins = Insertions(g.dist, s, t, req)
+            orders = [ins.order(v) for v in cands]
+            spent += time.perf_counter() - t1
+        else:
+            heuristic += 1
+            orders = [insertion_order(g.dist, s, t, req + [v]) for v in cands]
         walks = [expand(g, o) for o in orders]
-        lengths = [_order_cost(g.dist, o) for o in orders]
+        lengths = [order_cost(g.dist, o) for o in orders]
         gains = u.gains(walks)
         ratios = [(val - value) / max(c - length, 1e-6) for val, c in zip(gains, lengths)]
         best = int(np.argmax(ratios))
         if lengths[best] > B + EPS:
             break
         walk, value, length = walks[best], float(gains[best]), lengths[best]
+    msg = "every order exact" if not heuristic else (
+        f"{heuristic} of {rounds} rounds ordered by insertion + 2-opt, not exactly (more than "
+        f"{INSERTION_MAX} vertices on the path, or exact orders past {order_time_s:g} s)")
+    if heuristic:
+        log.info("greedy: %s", msg)
     return Plan("greedy", [walk], u.base_nats + value, value, [g.walk_length(walk)],
-                time.perf_counter() - t0, walk_gains=[value])
+                time.perf_counter() - t0, message=msg, walk_gains=[value])
 
 
 def greedy_plus(problem: SurveyProblem, batch: int = 16) -> Plan:
@@ -195,7 +146,7 @@ def greedy_plus(problem: SurveyProblem, batch: int = 16) -> Plan:
             if not chunk:
                 break
             orders = [order_through(g.dist, s, t, chosen + [v]) for v in chunk]
-            costs = [_order_cost(g.dist, o) for o in orders]
+            costs = [order_cost(g.dist, o) for o in orders]
             ok = [i for i, c in enumerate(costs) if c <= B + EPS]
             for i, v in enumerate(chunk):
                 done.add(v)
@@ -234,11 +185,12 @@ WALKER_GENERATIONS = 50
 class GAParams:
     """GA settings. Tournaments of 10 and 90% of the offspring mutated are Table 3.2's; the
     population of 100 is one of Table 3.2's two (100 and 200). The thesis's later comparisons
-    run 50 generations (Sec. 4.3.5: 50 for Area One, 100 for Area Two) and Table 3.2 runs 5
-    (:meth:`table_3_2`); fpkit's default runs 10 and spends the time on the local search
-    (``polish``, then ``ils_rounds`` from each of ``ils_starts`` distinct polished walks),
-    which finds more than further generations do. The other fields are the choices the
-    thesis leaves open (module docstring)."""
+    run 50 generations (Sec. 4.3.5: 50 for Area One, 100 for Area Two) and Table 3.2 runs 5;
+    :meth:`table_3_2` and :meth:`thesis` are the thesis's GA as it describes it. fpkit's
+    default runs 10 generations and spends the time on the local search (``polish``, then
+    ``ils_rounds`` from each of ``ils_starts`` distinct polished walks), which finds more than
+    further generations do. The other fields are the choices the thesis leaves open (module
+    docstring)."""
 
     population: int = 100
     generations: int = 10
@@ -252,14 +204,27 @@ class GAParams:
     ils_rounds: int = 30              # then ruin-and-recreate rounds on each start (0: none)
     ils_starts: int = 3               # distinct polished walks the ruin-and-recreate starts from
     ils_ruin: int = 12                # most steps one ruin cuts short
+    distinct: bool = True             # keep one walk per utility in the update
+    spur: bool = True                 # mutate by a spur out and back where Fig. 3.2 cannot
+
+    @classmethod
+    def thesis(cls, population: int = 100, generations: int = 50) -> GAParams:
+        """The thesis's GA (Sec. 3.2.2) and nothing else: Alg. 2's walks, tournaments of 10,
+        single-point crossover, Fig. 3.2's mutation of 90% of the offspring (one position; a
+        mutation past the budget, or where Fig. 3.2 finds no detour, leaves the child as it
+        is), and the update "merging the offspring and parents": the best ``population`` of
+        both. No immigrants, no distinct-utility rule, no spur, no local search. 50
+        generations are the thesis's SEQ-ALLOC-GA baseline (Sec. 5.4) and Ch. 4's Area One."""
+        return cls(population=population, generations=generations, mutation_tries=1,
+                   elite_share=1.0, immigrant_share=0.0, polish=0, ils_rounds=0,
+                   distinct=False, spur=False)
 
     @classmethod
     def table_3_2(cls, population: int = 100) -> GAParams:
-        """Table 3.2's setting: population 100 or 200, tournaments of 10, 90% mutated,
-        5 generations (the choices the thesis leaves open as fpkit's defaults)."""
+        """Table 3.2's setting: :meth:`thesis` with population 100 or 200 and 5 generations."""
         if population not in (100, 200):
             raise ValueError(f"Table 3.2 uses populations 100 and 200, not {population}")
-        return cls(population=population, generations=5, polish=0)
+        return cls.thesis(population=population, generations=5)
 
 
 def _walk_len(g: FloorGraph, walk) -> float:
@@ -332,10 +297,11 @@ def crossover(a: list[int], b: list[int], rng: np.random.Generator) -> list[list
     return [b[:j] + a[i:], a[:i] + b[j:]]
 
 
-def mutate(g: FloorGraph, walk: list[int], rng: np.random.Generator) -> list[int] | None:
+def mutate(g: FloorGraph, walk: list[int], rng: np.random.Generator, spur: bool = True
+           ) -> list[int] | None:
     """Local extension (Fig. 3.2): between two adjacent intermediate vertices v_i, v_j insert a
     common neighbour v_k, or a detour v_i -> a -> b -> v_j through their own neighbours; where
-    the graph has no such cycle (corridors), a spur v_i -> a -> v_i."""
+    the graph has no such cycle (corridors), a spur v_i -> a -> v_i (``spur``; else None)."""
     if len(walk) < 2:
         return None
     lo, hi = (1, len(walk) - 3) if len(walk) >= 4 else (0, len(walk) - 2)
@@ -352,7 +318,7 @@ def mutate(g: FloorGraph, walk: list[int], rng: np.random.Generator) -> list[int
         a, b = pairs[int(rng.integers(len(pairs)))]
         return walk[:i + 1] + [a, b] + walk[i + 1:]
     # no cycle through v_i and v_j (a corridor, a tree): extend by a spur out and back
-    spurs = sorted(ni - {vj})
+    spurs = sorted(ni - {vj}) if spur else []
     if not spurs:
         return None
     a = spurs[int(rng.integers(len(spurs)))]
@@ -387,7 +353,7 @@ def ga(problem: SurveyProblem, params: GAParams = GAParams(), seed: int | None =
                 if child[-1] in ends and _walk_len(g, child) <= B + EPS:
                     if rng.random() < params.mutation_share:
                         for _ in range(params.mutation_tries):
-                            m = mutate(g, child, rng)
+                            m = mutate(g, child, rng, params.spur)
                             if m is not None and _walk_len(g, m) <= B + EPS:
                                 child = m
                                 break
@@ -407,9 +373,12 @@ def ga(problem: SurveyProblem, params: GAParams = GAParams(), seed: int | None =
             kid_pairs = sorted(zip(kids, kfit), key=lambda wf: -wf[1])
             pool = elite + kid_pairs + rest if params.elite_share < 1 else \
                 sorted(elite + kid_pairs + rest, key=lambda wf: -wf[1])   # (mu + lambda)
-            for w, f in pool:
-                merged.setdefault(round(float(f), 10), (w, f))
-            best = list(merged.values())[:params.population]
+            if params.distinct:
+                for w, f in pool:
+                    merged.setdefault(round(float(f), 10), (w, f))
+                best = list(merged.values())[:params.population]
+            else:
+                best = pool[:params.population]
             pop = [list(w) for w, _ in best]
             fit = [f for _, f in best]
         history.append(max(fit) - base)
@@ -450,10 +419,12 @@ def plan_walkers(graph: FloorGraph, utility: PathUtility, starts: list[int],
     """Walks for N walkers from ``starts`` with their ``budgets``, each ending at any of
     ``depots``, maximising the joint utility (5.2.1).
 
-    ``seq-ga`` (SEQ-ALLOC-GA): walkers planned one after another in the given order, each by
-    GA given the walks before it. ``joint-ga``: the best of SEQ-ALLOC-GA in the given order
-    and in decreasing and increasing budget order (the order matters when budgets differ),
-    then ``rounds`` of
+    ``seq-ga`` (SEQ-ALLOC-GA, the thesis's baseline of Sec. 5.4): walkers planned one after
+    another in the given order, each by the thesis's GA (:meth:`GAParams.thesis`: population
+    100, 50 generations, no local search) given the walks before it. ``joint-ga``: the best
+    of SEQ-ALLOC-GA itself (the same seeds, so never below it) and sequential allocations by
+    fpkit's GA in the given order and in decreasing and increasing budget order (the order
+    matters when budgets differ), then ``rounds`` of
     block-coordinate ascent: each walker re-planned by GA given all the others (seeded with its
     current walk, so the joint utility never decreases) until a round improves nothing.
     """
@@ -467,8 +438,9 @@ def _plan_walkers(graph: FloorGraph, utility: PathUtility, starts: list[int],
                   params: GAParams | None, seed: int | None, rounds: int) -> Plan:
     if len(starts) != len(budgets):
         raise PlanError(f"{len(starts)} walkers but {len(budgets)} budgets")
-    if params is None:
-        params = GAParams(generations=WALKER_GENERATIONS)
+    baseline = GAParams.thesis(generations=WALKER_GENERATIONS)
+    if params is None:      # seq-ga: the thesis's baseline; joint-ga: fpkit's GA
+        params = baseline if method == "seq-ga" else GAParams(generations=WALKER_GENERATIONS)
     t0 = time.perf_counter()
     problems = [SurveyProblem(graph, s, None, b, utility, ends=tuple(depots))
                 for s, b in zip(starts, budgets)]
@@ -477,23 +449,24 @@ def _plan_walkers(graph: FloorGraph, utility: PathUtility, starts: list[int],
                         f"({', '.join(WALKER_METHODS)})")
     seeds = iter(np.random.SeedSequence(seed).generate_state(256))
 
-    def sequential(order):
+    def sequential(order, how=params):
         walks: list = [None] * len(problems)
         for i in order:
             given = [w for w in walks if w is not None]
-            walks[i] = ga(problems[i], params, seed=int(next(seeds)), given=given).walk
+            walks[i] = ga(problems[i], how, seed=int(next(seeds)), given=given).walk
         return walks
 
     given_order = list(range(len(problems)))
-    walks = sequential(given_order)
+    # joint-ga starts from SEQ-ALLOC-GA itself (same seeds), so it is never below it
+    walks = sequential(given_order, baseline if method == "joint-ga" else params)
     if method == "joint-ga":
         best = utility.joint_gain(walks)
         by_budget = sorted(given_order, key=lambda i: -budgets[i])
-        tried = [given_order]
-        for order in (by_budget, by_budget[::-1]):
-            if order in tried:
-                continue
-            tried.append(order)
+        orders: list[list[int]] = []
+        for order in (given_order, by_budget, by_budget[::-1]):
+            if order not in orders:
+                orders.append(order)
+        for order in orders:             # sequential allocations by fpkit's GA
             alt = sequential(order)
             val = utility.joint_gain(alt)
             if val > best:

@@ -442,8 +442,10 @@ def plan_survey(*, budget_m: float | str | list[float] | None,
         if len(bl) != walkers:
             raise SurveyError(f"--walkers {walkers} needs {walkers} budgets, got {len(bl)}")
         starts = [dep[i % len(dep)] for i in range(walkers)]
+        make = GAParams.thesis if planner == "seq-ga" else GAParams   # seq-ga: as the thesis
         result = plan_walkers(graph, u, starts, bl, dep, method=planner,
-                              params=GAParams(population, generations or WALKER_GENERATIONS),
+                              params=make(population=population,
+                                          generations=generations or WALKER_GENERATIONS),
                               seed=seed)
     else:
         method = planner

@@ -8,8 +8,8 @@ for a smaller budget is a feasible walk for the larger ones (same start and end,
 their budget). So each budget starts from the best walk of the budgets before it:
 
 - ``exact``: it is the branch and bound's first incumbent (more pruning from the first node),
-  beside GA's walk on budgets of many traversals (``ga_first``'s default rule), and each
-  budget gets its own certificate (``bound_nats``);
+  beside GA's walk of that budget (``ga_first``, on every budget), and each budget gets its own
+  certificate (``bound_nats``);
 - ``ga``: it joins the initial population;
 - ``greedy`` / ``greedy-plus``: they are run as they are.
 
