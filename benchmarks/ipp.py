@@ -14,15 +14,17 @@ l = 20 m, sn2 = 10, unless fitted):
   perimeter, the valid fingerprints there as pilot locations and their RSS for the kernel
   (fitted per AP, pooled by the median); budgets 100-200 m.
 
-For each budget: utility (gain over the pilots, nats) and time of greedy (Alg. 1 as written),
+For each budget: utility (gain over the pilots, nats) and time of greedy (Alg. 1 as written,
+exact orders; a note where its guard fell back to insertion + 2-opt),
 greedy-plus (fpkit's), recursive greedy (QP-RG, depth 2; Area One), GA with Table 3.2's
-setting (population 100 and 200, 5 generations; 3 seeds), GA with Ch. 4's setting (population
-100, 50 / 100 generations, no local search), fpkit's default GA (50 generations, then its local
-search; 3 seeds: mean, worst, best), and exact (started from GA's best walk, stopped by a time
-limit, with its proven bound and gap); GA's gap to the optimum (or the best walk known); then
-every path GA scored is re-scored by the straightforward fitness (``PathUtility.dense``:
-samples, kernel matrices and two posterior covariances from scratch, via
-``fpkit.gp.mutual_information``) on a random sample of them, timed in the same run.
+setting (the thesis's GA alone, ``GAParams.table_3_2``: population 100 and 200, 5 generations;
+3 seeds), GA with Ch. 4's setting (population 100, 50 / 100 generations, no local search),
+fpkit's default GA (10 generations, then its local search; 3 seeds: mean, worst, best), and
+exact (started from GA's best walk, stopped by a time limit, with its proven bound and gap);
+GA's gap to the optimum (or the best walk known); then every path GA scored is re-scored by
+the straightforward fitness (``PathUtility.dense``: samples, kernel matrices and two posterior
+covariances from scratch, via ``fpkit.gp.mutual_information``) on a random sample of them,
+timed in the same run.
 
 Budget sweeps (``sweep``): exact and GA over Area One's 30:50:5 in one call against five
 independent runs; then the thesis's 20 cases of Sec. 4.3.5 (Area One 30-50 m, Area Two
@@ -195,7 +197,9 @@ def run_instance(name: str, g: FloorGraph, pilots: np.ndarray, kernel: dict, bud
                    f"**{per_dense / per_ga:.0f}x** ({len(rec.walks)} paths, max rel. diff "
                    f"{err:.1e})")
         rg_txt = f"{rgp.gain_nats:.4f} ({rgp.seconds:.1f} s)" if rgp else "-"
-        print(f"| {B:g} | {gr.gain_nats:.4f} ({gr.seconds:.2f} s) | {gp.gain_nats:.4f} "
+        heur = "" if gr.message == "every order exact" else \
+            f"; {gr.message.split(' rounds')[0]} rounds' orders by insertion"
+        print(f"| {B:g} | {gr.gain_nats:.4f} ({gr.seconds:.2f} s{heur}) | {gp.gain_nats:.4f} "
               f"({gp.seconds:.2f} s) | {rg_txt} | {t32[100][0]:.4f} ({t32[100][1]:.1f} s) / "
               f"{t32[200][0]:.4f} ({t32[200][1]:.1f} s) | "
               f"{np.mean([r.gain_nats for r in ch4]):.4f} / "
@@ -385,8 +389,10 @@ def main() -> None:
         with tempfile.TemporaryDirectory() as tmp:
             g, p, h = real_floor(Path(tmp))
         kernel = dict(variance=h.variance, lengthscale=h.lengthscale, noise=h.noise)
-        print(f"\nreal floor kernel: {h.source}; exact stopped after 600 s at 100 m and "
-              "300 s at 150 and 200 m (issue 17's goals), started from GA's best walk")
+        print(f"\nreal floor kernel: {h.source}; exact stopped after "
+              f"{min(args.exact_limit, 600.0):g} s at 100 m and "
+              f"{min(args.exact_limit, 300.0):g} s at 150 and 200 m, started from GA's best "
+              "walk")
         run_instance("Real floor ETB/1", g, p, kernel, (100, 150, 200),
                      lambda B: min(args.exact_limit, 600.0 if B <= 100 else 300.0), rg=False)
     if "sweep" in parts:

@@ -231,8 +231,8 @@ def test_report_renders_in_headless_chromium(demo, tmp_path):
     assert check["errors"] == []
     assert check["images"] == len(demo.report.figures)
     assert check["shown"] == check["images"]
-    assert check["tables"] == 8      # 6.2, 6.5, leaderboard, 6.3 (awarded, valid), 6.4,
-    #                                   participants, 6.7
+    assert check["tables"] == 9      # 6.2, 6.5, leaderboard, 6.3 (awarded, valid), 6.4,
+    #                                   participants, beside the thesis, 6.7
     # a screenshot to look at: FPKIT_ARTIFACTS/report.png (.ci/run keeps it) or tmp_path
     shots = Path(os.environ.get("FPKIT_ARTIFACTS", tmp_path))
     shots.mkdir(parents=True, exist_ok=True)
