@@ -152,6 +152,7 @@ def test_bad_input_exit_status_and_message(case, argv, status, pattern, demo_dat
     assert not (tmp_path / "new").exists()
 
 
+@pytest.mark.slow
 def test_the_api_takes_a_config_path_as_ingest_does(demo_copy, tmp_path):
     import fpkit
     from fpkit.report import build_report

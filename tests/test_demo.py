@@ -31,6 +31,7 @@ def _same(a: Path, b: Path) -> bool:
     return a.read_bytes() == b.read_bytes()
 
 
+@pytest.mark.slow
 def test_bundled_demo_campaign_is_what_the_simulator_makes(tmp_path):
     simulate(tmp_path / "s", SimConfig())
     assert _files(tmp_path / "s") == _files(BUNDLED)
@@ -47,6 +48,7 @@ def test_content_comparison_sees_a_changed_table(tmp_path):
     assert not _same(BUNDLED / "test.parquet", tmp_path / "changed.parquet")
 
 
+@pytest.mark.slow
 def test_demo_runs_and_prints_where_the_results_are(demo_run, capsys):
     ds = demo_run.out / "dataset"
     subs = read_table(ds, "submissions")

@@ -74,6 +74,7 @@ def test_cli_refuses_workers_without_the_dask_engine(tmp_path):
     assert main(["process", str(tmp_path / "nowhere"), "--workers", "2"]) == 2
 
 
+@pytest.mark.slow
 def test_plan_survey_all_floors_from_the_command_line(demo_dataset, tmp_path, capsys):
     from fpkit.cli import main
     out = tmp_path / "plans"

@@ -11,6 +11,7 @@ import shutil
 import tempfile
 from pathlib import Path
 
+import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -50,6 +51,7 @@ def mutation(draw, data: bytes) -> bytes:
     return draw(st.binary(max_size=16)) + data
 
 
+@pytest.mark.slow
 @FUZZ
 @given(st.data())
 def test_tree_of_mutated_uploads(data):

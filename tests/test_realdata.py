@@ -54,6 +54,7 @@ def test_counts_match_the_data_readme(campaign):
     assert w[subs.submission_id.isin(acc_ids)].sum() == 231
 
 
+@pytest.mark.slow
 def test_every_submission_equals_a_direct_parse(campaign):
     root, ds, _ = campaign
     subs = read_table(ds, "submissions").set_index("submission_id")

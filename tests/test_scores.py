@@ -69,6 +69,7 @@ def test_scores_follow_upload_order_floors_and_weights():
                                        lb["total_score"].iloc[1] >= 30]
 
 
+@pytest.mark.slow
 def test_cli_score(demo_dataset, demo_copy, tmp_path, capsys):
     from fpkit.io import ingest
     raw = tmp_path / "raw"
@@ -155,6 +156,7 @@ def test_awarded_locations_are_what_the_server_had():
         awarded_locations(subs, labels, steps)
 
 
+@pytest.mark.slow
 def test_every_entry_point_gives_one_participant_one_total(demo_run, tmp_path, capsys):
     """The demo's printout, fpkit.score(), fpkit score (its printout and rewards.csv) and the
     report (its leaderboard and reward list) agree on every participant's total, over the same

@@ -184,9 +184,10 @@ def _choose_path(valid_sel: pd.DataFrame, fp: pd.DataFrame, buildings) -> str | 
     return None if n.empty else str(n.sort_values(ascending=False, kind="stable").index[0])
 
 
-@dataclass
+@dataclass(kw_only=True)
 class _Campaign:
-    """What the report covers, selected and scored once; each section reads from it."""
+    """What the report covers, selected and scored once; each section reads from it (built
+    by keyword only)."""
 
     path: Path
     config: CampaignConfig
@@ -736,10 +737,13 @@ def build_report(dataset: str | os.PathLike, out: str | os.PathLike, *,
                 f"dataset {_shown(path)} · window {window_text(info, start_date, end_date)}"
                 f" · generated {dt.datetime.now(dt.UTC):%Y-%m-%d %H:%M} UTC by fpkit "
                 f"{__version__}")
-    c = _Campaign(path, config, tz, sel, excluded, val, validity, valid_sel, fp, fpv, steps,
-                  participants, buildings, scored, sc, lb, threshold, psum, no_subs, pred,
-                  predictions, max_heatmaps, awarded, leaderboard(awarded, threshold),
-                  psum_awarded, labels)
+    c = _Campaign(path=path, config=config, tz=tz, sel=sel, excluded=excluded, val=val,
+                  validity=validity, valid_sel=valid_sel, fp=fp, fpv=fpv, steps=steps,
+                  participants=participants, buildings=buildings, scored=scored, sc=sc, lb=lb,
+                  threshold=threshold, psum=psum, no_subs=no_subs, pred=pred,
+                  predictions=predictions, max_heatmaps=max_heatmaps, awarded=awarded,
+                  lb_awarded=leaderboard(awarded, threshold), psum_awarded=psum_awarded,
+                  labels=labels)
     w = _Writer(out, page)
     c.summary = _section_summary(c, w)
     if since is not None:

@@ -4,7 +4,7 @@ The message classes are built at import from the ``.proto``'s serialized descrip
 (:mod:`fpkit.schema._ifcs_descriptor`) through protobuf's descriptor pool and message factory,
 not from protoc-generated code: generated modules pin the protobuf runtime to the protoc that
 wrote them, while this works with every protobuf from 4.21 on (CI tests the oldest).
-``tests/test_schema.py`` compiles ``ifcs.proto`` with protoc and fails if the committed
+``tests/io/test_schema.py`` compiles ``ifcs.proto`` with protoc and fails if the committed
 descriptor has drifted from it.
 """
 

@@ -34,7 +34,7 @@ def render(serialized: bytes) -> str:
     lines = ["    " + repr(serialized[i:i + 64]) for i in range(0, len(serialized), 64)]
     return ('"""The serialized ``FileDescriptorProto`` of ``ifcs.proto`` (what protoc embeds in '
             'generated\ncode). Written from the ``.proto`` by ``python -m fpkit.schema --write``; '
-            '``tests/test_schema.py``\ncompiles ``ifcs.proto`` with protoc and fails if this '
+            '``tests/io/test_schema.py``\ncompiles ``ifcs.proto`` with protoc and fails if this '
             'differs."""\n\nSERIALIZED = (\n' + "\n".join(lines) + "\n)\n")
 
 

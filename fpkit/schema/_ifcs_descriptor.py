@@ -1,5 +1,5 @@
 """The serialized ``FileDescriptorProto`` of ``ifcs.proto`` (what protoc embeds in generated
-code). Written from the ``.proto`` by ``python -m fpkit.schema --write``; ``tests/test_schema.py``
+code). Written from the ``.proto`` by ``python -m fpkit.schema --write``; ``tests/io/test_schema.py``
 compiles ``ifcs.proto`` with protoc and fails if this differs."""
 
 SERIALIZED = (

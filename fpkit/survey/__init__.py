@@ -1,14 +1,14 @@
 """Site-survey planning (thesis Ch. 3 and Sec. 5.2): floor graphs, the mutual-information
 utility of survey walks (3.1.7)-(3.1.8), and planners that choose walks under a length budget.
 
-Run a planner by name with :func:`plan` (names: :mod:`fpkit.survey.methods`).
+Run a planner by name with :func:`plan` (the registry of names: :mod:`fpkit.survey.methods`).
 """
 
 
 def plan(problem, method: str = "ga", seed: int | None = 0, **options):
-    """Plan one walk for ``problem`` (:class:`~fpkit.survey.planners.SurveyProblem`) with
-    ``method`` (``greedy`` (Alg. 1), ``greedy-plus``, ``ga``, ``exact``, ``rg`` (recursive
-    greedy, QP-RG)); returns a
+    """Plan one walk for ``problem`` (:class:`~fpkit.survey.planners.SurveyProblem`) with the
+    planner ``method`` (:data:`fpkit.survey.methods.PLANNERS`: ``greedy`` (Alg. 1),
+    ``greedy-plus``, ``ga``, ``exact``, ``rg`` (recursive greedy, QP-RG)); returns a
     :class:`~fpkit.survey.planners.Plan`.
 
     Options: ``progress`` (a bar over the GA's generations); ``ga``: ``population``,
@@ -18,7 +18,7 @@ def plan(problem, method: str = "ga", seed: int | None = 0, **options):
     ``ga_first`` (start from GA's walk too; default on every budget),
     ``memory`` (traversals its bound remembers), ``order`` (``best-first`` or
     ``depth-first``);
-    ``rg``: ``depth`` (1 or 2).
+    ``rg``: ``depth`` (1 or 2); ``greedy``: ``order_time_s``; ``greedy-plus``: ``batch``.
     """
     from fpkit._threads import one_blas_thread
     # thousands of products of a few hundred rows: one BLAS thread is faster (ETB floor 1 at
@@ -29,22 +29,10 @@ def plan(problem, method: str = "ga", seed: int | None = 0, **options):
 
 def _plan(problem, method: str, seed: int | None, **options):
     from fpkit.errors import PlanError
+    from fpkit.survey.methods import planner
     progress = options.pop("progress", False)
-    if method == "greedy":
-        from fpkit.survey.planners import greedy
-        return greedy(problem)
-    if method == "greedy-plus":
-        from fpkit.survey.planners import greedy_plus
-        return greedy_plus(problem)
-    if method == "ga":
-        from fpkit.survey.planners import GAParams, ga
-        initial = options.pop("initial", None)
-        return ga(problem, GAParams(**options), seed=seed, initial=initial, progress=progress)
-    if method == "exact":
-        from fpkit.survey.exact import branch_and_bound
-        return branch_and_bound(problem, seed=seed, **options)
-    if method == "rg":
-        from fpkit.survey.rg import recursive_greedy
-        return recursive_greedy(problem, **options)
-    from fpkit.survey.methods import METHODS
-    raise PlanError(f"unknown method {method!r} (known: {', '.join(METHODS)})")
+    try:
+        run = planner(method)
+    except ValueError as e:
+        raise PlanError(str(e)) from None
+    return run(problem, seed=seed, progress=progress, **options)

@@ -1,4 +1,5 @@
-"""Exact survey planning: depth-first branch and bound over walks, with an admissible bound.
+"""Exact survey planning: branch and bound over walks (best-first by default, or depth-first),
+with an admissible bound.
 
 Search. Walks grow edge by edge from the start; a walk ending at an allowed end vertex is a
 candidate solution. A partial walk is pruned when the end is out of reach of its remaining
@@ -38,25 +39,20 @@ processing, the chain rule and the surrogate's DR-submodularity, not on submodul
 target MI itself (which fails for samples off the targets), so the search is exact: when it
 finishes, the incumbent is optimal (``Plan.optimal``).
 
-How much residual is kept. ``B = 0`` is the white-noise surrogate of earlier versions (the
-information if the whole residual off the targets were known); ``B = R`` would be exact but is
-allowed only if the residual did not correlate across edges, which it does. The search keeps
+How much residual is kept. ``B = 0`` is the white-noise surrogate (the information if the
+whole residual off the targets were known); ``B = R`` would be exact but is allowed only if the
+residual did not correlate across edges, which it does. The search keeps
 ``B_e = beta_e R_ee`` with the ``beta`` of :func:`residual_blocks` chosen once at the root
 (largest ``sum beta_e`` with ``R - B >= 0``), and at a node the same blocks given the walk so
 far: in the split model an edge's block after ``c`` traversals has eigenvalues
 ``b sn / (c b + sn)``, and conditioning on ``r_a`` too only shrinks covariance, so
-``R_node - B_node >= 0`` holds at every node and nothing but the edge counts is carried. Root
-bounds, white-noise surrogate -> kept blocks: ETB floor 1 of the real campaign (5 m grid,
-0.5 m samples) 12.33 -> 11.55 nats at 100 m (optimum 10.26) and 24.19 -> 22.76 at 200 m (best
-known walk 20.50); Area One 7.93 -> 7.09 at 30 m (optimum 6.18) and 13.03 -> 11.79 at 50 m
-(optimum 10.40), whose proof went from 9.0 s to 1.5 s.
-
-Both surrogates are tighter than the same programme on the field's own information
-(``Sigma|A`` instead of ``P``): on Area One at 30 m the white-noise one gave 8.1 nats against
-11.7 at the root, which took the 50 m proof from 305 s to 4 s. On graphs
-of short edges (few samples per traversal) the programme remembers the last ``h`` traversals
-instead of one (states are runs of ``h`` directions; the same submodularity argument), which
-tightens it where one traversal says little (:meth:`_Search._segments`).
+``R_node - B_node >= 0`` holds at every node and nothing but the edge counts is carried. The
+kept blocks give a lower (tighter) root bound than the white-noise surrogate, and both are
+tighter than the same programme on the field's own information (``Sigma|A`` instead of
+``P``); ``benchmarks/ipp.py`` prints the bounds and proof times. On graphs of short edges (few
+samples per traversal) the programme remembers the last ``h`` traversals instead of one
+(states are runs of ``h`` directions; the same submodularity argument), which tightens it
+where one traversal says little (:meth:`_Search._segments`).
 
 Anytime. A search stopped by its time or node limit still certifies its walk: every
 continuation it left unexplored is bounded as above, and the largest of those bounds, or the
@@ -641,3 +637,10 @@ def branch_and_bound(problem: SurveyProblem, *, seed: int | None = 0,
     return Plan("exact", [walk], u.base_nats + gain, gain, [problem.graph.walk_length(walk)],
                 time.perf_counter() - t0, optimal=optimal, message=msg, walk_gains=[gain],
                 bound_nats=bound)
+
+
+def run_exact(problem: SurveyProblem, *, seed: int | None = 0, progress: bool | None = False,
+              **options) -> Plan:
+    """``exact`` in the registry's signature (:func:`branch_and_bound`; ``options`` are its
+    keywords)."""
+    return branch_and_bound(problem, seed=seed, **options)

@@ -410,6 +410,30 @@ def ga(problem: SurveyProblem, params: GAParams = GAParams(), seed: int | None =
 
 
 # ------------------------------------------------------------------------------------------
+# the registry's signature, ``f(problem, *, seed, progress, **options) -> Plan``
+# (fpkit.survey.methods.PLANNERS)
+
+
+def run_greedy(problem: SurveyProblem, *, seed: int | None = 0, progress: bool | None = False,
+               order_time_s: float = GREEDY_ORDER_TIME_S) -> Plan:
+    """``greedy`` (:func:`greedy`; deterministic: ``seed`` and ``progress`` unused)."""
+    return greedy(problem, order_time_s=order_time_s)
+
+
+def run_greedy_plus(problem: SurveyProblem, *, seed: int | None = 0,
+                    progress: bool | None = False, batch: int = 16) -> Plan:
+    """``greedy-plus`` (:func:`greedy_plus`; deterministic)."""
+    return greedy_plus(problem, batch=batch)
+
+
+def run_ga(problem: SurveyProblem, *, seed: int | None = 0, progress: bool | None = False,
+           initial: list[list[int]] | None = None, **params) -> Plan:
+    """``ga`` (:func:`ga`): ``params`` are :class:`GAParams` fields; ``initial`` walks join
+    the first population."""
+    return ga(problem, GAParams(**params), seed=seed, initial=initial, progress=progress)
+
+
+# ------------------------------------------------------------------------------------------
 # several walkers (Sec. 5.2)
 
 

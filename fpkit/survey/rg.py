@@ -102,3 +102,9 @@ def recursive_greedy(problem: SurveyProblem, depth: int = 2) -> Plan:
     return Plan("rg", [best], u.base_nats + best_val, best_val, [g.walk_length(best)],
                 time.perf_counter() - t0, message=f"recursion depth {depth}",
                 walk_gains=[best_val])
+
+
+def run_rg(problem: SurveyProblem, *, seed: int | None = 0, progress: bool | None = False,
+           depth: int = 2) -> Plan:
+    """``rg`` in the registry's signature (:func:`recursive_greedy`; deterministic)."""
+    return recursive_greedy(problem, depth=depth)

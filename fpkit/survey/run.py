@@ -69,6 +69,7 @@ class SurveyResult:
     variance_before: float = float("nan")
     variance_after: float = float("nan")
     sweep: list = field(default_factory=list)     # (budget m, Plan) per budget, ascending
+    seed: int | None = None
 
     def curve(self):
         """The utility-versus-budget table of a budget sweep: ``budget_m``, ``length_m``,
@@ -249,6 +250,50 @@ def _prepare_out(out: Path, overwrite: bool) -> None:
     prepare_output_dir(out, command="plan-survey", overwrite=overwrite, error=SurveyError,
                        clear=("plan.json", "plan.geojson", "plan.png", "graph.json"),
                        legacy=lambda d: (d / ".fpkit-plan").exists())
+
+
+def write_plan(res: SurveyResult, out: str | os.PathLike, *, overwrite: bool = False) -> dict:
+    """Write a plan's files into ``out`` (module docstring: ``plan.json``, ``plan.geojson``,
+    ``plan.png``, ``graph.json``; with a budget sweep ``curve.parquet`` and ``curve.png``);
+    an earlier plan there is replaced with ``overwrite``, any other non-empty folder refused.
+    Sets and returns ``res.files``."""
+    result, graph, u, hyper = res.plan, res.graph, res.utility, res.hyper
+    outp = Path(out)
+    _prepare_out(outp, overwrite)
+    res.out = outp
+    doc = {"method": result.method, "seconds": round(result.seconds, 4),
+           "walks": [{"vertices": [graph.ids[v] for v in w], "length_m": round(L, 4),
+                      "utility_nats": round(u.base_nats + g, 6), "gain_nats": round(g, 6)}
+                     for w, L, g in zip(result.walks, result.lengths_m,
+                                        result.walk_gains or [result.gain_nats])],
+           "optimal": bool(result.optimal),
+           "bound_nats": None if result.bound_nats is None else round(result.bound_nats, 6),
+           "utility_nats": round(result.utility_nats, 6),
+           "gain_nats": round(result.gain_nats, 6),
+           "mean_variance_before": round(res.variance_before, 6),
+           "mean_variance_after": round(res.variance_after, 6),
+           "kernel": {"variance": hyper.variance, "lengthscale_m": hyper.lengthscale,
+                      "noise": hyper.noise, "source": hyper.source},
+           "sample_spacing_m": u.spacing_m, "pilots": len(u.pilot_xy), "seed": res.seed,
+           "message": result.message}
+    if len(result.walks) > 1:
+        doc["walks"] = [dict(w, walker=i + 1) for i, w in enumerate(doc["walks"])]
+    if res.sweep:
+        doc["budget_m"] = res.sweep[-1][0]
+        doc["budgets"] = [_budget_entry(graph, u, B, p) for B, p in res.sweep]
+        doc["seconds"] = round(sum(p.seconds for _, p in res.sweep), 4)
+    (outp / "plan.json").write_text(json.dumps(doc, indent=2) + "\n")
+    (outp / "plan.geojson").write_text(json.dumps(plan_geojson(res)) + "\n")
+    (outp / "graph.json").write_text(json.dumps(graph.to_json()) + "\n")
+    plotting.save(plotting.plan_plot(res), outp / "plan.png")
+    res.files = {"plan": outp / "plan.json", "geojson": outp / "plan.geojson",
+                 "figure": outp / "plan.png", "graph": outp / "graph.json"}
+    if res.sweep:
+        curve = res.curve()
+        curve.to_parquet(outp / "curve.parquet", index=False)
+        plotting.save(plotting.budget_curve(curve), outp / "curve.png")
+        res.files.update(curve=outp / "curve.parquet", curve_figure=outp / "curve.png")
+    return res.files
 
 
 def plan_geojson(result: SurveyResult) -> dict:
@@ -451,8 +496,7 @@ def plan_survey(*, budget_m: float | str | list[float] | None,
         method = planner
         generations = generations or GAParams().generations
         opts = {"ga": dict(population=population, generations=generations),
-                "exact": dict(time_limit_s=time_limit_s), "greedy": {}, "greedy-plus": {},
-                "rg": {}}[method]
+                "exact": dict(time_limit_s=time_limit_s)}.get(method, {})
         if method == "exact" and progress is not False:
             log.warning("exact planning: searching for up to %g s (--time-limit) per budget",
                         time_limit_s)
@@ -478,43 +522,12 @@ def plan_survey(*, budget_m: float | str | list[float] | None,
                        variance_before=vb, variance_after=va)
     if sweeping:
         res.sweep = list(zip(budget_list, sweep))
+    res.seed = seed
     if out is not None:
-        outp = Path(out)
-        _prepare_out(outp, overwrite)
-        doc = {"method": result.method, "seconds": round(result.seconds, 4),
-               "walks": [{"vertices": [graph.ids[v] for v in w], "length_m": round(L, 4),
-                          "utility_nats": round(u.base_nats + g, 6), "gain_nats": round(g, 6)}
-                         for w, L, g in zip(result.walks, result.lengths_m,
-                                            result.walk_gains or [result.gain_nats])],
-               "optimal": bool(result.optimal),
-               "bound_nats": None if result.bound_nats is None else round(result.bound_nats, 6),
-               "utility_nats": round(result.utility_nats, 6),
-               "gain_nats": round(result.gain_nats, 6),
-               "mean_variance_before": round(vb, 6), "mean_variance_after": round(va, 6),
-               "kernel": {"variance": hyper.variance, "lengthscale_m": hyper.lengthscale,
-                          "noise": hyper.noise, "source": hyper.source},
-               "sample_spacing_m": sample_m, "pilots": len(pilot_xy), "seed": seed,
-               "message": result.message}
-        if walkers > 1:
-            doc["walks"] = [dict(w, walker=i + 1) for i, w in enumerate(doc["walks"])]
-        if res.sweep:
-            doc["budget_m"] = budget_list[-1]
-            doc["budgets"] = [_budget_entry(graph, u, B, p) for B, p in res.sweep]
-            doc["seconds"] = round(sum(p.seconds for _, p in res.sweep), 4)
-        (outp / "plan.json").write_text(json.dumps(doc, indent=2) + "\n")
-        (outp / "plan.geojson").write_text(json.dumps(plan_geojson(res)) + "\n")
-        (outp / "graph.json").write_text(json.dumps(graph.to_json()) + "\n")
-        plotting.save(plotting.plan_plot(res), outp / "plan.png")
-        res.files = {"plan": outp / "plan.json", "geojson": outp / "plan.geojson",
-                     "figure": outp / "plan.png", "graph": outp / "graph.json"}
-        if res.sweep:
-            curve = res.curve()
-            curve.to_parquet(outp / "curve.parquet", index=False)
-            plotting.save(plotting.budget_curve(curve), outp / "curve.png")
-            res.files.update(curve=outp / "curve.parquet", curve_figure=outp / "curve.png")
+        write_plan(res, out, overwrite=overwrite)
     log.info("plan-survey done in %.1f s", time.perf_counter() - t_start)
     return res
 
 
-__all__ = ["plan_survey", "SurveyError", "SurveyResult", "pilot_hyperparameters",
+__all__ = ["plan_survey", "write_plan", "SurveyError", "SurveyResult", "pilot_hyperparameters",
            "read_pilot_csv", "read_walk", "PlanError", "GraphError"]

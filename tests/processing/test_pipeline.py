@@ -143,6 +143,7 @@ def localization_test_file(ds: Path, out: Path) -> bool:
 @settings(max_examples=EXAMPLES, deadline=None, derandomize=True,
           suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow,
                                  HealthCheck.data_too_large])
+@pytest.mark.slow
 @given(campaign=campaigns())
 def test_every_campaign_shape_runs_every_stage(campaign, tmp_path_factory, capsys):
     tmp = tmp_path_factory.mktemp("campaign")
@@ -217,6 +218,7 @@ def _trace(path: Path, *, waypoints: bool, accel: bool, wifi: bool) -> None:
     path.write_text("\n".join(lines) + "\n")
 
 
+@pytest.mark.slow
 @pytest.mark.realdata
 def test_ilc_traces_without_waypoints_or_accelerometer(tmp_path, capsys):
     from tests.conftest import real_data

@@ -47,6 +47,7 @@ def test_init_says_which_checks_cannot_run(tmp_path):
         init_campaign(tmp_path / "c.toml")
 
 
+@pytest.mark.slow
 def test_a_campaign_without_campus_ssids_is_said_so(tmp_path, demo_dataset, caplog):
     """Ingest and process each warn once; the report's Table 6.5 marks the fraud row."""
     import logging
@@ -81,7 +82,7 @@ def test_docs_campaign_md_documents_every_key_and_the_register():
     from pathlib import Path
 
     from fpkit.io.config import read_campaign_toml
-    text = (Path(__file__).resolve().parents[1] / "docs" / "campaign.md").read_text()
+    text = (Path(__file__).resolve().parents[2] / "docs" / "campaign.md").read_text()
     sections = {s: text.index(f"## `[{s}]`") for s, _ in KEY_DOCS}
     order = sorted(sections.values()) + [len(text)]
     for s, k in KEY_DOCS:
@@ -91,7 +92,7 @@ def test_docs_campaign_md_documents_every_key_and_the_register():
     for col in ("participant_id", "registered_at", "recruitment", "department"):
         assert f"| `{col}` |" in text
     # the example is the real campaign's file, as the benchmarks use it
-    real = read_campaign_toml(Path(__file__).resolve().parents[1] / "datasets" /
+    real = read_campaign_toml(Path(__file__).resolve().parents[2] / "datasets" /
                               "mdcc-campaign.toml")
     for ssid in real.campaign.campus_ssids:
         assert f'"{ssid}"' in text

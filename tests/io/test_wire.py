@@ -68,6 +68,7 @@ def datapacks(draw):
     return m
 
 
+@pytest.mark.slow
 @settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(st.lists(datapacks(), min_size=1, max_size=4))
 def test_fast_path_equals_reference(msgs):

@@ -4,6 +4,7 @@ the axes count metres from the building's south-west corner whatever its frame."
 from __future__ import annotations
 
 import matplotlib
+import pytest
 
 matplotlib.use("Agg")
 
@@ -36,6 +37,7 @@ def test_a_long_title_stays_on_the_figure_and_the_axes_start_at_zero():
         assert min(values) == 0 and all(v >= 0 for v in values), labels
 
 
+@pytest.mark.slow
 def test_a_participant_figure_draws_any_time_span_without_a_warning():
     import warnings
 

@@ -134,6 +134,7 @@ def test_gzip_stream_multi_member(tmp_path):
     assert [r.data for r in good] == bs and not bad
 
 
+@pytest.mark.slow
 def test_gzip_bomb_is_stopped_with_bounded_memory(tmp_path):
     p = tmp_path / "bomb.pbs.gz"
     with gzip.open(p, "wb", compresslevel=9) as fh:

@@ -256,7 +256,7 @@ def test_empty_dataset_is_an_error(tmp_path):
         process(tmp_path / "e", progress=False)
 
 
-DEMO = Path(__file__).resolve().parents[1] / "datasets" / "demo-campaign"
+DEMO = Path(__file__).resolve().parents[2] / "datasets" / "demo-campaign"
 
 
 @pytest.fixture

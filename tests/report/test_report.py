@@ -57,6 +57,7 @@ def demo(demo_run):
     return demo_run
 
 
+@pytest.mark.slow
 def test_demo_report_has_every_section_figure_and_table(demo):
     r = demo.report
     html = r.index.read_text()
@@ -86,6 +87,7 @@ def test_demo_report_has_every_section_figure_and_table(demo):
         assert title in html, title
 
 
+@pytest.mark.slow
 def test_report_numbers_are_the_library_functions(demo):
     from fpkit.analytics import participant_summary, score_group_table, select_uploads
     from fpkit.io.config import read_campaign_toml
@@ -120,6 +122,7 @@ def test_report_numbers_are_the_library_functions(demo):
     assert s["rewarded_valid"] == int((lb["valid_score"] >= 30).sum())
 
 
+@pytest.mark.slow
 def test_beside_the_thesis_every_row_has_a_cause_from_the_data(demo):
     """Each row of Tables 6.2-6.5 beside the thesis, with its cause; the figures are the
     campaign's own (the demo has a register, so Table 6.4 and T_r2fs are not 'absent')."""
@@ -162,6 +165,7 @@ def test_labels_in_another_building_are_named():
     assert pd.isna(got["in_own"]) and got["in_other"] == "B" and pd.isna(got["nowhere"])
 
 
+@pytest.mark.slow
 def test_report_window_tests_and_output_safety(demo, tmp_path, capsys):
     ds = demo.out / "dataset"
     out = tmp_path / "rep"
@@ -197,7 +201,7 @@ def test_report_window_tests_and_output_safety(demo, tmp_path, capsys):
 
 def test_report_needs_processing(tmp_path):
     from fpkit.io import ingest
-    demo_src = Path(__file__).resolve().parents[1] / "datasets" / "demo-campaign"
+    demo_src = Path(__file__).resolve().parents[2] / "datasets" / "demo-campaign"
     ds = tmp_path / "ds"
     ingest([next((demo_src / "uploads").rglob("*.pbf"))], ds, progress=False)
     with pytest.raises(ReportError, match="run fpkit process first"):
@@ -214,6 +218,7 @@ def _chromium(args: list[str], html: Path) -> subprocess.CompletedProcess:
 
 @pytest.mark.skipif(CHROMIUM is None and not REQUIRE_CHROMIUM,
                     reason="no chromium on this machine (.ci/run installs it)")
+@pytest.mark.slow
 def test_report_renders_in_headless_chromium(demo, tmp_path):
     assert CHROMIUM is not None, "FPKIT_REQUIRE_CHROMIUM=1 but no chromium is installed"
     page = demo.report.index.read_text()
@@ -243,6 +248,7 @@ def test_report_renders_in_headless_chromium(demo, tmp_path):
 
 @pytest.mark.skipif(CHROMIUM is None and not REQUIRE_CHROMIUM,
                     reason="no chromium on this machine (.ci/run installs it)")
+@pytest.mark.slow
 def test_the_campaign_map_loads_and_its_filters_change_what_is_drawn(demo, tmp_path):
     """In headless Chromium: no console error; every filter draws exactly the uploads and
     fingerprints the report's data say it should; a chosen floor shows its heatmap."""
@@ -288,6 +294,7 @@ def test_the_campaign_map_loads_and_its_filters_change_what_is_drawn(demo, tmp_p
     assert res.returncode == 0
 
 
+@pytest.mark.slow
 def test_a_pseudonymized_report_names_no_participant(demo_dataset, tmp_path):
     """Every participant id becomes a stable salted pseudonym; the upload file names (which
     carry the ids) are left out; the scores and ranking are those of the plain report."""
@@ -309,6 +316,7 @@ def test_a_pseudonymized_report_names_no_participant(demo_dataset, tmp_path):
         build_report(ds, tmp_path / "p2", pseudonymize="")
 
 
+@pytest.mark.slow
 def test_new_since_counts_what_arrived_after_the_date(demo_dataset, tmp_path):
     """Since before the first upload: everything is new and every reward newly earned; since
     after the last: nothing; in between, the parts add up to the whole."""

@@ -8,7 +8,7 @@ import pytest
 from fpkit.io import DatasetError, read_table
 from fpkit.io.tables import TABLES, describe
 
-DOCS = Path(__file__).resolve().parents[1] / "docs" / "tables.md"
+DOCS = Path(__file__).resolve().parents[2] / "docs" / "tables.md"
 
 
 def test_docs_tables_md_is_generated_from_the_declarations():

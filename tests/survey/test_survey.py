@@ -237,6 +237,7 @@ def test_the_thesis_ga_is_table_3_2_without_fpkits_additions(monkeypatch):
     assert seen and all(p == GAParams.thesis() for p in seen)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("start,end,budget", [(0, 0, 12.5), (0, 8, 12.5), (4, 4, 15.0)])
 def test_exact_equals_brute_force(start, end, budget):
     g = grid(3, 3)
@@ -254,6 +255,7 @@ def test_exact_equals_brute_force(start, end, budget):
         check_walk(pr, p.walk)
 
 
+@pytest.mark.slow
 def test_exact_utility_never_decreases_with_budget():
     g = grid(4, 3)
     u = PathUtility(g, **KW)
@@ -261,6 +263,7 @@ def test_exact_utility_never_decreases_with_budget():
     assert all(b >= a - 1e-12 for a, b in zip(vals, vals[1:]))
 
 
+@pytest.mark.slow
 def test_every_planner_keeps_the_constraints_and_seeds_repeat():
     g = grid(5, 4)
     u = PathUtility(g, pilot_xy=np.array([[2.0, 2.0]]), **KW)
@@ -334,6 +337,7 @@ def test_problem_errors():
         plan(SurveyProblem(g, 0, 1, 3.0, u), "annealing")
 
 
+@pytest.mark.slow
 def test_several_walkers_from_depots():
     g = grid(6, 3)
     u = PathUtility(g, **KW)
@@ -373,6 +377,7 @@ def _files(tmp_path):
     (tmp_path / "pilot.csv").write_text("x_m,y_m\n1.0,1.0\n6.0,4.0\n")
 
 
+@pytest.mark.slow
 def test_cli_plan_survey_without_a_dataset(tmp_path, capsys):
     _files(tmp_path)
     out = tmp_path / "out"
@@ -451,6 +456,7 @@ def test_cli_plan_survey_errors(tmp_path, capsys):
     assert not (tmp_path / "f").exists() and not (tmp_path / "g").exists()
 
 
+@pytest.mark.slow
 def test_cli_plan_survey_on_a_dataset_floor(demo_dataset, tmp_path, capsys):
     ds, demo = demo_dataset.ds, demo_dataset.src
     out = tmp_path / "plan"
@@ -528,6 +534,7 @@ def test_ga_table_3_2_setting():
         GAParams.table_3_2(150)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("start,end,budget", [(0, 0, 15.0), (0, 8, 12.5), (4, 4, 17.5)])
 def test_exact_bound_is_never_below_the_optimum(start, end, budget):
     """Stopped early by its node limit, the exact planner's ``bound_nats`` is still at least
@@ -553,6 +560,7 @@ def test_exact_bound_is_never_below_the_optimum(start, end, budget):
     assert p.optimal and stopped >= 12
 
 
+@pytest.mark.slow
 def test_budget_sweep_equals_separate_runs_and_never_decreases():
     from fpkit.survey.sweep import plan_budgets
     g = grid(4, 3)
@@ -586,6 +594,7 @@ def test_parse_budgets():
             parse_budgets(bad)
 
 
+@pytest.mark.slow
 def test_cli_plan_survey_budget_sweep(tmp_path, capsys):
     import pandas as pd
     gfile = tmp_path / "g.json"
@@ -614,6 +623,7 @@ def test_cli_plan_survey_budget_sweep(tmp_path, capsys):
     assert rc != 0 and "START:STOP:STEP" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_recursive_greedy_keeps_the_constraints_and_is_no_better_than_exact():
     g = grid(4, 3)
     u = PathUtility(g, pilot_xy=np.array([[3.0, 2.0]]), **KW)
@@ -634,6 +644,7 @@ def test_recursive_greedy_keeps_the_constraints_and_is_no_better_than_exact():
         plan(pr, "rg", depth=3)
 
 
+@pytest.mark.slow
 def test_local_search_only_improves_and_keeps_the_walk_feasible():
     from fpkit.survey.improve import improve_walk, iterated_local_search
     g = grid(5, 4)
@@ -735,6 +746,7 @@ def test_survey_field_judges_walks_by_localization_error():
     assert np.nanmean(f.errors([long])) < np.nanmean(e0)
 
 
+@pytest.mark.slow
 def test_exact_on_a_corridor_with_short_edges_equals_brute_force():
     """1 m edges, 2 samples each: the bound remembers several traversals (the default there);
     still exact, and its certificate never below the optimum."""
@@ -850,3 +862,32 @@ def test_exact_starts_from_ga_on_every_budget_and_refuses_bad_options(monkeypatc
     assert not calls
     with pytest.raises(PlanError, match="order"):
         plan(pr, "exact", order="breadth-first")
+
+
+def test_every_registered_planner_runs_through_one_signature(monkeypatch):
+    """fpkit.survey.methods.PLANNERS is the one place planners are named: each one-walker
+    planner runs by name with (problem, seed, progress, options) and returns a valid walk; a
+    planner added to the table is reachable by plan()."""
+    from fpkit.survey import methods
+    from fpkit.survey.problem import Plan
+    g = grid(3, 3)
+    u = PathUtility(g, pilot_xy=np.array([[1.0, 4.0]]), **KW)
+    pr = SurveyProblem(g, 0, 0, 12.5, u)
+    for name in methods.METHODS:
+        p = plan(pr, name, seed=1, progress=False)
+        assert isinstance(p, Plan) and p.gain_nats > 0
+        check_walk(pr, p.walk)
+    assert set(methods.WALKER_METHODS) == {"seq-ga", "joint-ga"}
+
+    def straight(problem, *, seed=0, progress=False):
+        w = problem.graph.shortest(problem.start, problem.ends[0])
+        gain = problem.utility.gain(w)
+        return Plan("straight", [w], problem.utility.base_nats + gain, gain,
+                    [problem.graph.walk_length(w)], 0.0)
+
+    monkeypatch.setitem(methods.PLANNERS, "straight",
+                        methods.PlannerSpec("straight", f"{__name__}:_STRAIGHT"))
+    monkeypatch.setitem(globals(), "_STRAIGHT", straight)
+    assert plan(pr, "straight").walk == [0]
+    with pytest.raises(PlanError, match="unknown method 'annealing'"):
+        plan(pr, "annealing")

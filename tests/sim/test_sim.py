@@ -14,7 +14,7 @@ from fpkit.io import read_table
 from fpkit.sim import SimConfig, SimError, simulate
 from fpkit.sim.phones import THROTTLE_N, THROTTLE_WINDOW_S
 
-DEMO = Path(__file__).resolve().parents[1] / "datasets" / "demo-campaign"
+DEMO = Path(__file__).resolve().parents[2] / "datasets" / "demo-campaign"
 SMALL = dataclasses.replace(SimConfig(), n_buildings=1, n_teaching=3, n_poster=6,
                             poster_uploading=3, test_spots_per_floor=3)
 
@@ -33,6 +33,7 @@ def _files(root: Path) -> dict[str, bytes]:
             if p.is_file()}
 
 
+@pytest.mark.slow
 def test_deterministic_for_a_seed(tmp_path):
     simulate(tmp_path / "a", SMALL)
     simulate(tmp_path / "b", SMALL)

@@ -65,6 +65,7 @@ def read_four_ways(ds: Path) -> dict[str, dict[str, int]]:
 
 # ---- 1. every tool reads every table ---------------------------------------------------------
 
+@pytest.mark.slow
 @pytest.mark.realdata
 def test_real_campaign_tables_read_four_ways(tmp_path):
     """The real campaign (70 uploads with no floor among them): ingest, process, score."""
@@ -210,6 +211,7 @@ def test_two_concurrent_ingests_keep_every_submission(tmp_path):
     assert len(held) == 1  # the second writer saw the first one's commit
 
 
+@pytest.mark.slow
 def test_a_writer_queues_behind_the_holder_and_says_so_once(tmp_path):
     a, b = _trees(tmp_path, 20)
     ds = tmp_path / "ds"
@@ -225,6 +227,7 @@ def test_a_writer_queues_behind_the_holder_and_says_so_once(tmp_path):
     _assert_complete(ds, 40, 40 * 100)
 
 
+@pytest.mark.slow
 def test_no_wait_exits_6_naming_the_holder(tmp_path):
     a, b = _trees(tmp_path, 3)
     ds = tmp_path / "ds"
@@ -282,6 +285,7 @@ _SLOW_COMMIT = """
     """
 
 
+@pytest.mark.slow
 def test_readers_and_process_see_one_committed_state(tmp_path):
     """While an ingest is half-way through its commit (new wifi files moved in, submissions not
     yet replaced), read_table and process wait for it and then see the new state whole."""

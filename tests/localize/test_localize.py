@@ -123,6 +123,7 @@ def test_repeated_positions_are_merged_exactly(kernel):
         assert sf2[j] == pytest.approx(s)
 
 
+@pytest.mark.slow
 def test_calibration_is_the_exact_box_optimum():
     rng = np.random.default_rng(1)
     M, G, T = 10, 25, 5
@@ -812,6 +813,7 @@ def test_read_test_errors(tmp_path):
     assert t.meta["building_id"].isna().all() and np.isnan(t.meta.at[0, "x_m"])
 
 
+@pytest.mark.slow
 def test_demo_localization_calibrated_beats_uncalibrated(demo_dataset, tmp_path):
     ds, test = demo_dataset.ds, demo_dataset.test
     cal = localize(test, train=ds, out=tmp_path / "p.parquet")
@@ -825,6 +827,7 @@ def test_demo_localization_calibrated_beats_uncalibrated(demo_dataset, tmp_path)
     assert cal.predictions["lat_deg"].between(43, 44).all()
 
 
+@pytest.mark.slow
 def test_cli_localize(demo_dataset, tmp_path, capsys, monkeypatch):
     ds, test = demo_dataset.ds, demo_dataset.test
     out = tmp_path / "pred.parquet"
@@ -954,6 +957,7 @@ def _uji_phone_held_out(tmp_path, phone: str):
     return data, buildings, hidden, truth
 
 
+@pytest.mark.slow
 def test_hidden_floors_on_real_data_a_level_per_device_beats_one_level(tmp_path):
     """UJIIndoorLoc, phone 10 held out, building and floor hidden. It reports fewer of the
     mapped APs than the other 15 phones did: scored at one fixed level (and no fingerprint
@@ -972,6 +976,7 @@ def test_hidden_floors_on_real_data_a_level_per_device_beats_one_level(tmp_path)
     assert hit["device", 3] >= 0.97 and hit["device", 3] >= hit["device", 1] + 0.03, hit
 
 
+@pytest.mark.slow
 def test_hidden_floors_on_real_data_neighbours_agree(tmp_path):
     """UJIIndoorLoc, phone 19 held out, building and floor hidden. Alone, many of its scans
     on building 2's floor 4 read closer to floor 3; predicted together with the scans that
