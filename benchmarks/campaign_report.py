@@ -46,15 +46,15 @@ from fpkit.io.config import read_campaign_toml  # noqa: E402
 from fpkit.processing import process  # noqa: E402
 from fpkit.processing.labels import label_xy  # noqa: E402
 from fpkit.report import build_report  # noqa: E402
+from fpkit.report import thesis as T  # noqa: E402
 from fpkit.report.thesis import thesis_gaps  # noqa: E402
 from fpkit.scores import score_uploads  # noqa: E402
 
 SHARED = Path(os.environ.get("FPKIT_SHARED_DATA", ROOT.parent / "shared" / "data"))
-THESIS_62 = {"scans": "4856", "fingerprints": "1404", "scan time (h)": "13.16",
-             "buildings / floors": "24 / 58", "point rounds": "228",
-             "path rounds (km)": "187 (8.6 km)"}
-THESIS_65 = {"labels outside buildings": "16 (3.8%)", "location fraud": "0",
-             "abnormal walking (path)": "39", "motion during point collection": "38"}
+# the thesis's Tables 6.2 and 6.5 as fpkit.report.thesis holds them, in this script's rows
+THESIS_62 = {k: str(v) for k, v in T.THESIS_62.items() if k not in ("path rounds", "km walked")}
+THESIS_62["path rounds (km)"] = f"{T.THESIS_62['path rounds']} ({T.THESIS_62['km walked']} km)"
+THESIS_65 = {k: T.thesis_65_cell(k) for k in T.THESIS_65}
 THESIS_63 = {
     "Low": ["30", "16/70 (0.23)", "2.77", "0.80", "1.32", "1.13", "1.3", "28 (93.3%)", "0",
             "1 (3.3%)", "1 (3.3%)", "26 (86.6%)", "2 (6.6%)", "0", "2 (6.6%)"],

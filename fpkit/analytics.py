@@ -40,20 +40,34 @@ EXCLUSION_REASONS = ("test participant", "test building", "before the campaign w
                      "after the campaign window")
 
 
+def check_dates(error: type[Exception], **days: str | None) -> None:
+    """Raise ``error`` naming the first of ``days`` (keyword: a ``YYYY-MM-DD`` text or None)
+    that is not a calendar date."""
+    for name, day in days.items():
+        if day is None:
+            continue
+        try:
+            dt.date.fromisoformat(day)
+        except (TypeError, ValueError):
+            raise error(f"{name} {day!r} is not a YYYY-MM-DD date") from None
+
+
 def window_text(info: CampaignInfo, start_date: str | None = None,
-                end_date: str | None = None) -> str:
+                end_date: str | None = None, *, tests: bool = True) -> str:
     """The analysis window of :func:`select_uploads` in words: its dates (``start_date`` /
-    ``end_date`` over ``info``'s) in the campaign's time zone, and the test uploads it leaves
-    out."""
+    ``end_date`` over ``info``'s) in the campaign's time zone, and (``tests``) the test
+    uploads it leaves out."""
     a = start_date or info.start_date
     b = end_date or info.end_date
     when = "all dates" if not a and not b else \
         f"{a or 'the first upload'} to {b or 'the last upload'} ({info.timezone})"
-    tests = [f"participants {', '.join(info.test_participants)}" if info.test_participants
-             else "", f"buildings {', '.join(info.test_buildings)}" if info.test_buildings
-             else ""]
-    tests = [t for t in tests if t]
-    return when + (f", test uploads ({'; '.join(tests)}) left out" if tests else "")
+    if not tests:
+        return when
+    left = [f"participants {', '.join(info.test_participants)}" if info.test_participants
+            else "", f"buildings {', '.join(info.test_buildings)}" if info.test_buildings
+            else ""]
+    left = [t for t in left if t]
+    return when + (f", test uploads ({'; '.join(left)}) left out" if left else "")
 
 
 def select_uploads(subs: pd.DataFrame, info: CampaignInfo, *, start_date: str | None = None,

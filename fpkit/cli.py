@@ -111,6 +111,13 @@ def _config(p, what: str = "the dataset's own") -> None:
     p.add_argument("--config", metavar="FILE", help=f"campaign.toml to use instead of {what}")
 
 
+def _window(p) -> None:
+    p.add_argument("--start", metavar="YYYY-MM-DD", help="first day covered (campaign time "
+                   "zone; default [campaign] start_date)")
+    p.add_argument("--end", metavar="YYYY-MM-DD", help="last day covered (default [campaign] "
+                   "end_date)")
+
+
 def _engine(p, what: str) -> None:
     g = p.add_argument_group("engine", f"where {what} runs (results are the same on any "
                              "engine; Dask: pip install \"fpkit[dask]\")")
@@ -399,10 +406,7 @@ def _add_score(sub) -> None:
         "(participant, score, uploads, rewarded) and prints the leaderboard.")
     p.add_argument("dataset", metavar="DATASET", help="a processed dataset")
     _config(p, "the dataset's own ([campaign] window, [scoring] parameters)")
-    p.add_argument("--start", metavar="YYYY-MM-DD", help="first day covered (campaign time "
-                   "zone; default [campaign] start_date)")
-    p.add_argument("--end", metavar="YYYY-MM-DD", help="last day covered (default [campaign] "
-                   "end_date)")
+    _window(p)
     p.add_argument("--all-uploads", action="store_true", help="score every upload: no "
                    "window, test uploads included")
     p.add_argument("--all-submissions", action="store_true",
@@ -487,10 +491,7 @@ def _add_report(sub) -> None:
     p.add_argument("--overwrite", action="store_true", help="replace an earlier fpkit report "
                    "in DIR")
     _config(p)
-    p.add_argument("--start", metavar="YYYY-MM-DD", help="first day covered (campaign time "
-                   "zone; default [campaign] start_date)")
-    p.add_argument("--end", metavar="YYYY-MM-DD", help="last day covered (default [campaign] "
-                   "end_date)")
+    _window(p)
     p.add_argument("--include-tests", action="store_true", help="keep the test uploads "
                    "(test_participants, test_buildings of campaign.toml)")
     p.add_argument("--predictions", metavar="FILE", help="an fpkit localize result to report "

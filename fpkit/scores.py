@@ -30,7 +30,6 @@ which the tests and ``benchmarks/scores.py`` compare it with.
 from __future__ import annotations
 
 import contextlib
-import datetime as dt
 import logging
 import os
 from dataclasses import dataclass
@@ -54,15 +53,13 @@ def floor_grid(building: Building, grid_m: float) -> np.ndarray:
 @dataclass
 class ScoreResult:
     """Scores (one row per scored upload), each floor's heatmap and survey locations, and
-    what was scored: the ``variant`` (:data:`VARIANTS`), the upload ``window`` (text) and the
-    number of ``uploads`` in it (scored or not)."""
+    what was scored: the ``variant`` (:data:`VARIANTS`) and the upload ``window`` (text)."""
 
     scores: pd.DataFrame
     heatmaps: dict      # (building_id, floor) -> (grid_xy, variance)
     locations: dict = None   # (building_id, floor) -> all survey locations, (n, 2) m
     variant: str = ""
     window: str = ""
-    uploads: int | None = None
 
     def headline(self, threshold: float = 30.0) -> str:
         """One line naming the scoring and its window, with who reached ``threshold``."""
@@ -348,18 +345,13 @@ def score_dataset(dataset: str | os.PathLike, *, variant: str = DEFAULT_VARIANT,
     variants' rows are kept), reading and writing under the dataset's writer lock (``wait``:
     queue behind another writer, else :class:`~fpkit.io.dataset.DatasetBusy`). ``engine``,
     ``workers``, ``scheduler`` (:func:`fpkit.engine.open_engine`) say where the floors run."""
-    from fpkit.analytics import select_uploads, window_text
+    from fpkit.analytics import check_dates, select_uploads, window_text
     from fpkit.engine import open_engine
     _check_variant(variant)
     from fpkit.errors import ConfigError, EmptyWindowError
     from fpkit.io import dataset as dsio
     from fpkit.io.config import dataset_config
-    for what, day in (("start_date", start_date), ("end_date", end_date)):
-        if day is not None:
-            try:
-                dt.date.fromisoformat(day)
-            except (TypeError, ValueError):
-                raise ConfigError(f"{what} {day!r} is not a YYYY-MM-DD date") from None
+    check_dates(ConfigError, start_date=start_date, end_date=end_date)
     path = Path(dataset)
     cfg = dataset_config(path, config)
     if params is None:
@@ -390,7 +382,6 @@ def score_dataset(dataset: str | os.PathLike, *, variant: str = DEFAULT_VARIANT,
                                valid_only=valid_only, progress=progress, engine=eng)
         result.window = window_text(cfg.campaign, start_date, end_date) if window else \
             "every upload (no window, test uploads included)"
-        result.uploads = len(subs)
         result.scores.insert(0, "variant", variant)
         if write:
             from fpkit.io import tables as T

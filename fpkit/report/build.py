@@ -31,6 +31,7 @@ import pandas as pd
 from fpkit import __version__
 from fpkit import plotting as F
 from fpkit.analytics import (
+    check_dates,
     participant_summary,
     recruitment_table,
     score_group_table,
@@ -126,7 +127,7 @@ def _pseudonymized(salt: str, subs, fp, participants, validity, info):
 def _empty_window_text(path: Path, subs: pd.DataFrame, excluded: pd.DataFrame, tz: str,
                        cfg: CampaignConfig, start: str | None, end: str | None) -> str:
     """Why a report has no upload: the window, and where the dataset's uploads lie."""
-    text = f"{path}: no upload in the window {_window_text(cfg, start, end)}"
+    text = f"{path}: no upload in the window {window_text(cfg.campaign, start, end, tests=False)}"
     if subs.empty:
         return text + " (the dataset holds no uploads)"
     local = pd.to_datetime(subs["start_ms"], unit="ms", utc=True).dt.tz_convert(tz)
@@ -134,14 +135,6 @@ def _empty_window_text(path: Path, subs: pd.DataFrame, excluded: pd.DataFrame, t
     return (text + f"; the dataset's {len(subs)} uploads run from {local.min():%Y-%m-%d} to "
             f"{local.max():%Y-%m-%d} ({tz}); left out: "
             + ", ".join(f"{k} {v}" for k, v in why.items()))
-
-
-def _window_text(cfg: CampaignConfig, start: str | None, end: str | None) -> str:
-    a = start or cfg.campaign.start_date
-    b = end or cfg.campaign.end_date
-    if not a and not b:
-        return "all dates"
-    return f"{a or 'the first upload'} to {b or 'the last upload'} ({cfg.campaign.timezone})"
 
 
 def _table_62(sel: pd.DataFrame, validity: pd.DataFrame, fp: pd.DataFrame) -> pd.DataFrame:
@@ -657,17 +650,7 @@ def build_report(dataset: str | os.PathLike, out: str | os.PathLike, *,
         raise ReportError(f"{path} is not an fpkit dataset (run fpkit ingest first)")
     check_output_dir(out, command="report", overwrite=overwrite, error=ReportError)
     config = dataset_config(path, config)
-    for d in (start_date, end_date):
-        if d is not None:
-            try:
-                dt.date.fromisoformat(d)
-            except ValueError:
-                raise ReportError(f"{d!r} is not a YYYY-MM-DD date") from None
-    if since is not None:
-        try:
-            dt.date.fromisoformat(since)
-        except ValueError:
-            raise ReportError(f"since {since!r} is not a YYYY-MM-DD date") from None
+    check_dates(ReportError, start_date=start_date, end_date=end_date, since=since)
     first = start_date or config.campaign.start_date
     last = end_date or config.campaign.end_date
     if first and last and dt.date.fromisoformat(first) > dt.date.fromisoformat(last):

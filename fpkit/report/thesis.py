@@ -20,10 +20,11 @@ from fpkit.analytics import SCORE_GROUPS, table_6_2
 THESIS_62 = {"scans": 4856, "fingerprints": 1404, "scan time (h)": 13.16,
              "buildings / floors": "24 / 58", "point rounds": 228, "path rounds": 187,
              "km walked": 8.6}
-#: Table 6.5 of the thesis: uploads flagged, over its 415 uploads (228 points, 187 paths)
-THESIS_65 = {"labels outside buildings": 16, "location fraud": 0,
-             "abnormal walking (path)": 39, "motion during point collection": 38}
-THESIS_65_UPLOADS = 415
+#: Table 6.5 of the thesis: uploads flagged, their share (%, None: not given) and of what (its
+#: 415 uploads, 187 paths or 228 points)
+THESIS_65 = {"labels outside buildings": (16, 3.8, ""), "location fraud": (0, None, ""),
+             "abnormal walking (path)": (39, 20.8, " of paths"),
+             "motion during point collection": (38, 16.6, " of points")}
 #: Table 6.3 of the thesis: participants per score group, average score per submission
 THESIS_63 = {"Low": (30, 0.80), "Borderline": (9, 2.80), "High": (6, 2.95)}
 
@@ -36,13 +37,20 @@ def _top(ids: pd.Series, subs: pd.DataFrame) -> tuple[str, int]:
     return (str(who.index[0]), int(who.iloc[0])) if len(who) else ("", 0)
 
 
-def _between(thesis: float, acc: float, cov: float, what: str, n_aside: int) -> str | None:
+def _between(thesis: float, acc: float, cov: float, n_aside: int) -> str | None:
     lo, hi = min(acc, cov), max(acc, cov)
     if n_aside and lo <= thesis <= hi:
         return (f"the thesis's figure lies between the server-accepted uploads' ({acc:g}) and "
                 f"all covered uploads' ({cov:g}): it counts some of the {n_aside} uploads the "
                 f"server set aside, which ones is not recorded")
     return None
+
+
+def thesis_65_cell(check: str) -> str:
+    """The thesis's Table 6.5 figure of ``check``: ``16 (3.8%)``, ``39 (20.8% of paths)``,
+    ``0``."""
+    n, share, of = THESIS_65[check]
+    return f"{n}" if share is None else f"{n} ({share:g}%{of})"
 
 
 def _num(x) -> str:
@@ -142,14 +150,14 @@ def thesis_gaps(subs: pd.DataFrame, validity: pd.DataFrame, fingerprints: pd.Dat
         a, c, th = ta[key], tc[key], THESIS_62[row]
         a = round(a, 2) if isinstance(a, float) else a
         c = round(c, 2) if isinstance(c, float) else c
-        cause = _between(th, a, c, row, aside) or (
+        cause = _between(th, a, c, aside) or (
             f"the {len(acc)} {pop} uploads hold {_num(a)}; all {len(subs)} covered ones "
             f"{_num(c)}; the thesis's population is not otherwise stated")
         add("6.2", row, a, th, cause)
     th = THESIS_62["fingerprints"]
     per_path = n_fp_pa / max(len(pa), 1)
     need = (th - len(pt)) / max(THESIS_62["path rounds"], 1)
-    cause = _between(th, ta["fingerprints"], tc["fingerprints"], "fingerprints", aside) or (
+    cause = _between(th, ta["fingerprints"], tc["fingerprints"], aside) or (
         f"fpkit makes one per point upload with readings ({n_fp_pt}) and one per placed scan "
         f"of a path ({n_fp_pa}, {per_path:.1f} per path upload); the thesis's {th:,} would need "
         f"about {need:.1f} per path upload, more than the uploads' paths hold "
@@ -163,7 +171,7 @@ def thesis_gaps(subs: pd.DataFrame, validity: pd.DataFrame, fingerprints: pd.Dat
     for row, mode, part in (("point rounds", "point", pt), ("path rounds", "path", pa)):
         ours, th = len(part), THESIS_62[row]
         who, n = _top(part["submission_id"], acc)
-        cause = _between(th, ours, int((subs["mode"] == mode).sum()), row, aside) or (
+        cause = _between(th, ours, int((subs["mode"] == mode).sum()), aside) or (
             f"{ours} {pop} {mode} uploads, {100 * (ours - th) / th:+.0f}% against the thesis; "
             f"the most are {who}'s ({n}); the uploads do not show which the thesis left out")
         add("6.2", row, ours, th, cause)
@@ -191,7 +199,7 @@ def thesis_gaps(subs: pd.DataFrame, validity: pd.DataFrame, fingerprints: pd.Dat
              .astype(str) + " named, in " + other.dropna()).value_counts()
     pair = f" (most: {pairs.index[0]}, {int(pairs.iloc[0])})" if len(pairs) else ""
     add("6.5", "labels outside buildings", share(len(out)),
-        f"{THESIS_65['labels outside buildings']} (3.8%)",
+        thesis_65_cell("labels outside buildings"),
         f"of the {len(out)} flagged, {near} are within 10 m of the perimeter, {mid} 10-100 m "
         f"out, {far} more than 100 m out ({fk} of those {fwho}'s) and {no_perim} name a "
         f"building without a perimeter; {int(other.notna().sum())} were marked inside another "
@@ -201,7 +209,7 @@ def thesis_gaps(subs: pd.DataFrame, validity: pd.DataFrame, fingerprints: pd.Dat
     by_net = int(fr["reason"].str.contains("campus SSID").sum())
     by_fix = int(fr["reason"].str.contains("coarse fix").sum())
     who, k = _top(fr.index.to_series(), acc)
-    add("6.5", "location fraud", share(len(fr)), "0",
+    add("6.5", "location fraud", share(len(fr)), thesis_65_cell("location fraud"),
         (f"{by_net} have readings but no campus network and {by_fix} a coarse fix far from "
          f"campus ({who}: {k}); the thesis lists the same two tests but not its SSIDs, and a "
          f"campus list shorter than the campus's own flags uploads it should not")
@@ -211,7 +219,7 @@ def thesis_gaps(subs: pd.DataFrame, validity: pd.DataFrame, fingerprints: pd.Dat
     who, k = _top(ab.index.to_series(), acc)
     add("6.5", "abnormal walking (path)",
         f"{len(ab)} ({100 * len(ab) / max(int((va['mode'] == 'path').sum()), 1):.1f}% of "
-        f"paths)", "39 (20.8% of paths)",
+        f"paths)", thesis_65_cell("abnormal walking (path)"),
         f"step length under 0.3 m {int((sl < 0.3).sum())}, over 0.8 m {int((sl > 0.8).sum())}, "
         f"speed under 0.5 m/s {int((sp < 0.5).sum())}, over 1.6 m/s {int((sp > 1.6).sum())}, "
         f"no step counted {int(sl.isna().sum())} (an upload can break several); {who} has "
@@ -223,7 +231,7 @@ def thesis_gaps(subs: pd.DataFrame, validity: pd.DataFrame, fingerprints: pd.Dat
     who, k = _top(mv.index.to_series(), acc)
     add("6.5", "motion during point collection",
         f"{len(mv)} ({100 * len(mv) / max(int((va['mode'] == 'point').sum()), 1):.1f}% of "
-        f"points)", "38 (16.6% of points)",
+        f"points)", thesis_65_cell("motion during point collection"),
         "3+ step events in the collection window, by "
         + (", ".join(f"{s} {int(c)}" for s, c in src.items()) or "no evidence")
         + f"; {who} has {k}")
