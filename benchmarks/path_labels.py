@@ -14,7 +14,11 @@
    to end, against
    the reading's true position.
 
-Usage: ``python benchmarks/path_labels.py [--near M]``.
+3. The heading check (``validity.not_straight``, docs/science.md sec. 4.3) on the ILC walks:
+   stretches of 2-4 waypoint gaps labelled start -> end, the gyroscope's offset estimate against
+   the true offset of the hidden waypoints, as recorded and thinned to the real campaign's rates.
+
+Usage: ``python benchmarks/path_labels.py [--near M] [--write]``.
 """
 
 from __future__ import annotations
@@ -33,7 +37,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from fpkit.importers.ilc import read_trace  # noqa: E402
-from fpkit.processing import labels  # noqa: E402
+from fpkit.processing import heading, labels  # noqa: E402
 from fpkit.processing.steps import detect_steps  # noqa: E402
 
 SHARED = Path(os.environ.get("FPKIT_SHARED_DATA", ROOT.parent / "shared" / "data"))
@@ -71,7 +75,9 @@ def simulated(demo: Path) -> pd.DataFrame:
     rows = []
     for sid, g in acc.groupby("submission_id"):
         tr = truth.loc[sid]
-        if tr["mode"] != "path" or isinstance(tr["errors"], str):
+        spoilt = set(str(tr["errors"]).split(",")) - {"not_straight"} \
+            if isinstance(tr["errors"], str) else set()   # a corner: the true route is used
+        if tr["mode"] != "path" or spoilt:
             continue
         route = np.column_stack([tr["route_x_m"], tr["route_y_m"]])
         steps = detect_steps(g["t_ms"], g["x"], g["y"], g["z"])
@@ -90,6 +96,52 @@ def simulated(demo: Path) -> pd.DataFrame:
                                   "fpkit_steps": np.hypot(*(ours - true).T),
                                   "constant_speed": np.hypot(*(const - true).T)}))
     return pd.concat(rows, ignore_index=True)
+
+
+def heading_stretches(files, thin: tuple[int, int] = (1, 1)) -> pd.DataFrame:
+    """ILC stretches of 2-4 waypoint gaps labelled start -> end: the true offset (largest
+    distance of a hidden waypoint from where the straight label places the walker at its time)
+    against the gyroscope's estimate (:func:`fpkit.processing.heading.walked_offset`);
+    ``thin`` keeps every n-th accelerometer and gyroscope sample."""
+    rows = []
+    for f in files:
+        tr = read_trace(f)
+        a, g = tr.accel.iloc[::thin[0]], tr.gyro.iloc[::thin[1]]
+        steps = detect_steps(tr.accel["t_ms"], tr.accel["x"], tr.accel["y"], tr.accel["z"])
+        if len(steps) < 5 or g.empty:
+            continue
+        wp = tr.waypoints.drop_duplicates("t_ms")
+        wt, wxy = wp["t_ms"].to_numpy(), wp[["x_m", "y_m"]].to_numpy()
+        t, h = heading.walking_heading(steps, a["t_ms"], a[["x", "y", "z"]], g["t_ms"],
+                                       g[["x", "y", "z"]])
+        for i in range(len(wt) - 2):
+            for j in range(i + 2, min(i + 5, len(wt))):
+                s = steps[(steps >= wt[i]) & (steps <= wt[j])]
+                lab = wxy[[i, j]]
+                if len(s) < 6 or np.hypot(*(lab[1] - lab[0])) < 3:
+                    continue
+                m = (t >= s[0]) & (t <= wt[j] + 1000)
+                true = np.hypot(*(labels.positions_along_path(lab, s, wt[i + 1:j])
+                                  - wxy[i + 1:j]).T).max()
+                est = np.nanmax(heading.walked_offset(lab, s, wt[i + 1:j], t[m], h[m]))
+                rows.append((tr.trace_id, true, est))
+    return pd.DataFrame(rows, columns=["trace", "true_m", "est_m"]).dropna()
+
+
+def heading_table(files) -> str:
+    out = ["| sampling | stretches | r (true, estimated) | flagged, truly < 1.5 m off | "
+           "flagged, truly > 5 m off | median |est - true| m |", "|---|---|---|---|---|---|"]
+    for name, thin in (("as recorded (50 Hz)", (1, 1)),
+                       ("thinned to the campaign's (~17 Hz accelerometer, 5 Hz gyroscope)",
+                        (3, 10))):
+        d = heading_stretches(files, thin)
+        flag = d.est_m > 3.0
+        out.append(f"| {name} | {len(d)} | {np.corrcoef(d.true_m, d.est_m)[0, 1]:.2f} | "
+                   f"{flag[d.true_m < 1.5].mean():.1%} ({int(flag[d.true_m < 1.5].sum())} of "
+                   f"{int((d.true_m < 1.5).sum())}) | {flag[d.true_m > 5].mean():.1%} "
+                   f"({int(flag[d.true_m > 5].sum())} of {int((d.true_m > 5).sum())}) | "
+                   f"{(d.est_m - d.true_m).abs().median():.2f} |")
+    return "\n".join(out)
 
 
 def main() -> None:
@@ -112,6 +164,11 @@ def main() -> None:
           f"{sim.submission_id.nunique()} uploads, {len(sim)} readings "
           f"({time.perf_counter() - t0:.1f} s)\n")
     print(summary(sim, ["constant_speed", "fpkit_steps"]))
+    t0 = time.perf_counter()
+    table = heading_table(files)
+    print(f"\n## Heading check (not_straight, max_offset_m 3 m) on the ILC walks "
+          f"({time.perf_counter() - t0:.1f} s)\n")
+    print(table)
 
 
 if __name__ == "__main__":

@@ -225,7 +225,10 @@ def validity_summary(validity: pd.DataFrame) -> pd.DataFrame:
                      ("location_fraud", "location fraud"),
                      ("abnormal_walking", "abnormal walking (path)"),
                      ("moving_point", "motion during point collection"),
+                     ("not_straight", "walk off its straight label (path)"),
                      ("valid", "valid")):
+        if k not in validity:           # a validity table written before the heading check
+            continue
         c = int(validity[k].sum())
         rows.append({"check": label, "uploads": c, "share": c / n if n else np.nan})
     return pd.DataFrame(rows)

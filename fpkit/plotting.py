@@ -434,6 +434,42 @@ def path_positions_figure(building: Building, floor: int | None, label_xy: np.nd
 
 
 @_styled
+def not_straight_figure(examples: list[dict], axes=None):
+    """Walks that did not go where their label says: for each example (a dict with
+    ``label_xy`` (k, 2) m, ``walk_xy`` (n, 2) m, the walk traced from the gyroscope, ``t_s``
+    (n,) s and ``residual_deg`` (n,) deg, the heading the label does not explain, and
+    ``title``) the label beside the traced walk (top) and the residual heading over time
+    (bottom)."""
+    n = max(len(examples), 1)
+    if axes is None:
+        import matplotlib.pyplot as plt
+        fig, axes = plt.subplots(2, n, figsize=(4.2 * n, 7.0), dpi=DPI, squeeze=False,
+                                 layout="constrained")
+        fig._fpkit_own = True
+    else:
+        axes = np.asarray(axes, dtype=object).reshape(2, n)
+        fig = axes[0, 0].figure
+    if not examples:
+        _empty(axes[0, 0], "no walk off its label")
+    for k, ex in enumerate(examples):
+        top, bottom = axes[0, k], axes[1, k]
+        lab, walk = np.asarray(ex["label_xy"], float), np.asarray(ex["walk_xy"], float)
+        top.plot(lab[:, 0], lab[:, 1], color="0.5", lw=1.5, label="label")
+        top.plot(walk[:, 0], walk[:, 1], color=PATH_COLOR, lw=1.2, label="walk (gyroscope)")
+        top.scatter(*lab[0], marker="o", s=50, color="g", zorder=3, label="start")
+        top.scatter(*lab[-1], marker="s", s=50, color="r", zorder=3, label="end")
+        top.set_aspect("equal", adjustable="datalim")
+        top.set_xlabel("x, m")
+        top.set_ylabel("y, m")
+        top.set_title(ex.get("title", ""), fontsize=9)
+        top.legend(fontsize=7)
+        bottom.plot(ex["t_s"], ex["residual_deg"], color=PATH_COLOR, lw=1)
+        bottom.set_xlabel("time since the first step, s")
+        bottom.set_ylabel("heading not in the label, deg")
+    return fig
+
+
+@_styled
 def participant_figure(uploads: pd.DataFrame, scores: pd.DataFrame, tz: str, *,
                        threshold: float = 30.0, title: str = "", ax=None):
     """One participant's campaign: uploads over time (valid and rejected, cumulative) and

@@ -5,6 +5,7 @@ after ``#``-comment headers (``startTime``, ``SiteID``, ``FloorName``, ``Brand``
 ``APILevel``, ``endTime``). Used here:
 
 - ``TYPE_ACCELEROMETER``: x, y, z (m/s^2, with gravity), accuracy;
+- ``TYPE_GYROSCOPE``: x, y, z (rad/s, the phone's calibrated rate), accuracy;
 - ``TYPE_WIFI``: ssid, bssid, RSSI (dBm), frequency (MHz), last-seen time (Unix ms); lines with
   the same time stamp are one scan;
 - ``TYPE_WAYPOINT``: x, y (m): ground-truth positions the surveyor passed, in the floor map's
@@ -40,6 +41,7 @@ class IlcTrace:
     accel: pd.DataFrame        # t_ms, x, y, z
     wifi: pd.DataFrame         # t_ms (scan), scan_num, ssid, bssid, rss_dbm, freq_mhz, seen_ms
     waypoints: pd.DataFrame    # t_ms, x_m, y_m
+    gyro: pd.DataFrame | None = None   # t_ms, x, y, z (rad/s)
 
     @property
     def trace_id(self) -> str:
@@ -62,7 +64,7 @@ def read_trace(path: str | os.PathLike) -> IlcTrace:
     """
     path = Path(path)
     meta: dict = {}
-    acc, wifi, wps = [], [], []
+    acc, gyr, wifi, wps = [], [], [], []
     try:
         with _open(path) as fh:
             for lineno, line in enumerate(fh, 1):
@@ -79,6 +81,8 @@ def read_trace(path: str | os.PathLike) -> IlcTrace:
                 try:
                     if kind == "TYPE_ACCELEROMETER":
                         acc.append((float(f[0]), float(f[2]), float(f[3]), float(f[4])))
+                    elif kind == "TYPE_GYROSCOPE":
+                        gyr.append((float(f[0]), float(f[2]), float(f[3]), float(f[4])))
                     elif kind == "TYPE_WIFI":
                         wifi.append((float(f[0]), f[2], f[3].lower(), int(f[4]), int(f[5]),
                                      float(f[6])))
@@ -95,8 +99,10 @@ def read_trace(path: str | os.PathLike) -> IlcTrace:
     w["scan_num"] = pd.factorize(w["t_ms"])[0].astype(np.int32) + 1
     waypoints = pd.DataFrame(wps, columns=["t_ms", "x_m", "y_m"]).sort_values("t_ms",
                                                                              kind="stable")
+    gyro = pd.DataFrame(gyr, columns=["t_ms", "x", "y", "z"])
     return IlcTrace(str(path), meta, accel.sort_values("t_ms", kind="stable")
-                    .reset_index(drop=True), w, waypoints.reset_index(drop=True))
+                    .reset_index(drop=True), w, waypoints.reset_index(drop=True),
+                    gyro.sort_values("t_ms", kind="stable").reset_index(drop=True))
 
 
 @dataclass(frozen=True)

@@ -46,6 +46,10 @@ KEY_DOCS: dict[tuple[str, str], str] = {
                                        "campus is location fraud, km",
     ("validity", "outside_tolerance_m"): "a label this close outside a perimeter counts as "
                                          "inside, m",
+    ("validity", "max_offset_m"): "a path upload whose gyroscope-traced walk lies farther than "
+                                  "this from its label is not_straight, m",
+    ("validity", "reject_not_straight"): "true: not_straight uploads are invalid (default: "
+                                         "flagged only)",
 }
 
 

@@ -27,6 +27,8 @@
     moving_point_steps = 3              # this many steps or more during a point collection
     coarse_fix_max_km = 5.0             # a coarse fix farther than this from campus: fraud
     outside_tolerance_m = 1.0           # a label this close outside a perimeter counts as in
+    max_offset_m = 3.0                  # a walk this far off its label is not_straight, m
+    reject_not_straight = false         # true: not_straight uploads are invalid
 """
 
 from __future__ import annotations
@@ -83,6 +85,8 @@ class ValidityParams:
     moving_point_steps: int = 3
     coarse_fix_max_km: float = 5.0
     outside_tolerance_m: float = 1.0
+    max_offset_m: float = 3.0
+    reject_not_straight: bool = False
 
 
 @dataclass(frozen=True)
@@ -118,7 +122,10 @@ def dataclass_from_table(cls, table: dict, where: str):
                 v = tuple(type(default[0])(x) for x in v) if default else tuple(str(x) for x in v)
                 if default and len(v) != len(default):
                     raise TypeError
-            elif isinstance(default, bool) or default is None:
+            elif isinstance(default, bool):
+                if not isinstance(v, bool):
+                    raise TypeError
+            elif default is None:
                 v = None if v is None else str(v)
             elif isinstance(default, (int, float)):
                 if isinstance(v, bool) or not isinstance(v, (int, float)) or (

@@ -314,7 +314,11 @@ VALIDITY = Table(
                "configured ranges, or no steps", nullable=False),
         Column("moving_point", pa.bool_(), "", "point: `moving_point_steps` or more steps during "
                "the collection (`motion_steps`)", nullable=False),
-        Column("valid", pa.bool_(), "", "none of the above", nullable=False),
+        Column("not_straight", pa.bool_(), "", "path: the walk traced from the gyroscope lies "
+               "more than `max_offset_m` from where its label places it (`offset_m`); part of "
+               "`valid` only with `reject_not_straight`", nullable=False),
+        Column("valid", pa.bool_(), "", "none of the above (`not_straight` only with "
+               "`reject_not_straight`)", nullable=False),
         Column("reason", pa.string(), "", "human-readable reasons, '; '-separated (empty when "
                "valid)", nullable=False),
         Column("n_readings", pa.int64(), "", "RSS readings of the upload", nullable=False),
@@ -328,6 +332,10 @@ VALIDITY = Table(
         Column("walk_s", pa.float64(), "s", "walking time: first step to the end of the last"),
         Column("step_length_m", pa.float64(), "m", "path length / steps (path uploads)"),
         Column("speed_m_s", pa.float64(), "m/s", "path length / walking time (path uploads)"),
+        Column("turn_deg", pa.float64(), "deg", "path: extent of the walk's heading change "
+               "that its label does not explain (gyroscope; null without one)"),
+        Column("offset_m", pa.float64(), "m", "path: largest distance between the walk traced "
+               "from the gyroscope and where its label places it (null without a gyroscope)"),
         Column("server_flag", pa.string(), "", "the server's own verdict, as ingested"),
     ),
 )

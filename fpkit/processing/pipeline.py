@@ -9,7 +9,8 @@ notebook can call on its own:
   upload has one (:func:`fpkit.processing.steps.detect_steps`), else the phone's own step events;
 - :func:`label_readings`: positions of a path upload's readings along its path from the steps
   (:func:`fpkit.positions_along_path`); stale readings marked;
-- :func:`check_validity` (docs/science.md sec. 7);
+- :func:`check_validity` (docs/science.md sec. 7), with the walks' heading against their labels
+  (:func:`fpkit.processing.heading.path_turns`);
 - :func:`build_fingerprints`: point uploads' scans averaged into one fingerprint, path uploads
   one fingerprint per scan at its readings' mean arrival time.
 """
@@ -33,6 +34,7 @@ from fpkit.io import dataset as dsio
 from fpkit.io import tables as T
 from fpkit.io.config import NO_CAMPUS_SSIDS, CampaignConfig, dataset_config
 from fpkit.processing.fingerprints import build_fingerprints
+from fpkit.processing.heading import path_turns
 from fpkit.processing.labels import label_readings, label_xy, step_positions
 from fpkit.processing.steps import point_motion, submission_steps
 from fpkit.processing.validity import check_validity
@@ -126,16 +128,18 @@ def _derive(part: _Part) -> dict[str, pd.DataFrame]:
     subs, buildings, config = part.subs, part.buildings, part.config
     wifi = dsio.read_partition(path, "wifi", values, columns=[
         "submission_id", "scan_num", "t_ms", "bssid", "ssid", "rss_dbm"])
-    accel = dsio.read_partition(path, "imu", values, columns=["submission_id", "t_ms", "x", "y",
-                                                              "z"],
-                                filter=pc.field("sensor") == "accelerometer")
+    imu = dsio.read_partition(path, "imu", values, columns=["submission_id", "sensor", "t_ms",
+                                                            "x", "y", "z"],
+                              filter=pc.field("sensor").isin(["accelerometer", "gyroscope"]))
+    accel = imu[imu["sensor"] == "accelerometer"].drop(columns="sensor").reset_index(drop=True)
     phone = dsio.read_partition(path, "phone_steps", values, columns=["submission_id", "t_ms"])
     xy = label_xy(subs, buildings, part.waypoints)
     steps = submission_steps(subs, accel, phone, progress=False, **part.detect_kw)
     rl = label_readings(subs, xy, wifi, steps)
     val = check_validity(subs, xy, wifi, steps, buildings, params=config.validity,
                          campus_ssids=config.campaign.campus_ssids,
-                         motion=point_motion(subs, accel, phone))
+                         motion=point_motion(subs, accel, phone),
+                         turns=path_turns(subs, xy, steps, imu))
     fp, rss = build_fingerprints(subs, xy, wifi, rl, val, steps)
     steps_t = add_latlon(step_positions(subs, xy, steps), buildings)
     rl = add_latlon(rl.merge(subs[["submission_id", "building_id"]], on="submission_id"),

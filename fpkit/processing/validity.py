@@ -20,7 +20,8 @@ def check_validity(subs: pd.DataFrame, xy: pd.DataFrame, wifi: pd.DataFrame,
                    steps: pd.DataFrame, buildings: dict[str, Building], *,
                    params: ValidityParams = ValidityParams(),
                    campus_ssids: tuple[str, ...] = (),
-                   motion: dict[str, tuple[int, str]] | None = None) -> pd.DataFrame:
+                   motion: dict[str, tuple[int, str]] | None = None,
+                   turns: pd.DataFrame | None = None) -> pd.DataFrame:
     """The validity filters of docs/science.md sec. 7 (thesis Sec. 6.4.1), one row per submission.
 
     - ``outside_building``: the point, start or end label lies more than
@@ -37,6 +38,11 @@ def check_validity(subs: pd.DataFrame, xy: pd.DataFrame, wifi: pd.DataFrame,
       or ``motion`` (:func:`fpkit.processing.steps.point_motion`: a short bout in the
       accelerometer, the phone's own step events), so that 3 steps are seen although the step
       counter keeps only walking runs of 6;
+    - ``not_straight`` (path uploads): the walk traced from the gyroscope lies more than
+      ``params.max_offset_m`` from where the label places it (``turns``:
+      :func:`fpkit.processing.heading.path_turns`, which gives ``offset_m`` and ``turn_deg``;
+      uploads without a gyroscope are not measured). Part of ``valid`` only when
+      ``params.reject_not_straight``;
     - ``unlabeled``: no start label (or a path without an end label);
     - ``no_readings``: no Wi-Fi reading at all.
 
@@ -144,7 +150,20 @@ def check_validity(subs: pd.DataFrame, xy: pd.DataFrame, wifi: pd.DataFrame,
                 moving[i] = True
                 reasons[i].append(f"{k} steps during a point collection ({src})")
 
+    turn_deg, offset = np.full(n, np.nan), np.full(n, np.nan)
+    if turns is not None and len(turns):
+        t = turns.set_index("submission_id")
+        at = d["submission_id"].map(t["turn_deg"]).to_numpy(float)
+        off = d["submission_id"].map(t["offset_m"]).to_numpy(float)
+        turn_deg, offset = np.where(is_path, at, np.nan), np.where(is_path, off, np.nan)
+    with np.errstate(invalid="ignore"):
+        not_straight = offset > params.max_offset_m
+    for i in np.flatnonzero(not_straight):
+        reasons[i].append(f"walk {offset[i]:.1f} m off its label (turned {turn_deg[i]:.0f} deg, "
+                          f"gyroscope)")
     valid = ~(unlabeled | empty | outside | fraud | abnormal | moving)
+    if params.reject_not_straight:
+        valid &= ~not_straight
     with np.errstate(invalid="ignore", divide="ignore"):
         step_len = np.where(n_steps > 0, length / np.maximum(n_steps, 1), np.nan)
         speed = length / walk
@@ -153,9 +172,11 @@ def check_validity(subs: pd.DataFrame, xy: pd.DataFrame, wifi: pd.DataFrame,
         "building_id": d["building_id"], "floor": d["floor"], "mode": d["mode"],
         "unlabeled": unlabeled, "no_readings": empty, "outside_building": outside,
         "location_fraud": fraud,
-        "abnormal_walking": abnormal, "moving_point": moving, "valid": valid,
+        "abnormal_walking": abnormal, "moving_point": moving, "not_straight": not_straight,
+        "valid": valid,
         "reason": ["; ".join(r) for r in reasons], "n_readings": n_read, "n_steps": n_steps,
         "motion_steps": motion_steps,
         "step_source": source, "path_length_m": length, "walk_s": walk,
-        "step_length_m": step_len, "speed_m_s": speed, "server_flag": d["server_flag"],
+        "step_length_m": step_len, "speed_m_s": speed, "turn_deg": turn_deg,
+        "offset_m": offset, "server_flag": d["server_flag"],
     })

@@ -46,6 +46,7 @@ from fpkit.io import dataset as dsio
 from fpkit.io.config import CampaignConfig, dataset_config
 from fpkit.localize.evaluate import error_table, summarize
 from fpkit.outputs import check_output_dir, prepare_output_dir
+from fpkit.processing.heading import walk_examples as heading_examples
 from fpkit.report.html import Page, esc
 from fpkit.scores import (
     DEFAULT_VARIANT,
@@ -303,6 +304,30 @@ def _section_tables(c: _Campaign, w: _Writer) -> None:
               f"({n_paths} paths, {n_points} points): abnormal walking applies to paths, "
               "motion during collection to points.", "note")
     save_table("table_6_5", t65)
+    if "not_straight" in val:
+        _not_straight(c, w, val)
+
+
+def _not_straight(c: _Campaign, w: _Writer, val: pd.DataFrame) -> None:
+    """The heading check of path uploads: how many walks left their label, three drawn."""
+    paths = val[val["mode"] == "path"]
+    measured = int(paths["offset_m"].notna().sum())
+    flagged = paths[paths["not_straight"]]
+    vp = c.config.validity
+    kept = "counted as invalid" if vp.reject_not_straight else \
+        "flagged and kept valid, as the thesis kept them (reject_not_straight = true rejects them)"
+    w.page.text(f"Walk off its straight label: the walk traced from the gyroscope lies more than "
+                f"{vp.max_offset_m:g} m from where the label places it (docs/science.md sec. "
+                f"4.3) in {len(flagged)} of the {measured} path uploads with a gyroscope "
+                f"({len(paths) - measured} without one were not measured), "
+                f"{int(flagged['valid'].sum())} of them otherwise valid; {kept}.", "note")
+    ex = heading_examples(c.path, val, c.labels, c.steps)
+    if ex:
+        p = w.fig("not_straight_walks", F.not_straight_figure(ex))
+        w.page.figure(p, f"{len(ex)} path uploads flagged not_straight (evenly spaced by how far "
+                         "off they are): the label and the walk traced from the gyroscope "
+                         "(top), and the heading the label does not explain (bottom).",
+                      "walks off their labels")
 
 
 def _section_scores(c: _Campaign, w: _Writer) -> None:

@@ -412,7 +412,7 @@ def _simulate_upload(rng, cfg: SimConfig, slot: Slot, ap, rp, scorer: _Scorer, t
         gyro_t = t5
         sensors = {"accelerometer": (t_us(ta), acc),
                    "linear_acceleration": (t_us(tl), lin),
-                   "gyroscope": (t_us(gyro_t), rng.normal(0, 0.37, (len(gyro_t), 3))),
+                   "gyroscope": (t_us(gyro_t), motion.gyroscope(rng, walk, gyro_t, ta, acc)),
                    "magnetometer": (t_us(mag[0]), mag[1])}
     else:
         sensors = {"magnetometer": (t_us(mag[0]), mag[1])}
@@ -446,6 +446,10 @@ def _simulate_upload(rng, cfg: SimConfig, slot: Slot, ap, rp, scorer: _Scorer, t
         copy = rel.replace(".pbf", " 2.pbf")
         write_upload(tree, copy, data)
         errs.append(("duplicate", f"copy at uploads/{copy}"))
+    if mode == "path" and len(walk.polyline) > 2:
+        # the label is the start and the end: a walk round a corner is not where it says
+        errs.append(("not_straight", f"turned {len(walk.polyline) - 2} corner(s) between "
+                                     f"its labels"))
     # truth
     truth.submissions.append({
         "submission_id": sid, "participant_id": p.pid, "mode": mode,
@@ -459,7 +463,7 @@ def _simulate_upload(rng, cfg: SimConfig, slot: Slot, ap, rp, scorer: _Scorer, t
         "speed_m_s": walk.speed_m_s if walk else None,
         "step_length_m": walk.step_len_m if walk else None,
         "n_true_steps": int(len(st_t)),
-        "valid": all(e[0] == "duplicate" for e in errs)})
+        "valid": all(e[0] in ("duplicate", "not_straight") for e in errs)})
     for e in errs:
         truth.errors.append({"submission_id": sid, "file": f"uploads/{rel}",
                              "kind": e[0], "detail": e[1]})

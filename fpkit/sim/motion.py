@@ -172,3 +172,43 @@ def phone_step_events(rng: np.random.Generator, step_t: np.ndarray, miss: float 
     keep = rng.uniform(size=len(step_t)) > miss
     keep[:skip] = False
     return np.sort(step_t[keep] + rng.uniform(0.15, 0.35, keep.sum()))
+
+
+def heading_rate(walk: Walk, t_s: np.ndarray, turn_s: float = 0.8) -> np.ndarray:
+    """The walker's rate of turn at times ``t_s`` (s), rad/s counter-clockwise: the route's
+    direction at the walker's true position, each corner taken over about ``turn_s`` seconds
+    (a Gaussian of that width smooths the heading)."""
+    seg = np.diff(walk.polyline, axis=0)
+    heads = np.unwrap(np.arctan2(seg[:, 1], seg[:, 0]))
+    cum = np.r_[0.0, np.cumsum(np.hypot(seg[:, 0], seg[:, 1]))]
+    kt, ks = walk.progress_knots()
+    dt = 0.02
+    grid = np.arange(-2.0, max(walk.duration_s, float(np.max(t_s, initial=0.0))) + 2.0, dt)
+    s = np.interp(grid, kt, ks)
+    h = heads[np.clip(np.searchsorted(cum, s, side="right") - 1, 0, len(heads) - 1)]
+    sigma = turn_s / 2.0 / dt
+    x = np.arange(-int(4 * sigma), int(4 * sigma) + 1)
+    kern = np.exp(-0.5 * (x / sigma) ** 2)
+    hs = np.convolve(np.pad(h, len(x) // 2, mode="edge"), kern / kern.sum(), mode="valid")
+    return np.interp(t_s, grid, np.gradient(hs, dt))
+
+
+def gyroscope(rng: np.random.Generator, walk: Walk, t_s: np.ndarray, acc_t: np.ndarray,
+              acc_xyz: np.ndarray, noise: float = 0.03) -> np.ndarray:
+    """(m, 3) rad/s of the phone's gyroscope at ``t_s``, phone axes: the walker's turns about
+    the vertical (the accelerometer's gravity direction, averaged over a second), the sway of
+    each stride (about 0.3 rad/s) and white noise of ``noise`` rad/s."""
+    k = max(int(round(1.0 / max(np.median(np.diff(acc_t)), 1e-3))), 1)
+    g = np.column_stack([np.convolve(np.pad(acc_xyz[:, i], k // 2 + 1, mode="edge"),
+                                     np.ones(k) / k, mode="same")[k // 2 + 1:-(k // 2 + 1)]
+                         for i in range(3)])
+    up = np.column_stack([np.interp(t_s, acc_t, g[:, i]) for i in range(3)])
+    up /= np.linalg.norm(up, axis=1, keepdims=True)
+    w = heading_rate(walk, t_s)[:, None] * up
+    if len(walk.step_t) > 1:
+        period = 2.0 * float(np.median(np.diff(walk.step_t)))
+        on = (t_s > walk.step_t[0]) & (t_s < walk.step_t[-1] + period / 2)
+        phase = 2 * np.pi * (t_s - walk.step_t[0]) / period
+        w += (on * np.array([[0.25], [0.15], [0.3]]) * np.sin(phase + np.array(
+            [[0.0], [1.3], [2.1]]))).T
+    return w + rng.normal(0, noise, (len(t_s), 3))

@@ -298,6 +298,27 @@ def test_demo_validity_finds_the_injected_errors(demo):
     assert v.loc[clean, "valid"].mean() > 0.96
 
 
+def test_demo_walks_round_a_corner_are_flagged(demo):
+    """The simulator's routes with a corner under a start -> end label: flagged where their
+    readings truly lie far off the label (the truth's reading positions against the placed
+    ones); straight, unspoilt walks are not."""
+    _, r = demo
+    errs = pd.read_parquet(DEMO / "truth" / "errors.parquet")
+    tr = pd.read_parquet(DEMO / "truth" / "readings.parquet")
+    rl = r.reading_labels[~r.reading_labels.stale]
+    m = rl.merge(tr, on=["submission_id", "scan_num", "bssid"], suffixes=("", "_true"))
+    true_off = np.hypot(m.x_m - m.x_m_true, m.y_m - m.y_m_true).groupby(m.submission_id).max()
+    v = r.validity.set_index("submission_id")
+    paths = v[(v["mode"] == "path") & v.offset_m.notna()]
+    turned = paths.index.intersection(errs.loc[errs.kind == "not_straight", "submission_id"])
+    far = turned[true_off.reindex(turned).to_numpy() > 5.0]
+    assert len(far) >= 15 and paths.loc[far, "not_straight"].mean() >= 0.85
+    clean = paths.index.difference(errs.submission_id)
+    assert len(clean) > 100 and paths.loc[clean, "not_straight"].mean() <= 0.03
+    # reported, not rejected (reject_not_straight is off by default)
+    assert v.loc[far[paths.loc[far, "not_straight"]], "valid"].mean() > 0.5
+
+
 def test_sensor_clock_on_another_time_base_is_realigned(caplog):
     """Two real uploads (Galaxy S8) stamp the accelerometer 2^17 s late; their steps must still
     fall inside the collection."""
