@@ -6,8 +6,12 @@
    along the segment between the neighbours (passed at known times):
    - constant speed between the two neighbours' times;
    - crude steps: the share of the steps counted up to the hidden time;
-   - fpkit: the step clock (:mod:`fpkit.processing.labels`: timing within a step, cadence, pauses),
-   with steps from :func:`fpkit.processing.steps.detect_steps` on the trace's accelerometer.
+   - equal steps: the step clock (:mod:`fpkit.processing.labels`: timing within a step,
+     cadence, pauses), every step the same length;
+   - fpkit: the step clock with Weinberg step lengths (:func:`fpkit.processing.labels.step_weights`
+     of :func:`fpkit.processing.steps.step_amplitudes`),
+   with steps from :func:`fpkit.processing.steps.detect_steps` on the trace's accelerometer, as
+   recorded and thinned to the real campaign's rate; per floor.
 2. Simulated walks with pauses and pace changes: the demo campaign's path uploads
    (``datasets/demo-campaign``), each reading placed along the true route from the detected steps
    (:func:`~fpkit.processing.labels.positions_along_path`) or at constant speed from start
@@ -16,7 +20,9 @@
 
 3. The heading check (``validity.not_straight``, docs/science.md sec. 4.3) on the ILC walks:
    stretches of 2-4 waypoint gaps labelled start -> end, the gyroscope's offset estimate against
-   the true offset of the hidden waypoints, as recorded and thinned to the real campaign's rates.
+   the true offset of the hidden waypoints, and the flagged stretches' hidden waypoints placed on
+   the label and along the walk traced from the gyroscope (``follow_heading``), as recorded and
+   thinned to the real campaign's rates.
 
 Usage: ``python benchmarks/path_labels.py [--near M] [--write]``.
 """
@@ -38,19 +44,22 @@ sys.path.insert(0, str(ROOT))
 
 from fpkit.importers.ilc import read_trace  # noqa: E402
 from fpkit.processing import heading, labels  # noqa: E402
-from fpkit.processing.steps import detect_steps  # noqa: E402
+from fpkit.processing.steps import detect_steps, step_amplitudes  # noqa: E402
 
 SHARED = Path(os.environ.get("FPKIT_SHARED_DATA", ROOT.parent / "shared" / "data"))
 
 
-def hidden_waypoint_errors(trace, near_m: float) -> pd.DataFrame:
+def hidden_waypoint_errors(trace, near_m: float, thin: int = 1) -> pd.DataFrame:
     """Errors of the three predictions for every hideable waypoint of one trace."""
-    a = trace.accel
+    a = trace.accel.iloc[::thin]
     steps = detect_steps(a["t_ms"], a["x"], a["y"], a["z"])
+    amp = step_amplitudes(a["t_ms"], a["x"], a["y"], a["z"], steps)
     wp = trace.waypoints.drop_duplicates("t_ms")
-    e = labels.hidden_waypoint_errors(wp["t_ms"], wp[["x_m", "y_m"]], steps, near_m=near_m)
+    e = labels.hidden_waypoint_errors(wp["t_ms"], wp[["x_m", "y_m"]], steps, near_m=near_m,
+                                      weights=labels.step_weights(amp))
     return pd.DataFrame(e, columns=["segment_m", "constant_speed", "crude_steps",
-                                    "fpkit_steps"]).assign(trace=trace.trace_id)
+                                    "equal_steps", "fpkit_steps"]).assign(
+        trace=trace.trace_id, floor=Path(trace.path).parts[-3])
 
 
 def summary(df: pd.DataFrame, cols) -> str:
@@ -90,19 +99,25 @@ def simulated(demo: Path) -> pd.DataFrame:
             continue
         t = w["t_ms"].to_numpy()
         true = w[["x_m", "y_m"]].to_numpy()
-        ours = labels.positions_along_path(route, steps, t)
+        amp = step_amplitudes(g["t_ms"], g["x"], g["y"], g["z"], steps)
+        ours = labels.positions_along_path(route, steps, t, labels.step_weights(amp))
+        equal = labels.positions_along_path(route, steps, t)
         const = labels.positions_constant_speed(route, tr.start_ms, tr.end_ms, t)
         rows.append(pd.DataFrame({"submission_id": sid, "pause": tr.get("pause", np.nan),
                                   "fpkit_steps": np.hypot(*(ours - true).T),
+                                  "equal_steps": np.hypot(*(equal - true).T),
                                   "constant_speed": np.hypot(*(const - true).T)}))
     return pd.concat(rows, ignore_index=True)
 
 
 def heading_stretches(files, thin: tuple[int, int] = (1, 1)) -> pd.DataFrame:
-    """ILC stretches of 2-4 waypoint gaps labelled start -> end: the true offset (largest
-    distance of a hidden waypoint from where the straight label places the walker at its time)
-    against the gyroscope's estimate (:func:`fpkit.processing.heading.walked_offset`);
-    ``thin`` keeps every n-th accelerometer and gyroscope sample."""
+    """ILC stretches of 2-4 waypoint gaps labelled start -> end, one row per hidden waypoint:
+    its distance from where the straight label places the walker at its time (the true
+    offset), the stretch's largest offset estimated from the gyroscope
+    (:func:`fpkit.processing.heading.walked_offset`), and the waypoint's error placed along the
+    label (``label_m``) and along the walk traced from the gyroscope (``heading_m``,
+    :func:`fpkit.processing.labels.positions_along_heading`). ``thin`` keeps every n-th
+    accelerometer and gyroscope sample."""
     rows = []
     for f in files:
         tr = read_trace(f)
@@ -121,26 +136,33 @@ def heading_stretches(files, thin: tuple[int, int] = (1, 1)) -> pd.DataFrame:
                 if len(s) < 6 or np.hypot(*(lab[1] - lab[0])) < 3:
                     continue
                 m = (t >= s[0]) & (t <= wt[j] + 1000)
-                true = np.hypot(*(labels.positions_along_path(lab, s, wt[i + 1:j])
-                                  - wxy[i + 1:j]).T).max()
-                est = np.nanmax(heading.walked_offset(lab, s, wt[i + 1:j], t[m], h[m]))
-                rows.append((tr.trace_id, true, est))
-    return pd.DataFrame(rows, columns=["trace", "true_m", "est_m"]).dropna()
+                q, hidden = wt[i + 1:j], wxy[i + 1:j]
+                e_label = np.hypot(*(labels.positions_along_path(lab, s, q) - hidden).T)
+                e_head = np.hypot(*(heading.walk_trace(lab, s, q, t[m], h[m]) - hidden).T)
+                est = np.nanmax(heading.walked_offset(lab, s, q, t[m], h[m]))
+                for el, eh in zip(e_label, e_head):
+                    rows.append((f"{tr.trace_id}:{i}-{j}", est, e_label.max(), el, eh))
+    return pd.DataFrame(rows, columns=["stretch", "est_m", "true_m", "label_m",
+                                       "heading_m"]).dropna()
 
 
 def heading_table(files) -> str:
-    out = ["| sampling | stretches | r (true, estimated) | flagged, truly < 1.5 m off | "
-           "flagged, truly > 5 m off | median |est - true| m |", "|---|---|---|---|---|---|"]
+    out = ["| sampling | stretches | r (true, estimated offset) | flagged, truly < 1.5 m off | "
+           "flagged, truly > 5 m off | hidden waypoints of flagged stretches | on the label: "
+           "mean / p80 m | along the heading: mean / p80 m |", "|---|---|---|---|---|---|---|---|"]
     for name, thin in (("as recorded (50 Hz)", (1, 1)),
                        ("thinned to the campaign's (~17 Hz accelerometer, 5 Hz gyroscope)",
                         (3, 10))):
-        d = heading_stretches(files, thin)
+        rows = heading_stretches(files, thin)
+        d = rows.groupby("stretch")[["est_m", "true_m"]].first()
         flag = d.est_m > 3.0
+        lo, hi = d.true_m < 1.5, d.true_m > 5.0
+        fl = rows[rows.est_m > 3.0]
         out.append(f"| {name} | {len(d)} | {np.corrcoef(d.true_m, d.est_m)[0, 1]:.2f} | "
-                   f"{flag[d.true_m < 1.5].mean():.1%} ({int(flag[d.true_m < 1.5].sum())} of "
-                   f"{int((d.true_m < 1.5).sum())}) | {flag[d.true_m > 5].mean():.1%} "
-                   f"({int(flag[d.true_m > 5].sum())} of {int((d.true_m > 5).sum())}) | "
-                   f"{(d.est_m - d.true_m).abs().median():.2f} |")
+                   f"{flag[lo].mean():.1%} ({int(flag[lo].sum())} of {int(lo.sum())}) | "
+                   f"{flag[hi].mean():.1%} ({int(flag[hi].sum())} of {int(hi.sum())}) | "
+                   f"{len(fl)} | {fl.label_m.mean():.2f} / {fl.label_m.quantile(0.8):.2f} | "
+                   f"{fl.heading_m.mean():.2f} / {fl.heading_m.quantile(0.8):.2f} |")
     return "\n".join(out)
 
 
@@ -151,19 +173,32 @@ def main() -> None:
     args = ap.parse_args()
     t0 = time.perf_counter()
     files = sorted((SHARED / "ilc2020").glob("*/*/path_data_files/*.txt*"))
-    df = pd.concat([hidden_waypoint_errors(read_trace(f), args.near) for f in files],
-                   ignore_index=True)
-    print(f"## ILC 2020 walks: {len(files)} traces, {len(df)} hidden waypoints within "
-          f"{args.near} m of their neighbours' line ({time.perf_counter() - t0:.1f} s)\n")
-    print(summary(df, ["constant_speed", "crude_steps", "fpkit_steps"]))
-    better = (df.fpkit_steps < df.constant_speed).mean()
-    print(f"\nfpkit closer than constant speed for {better:.0%} of hidden waypoints")
+    traces = [read_trace(f) for f in files]
+    methods = ["constant_speed", "crude_steps", "equal_steps", "fpkit_steps"]
+    for thin, rate in ((1, "as recorded, 50 Hz"), (3, "thinned to ~17 Hz, the campaign's")):
+        df = pd.concat([hidden_waypoint_errors(tr, args.near, thin) for tr in traces],
+                       ignore_index=True)
+        print(f"## ILC 2020 walks ({rate} accelerometer): {len(files)} traces, {len(df)} hidden "
+              f"waypoints within {args.near} m of their neighbours' line "
+              f"({time.perf_counter() - t0:.1f} s)\n")
+        print(summary(df, methods))
+        c, f = df.constant_speed, df.fpkit_steps
+        print(f"\nfpkit_steps against constant speed: mean {1 - f.mean() / c.mean():.1%} lower, "
+              f"80th percentile {1 - f.quantile(0.8) / c.quantile(0.8):.1%} lower; closer for "
+              f"{(f < c).mean():.0%} of hidden waypoints\n")
+        print("| floor | hidden waypoints | " + " | ".join(f"{m} mean m" for m in methods)
+              + " |")
+        print("|---|---|" + "---|" * len(methods))
+        for floor, g in df.groupby("floor"):
+            print(f"| {floor} | {len(g)} | "
+                  + " | ".join(f"{g[m].mean():.3f}" for m in methods) + " |")
+        print()
     t0 = time.perf_counter()
     sim = simulated(ROOT / "datasets" / "demo-campaign")
     print(f"\n## Simulated path uploads (demo campaign, valid paths, pauses and pace changes): "
           f"{sim.submission_id.nunique()} uploads, {len(sim)} readings "
           f"({time.perf_counter() - t0:.1f} s)\n")
-    print(summary(sim, ["constant_speed", "fpkit_steps"]))
+    print(summary(sim, ["constant_speed", "equal_steps", "fpkit_steps"]))
     t0 = time.perf_counter()
     table = heading_table(files)
     print(f"\n## Heading check (not_straight, max_offset_m 3 m) on the ILC walks "

@@ -50,6 +50,11 @@ KEY_DOCS: dict[tuple[str, str], str] = {
                                   "this from its label is not_straight, m",
     ("validity", "reject_not_straight"): "true: not_straight uploads are invalid (default: "
                                          "flagged only)",
+    ("paths", "step_lengths"): "\"weinberg\": each step's length from its acceleration "
+                               "amplitude, summing to the labelled length; \"equal\": the "
+                               "thesis's equal steps",
+    ("paths", "follow_heading"): "true: a not_straight walk's readings are placed along its "
+                                 "gyroscope-traced walk instead of its label's line",
 }
 
 

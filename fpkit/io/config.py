@@ -29,6 +29,10 @@
     outside_tolerance_m = 1.0           # a label this close outside a perimeter counts as in
     max_offset_m = 3.0                  # a walk this far off its label is not_straight, m
     reject_not_straight = false         # true: not_straight uploads are invalid
+
+    [paths]                             # placing a path's readings (docs/science.md sec. 4)
+    step_lengths = "weinberg"           # "weinberg" (from each step's acceleration) or "equal"
+    follow_heading = false              # true: not_straight walks placed along their heading
 """
 
 from __future__ import annotations
@@ -90,10 +94,19 @@ class ValidityParams:
 
 
 @dataclass(frozen=True)
+class PathParams:
+    """How path uploads' readings are placed along their walks (docs/science.md sec. 4)."""
+
+    step_lengths: str = "weinberg"
+    follow_heading: bool = False
+
+
+@dataclass(frozen=True)
 class CampaignConfig:
     campaign: CampaignInfo = field(default_factory=CampaignInfo)
     scoring: ScoringParams = field(default_factory=ScoringParams)
     validity: ValidityParams = field(default_factory=ValidityParams)
+    paths: PathParams = field(default_factory=PathParams)
 
     @property
     def tz(self) -> ZoneInfo:
@@ -149,7 +162,8 @@ def parse_campaign_toml(text: str, src: str = "campaign.toml") -> CampaignConfig
         d = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
         raise ConfigError(f"{src}: not valid TOML ({e})") from None
-    sections = {"campaign": CampaignInfo, "scoring": ScoringParams, "validity": ValidityParams}
+    sections = {"campaign": CampaignInfo, "scoring": ScoringParams, "validity": ValidityParams,
+                "paths": PathParams}
     parts = {}
     for k, v in d.items():
         if k not in sections or not isinstance(v, dict):
@@ -161,6 +175,9 @@ def parse_campaign_toml(text: str, src: str = "campaign.toml") -> CampaignConfig
     except (ZoneInfoNotFoundError, ValueError):
         raise ConfigError(f"{src} [campaign]: unknown time zone "
                           f"{cfg.campaign.timezone!r}") from None
+    if cfg.paths.step_lengths not in ("weinberg", "equal"):
+        raise ConfigError(f"{src} [paths]: step_lengths = {cfg.paths.step_lengths!r} "
+                          "is not \"weinberg\" or \"equal\"")
     if cfg.scoring.path_locations not in ("steps", "scans"):
         raise ConfigError(f"{src} [scoring]: path_locations = {cfg.scoring.path_locations!r} "
                           "is not \"steps\" or \"scans\"")

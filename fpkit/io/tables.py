@@ -272,6 +272,9 @@ STEPS = Table(
         Column("t_ms", pa.float64(), "ms", "step time (start of the swing phase), Unix ms",
                nullable=False),
         Column("source", pa.string(), "", '"accelerometer" or "phone"', nullable=False),
+        Column("amplitude_ms2", pa.float64(), "m/s^2", "peak-to-trough of the low-passed "
+               "acceleration magnitude over the step, the feature of Weinberg's step-length "
+               "model (`fpkit.processing.steps.step_amplitudes`); null for the phone's events"),
         *_BF,
         Column("x_m", pa.float64(), "m", "where the step was taken: along the path (path "
                "uploads, step-based labels), the point (point uploads); null without a label"),
@@ -358,8 +361,10 @@ FINGERPRINTS = Table(
                nullable=False),
         Column("n_aps", pa.int32(), "", "access points heard", nullable=False),
         Column("n_scans", pa.int32(), "", "scans averaged into it", nullable=False),
-        Column("label_method", pa.string(), "", '"point", "steps", "constant_speed" (a path '
-               'without steps) or "dataset" (imported)', nullable=False),
+        Column("label_method", pa.string(), "", '"point", "steps", "heading" (a path placed '
+               'along its gyroscope-traced walk: `not_straight` with `[paths] follow_heading`), '
+               '"constant_speed" (a path without steps) or "dataset" (imported)',
+               nullable=False),
     ),
 )
 

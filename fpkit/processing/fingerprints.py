@@ -7,7 +7,7 @@ import logging
 import numpy as np
 import pandas as pd
 
-from fpkit.processing.labels import place_along_path, steps_by_submission
+from fpkit.processing.labels import amplitudes_by_submission, place_along_path, steps_by_submission
 
 log = logging.getLogger(__name__)
 
@@ -16,14 +16,16 @@ log = logging.getLogger(__name__)
 
 def build_fingerprints(subs: pd.DataFrame, xy: pd.DataFrame, wifi: pd.DataFrame,
                        reading_labels: pd.DataFrame, validity: pd.DataFrame,
-                       steps: pd.DataFrame) -> tuple[pd.DataFrame, pd.DataFrame]:
+                       steps: pd.DataFrame, headings: dict | None = None
+                       ) -> tuple[pd.DataFrame, pd.DataFrame]:
     """Fingerprints and their RSS (docs/science.md sec. 4).
 
     Point uploads: every reading between the start and the end of the collection, averaged per
     access point (mean dBm over the scans that heard it) into one fingerprint at the point label.
     Path uploads: one fingerprint per scan, from its non-stale readings, placed along the path at
-    their mean arrival time (:func:`fpkit.positions_along_path`). Uploads without a label
-    (or whose building has no frame) give no fingerprint.
+    their mean arrival time (:func:`fpkit.processing.labels.place_along_path`; ``headings`` as
+    :func:`fpkit.processing.labels.label_readings`). Uploads without a label (or whose building
+    has no frame) give no fingerprint.
 
     Returns
     -------
@@ -59,14 +61,15 @@ def build_fingerprints(subs: pd.DataFrame, xy: pd.DataFrame, wifi: pd.DataFrame,
     pa_fp["n_scans"] = 1
     x = np.full(len(pa_fp), np.nan)
     y = np.full(len(pa_fp), np.nan)
-    st = steps_by_submission(steps)
+    st, amp = steps_by_submission(steps), amplitudes_by_submission(steps)
     for sid, idx in pa_fp.groupby("submission_id").indices.items():
         m = meta.loc[sid]
         p = m.path_xy
         if p is None:
             continue
         pos, _ = place_along_path(p, st.get(sid), m.start_ms, m.end_ms,
-                                  pa_fp["t_ms"].to_numpy(float)[idx])
+                                  pa_fp["t_ms"].to_numpy(float)[idx], amp.get(sid),
+                                  (headings or {}).get(sid))
         x[idx], y[idx] = pos[:, 0], pos[:, 1]
     pa_fp["x_m"], pa_fp["y_m"] = x, y
     rl_w = wifi.merge(rl[["submission_id", "scan_num", "bssid", "t_ms", "fp_id"]],

@@ -45,6 +45,7 @@ from scipy import ndimage
 from fpkit.io import dataset as dsio
 from fpkit.processing.labels import (
     path_length,
+    positions_along_heading,
     positions_along_path,
     step_durations,
     step_progress,
@@ -203,33 +204,14 @@ def unexplained_turn(path_xy, step_t_ms, heading_t_ms, heading_rad, *,
 
 def walk_trace(path_xy, step_t_ms, t_ms, heading_t_ms, heading_rad, *,
                smooth_s: float = SMOOTH_S) -> np.ndarray:
-    """Where the walker's heading took it at times ``t_ms``, m, shape (n, 2).
-
-    The walk is dead-reckoned from the heading trace (smoothed by a ``smooth_s`` moving
-    median): the walker advances along ``heading(t)`` at the step clock's pace,
-    ``d(t) = integral of [cos h, sin h] d progress(t)``. The shape is then placed by the
-    similarity transform that takes its start and end onto the label's ends (where the walker
-    was). NaN when the dead-reckoned walk ends where it began (no chord to place it by), or
-    without two heading samples.
-    """
-    p = np.asarray(path_xy, float)
-    steps = np.sort(np.asarray(step_t_ms, float))
+    """Where the walker's heading took it at times ``t_ms``, m, shape (n, 2): the heading
+    trace smoothed by a ``smooth_s`` moving median, then
+    :func:`fpkit.processing.labels.positions_along_heading`."""
     ht = np.asarray(heading_t_ms, float)
-    tq = np.atleast_1d(np.asarray(t_ms, float))
-    nan = np.full((len(tq), 2), np.nan)
     if len(ht) < 2:
-        return nan
+        return np.full((len(np.atleast_1d(t_ms)), 2), np.nan)
     h = _median(np.asarray(heading_rad, float), ht, smooth_s)
-    tt = np.union1d(np.linspace(steps[0], steps[-1] + step_durations(steps)[-1],
-                                max(2, 4 * len(steps))), tq)
-    prog = step_progress(steps, tt)
-    hh = np.interp(tt, ht, h)
-    z = np.r_[0.0, np.cumsum(np.diff(prog) * np.exp(0.5j * (hh[1:] + hh[:-1])))]
-    chord, lab = z[-1], complex(*(p[-1] - p[0]))
-    if abs(chord) < 1e-6 or abs(lab) < 1e-6:
-        return nan
-    z = z * (lab / chord) + complex(*p[0])
-    return np.column_stack([np.interp(tq, tt, z.real), np.interp(tq, tt, z.imag)])
+    return positions_along_heading(path_xy, step_t_ms, t_ms, ht, h)
 
 
 def walked_offset(path_xy, step_t_ms, t_ms, heading_t_ms, heading_rad, *,
@@ -281,6 +263,15 @@ def path_turns(subs: pd.DataFrame, xy: pd.DataFrame, steps: pd.DataFrame,
         ``submission_id, turn_deg, offset_m`` (float64: degrees, m), one row per path upload
         measured.
     """
+    return path_headings(subs, xy, steps, imu, **kw)[0]
+
+
+def path_headings(subs: pd.DataFrame, xy: pd.DataFrame, steps: pd.DataFrame,
+                  imu: pd.DataFrame, *, max_offset_m: float = np.inf, smooth_s: float = SMOOTH_S,
+                  trim_s: float = TRIM_S) -> tuple[pd.DataFrame, dict]:
+    """:func:`path_turns`' table, and the smoothed heading traces ``{submission_id: (t_ms,
+    heading_rad)}`` of the uploads more than ``max_offset_m`` off their labels: what
+    :func:`fpkit.processing.labels.place_along_path` follows instead of the label's line."""
     path = subs[subs["mode"] == "path"][["submission_id", "start_ms", "end_ms"]] \
         .merge(xy[["submission_id", "path_xy"]], on="submission_id")
     st = steps_by_submission(steps)
@@ -288,7 +279,7 @@ def path_turns(subs: pd.DataFrame, xy: pd.DataFrame, steps: pd.DataFrame,
     by = {name: imu[sensor == name].groupby("submission_id", sort=False).indices
           for name in ("accelerometer", "gyroscope")}
     acc, gyr = (imu[sensor == n] for n in ("accelerometer", "gyroscope"))
-    out_id, out_turn = [], []
+    out_id, out_turn, follow = [], [], {}
     for row in path.itertuples(index=False):
         sid = row.submission_id
         s = st.get(sid)
@@ -299,27 +290,35 @@ def path_turns(subs: pd.DataFrame, xy: pd.DataFrame, steps: pd.DataFrame,
         if len(s) < 2:
             continue
         a, g = acc.iloc[ia], gyr.iloc[ig]
-        turn, off = check_walk(row.path_xy, s, a["t_ms"].to_numpy(float),
-                               a[["x", "y", "z"]].to_numpy(float), g["t_ms"].to_numpy(float),
-                               g[["x", "y", "z"]].to_numpy(float), **kw)
-        if np.isfinite(turn):
-            out_id.append(sid)
-            out_turn.append((turn, off))
+        t, h = walking_heading(s, a["t_ms"].to_numpy(float), a[["x", "y", "z"]].to_numpy(float),
+                               g["t_ms"].to_numpy(float), g[["x", "y", "z"]].to_numpy(float))
+        if len(t) < 2:
+            continue
+        turn, _ = unexplained_turn(row.path_xy, s, t, h, smooth_s=smooth_s, trim_s=trim_s)
+        tq = np.linspace(s[0], s[-1] + step_durations(s)[-1], max(2, 2 * len(s)))
+        off = walked_offset(row.path_xy, s, tq, t, h, smooth_s=smooth_s)
+        off = float(np.max(off)) if np.isfinite(off).all() else float("nan")
+        out_id.append(sid)
+        out_turn.append((turn, off))
+        if off > max_offset_m:
+            follow[sid] = (t, _median(h, t, smooth_s))
     v = np.asarray(out_turn, dtype=np.float64).reshape(-1, 2)
     return pd.DataFrame({"submission_id": pd.Series(out_id, dtype=object),
-                         "turn_deg": v[:, 0], "offset_m": v[:, 1]})
+                         "turn_deg": v[:, 0], "offset_m": v[:, 1]}), follow
 
 
 def walk_examples(dataset, validity: pd.DataFrame, labels: pd.DataFrame, steps: pd.DataFrame,
                   k: int = 3) -> list[dict]:
     """Up to ``k`` ``not_straight`` path uploads drawn for the report
-    (:func:`fpkit.plotting.not_straight_figure`): the flagged uploads at evenly spaced ranks
-    of ``offset_m`` (the median one among them), with their label, traced walk and residual
-    heading, read from ``dataset``'s ``imu`` table."""
+    (:func:`fpkit.plotting.not_straight_figure`): the flagged uploads (the valid ones, if any:
+    the others have faults of their own) at evenly spaced ranks of ``offset_m``, with their
+    label, traced walk and residual heading, read from ``dataset``'s ``imu`` table."""
     if "not_straight" not in validity:
         return []
-    flagged = validity[validity["not_straight"]].sort_values(["offset_m", "submission_id"],
-                                                             kind="stable")
+    flagged = validity[validity["not_straight"]]
+    if flagged["valid"].any():
+        flagged = flagged[flagged["valid"]]
+    flagged = flagged.sort_values(["offset_m", "submission_id"], kind="stable")
     if flagged.empty:
         return []
     ranks = np.unique(np.linspace(0, len(flagged) - 1, min(k, len(flagged)) + 2)

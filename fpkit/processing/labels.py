@@ -3,19 +3,23 @@
 
 Model
 -----
-A walk of ``n`` step events is ``n`` steps of equal length ``L = length(path) / n``. Step ``k``
-starts at its event ``t_k`` and lasts ``d_k = t_{k+1} - t_k`` while that is at most ``1.5 c_k``,
-where ``c_k`` is the walker's local cadence (median of the neighbouring step intervals);
-otherwise the walker has paused: the step lasts ``c_k`` and the walker stands at its end until
-the next event. The last step lasts ``c_k``. Within a step the walker advances linearly in time,
-so the step clock
+A walk of ``n`` step events is ``n`` steps of lengths ``L_k = length(path) w_k / sum(w)``, with
+``w_k`` Weinberg's relative step length ``(a_max - a_min) ** (1/4)`` of the step's acceleration
+amplitude (:func:`step_weights`; equal lengths, ``w_k = 1``, for the phone's own step events,
+which carry no acceleration). Step ``k`` starts at its event ``t_k`` and lasts
+``d_k = t_{k+1} - t_k`` while that is at most ``1.5 c_k``, where ``c_k`` is the walker's local
+cadence (median of the neighbouring step intervals); otherwise the walker has paused: the step
+lasts ``c_k`` and the walker stands at its end until the next event. The last step lasts
+``c_k``. Within a step the walker advances linearly in time, so the step clock
 
-    progress(t) = k + clip((t - t_k) / d_k, 0, 1)   for t_k <= t < t_{k+1}
+    progress(t) = W_k + w_k clip((t - t_k) / d_k, 0, 1)   for t_k <= t < t_{k+1},
+    W_k = w_0 + ... + w_{k-1},
 
-counts completed steps as a continuous, non-decreasing function of time: 0 before the first step,
-``n`` once the last step is done. Positions are ``progress(t) * L`` metres of arc length along
-the polyline. This uses the timing within a step, the first and the last step, cadence changes and
-pauses, which constant-speed interpolation between the start and end times cannot.
+is a continuous, non-decreasing function of time: 0 before the first step, ``sum(w)`` once the
+last step is done. Positions are ``progress(t) length(path) / sum(w)`` metres of arc length
+along the polyline. This uses the timing within a step, the first and the last step, cadence
+changes, pauses and how long each step was, which constant-speed interpolation between the
+start and end times cannot.
 """
 
 from __future__ import annotations
@@ -28,6 +32,7 @@ from fpkit.buildings import Building
 from fpkit.io import tables as T
 
 PAUSE_FACTOR = 1.5
+WEINBERG_EXPONENT = 0.25
 
 
 def _steps(step_t_ms) -> np.ndarray:
@@ -49,15 +54,42 @@ def step_durations(step_t_ms) -> np.ndarray:
     return np.maximum(dur, 1.0)
 
 
-def step_progress(step_t_ms, t_ms) -> np.ndarray:
-    """Steps completed (a real number in [0, n]) at each time of ``t_ms`` (ms)."""
+def step_weights(amplitude_ms2) -> np.ndarray:
+    """Relative step lengths (mean 1) from each step's acceleration amplitude, Weinberg's model
+    ``L_k ~ (a_max - a_min) ** (1/4)`` (Weinberg 2002, Analog Devices AN-602;
+    :func:`fpkit.processing.steps.step_amplitudes`). Steps without an amplitude (NaN, <= 0)
+    take the median of the others; all of them without, equal lengths."""
+    a = np.asarray(amplitude_ms2, dtype=float).ravel()
+    ok = np.isfinite(a) & (a > 0)
+    if not ok.any():
+        return np.ones(len(a))
+    w = np.where(ok, np.abs(a) ** WEINBERG_EXPONENT, np.nan)
+    w = np.where(ok, w, np.median(w[ok]))
+    return w / w.mean()
+
+
+def _weights(s: np.ndarray, weights) -> np.ndarray:
+    if weights is None:
+        return np.ones(len(s))
+    w = np.asarray(weights, dtype=float).ravel()
+    if len(w) != len(s):
+        raise ValueError(f"{len(w)} step weights for {len(s)} steps")
+    return w
+
+
+def step_progress(step_t_ms, t_ms, weights=None) -> np.ndarray:
+    """Progress at each time of ``t_ms`` (ms): steps completed (a real number in [0, n]), or
+    with ``weights`` (relative step lengths, one per step of the sorted ``step_t_ms``:
+    :func:`step_weights`) the sum of the completed steps' weights, the last one in part."""
     s = _steps(step_t_ms)
+    w = _weights(s, weights)
     dur = step_durations(s)
     t = np.asarray(t_ms, dtype=float)
     k = np.searchsorted(s, t, side="right") - 1          # last step started at or before t
     kc = np.clip(k, 0, len(s) - 1)
     frac = np.clip((t - s[kc]) / dur[kc], 0.0, 1.0)
-    return np.where(k < 0, 0.0, kc + frac)
+    before = np.r_[0.0, np.cumsum(w)][kc]
+    return np.where(k < 0, 0.0, before + w[kc] * frac)
 
 
 def _arc(path_xy) -> tuple[np.ndarray, np.ndarray]:
@@ -81,7 +113,7 @@ def point_at_distance(path_xy, s_m) -> np.ndarray:
     return np.column_stack([np.interp(s, arc, p[:, 0]), np.interp(s, arc, p[:, 1])])
 
 
-def positions_along_path(path_xy, step_t_ms, t_ms) -> np.ndarray:
+def positions_along_path(path_xy, step_t_ms, t_ms, weights=None) -> np.ndarray:
     """Where a walker following ``path_xy`` was at each time, from its step times.
 
     Parameters
@@ -92,6 +124,9 @@ def positions_along_path(path_xy, step_t_ms, t_ms) -> np.ndarray:
         Step event times, ms (at least one).
     t_ms : array_like
         Query times, ms.
+    weights : array_like, optional
+        Relative step lengths, one per step in time order (:func:`step_weights`); equal
+        lengths when omitted.
 
     Returns
     -------
@@ -107,21 +142,57 @@ def positions_along_path(path_xy, step_t_ms, t_ms) -> np.ndarray:
            [4. , 0. ]])
     """
     s = _steps(step_t_ms)
-    length = path_length(path_xy)
-    return point_at_distance(path_xy, step_progress(s, t_ms) * (length / len(s)))
+    total = float(_weights(s, weights).sum())
+    return point_at_distance(path_xy, step_progress(s, t_ms, weights) * (path_length(path_xy)
+                                                                          / total))
 
 
-def positions_between(path_xy, step_t_ms, t_ms, t_start_ms: float, t_end_ms: float) -> np.ndarray:
+def positions_along_heading(path_xy, step_t_ms, t_ms, heading_t_ms, heading_rad,
+                            weights=None) -> np.ndarray:
+    """Where a walker was at times ``t_ms``, dead-reckoned from its heading, m, shape (n, 2).
+
+    The walker advances along ``heading(t)`` (rad counter-clockwise from +x, any origin: a
+    gyroscope's integral, :func:`fpkit.processing.heading.walking_heading`) at the step clock's
+    pace, ``d(t) = integral of exp(i heading) d progress(t)`` (:func:`step_progress`, with
+    ``weights``). The shape is placed by the similarity transform that takes its start and its
+    end onto the two ends of ``path_xy`` (where the walker was when it started and stopped):
+    the walk's own shape between the labelled ends, whatever the label's polyline says.
+
+    NaN when the dead-reckoned walk ends where it began (no chord to place it by) or the
+    label's ends coincide.
+    """
+    p, _ = _arc(path_xy)
+    s = _steps(step_t_ms)
+    ht = np.asarray(heading_t_ms, float)
+    h = np.asarray(heading_rad, float)
+    tq = np.atleast_1d(np.asarray(t_ms, float))
+    nan = np.full((len(tq), 2), np.nan)
+    if len(ht) < 2:
+        return nan
+    tt = np.union1d(np.linspace(s[0], s[-1] + step_durations(s)[-1], max(2, 4 * len(s))), tq)
+    prog = step_progress(s, tt, weights)
+    hh = np.interp(tt, ht, h)
+    z = np.r_[0.0, np.cumsum(np.diff(prog) * np.exp(0.5j * (hh[1:] + hh[:-1])))]
+    chord, lab = z[-1], complex(*(p[-1] - p[0]))
+    if abs(chord) < 1e-6 * max(float(prog[-1]), 1.0) or abs(lab) < 1e-6:
+        return nan
+    z = z * (lab / chord) + complex(*p[0])
+    return np.column_stack([np.interp(tq, tt, z.real), np.interp(tq, tt, z.imag)])
+
+
+def positions_between(path_xy, step_t_ms, t_ms, t_start_ms: float, t_end_ms: float,
+                      weights=None) -> np.ndarray:
     """Positions along a path the walker is known to have been at the start of at ``t_start_ms``
     and at the end of at ``t_end_ms`` (a walk between two waypoints passed in stride), m.
 
     The step clock is rescaled so that its progress between the two times maps onto the path:
     ``s(t) = L (progress(t) - progress(t_start)) / (progress(t_end) - progress(t_start))``.
-    Falls back to constant speed when no step lies between the two times.
+    Falls back to constant speed when no step lies between the two times. ``weights``: as
+    :func:`positions_along_path`.
     """
     t = np.asarray(t_ms, dtype=float)
     try:
-        p = step_progress(step_t_ms, np.r_[t_start_ms, t_end_ms, t])
+        p = step_progress(step_t_ms, np.r_[t_start_ms, t_end_ms, t], weights)
     except ValueError:
         return positions_constant_speed(path_xy, t_start_ms, t_end_ms, t)
     span = p[1] - p[0]
@@ -138,7 +209,8 @@ def positions_constant_speed(path_xy, t_start_ms: float, t_end_ms: float, t_ms) 
     return point_at_distance(path_xy, frac * path_length(path_xy))
 
 
-def hidden_waypoint_errors(wp_t_ms, wp_xy, step_t_ms, *, near_m: float = 1.0) -> np.ndarray:
+def hidden_waypoint_errors(wp_t_ms, wp_xy, step_t_ms, *, near_m: float = 1.0,
+                           weights=None) -> np.ndarray:
     """Leave-one-out check of path labels against ground-truth waypoints.
 
     Every intermediate waypoint within ``near_m`` of the straight line between its neighbours is
@@ -155,16 +227,22 @@ def hidden_waypoint_errors(wp_t_ms, wp_xy, step_t_ms, *, near_m: float = 1.0) ->
         The walk's step times, ms.
     near_m : float
         Largest distance of a hidden waypoint from its neighbours' line, m.
+    weights : array_like, optional
+        Relative step lengths of the steps in time order (:func:`step_weights`).
 
     Returns
     -------
-    ndarray, shape (k, 4)
+    ndarray, shape (k, 5)
         Per hidden waypoint: segment length (m) and the errors (m) of constant-speed placement,
-        of the share of steps counted (``crude``), and of :func:`positions_between`.
+        of the share of steps counted (``crude``), of :func:`positions_between` with equal
+        steps, and with ``weights`` (the same as equal steps without them).
     """
     t = np.asarray(wp_t_ms, dtype=float)
     xy = np.asarray(wp_xy, dtype=float)
-    steps = np.sort(np.asarray(step_t_ms, dtype=float))
+    raw = np.asarray(step_t_ms, dtype=float)
+    order = np.argsort(raw, kind="stable")
+    steps = raw[order]
+    w = None if weights is None else np.asarray(weights, dtype=float)[order]
     out = []
     for i in range(1, len(t) - 1):
         p0, p1, q = xy[i - 1], xy[i + 1], xy[i]
@@ -178,9 +256,10 @@ def hidden_waypoint_errors(wp_t_ms, wp_xy, step_t_ms, *, near_m: float = 1.0) ->
         const = positions_constant_speed(path, t[i - 1], t[i + 1], [t[i]])[0]
         inside = steps[(steps >= t[i - 1]) & (steps <= t[i + 1])]
         crude = p0 + (inside <= t[i]).mean() * seg if len(inside) else const
-        ours = positions_between(path, steps, [t[i]], t[i - 1], t[i + 1])[0]
-        out.append([length, *(float(np.hypot(*(p - q))) for p in (const, crude, ours))])
-    return np.array(out).reshape(-1, 4)
+        equal = positions_between(path, steps, [t[i]], t[i - 1], t[i + 1])[0]
+        ours = positions_between(path, steps, [t[i]], t[i - 1], t[i + 1], w)[0]
+        out.append([length, *(float(np.hypot(*(p - q))) for p in (const, crude, equal, ours))])
+    return np.array(out).reshape(-1, 5)
 
 
 # ---- labels of a campaign's uploads ---------------------------------------------------
@@ -246,32 +325,67 @@ def steps_in_window(steps_t: np.ndarray, start_ms: float, end_ms: float) -> np.n
 
 
 def place_along_path(path_xy: np.ndarray, steps_t: np.ndarray | None, start_ms: float,
-                     end_ms: float, t: np.ndarray) -> tuple[np.ndarray, str]:
-    """Positions along a path upload's path at times ``t``: step-based from the steps during
-    the collection, constant speed from start to end when there are none."""
-    s = steps_in_window(steps_t, start_ms, end_ms) if steps_t is not None else np.empty(0)
+                     end_ms: float, t: np.ndarray, amplitude_ms2=None,
+                     heading=None) -> tuple[np.ndarray, str]:
+    """Positions along a path upload's path at times ``t`` and how they were found.
+
+    Step-based from the steps during the collection (sorted ``steps_t``; steps of lengths
+    :func:`step_weights` of their ``amplitude_ms2`` when given, else equal): along the walk's
+    own heading when ``heading`` (``(t_ms, heading_rad)``, a walk that left its label:
+    :func:`positions_along_heading`, method ``"heading"``), else along the label's polyline
+    (``"steps"``); constant speed from start to end when there are no steps
+    (``"constant_speed"``)."""
+    if steps_t is None:
+        steps_t = np.empty(0)
+    inside = (steps_t >= start_ms) & (steps_t <= end_ms)
+    s = steps_t[inside]
     if len(s):
-        return positions_along_path(path_xy, s, t), "steps"
+        w = None if amplitude_ms2 is None else step_weights(
+            np.asarray(amplitude_ms2, float)[inside])
+        if heading is not None:
+            pos = positions_along_heading(path_xy, s, t, heading[0], heading[1], w)
+            if np.isfinite(pos).all():
+                return pos, "heading"
+        return positions_along_path(path_xy, s, t, w), "steps"
     return positions_constant_speed(path_xy, start_ms, end_ms, t), "constant_speed"
 
 
 def steps_by_submission(steps: pd.DataFrame) -> dict[str, np.ndarray]:
+    """Each submission's step times, ms, sorted."""
     t = steps["t_ms"].to_numpy(float)
     return {k: np.sort(t[v]) for k, v in steps.groupby("submission_id").indices.items()}
+
+
+def amplitudes_by_submission(steps: pd.DataFrame) -> dict[str, np.ndarray]:
+    """Each submission's step amplitudes (``amplitude_ms2``, m/s^2; NaN for the phone's
+    events) in the order of :func:`steps_by_submission`; empty without the column (a steps
+    table written before it)."""
+    if "amplitude_ms2" not in steps:
+        return {}
+    t = steps["t_ms"].to_numpy(float)
+    a = steps["amplitude_ms2"].to_numpy(float)
+    out = {}
+    for k, v in steps.groupby("submission_id").indices.items():
+        out[k] = a[v][np.argsort(t[v], kind="stable")]
+    return out
 
 
 
 
 def label_readings(subs: pd.DataFrame, xy: pd.DataFrame, wifi: pd.DataFrame,
-                   steps: pd.DataFrame) -> pd.DataFrame:
+                   steps: pd.DataFrame, headings: dict | None = None) -> pd.DataFrame:
     """Positions of path uploads' readings along their paths (see the model above).
 
+    ``headings``: ``{submission_id: (t_ms, heading_rad)}`` of walks that left their labels
+    (:func:`fpkit.processing.heading.path_headings`), placed along their own heading.
+
     Returns the ``reading_labels`` table (without lat/lon), plus ``label_method`` per row
-    (``"steps"``, or ``"constant_speed"`` when the upload has no step during its collection).
+    (:func:`place_along_path`: ``"steps"``, ``"heading"``, or ``"constant_speed"`` when the
+    upload has no step during its collection).
     Readings of uploads without a complete label are left out.
     """
     path = subs[subs["mode"] == "path"].merge(xy, on="submission_id")
-    st = steps_by_submission(steps)
+    st, amp = steps_by_submission(steps), amplitudes_by_submission(steps)
     w_idx = wifi.groupby("submission_id", sort=False).indices
     cols = {k: [] for k in ("submission_id", "scan_num", "bssid", "t_ms", "stale", "x_m", "y_m",
                             "label_method")}
@@ -283,7 +397,9 @@ def label_readings(subs: pd.DataFrame, xy: pd.DataFrame, wifi: pd.DataFrame,
         w = wifi.iloc[idx]
         t = w["t_ms"].to_numpy(float)
         stale = (t < row.start_ms) | (t > row.end_ms)
-        pos, method = place_along_path(p, st.get(row.submission_id), row.start_ms, row.end_ms, t)
+        pos, method = place_along_path(p, st.get(row.submission_id), row.start_ms, row.end_ms, t,
+                                       amp.get(row.submission_id),
+                                       (headings or {}).get(row.submission_id))
         pos[stale] = np.nan
         n = len(t)
         cols["submission_id"].append(np.full(n, row.submission_id, dtype=object))
@@ -300,13 +416,16 @@ def label_readings(subs: pd.DataFrame, xy: pd.DataFrame, wifi: pd.DataFrame,
     return pd.DataFrame({k: np.concatenate(v) for k, v in cols.items()})
 
 
-def step_positions(subs: pd.DataFrame, xy: pd.DataFrame, steps: pd.DataFrame) -> pd.DataFrame:
-    """``steps`` with ``x_m, y_m``: along the path (path uploads) or at the point."""
+def step_positions(subs: pd.DataFrame, xy: pd.DataFrame, steps: pd.DataFrame,
+                   headings: dict | None = None, *, weights: bool = True) -> pd.DataFrame:
+    """``steps`` with ``x_m, y_m``: along the path (path uploads; ``headings`` as
+    :func:`label_readings`; Weinberg step lengths from ``amplitude_ms2`` unless ``weights`` is
+    false) or at the point."""
     out = steps.merge(subs[["submission_id", "mode", "start_ms", "end_ms", "building_id",
                             "floor"]], on="submission_id").merge(xy, on="submission_id")
     x = np.full(len(out), np.nan)
     y = np.full(len(out), np.nan)
-    for _sid, idx in out.groupby("submission_id").indices.items():
+    for sid, idx in out.groupby("submission_id").indices.items():
         r = out.iloc[idx[0]]
         if r["mode"] == "point":
             x[idx], y[idx] = r.start_x_m, r.start_y_m
@@ -315,7 +434,14 @@ def step_positions(subs: pd.DataFrame, xy: pd.DataFrame, steps: pd.DataFrame) ->
         if p is None:
             continue
         t = out["t_ms"].to_numpy(float)[idx]
-        pos, _ = place_along_path(p, np.sort(t), r.start_ms, r.end_ms, t)
+        order = np.argsort(t, kind="stable")
+        amp = out["amplitude_ms2"].to_numpy(float)[idx][order] \
+            if weights and "amplitude_ms2" in out else None
+        pos, _ = place_along_path(p, t[order], r.start_ms, r.end_ms, t, amp,
+                                  (headings or {}).get(sid))
         x[idx], y[idx] = pos[:, 0], pos[:, 1]
     out["x_m"], out["y_m"] = x, y
-    return out[["submission_id", "t_ms", "source", "building_id", "floor", "x_m", "y_m"]]
+    cols = ["submission_id", "t_ms", "source", "building_id", "floor", "x_m", "y_m"]
+    if "amplitude_ms2" in out:
+        cols.insert(3, "amplitude_ms2")
+    return out[cols]

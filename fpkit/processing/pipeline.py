@@ -8,7 +8,9 @@ notebook can call on its own:
 - :func:`submission_steps` (docs/science.md sec. 4): steps from the accelerometer where an
   upload has one (:func:`fpkit.processing.steps.detect_steps`), else the phone's own step events;
 - :func:`label_readings`: positions of a path upload's readings along its path from the steps
-  (:func:`fpkit.positions_along_path`); stale readings marked;
+  (:func:`fpkit.positions_along_path`), or along the walk's own heading where the gyroscope
+  shows it left its label (``not_straight``, with ``[paths] follow_heading = true``:
+  :func:`fpkit.processing.heading.path_headings`); stale readings marked;
 - :func:`check_validity` (docs/science.md sec. 7), with the walks' heading against their labels
   (:func:`fpkit.processing.heading.path_turns`);
 - :func:`build_fingerprints`: point uploads' scans averaged into one fingerprint, path uploads
@@ -34,7 +36,7 @@ from fpkit.io import dataset as dsio
 from fpkit.io import tables as T
 from fpkit.io.config import NO_CAMPUS_SSIDS, CampaignConfig, dataset_config
 from fpkit.processing.fingerprints import build_fingerprints
-from fpkit.processing.heading import path_turns
+from fpkit.processing.heading import path_headings
 from fpkit.processing.labels import label_readings, label_xy, step_positions
 from fpkit.processing.steps import point_motion, submission_steps
 from fpkit.processing.validity import check_validity
@@ -135,13 +137,18 @@ def _derive(part: _Part) -> dict[str, pd.DataFrame]:
     phone = dsio.read_partition(path, "phone_steps", values, columns=["submission_id", "t_ms"])
     xy = label_xy(subs, buildings, part.waypoints)
     steps = submission_steps(subs, accel, phone, progress=False, **part.detect_kw)
-    rl = label_readings(subs, xy, wifi, steps)
-    val = check_validity(subs, xy, wifi, steps, buildings, params=config.validity,
+    vp, pp = config.validity, config.paths
+    turns, follow = path_headings(subs, xy, steps, imu, max_offset_m=vp.max_offset_m)
+    follow = follow if pp.follow_heading else {}
+    # equal steps: the placements do not see the amplitudes (the steps table keeps them)
+    placing = steps if pp.step_lengths == "weinberg" else steps.drop(columns="amplitude_ms2")
+    rl = label_readings(subs, xy, wifi, placing, follow)
+    val = check_validity(subs, xy, wifi, steps, buildings, params=vp,
                          campus_ssids=config.campaign.campus_ssids,
-                         motion=point_motion(subs, accel, phone),
-                         turns=path_turns(subs, xy, steps, imu))
-    fp, rss = build_fingerprints(subs, xy, wifi, rl, val, steps)
-    steps_t = add_latlon(step_positions(subs, xy, steps), buildings)
+                         motion=point_motion(subs, accel, phone), turns=turns)
+    fp, rss = build_fingerprints(subs, xy, wifi, rl, val, placing, follow)
+    steps_t = add_latlon(step_positions(subs, xy, steps, follow,
+                                        weights=pp.step_lengths == "weinberg"), buildings)
     rl = add_latlon(rl.merge(subs[["submission_id", "building_id"]], on="submission_id"),
                     buildings)
     fp = add_latlon(fp, buildings)

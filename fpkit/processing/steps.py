@@ -161,6 +161,42 @@ def detect_steps(t_ms, ax, ay, az, *, cutoff_hz: float = 2.5, min_period_s: floa
                              max_step_s=max_step_s)]
 
 
+def step_amplitudes(t_ms, ax, ay, az, step_t_ms, *, cutoff_hz: float = 2.5) -> np.ndarray:
+    """Each step's acceleration amplitude, m/s^2: the peak-to-trough of the low-passed
+    magnitude (as :func:`detect_steps` filters it) over the step, from its event to the next
+    (a pause's standing time left out: :func:`fpkit.processing.labels.step_durations`). The
+    feature of Weinberg's step-length model (:func:`fpkit.processing.labels.step_weights`).
+
+    Returns one value per step of ``step_t_ms`` in its order; NaN where the trace has no sample.
+    """
+    from fpkit.processing.labels import step_durations
+
+    st = np.asarray(step_t_ms, dtype=float).ravel()
+    out = np.full(len(st), np.nan)
+    t, m = _clean(t_ms, ax, ay, az)
+    if len(st) == 0 or len(t) < 4:
+        return out
+    grid = np.arange(t[0], t[-1], 1000.0 / GRID_HZ)
+    if len(grid) < 16:
+        return out
+    f = signal.sosfiltfilt(_lowpass(float(cutoff_hz)), np.interp(grid, t, m) - m.mean())
+    order = np.argsort(st, kind="stable")
+    s = st[order]
+    lo = np.searchsorted(grid, s)
+    hi = np.searchsorted(grid, s + step_durations(s))
+    ok = (hi > lo) & (lo < len(grid))
+    # one reduceat over the interleaved [lo, hi) bounds: windows do not overlap (a step ends
+    # at or before the next one starts)
+    bounds = np.column_stack([lo[ok], np.minimum(hi[ok], len(grid))]).ravel()
+    if len(bounds):
+        hi_v = np.maximum.reduceat(f, bounds[:-1] if bounds[-1] == len(grid) else bounds)[::2]
+        lo_v = np.minimum.reduceat(f, bounds[:-1] if bounds[-1] == len(grid) else bounds)[::2]
+        amp = np.full(len(s), np.nan)
+        amp[ok] = hi_v - lo_v
+        out[order] = amp
+    return out
+
+
 # ---- short bouts: motion during a point collection ----------------------------------------
 
 
@@ -243,8 +279,9 @@ def submission_steps(subs: pd.DataFrame, accel: pd.DataFrame, phone_steps: pd.Da
     Returns
     -------
     DataFrame
-        ``submission_id, t_ms, source``: detected steps for uploads with at least
-        ``MIN_ACCEL_SAMPLES`` accelerometer samples, the phone's events for the others.
+        ``submission_id, t_ms, source, amplitude_ms2``: detected steps (with
+        :func:`step_amplitudes`) for uploads with at least ``MIN_ACCEL_SAMPLES``
+        accelerometer samples, the phone's events (amplitude NaN) for the others.
     """
     parts = []
     acc_groups = accel.groupby("submission_id", sort=False).indices if len(accel) else {}
@@ -265,14 +302,18 @@ def submission_steps(subs: pd.DataFrame, accel: pd.DataFrame, phone_steps: pd.Da
             if shift:
                 realigned.append((sid, shift / 1000))
             t = detect_steps(ta - shift, a[:, 0], a[:, 1], a[:, 2], **detect_kw)
+            amp = step_amplitudes(ta - shift, a[:, 0], a[:, 1], a[:, 2], t,
+                                  cutoff_hz=detect_kw.get("cutoff_hz", 2.5))
             src = "accelerometer"
         elif sid in ph_groups:
             t = np.sort(ph_t[ph_groups[sid]])
+            amp = np.full(len(t), np.nan)
             src = "phone"
         else:
             continue
         if len(t):
-            parts.append(pd.DataFrame({"submission_id": sid, "t_ms": t, "source": src}))
+            parts.append(pd.DataFrame({"submission_id": sid, "t_ms": t, "source": src,
+                                       "amplitude_ms2": amp}))
     if realigned:
         log.warning("accelerometer clock realigned to the collection for %d upload(s) whose "
                     "samples lie wholly outside it: %s", len(realigned),
@@ -280,7 +321,8 @@ def submission_steps(subs: pd.DataFrame, accel: pd.DataFrame, phone_steps: pd.Da
     if not parts:
         return pd.DataFrame({"submission_id": pd.Series([], dtype=object),
                              "t_ms": pd.Series([], dtype=float),
-                             "source": pd.Series([], dtype=object)})
+                             "source": pd.Series([], dtype=object),
+                             "amplitude_ms2": pd.Series([], dtype=float)})
     return pd.concat(parts, ignore_index=True)
 
 

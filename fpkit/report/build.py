@@ -316,6 +316,9 @@ def _not_straight(c: _Campaign, w: _Writer, val: pd.DataFrame) -> None:
     vp = c.config.validity
     kept = "counted as invalid" if vp.reject_not_straight else \
         "flagged and kept valid, as the thesis kept them (reject_not_straight = true rejects them)"
+    kept += ("; their readings are placed along the traced walk (follow_heading)"
+             if c.config.paths.follow_heading else "; their readings stay on the label's line "
+             "([paths] follow_heading = true places them along the traced walk)")
     w.page.text(f"Walk off its straight label: the walk traced from the gyroscope lies more than "
                 f"{vp.max_offset_m:g} m from where the label places it (docs/science.md sec. "
                 f"4.3) in {len(flagged)} of the {measured} path uploads with a gyroscope "

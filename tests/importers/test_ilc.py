@@ -11,7 +11,7 @@ from fpkit.cli import main
 from fpkit.importers.ilc import IlcFormatError, floor_georef, floor_number, ingest_ilc, read_trace
 from fpkit.io import read_table
 from fpkit.processing import labels, process
-from fpkit.processing.steps import detect_steps
+from fpkit.processing.steps import detect_steps, step_amplitudes
 from tests.conftest import real_data
 
 
@@ -68,17 +68,19 @@ def test_real_floor_is_geo_referenced_and_imports(tmp_path):
 
 
 def test_step_labels_beat_constant_speed_on_real_walks():
-    """Hidden ILC waypoints (site2 F3 + F4): measured 0.69 m mean for fpkit against 0.86 m for
-    constant speed (benchmarks/path_labels.py); fails if fpkit is not at least as good."""
+    """Hidden ILC waypoints (site2 F3 + F4), in one run: the step clock with Weinberg step
+    lengths against constant speed and against equal steps."""
     errs = []
     for f in sorted(real_data("ilc2020", "site2").glob("F*/path_data_files/*.txt*")):
         tr = read_trace(f)
         a = tr.accel
         steps = detect_steps(a["t_ms"], a["x"], a["y"], a["z"])
+        amp = step_amplitudes(a["t_ms"], a["x"], a["y"], a["z"], steps)
         wp = tr.waypoints.drop_duplicates("t_ms")
-        errs.append(labels.hidden_waypoint_errors(wp["t_ms"], wp[["x_m", "y_m"]], steps))
+        errs.append(labels.hidden_waypoint_errors(wp["t_ms"], wp[["x_m", "y_m"]], steps,
+                                                  weights=labels.step_weights(amp)))
     e = np.concatenate(errs)
     assert len(e) >= 50
-    const, ours = e[:, 1], e[:, 3]
-    assert ours.mean() < 0.75 and ours.mean() < const.mean()
-    assert np.quantile(ours, 0.8) <= np.quantile(const, 0.8)
+    const, equal, ours = e[:, 1], e[:, 3], e[:, 4]
+    assert ours.mean() < 0.85 * const.mean() and ours.mean() < equal.mean()
+    assert np.quantile(ours, 0.8) < 0.85 * np.quantile(const, 0.8)

@@ -54,6 +54,23 @@ def test_a_corner_walked_under_a_straight_label_is_found():
     assert np.hypot(*(xy - [20, 0])) < 3.0, xy
 
 
+def test_a_corner_walk_is_placed_along_its_heading():
+    """Following the gyroscope between the labelled ends puts the L-shaped walk's positions
+    where the walker was; the straight label's line is metres off."""
+    from fpkit.processing.labels import place_along_path
+    w, steps, ta, acc, tg, gyr = _walk([[0, 0], [20, 0], [20, 20]], seed=5)
+    straight = np.array([[0, 0], [20, 20]], float)
+    t, h = H.walking_heading(steps, ta, acc, tg, gyr)
+    q = np.linspace(steps[0], steps[-1], 40)
+    kt, ks = w.progress_knots()
+    truth = motion.along(w.polyline, np.interp(q / 1000, kt, ks))
+    pos, method = place_along_path(straight, steps, 0, w.duration_s * 1000, q,
+                                   heading=(t, H._median(h, t, H.SMOOTH_S)))
+    line, _ = place_along_path(straight, steps, 0, w.duration_s * 1000, q)
+    err, err_line = (np.hypot(*(p - truth).T).mean() for p in (pos, line))
+    assert method == "heading" and err < 1.5 and err_line > 4.0, (err, err_line)
+
+
 def test_a_straight_walk_passes_and_the_phone_orientation_does_not_matter():
     w, steps, ta, acc, tg, gyr = _walk([[0, 0], [35, 0]], seed=3)
     turn, off = H.check_walk(w.polyline, steps, ta, acc, tg, gyr)

@@ -64,3 +64,35 @@ def test_degenerate_inputs():
     np.testing.assert_allclose(labels.step_progress([500, 0], [250]), [0.5])
     np.testing.assert_allclose(labels.step_progress([0], [300]), [0.5])
     assert labels.path_length([[0, 0], [3, 4], [3, 5]]) == pytest.approx(6.0)
+
+
+def test_weinberg_lengths_follow_the_acceleration_amplitude():
+    """Ten long steps then ten short ones, the acceleration amplitude ~ length^4 (Weinberg's
+    model): with the amplitudes the walker is placed where it was, equal steps are behind."""
+    from fpkit.processing.steps import detect_steps, step_amplitudes
+    t = np.arange(0, 12_000, 10.0)
+    period = 600.0
+    step_len = np.where(t < 6000, 1.0, 0.5)               # m
+    amp = 2.0 * step_len ** 4                            # 2 and 0.125 m/s^2
+    az = 9.81 + amp * np.sin(2 * np.pi * t / period)
+    steps = detect_steps(t, 0 * t, 0 * t, az, min_prominence=0.05)
+    a = step_amplitudes(t, 0 * t, 0 * t, az, steps)
+    w = labels.step_weights(a)
+    long, short = w[steps < 5400], w[(steps > 6600) & (steps < 11_000)]
+    np.testing.assert_allclose(long.mean() / short.mean(), 2.0, rtol=0.1)
+    # a 15 m path: 10 m of long steps, then 5 m of short ones; the walker at 6 s is at 10 m
+    path = [[0, 0], [float(step_len[np.searchsorted(t, steps)].sum()), 0]]
+    x_w = labels.positions_along_path(path, steps, [6000], w)[0, 0]
+    x_eq = labels.positions_along_path(path, steps, [6000])[0, 0]
+    truth = float(step_len[np.searchsorted(t, steps[steps < 6000])].sum())
+    assert abs(x_w - truth) < 0.5 < abs(x_eq - truth), (x_w, x_eq, truth)
+
+
+def test_step_weights_without_amplitudes_are_equal():
+    np.testing.assert_allclose(labels.step_weights([np.nan, np.nan]), [1, 1])
+    np.testing.assert_allclose(labels.step_weights([16.0, np.nan, 1.0]), [4 / 3, 1, 2 / 3])
+    with pytest.raises(ValueError, match="2 step weights for 3 steps"):
+        labels.step_progress([0, 500, 1000], [100], weights=[1, 1])
+    # weights of ones are the step count
+    np.testing.assert_allclose(labels.step_progress([0, 500, 1000], [250, 1250], [1, 1, 1]),
+                               labels.step_progress([0, 500, 1000], [250, 1250]))

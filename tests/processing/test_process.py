@@ -302,12 +302,24 @@ def test_demo_walks_round_a_corner_are_flagged(demo):
     """The simulator's routes with a corner under a start -> end label: flagged where their
     readings truly lie far off the label (the truth's reading positions against the placed
     ones); straight, unspoilt walks are not."""
-    _, r = demo
+    from fpkit.processing.labels import label_xy, place_along_path, steps_by_submission
+    ds, r = demo
     errs = pd.read_parquet(DEMO / "truth" / "errors.parquet")
     tr = pd.read_parquet(DEMO / "truth" / "readings.parquet")
     rl = r.reading_labels[~r.reading_labels.stale]
     m = rl.merge(tr, on=["submission_id", "scan_num", "bssid"], suffixes=("", "_true"))
-    true_off = np.hypot(m.x_m - m.x_m_true, m.y_m - m.y_m_true).groupby(m.submission_id).max()
+    # how far the straight label's line puts each reading from where it was taken
+    subs = read_table(ds, "submissions").set_index("submission_id", drop=False)
+    xy = label_xy(subs.reset_index(drop=True), load_buildings(ds)).set_index("submission_id")
+    st = steps_by_submission(r.steps)
+    true_off = {}
+    for sid, g in m.groupby("submission_id"):
+        if xy.at[sid, "path_xy"] is None or sid not in st:
+            continue
+        line, _ = place_along_path(xy.at[sid, "path_xy"], st[sid], subs.at[sid, "start_ms"],
+                                   subs.at[sid, "end_ms"], g.t_ms.to_numpy(float))
+        true_off[sid] = np.hypot(*(line - g[["x_m_true", "y_m_true"]].to_numpy()).T).max()
+    true_off = pd.Series(true_off)
     v = r.validity.set_index("submission_id")
     paths = v[(v["mode"] == "path") & v.offset_m.notna()]
     turned = paths.index.intersection(errs.loc[errs.kind == "not_straight", "submission_id"])
@@ -315,8 +327,40 @@ def test_demo_walks_round_a_corner_are_flagged(demo):
     assert len(far) >= 15 and paths.loc[far, "not_straight"].mean() >= 0.85
     clean = paths.index.difference(errs.submission_id)
     assert len(clean) > 100 and paths.loc[clean, "not_straight"].mean() <= 0.03
-    # reported, not rejected (reject_not_straight is off by default)
-    assert v.loc[far[paths.loc[far, "not_straight"]], "valid"].mean() > 0.5
+    # reported, not rejected, and left on their labels (both switches off by default)
+    found = far[paths.loc[far, "not_straight"]]
+    assert v.loc[found, "valid"].mean() > 0.5
+    fp = r.fingerprints
+    assert (fp[fp.submission_id.isin(found)].label_method == "steps").all()
+
+
+@pytest.mark.slow
+def test_demo_corner_walks_followed_along_their_heading(demo_copy):
+    """[paths] follow_heading = true: the simulator's corner walks flagged without another error are
+    placed along their gyroscope-traced walk, as close to the truth as straight walks are and
+    closer than on their labels' lines."""
+    cfg = demo_copy / "campaign.toml"
+    text = cfg.read_text()
+    cfg.write_text(text + "\n[paths]\nfollow_heading = true\n")
+    before = read_table(demo_copy, "reading_labels")
+    r = process(demo_copy, progress=False)
+    errs = pd.read_parquet(DEMO / "truth" / "errors.parquet")
+    tr = pd.read_parquet(DEMO / "truth" / "readings.parquet")
+
+    def err(rl):
+        m = rl[~rl.stale].merge(tr, on=["submission_id", "scan_num", "bssid"],
+                                suffixes=("", "_true"))
+        return np.hypot(m.x_m - m.x_m_true, m.y_m - m.y_m_true).groupby(m.submission_id).mean()
+    v = r.validity.set_index("submission_id")
+    spoilt = errs.loc[errs.kind != "not_straight", "submission_id"]
+    only = v.index[v.not_straight].intersection(errs.loc[errs.kind == "not_straight",
+                                                         "submission_id"]).difference(spoilt)
+    clean = v.index[(v["mode"] == "path") & ~v.not_straight].difference(errs.submission_id)
+    fp = r.fingerprints
+    assert (fp[fp.submission_id.isin(only)].label_method == "heading").all()
+    after, on_line = err(r.reading_labels), err(before)
+    assert len(only) >= 8 and after.reindex(only).mean() < 1.5 * after.reindex(clean).mean()
+    assert after.reindex(only).mean() < 0.5 * on_line.reindex(only).mean()
 
 
 def test_sensor_clock_on_another_time_base_is_realigned(caplog):
