@@ -111,13 +111,9 @@ def simulated(demo: Path) -> pd.DataFrame:
 
 
 def heading_stretches(files, thin: tuple[int, int] = (1, 1)) -> pd.DataFrame:
-    """ILC stretches of 2-4 waypoint gaps labelled start -> end, one row per hidden waypoint:
-    its distance from where the straight label places the walker at its time (the true
-    offset), the stretch's largest offset estimated from the gyroscope
-    (:func:`fpkit.processing.heading.walked_offset`), and the waypoint's error placed along the
-    label (``label_m``) and along the walk traced from the gyroscope (``heading_m``,
-    :func:`fpkit.processing.labels.positions_along_heading`). ``thin`` keeps every n-th
-    accelerometer and gyroscope sample."""
+    """:func:`fpkit.processing.heading.hidden_stretch_errors` of every ILC trace (stretches of
+    2-4 waypoint gaps labelled start -> end, one row per hidden waypoint); ``thin`` keeps every
+    n-th accelerometer and gyroscope sample."""
     rows = []
     for f in files:
         tr = read_trace(f)
@@ -126,24 +122,11 @@ def heading_stretches(files, thin: tuple[int, int] = (1, 1)) -> pd.DataFrame:
         if len(steps) < 5 or g.empty:
             continue
         wp = tr.waypoints.drop_duplicates("t_ms")
-        wt, wxy = wp["t_ms"].to_numpy(), wp[["x_m", "y_m"]].to_numpy()
         t, h = heading.walking_heading(steps, a["t_ms"], a[["x", "y", "z"]], g["t_ms"],
                                        g[["x", "y", "z"]])
-        for i in range(len(wt) - 2):
-            for j in range(i + 2, min(i + 5, len(wt))):
-                s = steps[(steps >= wt[i]) & (steps <= wt[j])]
-                lab = wxy[[i, j]]
-                if len(s) < 6 or np.hypot(*(lab[1] - lab[0])) < 3:
-                    continue
-                m = (t >= s[0]) & (t <= wt[j] + 1000)
-                q, hidden = wt[i + 1:j], wxy[i + 1:j]
-                e_label = np.hypot(*(labels.positions_along_path(lab, s, q) - hidden).T)
-                e_head = np.hypot(*(heading.walk_trace(lab, s, q, t[m], h[m]) - hidden).T)
-                est = np.nanmax(heading.walked_offset(lab, s, q, t[m], h[m]))
-                for el, eh in zip(e_label, e_head):
-                    rows.append((f"{tr.trace_id}:{i}-{j}", est, e_label.max(), el, eh))
-    return pd.DataFrame(rows, columns=["stretch", "est_m", "true_m", "label_m",
-                                       "heading_m"]).dropna()
+        e = heading.hidden_stretch_errors(wp["t_ms"], wp[["x_m", "y_m"]], steps, t, h)
+        rows.append(e.assign(stretch=tr.trace_id + ":" + e["stretch"]))
+    return pd.concat(rows, ignore_index=True).dropna()
 
 
 def heading_table(files) -> str:
@@ -154,7 +137,7 @@ def heading_table(files) -> str:
                        ("thinned to the campaign's (~17 Hz accelerometer, 5 Hz gyroscope)",
                         (3, 10))):
         rows = heading_stretches(files, thin)
-        d = rows.groupby("stretch")[["est_m", "true_m"]].first()
+        d = rows.groupby("stretch")[["est_m", "true_m"]].first().astype(float)
         flag = d.est_m > 3.0
         lo, hi = d.true_m < 1.5, d.true_m > 5.0
         fl = rows[rows.est_m > 3.0]

@@ -104,7 +104,8 @@ def child(args) -> None:
             import pickle
 
             from fpkit.localize.data import load_training
-            from fpkit.localize.gp_localizer import GPLocalizer, fit_work
+            from fpkit.localize.gp_localizer import GPLocalizer
+            from fpkit.localize.radio_map import fit_work
             tr, buildings = load_training(ds)
             m = GPLocalizer().fit(tr, buildings, engine=eng)
             out.update(floors=len(m.floors_),

@@ -61,13 +61,11 @@ k-NN vote instead).
 from __future__ import annotations
 
 import functools
-import json
 import logging
 import numbers
 import os
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -75,7 +73,7 @@ import pandas as pd
 from sklearn.base import BaseEstimator
 
 from fpkit import gp
-from fpkit.buildings import Building, reference_grid
+from fpkit.buildings import Building
 from fpkit.localize.base import assemble
 from fpkit.localize.calibration import (
     CellBins,
@@ -100,81 +98,12 @@ from fpkit.localize.floors import (
     rss_offsets,
     smooth_floor_posteriors,
 )
+from fpkit.localize.model_file import read_model, write_model
+from fpkit.localize.radio_map import FloorModel, fit_floor, fit_work
 from fpkit.localize.wknn import WKNNFloor, WKNNLocalizer, floor_cv_errors
 from fpkit.progress import progress_bar
 
 log = logging.getLogger(__name__)
-MODEL_FORMAT = "fpkit-gp-localizer"
-MODEL_VERSION = 6
-# a version-1 file (before the censored model) behaves as it did: these settings were implied
-_V1_PARAMS = {"unheard": "fill", "calibration": "fingerprint", "estimate": "map",
-              "floor_method": "knn"}
-
-
-@dataclass
-class FloorModel:
-    """The fitted radio map of one floor."""
-
-    bssids: list[str]
-    grid_xy: np.ndarray        # (G, 2) m
-    mu: np.ndarray             # (G, M) dBm, posterior means
-    s2: np.ndarray             # (G, M) dBm^2, predictive variances of a new reading
-    sf2: np.ndarray            # (M,) dBm^2, signal variances
-    mean: np.ndarray           # (M,) dBm, GP constant means
-    lengthscale: np.ndarray    # (M,) m
-    noise_ratio: np.ndarray    # (M,) sn2 / sf2
-    n_train: int
-    loglik: float              # summed log marginal likelihood of the fit, nats
-    fit_s: float
-
-
-def support_radius(xy: np.ndarray, support_m, grid_m: float) -> float | None:
-    """The reference points' distance limit from a training position, m.
-
-    ``"auto"``: the median distance from each distinct training position to the nearest other
-    one (the survey's own spacing), at least ``grid_m``; a number is used as it is; None: no
-    limit.
-    """
-    if support_m is None:
-        return None
-    if support_m != "auto":
-        return float(support_m)
-    from scipy.spatial import cKDTree
-    u = np.unique(np.asarray(xy, float), axis=0)
-    if len(u) < 2:
-        return float(grid_m)
-    return max(float(grid_m), float(np.median(cKDTree(u).query(u, k=2)[0][:, 1])))
-
-
-def _fit_floor(key, xy, Y, bssids, building, params: dict, seed: int) -> FloorModel:
-    t0 = time.perf_counter()
-    rng = np.random.default_rng(seed)
-    n = len(xy)
-    sub = rng.choice(n, params["max_fit_points"], replace=False) \
-        if n > params["max_fit_points"] else np.arange(n)
-    if params["hyper"] == "shared":
-        ell, ratio = gp.fit_hyperparameters(xy[sub], Y[sub], kernel=params["kernel"],
-                                            mean=params["mean"])
-    elif params["hyper"] == "per_ap":
-        ell, ratio, _ = gp.fit_per_output(xy[sub], Y[sub], kernel=params["kernel"],
-                                          mean=params["mean"], refine=params["refine"])
-    else:
-        raise LocalizeError(f"hyper must be 'per_ap' or 'shared', not {params['hyper']!r}")
-    g = gp.IndependentGPs(lengthscale=ell, noise_ratio=ratio, kernel=params["kernel"],
-                          mean=params["mean"]).fit(xy, Y)
-    grid = reference_grid(building, params["grid_m"])
-    support = support_radius(xy, params["support_m"], params["grid_m"])
-    if support is not None:
-        from scipy.spatial import cKDTree
-        near = cKDTree(xy).query(grid)[0] <= support
-        if near.any():
-            grid = grid[near]
-    mu, s2 = g.predict(grid)
-    m = len(bssids)
-    return FloorModel(list(bssids), grid, mu.astype(np.float32), s2.astype(np.float32),
-                      g.variance_, g.mean_, np.broadcast_to(ell, m).astype(float),
-                      np.broadcast_to(ratio, m).astype(float), n, float(g.loglik_.sum()),
-                      time.perf_counter() - t0)
 
 
 class _FloorJobs(Sequence):
@@ -219,20 +148,12 @@ def _device_sample(labels: np.ndarray, seed: int, eligible: np.ndarray | None = 
     return sample
 
 
-def fit_work(n_train: int, n_aps: int, max_fit_points: int) -> int:
-    """A floor's fitting work: its grid search's Cholesky factor (n^3) and solves (n^2 per AP)
-    per cell, n = min(n_train, max_fit_points) its fitting points (the engines' cost of a
-    floor)."""
-    n = min(n_train, max_fit_points)
-    return n * n * (n + n_aps)
-
-
 def _fit_floor_job(job: tuple) -> tuple[FloorModel, tuple | None]:
-    """:func:`_fit_floor` of one packed job (a unit of an engine's map), and the WKNN
-    companion's cross-validated errors on the floor (:func:`~fpkit.localize.wknn.
-    floor_cv_errors`; None without a companion)."""
+    """:func:`~fpkit.localize.radio_map.fit_floor` of one packed job (a unit of an engine's
+    map), and the WKNN companion's cross-validated errors on the floor
+    (:func:`~fpkit.localize.wknn.floor_cv_errors`; None without a companion)."""
     *fit, cv = job
-    model = _fit_floor(*fit)
+    model = fit_floor(*fit)
     if cv is None:
         return model, None
     floor, grid, folds, seed = cv
@@ -1050,119 +971,17 @@ class GPLocalizer(BaseEstimator):
 
     # ------------------------------------------------------------------ persistence
     def save(self, path: str | os.PathLike) -> Path:
-        """Write the fitted model to ``path`` (``.npz``: arrays and a JSON header; no pickle).
-
-        Refuses to overwrite an existing file that is not an fpkit model.
-        """
+        """Write the fitted model to ``path`` (``.npz``: arrays and a JSON header; no pickle;
+        :mod:`fpkit.localize.model_file`). Refuses to overwrite an existing file that is not an
+        fpkit model."""
         self._check_fitted()
-        path = Path(path)
-        if path.exists():
-            try:
-                GPLocalizer._header(path)
-            except LocalizeError:
-                raise LocalizeError(f"{path} exists and is not an fpkit model; not "
-                                    f"overwriting it") from None
-        arrays, floors = {}, []
-        for i, (key, m) in enumerate(sorted(self.floors_.items())):
-            floors.append({"building_id": key[0], "floor": key[1], "bssids": m.bssids,
-                           "n_train": m.n_train, "loglik": m.loglik, "fit_s": m.fit_s})
-            for name in ("grid_xy", "mu", "s2", "sf2", "mean", "lengthscale", "noise_ratio"):
-                arrays[f"f{i}_{name}"] = getattr(m, name)
-        clf = self.floor_classifier_
-        arrays["clf_X_data"], arrays["clf_X_indices"], arrays["clf_X_indptr"] = \
-            clf.X_.data, clf.X_.indices, clf.X_.indptr
-        arrays["clf_X_shape"] = np.asarray(clf.X_.shape)
-        arrays["clf_y"] = clf.y_
-        buildings = {bid: {"name": b.name, "floors": list(b.floors),
-                           "frame": None if b.frame is None else
-                           [b.frame.lat0_deg, b.frame.lon0_deg],
-                           "perimeter_xy": b.perimeter_xy.tolist()}
-                     for bid, b in self.buildings_.items()}
-        params = self.get_params()
-        params["floor_attenuation_db"] = [float(x) for x in np.ravel(
-            params["floor_attenuation_db"])]                    # JSON, whatever sequence it was
-        header = {"format": MODEL_FORMAT, "version": MODEL_VERSION, "params": params,
-                  "floors": floors, "buildings": buildings,
-                  "classifier": {"k": clf.k, "fill_dbm": clf.fill_dbm, "bssids": clf.bssids_,
-                                 "labels": [list(l) for l in clf.labels_]}}
-        if getattr(self, "wknn_", None) is not None:
-            w_arrays, header["wknn"] = self.wknn_.to_arrays("w")
-            arrays.update(w_arrays)
-        arrays["header"] = np.frombuffer(json.dumps(header).encode(), dtype=np.uint8)
-        tmp = path.with_name(path.name + ".tmp.npz")
-        np.savez_compressed(tmp, **arrays)
-        os.replace(tmp, path)
-        return path
-
-    @staticmethod
-    def _header(path: Path) -> dict:
-        try:
-            with np.load(path, allow_pickle=False) as z:
-                h = json.loads(bytes(z["header"]).decode())
-        except Exception as e:  # noqa: BLE001 - any unreadable file
-            raise LocalizeError(f"{path}: not an fpkit model file ({type(e).__name__})") from None
-        if h.get("format") != MODEL_FORMAT:
-            raise LocalizeError(f"{path}: not an fpkit GP model (format {h.get('format')!r})")
-        return h
+        return write_model(self, path)
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> "GPLocalizer":
-        """Read a model written by :meth:`save`."""
-        from fpkit.geo import LocalFrame
-        path = Path(path)
-        if not path.exists():
-            raise LocalizeError(f"{path}: no such model file")
-        h = cls._header(path)
-        p = dict(h["params"])
-        if h.get("version", 1) > MODEL_VERSION:
-            raise LocalizeError(f"{path}: model format version {h['version']} is newer than "
-                                f"this fpkit reads ({MODEL_VERSION}); upgrade fpkit")
-        if h.get("version", 1) == 1:
-            p = {**_V1_PARAMS, **{k: v for k, v in p.items() if k != "top_k"}}
-        if h.get("version", 1) <= 2:
-            # before floor_sensitivity (version 3), floors were scored at the sensitivity
-            p.setdefault("floor_sensitivity", p.get("sensitivity_dbm", -100.0))
-        if h.get("version", 1) <= 3:
-            # before the fingerprint attenuations (version 4), floors were scored without
-            p.setdefault("floor_attenuation_db", (0.0,))
-        if h.get("version", 1) <= 4:
-            # before the neighbour consensus (version 5), each fingerprint's floor was its own
-            p.setdefault("floor_neighbours", 0)
-        if h.get("version", 1) <= 5:
-            # before the WKNN companion (version 6), the estimate was the GP's alone
-            p.setdefault("wknn_weight", 0.0)
-        if "floor_attenuation_db" in p:
-            p["floor_attenuation_db"] = tuple(p["floor_attenuation_db"])
-        p["a_bounds"], p["b_bounds"] = tuple(p["a_bounds"]), tuple(p["b_bounds"])
-        for name in ("device_prior_sd", "radius_disagreement"):
-            if name in p:
-                p[name] = tuple(p[name])
-        self = cls(**p)
-        with np.load(path, allow_pickle=False) as z:
-            self.floors_ = {}
-            for i, f in enumerate(h["floors"]):
-                self.floors_[(f["building_id"], int(f["floor"]))] = FloorModel(
-                    f["bssids"], z[f"f{i}_grid_xy"], z[f"f{i}_mu"], z[f"f{i}_s2"],
-                    z[f"f{i}_sf2"], z[f"f{i}_mean"], z[f"f{i}_lengthscale"],
-                    z[f"f{i}_noise_ratio"], f["n_train"], f["loglik"], f["fit_s"])
-            c = h["classifier"]
-            if "clf_X" in z:            # dense dBm (models saved before the sparse matrix)
-                X = z["clf_X"]
-            else:
-                from scipy import sparse
-                X = sparse.csr_matrix((z["clf_X_data"], z["clf_X_indices"],
-                                       z["clf_X_indptr"]), shape=tuple(z["clf_X_shape"]))
-            self.floor_classifier_ = FloorClassifier(c["k"], c["fill_dbm"]).fit_arrays(
-                X, z["clf_y"], [tuple(l) for l in c["labels"]], c["bssids"])
-            self.buildings_ = {
-                bid: Building(bid, v["name"], tuple(v["floors"]),
-                              None if v["frame"] is None else LocalFrame(*v["frame"]),
-                              np.asarray(v["perimeter_xy"], float))
-                for bid, v in h["buildings"].items()}
-            self.wknn_ = None if "wknn" not in h else WKNNLocalizer.from_arrays(
-                z, h["wknn"], "w", self.buildings_, self.floor_classifier_)
-        self.skipped_ = {}
-        return self
+        """Read a model written by :meth:`save` (any earlier version of the format, with the
+        settings it was made with: :data:`fpkit.localize.model_file.MIGRATIONS`)."""
+        return read_model(cls, path)
 
 
 def _device_groups(test: FingerprintSet) -> list[np.ndarray]:

@@ -348,3 +348,53 @@ def walk_examples(dataset, validity: pd.DataFrame, labels: pd.DataFrame, steps: 
                     "residual_deg": res,
                     "title": f"{sid}: {r.offset_m:.1f} m off, turned {r.turn_deg:.0f} deg"})
     return out
+
+
+def hidden_stretch_errors(wp_t_ms, wp_xy, step_t_ms, heading_t_ms, heading_rad, *,
+                          spans: tuple[int, ...] = (2, 3, 4), min_steps: int = 6,
+                          min_chord_m: float = 3.0) -> pd.DataFrame:
+    """Leave-out check of the heading check against ground-truth waypoints.
+
+    Each stretch from waypoint ``i`` to ``i + k`` (``k`` in ``spans``) is labelled as a
+    straight path from its first to its last waypoint, as a start-and-end label would be; the
+    waypoints between are hidden. Per hidden waypoint: its distance from where the straight
+    label places the walker at its time (the true offset), the stretch's largest offset as
+    :func:`walked_offset` estimates it, and its error placed on the label and along the
+    heading (:func:`walk_trace`). Stretches with fewer than ``min_steps`` steps or a chord
+    under ``min_chord_m`` are skipped.
+
+    Parameters
+    ----------
+    wp_t_ms, wp_xy : array_like, shapes (m,), (m, 2)
+        Waypoint times (ms, increasing) and positions (m).
+    step_t_ms : array_like
+        The walk's step times, ms.
+    heading_t_ms, heading_rad : array_like
+        The walk's heading trace (:func:`walking_heading`).
+
+    Returns
+    -------
+    DataFrame
+        ``stretch`` (``"i-j"``), ``est_m`` (the stretch's estimated offset), ``true_m`` (its
+        largest true offset), ``label_m`` and ``heading_m`` (this waypoint's placement errors),
+        all m; one row per hidden waypoint.
+    """
+    wt, wxy = np.asarray(wp_t_ms, float), np.asarray(wp_xy, float)
+    steps = np.sort(np.asarray(step_t_ms, float))
+    t, h = np.asarray(heading_t_ms, float), np.asarray(heading_rad, float)
+    rows = []
+    for i in range(len(wt) - 2):
+        for j in (i + k for k in spans if i + k < len(wt)):
+            s = steps[(steps >= wt[i]) & (steps <= wt[j])]
+            lab = wxy[[i, j]]
+            if len(s) < min_steps or np.hypot(*(lab[1] - lab[0])) < min_chord_m:
+                continue
+            m = (t >= s[0]) & (t <= wt[j] + 1000.0)
+            q, hidden = wt[i + 1:j], wxy[i + 1:j]
+            e_label = np.hypot(*(positions_along_path(lab, s, q) - hidden).T)
+            e_head = np.hypot(*(walk_trace(lab, s, q, t[m], h[m]) - hidden).T)
+            est = float(np.nanmax(walked_offset(lab, s, q, t[m], h[m]))) if m.sum() > 1 \
+                else float("nan")
+            rows += [(f"{i}-{j}", est, float(e_label.max()), el, eh)
+                     for el, eh in zip(e_label, e_head)]
+    return pd.DataFrame(rows, columns=["stretch", "est_m", "true_m", "label_m", "heading_m"])

@@ -11,7 +11,6 @@ import pandas as pd
 import pytest
 
 from fpkit.processing import heading as H
-from fpkit.processing.labels import positions_along_path
 from fpkit.sim import motion
 
 SHARED = Path(os.environ.get("FPKIT_SHARED_DATA",
@@ -146,7 +145,7 @@ def test_ilc_walks_the_offset_follows_the_truth():
     from fpkit.importers.ilc import read_trace
     from fpkit.processing.steps import detect_steps
     files = sorted((ILC / "F3" / "path_data_files").glob("*.txt.gz"))
-    true, est = [], []
+    parts = []
     for f in files:
         tr = read_trace(f)
         a, g = tr.accel, tr.gyro
@@ -154,24 +153,16 @@ def test_ilc_walks_the_offset_follows_the_truth():
         if len(steps) < 5:
             continue
         wp = tr.waypoints.drop_duplicates("t_ms")
-        wt, wxy = wp.t_ms.to_numpy(), wp[["x_m", "y_m"]].to_numpy()
         t, h = H.walking_heading(steps, a.t_ms, a[["x", "y", "z"]], g.t_ms, g[["x", "y", "z"]])
-        for i in range(len(wt) - 2):
-            for j in range(i + 2, min(i + 5, len(wt))):
-                s = steps[(steps >= wt[i]) & (steps <= wt[j])]
-                lab = wxy[[i, j]]
-                if len(s) < 6 or np.hypot(*(lab[1] - lab[0])) < 3:
-                    continue
-                m = (t >= s[0]) & (t <= wt[j] + 1000)
-                hidden = wxy[i + 1:j]
-                true.append(np.hypot(*(positions_along_path(lab, s, wt[i + 1:j]) - hidden).T)
-                            .max())
-                est.append(np.nanmax(H.walked_offset(lab, s, wt[i + 1:j], t[m], h[m])))
-    true, est = np.array(true), np.array(est)
-    ok = np.isfinite(est)
-    true, est = true[ok], est[ok]
-    assert len(true) > 150
-    assert np.corrcoef(true, est)[0, 1] > 0.75
-    flagged = est > 3.0
-    assert flagged[true < 1.5].mean() < 0.05
-    assert flagged[true > 5.0].mean() > 0.85
+        e = H.hidden_stretch_errors(wp.t_ms, wp[["x_m", "y_m"]], steps, t, h)
+        parts.append(e.assign(stretch=tr.trace_id + e.stretch))
+    rows = pd.concat(parts).dropna()
+    d = rows.groupby("stretch")[["est_m", "true_m"]].first().astype(float)
+    assert len(d) > 150
+    assert np.corrcoef(d.true_m, d.est_m)[0, 1] > 0.75
+    flagged = d.est_m > 3.0
+    assert flagged[d.true_m < 1.5].mean() < 0.05
+    assert flagged[d.true_m > 5.0].mean() > 0.85
+    # the flagged stretches' hidden waypoints: along the heading closer than on the label
+    fl = rows[rows.est_m > 3.0]
+    assert fl.heading_m.mean() < 0.7 * fl.label_m.mean()

@@ -1,0 +1,188 @@
+"""GP localizer model files: the format, its versions, and what each version's settings meant.
+
+A model file is one ``.npz`` (no pickle): a JSON ``header`` (format, version, the localizer's
+settings, one entry per floor, the buildings, the floor classifier's settings, the WKNN
+companion's) and arrays: ``f<i>_<name>`` for floor ``i``'s :class:`~fpkit.localize.radio_map.
+FloorModel`, ``clf_*`` for the floor classifier's training matrix, ``w*`` for the companion.
+
+Versions: a file of an older version loads with the settings it was made with. What changed
+is one row of :data:`MIGRATIONS` each: the version that introduced a setting, and the value
+that setting had, implicitly, before it. :func:`migrate_params` applies the rows a file's
+version needs, in order; a new setting is one new row (and :data:`MODEL_VERSION` one up).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from fpkit.buildings import Building
+from fpkit.localize.data import LocalizeError
+from fpkit.localize.floors import FloorClassifier
+from fpkit.localize.radio_map import FloorModel
+from fpkit.localize.wknn import WKNNLocalizer
+
+MODEL_FORMAT = "fpkit-gp-localizer"
+MODEL_VERSION = 6
+FLOOR_ARRAYS = ("grid_xy", "mu", "s2", "sf2", "mean", "lengthscale", "noise_ratio")
+
+
+@dataclass(frozen=True)
+class Migration:
+    """One change of the model file: files older than ``version`` get ``upgrade`` applied to
+    their settings (a function of the settings dict returning the new dict)."""
+
+    version: int
+    change: str
+    upgrade: Callable[[dict], dict]
+
+
+def _v1(p: dict) -> dict:
+    implied = {"unheard": "fill", "calibration": "fingerprint", "estimate": "map",
+               "floor_method": "knn"}
+    return {**implied, **{k: v for k, v in p.items() if k != "top_k"}}
+
+
+MIGRATIONS: tuple[Migration, ...] = (
+    Migration(2, "the censored observation model: version-1 files filled unheard readings, "
+                 "calibrated per fingerprint, took the MAP cell and classified floors by k-NN",
+              _v1),
+    Migration(3, "floor_sensitivity: floors were scored at the sensitivity",
+              lambda p: {"floor_sensitivity": p.get("sensitivity_dbm", -100.0), **p}),
+    Migration(4, "floor attenuations: floors were scored without them",
+              lambda p: {"floor_attenuation_db": (0.0,), **p}),
+    Migration(5, "the neighbour consensus: each fingerprint's floor was its own",
+              lambda p: {"floor_neighbours": 0, **p}),
+    Migration(6, "the WKNN companion: the estimate was the GP's alone",
+              lambda p: {"wknn_weight": 0.0, **p}),
+)
+
+#: settings stored as JSON lists that the localizer takes as tuples
+_TUPLES = ("floor_attenuation_db", "a_bounds", "b_bounds", "device_prior_sd",
+           "radius_disagreement")
+
+
+def migrate_params(params: dict, version: int) -> dict:
+    """The settings of a file of ``version`` as this fpkit's localizer takes them: every
+    :data:`MIGRATIONS` row newer than the file applied in order, JSON lists made tuples."""
+    p = dict(params)
+    for m in MIGRATIONS:
+        if version < m.version:
+            p = m.upgrade(p)
+    for name in _TUPLES:
+        if name in p and p[name] is not None:
+            p[name] = tuple(p[name])
+    return p
+
+
+def read_header(path: str | os.PathLike) -> dict:
+    """The JSON header of a model file.
+
+    Raises
+    ------
+    LocalizeError
+        Not a readable ``.npz`` with a header, or not a GP localizer's.
+    """
+    path = Path(path)
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            h = json.loads(bytes(z["header"]).decode())
+    except Exception as e:  # noqa: BLE001 - any unreadable file
+        raise LocalizeError(f"{path}: not an fpkit model file ({type(e).__name__})") from None
+    if h.get("format") != MODEL_FORMAT:
+        raise LocalizeError(f"{path}: not an fpkit GP model (format {h.get('format')!r})")
+    return h
+
+
+def write_model(model, path: str | os.PathLike) -> Path:
+    """Write a fitted :class:`~fpkit.localize.GPLocalizer` to ``path`` (atomically: a
+    temporary file renamed into place). Refuses to overwrite a file that is not an fpkit
+    model."""
+    path = Path(path)
+    if path.exists():
+        try:
+            read_header(path)
+        except LocalizeError:
+            raise LocalizeError(f"{path} exists and is not an fpkit model; not "
+                                f"overwriting it") from None
+    arrays, floors = {}, []
+    for i, (key, m) in enumerate(sorted(model.floors_.items())):
+        floors.append({"building_id": key[0], "floor": key[1], "bssids": m.bssids,
+                       "n_train": m.n_train, "loglik": m.loglik, "fit_s": m.fit_s})
+        for name in FLOOR_ARRAYS:
+            arrays[f"f{i}_{name}"] = getattr(m, name)
+    clf = model.floor_classifier_
+    arrays["clf_X_data"], arrays["clf_X_indices"], arrays["clf_X_indptr"] = \
+        clf.X_.data, clf.X_.indices, clf.X_.indptr
+    arrays["clf_X_shape"] = np.asarray(clf.X_.shape)
+    arrays["clf_y"] = clf.y_
+    buildings = {bid: {"name": b.name, "floors": list(b.floors),
+                       "frame": None if b.frame is None else [b.frame.lat0_deg, b.frame.lon0_deg],
+                       "perimeter_xy": b.perimeter_xy.tolist()}
+                 for bid, b in model.buildings_.items()}
+    params = model.get_params()
+    params["floor_attenuation_db"] = [float(x) for x in np.ravel(
+        params["floor_attenuation_db"])]                    # JSON, whatever sequence it was
+    header = {"format": MODEL_FORMAT, "version": MODEL_VERSION, "params": params,
+              "floors": floors, "buildings": buildings,
+              "classifier": {"k": clf.k, "fill_dbm": clf.fill_dbm, "bssids": clf.bssids_,
+                             "labels": [list(lab) for lab in clf.labels_]}}
+    if getattr(model, "wknn_", None) is not None:
+        w_arrays, header["wknn"] = model.wknn_.to_arrays("w")
+        arrays.update(w_arrays)
+    arrays["header"] = np.frombuffer(json.dumps(header).encode(), dtype=np.uint8)
+    tmp = path.with_name(path.name + ".tmp.npz")
+    np.savez_compressed(tmp, **arrays)
+    os.replace(tmp, path)
+    return path
+
+
+def read_model(cls, path: str | os.PathLike):
+    """A localizer of class ``cls`` (:class:`~fpkit.localize.GPLocalizer`) as
+    :func:`write_model` wrote it, its settings migrated (:func:`migrate_params`).
+
+    Raises
+    ------
+    LocalizeError
+        No such file, not a model file, or a version newer than this fpkit reads.
+    """
+    from scipy import sparse
+
+    from fpkit.geo import LocalFrame
+    path = Path(path)
+    if not path.exists():
+        raise LocalizeError(f"{path}: no such model file")
+    h = read_header(path)
+    version = int(h.get("version", 1))
+    if version > MODEL_VERSION:
+        raise LocalizeError(f"{path}: model format version {version} is newer than this fpkit "
+                            f"reads ({MODEL_VERSION}); upgrade fpkit")
+    model = cls(**migrate_params(h["params"], version))
+    with np.load(path, allow_pickle=False) as z:
+        model.floors_ = {}
+        for i, f in enumerate(h["floors"]):
+            model.floors_[(f["building_id"], int(f["floor"]))] = FloorModel(
+                f["bssids"], *(z[f"f{i}_{name}"] for name in FLOOR_ARRAYS), f["n_train"],
+                f["loglik"], f["fit_s"])
+        c = h["classifier"]
+        if "clf_X" in z:            # dense dBm (models saved before the sparse matrix)
+            X = z["clf_X"]
+        else:
+            X = sparse.csr_matrix((z["clf_X_data"], z["clf_X_indices"], z["clf_X_indptr"]),
+                                  shape=tuple(z["clf_X_shape"]))
+        model.floor_classifier_ = FloorClassifier(c["k"], c["fill_dbm"]).fit_arrays(
+            X, z["clf_y"], [tuple(lab) for lab in c["labels"]], c["bssids"])
+        model.buildings_ = {
+            bid: Building(bid, v["name"], tuple(v["floors"]),
+                          None if v["frame"] is None else LocalFrame(*v["frame"]),
+                          np.asarray(v["perimeter_xy"], float))
+            for bid, v in h["buildings"].items()}
+        model.wknn_ = None if "wknn" not in h else WKNNLocalizer.from_arrays(
+            z, h["wknn"], "w", model.buildings_, model.floor_classifier_)
+    model.skipped_ = {}
+    return model

@@ -1,0 +1,121 @@
+"""Test files, predictions and the fpkit localize CLI."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from fpkit.cli import main
+from fpkit.localize import (
+    LocalizeError,
+    read_test,
+)
+from fpkit.localize.run import localize, write_predictions
+
+
+# ------------------------------------------------------------------ test files and the CLI
+def _test_file(tmp_path, df, name="test.parquet"):
+    p = tmp_path / name
+    df.to_parquet(p)
+    return p
+
+
+def test_read_test_errors(tmp_path):
+    with pytest.raises(LocalizeError, match="no such test file"):
+        read_test(tmp_path / "missing.parquet")
+    bad = tmp_path / "bad.parquet"
+    bad.write_text("not parquet")
+    with pytest.raises(LocalizeError, match="not a readable parquet"):
+        read_test(bad)
+    with pytest.raises(LocalizeError, match="missing column.*rss_dbm"):
+        read_test(_test_file(tmp_path, pd.DataFrame({"fp_id": ["a"], "bssid": ["x"]})))
+    with pytest.raises(LocalizeError, match="no rows"):
+        read_test(_test_file(tmp_path, pd.DataFrame({"fp_id": pd.Series([], dtype=str),
+                                                     "bssid": pd.Series([], dtype=str),
+                                                     "rss_dbm": pd.Series([], dtype=float)})))
+    with pytest.raises(LocalizeError, match=r"not a finite number in 1 row\(s\), e.g. rows \[1\]"):
+        read_test(_test_file(tmp_path, pd.DataFrame({"fp_id": ["a", "a"], "bssid": ["x", "y"],
+                                                     "rss_dbm": ["-50", "loud"]})))
+    t = read_test(_test_file(tmp_path, pd.DataFrame(
+        {"fp_id": ["a", "a", "a"], "bssid": ["X", "x", "y"], "rss_dbm": [-50, -60, -70]})))
+    assert t.rss.set_index("bssid").at["x", "rss_dbm"] == -55   # repeated readings averaged
+    assert t.meta["building_id"].isna().all() and np.isnan(t.meta.at[0, "x_m"])
+
+
+@pytest.mark.slow
+def test_demo_localization_calibrated_beats_uncalibrated(demo_dataset, tmp_path):
+    ds, test = demo_dataset.ds, demo_dataset.test
+    cal = localize(test, train=ds, out=tmp_path / "p.parquet")
+    unc = localize(test, train=ds, out=tmp_path / "q.parquet", calibrate=False)
+    e1, e0 = cal.predictions["error_m"], unc.predictions["error_m"]
+    assert e1.notna().all() and len(e1) == 216
+    assert e1.mean() < e0.mean() and e1.mean() < 5.0
+    assert (tmp_path / "p-cdf.png").stat().st_size > 10_000
+    assert "Table 6.7" in cal.summary() and "all" in cal.table.index
+    # lat/lon of the estimates in the buildings' frames
+    assert cal.predictions["lat_deg"].between(43, 44).all()
+
+
+@pytest.mark.slow
+def test_cli_localize(demo_dataset, tmp_path, capsys, monkeypatch):
+    ds, test = demo_dataset.ds, demo_dataset.test
+    out = tmp_path / "pred.parquet"
+    assert main(["localize", "--test", str(test), "--train", str(ds), "--out", str(out),
+                 "--save-model", str(tmp_path / "m.npz")]) == 0
+    assert "Table 6.7" in capsys.readouterr().out
+    # the saved model gives the same answer without refitting; the earlier file is not
+    # replaced without --overwrite
+    assert main(["localize", "--test", str(test), "--model", str(tmp_path / "m.npz"),
+                 "--out", str(out)]) == 2
+    assert "--overwrite" in capsys.readouterr().err
+    assert main(["localize", "--test", str(test), "--model", str(tmp_path / "m.npz"),
+                 "--out", str(out), "--overwrite"]) == 0
+    # a file fpkit did not write is never replaced
+    mine = tmp_path / "mine.parquet"
+    pd.DataFrame({"x": [1]}).to_parquet(mine)
+    assert main(["localize", "--test", str(test), "--model", str(tmp_path / "m.npz"),
+                 "--out", str(mine), "--overwrite"]) == 2
+    assert "not written by fpkit" in capsys.readouterr().err
+    # no default dataset where we run
+    monkeypatch.chdir(tmp_path)
+    assert main(["localize", "--test", str(test)]) == 2
+    err = capsys.readouterr().err
+    assert "run fpkit demo first" in err and len(err.strip().splitlines()) == 1
+    # an unknown floor: exit 5 (results missing), the rest located
+    df = pd.read_parquet(test)
+    df.loc[df.fp_id == df.fp_id.iloc[0], "floor"] = 9
+    f = _test_file(tmp_path, df, "t9.parquet")
+    assert main(["localize", "--test", str(f), "--train", str(ds), "--out",
+                 str(tmp_path / "t9-pred.parquet")]) == 5
+    assert "not located (1): unknown building/floor 'ENG'/9" in capsys.readouterr().out
+
+
+def test_write_predictions_is_atomic_and_marked(tmp_path):
+    p = write_predictions(pd.DataFrame({"fp_id": ["a"]}), tmp_path / "x.parquet")
+    import pyarrow.parquet as pq
+    assert pq.read_schema(p).metadata[b"fpkit"] == b"fpkit-predictions"
+    assert not list(tmp_path.glob("*.tmp"))
+
+
+
+def test_cli_localize_needs_one_test_file(tmp_path, capsys):
+    assert main(["localize"]) == 2
+    assert "give the test file: fpkit localize TEST [--train DATASET]" in capsys.readouterr().err
+    assert main(["localize", "a.parquet", "--test", "b.parquet"]) == 2
+    assert "give the test file once (TEST, or the older --test TEST)" in capsys.readouterr().err
+
+
+def test_split_by_floor_is_subset_by_floor(demo_dataset):
+    """The one-pass split the fit uses gives each floor the rows subset() gives it."""
+    from fpkit.localize.data import load_training
+    from fpkit.localize.floors import floor_keys
+    tr, _ = load_training(demo_dataset.ds, valid_only=False)
+    keys = floor_keys(tr.meta)
+    keys[0] = None                                   # a fingerprint without a floor
+    parts = tr.split(keys)
+    assert None not in parts and len(parts) >= 8
+    for key, part in parts.items():
+        ref = tr.subset(np.array([k == key for k in keys]))
+        pd.testing.assert_frame_equal(part.meta, ref.meta)
+        pd.testing.assert_frame_equal(part.rss, ref.rss)
