@@ -48,8 +48,8 @@ KEY_DOCS: dict[tuple[str, str], str] = {
                                          "inside, m",
     ("validity", "max_offset_m"): "a path upload whose gyroscope-traced walk lies farther than "
                                   "this from its label is not_straight, m",
-    ("validity", "reject_not_straight"): "true: not_straight uploads are invalid (default: "
-                                         "flagged only)",
+    ("validity", "reject_not_straight"): "not_straight uploads are invalid (false: flagged "
+                                         "and kept valid, as the thesis kept them)",
     ("paths", "step_lengths"): "\"weinberg\": each step's length from its acceleration "
                                "amplitude, summing to the labelled length; \"equal\": the "
                                "thesis's equal steps",

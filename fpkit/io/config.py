@@ -28,7 +28,7 @@
     coarse_fix_max_km = 5.0             # a coarse fix farther than this from campus: fraud
     outside_tolerance_m = 1.0           # a label this close outside a perimeter counts as in
     max_offset_m = 3.0                  # a walk this far off its label is not_straight, m
-    reject_not_straight = false         # true: not_straight uploads are invalid
+    reject_not_straight = true          # false: not_straight uploads stay valid (flagged)
 
     [paths]                             # placing a path's readings (docs/science.md sec. 4)
     step_lengths = "weinberg"           # "weinberg" (from each step's acceleration) or "equal"
@@ -90,7 +90,7 @@ class ValidityParams:
     coarse_fix_max_km: float = 5.0
     outside_tolerance_m: float = 1.0
     max_offset_m: float = 3.0
-    reject_not_straight: bool = False
+    reject_not_straight: bool = True
 
 
 @dataclass(frozen=True)

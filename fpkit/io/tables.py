@@ -319,9 +319,9 @@ VALIDITY = Table(
                "the collection (`motion_steps`)", nullable=False),
         Column("not_straight", pa.bool_(), "", "path: the walk traced from the gyroscope lies "
                "more than `max_offset_m` from where its label places it (`offset_m`); part of "
-               "`valid` only with `reject_not_straight`", nullable=False),
-        Column("valid", pa.bool_(), "", "none of the above (`not_straight` only with "
-               "`reject_not_straight`)", nullable=False),
+               "`valid` unless `reject_not_straight` is false", nullable=False),
+        Column("valid", pa.bool_(), "", "none of the above (`not_straight` unless "
+               "`reject_not_straight` is false)", nullable=False),
         Column("reason", pa.string(), "", "human-readable reasons, '; '-separated (empty when "
                "valid)", nullable=False),
         Column("n_readings", pa.int64(), "", "RSS readings of the upload", nullable=False),

@@ -41,8 +41,8 @@ def check_validity(subs: pd.DataFrame, xy: pd.DataFrame, wifi: pd.DataFrame,
     - ``not_straight`` (path uploads): the walk traced from the gyroscope lies more than
       ``params.max_offset_m`` from where the label places it (``turns``:
       :func:`fpkit.processing.heading.path_turns`, which gives ``offset_m`` and ``turn_deg``;
-      uploads without a gyroscope are not measured). Part of ``valid`` only when
-      ``params.reject_not_straight``;
+      uploads without a gyroscope are not measured). Part of ``valid`` unless
+      ``params.reject_not_straight`` is false;
     - ``unlabeled``: no start label (or a path without an end label);
     - ``no_readings``: no Wi-Fi reading at all.
 

@@ -314,8 +314,8 @@ def _not_straight(c: _Campaign, w: _Writer, val: pd.DataFrame) -> None:
     measured = int(paths["offset_m"].notna().sum())
     flagged = paths[paths["not_straight"]]
     vp = c.config.validity
-    kept = "counted as invalid" if vp.reject_not_straight else \
-        "flagged and kept valid, as the thesis kept them (reject_not_straight = true rejects them)"
+    kept = "counted as invalid (reject_not_straight = false keeps them valid, as the thesis " \
+        "did)" if vp.reject_not_straight else "flagged and kept valid, as the thesis kept them"
     kept += ("; their readings are placed along the traced walk (follow_heading)"
              if c.config.paths.follow_heading else "; their readings stay on the label's line "
              "([paths] follow_heading = true places them along the traced walk)")

@@ -463,7 +463,7 @@ def _simulate_upload(rng, cfg: SimConfig, slot: Slot, ap, rp, scorer: _Scorer, t
         "speed_m_s": walk.speed_m_s if walk else None,
         "step_length_m": walk.step_len_m if walk else None,
         "n_true_steps": int(len(st_t)),
-        "valid": all(e[0] in ("duplicate", "not_straight") for e in errs)})
+        "valid": all(e[0] == "duplicate" for e in errs)})
     for e in errs:
         truth.errors.append({"submission_id": sid, "file": f"uploads/{rel}",
                              "kind": e[0], "detail": e[1]})

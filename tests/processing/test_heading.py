@@ -106,16 +106,16 @@ def test_the_flag_in_the_validity_table_and_the_reject_switch():
             return np.zeros(np.size(x))
     v = check_validity(subs, xy, pd.DataFrame({"submission_id": [], "ssid": []}), steps,
                        {"B": _B()}, turns=turns).set_index("submission_id")
-    assert v.loc["a", "not_straight"] and v.loc["a", "valid"]
+    assert v.loc["a", "not_straight"] and not v.loc["a", "valid"]
     assert "7.5 m off its label" in v.loc["a", "reason"]
     # b has no gyroscope: not measured, not flagged; a point is never measured
     assert not v.loc["b", "not_straight"] and np.isnan(v.loc["b", "offset_m"])
     assert not v.loc["c", "not_straight"] and np.isnan(v.loc["c", "turn_deg"])
     v = check_validity(subs, xy, pd.DataFrame({"submission_id": [], "ssid": []}), steps,
                        {"B": _B()}, turns=turns,
-                       params=ValidityParams(reject_not_straight=True)).set_index(
+                       params=ValidityParams(reject_not_straight=False)).set_index(
         "submission_id")
-    assert not v.loc["a", "valid"] and v.loc["b", "valid"]
+    assert v.loc["a", "not_straight"] and v.loc["a", "valid"] and v.loc["b", "valid"]
 
 
 def test_path_turns_skips_uploads_without_a_gyroscope():

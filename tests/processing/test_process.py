@@ -327,9 +327,9 @@ def test_demo_walks_round_a_corner_are_flagged(demo):
     assert len(far) >= 15 and paths.loc[far, "not_straight"].mean() >= 0.85
     clean = paths.index.difference(errs.submission_id)
     assert len(clean) > 100 and paths.loc[clean, "not_straight"].mean() <= 0.03
-    # reported, not rejected, and left on their labels (both switches off by default)
+    # invalid (reject_not_straight), and left on their labels (follow_heading is off)
     found = far[paths.loc[far, "not_straight"]]
-    assert v.loc[found, "valid"].mean() > 0.5
+    assert not v.loc[found, "valid"].any()
     fp = r.fingerprints
     assert (fp[fp.submission_id.isin(found)].label_method == "steps").all()
 
