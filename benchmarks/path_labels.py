@@ -110,13 +110,12 @@ def simulated(demo: Path) -> pd.DataFrame:
     return pd.concat(rows, ignore_index=True)
 
 
-def heading_stretches(files, thin: tuple[int, int] = (1, 1)) -> pd.DataFrame:
+def heading_stretches(traces, thin: tuple[int, int] = (1, 1)) -> pd.DataFrame:
     """:func:`fpkit.processing.heading.hidden_stretch_errors` of every ILC trace (stretches of
     2-4 waypoint gaps labelled start -> end, one row per hidden waypoint); ``thin`` keeps every
     n-th accelerometer and gyroscope sample."""
     rows = []
-    for f in files:
-        tr = read_trace(f)
+    for tr in traces:
         a, g = tr.accel.iloc[::thin[0]], tr.gyro.iloc[::thin[1]]
         steps = detect_steps(tr.accel["t_ms"], tr.accel["x"], tr.accel["y"], tr.accel["z"])
         if len(steps) < 5 or g.empty:
@@ -129,14 +128,14 @@ def heading_stretches(files, thin: tuple[int, int] = (1, 1)) -> pd.DataFrame:
     return pd.concat(rows, ignore_index=True).dropna()
 
 
-def heading_table(files) -> str:
+def heading_table(traces) -> str:
     out = ["| sampling | stretches | r (true, estimated offset) | flagged, truly < 1.5 m off | "
            "flagged, truly > 5 m off | hidden waypoints of flagged stretches | on the label: "
            "mean / p80 m | along the heading: mean / p80 m |", "|---|---|---|---|---|---|---|---|"]
     for name, thin in (("as recorded (50 Hz)", (1, 1)),
                        ("thinned to the campaign's (~17 Hz accelerometer, 5 Hz gyroscope)",
                         (3, 10))):
-        rows = heading_stretches(files, thin)
+        rows = heading_stretches(traces, thin)
         d = rows.groupby("stretch")[["est_m", "true_m"]].first().astype(float)
         flag = d.est_m > 3.0
         lo, hi = d.true_m < 1.5, d.true_m > 5.0
@@ -183,7 +182,7 @@ def main() -> None:
           f"({time.perf_counter() - t0:.1f} s)\n")
     print(summary(sim, ["constant_speed", "equal_steps", "fpkit_steps"]))
     t0 = time.perf_counter()
-    table = heading_table(files)
+    table = heading_table(traces)
     print(f"\n## Heading check (not_straight, max_offset_m 3 m) on the ILC walks "
           f"({time.perf_counter() - t0:.1f} s)\n")
     print(table)

@@ -16,16 +16,16 @@ log = logging.getLogger(__name__)
 
 def build_fingerprints(subs: pd.DataFrame, xy: pd.DataFrame, wifi: pd.DataFrame,
                        reading_labels: pd.DataFrame, validity: pd.DataFrame,
-                       steps: pd.DataFrame, headings: dict | None = None
-                       ) -> tuple[pd.DataFrame, pd.DataFrame]:
+                       steps: pd.DataFrame, headings: dict | None = None, *,
+                       weights: bool = True) -> tuple[pd.DataFrame, pd.DataFrame]:
     """Fingerprints and their RSS (docs/science.md sec. 4).
 
     Point uploads: every reading between the start and the end of the collection, averaged per
     access point (mean dBm over the scans that heard it) into one fingerprint at the point label.
     Path uploads: one fingerprint per scan, from its non-stale readings, placed along the path at
-    their mean arrival time (:func:`fpkit.processing.labels.place_along_path`; ``headings`` as
-    :func:`fpkit.processing.labels.label_readings`). Uploads without a label (or whose building
-    has no frame) give no fingerprint.
+    their mean arrival time (:func:`fpkit.processing.labels.place_along_path`; ``headings`` and
+    ``weights`` as :func:`fpkit.processing.labels.label_readings`). Uploads without a label (or
+    whose building has no frame) give no fingerprint.
 
     Returns
     -------
@@ -61,7 +61,8 @@ def build_fingerprints(subs: pd.DataFrame, xy: pd.DataFrame, wifi: pd.DataFrame,
     pa_fp["n_scans"] = 1
     x = np.full(len(pa_fp), np.nan)
     y = np.full(len(pa_fp), np.nan)
-    st, amp = steps_by_submission(steps), amplitudes_by_submission(steps)
+    st = steps_by_submission(steps)
+    amp = amplitudes_by_submission(steps) if weights else {}
     for sid, idx in pa_fp.groupby("submission_id").indices.items():
         m = meta.loc[sid]
         p = m.path_xy

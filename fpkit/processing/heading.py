@@ -224,6 +224,16 @@ def walked_offset(path_xy, step_t_ms, t_ms, heading_t_ms, heading_rad, *,
     return np.hypot(w[:, 0] - lp[:, 0], w[:, 1] - lp[:, 1])
 
 
+def _turn_and_offset(path_xy, steps: np.ndarray, t: np.ndarray, h: np.ndarray,
+                     smooth_s: float, trim_s: float) -> tuple[float, float]:
+    """:func:`unexplained_turn` and the largest :func:`walked_offset` over the walk (two
+    times per step, first step to the end of the last) of a heading trace ``(t, h)``."""
+    turn, _ = unexplained_turn(path_xy, steps, t, h, smooth_s=smooth_s, trim_s=trim_s)
+    tq = np.linspace(steps[0], steps[-1] + step_durations(steps)[-1], max(2, 2 * len(steps)))
+    off = walked_offset(path_xy, steps, tq, t, h, smooth_s=smooth_s)
+    return turn, float(np.max(off)) if np.isfinite(off).all() else float("nan")
+
+
 def check_walk(path_xy, step_t_ms, accel_t_ms, accel_xyz, gyro_t_ms, gyro_xyz, *,
                smooth_s: float = SMOOTH_S, trim_s: float = TRIM_S) -> tuple[float, float]:
     """``(turn_deg, offset_m)`` of one walk: :func:`unexplained_turn` and the largest
@@ -232,10 +242,7 @@ def check_walk(path_xy, step_t_ms, accel_t_ms, accel_xyz, gyro_t_ms, gyro_xyz, *
     t, h = walking_heading(steps, accel_t_ms, accel_xyz, gyro_t_ms, gyro_xyz)
     if len(t) < 2:
         return float("nan"), float("nan")
-    turn, _ = unexplained_turn(path_xy, steps, t, h, smooth_s=smooth_s, trim_s=trim_s)
-    tq = np.linspace(steps[0], steps[-1] + step_durations(steps)[-1], max(2, 2 * len(steps)))
-    off = walked_offset(path_xy, steps, tq, t, h, smooth_s=smooth_s)
-    return turn, float(np.max(off)) if np.isfinite(off).all() else float("nan")
+    return _turn_and_offset(path_xy, steps, t, h, smooth_s, trim_s)
 
 
 def path_turns(subs: pd.DataFrame, xy: pd.DataFrame, steps: pd.DataFrame,
@@ -255,7 +262,7 @@ def path_turns(subs: pd.DataFrame, xy: pd.DataFrame, steps: pd.DataFrame,
         ``imu`` rows of the accelerometer and the gyroscope (``submission_id, sensor, t_ms, x,
         y, z``; other sensors are ignored).
     **kw
-        Passed to :func:`check_walk`.
+        Passed to :func:`path_headings` (``smooth_s``, ``trim_s``).
 
     Returns
     -------
@@ -294,10 +301,7 @@ def path_headings(subs: pd.DataFrame, xy: pd.DataFrame, steps: pd.DataFrame,
                                g["t_ms"].to_numpy(float), g[["x", "y", "z"]].to_numpy(float))
         if len(t) < 2:
             continue
-        turn, _ = unexplained_turn(row.path_xy, s, t, h, smooth_s=smooth_s, trim_s=trim_s)
-        tq = np.linspace(s[0], s[-1] + step_durations(s)[-1], max(2, 2 * len(s)))
-        off = walked_offset(row.path_xy, s, tq, t, h, smooth_s=smooth_s)
-        off = float(np.max(off)) if np.isfinite(off).all() else float("nan")
+        turn, off = _turn_and_offset(row.path_xy, s, t, h, smooth_s, trim_s)
         out_id.append(sid)
         out_turn.append((turn, off))
         if off > max_offset_m:

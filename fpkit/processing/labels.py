@@ -373,11 +373,13 @@ def amplitudes_by_submission(steps: pd.DataFrame) -> dict[str, np.ndarray]:
 
 
 def label_readings(subs: pd.DataFrame, xy: pd.DataFrame, wifi: pd.DataFrame,
-                   steps: pd.DataFrame, headings: dict | None = None) -> pd.DataFrame:
+                   steps: pd.DataFrame, headings: dict | None = None, *,
+                   weights: bool = True) -> pd.DataFrame:
     """Positions of path uploads' readings along their paths (see the model above).
 
     ``headings``: ``{submission_id: (t_ms, heading_rad)}`` of walks that left their labels
     (:func:`fpkit.processing.heading.path_headings`), placed along their own heading.
+    ``weights``: Weinberg step lengths from the steps' ``amplitude_ms2``; false, equal steps.
 
     Returns the ``reading_labels`` table (without lat/lon), plus ``label_method`` per row
     (:func:`place_along_path`: ``"steps"``, ``"heading"``, or ``"constant_speed"`` when the
@@ -385,7 +387,8 @@ def label_readings(subs: pd.DataFrame, xy: pd.DataFrame, wifi: pd.DataFrame,
     Readings of uploads without a complete label are left out.
     """
     path = subs[subs["mode"] == "path"].merge(xy, on="submission_id")
-    st, amp = steps_by_submission(steps), amplitudes_by_submission(steps)
+    st = steps_by_submission(steps)
+    amp = amplitudes_by_submission(steps) if weights else {}
     w_idx = wifi.groupby("submission_id", sort=False).indices
     cols = {k: [] for k in ("submission_id", "scan_num", "bssid", "t_ms", "stale", "x_m", "y_m",
                             "label_method")}
@@ -418,13 +421,13 @@ def label_readings(subs: pd.DataFrame, xy: pd.DataFrame, wifi: pd.DataFrame,
 
 def step_positions(subs: pd.DataFrame, xy: pd.DataFrame, steps: pd.DataFrame,
                    headings: dict | None = None, *, weights: bool = True) -> pd.DataFrame:
-    """``steps`` with ``x_m, y_m``: along the path (path uploads; ``headings`` as
-    :func:`label_readings`; Weinberg step lengths from ``amplitude_ms2`` unless ``weights`` is
-    false) or at the point."""
+    """``steps`` with ``x_m, y_m``: along the path (path uploads; ``headings`` and ``weights``
+    as :func:`label_readings`) or at the point."""
     out = steps.merge(subs[["submission_id", "mode", "start_ms", "end_ms", "building_id",
                             "floor"]], on="submission_id").merge(xy, on="submission_id")
     x = np.full(len(out), np.nan)
     y = np.full(len(out), np.nan)
+    amps = amplitudes_by_submission(steps) if weights else {}
     for sid, idx in out.groupby("submission_id").indices.items():
         r = out.iloc[idx[0]]
         if r["mode"] == "point":
@@ -434,10 +437,7 @@ def step_positions(subs: pd.DataFrame, xy: pd.DataFrame, steps: pd.DataFrame,
         if p is None:
             continue
         t = out["t_ms"].to_numpy(float)[idx]
-        order = np.argsort(t, kind="stable")
-        amp = out["amplitude_ms2"].to_numpy(float)[idx][order] \
-            if weights and "amplitude_ms2" in out else None
-        pos, _ = place_along_path(p, t[order], r.start_ms, r.end_ms, t, amp,
+        pos, _ = place_along_path(p, np.sort(t), r.start_ms, r.end_ms, t, amps.get(sid),
                                   (headings or {}).get(sid))
         x[idx], y[idx] = pos[:, 0], pos[:, 1]
     out["x_m"], out["y_m"] = x, y

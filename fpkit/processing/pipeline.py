@@ -140,15 +140,13 @@ def _derive(part: _Part) -> dict[str, pd.DataFrame]:
     vp, pp = config.validity, config.paths
     turns, follow = path_headings(subs, xy, steps, imu, max_offset_m=vp.max_offset_m)
     follow = follow if pp.follow_heading else {}
-    # equal steps: the placements do not see the amplitudes (the steps table keeps them)
-    placing = steps if pp.step_lengths == "weinberg" else steps.drop(columns="amplitude_ms2")
-    rl = label_readings(subs, xy, wifi, placing, follow)
+    weinberg = pp.step_lengths == "weinberg"    # else equal steps (the table keeps amplitudes)
+    rl = label_readings(subs, xy, wifi, steps, follow, weights=weinberg)
     val = check_validity(subs, xy, wifi, steps, buildings, params=vp,
                          campus_ssids=config.campaign.campus_ssids,
                          motion=point_motion(subs, accel, phone), turns=turns)
-    fp, rss = build_fingerprints(subs, xy, wifi, rl, val, placing, follow)
-    steps_t = add_latlon(step_positions(subs, xy, steps, follow,
-                                        weights=pp.step_lengths == "weinberg"), buildings)
+    fp, rss = build_fingerprints(subs, xy, wifi, rl, val, steps, follow, weights=weinberg)
+    steps_t = add_latlon(step_positions(subs, xy, steps, follow, weights=weinberg), buildings)
     rl = add_latlon(rl.merge(subs[["submission_id", "building_id"]], on="submission_id"),
                     buildings)
     fp = add_latlon(fp, buildings)

@@ -189,8 +189,10 @@ def step_amplitudes(t_ms, ax, ay, az, step_t_ms, *, cutoff_hz: float = 2.5) -> n
     # at or before the next one starts)
     bounds = np.column_stack([lo[ok], np.minimum(hi[ok], len(grid))]).ravel()
     if len(bounds):
-        hi_v = np.maximum.reduceat(f, bounds[:-1] if bounds[-1] == len(grid) else bounds)[::2]
-        lo_v = np.minimum.reduceat(f, bounds[:-1] if bounds[-1] == len(grid) else bounds)[::2]
+        if bounds[-1] == len(grid):      # the last window runs to the end of the trace
+            bounds = bounds[:-1]
+        hi_v = np.maximum.reduceat(f, bounds)[::2]
+        lo_v = np.minimum.reduceat(f, bounds)[::2]
         amp = np.full(len(s), np.nan)
         amp[ok] = hi_v - lo_v
         out[order] = amp
