@@ -10,8 +10,13 @@
    recording, with the recording's own standing segment (before its first step, or after its
    last) before and after; recall of :func:`~fpkit.processing.steps.step_events` >= 3,
    and its false alarms on the standing segments alone, at the own rate and at 15 Hz.
-3. The real campaign's path uploads (``../shared/data/mdcc``): the detected count during each
-   collection against the phone's own step-detector events.
+3. A phone swinging in the hand: the physical model :func:`fpkit.sim.motion.swinging_arm`
+   over a grid of cadences, swings and body loads, the accelerometer alone and with the
+   gyroscope; and the ILC 2020 site2 walks (hand-held, 63), which the gyroscope must leave alone.
+4. The real campaign's path uploads (``../shared/data/mdcc``): the count of
+   :func:`~fpkit.processing.steps.submission_steps` during each collection (with the gyroscope,
+   as ``fpkit process`` counts) against the phone's own step-detector events, and what the
+   gyroscope changed.
 
 Usage: ``python benchmarks/steps.py``.
 """
@@ -31,7 +36,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from fpkit.importers.oxford import read_validation_set  # noqa: E402
-from fpkit.processing.steps import detect_steps, step_events  # noqa: E402
+from fpkit.processing.steps import detect_steps, step_events, submission_steps  # noqa: E402
 
 SHARED = Path(os.environ.get("FPKIT_SHARED_DATA", ROOT.parent / "shared" / "data"))
 RATES = (None, 100, 50, 25, 19, 15)
@@ -130,6 +135,9 @@ def main() -> None:
 
     short_bouts(recs)
 
+    swinging_arm()
+    ilc_gyroscope()
+
     mdcc = SHARED / "mdcc" / "FpData"
     if not mdcc.exists():
         return
@@ -138,36 +146,98 @@ def main() -> None:
     from fpkit.io import ingest, read_table
     with tempfile.TemporaryDirectory() as tmp:
         ingest([mdcc], Path(tmp) / "ds", progress=False)
-        subs = read_table(Path(tmp) / "ds", "submissions").set_index("submission_id")
-        acc = read_table(Path(tmp) / "ds", "imu", filter=pc.field("sensor") == "accelerometer")
+        subs = read_table(Path(tmp) / "ds", "submissions")
+        imu = read_table(Path(tmp) / "ds", "imu",
+                         filter=pc.field("sensor").isin(["accelerometer", "gyroscope"]))
         ph = read_table(Path(tmp) / "ds", "phone_steps")
-    ph_g = ph.groupby("submission_id")["t_ms"]
-    rows = []
+    acc = imu[imu.sensor == "accelerometer"].drop(columns="sensor")
+    gyr = imu[imu.sensor == "gyroscope"].drop(columns="sensor")
+    subs = subs[subs.submission_id.isin(acc.submission_id.unique())]
     t0 = time.perf_counter()
-    for sid, g in acc.groupby("submission_id"):
-        s = subs.loc[sid]
-        t = detect_steps(g["t_ms"], g["x"], g["y"], g["z"])
-        t = t[(t >= s.start_ms) & (t <= s.end_ms)]
-        p = ph_g.get_group(sid).to_numpy() if sid in ph_g.groups else np.empty(0)
-        p = p[(p >= s.start_ms) & (p <= s.end_ms)]
-        rate = 1000 / np.median(np.diff(np.sort(g["t_ms"].to_numpy())))
-        rows.append({"n": len(t), "phone": len(p), "rate": rate,
-                     "dur": (s.end_ms - s.start_ms) / 1000, "mode": s["mode"]})
+    alone = submission_steps(subs, acc, ph)              # the accelerometer alone
     dt = time.perf_counter() - t0
-    d = pd.DataFrame(rows)
-    both = d[d["phone"] > 0]
+    both = submission_steps(subs, acc, ph, gyro=gyr)    # fpkit's default in `fpkit process`
+    win = subs.set_index("submission_id")[["start_ms", "end_ms"]]
+
+    def counts(st):
+        st = st.join(win, on="submission_id")
+        st = st[(st.t_ms >= st.start_ms) & (st.t_ms <= st.end_ms)]
+        return st.groupby("submission_id").size().reindex(win.index, fill_value=0)
+
+    phone = counts(ph)
+    rate = acc.groupby("submission_id")["t_ms"].apply(
+        lambda x: 1000 / np.median(np.diff(np.sort(x.to_numpy())))).reindex(win.index)
+    d = pd.DataFrame({"n": counts(both), "acc": counts(alone), "phone": phone, "rate": rate,
+                      "dur": (win.end_ms - win.start_ms) / 1000})
+    sel_all = d[d["phone"] > 0]
     print(f"\n## Real campaign: uploads with an accelerometer ({len(d)}, all path uploads; "
-          f"{dt:.1f} s)\n")
+          f"fpkit.processing.submission_steps, {dt:.1f} s)\n")
     print("| uploads | steps fpkit | steps phone | ratio median | |diff| median | "
           "cadence fpkit /s | cadence phone /s |")
     print("|---|---|---|---|---|---|---|")
-    for name, sel in (("all with phone steps", both), ("~15 Hz", both[both.rate < 20]),
-                      ("~50 Hz and above", both[both.rate >= 20])):
+    for name, sel in (("all with phone steps", sel_all), ("~15 Hz", sel_all[sel_all.rate < 20]),
+                      ("~50 Hz and above", sel_all[sel_all.rate >= 20])):
         print(f"| {name} ({len(sel)}) | {sel.n.sum()} | {sel.phone.sum()} | "
               f"{(sel.n / sel.phone).median():.2f} | {(sel.n - sel.phone).abs().median():.0f} | "
               f"{(sel.n / sel.dur).median():.2f} | {(sel.phone / sel.dur).median():.2f} |")
     print(f"\nuploads with an accelerometer but no phone step during the collection: "
           f"{(d.phone == 0).sum()} (fpkit finds steps in {((d.phone == 0) & (d.n > 0)).sum()})")
+    ch = d[d.n != d.acc]
+    print(f"\nuploads whose count the gyroscope changed: {len(ch)} of "
+          f"{d.index.isin(gyr.submission_id).sum()} with one; their steps "
+          f"{ch.acc.sum()} -> {ch.n.sum()}, |fpkit - phone| summed "
+          f"{(ch.acc - ch.phone).abs().sum()} -> {(ch.n - ch.phone).abs().sum()}; "
+          f"closer to the phone's count in "
+          f"{((ch.n - ch.phone).abs() < (ch.acc - ch.phone).abs()).sum()}")
+
+
+def swinging_arm() -> None:
+    """The physical model of a phone swinging in the hand (fpkit.sim.motion.swinging_arm): a
+    grid of cadences, swing amplitudes and body loads, the accelerometer alone and with the
+    gyroscope."""
+    from fpkit.sim.motion import swinging_arm as model
+    print("\n## Swinging arm: the physical model (fpkit.sim.motion.swinging_arm)\n")
+    print("60 s walks; step periods 0.5, 0.55, 0.6, 0.7 s; swings 0.2-0.6 rad; body load "
+          "1-3 m/s^2; 3 seeds.\n")
+    print("| rate | MAPE accelerometer alone | with gyroscope | walks > 3% off, alone | "
+          "with gyroscope | walks |")
+    print("|---|---|---|---|---|---|")
+    for rate in (50, 15):
+        e0, e1 = [], []
+        for period in (0.5, 0.55, 0.6, 0.7):
+            for swing in (0.2, 0.3, 0.4, 0.5, 0.6):
+                for body in (1.0, 2.0, 3.0):
+                    for seed in range(3):
+                        rng = np.random.default_rng(seed)
+                        st = 0.5 + np.cumsum(period * rng.normal(1, 0.03, int(60 / period)))
+                        st = st[st < 61]
+                        t, a, g = model(rng, st, 62.0, rate, swing_rad=swing, body_ms2=body)
+                        t = t * 1000
+                        n0 = len(detect_steps(t, *a.T))
+                        n1 = len(detect_steps(t, *a.T, gyro=(t, *g.T)))
+                        e0.append(100 * abs(n0 - len(st)) / len(st))
+                        e1.append(100 * abs(n1 - len(st)) / len(st))
+        e0, e1 = np.array(e0), np.array(e1)
+        print(f"| {rate} Hz | {e0.mean():.2f}% | {e1.mean():.2f}% | {(e0 > 3).sum()} | "
+              f"{(e1 > 3).sum()} | {len(e0)} |")
+
+
+def ilc_gyroscope() -> None:
+    """ILC 2020 site2 walks (phone held in front): step counts with and without the
+    gyroscope (no step truth: the two must agree)."""
+    from fpkit.importers.ilc import read_trace
+    files = sorted((SHARED / "ilc2020").glob("*/*/path_data_files/*.txt*"))
+    if not files:
+        return
+    n0 = n1 = changed = 0
+    for f in files:
+        tr = read_trace(f)
+        a, g = tr.accel, tr.gyro
+        s0 = detect_steps(a.t_ms, a.x, a.y, a.z)
+        s1 = detect_steps(a.t_ms, a.x, a.y, a.z, gyro=(g.t_ms, g.x, g.y, g.z))
+        n0, n1, changed = n0 + len(s0), n1 + len(s1), changed + (len(s0) != len(s1))
+    print(f"\n## ILC 2020 site2 ({len(files)} walks, hand-held): {n0} steps from the "
+          f"accelerometer, {n1} with the gyroscope; walks changed: {changed}")
 
 
 if __name__ == "__main__":

@@ -266,12 +266,15 @@ _BF = (
 STEPS = Table(
     "steps",
     "one row per step event used by later stages: detected from the accelerometer "
-    "(`fpkit.processing.steps.detect_steps`), or the phone's own events for uploads without one",
+    "(`fpkit.processing.steps.detect_steps`; where the gyroscope walks more steps, as a phone "
+    "swinging in the hand does, from the gyroscope: `fpkit.processing.steps.gyro_steps`), or "
+    "the phone's own events for uploads without an accelerometer",
     (
         Column("submission_id", pa.string(), "", "the upload", nullable=False),
         Column("t_ms", pa.float64(), "ms", "step time (start of the swing phase), Unix ms",
                nullable=False),
-        Column("source", pa.string(), "", '"accelerometer" or "phone"', nullable=False),
+        Column("source", pa.string(), "", '"accelerometer", "gyroscope" or "phone"',
+               nullable=False),
         Column("amplitude_ms2", pa.float64(), "m/s^2", "peak-to-trough of the low-passed "
                "acceleration magnitude over the step, the feature of Weinberg's step-length "
                "model (`fpkit.processing.steps.step_amplitudes`); null for the phone's events"),
@@ -327,7 +330,8 @@ VALIDITY = Table(
         Column("n_readings", pa.int64(), "", "RSS readings of the upload", nullable=False),
         Column("n_steps", pa.int32(), "", "steps during the collection (source in `step_source`)",
                nullable=False),
-        Column("step_source", pa.string(), "", '"accelerometer", "phone" or null (no steps)'),
+        Column("step_source", pa.string(), "", 'the steps\' `source`, several joined by "+" '
+               '(e.g. "accelerometer+gyroscope"), or null (no steps)'),
         Column("motion_steps", pa.int32(), "", "point uploads: the most steps any evidence shows "
                "during the collection (the steps table, a short bout in the accelerometer, the "
                "phone's step events); 0 for paths", nullable=False),

@@ -136,7 +136,8 @@ def _derive(part: _Part) -> dict[str, pd.DataFrame]:
     accel = imu[imu["sensor"] == "accelerometer"].drop(columns="sensor").reset_index(drop=True)
     phone = dsio.read_partition(path, "phone_steps", values, columns=["submission_id", "t_ms"])
     xy = label_xy(subs, buildings, part.waypoints)
-    steps = submission_steps(subs, accel, phone, progress=False, **part.detect_kw)
+    gyro = imu[imu["sensor"] == "gyroscope"].drop(columns="sensor").reset_index(drop=True)
+    steps = submission_steps(subs, accel, phone, gyro=gyro, progress=False, **part.detect_kw)
     vp, pp = config.validity, config.paths
     turns, follow = path_headings(subs, xy, steps, imu, max_offset_m=vp.max_offset_m)
     follow = follow if pp.follow_heading else {}

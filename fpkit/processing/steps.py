@@ -12,6 +12,14 @@ stride times (two steps, left + right, which need not be equal: a phone in a bac
 keeps a phone being picked up, shaken or put in a pocket from counting, and a still phone gives
 no peak above ``min_prominence``.
 
+A phone swinging in the hand is the one carrying position where the magnitude can lose the
+step: the arm's centripetal acceleration peaks at the bottom of each swing (mid-step), when the
+body's vertical load is lowest, and where the two are of a size the magnitude's step-frequency
+components cancel (a physical model: :func:`fpkit.sim.motion.swinging_arm`). The swinging
+arm turns fastest once per step, so where the gyroscope is given, the spans where its
+magnitude walks more steps than the accelerometer's are counted from it
+(:func:`gyro_steps`).
+
 ``benchmarks/steps.py`` measures the count error and the timing of the detected events against
 the Oxford step-counter validation set's ground truth, at the recordings' own rate and
 resampled down to 15 Hz (docs/cli.md quotes the figures).
@@ -115,9 +123,10 @@ def walking_runs(step_t_ms: np.ndarray, *, stride_ratio: float = 1.3, min_run: i
     return keep
 
 
-def detect_steps(t_ms, ax, ay, az, *, cutoff_hz: float = 2.5, min_period_s: float = 0.3,
-                 min_prominence: float = 0.6, stride_ratio: float = 1.3, min_run: int = 6,
-                 max_step_s: float = 2.0, max_gap_ms: float = 500.0) -> np.ndarray:
+def detect_steps(t_ms, ax, ay, az, *, gyro=None, cutoff_hz: float = 2.5,
+                 min_period_s: float = 0.3, min_prominence: float = 0.6,
+                 stride_ratio: float = 1.3, min_run: int = 6, max_step_s: float = 2.0,
+                 max_gap_ms: float = 500.0) -> np.ndarray:
     """Step event times from an accelerometer trace.
 
     Parameters
@@ -127,6 +136,10 @@ def detect_steps(t_ms, ax, ay, az, *, cutoff_hz: float = 2.5, min_period_s: floa
         repeated time stamps are dropped).
     ax, ay, az : array_like
         Acceleration including gravity, m/s^2, in any (even changing) phone orientation.
+    gyro : tuple of array_like, optional
+        ``(t_ms, gx, gy, gz)``: the gyroscope on the same clock, rad/s. Spans where its
+        magnitude walks more steps than the accelerometer's are taken from it
+        (:func:`gyro_steps`, the swinging arm); without it the accelerometer alone decides.
     cutoff_hz : float
         Low-pass cut-off, Hz (walking cadence is 1-2 steps/s; faster shaking is filtered out).
     min_period_s : float
@@ -157,8 +170,73 @@ def detect_steps(t_ms, ax, ay, az, *, cutoff_hz: float = 2.5, min_period_s: floa
     cand = [_peaks(t[s], m[s], cutoff_hz, min_period_s, min_prominence)
             for s in _segments(t, max_gap_ms) if s.stop - s.start >= 4]
     cand = np.concatenate(cand) if cand else np.empty(0)
-    return cand[walking_runs(cand, stride_ratio=stride_ratio, min_run=min_run,
-                             max_step_s=max_step_s)]
+    steps = cand[walking_runs(cand, stride_ratio=stride_ratio, min_run=min_run,
+                              max_step_s=max_step_s)]
+    if gyro is None:
+        return steps
+    return gyro_steps(*gyro, steps, cutoff_hz=cutoff_hz, min_period_s=min_period_s,
+                      stride_ratio=stride_ratio, min_run=min_run, max_step_s=max_step_s,
+                      max_gap_ms=max_gap_ms)[0]
+
+
+def _run_bounds(steps: np.ndarray, max_step_ms: float) -> list[slice]:
+    """Index slices of ``steps`` (sorted) split where two are more than ``max_step_ms`` apart."""
+    bounds = np.r_[0, np.flatnonzero(np.diff(steps) > max_step_ms) + 1, len(steps)]
+    return [slice(int(a), int(b)) for a, b in zip(bounds[:-1], bounds[1:])]
+
+
+def gyro_steps(t_ms, gx, gy, gz, acc_steps: np.ndarray, *, cutoff_hz: float = 2.5,
+               min_period_s: float = 0.3, min_prominence: float = 1.0, min_ratio: float = 1.1,
+               stride_ratio: float = 1.3, min_run: int = 6, max_step_s: float = 2.0,
+               max_gap_ms: float = 500.0) -> tuple[np.ndarray, np.ndarray]:
+    """The accelerometer's steps, with the spans it undercounted taken from the gyroscope.
+
+    Steps are found in the gyroscope's magnitude as in the accelerometer's (low-pass, one peak
+    per step at least ``min_period_s`` apart, prominence ``min_prominence`` rad/s, walking
+    runs). A phone swinging in the hand turns fastest once per step, at the bottom of each
+    swing (mid-step); a hand-held or pocketed phone turns too little or too irregularly to
+    make a run. Where a gyroscope run has more than ``min_ratio`` times the accelerometer's
+    steps over the same span, the accelerometer lost steps there (its magnitude's
+    step-frequency components cancelled) and the run's steps replace them, each moved back
+    half the run's median interval to the step's start, where the accelerometer places its
+    events.
+
+    Parameters
+    ----------
+    t_ms, gx, gy, gz : array_like
+        Gyroscope samples on the accelerometer's clock: ms, rad/s.
+    acc_steps : ndarray
+        Sorted step times from :func:`detect_steps` without the gyroscope, ms.
+
+    Returns
+    -------
+    t_ms : ndarray of float
+        Sorted step times, ms.
+    from_gyro : ndarray of bool
+        Which of them the gyroscope gave.
+    """
+    out = np.asarray(acc_steps, dtype=float)
+    src = np.zeros(len(out), dtype=bool)
+    t, m = _clean(t_ms, gx, gy, gz)
+    if len(t) < 4:
+        return out, src
+    cand = [_peaks(t[s], m[s], cutoff_hz, min_period_s, min_prominence)
+            for s in _segments(t, max_gap_ms) if s.stop - s.start >= 4]
+    cand = np.concatenate(cand) if cand else np.empty(0)
+    g = cand[walking_runs(cand, stride_ratio=stride_ratio, min_run=min_run,
+                          max_step_s=max_step_s)]
+    for run in _run_bounds(g, 1000.0 * max_step_s):
+        r = g[run]
+        if len(r) < min_run:
+            continue
+        half = 0.5 * float(np.median(np.diff(r)))
+        lo, hi = r[0] - half, r[-1] + half      # the run's steps: [lo, hi)
+        inside = (out >= lo) & (out < hi)
+        if len(r) > min_ratio * inside.sum():
+            out, src = np.r_[out[~inside], r - half], np.r_[src[~inside], np.ones(len(r), bool)]
+            order = np.argsort(out, kind="stable")
+            out, src = out[order], src[order]
+    return out, src
 
 
 def step_amplitudes(t_ms, ax, ay, az, step_t_ms, *, cutoff_hz: float = 2.5) -> np.ndarray:
@@ -261,10 +339,13 @@ def point_motion(subs: pd.DataFrame, accel: pd.DataFrame, phone_steps: pd.DataFr
 # ---- steps of a campaign's uploads ---------------------------------------------------
 
 MIN_ACCEL_SAMPLES = 20
+# detect_steps' keywords that gyro_steps shares (its prominence is its own, in rad/s)
+_GYRO_KW = ("cutoff_hz", "min_period_s", "stride_ratio", "min_run", "max_step_s", "max_gap_ms")
 
 
 def submission_steps(subs: pd.DataFrame, accel: pd.DataFrame, phone_steps: pd.DataFrame, *,
-                     progress: bool = False, **detect_kw) -> pd.DataFrame:
+                     gyro: pd.DataFrame | None = None, progress: bool = False,
+                     **detect_kw) -> pd.DataFrame:
     """Step events per submission.
 
     Parameters
@@ -275,6 +356,9 @@ def submission_steps(subs: pd.DataFrame, accel: pd.DataFrame, phone_steps: pd.Da
         Accelerometer rows of ``imu`` (``submission_id, t_ms, x, y, z``).
     phone_steps : DataFrame
         ``phone_steps`` rows (``submission_id, t_ms``).
+    gyro : DataFrame, optional
+        Gyroscope rows of ``imu`` (``submission_id, t_ms, x, y, z``): the swinging-arm check
+        of :func:`detect_steps` for the uploads that have one.
     **detect_kw
         Passed to :func:`fpkit.processing.steps.detect_steps`.
 
@@ -282,8 +366,10 @@ def submission_steps(subs: pd.DataFrame, accel: pd.DataFrame, phone_steps: pd.Da
     -------
     DataFrame
         ``submission_id, t_ms, source, amplitude_ms2``: detected steps (with
-        :func:`step_amplitudes`) for uploads with at least ``MIN_ACCEL_SAMPLES``
-        accelerometer samples, the phone's events (amplitude NaN) for the others.
+        :func:`step_amplitudes`; ``source`` ``"accelerometer"``, or ``"gyroscope"`` for the
+        spans :func:`gyro_steps` took from it) for uploads with at least
+        ``MIN_ACCEL_SAMPLES`` accelerometer samples, the phone's events (``"phone"``,
+        amplitude NaN) for the others.
     """
     parts = []
     acc_groups = accel.groupby("submission_id", sort=False).indices if len(accel) else {}
@@ -291,6 +377,10 @@ def submission_steps(subs: pd.DataFrame, accel: pd.DataFrame, phone_steps: pd.Da
     xyz = accel[["x", "y", "z"]].to_numpy(float) if len(accel) else np.empty((0, 3))
     ph_groups = phone_steps.groupby("submission_id", sort=False).indices if len(phone_steps) else {}
     ph_t = phone_steps["t_ms"].to_numpy(float) if len(phone_steps) else np.empty(0)
+    gyro = gyro if gyro is not None and len(gyro) else None
+    gy_groups = gyro.groupby("submission_id", sort=False).indices if gyro is not None else {}
+    gy_t = gyro["t_ms"].to_numpy(float) if gyro is not None else np.empty(0)
+    gy_xyz = gyro[["x", "y", "z"]].to_numpy(float) if gyro is not None else np.empty((0, 3))
     sids = subs["submission_id"].tolist()
     start = dict(zip(sids, subs["start_ms"].to_numpy(float)))
     end = dict(zip(sids, subs["end_ms"].to_numpy(float)))
@@ -304,9 +394,17 @@ def submission_steps(subs: pd.DataFrame, accel: pd.DataFrame, phone_steps: pd.Da
             if shift:
                 realigned.append((sid, shift / 1000))
             t = detect_steps(ta - shift, a[:, 0], a[:, 1], a[:, 2], **detect_kw)
+            src = np.full(len(t), "accelerometer", dtype=object)
+            gi = gy_groups.get(sid)
+            if gi is not None and len(gi) >= MIN_ACCEL_SAMPLES:
+                tg = gy_t[gi]
+                tg = tg - _clock_shift(tg, start[sid], end[sid])
+                t, from_g = gyro_steps(tg, gy_xyz[gi, 0], gy_xyz[gi, 1], gy_xyz[gi, 2], t,
+                                       **{k: v for k, v in detect_kw.items()
+                                          if k in _GYRO_KW})
+                src = np.where(from_g, "gyroscope", "accelerometer").astype(object)
             amp = step_amplitudes(ta - shift, a[:, 0], a[:, 1], a[:, 2], t,
                                   cutoff_hz=detect_kw.get("cutoff_hz", 2.5))
-            src = "accelerometer"
         elif sid in ph_groups:
             t = np.sort(ph_t[ph_groups[sid]])
             amp = np.full(len(t), np.nan)

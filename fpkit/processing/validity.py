@@ -121,7 +121,7 @@ def check_validity(subs: pd.DataFrame, xy: pd.DataFrame, wifi: pd.DataFrame,
              else np.empty(0))
         n_steps[i] = len(s)
         if len(s):
-            source[i] = step_src[idx[0]]
+            source[i] = "+".join(sorted(set(step_src[idx])))
         if is_path[i]:
             p = row.path_xy
             if p is None:

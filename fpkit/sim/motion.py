@@ -162,6 +162,58 @@ def accelerometer(rng: np.random.Generator, step_t: np.ndarray, duration_s: floa
     return t, xyz
 
 
+def swinging_arm(rng: np.random.Generator, step_t: np.ndarray, duration_s: float,
+                 rate_hz: float, *, swing_rad: float = 0.4, body_ms2: float = 2.0,
+                 arm_m: float = 0.6, noise: float = 0.1) -> tuple[np.ndarray, np.ndarray,
+                                                                 np.ndarray]:
+    """(t_s, accelerometer xyz m/s^2, gyroscope xyz rad/s) of a phone swinging in the hand.
+
+    The arm is a pendulum of length ``arm_m`` from the shoulder, one swing cycle per stride:
+    ``theta(t) = swing_rad * cos(pi * phi(t))``, with ``phi`` the step phase (``k`` at the
+    ``k``-th step event, linear between), so the arm is at an extreme at each step event (double
+    support) and passes the bottom mid-step. The body's vertical acceleration is
+    ``body_ms2 * cos(2 pi phi)`` (load peak at the step event) and its forward acceleration half
+    that, a quarter step later. The specific force (the phone's acceleration plus the gravity
+    reaction) is rotated into the phone's frame, which turns with the arm about its lateral
+    ``y`` axis; the gyroscope reads ``dtheta/dt`` about ``y``. Both sensors get white noise
+    (``noise`` m/s^2 and a fifth of it rad/s). The centripetal ``arm_m * theta'^2`` peaks
+    mid-step, when the body's vertical load is lowest: for swings near
+    ``sqrt(body_ms2 / arm_m) * T / pi`` rad (step period ``T`` s) the magnitude's step-frequency
+    components cancel, which is what :func:`fpkit.processing.steps.gyro_steps` is for.
+    """
+    step_t = np.asarray(step_t, dtype=float)
+    fine = np.arange(0.0, duration_s, 0.002)
+    if len(step_t) > 1:
+        k = np.arange(len(step_t), dtype=float)
+        period = float(np.median(np.diff(step_t)))
+        tt = np.r_[step_t[0] - period, step_t, step_t[-1] + period]
+        phi = np.interp(fine, tt, np.r_[-1.0, k, k[-1] + 1.0])
+        # from half a step before the first event to half a step after the last: one load
+        # peak per step event
+        moving = (phi > -0.5) & (phi < k[-1] + 0.5)
+    else:
+        phi, moving = np.zeros_like(fine), np.zeros(len(fine), dtype=bool)
+    theta = swing_rad * np.cos(np.pi * phi) * moving
+    d1 = np.gradient(theta, fine)
+    d2 = np.gradient(d1, fine)
+    # phone relative to the shoulder: arm_m * (sin theta, -cos theta) in (forward, up)
+    fx = arm_m * (d2 * np.cos(theta) - d1 ** 2 * np.sin(theta))
+    fz = arm_m * (d2 * np.sin(theta) + d1 ** 2 * np.cos(theta)) + G
+    fz += body_ms2 * np.cos(2 * np.pi * phi) * moving
+    fx += 0.5 * body_ms2 * np.sin(2 * np.pi * phi) * moving
+    n = int(duration_s * rate_hz)
+    t = np.sort(np.arange(n) / rate_hz + rng.normal(0, 0.002, n).clip(-0.4 / rate_hz,
+                                                                      0.4 / rate_hz))
+    t = t[(t >= 0) & (t < fine[-1])]
+    c, s = np.cos(np.interp(t, fine, theta)), np.sin(np.interp(t, fine, theta))
+    wx, wz = np.interp(t, fine, fx), np.interp(t, fine, fz)
+    acc = np.column_stack([c * wx + s * wz, np.zeros_like(t), -s * wx + c * wz])
+    acc += rng.normal(0, noise, acc.shape)
+    gyro = np.column_stack([np.zeros_like(t), np.interp(t, fine, d1), np.zeros_like(t)])
+    gyro += rng.normal(0, noise / 5, gyro.shape)
+    return t, acc, gyro
+
+
 def phone_step_events(rng: np.random.Generator, step_t: np.ndarray, miss: float = 0.05
                       ) -> np.ndarray:
     """The phone's step detector: fires 0.15-0.35 s after the step event (near heel strike),

@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import numpy as np
+import pandas as pd
 import pytest
 from scipy.spatial.transform import Rotation
 
 from fpkit.importers.oxford import read_recording, read_validation_set
-from fpkit.processing.steps import detect_steps, walking_runs
+from fpkit.processing.steps import detect_steps, submission_steps, walking_runs
+from fpkit.sim import motion
 from tests.conftest import real_data
 
 G = 9.81
@@ -92,6 +94,83 @@ def test_walking_runs_keep_regular_strides_and_drop_fidgets():
     alt = np.cumsum(np.tile([400.0, 750.0], 10))
     assert walking_runs(alt).all()
     assert not walking_runs(walk_t[:5]).any()       # fewer than min_run steps
+
+
+def _swinging(period_s, swing_rad, body_ms2, seed=0, rate_hz=50.0):
+    """A 60 s walk with the phone swinging in the hand: (true steps ms, t ms, acc, gyro)."""
+    rng = np.random.default_rng(seed)
+    st = 0.5 + np.cumsum(period_s * rng.normal(1.0, 0.03, int(60 / period_s)))
+    st = st[st < 61]
+    t, acc, gyr = motion.swinging_arm(rng, st, 62.0, rate_hz, swing_rad=swing_rad,
+                                      body_ms2=body_ms2)
+    return st * 1000, t * 1000, acc, gyr
+
+
+@pytest.mark.parametrize("rate", [15, 50])
+def test_swinging_arm_is_counted_from_the_gyroscope(rate):
+    """Where the arm's centripetal acceleration cancels the body's load in the magnitude, the
+    accelerometer loses steps; with the gyroscope every case is within 2%, and where the
+    gyroscope's steps replaced the accelerometer's they fall on the true steps. Swings of 0.4
+    rad (23 degrees) and more: the gyroscope's threshold (1 rad/s) is about a 0.3 rad swing at
+    2 steps/s."""
+    lost = []
+    for period in (0.5, 0.6):
+        for swing in (0.4, 0.5, 0.6):
+            for body in (1.0, 2.0, 3.0):
+                truth, t, acc, gyr = _swinging(period, swing, body, rate_hz=rate)
+                alone = detect_steps(t, *acc.T)
+                both = detect_steps(t, *acc.T, gyro=(t, *gyr.T))
+                lost.append(1 - len(alone) / len(truth))
+                assert abs(len(both) - len(truth)) <= 0.02 * len(truth) + 1, (period, swing,
+                                                                               body)
+                if len(alone) < 0.9 * len(truth):
+                    near = np.abs(both[:, None] - truth[None, :]).min(axis=1)
+                    assert np.median(near) < 60, (period, swing, body)
+    assert max(lost) > 0.4                         # the mechanism is real in the model
+
+
+def test_gyroscope_leaves_a_hand_held_walk_alone():
+    """The simulator's hand-held phone (sway 0.3 rad/s): the same steps with its gyroscope."""
+    for seed in range(4):
+        rng = np.random.default_rng(seed)
+        w = motion.walk_steps(rng, np.array([[0.0, 0.0], [30.0, 0.0], [30.0, 20.0]]), 1.2, 0.7)
+        ta, acc = motion.accelerometer(rng, w.step_t, w.duration_s, 50.0, True)
+        tg = np.arange(0, w.duration_s, 0.02)
+        gyr = motion.gyroscope(rng, w, tg, ta, acc)
+        base = detect_steps(ta * 1000, *acc.T)
+        np.testing.assert_array_equal(detect_steps(ta * 1000, *acc.T, gyro=(tg * 1000, *gyr.T)),
+                                      base)
+
+
+def test_submission_steps_reads_the_gyroscope():
+    truth, t, acc, gyr = _swinging(0.55, 0.4, 2.0)
+    subs = pd.DataFrame({"submission_id": ["a"], "start_ms": [0.0], "end_ms": [62_000.0]})
+    accel = pd.DataFrame({"submission_id": "a", "t_ms": t, "x": acc[:, 0], "y": acc[:, 1],
+                          "z": acc[:, 2]})
+    gyro = accel.assign(x=gyr[:, 0], y=gyr[:, 1], z=gyr[:, 2])
+    phone = pd.DataFrame({"submission_id": pd.Series([], dtype=object),
+                          "t_ms": pd.Series([], dtype=float)})
+    alone = submission_steps(subs, accel, phone)
+    both = submission_steps(subs, accel, phone, gyro=gyro)
+    assert len(alone) < 0.7 * len(truth)
+    assert abs(len(both) - len(truth)) <= 2
+    assert both.amplitude_ms2.notna().all()
+    assert set(alone.source) == {"accelerometer"}
+    assert (both.source == "gyroscope").mean() > 0.9
+
+
+def test_real_hand_held_walks_are_unchanged_by_the_gyroscope():
+    """ILC 2020 site2 (63 surveyors' walks, phone held in front): the gyroscope changes no
+    count."""
+    from fpkit.importers.ilc import read_trace
+    files = sorted(real_data("ilc2020", "site2").glob("*/path_data_files/*.txt.gz"))
+    assert len(files) > 50
+    for f in files:
+        tr = read_trace(f)
+        a, g = tr.accel, tr.gyro
+        base = detect_steps(a.t_ms, a.x, a.y, a.z)
+        with_g = detect_steps(a.t_ms, a.x, a.y, a.z, gyro=(g.t_ms, g.x, g.y, g.z))
+        assert len(with_g) == len(base), tr.trace_id
 
 
 def test_oxford_validation_set_stays_accurate():
