@@ -58,6 +58,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from fpkit import gp  # noqa: E402
 from fpkit.survey import plan  # noqa: E402
 from fpkit.survey.graph import FloorGraph  # noqa: E402
 from fpkit.survey.planners import GAParams, SurveyProblem, plan_walkers  # noqa: E402
@@ -65,7 +66,7 @@ from fpkit.survey.sweep import plan_budgets  # noqa: E402
 from fpkit.survey.utility import PathUtility  # noqa: E402
 
 SHARED = Path(os.environ.get("FPKIT_SHARED_DATA", ROOT.parent / "shared" / "data"))
-KERNEL = dict(variance=50.0, lengthscale=20.0, noise=10.0)
+KERNEL = gp.TABLE_6_1
 
 
 def area_one() -> tuple[FloorGraph, np.ndarray]:
@@ -100,7 +101,7 @@ def real_floor(tmp: Path):
     from fpkit.io import ingest
     from fpkit.processing import process
     from fpkit.survey.graph import grid_graph
-    from fpkit.survey.run import dataset_pilots, pilot_hyperparameters
+    from fpkit.survey.run import dataset_pilots, pilot_kernel
     ds = tmp / "mdcc"
     ingest([SHARED / "mdcc" / "FpData"], ds, site=SHARED / "mdcc" / "building_dict.json",
            config=ROOT / "datasets" / "mdcc-campaign.toml", progress=False)
@@ -108,8 +109,7 @@ def real_floor(tmp: Path):
     b = load_buildings(ds)["ETB"]
     g = grid_graph(b, 5.0, floor=1)
     xy, rss = dataset_pilots(ds, "ETB", 1)
-    h = pilot_hyperparameters(xy, rss)
-    return g, xy, h
+    return g, xy, pilot_kernel(xy, rss)
 
 
 class Recorder:
@@ -135,14 +135,14 @@ def _exact_text(ex) -> str:
             f"{ex.seconds:.0f} s)")
 
 
-def run_instance(name: str, g: FloorGraph, pilots: np.ndarray, kernel: dict, budgets,
+def run_instance(name: str, g: FloorGraph, pilots: np.ndarray, kernel: gp.Kernel, budgets,
                  exact_limit, seeds=(0, 1, 2), ch4_generations: int = 50,
                  rg: bool = True) -> list[dict]:
     """One table: every planner at every budget. ``exact_limit``: seconds, or a function of
     the budget."""
     print(f"\n## {name}: {g.n} vertices, {len(g.edges)} edges, {len(pilots)} pilots, kernel "
-          f"sf2 {kernel['variance']:.3g}, l {kernel['lengthscale']:.3g} m, sn2 "
-          f"{kernel['noise']:.3g}\n")
+          f"sf2 {kernel.variance:.3g}, l {kernel.lengthscale:.3g} m, sn2 "
+          f"{kernel.noise:.3g}\n")
     print("| budget (m) | greedy (Alg. 1) | greedy-plus | RG (QP-RG, I = 2) "
           "| GA Table 3.2: pop 100 / 200, 5 gen (mean, s) "
           f"| GA Ch. 4: pop 100, {ch4_generations} gen, no polish (mean / worst, s) "
@@ -152,21 +152,21 @@ def run_instance(name: str, g: FloorGraph, pilots: np.ndarray, kernel: dict, bud
     rows = []
     prev_exact = -np.inf
     for B in budgets:
-        u = PathUtility(g, pilot_xy=pilots, **kernel)
+        u = PathUtility(g, kernel, pilot_xy=pilots)
         pr = SurveyProblem(g, 0, 0, B, u)
         gr, gp = plan(pr, "greedy"), plan(pr, "greedy-plus")
         rgp = plan(pr, "rg") if rg else None
         t32 = {}
         for pop in (100, 200):
-            runs = [plan(SurveyProblem(g, 0, 0, B, PathUtility(g, pilot_xy=pilots, **kernel)),
+            runs = [plan(SurveyProblem(g, 0, 0, B, PathUtility(g, kernel, pilot_xy=pilots)),
                          "ga", seed=sd, **vars(GAParams.table_3_2(pop))) for sd in seeds]
             t32[pop] = (np.mean([r.gain_nats for r in runs]), np.mean([r.seconds for r in runs]))
-        ch4 = [plan(SurveyProblem(g, 0, 0, B, PathUtility(g, pilot_xy=pilots, **kernel)), "ga",
+        ch4 = [plan(SurveyProblem(g, 0, 0, B, PathUtility(g, kernel, pilot_xy=pilots)), "ga",
                     seed=sd, population=100, generations=ch4_generations, polish=0)
                for sd in seeds]
         default, rec = [], None
         for sd in seeds:
-            u2 = PathUtility(g, pilot_xy=pilots, **kernel)
+            u2 = PathUtility(g, kernel, pilot_xy=pilots)
             if sd == seeds[0]:
                 rec = Recorder(u2)
                 u2.gains = rec
@@ -186,7 +186,7 @@ def run_instance(name: str, g: FloorGraph, pilots: np.ndarray, kernel: dict, bud
         uniq = sorted({tuple(w) for w in rec.walks})
         rng = np.random.default_rng(0)
         sample = [list(uniq[i]) for i in rng.permutation(len(uniq))[:300]]
-        ud = PathUtility(g, pilot_xy=pilots, **kernel)
+        ud = PathUtility(g, kernel, pilot_xy=pilots)
         t = time.perf_counter()
         dense = [ud.dense(w) - ud.base_nats for w in sample]
         per_dense = (time.perf_counter() - t) / len(sample)
@@ -219,7 +219,7 @@ def _walkers_row(g, pilots, starts, budgets, depots, seeds) -> dict:
     for method in ("seq-ga", "joint-ga"):
         vals, secs = [], []
         for sd in seeds:
-            u = PathUtility(g, pilot_xy=pilots, **KERNEL)
+            u = PathUtility(g, KERNEL, pilot_xy=pilots)
             t = time.perf_counter()
             p = plan_walkers(g, u, starts, list(budgets), depots, method=method, seed=sd)
             secs.append(time.perf_counter() - t)
@@ -267,11 +267,11 @@ def run_sweeps(exact_limit: float) -> None:
     print("|---|---|---|---|---|")
     for method, opts in (("exact", dict(time_limit_s=exact_limit)), ("ga", {})):
         t = time.perf_counter()
-        alone = [plan(SurveyProblem(g1, 0, 0, B, PathUtility(g1, pilot_xy=p1, **KERNEL)),
+        alone = [plan(SurveyProblem(g1, 0, 0, B, PathUtility(g1, KERNEL, pilot_xy=p1)),
                       method, **opts) for B in budgets1]
         t_alone = time.perf_counter() - t
         t = time.perf_counter()
-        sw = plan_budgets(g1, PathUtility(g1, pilot_xy=p1, **KERNEL), 0, 0, budgets1, method,
+        sw = plan_budgets(g1, PathUtility(g1, KERNEL, pilot_xy=p1), 0, 0, budgets1, method,
                           **opts)
         t_sw = time.perf_counter() - t
         same = all(abs(a.gain_nats - b.gain_nats) < 1e-9 for a, b in zip(alone, sw))
@@ -297,7 +297,7 @@ def run_sweeps(exact_limit: float) -> None:
     print("|---|---|---|---|---|---|---|---|---|")
     wins = total = 0
     for area, g, pil, s0, t0, budgets in cases:
-        u = PathUtility(g, pilot_xy=pil, **KERNEL)
+        u = PathUtility(g, KERNEL, pilot_xy=pil)
         limit = exact_limit if area == "Area One" else min(exact_limit, 60.0)
         t = time.perf_counter()
         ga_sw = plan_budgets(g, u, s0, t0, budgets, "ga")
@@ -343,7 +343,7 @@ def run_localization(fields=(0, 1, 2, 3, 4), n_random: int = 5) -> None:
     gains_all, errs_all = [], []
     curve = {}
     for B in budgets:
-        u = PathUtility(g, pilot_xy=pil, **KERNEL)
+        u = PathUtility(g, KERNEL, pilot_xy=pil)
         pr = SurveyProblem(g, 0, 0, B, u)
         walks = {m: plan(pr, m).walk for m in methods}
         rng = np.random.default_rng(int(B))
@@ -387,9 +387,9 @@ def main() -> None:
                      ch4_generations=100, rg=False)
     if "real" in parts:
         with tempfile.TemporaryDirectory() as tmp:
-            g, p, h = real_floor(Path(tmp))
-        kernel = dict(variance=h.variance, lengthscale=h.lengthscale, noise=h.noise)
-        print(f"\nreal floor kernel: {h.source}; exact stopped after "
+            g, p, kernel = real_floor(Path(tmp))
+        print(f"\nreal floor kernel: fitted to the {len(p)} pilot fingerprints, median over "
+              f"their APs; exact stopped after "
               f"{min(args.exact_limit, 600.0):g} s at 100 m and "
               f"{min(args.exact_limit, 300.0):g} s at 150 and 200 m, started from GA's best "
               "walk")

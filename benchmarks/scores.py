@@ -24,7 +24,6 @@ sys.path.insert(0, str(ROOT))
 
 import numpy as np  # noqa: E402
 
-from fpkit import gp  # noqa: E402
 from fpkit.buildings import load_buildings  # noqa: E402
 from fpkit.io import ingest, read_table  # noqa: E402
 from fpkit.io.config import ScoringParams  # noqa: E402
@@ -55,7 +54,7 @@ def main() -> None:
     rng = np.random.default_rng(0)
     sample = set(rng.choice(subs.submission_id.to_numpy(), min(args.sample, len(subs)),
                             replace=False))
-    kw = dict(variance=p.variance, lengthscale=p.lengthscale_m, noise=p.noise)
+    kernel = p.kernel
     t_init = t_inc = 0.0
     inc_s, dense_s, rel = [], [], []
     scores = []
@@ -67,7 +66,7 @@ def main() -> None:
         n_floors += 1
         t0 = time.perf_counter()
         grid = floor_grid(b, p.grid_m)
-        post = FloorPosterior(grid, **kw)
+        post = FloorPosterior(grid, kernel)
         t_init += time.perf_counter() - t0
         past = np.zeros((0, 2))
         for r in g.itertuples(index=False):
@@ -80,7 +79,7 @@ def main() -> None:
             scores.append({"participant_id": r.participant_id, "score": beta * mi})
             if r.submission_id in sample:
                 t0 = time.perf_counter()
-                ref = gp.mutual_information(grid, s, given_xy=past if len(past) else None, **kw)
+                ref = kernel.mutual_information(grid, s, given_xy=past if len(past) else None)
                 dense_s.append(time.perf_counter() - t0)
                 inc_s.append(dt)
                 rel.append(abs(mi - ref) / max(abs(ref), 1e-300))

@@ -29,7 +29,9 @@ Names (``help(fpkit.<name>)`` for each):
   ``build_report``, ``plotting`` (every figure);
 - survey planning: ``plan``, ``plan_budgets``, ``SurveyField``, ``plan_survey``,
   ``SurveyProblem``, ``PathUtility``, ``FloorGraph``, ``grid_graph``, ``walk_samples``,
-  ``random_walk``, ``dataset_pilots``, ``pilot_hyperparameters``, ``Hyper``, ``SurveyResult``;
+  ``random_walk``, ``dataset_pilots``, ``pilot_kernel``, ``SurveyRequest`` (what
+  ``plan_survey`` is asked), ``SurveyResult``;
+- GP priors: ``Kernel`` (one kernel and its noise: scores, heatmaps, survey planning);
 - simulation and the demo: ``simulate``, ``SimConfig``, ``run_demo``, ``demo_campaign`` (the
   bundled demo campaign's folder, in a checkout or an installed fpkit);
 - engines (where per-floor work runs; docs/cli.md "Scaling"): ``open_engine``, ``LocalEngine``,
@@ -127,9 +129,10 @@ _LAZY: dict[str, tuple[str, str | None]] = {
     "walk_samples": ("fpkit.survey.utility", "walk_samples"),
     "random_walk": ("fpkit.survey.evaluate", "random_walk"),
     "dataset_pilots": ("fpkit.survey.run", "dataset_pilots"),
-    "pilot_hyperparameters": ("fpkit.survey.run", "pilot_hyperparameters"),
-    "Hyper": ("fpkit.survey.run", "Hyper"),
+    "pilot_kernel": ("fpkit.survey.run", "pilot_kernel"),
+    "Kernel": ("fpkit.gp", "Kernel"),
     "SurveyResult": ("fpkit.survey.run", "SurveyResult"),
+    "SurveyRequest": ("fpkit.survey.request", "SurveyRequest"),
     # simulation and the demo
     "simulate": ("fpkit.sim.campaign", "simulate"),
     "SimConfig": ("fpkit.sim.campaign", "SimConfig"),

@@ -603,6 +603,21 @@ def _add_plan_survey(sub) -> None:
     p.set_defaults(func=_cmd_plan_survey)
 
 
+def _survey_request(args):
+    """The one :class:`~fpkit.survey.request.SurveyRequest` of ``fpkit plan-survey``'s
+    arguments (for one floor, or each floor of ``--all-floors``)."""
+    from fpkit.survey.request import SurveyRequest
+    return SurveyRequest(
+        budget_m=args.budget, dataset=args.dataset, site=args.site, building=args.building,
+        floor=args.floor, graph_file=args.graph, spacing_m=args.spacing,
+        pilot_file=args.pilot, variance=args.variance, lengthscale=args.lengthscale,
+        noise=args.noise, start=args.start, end=args.end, walkers=args.walkers,
+        budgets=args.budgets, depots=args.depots.split(",") if args.depots else None,
+        sample_m=args.sample_spacing, score_file=args.score, method=args.method,
+        seed=args.seed, population=args.population, generations=args.generations,
+        time_limit_s=args.time_limit, config=_read_config(args))
+
+
 def _cmd_plan_survey(args) -> int:
     from fpkit.survey.run import plan_survey
 
@@ -614,34 +629,15 @@ def _cmd_plan_survey(args) -> int:
             if getattr(args, opt) is not None:
                 raise UsageError(f"--all-floors plans each floor from the dataset; drop "
                                  f"--{opt}")
-        table = plan_floors(dataset=args.dataset, out=args.out, building=args.building,
-                            overwrite=args.overwrite, progress=_progress(args),
-                            budget_m=args.budget, variance=args.variance,
-                            lengthscale=args.lengthscale, noise=args.noise, start=args.start,
-                            end=args.end, method=args.method, walkers=args.walkers,
-                            budgets=args.budgets,
-                            depots=args.depots.split(",") if args.depots else None,
-                            spacing_m=args.spacing, sample_m=args.sample_spacing,
-                            seed=args.seed, population=args.population,
-                            generations=args.generations, time_limit_s=args.time_limit,
-                            config=_read_config(args), **_engine_kw(args))
+        table = plan_floors(_survey_request(args), args.out, overwrite=args.overwrite,
+                            progress=_progress(args), **_engine_kw(args))
         print(format_floors(table))
         print(f"plans: {Path(args.out).resolve()} (floors.parquet)")
         return EXIT_OK
     if args.engine != "local" or args.scheduler or args.workers:
         raise UsageError("--engine, --workers and --scheduler apply to --all-floors (one "
                          "floor's plan runs here)")
-    r = plan_survey(budget_m=args.budget, out=args.out, dataset=args.dataset,
-                    site=args.site, building=args.building, floor=args.floor,
-                    graph_file=args.graph, pilot_file=args.pilot,
-                    variance=args.variance, lengthscale=args.lengthscale,
-                    noise=args.noise, start=args.start, end=args.end,
-                    method=args.method, walkers=args.walkers, budgets=args.budgets,
-                    depots=args.depots.split(",") if args.depots else None,
-                    spacing_m=args.spacing, sample_m=args.sample_spacing, seed=args.seed,
-                    population=args.population, generations=args.generations,
-                    time_limit_s=args.time_limit, score_file=args.score,
-                    config=_read_config(args), overwrite=args.overwrite,
+    r = plan_survey(_survey_request(args), args.out, overwrite=args.overwrite,
                     progress=_progress(args))
     print(r.text())
     return EXIT_OK

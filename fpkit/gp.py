@@ -17,6 +17,9 @@ log-diagonals of factors; no matrix is inverted.
 
 from __future__ import annotations
 
+import dataclasses
+from dataclasses import dataclass
+
 import numpy as np
 from scipy.linalg import cho_factor, cholesky, solve_triangular
 from scipy.spatial.distance import cdist
@@ -61,12 +64,85 @@ def kernel_matrix(a_xy: np.ndarray, b_xy: np.ndarray, *, variance: float, length
                            lengthscale)
 
 
+@dataclass(frozen=True)
+class Kernel:
+    """One GP prior over an RSS field: an isotropic kernel and white observation noise.
+
+    The setting shared by contribution scores and heatmaps (Table 6.1: exponential,
+    sf2 = 50 dBm^2, l = 20 m, sn2 = 10 dBm^2), survey planning and the simulator's scorer. (The
+    localizer's radio map fits one kernel per access point: ``fpkit.localize.radio_map``.)
+
+    Parameters
+    ----------
+    variance : float
+        Signal variance sf2, dBm^2 (> 0).
+    lengthscale : float
+        Length scale l, m (> 0).
+    noise : float
+        Observation noise variance sn2, dBm^2 (>= 0).
+    name : str
+        One of :data:`KERNELS`.
+
+    Examples
+    --------
+    >>> k = Kernel(50.0, 20.0, 10.0)
+    >>> round(float(k.matrix([[0, 0]], [[20, 0]])[0, 0]), 6)   # 50 exp(-1)
+    18.393972
+    """
+
+    variance: float
+    lengthscale: float
+    noise: float = 0.0
+    name: str = "exponential"
+
+    def __post_init__(self):
+        _kernel(self.name)
+        for field, v, ok in (("variance", self.variance, self.variance > 0),
+                             ("lengthscale", self.lengthscale, self.lengthscale > 0),
+                             ("noise", self.noise, self.noise >= 0)):
+            if not (np.isfinite(v) and ok):
+                raise ValueError(f"kernel {field} must be {'>= 0' if field == 'noise' else '> 0'}"
+                                 f" and finite, not {v!r}")
+        for field in ("variance", "lengthscale", "noise"):
+            object.__setattr__(self, field, float(getattr(self, field)))
+
+    @property
+    def params(self) -> dict:
+        """``variance``, ``lengthscale`` and ``kernel``: the keywords of this module's
+        functions (:func:`kernel_matrix`, :func:`posterior_covariance`, ...)."""
+        return {"variance": self.variance, "lengthscale": self.lengthscale, "kernel": self.name}
+
+    def replace(self, **changes) -> "Kernel":
+        """A copy with ``changes`` (e.g. ``noise=4.0``), checked like a new one."""
+        return dataclasses.replace(self, **changes)
+
+    def matrix(self, a_xy, b_xy) -> np.ndarray:
+        """:func:`kernel_matrix` between ``a_xy`` (n, 2) and ``b_xy`` (m, 2), m."""
+        return kernel_matrix(a_xy, b_xy, **self.params)
+
+    def posterior_covariance(self, target_xy, obs_xy, noise=None) -> np.ndarray:
+        """(3.1.5) given observations at ``obs_xy`` with ``noise`` (default :attr:`noise`)."""
+        return posterior_covariance(target_xy, obs_xy, **self.params,
+                                    noise=self.noise if noise is None else noise)
+
+    def mutual_information(self, target_xy, sample_xy, *, noise=None, given_xy=None,
+                           given_noise=None) -> float:
+        """:func:`mutual_information` (nats) with this kernel (noise default :attr:`noise`)."""
+        return mutual_information(target_xy, sample_xy, **self.params,
+                                  noise=self.noise if noise is None else noise,
+                                  given_xy=given_xy, given_noise=given_noise)
+
+
 def _kernel(name: str):
     """The kernel function ``k(r, sf2, ell)`` named ``name`` (ValueError listing the known)."""
     try:
         return KERNELS[name]
     except KeyError:
         raise ValueError(f"unknown kernel {name!r}; known: {', '.join(KERNELS)}") from None
+
+
+#: Table 6.1 of the thesis: the contribution scores' kernel.
+TABLE_6_1 = Kernel(50.0, 20.0, 10.0)
 
 
 def _chol_lower(m: np.ndarray) -> np.ndarray:
@@ -503,22 +579,21 @@ class FloorPosterior:
     ----------
     grid_xy : array (G, 2)
         Target points ``V``, m.
-    variance, lengthscale, noise : float
-        Kernel sf2 (dBm^2), l (m), observation noise sn2 (dBm^2), Table 6.1 by default.
-    kernel : str
-        One of :data:`fpkit.gp.KERNELS`. The exponential kernel (the thesis's) keeps ``K_VV``
-        well conditioned on a 2 m grid; the squared exponential makes it numerically singular
-        there, and then this and the dense formula both measure the jitter.
+    kernel : Kernel
+        The prior and the observation noise; Table 6.1's (:data:`TABLE_6_1`) by default. The
+        exponential kernel (the thesis's) keeps ``K_VV`` well conditioned on a 2 m grid; the
+        squared exponential makes it numerically singular there, and then this and the dense
+        formula both measure the jitter.
     """
 
-    def __init__(self, grid_xy, *, variance: float = 50.0, lengthscale: float = 20.0,
-                 noise: float = 10.0, kernel: str = "exponential"):
+    def __init__(self, grid_xy, kernel: Kernel = TABLE_6_1):
         self.grid_xy = np.asarray(grid_xy, float).reshape(-1, 2)
-        self.kw = dict(variance=variance, lengthscale=lengthscale, kernel=kernel)
-        self.noise = float(noise)
+        self.kernel = kernel
+        self.kw = kernel.params
+        self.noise = kernel.noise
         kvv = kernel_matrix(self.grid_xy, self.grid_xy, **self.kw)
         self.prior_var = np.diag(kvv).copy()
-        kvv[np.diag_indices_from(kvv)] += _JITTER * variance
+        kvv[np.diag_indices_from(kvv)] += _JITTER * kernel.variance
         self.L_V = cholesky(kvv, lower=True, check_finite=False)     # fixed: K_VV
         self._d_xy: list[np.ndarray] = []
         # each grows by one block per add (BlockCholesky; lists of row / column blocks), so an
@@ -613,10 +688,10 @@ class Conditioner:
     ``1/2 ln|Sigma_SS|D + N| - 1/2 ln|Sigma_SS|V,D + N|`` (3.1.8 minus its value at D alone).
     """
 
-    def __init__(self, target_xy, given_xy, *, variance: float, lengthscale: float,
-                 noise: float, kernel: str = "exponential"):
-        self.kw = dict(variance=float(variance), lengthscale=float(lengthscale), kernel=kernel)
-        self.noise = float(noise)
+    def __init__(self, target_xy, given_xy, kernel: Kernel):
+        self.kernel = kernel
+        self.kw = kernel.params
+        self.noise = kernel.noise
         v = np.asarray(target_xy, float).reshape(-1, 2)
         d = np.asarray(given_xy, float).reshape(-1, 2)
         self.given_xy = d

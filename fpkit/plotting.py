@@ -230,7 +230,7 @@ def plan_plot(result, ax=None):
     fig, ax = _subplots(ax, figsize=size, layout="constrained")
     img, ext = grid_image(pts, np.sqrt(np.maximum(var, 0)))
     im = ax.imshow(img, origin="lower", extent=ext, cmap="magma", vmin=0,
-                   vmax=np.sqrt(u.kw["variance"]), interpolation="nearest", alpha=0.9)
+                   vmax=np.sqrt(u.kernel.variance), interpolation="nearest", alpha=0.9)
     fig.colorbar(im, ax=ax, label="posterior std given the pilots (dB)", shrink=0.85)
     if b is not None:
         floor_outline(ax, b)

@@ -173,15 +173,12 @@ class _FloorJob:
     building: Building
     todo: list            # (submission_id, participant_id, t_ms, mode, locations)
     params: ScoringParams
-    kernel: str
 
 
 def _score_floor(job: _FloorJob) -> tuple[list[dict], tuple, np.ndarray]:
     """Score one floor's submissions in order (6.1.1): rows, heatmap and data locations."""
     params, (bid, floor) = job.params, job.key
-    post = FloorPosterior(floor_grid(job.building, params.grid_m), variance=params.variance,
-                          lengthscale=params.lengthscale_m, noise=params.noise,
-                          kernel=job.kernel)
+    post = FloorPosterior(floor_grid(job.building, params.grid_m), params.kernel)
     rows = []
     for sid, pid, when, mode, s in job.todo:
         beta = params.beta_path if mode == "path" else params.beta_point
@@ -194,7 +191,7 @@ def _score_floor(job: _FloorJob) -> tuple[list[dict], tuple, np.ndarray]:
 
 def score_submissions(subs: pd.DataFrame, locations: dict[str, np.ndarray],
                       buildings: dict[str, Building], params: ScoringParams = ScoringParams(),
-                      *, kernel: str = "exponential", order: str = "start",
+                      *, order: str = "start",
                       progress: bool | None = False, engine=None) -> ScoreResult:
     """Score submissions in upload order, floor by floor (6.1.1): by collection start
     (``order="start"``) or by arrival (``"arrival"``: the collection's end, when the app
@@ -219,7 +216,7 @@ def score_submissions(subs: pd.DataFrame, locations: dict[str, np.ndarray],
                 for r in g.itertuples(index=False) if r.submission_id in locations]
         if b is None or not todo:
             continue
-        jobs.append(_FloorJob((str(bid), int(floor)), b, todo, params, kernel))
+        jobs.append(_FloorJob((str(bid), int(floor)), b, todo, params))
     with open_engine(engine or "local") as eng:
         done = eng.map(_score_floor, jobs, desc="scores", unit="floor", progress=progress)
     rows = [r for floor_rows, _, _ in done for r in floor_rows]

@@ -211,6 +211,7 @@ def test_every_stage_gives_the_same_tables_on_dask(city, tmp_path, dask_engine):
     from fpkit.processing import process
     from fpkit.scores import score_dataset
     from fpkit.survey.batch import plan_floors
+    from fpkit.survey.request import SurveyRequest
 
     side = dict(site=city / "site.geojson", participants=city / "participants.csv",
                 config=city / "campaign.toml")
@@ -224,8 +225,9 @@ def test_every_stage_gives_the_same_tables_on_dask(city, tmp_path, dask_engine):
         score_dataset(ds, write=True, engine=eng)
         tr, buildings = load_training(ds)
         model = GPLocalizer().fit(tr, buildings, engine=eng)
-        plans = plan_floors(dataset=ds, out=tmp_path / f"plans-{name}", engine=eng,
-                            budget_m=40.0, spacing_m=5.0, generations=5, population=20,
+        plans = plan_floors(SurveyRequest(dataset=ds, budget_m=40.0, spacing_m=5.0,
+                                          generations=5, population=20),
+                            tmp_path / f"plans-{name}", engine=eng,
                             floors=[("S001-ENG", 1), ("S002-SCI", 2), ("NOWHERE", 1)])
         runs[name] = (ds, rep, model, plans)
 

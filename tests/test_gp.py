@@ -76,3 +76,20 @@ def test_block_cholesky_grows_as_the_dense_factor():
         np.testing.assert_allclose(f.solve(rhs), solve_triangular(dense, rhs, lower=True),
                                    atol=1e-10)
     assert f.n == 23
+
+
+def test_kernel_is_the_functions_settings_and_checks_them():
+    k = gp.Kernel(50.0, 20.0, 10.0)
+    a, b = np.array([[0.0, 0.0], [3.0, 4.0]]), np.array([[1.0, 1.0]])
+    np.testing.assert_array_equal(k.matrix(a, b), gp.kernel_matrix(a, b, variance=50,
+                                                                   lengthscale=20))
+    v = np.random.default_rng(0).uniform(0, 30, (20, 2))
+    assert k.mutual_information(v, a, given_xy=b) == gp.mutual_information(
+        v, a, variance=50, lengthscale=20, noise=10, given_xy=b)
+    np.testing.assert_array_equal(k.posterior_covariance(v, a), gp.posterior_covariance(
+        v, a, variance=50, lengthscale=20, noise=10))
+    assert gp.TABLE_6_1 == k and k.replace(noise=4.0).noise == 4.0
+    for bad in (dict(variance=0.0), dict(lengthscale=-1.0), dict(noise=-0.1),
+                dict(variance=float("nan")), dict(name="cubic")):
+        with pytest.raises(ValueError):
+            k.replace(**bad)

@@ -24,9 +24,10 @@ def _grid(w=30, h=16, step=2.0):
 def test_incremental_equals_the_dense_formula(kernel):
     rng = np.random.default_rng(4)
     v = _grid()
-    post = FloorPosterior(v, kernel=kernel, lengthscale=8.0 if kernel != "exponential" else 20)
+    k = gp.Kernel(50.0, 8.0 if kernel != "exponential" else 20.0, 10.0, kernel)
+    post = FloorPosterior(v, k)
     past = np.zeros((0, 2))
-    kw = dict(variance=50.0, lengthscale=post.kw["lengthscale"], noise=10.0, kernel=kernel)
+    kw = dict(variance=50.0, lengthscale=k.lengthscale, noise=10.0, kernel=kernel)
     for i in range(12):
         s = rng.uniform([0, 0], [30, 16], (1 if i % 3 else int(rng.integers(3, 25)), 2))
         before = post.gain(s)

@@ -44,9 +44,13 @@ import os
 import tomllib
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
+from typing import TYPE_CHECKING
 from zoneinfo import ZoneInfo, ZoneInfoNotFoundError
 
 from fpkit.errors import ConfigError  # noqa: F401 (re-exported)
+
+if TYPE_CHECKING:
+    from fpkit.gp import Kernel
 
 #: Said once by ingest and by process when the campaign configuration names no campus network.
 NO_CAMPUS_SSIDS = ("the campaign configuration lists no campus_ssids, so location fraud by "
@@ -78,6 +82,12 @@ class ScoringParams:
     beta_path: float = 3.0
     reward_threshold: float = 30.0
     path_locations: str = "steps"
+
+    @property
+    def kernel(self) -> "Kernel":
+        """The exponential kernel of ``variance``, ``lengthscale_m`` and ``noise``."""
+        from fpkit.gp import Kernel
+        return Kernel(self.variance, self.lengthscale_m, self.noise)
 
 
 @dataclass(frozen=True)

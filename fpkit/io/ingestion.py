@@ -449,72 +449,63 @@ def _units(found: list, limits: Limits, now_ms: int,
     return units
 
 
-def _ingest_into(txn: dsio.Transaction, found: list, skipped: list[str], side: tuple,
-                 limits: Limits, progress: bool | None, now_ms: int,
-                 eng: Engine | None = None) -> IngestReport:
-    """The body of :func:`ingest`, under the dataset's writer lock: everything read of the
-    dataset (its submissions, quarantine, side files) is the state this commit replaces.
+class _Ledger:
+    """Ingest's decisions, apart from the writer: what the dataset already holds (each
+    submission's content hash and where its copies were read, the quarantine's keys) and what
+    each decoded batch adds, in the files' order: new, a copy of a known upload (its source
+    recorded), a conflict or a rejection (a quarantine row). The writer asks it which of a
+    batch's decoded uploads are new (:meth:`decide`), takes its pending quarantine rows
+    (:meth:`take_quarantine`) and, at the end, the submissions table (:meth:`submissions`)."""
 
-    Decoding runs on ``eng`` (batches of upload files), which also stages each batch's rows as
-    parquet files in the transaction's append folder; this process alone decides what is new,
-    a copy or a conflict, in the files' order, adopts the staged files (a batch with copies in
-    it has its files filtered first) and commits."""
-    path = txn.path
-    eng = eng or LocalEngine()
-    _cfg, files, part_rows, buildings = side
-    report = IngestReport(dataset=path, files=len(found), skipped_files=skipped)
+    def __init__(self, old_subs: pa.Table | None, old_quarantine: set, report: IngestReport,
+                 buildings: dict | None, limits: Limits, now_ms: int):
+        self.old_subs, self.report, self.buildings = old_subs, report, buildings
+        self.limits, self.now_ms = limits, now_ms
+        self.known_sha: dict[str, str] = {}
+        # where each copy of a submission was read: (file, record index, byte offset)
+        self.sources_of: dict[str, list[tuple[str, int, int]]] = {}
+        if old_subs is not None and old_subs.num_rows:
+            for sid, sha, srcs in zip(old_subs.column("submission_id").to_pylist(),
+                                      old_subs.column("content_sha256").to_pylist(),
+                                      old_subs.column("source_files").to_pylist()):
+                self.known_sha[sid] = sha
+                self.sources_of[sid] = [(src, 0, 0) for src in srcs]
+        self.old_q = set(old_quarantine)
+        self.new_rows: dict[str, dict] = {}
+        self.pending: list[dict] = []          # quarantine rows not yet written
 
-    old_subs = dsio.open_table(path, "submissions").to_table() if dsio.is_dataset(path) else None
-    known_sha: dict[str, str] = {}
-    # where each copy of a submission was read: (file, record index, byte offset)
-    sources_of: dict[str, list[tuple[str, int, int]]] = {}
-    if old_subs is not None and old_subs.num_rows:
-        for sid, sha, srcs in zip(old_subs.column("submission_id").to_pylist(),
-                                  old_subs.column("content_sha256").to_pylist(),
-                                  old_subs.column("source_files").to_pylist()):
-            known_sha[sid] = sha
-            sources_of[sid] = [(src, 0, 0) for src in srcs]
-    old_q = set()
-    if dsio.is_dataset(path) and (path / "quarantine").exists():
-        q = dsio.open_table(path, "quarantine").to_table(
-            columns=["source_file", "byte_offset", "raw_sha256"])
-        old_q = set(zip(*(q.column(c).to_pylist() for c in q.column_names)))
-
-    new_rows: dict[str, dict] = {}
-    q_rows: list[dict] = []
-
-    def quarantine(row: dict) -> None:
-        report.quarantined[row["reason"]] += 1
+    def quarantine(self, row: dict) -> None:
+        """Count a quarantine row; keep it for the writer unless the dataset has it."""
+        self.report.quarantined[row["reason"]] += 1
         key = (row["source_file"], row["byte_offset"], row["raw_sha256"])
-        if key in old_q:
-            return
-        old_q.add(key)
-        q_rows.append(row)
-        if len(q_rows) >= 64:
-            flush_quarantine()
+        if key not in self.old_q:
+            self.old_q.add(key)
+            self.pending.append(row)
 
-    def flush_quarantine() -> None:
-        if q_rows:
-            txn.append(QUARANTINE, pa.Table.from_pylist(q_rows, schema=QUARANTINE.schema))
-            q_rows.clear()
+    def take_quarantine(self) -> list[dict]:
+        """The quarantine rows decided since the last call."""
+        rows, self.pending = self.pending, []
+        return rows
 
-    def commit_batch(d: _Decoded) -> None:
-        """Decide on each record of a decoded batch in order; append the new ones' rows."""
+    def decide(self, d: _Decoded) -> set[str]:
+        """Decide on each record of a decoded batch in order; the decoded uploads that are
+        new (their rows to be written)."""
+        report, known_sha, sources_of = self.report, self.known_sha, self.sources_of
         report.records += d.records
         new: dict[str, _Seen] = {}
         for kind, ev in d.events:
             if kind != "seen":
-                quarantine(ev)
+                self.quarantine(ev)
                 continue
             sid = ev.submission_id
             if sid in known_sha:
                 if known_sha[sid] != ev.sha256:
-                    raw, note = _raw_of(ev, limits)
-                    quarantine(_quarantine_row(
+                    raw, note = _raw_of(ev, self.limits)
+                    self.quarantine(_quarantine_row(
                         ev.source, ev.index, ev.offset, ev.size, "conflict",
                         f"submission {sid} (participant {ev.participant!r}, start "
                         f"{ev.start_ms}) is already in the dataset with different content; "
-                        f"the first version is kept{note}", raw, False, sid, now_ms))
+                        f"the first version is kept{note}", raw, False, sid, self.now_ms))
                     continue
                 srcs = sources_of[sid]
                 if any(src == ev.source for src, _, _ in srcs):
@@ -526,44 +517,88 @@ def _ingest_into(txn: dsio.Transaction, found: list, skipped: list[str], side: t
             known_sha[sid] = ev.sha256
             sources_of[sid] = [(ev.source, ev.index, ev.offset)]
             new[sid] = ev
-            if ev.building_id is not None and buildings and ev.building_id not in buildings:
-                if ev.building_id not in report.unknown_buildings:
-                    report.unknown_buildings.append(ev.building_id)
+            b = ev.building_id
+            if b is not None and self.buildings and b not in self.buildings \
+                    and b not in report.unknown_buildings:
+                report.unknown_buildings.append(b)
         for sid, ev in new.items():
             rej = d.rejected.get(sid)
             if rej is not None:
                 known_sha.pop(sid, None)
                 for src, index, offset in sources_of.pop(sid):
-                    quarantine(_quarantine_row(src, index, offset, ev.size, rej.reason,
-                                               rej.detail, ev.data, False, sid, now_ms))
+                    self.quarantine(_quarantine_row(src, index, offset, ev.size, rej.reason,
+                                                    rej.detail, ev.data, False, sid,
+                                                    self.now_ms))
                 continue
             oor = d.out_of_range.get(sid)
             if oor is not None:
                 n_out, n_all, levels = oor
                 src, index, offset = sources_of[sid][0]
-                quarantine(_quarantine_row(
+                self.quarantine(_quarantine_row(
                     src, index, offset, ev.size, "invalid_value",
                     f"{n_out} of {n_all} readings have an RSS no phone reports (outside "
                     f"[{RSS_MIN_DBM}, {RSS_MAX_DBM}] dBm; e.g. {levels}); they are left out and "
                     f"the upload's other {n_all - n_out} readings ingested", ev.data, False,
-                    sid, now_ms))
-            new_rows[sid] = d.rows[sid]
-        if not d.staged:
-            return
-        decoded = set(d.rows)
-        keep = decoded & set(new)
-        if keep == decoded:             # the usual case: every decoded upload is new
-            txn.adopt(d.staged)
-            report.rows.update(d.table_rows)
-            return
-        kept = []
-        for rel in d.staged:            # copies of earlier uploads: their rows leave the files
-            table = TABLES[rel.split("/")[0]]
-            n = dsio.filter_staged(txn.append_dir / rel, table, keep)
-            if n:
-                kept.append(rel)
-                report.rows[table.name] += n
-        txn.adopt(kept)
+                    sid, self.now_ms))
+            self.new_rows[sid] = d.rows[sid]
+        return set(d.rows) & set(new)
+
+    def submissions(self) -> list[dict]:
+        """The submissions table: the old rows (copies merged) and the new, by start."""
+        subs = self.old_subs.to_pylist() if self.old_subs is not None else []
+        subs.extend(self.new_rows.values())
+        for r in subs:
+            r["source_files"] = [src for src, _, _ in self.sources_of[r["submission_id"]]]
+        subs.sort(key=lambda r: (r["start_ms"], r["submission_id"]))
+        return subs
+
+
+def _write_batch(txn: dsio.Transaction, d: _Decoded, keep: set[str],
+                 report: IngestReport) -> None:
+    """Adopt a batch's staged files into the transaction: whole when every decoded upload is
+    new, else with the copies' rows filtered out first."""
+    if not d.staged:
+        return
+    if keep == set(d.rows):             # the usual case: every decoded upload is new
+        txn.adopt(d.staged)
+        report.rows.update(d.table_rows)
+        return
+    kept = []
+    for rel in d.staged:                # copies of earlier uploads: their rows leave the files
+        table = TABLES[rel.split("/")[0]]
+        n = dsio.filter_staged(txn.append_dir / rel, table, keep)
+        if n:
+            kept.append(rel)
+            report.rows[table.name] += n
+    txn.adopt(kept)
+
+
+def _ingest_into(txn: dsio.Transaction, found: list, skipped: list[str], side: tuple,
+                 limits: Limits, progress: bool | None, now_ms: int,
+                 eng: Engine | None = None) -> IngestReport:
+    """The body of :func:`ingest`, under the dataset's writer lock: everything read of the
+    dataset (its submissions, quarantine, side files) is the state this commit replaces.
+
+    Decoding runs on ``eng`` (batches of upload files), which also stages each batch's rows as
+    parquet files in the transaction's append folder; this process alone decides what is new,
+    a copy or a conflict, in the files' order (:class:`_Ledger`), adopts the staged files (a
+    batch with copies in it has its files filtered first) and commits."""
+    path = txn.path
+    eng = eng or LocalEngine()
+    _cfg, files, part_rows, buildings = side
+    report = IngestReport(dataset=path, files=len(found), skipped_files=skipped)
+    old_subs = dsio.open_table(path, "submissions").to_table() if dsio.is_dataset(path) else None
+    old_q = set()
+    if dsio.is_dataset(path) and (path / "quarantine").exists():
+        q = dsio.open_table(path, "quarantine").to_table(
+            columns=["source_file", "byte_offset", "raw_sha256"])
+        old_q = set(zip(*(q.column(c).to_pylist() for c in q.column_names)))
+    ledger = _Ledger(old_subs, old_q, report, buildings, limits, now_ms)
+
+    def write_quarantine(at_least: int) -> None:
+        if len(ledger.pending) >= max(at_least, 1):
+            txn.append(QUARANTINE, pa.Table.from_pylist(ledger.take_quarantine(),
+                                                        schema=QUARANTINE.schema))
 
     sizes = {p: _size(p) for p, _ in found}       # one stat per file (55,000 at city scale)
     units = [dataclasses.replace(u, staging=str(txn.append_dir), run=f"{txn.run}-u{i:06d}")
@@ -578,17 +613,13 @@ def _ingest_into(txn: dsio.Transaction, found: list, skipped: list[str], side: t
                            enumerate(_decode_records(iter_records(p, root, limits), limits,
                                                      now_ms)))
             for d in batches:
-                commit_batch(d)
+                _write_batch(txn, d, ledger.decide(d), report)
+                write_quarantine(64)
             bar.update(sum(sizes[p] for p, _ in unit.files))
-    flush_quarantine()
+    write_quarantine(1)
     for table in (WIFI, IMU, PHONE_STEPS, QUARANTINE):  # every table exists, empty or not
         txn.append(table, table.schema.empty_table())
-    # submissions: old rows (copies merged) + new rows, rewritten whole (a small table)
-    subs = old_subs.to_pylist() if old_subs is not None else []
-    subs.extend(new_rows.values())
-    for r in subs:
-        r["source_files"] = [src for src, _, _ in sources_of[r["submission_id"]]]
-    subs.sort(key=lambda r: (r["start_ms"], r["submission_id"]))
+    subs = ledger.submissions()
     txn.replace(SUBMISSIONS, pa.Table.from_pylist(subs, schema=SUBMISSIONS.full_schema))
     if part_rows is not None:
         txn.replace(PARTICIPANTS, pa.Table.from_pylist(part_rows, schema=PARTICIPANTS.schema))
@@ -597,7 +628,7 @@ def _ingest_into(txn: dsio.Transaction, found: list, skipped: list[str], side: t
         txn.replace(PARTICIPANTS, PARTICIPANTS.schema.empty_table())
     for name, data in files.items():
         txn.put_file(name, data)
-    report.new_submissions = len(new_rows)
+    report.new_submissions = len(ledger.new_rows)
     report.total_submissions = len(subs)
     return report
 

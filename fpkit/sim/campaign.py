@@ -36,7 +36,7 @@ import pyarrow.parquet as pq
 
 from fpkit.buildings import Building
 from fpkit.errors import SimError  # noqa: F401 (re-exported)
-from fpkit.gp import FloorPosterior
+from fpkit.gp import TABLE_6_1, FloorPosterior, Kernel
 from fpkit.io.config import ConfigError, dataclass_from_table
 from fpkit.io.decode import check_message, submission_id
 from fpkit.io.sources import parse_header
@@ -237,9 +237,9 @@ class _Scorer:
     :func:`fpkit.scores.floor_grid`), so a simulated participant reaches the reward threshold
     exactly when ``fpkit score`` would say so for the same locations."""
 
-    def __init__(self, grid_m=2.0, variance=50.0, lengthscale=20.0, noise=10.0):
+    def __init__(self, grid_m: float = 2.0, kernel: Kernel = TABLE_6_1):
         self.grid_m = grid_m
-        self.kw = dict(variance=variance, lengthscale=lengthscale, noise=noise)
+        self.kernel = kernel
         self.floors: dict[tuple, FloorPosterior] = {}
 
     def _posterior(self, b: site.Building, floor: int) -> FloorPosterior:
@@ -248,7 +248,7 @@ class _Scorer:
             outline = Building(b.building_id, b.name, tuple(b.floors), b.frame,
                                np.array([[0.0, 0.0], [b.width_m, 0.0], [b.width_m, b.depth_m],
                                          [0.0, b.depth_m]]))
-            self.floors[key] = FloorPosterior(floor_grid(outline, self.grid_m), **self.kw)
+            self.floors[key] = FloorPosterior(floor_grid(outline, self.grid_m), self.kernel)
         return self.floors[key]
 
     def score(self, b: site.Building, floor: int, xy: np.ndarray, beta: float) -> float:
@@ -488,7 +488,7 @@ def _run_site(rng, cfg: SimConfig, out: Path, *, origin=site.CAMPUS_LATLON, pref
     aps = {b.building_id: radio.make_aps(rng, b, rp) for b in buildings}
     people = _participants(rng, cfg, tz)
     slots = _plan(rng, cfg, people, buildings)
-    scorer = _Scorer(variance=50.0, lengthscale=20.0, noise=10.0)
+    scorer = _Scorer()
     truth = Truth()
     tree = out / "uploads"
     history: dict[str, list[float]] = {}

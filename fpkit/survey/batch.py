@@ -24,6 +24,7 @@ import pandas as pd
 
 from fpkit.errors import FpkitError, SurveyError
 from fpkit.outputs import prepare_output_dir
+from fpkit.survey.request import SurveyRequest
 
 log = logging.getLogger(__name__)
 
@@ -50,21 +51,18 @@ def dataset_floors(dataset: str | os.PathLike, building: str | None = None
 
 @dataclass(frozen=True)
 class _FloorPlan:
-    building: str
-    floor: int
+    request: SurveyRequest      # the floor's own (building, floor set)
     out: str
     folder: str
-    kw: dict
 
 
 def _plan_floor(job: _FloorPlan) -> dict:
     """Plan one floor into its folder (runs on a worker); a row of ``floors.parquet``."""
     from fpkit.survey.run import plan_survey
     row = dict.fromkeys(FLOOR_COLUMNS)
-    row.update(building_id=job.building, floor=job.floor, folder=job.folder)
+    row.update(building_id=job.request.building, floor=job.request.floor, folder=job.folder)
     try:
-        r = plan_survey(building=job.building, floor=job.floor,
-                        out=Path(job.out) / job.folder, **job.kw)
+        r = plan_survey(job.request, Path(job.out) / job.folder)
     except FpkitError as e:
         row.update(folder=None, error=str(e))
         return row
@@ -77,27 +75,27 @@ def _plan_floor(job: _FloorPlan) -> dict:
     return row
 
 
-def plan_floors(*, dataset: str | os.PathLike, out: str | os.PathLike,
-                floors: list[tuple[str, int]] | None = None, building: str | None = None,
-                engine=None, workers: int | None = None, scheduler: str | None = None,
-                overwrite: bool = False, progress: bool | None = False,
-                **plan_kw) -> pd.DataFrame:
-    """Plan every floor of ``floors`` (default :func:`dataset_floors`) and write ``out``.
+def plan_floors(request: SurveyRequest, out: str | os.PathLike, *,
+                floors: list[tuple[str, int]] | None = None, engine=None,
+                workers: int | None = None, scheduler: str | None = None,
+                overwrite: bool = False, progress: bool | None = False) -> pd.DataFrame:
+    """Plan every floor of ``floors`` (default :func:`dataset_floors`) as ``request`` asks and
+    write ``out``.
 
     Parameters
     ----------
-    dataset : path-like
-        A processed dataset (pilots and kernels come from its fingerprints).
+    request : SurveyRequest
+        What every floor is asked (budget, planner, spacing, seed, ...); its ``dataset`` (a
+        processed dataset: pilots and kernels come from its fingerprints) is required, its
+        ``building`` (optional) limits the floors, and each floor gets a copy with its
+        ``building`` and ``floor`` set.
     out : path-like
         Output folder (module docstring); an earlier batch there is replaced with
         ``overwrite``.
     floors : list of (building_id, floor), optional
-        The floors to plan; default every floor with valid fingerprints (of ``building``).
+        The floors to plan; default every floor with valid fingerprints (of the building).
     engine, workers, scheduler
         Where the floors run (:func:`fpkit.engine.open_engine`).
-    **plan_kw
-        Passed to :func:`fpkit.survey.run.plan_survey` for every floor (``budget_m``,
-        ``method``, ``spacing_m``, ``seed``, ...).
 
     Returns
     -------
@@ -110,6 +108,10 @@ def plan_floors(*, dataset: str | os.PathLike, out: str | os.PathLike,
         No floor to plan, or an unusable ``out``.
     """
     from fpkit.engine import open_engine
+    dataset, building = request.dataset, request.building
+    if dataset is None:
+        raise SurveyError("plan_floors plans the floors of a dataset: the request names none")
+    request.check()                          # once, before any floor
     floors = dataset_floors(dataset, building) if floors is None else list(floors)
     if not floors:
         raise SurveyError(f"{dataset}: no floor with valid fingerprints"
@@ -118,9 +120,8 @@ def plan_floors(*, dataset: str | os.PathLike, out: str | os.PathLike,
     # an earlier batch is ours through and through: replaced whole with overwrite
     outp = prepare_output_dir(out, command="plan-survey-floors", overwrite=overwrite,
                               error=SurveyError)
-    kw = {**plan_kw, "dataset": str(dataset), "progress": False, "overwrite": False}
-    jobs = [_FloorPlan(b, f, str(outp), f"{urllib.parse.quote(b, safe='')}_{f}", kw)
-            for b, f in floors]
+    jobs = [_FloorPlan(request.replace(dataset=str(dataset), building=b, floor=f), str(outp),
+                       f"{urllib.parse.quote(b, safe='')}_{f}") for b, f in floors]
     with open_engine(engine, workers=workers, scheduler=scheduler) as eng:
         rows = eng.map(_plan_floor, jobs, desc="plan-survey", unit="floor", progress=progress)
     table = pd.DataFrame(rows, columns=FLOOR_COLUMNS).astype(

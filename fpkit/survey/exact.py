@@ -575,7 +575,8 @@ class _Search:
 def branch_and_bound(problem: SurveyProblem, *, seed: int | None = 0,
                      time_limit_s: float = 600.0, node_limit: int = 50_000_000,
                      incumbent: list[int] | None = None, ga_first: bool = True,
-                     memory: int | None = None, order: str = "best-first") -> Plan:
+                     ga_options: dict | None = None, memory: int | None = None,
+                     order: str = "best-first") -> Plan:
     """The optimal walk (module docstring), or the best found when a limit stops the search
     (``optimal`` False, ``message`` says which limit).
 
@@ -591,6 +592,9 @@ def branch_and_bound(problem: SurveyProblem, *, seed: int | None = 0,
         on every budget); its time counts in ``time_limit_s``. A search stopped by its limit
         then returns GA's walk at least, where the best-first search alone can stop below
         it. Pass False when ``incumbent`` already is GA's walk.
+    ga_options : dict, optional
+        That GA's :class:`~fpkit.survey.planners.GAParams` fields (``population``,
+        ``generations``, ...); default GA's defaults.
     memory : int, optional
         Traversals the bound's programme remembers (default: chosen from the samples per
         edge, :meth:`_Search._segments`).
@@ -605,8 +609,8 @@ def branch_and_bound(problem: SurveyProblem, *, seed: int | None = 0,
     u = problem.utility
     first = None
     if ga_first:
-        from fpkit.survey.planners import ga
-        first = ga(problem, seed=seed).walk
+        from fpkit.survey.planners import GAParams, ga
+        first = ga(problem, GAParams(**(ga_options or {})), seed=seed).walk
     search = _Search(problem, max(0.0, time_limit_s - (time.perf_counter() - t0)), node_limit,
                      memory)
     start = greedy_plus(problem)

@@ -5,7 +5,7 @@ Inputs, in order of precedence: a graph file (``--graph``, JSON nodes/edges in m
 LineStrings) or a grid over a building's perimeter (``--spacing``) from a dataset or a bare site
 file; pilot locations from ``--pilot`` (CSV ``x_m,y_m``) or the dataset's valid fingerprints on
 that floor; kernel hyperparameters from ``--variance/--lengthscale/--noise``, else fitted to
-the pilot fingerprints (:func:`pilot_hyperparameters`), else ``campaign.toml [scoring]`` /
+the pilot fingerprints (:func:`pilot_kernel`), else ``campaign.toml [scoring]`` /
 Table 6.1.
 """
 
@@ -24,6 +24,7 @@ import numpy as np
 from fpkit import plotting
 from fpkit.buildings import Building, buildings_of, load_buildings
 from fpkit.errors import SurveyError  # noqa: F401 (re-exported)
+from fpkit.gp import Kernel
 from fpkit.io.config import CampaignConfig, ScoringParams, dataset_config
 from fpkit.outputs import prepare_output_dir
 from fpkit.survey import plan
@@ -35,7 +36,6 @@ from fpkit.survey.graph import (
     grid_graph,
     read_json,
 )
-from fpkit.survey.methods import survey_method
 from fpkit.survey.planners import (
     WALKER_GENERATIONS,
     GAParams,
@@ -45,17 +45,10 @@ from fpkit.survey.planners import (
     check_walk,
     plan_walkers,
 )
+from fpkit.survey.request import SurveyRequest
 from fpkit.survey.utility import PathUtility, walk_samples
 
 log = logging.getLogger(__name__)
-
-
-@dataclass
-class Hyper:
-    variance: float
-    lengthscale: float
-    noise: float
-    source: str
 
 
 @dataclass
@@ -63,13 +56,14 @@ class SurveyResult:
     plan: Plan
     graph: FloorGraph
     utility: PathUtility
-    hyper: Hyper
+    kernel: Kernel
     out: Path | None
     files: dict = field(default_factory=dict)
     variance_before: float = float("nan")
     variance_after: float = float("nan")
     sweep: list = field(default_factory=list)     # (budget m, Plan) per budget, ascending
     seed: int | None = None
+    kernel_source: str = "given"
 
     def curve(self):
         """The utility-versus-budget table of a budget sweep: ``budget_m``, ``length_m``,
@@ -91,9 +85,9 @@ class SurveyResult:
     def text(self) -> str:
         p = self.plan
         lines = [f"{p.method}: {len(p.walks)} walk(s) on {self.graph.n} vertices / "
-                 f"{len(self.graph.edges)} edges; kernel sf2 {self.hyper.variance:.3g} dBm^2, "
-                 f"l {self.hyper.lengthscale:.3g} m, sn2 {self.hyper.noise:.3g} dBm^2 "
-                 f"({self.hyper.source}); {len(self.utility.pilot_xy)} pilot locations"]
+                 f"{len(self.graph.edges)} edges; kernel sf2 {self.kernel.variance:.3g} dBm^2, "
+                 f"l {self.kernel.lengthscale:.3g} m, sn2 {self.kernel.noise:.3g} dBm^2 "
+                 f"({self.kernel_source}); {len(self.utility.pilot_xy)} pilot locations"]
         for i, (w, L, gn) in enumerate(zip(p.walks, p.lengths_m, p.walk_gains or
                                            [p.gain_nats])):
             ids = [self.graph.ids[v] for v in w]
@@ -150,12 +144,11 @@ def read_pilot_csv(path: str | os.PathLike) -> np.ndarray:
     return xy
 
 
-def pilot_hyperparameters(x_xy: np.ndarray, rss: np.ndarray, min_heard: int = 5
-                          ) -> Hyper | None:
-    """Kernel hyperparameters from pilot fingerprints: one maximum-likelihood GP per access
-    point heard in ``min_heard`` or more of them (:func:`fpkit.gp.fit_per_output`, fill -100
-    dBm), pooled by the median of each AP's length scale, signal variance and noise variance.
-    None when no AP qualifies."""
+def pilot_kernel(x_xy: np.ndarray, rss: np.ndarray, min_heard: int = 5) -> Kernel | None:
+    """The exponential kernel fitted to pilot fingerprints: one maximum-likelihood GP per
+    access point heard in ``min_heard`` or more of them (:func:`fpkit.gp.fit_per_output`, fill
+    -100 dBm), pooled by the median of each AP's length scale, signal variance and noise
+    variance. None when no AP qualifies."""
     from fpkit import gp
     heard = (rss > -100).sum(axis=0) >= min_heard
     if len(x_xy) < min_heard or not heard.any():
@@ -166,8 +159,7 @@ def pilot_hyperparameters(x_xy: np.ndarray, rss: np.ndarray, min_heard: int = 5
     for j in range(len(ell)):
         sf2[j] = gp.profile_loglik(x_xy, y[:, [j]], lengthscale=float(ell[j]),
                                    noise_ratio=float(ratio[j]))[1][0]
-    return Hyper(float(np.median(sf2)), float(np.median(ell)), float(np.median(sf2 * ratio)),
-                 f"fitted to {len(x_xy)} pilot fingerprints, median of {int(heard.sum())} APs")
+    return Kernel(float(np.median(sf2)), float(np.median(ell)), float(np.median(sf2 * ratio)))
 
 
 def dataset_pilots(dataset: Path, bid: str, floor: int) -> tuple[np.ndarray, np.ndarray | None]:
@@ -257,7 +249,7 @@ def write_plan(res: SurveyResult, out: str | os.PathLike, *, overwrite: bool = F
     ``plan.png``, ``graph.json``; with a budget sweep ``curve.parquet`` and ``curve.png``);
     an earlier plan there is replaced with ``overwrite``, any other non-empty folder refused.
     Sets and returns ``res.files``."""
-    result, graph, u, hyper = res.plan, res.graph, res.utility, res.hyper
+    result, graph, u, kernel = res.plan, res.graph, res.utility, res.kernel
     outp = Path(out)
     _prepare_out(outp, overwrite)
     res.out = outp
@@ -272,8 +264,8 @@ def write_plan(res: SurveyResult, out: str | os.PathLike, *, overwrite: bool = F
            "gain_nats": round(result.gain_nats, 6),
            "mean_variance_before": round(res.variance_before, 6),
            "mean_variance_after": round(res.variance_after, 6),
-           "kernel": {"variance": hyper.variance, "lengthscale_m": hyper.lengthscale,
-                      "noise": hyper.noise, "source": hyper.source},
+           "kernel": {"variance": kernel.variance, "lengthscale_m": kernel.lengthscale,
+                      "noise": kernel.noise, "source": res.kernel_source},
            "sample_spacing_m": u.spacing_m, "pilots": len(u.pilot_xy), "seed": res.seed,
            "message": result.message}
     if len(result.walks) > 1:
@@ -384,28 +376,31 @@ def _floor_graph(dataset, site, building, floor, graph_file, spacing_m: float,
 
 
 def _pilots_and_kernel(dataset, b: Building | None, floor, pilot_file, cfg: CampaignConfig,
-                       variance, lengthscale, noise) -> tuple[np.ndarray, Hyper]:
-    """The pilot locations (a CSV, else the dataset's fingerprints on the floor) and the
-    kernel: given values, else fitted to the pilots' RSS, else campaign.toml's [scoring]."""
+                       variance, lengthscale, noise) -> tuple[np.ndarray, Kernel, str]:
+    """The pilot locations (a CSV, else the dataset's fingerprints on the floor), the kernel
+    and where it came from: given values, else fitted to the pilots' RSS, else
+    campaign.toml's [scoring]; each value given replaces the fitted or configured one."""
     pilot_xy, pilot_rss = np.zeros((0, 2)), None
     if pilot_file is not None:
         pilot_xy = read_pilot_csv(pilot_file)
     elif dataset is not None and b is not None:
         pilot_xy, pilot_rss = dataset_pilots(Path(dataset), b.building_id, int(floor))
-    hyper = None
-    if variance is not None and lengthscale is not None and noise is not None:
-        hyper = Hyper(variance, lengthscale, noise, "given")
-    elif pilot_rss is not None:
-        hyper = pilot_hyperparameters(pilot_xy, pilot_rss)
-    if hyper is None:
-        sp: ScoringParams = cfg.scoring
-        hyper = Hyper(variance or sp.variance, lengthscale or sp.lengthscale_m,
-                      noise or sp.noise, "campaign.toml [scoring]" if dataset else
-                      "Table 6.1 defaults")
+    given = {k: v for k, v in (("variance", variance), ("lengthscale", lengthscale),
+                               ("noise", noise)) if v is not None}
+    try:
+        if len(given) == 3:
+            return pilot_xy, Kernel(**given), "given"
+        kernel = Kernel(1.0, 1.0).replace(**given)     # the given values' own checks first
+    except ValueError as e:
+        raise SurveyError(f"--variance, --lengthscale, --noise: {e}") from None
+    kernel = pilot_kernel(pilot_xy, pilot_rss) if pilot_rss is not None else None
+    if kernel is not None:
+        source = f"fitted to {len(pilot_xy)} pilot fingerprints, median over their APs"
     else:
-        hyper = Hyper(variance or hyper.variance, lengthscale or hyper.lengthscale,
-                      noise or hyper.noise, hyper.source)
-    return pilot_xy, hyper
+        sp: ScoringParams = cfg.scoring
+        kernel = sp.kernel
+        source = "campaign.toml [scoring]" if dataset else "Table 6.1 defaults"
+    return pilot_xy, kernel.replace(**given), source
 
 
 def _budget_entry(graph: FloorGraph, u: PathUtility, budget: float, p: Plan) -> dict:
@@ -416,57 +411,36 @@ def _budget_entry(graph: FloorGraph, u: PathUtility, budget: float, p: Plan) -> 
             "optimal": bool(p.optimal), "seconds": round(p.seconds, 4), "message": p.message}
 
 
-def plan_survey(*, budget_m: float | str | list[float] | None,
-                out: str | os.PathLike | None,
-                dataset: str | os.PathLike | None = None, site: str | os.PathLike | None = None,
-                building: str | None = None, floor: int | None = None,
-                graph_file: str | os.PathLike | None = None,
-                pilot_file: str | os.PathLike | None = None,
-                variance: float | None = None, lengthscale: float | None = None,
-                noise: float | None = None, start: str | None = None, end: str | None = None,
-                method: str = "ga", walkers: int = 1, budgets: list[float] | None = None,
-                depots: list[str] | None = None, spacing_m: float = 2.5,
-                sample_m: float = 0.5, seed: int = 0, population: int = 100,
-                generations: int | None = None, time_limit_s: float = 600.0,
-                score_file: str | os.PathLike | None = None,
-                config: CampaignConfig | None = None, overwrite: bool = False,
-                progress: bool | None = False) -> SurveyResult:
-    """Plan survey walks (or score a given one) and write the outputs (module docstring).
+def plan_survey(request: SurveyRequest, out: str | os.PathLike | None = None, *,
+                overwrite: bool = False, progress: bool | None = False) -> SurveyResult:
+    """Plan survey walks (or score a given one) as ``request`` asks and write the outputs into
+    ``out`` (module docstring; none without it).
 
-    ``budget_m`` is one budget (m), a list of budgets or a string (``"120"``,
-    ``"100,150,200"``, ``"20:200:20"``); several budgets plan the utility-versus-budget curve
+    Several budgets plan the utility-versus-budget curve
     (:func:`fpkit.survey.sweep.plan_budgets`) and also write ``curve.parquet`` and
     ``curve.png``; ``SurveyResult.sweep`` holds every budget's plan and ``plan`` the largest.
+
+    Raises
+    ------
+    SurveyError
+        The request's own checks (:meth:`SurveyRequest.check`, before any floor is read), a
+        floor, graph, pilot file or walk that cannot be used, or an unusable ``out``.
     """
     t_start = time.perf_counter()
-    budget_list = None
-    if budget_m is not None:
-        from fpkit.survey.sweep import parse_budgets
-        try:
-            budget_list = (parse_budgets(budget_m) if isinstance(budget_m, str) else
-                           parse_budgets(",".join(map(str, budget_m)))
-                           if isinstance(budget_m, (list, tuple)) else [float(budget_m)])
-        except PlanError as err:
-            raise SurveyError(str(err)) from None
-        budget_m = budget_list[-1]
-    # the request's own checks first, before any floor, graph or pilot is loaded
-    several = walkers > 1 or bool(depots)
-    try:    # the planner --method means for this many walkers
-        planner = survey_method(method, max(walkers, 2) if several else 1)
-    except ValueError as err:
-        raise SurveyError(str(err)) from None
-    if score_file is None and budget_m is None and not (several and budgets):
-        raise SurveyError("give --budget METRES (or --budgets B1,B2,... for several walkers)")
-    sweeping = budget_list is not None and len(budget_list) > 1 and score_file is None
-    if sweeping and several:
-        raise SurveyError("several budgets (--budget B1,B2,... or START:STOP:STEP) plan one "
-                          "walker; for several walkers give each one's with --budgets")
-    cfg, b, graph = _floor_graph(dataset, site, building, floor, graph_file, spacing_m, config)
-    pilot_xy, hyper = _pilots_and_kernel(dataset, b, floor, pilot_file, cfg, variance,
-                                         lengthscale, noise)
+    r = request
+    budget_list, planner, sweeping = r.check()
+    budget_m = budget_list[-1] if budget_list else None
+    several = r.several
+    dataset, building, floor, start, end = r.dataset, r.building, r.floor, r.start, r.end
+    walkers, budgets, depots, seed = r.walkers, r.budgets, r.depots, r.seed
+    population, generations, time_limit_s = r.population, r.generations, r.time_limit_s
+    score_file = r.score_file
+    cfg, b, graph = _floor_graph(dataset, r.site, building, floor, r.graph_file, r.spacing_m,
+                                 r.config)
+    pilot_xy, kernel, kernel_source = _pilots_and_kernel(
+        dataset, b, floor, r.pilot_file, cfg, r.variance, r.lengthscale, r.noise)
     try:
-        u = PathUtility(graph, variance=hyper.variance, lengthscale=hyper.lengthscale,
-                        noise=hyper.noise, pilot_xy=pilot_xy, spacing_m=sample_m)
+        u = PathUtility(graph, kernel, pilot_xy=pilot_xy, spacing_m=r.sample_m)
     except ValueError as e:
         raise SurveyError(str(e)) from None
 
@@ -495,8 +469,9 @@ def plan_survey(*, budget_m: float | str | list[float] | None,
     else:
         method = planner
         generations = generations or GAParams().generations
-        opts = {"ga": dict(population=population, generations=generations),
-                "exact": dict(time_limit_s=time_limit_s)}.get(method, {})
+        ga_opts = dict(population=population, generations=generations)
+        opts = {"ga": ga_opts, "exact": dict(time_limit_s=time_limit_s, ga_options=ga_opts)
+                }.get(method, {})
         if method == "exact" and progress is not False:
             log.warning("exact planning: searching for up to %g s (--time-limit) per budget",
                         time_limit_s)
@@ -509,17 +484,13 @@ def plan_survey(*, budget_m: float | str | list[float] | None,
             result = sweep[-1]
         else:
             problem = SurveyProblem(graph, s, e, budget_m, u)
-            if method == "exact":     # GA's walk as the first incumbent: more pruning early
-                first = plan(problem, "ga", seed=seed, population=population,
-                             generations=generations)
-                opts["incumbent"], opts["ga_first"] = first.walk, False
             result = plan(problem, method, seed=seed, progress=progress, **opts)
             check_walk(problem, result.walk)
     targets = u.target_xy
     vb = float(u.variance_after([], targets).mean())
     va = float(u.variance_after(result.walks, targets).mean())
-    res = SurveyResult(result, graph, u, hyper, Path(out) if out else None,
-                       variance_before=vb, variance_after=va)
+    res = SurveyResult(result, graph, u, kernel, Path(out) if out else None,
+                       variance_before=vb, variance_after=va, kernel_source=kernel_source)
     if sweeping:
         res.sweep = list(zip(budget_list, sweep))
     res.seed = seed
@@ -529,5 +500,5 @@ def plan_survey(*, budget_m: float | str | list[float] | None,
     return res
 
 
-__all__ = ["plan_survey", "write_plan", "SurveyError", "SurveyResult", "pilot_hyperparameters",
-           "read_pilot_csv", "read_walk", "PlanError", "GraphError"]
+__all__ = ["plan_survey", "write_plan", "SurveyError", "SurveyRequest", "SurveyResult",
+           "pilot_kernel", "read_pilot_csv", "read_walk", "PlanError", "GraphError"]

@@ -76,12 +76,11 @@ class PathUtility:
     Parameters
     ----------
     graph : FloorGraph
-    variance, lengthscale, noise : float
-        Kernel sf2 (dBm^2), l (m) and observation noise sn2 (dBm^2).
-    kernel : str
-        One of :data:`fpkit.gp.KERNELS`.
+    kernel : fpkit.gp.Kernel
+        The field's prior and the observation noise sn2 (> 0: a noise-free sample would make
+        the walk's covariance singular).
     pilot_xy : array (p, 2), optional
-        Pilot locations ``D``, m (noise ``noise``).
+        Pilot locations ``D``, m (noise sn2).
     target_xy : array (t, 2), optional
         Targets ``V``; default the graph's vertices.
     spacing_m : float
@@ -100,26 +99,27 @@ class PathUtility:
         Whether every edge is a whole number of ``spacing_m`` (the fast path).
     """
 
-    def __init__(self, graph: FloorGraph, *, variance: float, lengthscale: float,
-                 noise: float, kernel: str = "exponential", pilot_xy=None, target_xy=None,
-                 spacing_m: float = 0.5, cache_size: int = 200_000,
+    def __init__(self, graph: FloorGraph, kernel: gp.Kernel, *, pilot_xy=None,
+                 target_xy=None, spacing_m: float = 0.5, cache_size: int = 200_000,
                  max_universe: int = 4000):
         if spacing_m <= 0:
             raise ValueError(f"spacing_m must be positive, not {spacing_m}")
-        if not (variance > 0 and lengthscale > 0 and noise > 0):
-            raise ValueError("variance, lengthscale and noise must be positive")
+        if not isinstance(kernel, gp.Kernel):
+            raise TypeError(f"kernel must be a fpkit.gp.Kernel, not {type(kernel).__name__}")
+        if not kernel.noise > 0:
+            raise ValueError("the kernel's observation noise must be positive for survey "
+                             "planning")
         self.graph = graph
-        self.kw = dict(variance=float(variance), lengthscale=float(lengthscale), kernel=kernel)
-        gp.kernel_matrix(np.zeros((1, 2)), np.zeros((1, 2)), **self.kw)   # checks the kernel
-        self.noise = float(noise)
+        self.kernel = kernel
+        self.noise = kernel.noise
         self.spacing_m = float(spacing_m)
         self.pilot_xy = np.zeros((0, 2)) if pilot_xy is None else \
             np.asarray(pilot_xy, float).reshape(-1, 2)
         self.target_xy = graph.xy.copy() if target_xy is None else \
             np.asarray(target_xy, float).reshape(-1, 2)
-        self._cond = gp.Conditioner(self.target_xy, self.pilot_xy, noise=self.noise, **self.kw)
-        self.base_nats = gp.mutual_information(self.target_xy, self.pilot_xy, **self.kw,
-                                               noise=self.noise) if len(self.pilot_xy) else 0.0
+        self._cond = gp.Conditioner(self.target_xy, self.pilot_xy, kernel)
+        self.base_nats = kernel.mutual_information(self.target_xy, self.pilot_xy) \
+            if len(self.pilot_xy) else 0.0
         q = graph.length_m / self.spacing_m
         n_universe = graph.n + int(np.maximum(np.rint(q) - 1, 0).sum())
         self.lattice = bool(np.all(np.abs(q - np.rint(q)) < 1e-6) and np.all(np.rint(q) >= 1)
@@ -316,14 +316,12 @@ class PathUtility:
         """``f_D(P)`` from scratch with :func:`fpkit.gp.mutual_information` (the reference: one
         dense computation over all samples and pilots, no precomputation or reuse)."""
         s = walk_samples(self.graph, walk, self.spacing_m)
-        return gp.mutual_information(self.target_xy, np.vstack([s, self.pilot_xy]),
-                                     noise=self.noise, **self.kw)
+        return self.kernel.mutual_information(self.target_xy, np.vstack([s, self.pilot_xy]))
 
     def variance_after(self, walks, xy: np.ndarray) -> np.ndarray:
         """Posterior variance of the field at points ``xy`` given the pilots and the samples of
         ``walks`` (the heatmap after surveying them)."""
         s = [walk_samples(self.graph, w, self.spacing_m) for w in walks]
         obs = np.vstack(s + [self.pilot_xy]) if s else self.pilot_xy
-        cov = gp.posterior_covariance(xy, obs, noise=self.noise, **self.kw) if len(obs) else \
-            gp.kernel_matrix(xy, xy, **self.kw)
+        cov = self.kernel.posterior_covariance(xy, obs)
         return np.diag(cov).copy()

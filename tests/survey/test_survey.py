@@ -27,7 +27,7 @@ from fpkit.survey.planners import (
 )
 from fpkit.survey.utility import PathUtility, walk_samples
 
-KW = dict(variance=50.0, lengthscale=8.0, noise=10.0)
+K = gp.Kernel(50.0, 8.0, 10.0)
 
 
 def grid(nx: int, ny: int, step: float = 2.5) -> FloorGraph:
@@ -130,28 +130,29 @@ def test_utility_equals_the_dense_formula(step):
     g = grid(4, 3, step)
     rng = np.random.default_rng(3)
     pilot = rng.uniform(0, 3 * step, (6, 2))
-    u = PathUtility(g, pilot_xy=pilot, **KW)
+    u = PathUtility(g, K, pilot_xy=pilot)
     assert u.lattice == (step == 2.5)
     walks = [[0, 1, 2, 6, 5, 1, 0], [0, 4, 8, 9, 10, 11], [5], [0, 1, 0, 1, 0]]
     vals = u.gains(walks)
     for w, val in zip(walks, vals):
         s = walk_samples(g, w, 0.5)
-        dense = gp.mutual_information(g.xy, np.vstack([s, pilot]), **KW)
+        dense = K.mutual_information(g.xy, np.vstack([s, pilot]))
         assert u.base_nats + val == pytest.approx(dense, rel=1e-7)
         assert u(w) == pytest.approx(u.dense(w), rel=1e-7)
-    assert u.base_nats == pytest.approx(gp.mutual_information(g.xy, pilot, **KW), rel=1e-9)
+    assert u.base_nats == pytest.approx(K.mutual_information(g.xy, pilot), rel=1e-9)
     # on a lattice a tour and its reverse sample the same places
     if u.lattice:
         assert u.gain([0, 1, 2, 6, 5, 1, 0]) == pytest.approx(u.gain([0, 1, 5, 6, 2, 1, 0]))
     # several walks together (5.2.1)
     s = np.vstack([walk_samples(g, w, 0.5) for w in walks[:2]] + [pilot])
     assert u.base_nats + u.joint_gain(walks[:2]) == pytest.approx(
-        gp.mutual_information(g.xy, s, **KW), rel=1e-7)
+        K.mutual_information(g.xy, s), rel=1e-7)
     # custom targets
     t = rng.uniform(0, 5, (9, 2))
-    ut = PathUtility(g, pilot_xy=pilot, target_xy=t, **KW)
+    ut = PathUtility(g, K, pilot_xy=pilot, target_xy=t)
     assert ut(walks[1]) == pytest.approx(gp.mutual_information(
-        t, np.vstack([walk_samples(g, walks[1], 0.5), pilot]), **KW), rel=1e-7)
+        t, np.vstack([walk_samples(g, walks[1], 0.5), pilot]), **K.params, noise=K.noise),
+        rel=1e-7)
 
 
 # ---- planners ----------------------------------------------------------------------------
@@ -191,7 +192,7 @@ def test_greedy_orders_exactly_and_says_when_it_cannot():
     is as long as Held-Karp's order); with no time for exact orders it falls back and says."""
     from fpkit.survey.planners import greedy
     g = grid(4, 4)
-    u = PathUtility(g, pilot_xy=np.array([[1.0, 4.0], [6.5, 6.5]]), **KW)
+    u = PathUtility(g, K, pilot_xy=np.array([[1.0, 4.0], [6.5, 6.5]]))
     pr = SurveyProblem(g, 0, 0, 30.0, u)
     p = greedy(pr)
     assert p.message == "every order exact"
@@ -220,7 +221,7 @@ def test_the_thesis_ga_is_table_3_2_without_fpkits_additions(monkeypatch):
     assert mutate(line, [0, 1, 2, 3], rng) is not None
     # no immigrants: Alg. 2 makes the first population only
     g = grid(3, 3)
-    u = PathUtility(g, pilot_xy=np.array([[1.0, 4.0]]), **KW)
+    u = PathUtility(g, K, pilot_xy=np.array([[1.0, 4.0]]))
     made = []
     real_init = planners.init_chromosome
     monkeypatch.setattr(planners, "init_chromosome",
@@ -232,7 +233,7 @@ def test_the_thesis_ga_is_table_3_2_without_fpkits_additions(monkeypatch):
     real_ga = planners.ga
     monkeypatch.setattr(planners, "ga", lambda pr, params, **k: seen.append(params) or
                         real_ga(pr, params, **k))
-    plan_walkers(g, PathUtility(g, pilot_xy=np.array([[1.0, 4.0]]), **KW), [0, 8], [10, 10],
+    plan_walkers(g, PathUtility(g, K, pilot_xy=np.array([[1.0, 4.0]])), [0, 8], [10, 10],
                  [0, 8], method="seq-ga")
     assert seen and all(p == GAParams.thesis() for p in seen)
 
@@ -241,7 +242,7 @@ def test_the_thesis_ga_is_table_3_2_without_fpkits_additions(monkeypatch):
 @pytest.mark.parametrize("start,end,budget", [(0, 0, 12.5), (0, 8, 12.5), (4, 4, 15.0)])
 def test_exact_equals_brute_force(start, end, budget):
     g = grid(3, 3)
-    u = PathUtility(g, pilot_xy=np.array([[1.0, 4.0], [4.5, 0.5]]), **KW)
+    u = PathUtility(g, K, pilot_xy=np.array([[1.0, 4.0], [4.5, 0.5]]))
     pr = SurveyProblem(g, start, end, budget, u)
     walks = all_walks(g, start, {end}, budget)
     vals = u.gains(walks)
@@ -258,7 +259,7 @@ def test_exact_equals_brute_force(start, end, budget):
 @pytest.mark.slow
 def test_exact_utility_never_decreases_with_budget():
     g = grid(4, 3)
-    u = PathUtility(g, **KW)
+    u = PathUtility(g, K)
     vals = [plan(SurveyProblem(g, 0, 0, b, u), "exact").gain_nats for b in (5, 10, 15, 20)]
     assert all(b >= a - 1e-12 for a, b in zip(vals, vals[1:]))
 
@@ -266,7 +267,7 @@ def test_exact_utility_never_decreases_with_budget():
 @pytest.mark.slow
 def test_every_planner_keeps_the_constraints_and_seeds_repeat():
     g = grid(5, 4)
-    u = PathUtility(g, pilot_xy=np.array([[2.0, 2.0]]), **KW)
+    u = PathUtility(g, K, pilot_xy=np.array([[2.0, 2.0]]))
     pr = SurveyProblem(g, 0, 19, 30.0, u)
     for method, kw in (("greedy", {}), ("greedy-plus", {}), ("rg", {}),
                        ("ga", dict(population=30, generations=10)),
@@ -303,7 +304,7 @@ def test_exact_planner_finds_the_best_of_every_walk():
     """On a graph small enough to enumerate every walk within the budget, the exact planner's
     walk has the largest gain of all of them (not only of the heuristics' walks)."""
     g = grid(3, 3)
-    u = PathUtility(g, pilot_xy=np.array([[5.0, 0.0]]), **KW)
+    u = PathUtility(g, K, pilot_xy=np.array([[5.0, 0.0]]))
     pr = SurveyProblem(g, 0, 0, 15.0, u)
     walks = _all_walks(g, 0, 0, 15.0)
     assert len(walks) > 50
@@ -328,7 +329,7 @@ def test_ga_operators():
 
 def test_problem_errors():
     g = FloorGraph([0, 1, 2], np.array([[0, 0], [1, 0], [5, 5]]), [(0, 1)], [1.0])
-    u = PathUtility(g, **KW)
+    u = PathUtility(g, K)
     with pytest.raises(PlanError, match="not reachable"):
         SurveyProblem(g, 0, 2, 100.0, u)
     with pytest.raises(PlanError, match="below the shortest walk"):
@@ -340,7 +341,7 @@ def test_problem_errors():
 @pytest.mark.slow
 def test_several_walkers_from_depots():
     g = grid(6, 3)
-    u = PathUtility(g, **KW)
+    u = PathUtility(g, K)
     depots = [0, 17]
     budgets = [25.0, 10.0]
     params = GAParams(population=30, generations=10)
@@ -356,7 +357,7 @@ def test_several_walkers_from_depots():
         assert sum(p.walk_gains) == pytest.approx(p.gain_nats)
         # the gain of both walks, from the dense GP formula instead of the planner's utility
         samples = np.vstack([walk_samples(g, w, u.spacing_m) for w in p.walks])
-        dense = gp.mutual_information(u.target_xy, samples, **KW, given_xy=u.pilot_xy
+        dense = K.mutual_information(u.target_xy, samples, given_xy=u.pilot_xy
                                       if len(u.pilot_xy) else None)
         assert p.gain_nats == pytest.approx(dense, rel=1e-6)
     again = plan_walkers(g, u, [0, 17], budgets, depots, method="joint-ga", params=params,
@@ -515,7 +516,7 @@ def test_greedy_is_algorithm_1_with_its_budget_plateau():
     with exact orders, from 30 to 37.5 m, then a step at 40); greedy-plus, which skips such
     vertices, keeps improving."""
     g, pilots = _area_one()
-    u = PathUtility(g, pilot_xy=pilots, variance=50.0, lengthscale=20.0, noise=10.0)
+    u = PathUtility(g, gp.TABLE_6_1, pilot_xy=pilots)
     lit = [plan(SurveyProblem(g, 0, 0, b, u), "greedy") for b in (30, 35, 40)]
     plus = [plan(SurveyProblem(g, 0, 0, b, u), "greedy-plus") for b in (30, 35, 40)]
     assert lit[0].gain_nats == pytest.approx(lit[1].gain_nats)
@@ -541,7 +542,7 @@ def test_exact_bound_is_never_below_the_optimum(start, end, budget):
     the brute-force optimum (and its walk no better than it); once the search finishes, the
     bound equals the gain."""
     g = grid(3, 3)
-    u = PathUtility(g, pilot_xy=np.array([[1.0, 4.0], [4.5, 0.5]]), **KW)
+    u = PathUtility(g, K, pilot_xy=np.array([[1.0, 4.0], [4.5, 0.5]]))
     pr = SurveyProblem(g, start, end, budget, u)
     best = float(max(u.gains(all_walks(g, start, {end}, budget))))
     stopped = 0
@@ -564,11 +565,12 @@ def test_exact_bound_is_never_below_the_optimum(start, end, budget):
 def test_budget_sweep_equals_separate_runs_and_never_decreases():
     from fpkit.survey.sweep import plan_budgets
     g = grid(4, 3)
-    u = PathUtility(g, pilot_xy=np.array([[3.0, 2.0]]), **KW)
+    u = PathUtility(g, K, pilot_xy=np.array([[3.0, 2.0]]))
     budgets = [5.0, 10.0, 15.0, 20.0, 25.0]
     sweep = plan_budgets(g, u, 0, 0, budgets, "exact")
-    alone = [plan(SurveyProblem(g, 0, 0, B, PathUtility(g, pilot_xy=np.array([[3.0, 2.0]]),
-                                                         **KW)), "exact") for B in budgets]
+    alone = [plan(SurveyProblem(g, 0, 0, B, PathUtility(g, K,
+                                                         pilot_xy=np.array([[3.0, 2.0]]))),
+                "exact") for B in budgets]
     assert all(p.optimal for p in sweep)
     for a, b in zip(sweep, alone):
         assert a.gain_nats == pytest.approx(b.gain_nats, rel=1e-9)
@@ -626,7 +628,7 @@ def test_cli_plan_survey_budget_sweep(tmp_path, capsys):
 @pytest.mark.slow
 def test_recursive_greedy_keeps_the_constraints_and_is_no_better_than_exact():
     g = grid(4, 3)
-    u = PathUtility(g, pilot_xy=np.array([[3.0, 2.0]]), **KW)
+    u = PathUtility(g, K, pilot_xy=np.array([[3.0, 2.0]]))
     for end, budget in ((0, 15.0), (11, 17.5)):
         pr = SurveyProblem(g, 0, end, budget, u)
         ex = plan(pr, "exact")
@@ -648,7 +650,7 @@ def test_recursive_greedy_keeps_the_constraints_and_is_no_better_than_exact():
 def test_local_search_only_improves_and_keeps_the_walk_feasible():
     from fpkit.survey.improve import improve_walk, iterated_local_search
     g = grid(5, 4)
-    u = PathUtility(g, pilot_xy=np.array([[2.0, 2.0], [8.0, 6.0]]), **KW)
+    u = PathUtility(g, K, pilot_xy=np.array([[2.0, 2.0], [8.0, 6.0]]))
     pr = SurveyProblem(g, 0, 19, 30.0, u)
     start = g.shortest(0, 19)
     w, val = improve_walk(pr, start)
@@ -676,7 +678,7 @@ def test_local_search_only_improves_and_keeps_the_walk_feasible():
 def test_best_addition_is_the_largest_marginal_gain_of_every_addition():
     from fpkit.survey.improve import _additions, _best_addition
     g = grid(5, 4)
-    u = PathUtility(g, pilot_xy=np.array([[2.0, 2.0], [8.0, 6.0]]), **KW)
+    u = PathUtility(g, K, pilot_xy=np.array([[2.0, 2.0], [8.0, 6.0]]))
     pr = SurveyProblem(g, 0, 19, 40.0, u)
     walk = g.shortest(0, 19)
     room = 40.0 - g.walk_length(walk)
@@ -704,7 +706,7 @@ def test_best_addition_is_the_largest_marginal_gain_of_every_addition():
 def test_gain_changes_equal_rescoring_walks_that_drop_and_add_samples():
     from fpkit.survey.improve import _reroutes, _shortenings
     g = grid(5, 4)
-    u = PathUtility(g, pilot_xy=np.array([[2.0, 2.0], [8.0, 6.0]]), **KW)
+    u = PathUtility(g, K, pilot_xy=np.array([[2.0, 2.0], [8.0, 6.0]]))
     pr = SurveyProblem(g, 0, 0, 60.0, u)
     # a walk with a U-turn, a detour and a revisited stretch, so every kind of change occurs
     walk = [0, 1] + g.shortest(0, 13) + g.shortest(13, 2)[1:] + g.shortest(2, 0)[1:]
@@ -753,7 +755,7 @@ def test_exact_on_a_corridor_with_short_edges_equals_brute_force():
     xy = np.array([[float(x), 0.0] for x in range(6)] + [[2.0, -1.0], [2.0, -2.0]])
     edges = [(i, i + 1) for i in range(5)] + [(2, 6), (6, 7)]
     g = FloorGraph(list(range(len(xy))), xy, edges, [1.0] * len(edges))
-    u = PathUtility(g, pilot_xy=np.array([[4.0, 0.5]]), **KW)
+    u = PathUtility(g, K, pilot_xy=np.array([[4.0, 0.5]]))
     from fpkit.survey.exact import _Search
     for end, budget in ((0, 8.0), (7, 7.0)):
         pr = SurveyProblem(g, 0, end, budget, u)
@@ -799,7 +801,7 @@ def test_exact_bound_at_every_node_is_above_every_continuation(start, end, budge
     best gain of any walk that continues that node's walk (brute force), and keeping the
     residual blocks makes it tighter than the white-noise surrogate alone."""
     g = grid(3, 3)
-    u = PathUtility(g, pilot_xy=np.array([[1.0, 4.0], [4.5, 0.5]]), **KW)
+    u = PathUtility(g, K, pilot_xy=np.array([[1.0, 4.0], [4.5, 0.5]]))
     pr = SurveyProblem(g, start, end, budget, u)
     walks = all_walks(g, start, {end}, budget)
     gains = u.gains(walks)
@@ -822,7 +824,7 @@ def test_residual_blocks_keep_the_rest_positive_semidefinite():
     and the optimised ones keep more."""
     from fpkit.survey.exact import residual_blocks
     g = grid(4, 3)
-    u = PathUtility(g, pilot_xy=np.array([[3.0, 2.0]]), **KW)
+    u = PathUtility(g, K, pilot_xy=np.array([[3.0, 2.0]]))
     interior = np.stack(u.edge_interior)
     Q = u.C_VD
     kept = []
@@ -844,7 +846,7 @@ def test_exact_starts_from_ga_on_every_budget_and_refuses_bad_options(monkeypatc
     brute-force optimum; ``ga_first=False`` skips it; an unknown order is refused by name."""
     import fpkit.survey.planners as planners
     g = grid(3, 3)
-    u = PathUtility(g, pilot_xy=np.array([[1.0, 4.0], [4.5, 0.5]]), **KW)
+    u = PathUtility(g, K, pilot_xy=np.array([[1.0, 4.0], [4.5, 0.5]]))
     pr = SurveyProblem(g, 0, 0, 15.0, u)
     best = float(max(u.gains(all_walks(g, 0, {0}, 15.0))))
     calls = []
@@ -871,7 +873,7 @@ def test_every_registered_planner_runs_through_one_signature(monkeypatch):
     from fpkit.survey import methods
     from fpkit.survey.problem import Plan
     g = grid(3, 3)
-    u = PathUtility(g, pilot_xy=np.array([[1.0, 4.0]]), **KW)
+    u = PathUtility(g, K, pilot_xy=np.array([[1.0, 4.0]]))
     pr = SurveyProblem(g, 0, 0, 12.5, u)
     for name in methods.METHODS:
         p = plan(pr, name, seed=1, progress=False)
@@ -891,3 +893,22 @@ def test_every_registered_planner_runs_through_one_signature(monkeypatch):
     assert plan(pr, "straight").walk == [0]
     with pytest.raises(PlanError, match="unknown method 'annealing'"):
         plan(pr, "annealing")
+
+
+def test_survey_request_checks_itself_before_any_floor(tmp_path):
+    """The request's own mistakes are named before a floor, graph or pilot file is read (the
+    dataset here does not exist)."""
+    from fpkit.errors import SurveyError
+    from fpkit.survey.request import SurveyRequest
+    from fpkit.survey.run import plan_survey
+    missing = tmp_path / "no-such-dataset"
+    cases = [(SurveyRequest(dataset=missing), "give --budget"),
+             (SurveyRequest(dataset=missing, budget_m="abc"), "budget"),
+             (SurveyRequest(dataset=missing, budget_m=50, method="annealing"), "annealing"),
+             (SurveyRequest(dataset=missing, budget_m="20:60:20", walkers=2), "one walker")]
+    for req, words in cases:
+        with pytest.raises(SurveyError, match=words):
+            plan_survey(req)
+    req = SurveyRequest(budget_m="20:60:20", method="exact")
+    assert req.check() == ([20.0, 40.0, 60.0], "exact", True)
+    assert req.replace(building="B", floor=2).floor == 2 and req.floor is None
