@@ -131,8 +131,11 @@ def _engine(p, what: str) -> None:
                    "must see the dataset at the same path)")
 
 
-def _engine_kw(args) -> dict:
-    return {"engine": args.engine, "workers": args.workers, "scheduler": args.scheduler}
+def _open_engine(args):
+    """The engine of ``--engine``, ``--workers`` and ``--scheduler``, opened once for the
+    command (a context manager: a local cluster stops when the command ends)."""
+    from fpkit.engine import open_engine
+    return open_engine(args.engine, workers=args.workers, scheduler=args.scheduler)
 
 
 def _read_config(args):
@@ -187,9 +190,10 @@ def _cmd_ingest(args) -> int:
     from fpkit.io import Limits, ingest
 
     limits = Limits(max_record_bytes=args.max_record_bytes, max_gzip_ratio=args.max_gzip_ratio)
-    report = ingest(args.sources, args.out, site=args.site, participants=args.participants,
-                    config=args.config, limits=limits, progress=_progress(args),
-                    wait=not args.no_wait, **_engine_kw(args))
+    with _open_engine(args) as eng:
+        report = ingest(args.sources, args.out, site=args.site,
+                        participants=args.participants, config=args.config, limits=limits,
+                        progress=_progress(args), wait=not args.no_wait, engine=eng)
     print(report.summary())
     return report.exit_code
 
@@ -220,8 +224,9 @@ def _cmd_simulate(args) -> int:
     cfg = SimConfig.from_toml(args.config) if args.config else SimConfig()
     if args.seed is not None:
         cfg = dataclasses.replace(cfg, seed=args.seed)
-    summary = simulate(args.out, cfg, overwrite=args.overwrite, progress=_progress(args),
-                       **_engine_kw(args))
+    with _open_engine(args) as eng:
+        summary = simulate(args.out, cfg, overwrite=args.overwrite, progress=_progress(args),
+                           engine=eng)
     print(f"simulated {summary['uploads']} uploads ({summary['submissions']} submissions) of "
           f"{summary['participants']} participants and {summary['test_fingerprints']} test "
           f"fingerprints in {summary['seconds']} s\n  campaign: {Path(args.out).resolve()}")
@@ -248,8 +253,9 @@ def _add_process(sub) -> None:
 def _cmd_process(args) -> int:
     from fpkit.processing import format_summary, process
 
-    result = process(args.dataset, config=_read_config(args), progress=_progress(args),
-                     wait=not args.no_wait, **_engine_kw(args))
+    with _open_engine(args) as eng:
+        result = process(args.dataset, config=_read_config(args), progress=_progress(args),
+                         wait=not args.no_wait, engine=eng)
     print(format_summary(result))
     return EXIT_OK
 
@@ -334,11 +340,12 @@ def _cmd_localize(args) -> int:
         if not Path(train).exists():
             raise UsageError("no --train or --model given and ./fpkit-demo/dataset does not "
                              "exist (run fpkit demo first, or pass --train DATASET)")
-    r = localize(test, train=train, model=args.model, out=args.out, method=args.method,
-                 calibrate=not args.no_calibrate, calibration=args.calibration,
-                 save_model=args.save_model, overwrite=args.overwrite,
-                 valid_only=not args.all_fingerprints, seed=args.seed,
-                 progress=_progress(args), **_engine_kw(args))
+    with _open_engine(args) as eng:
+        r = localize(test, train=train, model=args.model, out=args.out, method=args.method,
+                     calibrate=not args.no_calibrate, calibration=args.calibration,
+                     save_model=args.save_model, overwrite=args.overwrite,
+                     valid_only=not args.all_fingerprints, seed=args.seed,
+                     progress=_progress(args), engine=eng)
     print(r.summary())
     return EXIT_INCOMPLETE if r.predictions["x_m"].isna().any() else EXIT_OK
 
@@ -423,7 +430,6 @@ def _add_score(sub) -> None:
 
 
 def _cmd_score(args) -> int:
-    from fpkit.engine import open_engine
     from fpkit.io.config import dataset_config
     from fpkit.scores import DEFAULT_VARIANT, awarded_leaderboard, reward_table, score_dataset
 
@@ -436,7 +442,7 @@ def _cmd_score(args) -> int:
     common = dict(config=cfg, window=not args.all_uploads, start_date=args.start,
                   end_date=args.end, write=True, wait=not args.no_wait,
                   progress=_progress(args))
-    with open_engine(**_engine_kw(args)) as eng:
+    with _open_engine(args) as eng:
         awarded = score_dataset(args.dataset, variant=DEFAULT_VARIANT, engine=eng, **common)
         r = score_dataset(args.dataset, variant="valid", valid_only=not args.all_submissions,
                           engine=eng, **common)
@@ -515,11 +521,12 @@ def _cmd_report(args) -> int:
     check_output_dir(out, command="report", overwrite=args.overwrite, error=UsageError)
     from fpkit.report import build_report
 
-    r = build_report(args.dataset, out, config=_read_config(args), start_date=args.start,
-                     end_date=args.end, include_tests=args.include_tests,
-                     predictions=args.predictions, max_heatmaps=args.max_heatmaps,
-                     overwrite=args.overwrite, progress=_progress(args),
-                     pseudonymize=args.pseudonymize, since=args.since, **_engine_kw(args))
+    with _open_engine(args) as eng:
+        r = build_report(args.dataset, out, config=_read_config(args), start_date=args.start,
+                         end_date=args.end, include_tests=args.include_tests,
+                         predictions=args.predictions, max_heatmaps=args.max_heatmaps,
+                         overwrite=args.overwrite, progress=_progress(args),
+                         pseudonymize=args.pseudonymize, since=args.since, engine=eng)
     print(r.text())
     return EXIT_OK
 
@@ -629,8 +636,9 @@ def _cmd_plan_survey(args) -> int:
             if getattr(args, opt) is not None:
                 raise UsageError(f"--all-floors plans each floor from the dataset; drop "
                                  f"--{opt}")
-        table = plan_floors(_survey_request(args), args.out, overwrite=args.overwrite,
-                            progress=_progress(args), **_engine_kw(args))
+        with _open_engine(args) as eng:
+            table = plan_floors(_survey_request(args), args.out, overwrite=args.overwrite,
+                                progress=_progress(args), engine=eng)
         print(format_floors(table))
         print(f"plans: {Path(args.out).resolve()} (floors.parquet)")
         return EXIT_OK

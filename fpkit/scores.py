@@ -322,8 +322,7 @@ def score_dataset(dataset: str | os.PathLike, *, variant: str = DEFAULT_VARIANT,
                   valid_only: bool = True, params: ScoringParams | None = None,
                   config=None, window: bool = True, start_date: str | None = None,
                   end_date: str | None = None, progress: bool | None = False,
-                  write: bool = False, wait: bool = True, engine=None,
-                  workers: int | None = None, scheduler: str | None = None) -> ScoreResult:
+                  write: bool = False, wait: bool = True, engine=None) -> ScoreResult:
     """Scores of a processed dataset's uploads, by ``variant`` (:data:`VARIANTS`; default
     ``"awarded"``, the campaign's scale, as the CLI, the demo and the report use):
 
@@ -340,8 +339,9 @@ def score_dataset(dataset: str | os.PathLike, *, variant: str = DEFAULT_VARIANT,
 
     ``write`` stores the variant's rows in the ``scores`` table (column ``variant``; the other
     variants' rows are kept), reading and writing under the dataset's writer lock (``wait``:
-    queue behind another writer, else :class:`~fpkit.io.dataset.DatasetBusy`). ``engine``,
-    ``workers``, ``scheduler`` (:func:`fpkit.engine.open_engine`) say where the floors run."""
+    queue behind another writer, else :class:`~fpkit.io.dataset.DatasetBusy`). ``engine`` (an
+    open :class:`~fpkit.engine.Engine` or a name, :func:`fpkit.engine.open_engine`) says where
+    the floors run."""
     from fpkit.analytics import check_dates, select_uploads, window_text
     from fpkit.engine import open_engine
     _check_variant(variant)
@@ -354,7 +354,7 @@ def score_dataset(dataset: str | os.PathLike, *, variant: str = DEFAULT_VARIANT,
     if params is None:
         params = cfg.scoring
     with (dsio.transaction(path, wait=wait) if write else contextlib.nullcontext()) as txn, \
-            open_engine(engine, workers=workers, scheduler=scheduler) as eng:
+            open_engine(engine) as eng:
         v = dsio.read_table(path, "validity")
         if v.empty:
             raise dsio.DatasetError(f"{path}: no validity table (run fpkit process first)")

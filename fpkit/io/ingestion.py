@@ -191,8 +191,7 @@ def ingest(sources: list[str | os.PathLike], out: str | os.PathLike, *,
            config: str | os.PathLike | None = None,
            limits: Limits = Limits(),
            progress: bool | None = None, wait: bool = True,
-           engine: str | Engine | None = "local", workers: int | None = None,
-           scheduler: str | None = None) -> IngestReport:
+           engine: str | Engine | None = "local") -> IngestReport:
     """Ingest campaign uploads into the dataset directory ``out``.
 
     Parameters
@@ -217,9 +216,10 @@ def ingest(sources: list[str | os.PathLike], out: str | os.PathLike, *,
         When another process is writing ``out``, wait for it (saying so once) instead of
         raising :class:`~fpkit.io.dataset.DatasetBusy`. Writers of one dataset never run at
         the same time: each reads and commits under the dataset's lock.
-    engine, workers, scheduler
-        Where upload files are decoded (:func:`fpkit.engine.open_engine`): ``"local"``
-        (default) or ``"dask"``. Workers decode batches of files (about 8 MiB each, at most
+    engine : str or Engine
+        Where upload files are decoded: an open :class:`~fpkit.engine.Engine`
+        (:func:`fpkit.engine.open_engine`) or a name, ``"local"`` (default) or ``"dask"``.
+        Workers decode batches of files (about 8 MiB each, at most
         twice the workers' number in flight, so memory stays bounded) and stage their rows
         as parquet files in the dataset's staging folder (it must be on a file system the
         workers share); this process alone decides what is new, a copy or a conflict, in the
@@ -262,7 +262,7 @@ def ingest(sources: list[str | os.PathLike], out: str | os.PathLike, *,
             raise
         except (dsio.DatasetError, siteio.SiteError, ConfigError, FileNotFoundError) as e:
             raise IngestError(str(e)) from None
-        eng = stack.enter_context(open_engine(engine, workers=workers, scheduler=scheduler))
+        eng = stack.enter_context(open_engine(engine))
         report = _ingest_into(txn, found, skipped, side, limits, progress, now_ms, eng)
     report.seconds = time.perf_counter() - t0
     report.unknown_buildings.sort()

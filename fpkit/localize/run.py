@@ -68,15 +68,15 @@ def localize(test: str | os.PathLike, *, train: str | os.PathLike | None = None,
              method: str = "gp", calibrate: bool = True, calibration: str | None = None,
              save_model: str | os.PathLike | None = None, overwrite: bool = False,
              figure: bool = True, valid_only: bool = True, seed: int = 0,
-             progress: bool | None = False, engine=None, workers: int | None = None,
-             scheduler: str | None = None) -> LocalizeResult:
+             progress: bool | None = False, engine=None) -> LocalizeResult:
     """Locate the fingerprints of ``test`` (see :func:`fpkit.localize.read_test`).
 
     Either ``model`` (a file from ``GPLocalizer.save``) or ``train`` (a processed dataset) gives
     the model. Writes ``out`` (parquet) and, when the test has truth, ``<out>-cdf.png``.
     ``calibration`` (``"device"`` or ``"fingerprint"``; None: the model's own, ``"device"`` for
-    a new one) chooses how the GP's device transform is shared. ``engine``, ``workers``,
-    ``scheduler`` (:func:`fpkit.engine.open_engine`) say where the floors' GPs are fitted.
+    a new one) chooses how the GP's device transform is shared. ``engine`` (an open
+    :class:`~fpkit.engine.Engine` or a name, :func:`fpkit.engine.open_engine`) says where the
+    floors' GPs are fitted.
     """
     import time
     if model is None and train is None:
@@ -94,7 +94,7 @@ def localize(test: str | os.PathLike, *, train: str | os.PathLike | None = None,
         tr, buildings = load_training(train, valid_only=valid_only)
         if method == "gp":
             from fpkit.engine import open_engine
-            with open_engine(engine, workers=workers, scheduler=scheduler) as eng:
+            with open_engine(engine) as eng:
                 loc = GPLocalizer(seed=seed).fit(
                     tr, buildings, progress=progress,
                     engine=None if eng.name == "local" else eng)

@@ -176,7 +176,6 @@ def _process_part(part: _Part) -> dict:
 
 def process(dataset: str | os.PathLike, *, config: CampaignConfig | None = None,
             progress: bool = True, wait: bool = True, engine: str | Engine | None = "local",
-            workers: int | None = None, scheduler: str | None = None,
             **detect_kw) -> ProcessResult:
     """Compute and store the derived tables of ``dataset`` (see the module docstring).
 
@@ -199,10 +198,10 @@ def process(dataset: str | os.PathLike, *, config: CampaignConfig | None = None,
         Queue behind another writer of the dataset (default), else raise
         :class:`~fpkit.io.dataset.DatasetBusy`. The dataset is read and written under its
         writer lock, so the derived tables always match one committed state of the raw ones.
-    engine, workers, scheduler
-        Where the floors run (:func:`fpkit.engine.open_engine`): ``"local"`` (default, here)
-        or ``"dask"`` (a local cluster of ``workers`` processes, or the cluster at
-        ``scheduler``). The same tables either way; this process alone writes.
+    engine : str or Engine
+        Where the floors run: an open :class:`~fpkit.engine.Engine` (a Dask cluster of any
+        size: :func:`fpkit.engine.open_engine`) or a name, ``"local"`` (default, here) or
+        ``"dask"`` (a local cluster). The same tables either way; this process alone writes.
     **detect_kw
         Passed to :func:`fpkit.processing.steps.detect_steps`.
 
@@ -216,7 +215,7 @@ def process(dataset: str | os.PathLike, *, config: CampaignConfig | None = None,
         raise dsio.DatasetError(f"{path} is not an fpkit dataset (run fpkit ingest first)")
     config = dataset_config(path, config)
     with dsio.transaction(path, wait=wait) as txn, \
-            open_engine(engine, workers=workers, scheduler=scheduler) as eng:
+            open_engine(engine) as eng:
         subs = dsio.read_table(path, "submissions")
         if subs.empty:
             raise EmptyDatasetError(f"{path}: no submissions to process (ingest uploads "

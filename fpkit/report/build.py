@@ -636,7 +636,6 @@ def build_report(dataset: str | os.PathLike, out: str | os.PathLike, *,
                  end_date: str | None = None, include_tests: bool = False,
                  predictions: str | os.PathLike | None = None, max_heatmaps: int = 6,
                  overwrite: bool = False, progress: bool = False, engine=None,
-                 workers: int | None = None, scheduler: str | None = None,
                  pseudonymize: str | None = None, since: str | None = None) -> ReportResult:
     """Write the campaign report of a processed dataset into ``out`` (see the module docstring).
 
@@ -656,8 +655,9 @@ def build_report(dataset: str | os.PathLike, out: str | os.PathLike, *,
         An ``fpkit localize`` result; with truth (``error_m``) it adds Table 6.7 and the CDF.
     max_heatmaps : int
         Heatmaps of at most this many floors (those with the most scored submissions).
-    engine, workers, scheduler
-        Where the per-floor scoring runs (:func:`fpkit.engine.open_engine`; default here).
+    engine : str or Engine, optional
+        Where the per-floor scoring runs: an open :class:`~fpkit.engine.Engine` or a name
+        (:func:`fpkit.engine.open_engine`; default here).
     since : str, optional
         ``YYYY-MM-DD``: a section "New since" that date (campaign time zone): the uploads
         since then, their rejection rate and reasons, new participants, and the rewards newly
@@ -731,7 +731,7 @@ def build_report(dataset: str | os.PathLike, out: str | os.PathLike, *,
     from fpkit.engine import open_engine
     from fpkit.processing import label_xy
     labels = label_xy(sel, buildings, dsio.read_table(path, "waypoints"))
-    with open_engine(engine, workers=workers, scheduler=scheduler) as eng:
+    with open_engine(engine) as eng:
         tabs = dict(validity=val, steps=steps, fingerprints=fp, labels=labels,
                     buildings=buildings, params=config.scoring, progress=progress, engine=eng)
         scored = score_uploads("valid", sel, **tabs)

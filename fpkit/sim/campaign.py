@@ -530,13 +530,14 @@ def _simulate_site(job: _SiteJob):
 
 
 def simulate(out: str | Path, cfg: SimConfig = SimConfig(), *, overwrite: bool = False,
-             engine=None, workers: int | None = None, scheduler: str | None = None,
+             engine=None,
              progress: bool | None = False) -> dict:
     """Write a simulated campaign into ``out`` (see the module docstring); return a summary.
 
     With ``cfg.n_sites > 1`` the campaign is a city of independent sites (each its own
     campus and participants, seeded from ``cfg.seed`` and the site's number), simulated on
-    ``engine`` / ``workers`` / ``scheduler`` (:func:`fpkit.engine.open_engine`); the files are
+    ``engine`` (an open :class:`~fpkit.engine.Engine` or a name,
+    :func:`fpkit.engine.open_engine`); the files are
     the same on any engine.
 
     Raises
@@ -562,7 +563,7 @@ def simulate(out: str | Path, cfg: SimConfig = SimConfig(), *, overwrite: bool =
         from fpkit.engine import open_engine
         seeds = np.random.SeedSequence(cfg.seed).spawn(cfg.n_sites + 1)
         jobs = [_SiteJob(str(out), cfg, i, seeds[i]) for i in range(cfg.n_sites)]
-        with open_engine(engine, workers=workers, scheduler=scheduler) as eng:
+        with open_engine(engine) as eng:
             sites = eng.map(_simulate_site, jobs, desc="simulate", unit="site",
                             progress=progress)
         buildings = [b for s in sites for b in s[0]]

@@ -77,7 +77,6 @@ def _plan_floor(job: _FloorPlan) -> dict:
 
 def plan_floors(request: SurveyRequest, out: str | os.PathLike, *,
                 floors: list[tuple[str, int]] | None = None, engine=None,
-                workers: int | None = None, scheduler: str | None = None,
                 overwrite: bool = False, progress: bool | None = False) -> pd.DataFrame:
     """Plan every floor of ``floors`` (default :func:`dataset_floors`) as ``request`` asks and
     write ``out``.
@@ -94,8 +93,9 @@ def plan_floors(request: SurveyRequest, out: str | os.PathLike, *,
         ``overwrite``.
     floors : list of (building_id, floor), optional
         The floors to plan; default every floor with valid fingerprints (of the building).
-    engine, workers, scheduler
-        Where the floors run (:func:`fpkit.engine.open_engine`).
+    engine : str or Engine, optional
+        Where the floors run: an open :class:`~fpkit.engine.Engine` or a name
+        (:func:`fpkit.engine.open_engine`).
 
     Returns
     -------
@@ -122,7 +122,7 @@ def plan_floors(request: SurveyRequest, out: str | os.PathLike, *,
                               error=SurveyError)
     jobs = [_FloorPlan(request.replace(dataset=str(dataset), building=b, floor=f), str(outp),
                        f"{urllib.parse.quote(b, safe='')}_{f}") for b, f in floors]
-    with open_engine(engine, workers=workers, scheduler=scheduler) as eng:
+    with open_engine(engine) as eng:
         rows = eng.map(_plan_floor, jobs, desc="plan-survey", unit="floor", progress=progress)
     table = pd.DataFrame(rows, columns=FLOOR_COLUMNS).astype(
         {"floor": "int32", "gain_nats": float, "utility_nats": float, "length_m": float,
