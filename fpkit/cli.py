@@ -306,7 +306,9 @@ def _add_localize(sub) -> None:
     src.add_argument("--model", metavar="FILE", help="model saved by --save-model")
     p.add_argument("--out", metavar="FILE", default="predictions.parquet",
                    help="predictions parquet (default ./predictions.parquet)")
-    p.add_argument("--method", choices=["gp", "wknn"], default="gp")
+    from fpkit.localize.methods import LOCALIZERS
+    p.add_argument("--method", choices=list(LOCALIZERS), default="gp",
+                   help="; ".join(f"{n}: {s.summary}" for n, s in LOCALIZERS.items()))
     p.add_argument("--no-calibrate", action="store_true", help="GP without the device "
                    "transform (a = 1, b = 0)")
     p.add_argument("--calibration", choices=["device", "fingerprint"], default=None,

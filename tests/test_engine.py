@@ -208,6 +208,7 @@ def test_every_stage_gives_the_same_tables_on_dask(city, tmp_path, dask_engine):
     from fpkit.io.ingestion import ingest
     from fpkit.localize.data import load_training
     from fpkit.localize.gp_localizer import GPLocalizer
+    from fpkit.localize.wknn import WKNNLocalizer
     from fpkit.processing import process
     from fpkit.scores import score_dataset
     from fpkit.survey.batch import plan_floors
@@ -215,7 +216,7 @@ def test_every_stage_gives_the_same_tables_on_dask(city, tmp_path, dask_engine):
 
     side = dict(site=city / "site.geojson", participants=city / "participants.csv",
                 config=city / "campaign.toml")
-    runs = {}
+    runs, settings = {}, {}
     for name, eng in (("local", "local"), ("dask", dask_engine)):
         ds = tmp_path / name
         rep = ingest([city / "uploads"], ds, progress=False, engine=eng, **side)
@@ -225,13 +226,17 @@ def test_every_stage_gives_the_same_tables_on_dask(city, tmp_path, dask_engine):
         score_dataset(ds, write=True, engine=eng)
         tr, buildings = load_training(ds)
         model = GPLocalizer().fit(tr, buildings, engine=eng)
+        knn = WKNNLocalizer().fit(tr, buildings, engine=eng)
         plans = plan_floors(SurveyRequest(dataset=ds, budget_m=40.0, spacing_m=5.0,
                                           generations=5, population=20),
                             tmp_path / f"plans-{name}", engine=eng,
                             floors=[("S001-ENG", 1), ("S002-SCI", 2), ("NOWHERE", 1)])
         runs[name] = (ds, rep, model, plans)
+        settings[name] = (knn.k_, knn.weights_, knn.representation_, knn.unheard_dbm_,
+                          knn.cv_error_)
 
     (a, ra, ma, pa_), (b, rb, mb, pb) = runs["local"], runs["dask"]
+    assert settings["local"] == settings["dask"]
     assert dataclasses.replace(ra, seconds=0, dataset=None) == \
         dataclasses.replace(rb, seconds=0, dataset=None)
     _same_tables(a, b, ("submissions", "wifi", "imu", "phone_steps", "steps",

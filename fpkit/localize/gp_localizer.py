@@ -965,6 +965,12 @@ class GPLocalizer(BaseEstimator):
         self.device_prior_ = prior
         return a_dev, b_dev
 
+    def describe(self) -> str:
+        """A line naming the localizer and its prediction settings (``fpkit localize``)."""
+        name = f"gp, calibrated per {self.calibration}" if self.calibrate else \
+            "gp, uncalibrated"
+        return name + (f", {self.wknn_weight:g} WKNN companion" if self.wknn_weight > 0 else "")
+
     def _check_fitted(self):
         if not hasattr(self, "floors_"):
             raise LocalizeError("this GPLocalizer is not fitted yet (call fit or load a model)")

@@ -12,8 +12,7 @@ import pyarrow.parquet as pq
 
 from fpkit.localize.data import LocalizeError, load_training, read_test
 from fpkit.localize.evaluate import error_table, format_error_table, summarize
-from fpkit.localize.gp_localizer import GPLocalizer
-from fpkit.localize.wknn import WKNNLocalizer
+from fpkit.localize.methods import LOCALIZERS, localizer
 from fpkit.outputs import PREDICTIONS_MARK, check_predictions_out
 
 
@@ -85,50 +84,45 @@ def localize(test: str | os.PathLike, *, train: str | os.PathLike | None = None,
         # refused before the work, not after
         check_predictions_out(out, overwrite=overwrite, error=LocalizeError)
     t0 = time.perf_counter()
+    spec = localizer(method)
     if model is not None:
-        if method != "gp":
-            raise LocalizeError("--model holds a GP model; --method wknn needs --train")
-        loc = GPLocalizer.load(model)
+        if not spec.saves_models:
+            raise LocalizeError(f"--model holds a saved model; --method {method} keeps none, "
+                                "so it needs --train")
+        loc = spec.cls.load(model)
         buildings = loc.buildings_
     else:
         tr, buildings = load_training(train, valid_only=valid_only)
-        if method == "gp":
-            from fpkit.engine import open_engine
-            with open_engine(engine) as eng:
-                loc = GPLocalizer(seed=seed).fit(
-                    tr, buildings, progress=progress,
-                    engine=None if eng.name == "local" else eng)
-        elif method == "wknn":
-            loc = WKNNLocalizer().fit(tr, buildings)
-        else:
-            raise LocalizeError(f"unknown method {method!r} (gp, wknn)")
-    if method == "gp":
+        from fpkit.engine import open_engine
+        with open_engine(engine) as eng:
+            loc = spec.cls(seed=seed).fit(tr, buildings, progress=progress,
+                                          engine=None if eng.name == "local" else eng)
+    if hasattr(loc, "calibrate"):
         # prediction-time settings: the same for a fitted and a loaded model
         loc.calibrate = calibrate
         if calibration is not None:
             loc.calibration = calibration
     t1 = time.perf_counter()
     ts = read_test(test, buildings)
-    pred = loc.predict(ts, progress=progress) if method == "gp" else loc.predict(ts)
+    pred = loc.predict(ts, progress=progress)
     if "device_model" in ts.meta:
         pred["device_model"] = ts.meta["device_model"].to_numpy()
     t2 = time.perf_counter()
     if save_model is not None:
-        if method != "gp":
-            raise LocalizeError("only GP models are saved (--save-model with --method gp)")
+        if not spec.saves_models:
+            savers = ", ".join(n for n, sp in LOCALIZERS.items() if sp.saves_models)
+            raise LocalizeError(f"--method {method} keeps no model to save (--save-model "
+                                f"with --method {savers})")
         loc.save(save_model)
     outp = write_predictions(pred, Path(out), overwrite=overwrite) if out else None
     table = fig = None
+    name = loc.describe()
     if "error_m" in pred and pred["error_m"].notna().any():
         table = error_table(pred, ts.meta["device_model"].fillna("unknown").to_numpy())
         if figure and outp is not None:
             fig = outp.with_name(outp.stem + "-cdf.png")
             from fpkit import plotting
             plotting.save(plotting.error_cdf_plot(
-                {f"{method}{'' if calibrate or method != 'gp' else ' (uncal.)'}":
+                {f"{method}{' (uncal.)' if getattr(loc, 'calibrate', True) is False else ''}":
                  pred["error_m"].to_numpy()}), fig)
-    name = method if method != "gp" else (f"gp, calibrated per {loc.calibration}" if calibrate
-                                          else "gp, uncalibrated")
-    if method == "gp" and loc.wknn_weight > 0:
-        name += f", {loc.wknn_weight:g} WKNN companion"
     return LocalizeResult(pred, outp, fig, table, {"fit": t1 - t0, "predict": t2 - t1}, name)

@@ -38,6 +38,7 @@ from fpkit.localize.floors import (
     resolve_floors,
     rss_offsets,
 )
+from fpkit.progress import progress_bar
 
 REPRESENTATIONS = ("raw", "positive", "exponential", "powed")
 
@@ -119,7 +120,13 @@ class WKNNLocalizer(BaseEstimator):
         self.unheard_dbm, self.unheard_grid = unheard_dbm, unheard_grid
         self.k_grid, self.cv_folds, self.min_train, self.seed = k_grid, cv_folds, min_train, seed
 
-    def fit(self, train: FingerprintSet, buildings: dict[str, Building]) -> "WKNNLocalizer":
+    def fit(self, train: FingerprintSet, buildings: dict[str, Building], *,
+            progress: bool | None = False, engine=None) -> "WKNNLocalizer":
+        """Gather each floor's training fingerprints and choose the settings by grouped
+        cross-validation, floor by floor on ``engine`` (a name or an open
+        :class:`~fpkit.engine.Engine`; default here; the same settings on any engine);
+        ``progress`` shows a bar over the floors."""
+        from fpkit.engine import open_engine
         keys = floor_keys(train.meta)
         floors = {}
         parts = train.split(keys)
@@ -131,9 +138,13 @@ class WKNNLocalizer(BaseEstimator):
                                       f"{self.min_train}+ training fingerprints with building "
                                       "and floor")
         grid = self.grid()
-        cv = None if grid.size == 1 else {
-            key: floor_cv_errors(fl, key, grid, self.cv_folds, self.seed)
-            for key, fl in floors.items()}
+        cv = None
+        if grid.size > 1:
+            jobs = [(fl, key, grid, self.cv_folds, self.seed) for key, fl in floors.items()]
+            with open_engine(engine or "local") as eng:
+                errors = eng.map(_floor_cv_job, jobs, desc="wknn settings", unit="floor",
+                                 progress=progress)
+            cv = dict(zip(floors, errors))
         return self.fit_floors(floors, cv, buildings, FloorClassifier().fit(train))
 
     def grid(self) -> "SettingsGrid":
@@ -173,12 +184,14 @@ class WKNNLocalizer(BaseEstimator):
         self.unheard_dbm_, self.representation_, self.k_, self.weights_ = best
         return self
 
-    def predict(self, test: FingerprintSet):
+    def predict(self, test: FingerprintSet, *, progress: bool | None = False):
+        """Locate every test fingerprint (:data:`fpkit.localize.base.PREDICTION_COLUMNS`;
+        ``a`` 1 and ``b`` 0: no calibration); ``progress`` shows a bar over the floors."""
         self._check_fitted()
         keys, source, reason = resolve_floors(test, set(self.floors_), self.floor_classifier_,
                                               aps={k: set(v.bssids)
                                                    for k, v in self.floors_.items()})
-        xy, n_common = self.locate_on(test, keys)
+        xy, n_common = self.locate_on(test, keys, progress=progress)
         empty = reading_counts(test) == 0
         for i, k in enumerate(keys):
             if k is not None and n_common[i] == 0:
@@ -189,7 +202,8 @@ class WKNNLocalizer(BaseEstimator):
         return assemble(test, keys, source, reason, xy, one, 0 * one, np.full(n, np.nan),
                         n_common, self.buildings_)
 
-    def locate_on(self, test: FingerprintSet, keys: list) -> tuple[np.ndarray, np.ndarray]:
+    def locate_on(self, test: FingerprintSet, keys: list, *, progress: bool | None = False
+                  ) -> tuple[np.ndarray, np.ndarray]:
         """Positions of ``test``'s fingerprints on the floors ``keys`` (one per fingerprint,
         None: not located), m (n, 2; NaN where not located), and how many of each
         fingerprint's APs the floor's training data heard (n,)."""
@@ -198,7 +212,8 @@ class WKNNLocalizer(BaseEstimator):
         xy = np.full((n, 2), np.nan)
         n_common = np.zeros(n, np.int64)
         rep, fill = self.representation_, self.unheard_dbm_
-        for key in sorted({k for k in keys if k is not None and k in self.floors_}):
+        for key in progress_bar(sorted({k for k in keys if k is not None and k in self.floors_}),
+                                desc="locating", unit="floor", enabled=progress):
             idx = np.array([i for i, k in enumerate(keys) if k == key])
             fl = self.floors_[key]
             obs = test.subset(np.isin(np.arange(n), idx)).matrix(fl.bssids, np.nan)
@@ -210,6 +225,10 @@ class WKNNLocalizer(BaseEstimator):
                                        represent(obs[ok], rep, fill), self.k_)
                 xy[idx[ok]] = _positions(nn, dist, fl.xy, self.k_, self.weights_)
         return xy, n_common
+
+    def describe(self) -> str:
+        """A line naming the localizer (``fpkit localize``)."""
+        return "wknn"
 
     def _check_fitted(self) -> None:
         if not hasattr(self, "floors_"):
@@ -303,6 +322,11 @@ class SettingsGrid:
         """Every (unheard_dbm, representation, k, weights), in a fixed order."""
         return [(f, r, k, w) for f in self.fills for r in self.reps for k in self.ks
                 for w in self.weights]
+
+
+def _floor_cv_job(job: tuple) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`floor_cv_errors` of one packed job (a unit of an engine's map)."""
+    return floor_cv_errors(*job)
 
 
 def floor_cv_errors(floor: WKNNFloor, key: tuple, grid: SettingsGrid, cv_folds: int,

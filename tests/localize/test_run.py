@@ -119,3 +119,20 @@ def test_split_by_floor_is_subset_by_floor(demo_dataset):
         ref = tr.subset(np.array([k == key for k in keys]))
         pd.testing.assert_frame_equal(part.meta, ref.meta)
         pd.testing.assert_frame_equal(part.rss, ref.rss)
+
+
+def test_localizers_by_name_share_one_signature(demo_dataset, tmp_path):
+    """The registry: every localizer fits and predicts through the same calls; a model file
+    only where the localizer keeps one; an unknown name lists the known ones."""
+    from fpkit.localize.methods import LOCALIZERS, localizer
+    with pytest.raises(LocalizeError, match="gp, wknn"):
+        localizer("svm")
+    ds, test = demo_dataset.ds, demo_dataset.test
+    r = localize(test, train=ds, method="wknn", out=tmp_path / "w.parquet")
+    assert r.method == "wknn" and r.predictions["x_m"].notna().mean() > 0.9
+    assert r.predictions["error_m"].mean() < 10.0
+    with pytest.raises(LocalizeError, match="keeps no model to save"):
+        localize(test, train=ds, method="wknn", save_model=tmp_path / "m.npz")
+    with pytest.raises(LocalizeError, match="needs --train"):
+        localize(test, model=tmp_path / "any.npz", method="wknn")
+    assert {n for n, s in LOCALIZERS.items() if s.saves_models} == {"gp"}

@@ -1,0 +1,50 @@
+"""The localizers by name: one table, one signature.
+
+Every localizer is an estimator with ``fit(train, buildings, *, progress, engine)`` and
+``predict(test, *, progress)`` returning the prediction table
+(:data:`fpkit.localize.base.PREDICTION_COLUMNS`); ``fpkit localize --method NAME`` and
+:func:`fpkit.localize.run.localize` look it up here. Adding a localizer is one row.
+"""
+
+from __future__ import annotations
+
+import importlib
+from dataclasses import dataclass
+
+from fpkit.localize.data import LocalizeError
+
+
+@dataclass(frozen=True)
+class LocalizerSpec:
+    """A localizer: its name, where its estimator class is (``"module:Class"``, imported on
+    use, so that naming the localizers costs nothing), whether its fitted models are saved and
+    loaded (``save(path)``, ``cls.load(path)``), and a line."""
+
+    name: str
+    target: str
+    saves_models: bool
+    summary: str
+
+    @property
+    def cls(self) -> type:
+        """The estimator class (constructed with ``seed=``)."""
+        module, _, attr = self.target.partition(":")
+        return getattr(importlib.import_module(module), attr)
+
+
+LOCALIZERS: dict[str, LocalizerSpec] = {s.name: s for s in (
+    LocalizerSpec("gp", "fpkit.localize.gp_localizer:GPLocalizer", True,
+                  "one GP per access point and floor; a fingerprint is located at the "
+                  "reference point of highest likelihood with its device's transform"),
+    LocalizerSpec("wknn", "fpkit.localize.wknn:WKNNLocalizer", False,
+                  "weighted k nearest neighbours, its settings chosen by grouped "
+                  "cross-validation"),
+)}
+
+
+def localizer(name: str) -> LocalizerSpec:
+    """The localizer called ``name`` (LocalizeError listing the known ones)."""
+    try:
+        return LOCALIZERS[name]
+    except KeyError:
+        raise LocalizeError(f"unknown method {name!r} ({', '.join(LOCALIZERS)})") from None
