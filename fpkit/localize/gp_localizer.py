@@ -74,6 +74,7 @@ from sklearn.base import BaseEstimator
 
 from fpkit import gp
 from fpkit.buildings import Building
+from fpkit.localize import floor_posterior
 from fpkit.localize.base import assemble
 from fpkit.localize.calibration import (
     CellBins,
@@ -82,21 +83,17 @@ from fpkit.localize.calibration import (
     TransformEvidence,
     TransformPrior,
     fit_device_transform,
-    fit_sensitivity,
     loglik_grid,
     pooled_prior,
     unheard_logprob,
 )
 from fpkit.localize.data import FingerprintSet, LocalizeError, NoTrainingDataError
 from fpkit.localize.floors import (
-    NEIGHBOUR_FILL_DBM,
     NO_READINGS,
     FloorClassifier,
     floor_keys,
     reading_counts,
     resolve_floors,
-    rss_offsets,
-    smooth_floor_posteriors,
 )
 from fpkit.localize.model_file import read_model, write_model
 from fpkit.localize.radio_map import FloorModel, fit_floor, fit_work
@@ -128,24 +125,10 @@ class _FloorJobs(Sequence):
                 bssids, b, self.params, self.seed + i, cv)
 
 
-DEVICE_SAMPLE = 200
-DEVICE_START_SAMPLE = 50   # of them, the fingerprints that choose the EM's start
+#: Of a device's floor_posterior.DEVICE_SAMPLE fingerprints, those that choose the EM's start.
+DEVICE_START_SAMPLE = 50
 
 
-def _device_sample(labels: np.ndarray, seed: int, eligible: np.ndarray | None = None,
-                   size: int = DEVICE_SAMPLE) -> np.ndarray:
-    """At most :data:`DEVICE_SAMPLE` of the ``eligible`` rows of each label (seeded), as a
-    mask. A device's transform or censoring level is estimated from them: plenty of readings
-    for a parameter or two, and the cost stays bounded whatever the size of the test set."""
-    eligible = np.ones(len(labels), bool) if eligible is None else eligible
-    rng = np.random.default_rng(seed)
-    sample = np.zeros(len(labels), bool)
-    for g in np.unique(labels[eligible]):
-        members = np.flatnonzero(eligible & (labels == g))
-        if len(members) > size:
-            members = rng.choice(members, size, replace=False)
-        sample[members] = True
-    return sample
 
 
 def _fit_floor_job(job: tuple) -> tuple[FloorModel, tuple | None]:
@@ -483,7 +466,7 @@ class GPLocalizer(BaseEstimator):
 
     def _predict(self, test: FingerprintSet, chunk_cells: int, progress: bool | None = False):
         aps = {k: set(m.bssids) for k, m in self.floors_.items()}
-        ranker = _LikelihoodRanker(self, chunk_cells) if (
+        ranker = floor_posterior.LikelihoodRanker(self, chunk_cells) if (
             self.floor_method == "likelihood" and self.unheard == "censored") \
             else self.floor_classifier_
         keys, source, reason = resolve_floors(test, set(self.floors_), ranker, aps=aps)
@@ -539,179 +522,16 @@ class GPLocalizer(BaseEstimator):
 
     def floor_scores(self, test: FingerprintSet, *, chunk_cells: int = 4_000_000
                      ) -> tuple[list[tuple[str, int]], np.ndarray]:
-        """How well each floor model explains each fingerprint: ``ln p(o | floor)``, the
-        likelihood (uncalibrated, censored model) averaged over the floor's reference points
-        (a uniform prior), nats.
-
-        The floors are compared on the same APs, all the model knows: an AP that a floor's
-        survey did not hear (in ``min_heard`` fingerprints) has a flat map on that floor, at
-        ``unheard_dbm`` with ``min_std_dbm``. A strong reading of it is strong evidence against
-        the floor, and not hearing it costs what not hearing an AP at that level costs.
-
-        Not hearing an AP the map predicts costs what the device's censoring level says
-        (``floor_sensitivity``): with ``"device"``, each device model's level is fitted to
-        which of the model's APs its fingerprints (at most 200 of them) reported at their most
-        likely points on their best floor, scored first at ``sensitivity_dbm``
-        (:func:`~fpkit.localize.calibration.fit_sensitivity`, levels up to 25 dB above).
-        Phones differ: on UJIIndoorLoc, leave one phone out with building and floor hidden,
-        the best fixed level for one phone ranges from -100 to -77 dBm. Fingerprints without
-        a device model are scored at ``sensitivity_dbm``.
-
-        A whole fingerprint can read weaker than the map: the body or a pocket between the
-        phone and every AP. With the fingerprint attenuated by ``delta`` dB, a reading ``y``
-        is the map's ``y + delta``, and the device (reporting above its level ``tau``) misses
-        every AP below ``tau + delta`` on the map's scale. The score is the likelihood
-        averaged over ``delta`` in ``floor_attenuation_db`` under a Gaussian prior
-        (``floor_attenuation_sd_db``). On UJIIndoorLoc leave one phone out (building and
-        floor hidden), 0, 3 and 6 dB took the floor hit rate from 92.07% to 92.35% of
-        fingerprints and the building hit rate from 99.29% to 99.52%; most of the buildings
-        won back were phone 13's weak scans (every reading -84 to -96 dBm). Averaging over
-        -12 to 12 dB, or a prior fitted per device, did no better.
-
-        Returns
-        -------
-        (floors, scores)
-            The fitted floors (sorted) and a (n_test, n_floors) array.
-        """
-        self._check_fitted()
-        taus = self._floor_levels(test, chunk_cells)
-        keys, out, _ = self._scores_at(test, taus, chunk_cells,
-                                       attenuations=self.floor_attenuation_db)
-        return keys, out
+        """:func:`fpkit.localize.floor_posterior.floor_scores` of this model: ``ln p(o |
+        floor)`` of each fingerprint for each fitted floor, nats ((floors, scores))."""
+        return floor_posterior.floor_scores(self, test, chunk_cells=chunk_cells)
 
     def floor_posteriors(self, test: FingerprintSet, *, chunk_cells: int = 4_000_000
                          ) -> tuple[list[tuple[str, int]], np.ndarray]:
-        """The floor of each fingerprint, predicted together with the rest of ``test``:
-        :meth:`floor_scores` tempered by ``temperature``, each fingerprint pulled towards
-        the floors of its ``floor_neighbours`` nearest fingerprints of ``test`` in RSS space
-        (:func:`~fpkit.localize.floors.smooth_floor_posteriors`; readings in dB above
-        -105 dBm, an unheard AP at 0).
-
-        A test file often holds several scans of one spot, or of spots metres apart, and
-        they share a floor even when one scan alone reads closer to the floor above. On
-        UJIIndoorLoc, leave one phone out with building and floor hidden (the fingerprints
-        that heard an AP), 10 neighbours (coupling 1 nat, scale 100 dB) took the floor hit
-        rate from 92.5% to 93.6%, and with one scan per surveyed spot kept from 92.2% to
-        94.1%; with 3% of the scans kept (about 40 per phone) it still gained (90.3% to
-        92.0%). Of 36 settings tried, these were within 0.05 points of the best on average
-        over these densities. Neighbours are sought among the fingerprints of the same
-        device model (those without one form one group): with the 16 phones'
-        one-scan-per-spot sets scored as one test set, neighbours of any phone gave 92.9%
-        and neighbours of the same phone 94.1% (92.3% alone).
-
-        Returns
-        -------
-        (floors, log_posteriors)
-            The fitted floors (sorted) and a (n_test, n_floors) array of normalised log
-            posteriors, nats (uniform for a fingerprint no floor can explain).
-        """
-        self._check_fitted()
-        self._check_params()
-        keys, scores = self.floor_scores(test, chunk_cells=chunk_cells)
-        features = rss_offsets(test, sorted(set(test.rss["bssid"])), NEIGHBOUR_FILL_DBM)
-        post = np.empty_like(scores)
-        for rows in _device_groups(test):
-            post[rows] = smooth_floor_posteriors(
-                scores[rows], features[rows], k=self.floor_neighbours,
-                coupling=self.floor_coupling, scale_db=self.floor_neighbour_scale_db,
-                temperature=self.temperature)
-        return keys, post
-
-    def _scores_at(self, test: FingerprintSet, taus: np.ndarray, chunk_cells: int,
-                   best: bool = False, attenuations=(0.0,)):
-        """Floor scores with censoring level ``taus[i]`` for fingerprint i, averaged over the
-        fingerprint ``attenuations`` (dB; prior :meth:`_attenuation_prior`); with ``best`` (one
-        attenuation only), also the index of each floor's most likely reference point
-        (n_test, n_floors)."""
-        deltas = np.unique(np.asarray(attenuations, float).ravel())
-        log_prior = self._attenuation_prior(deltas)
-        if best and len(deltas) != 1:
-            raise ValueError("best points need a single attenuation")
-        keys = sorted(self.floors_)
-        universe = set().union(*(f.bssids for f in self.floors_.values()))
-        heard_aps = sorted(set(test.rss["bssid"]) & universe)
-        flat = (self.unheard_dbm, self.min_std_dbm ** 2)
-        out = np.full((len(test), len(keys)), -np.inf)
-        arg = np.zeros((len(test), len(keys)), np.int64) if best else None
-        levels = np.unique(taus)
-        for fi, key in enumerate(keys):
-            fm = self.floors_[key]
-            known = set(fm.bssids)
-            extra = [ap for ap in heard_aps if ap not in known]
-            mu, s2, _, _ = self._floor_terms(fm)
-            g = len(mu)
-            pad = (g, len(extra))
-            obs = test.matrix(fm.bssids + extra, np.nan)
-            heard = np.isfinite(obs)
-            mu_all = np.concatenate([mu, np.full(pad, flat[0])], axis=1)
-            s2_all = np.concatenate([s2, np.full(pad, flat[1])], axis=1)
-            n_rest = len(universe) - len(known) - len(extra)
-            step = max(1, chunk_cells // max(g, 1))
-            for tau, (delta, lp_delta) in ((t, d) for t in levels
-                                           for d in zip(deltas, log_prior)):
-                rows = np.flatnonzero(taus == tau)
-                # attenuated by delta: readings delta below the map, misses below tau + delta
-                ulp = self._unheard_logp(mu, s2, tau + delta)
-                flat_unheard = float(self._unheard_logp(np.array(flat[0]), np.array(flat[1]),
-                                                        tau + delta))
-                lik = FixedTransformLikelihood(
-                    mu_all, s2_all,
-                    unheard_logp=np.concatenate([ulp, np.full(pad, flat_unheard)], axis=1),
-                    dtype=np.float32)
-                # the floor's flat APs that no test fingerprint heard: each costs flat_unheard
-                rest = flat_unheard * n_rest
-                for s in range(0, len(rows), step):
-                    r = rows[s:s + step]
-                    L = lik(obs[r] + delta, heard[r]).astype(float)
-                    sc = _logsumexp_rows(L) - np.log(g) + rest + lp_delta
-                    out[r, fi] = np.logaddexp(out[r, fi], sc)
-                    if best:
-                        arg[r, fi] = L.argmax(axis=1)
-        return keys, out, arg
-
-    def _attenuation_prior(self, deltas: np.ndarray) -> np.ndarray:
-        """Log prior of the fingerprint attenuations ``deltas`` (dB): Gaussian of scale
-        ``floor_attenuation_sd_db``, normalised over the grid."""
-        lp = -0.5 * (deltas / float(self.floor_attenuation_sd_db)) ** 2
-        return lp - _logsumexp_rows(lp[None, :])[0]
-
-    def _floor_levels(self, test: FingerprintSet, chunk_cells: int) -> np.ndarray:
-        """The censoring level of each fingerprint's floor scores, dBm (n_test,)."""
-        n = len(test)
-        tau0 = float(self.sensitivity_dbm)
-        if self.floor_sensitivity != "device":
-            return np.full(n, float(self.floor_sensitivity))
-        taus = np.full(n, tau0)
-        if "device_model" not in test.meta or n == 0:
-            return taus
-        dev = test.meta["device_model"].to_numpy(object)
-        known = ~pd.isna(test.meta["device_model"]).to_numpy()
-        sample = _device_sample(dev, self.seed, known)
-        if not sample.any():
-            return taus
-        sub = test.subset(sample)
-        keys, scores, arg = self._scores_at(sub, np.full(len(sub), tau0), chunk_cells,
-                                            best=True)
-        top = scores.argmax(axis=1)
-        sub_dev = dev[sample]
-        pooled: dict = {}
-        for fi in np.unique(top):
-            fm = self.floors_[keys[fi]]
-            mu, s2, _, _ = self._floor_terms(fm)
-            rows = np.flatnonzero(top == fi)
-            heard = np.isfinite(sub.matrix(fm.bssids, np.nan)[rows])
-            pts = arg[rows, fi]
-            for d in np.unique(sub_dev[rows]):
-                sel = sub_dev[rows] == d
-                pooled.setdefault(d, []).append((heard[sel].ravel(), mu[pts[sel]].ravel(),
-                                                 s2[pts[sel]].ravel()))
-        levels = tau0 + np.arange(0.0, 25.0 + 1e-9, 0.5)
-        for d, chunks in pooled.items():
-            h, m, v = (np.concatenate(c) for c in zip(*chunks))
-            tau = fit_sensitivity(h, m, v, levels=levels, miss_prob=self.miss_prob)
-            taus[known & (dev == d)] = tau
-            log.info("device %s: floor-score censoring level %.1f dBm", d, tau)
-        return taus
+        """:func:`fpkit.localize.floor_posterior.floor_posteriors` of this model: the floor
+        of each fingerprint, predicted together with the rest of ``test`` ((floors,
+        log_posteriors))."""
+        return floor_posterior.floor_posteriors(self, test, chunk_cells=chunk_cells)
 
     # the observation model of one floor
     def _unheard_logp(self, mu, s2, tau: float | None = None):
@@ -850,11 +670,11 @@ class GPLocalizer(BaseEstimator):
             if self.device_estep == "censored":
                 def f(a, b, u=u, dl=u.likelihood().subset(mine)):
                     L = dl(a, b, tau=tau[u.group], miss_prob=self.miss_prob)
-                    return _logsumexp_rows(L / self.device_temperature).sum()
+                    return floor_posterior.logsumexp_rows(L / self.device_temperature).sum()
             else:
                 def f(a, b, u=u, lik=self._fixed_likelihood(self.floors_[u.key]), m=mine):
                     L = lik(u.obs[m], u.heard[m], a, b).astype(float)
-                    return _logsumexp_rows(L / self.temperature).sum()
+                    return floor_posterior.logsumexp_rows(L / self.temperature).sum()
             terms.setdefault(u.group, []).append(f)
         start = {}
         for g, fs in terms.items():
@@ -914,7 +734,7 @@ class GPLocalizer(BaseEstimator):
             low = np.where(heard, obs, np.inf).min(axis=1)
             for g in np.unique(group[rows]):
                 tau[g] = min(tau.get(g, np.inf), float(low[group[rows] == g].min()) - 0.5)
-        sample = _device_sample(group, self.seed)
+        sample = floor_posterior.device_sample(group, self.seed)
         masks = [sample[rows] for _, rows, _, _ in parts]
         parts = [(key, rows[m], obs[m], heard[m])
                  for (key, rows, obs, heard), m in zip(parts, masks) if m.any()]
@@ -923,7 +743,8 @@ class GPLocalizer(BaseEstimator):
         base = TransformPrior(sd_a=float(self.device_prior_sd[0]),
                               sd_b=float(self.device_prior_sd[1]))
         prior = base
-        chosen = _device_sample(group, self.seed, sample, size=DEVICE_START_SAMPLE)
+        chosen = floor_posterior.device_sample(group, self.seed, sample,
+                                               size=DEVICE_START_SAMPLE)
         start = self._transform_starts(units, group, a_dev, b_dev, tau, prior, chosen)
         scale2: dict = {}
         fits: dict = {}
@@ -990,13 +811,6 @@ class GPLocalizer(BaseEstimator):
         return read_model(cls, path)
 
 
-def _device_groups(test: FingerprintSet) -> list[np.ndarray]:
-    """Row indices of ``test`` per device model, in order of first appearance; the rows
-    without a device model are one group."""
-    if "device_model" not in test.meta or not len(test):
-        return [np.arange(len(test))]
-    codes = pd.factorize(test.meta["device_model"], use_na_sentinel=False)[0]
-    return [np.flatnonzero(codes == c) for c in np.unique(codes)]
 
 
 class _DeviceUnit:
@@ -1025,31 +839,8 @@ def _softmax(L: np.ndarray) -> np.ndarray:
     return w / w.sum(axis=1, keepdims=True)
 
 
-def _logsumexp_rows(L: np.ndarray) -> np.ndarray:
-    """``log sum exp`` of each row of ``L`` (2-D, finite maxima)."""
-    m = L.max(axis=1, keepdims=True)
-    return np.log(np.exp(L - m).sum(axis=1)) + m[:, 0]
 
 
 def _real(x) -> bool:
     """A finite real number (not a bool)."""
     return isinstance(x, numbers.Real) and not isinstance(x, bool) and bool(np.isfinite(x))
-
-
-class _LikelihoodRanker:
-    """Floors ranked by :meth:`GPLocalizer.floor_posteriors` (the interface of
-    :meth:`fpkit.localize.floors.FloorClassifier.rank` for :func:`resolve_floors`)."""
-
-    def __init__(self, model: GPLocalizer, chunk_cells: int):
-        self.model, self.chunk_cells = model, chunk_cells
-        self.posteriors: dict = {}      # fp_id -> {floor key: probability} of the last rank
-
-    def rank(self, test: FingerprintSet) -> list[list[tuple[str, int]]]:
-        keys, post = self.model.floor_posteriors(test, chunk_cells=self.chunk_cells)
-        self.posteriors = {fid: dict(zip(keys, np.exp(row)))
-                           for fid, row in zip(test.meta["fp_id"], post)}
-        order = np.argsort(-post, axis=1, kind="stable")
-        return [[keys[j] for j in row] for row in order]
-
-    def predict(self, test: FingerprintSet) -> list[tuple[str, int]]:
-        return [r[0] for r in self.rank(test)]

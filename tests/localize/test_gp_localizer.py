@@ -254,7 +254,7 @@ def test_floor_scores_fit_one_censoring_level_per_device(caplog):
              fpset(xy, rss(xy), "n", device=None)]
     test = FingerprintSet(pd.concat([p.meta for p in parts], ignore_index=True),
                           pd.concat([p.rss for p in parts]))
-    with caplog.at_level(logging.INFO, logger="fpkit.localize.gp_localizer"):
+    with caplog.at_level(logging.INFO, logger="fpkit.localize.floor_posterior"):
         _, scores = model.floor_scores(test)
     level = {m.group(1): float(m.group(2)) for m in (
         re.search(r"device (\w+): floor-score censoring level (\S+) dBm", r.getMessage())
