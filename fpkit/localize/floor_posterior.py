@@ -3,23 +3,21 @@ well each floor's radio map explains a fingerprint (censored likelihood averaged
 floor's reference points, each device at its own censoring level, the fingerprint's overall
 attenuation integrated), and the floors predicted together with the rest of a test file
 (neighbours in RSS space). ``GPLocalizer.floor_scores`` / ``floor_posteriors`` call these;
-:class:`LikelihoodRanker` serves them to :func:`fpkit.localize.floors.resolve_floors`.
+:class:`LikelihoodRanker` serves them to :func:`fpkit.localize.floors.resolve_floors`. Each
+function's ``model`` is a fitted ``GPLocalizer`` (this module sits below it: no import).
 """
 
 from __future__ import annotations
 
 import logging
-from typing import TYPE_CHECKING
 
 import numpy as np
 import pandas as pd
+from sklearn.base import BaseEstimator
 
 from fpkit.localize.calibration import FixedTransformLikelihood, fit_sensitivity
 from fpkit.localize.data import FingerprintSet
 from fpkit.localize.floors import NEIGHBOUR_FILL_DBM, rss_offsets, smooth_floor_posteriors
-
-if TYPE_CHECKING:
-    from fpkit.localize.gp_localizer import GPLocalizer
 
 log = logging.getLogger(__name__)
 
@@ -27,7 +25,7 @@ log = logging.getLogger(__name__)
 DEVICE_SAMPLE = 200
 
 
-def floor_scores(model: GPLocalizer, test: FingerprintSet, *,
+def floor_scores(model: BaseEstimator, test: FingerprintSet, *,
                  chunk_cells: int = 4_000_000) -> tuple[list[tuple[str, int]], np.ndarray]:
     """How well each floor model explains each fingerprint: ``ln p(o | floor)``, the
     likelihood (uncalibrated, censored model) averaged over the floor's reference points
@@ -69,7 +67,7 @@ def floor_scores(model: GPLocalizer, test: FingerprintSet, *,
                                    attenuations=model.floor_attenuation_db)
     return keys, out
 
-def floor_posteriors(model: GPLocalizer, test: FingerprintSet, *,
+def floor_posteriors(model: BaseEstimator, test: FingerprintSet, *,
                      chunk_cells: int = 4_000_000) -> tuple[list[tuple[str, int]], np.ndarray]:
     """The floor of each fingerprint, predicted together with the rest of ``test``:
     :func:`floor_scores` tempered by ``temperature``, each fingerprint pulled towards
@@ -107,7 +105,7 @@ def floor_posteriors(model: GPLocalizer, test: FingerprintSet, *,
             temperature=model.temperature)
     return keys, post
 
-def scores_at(model: GPLocalizer, test: FingerprintSet, taus: np.ndarray, chunk_cells: int,
+def scores_at(model: BaseEstimator, test: FingerprintSet, taus: np.ndarray, chunk_cells: int,
               best: bool = False, attenuations=(0.0,)):
     """Floor scores with censoring level ``taus[i]`` for fingerprint i, averaged over the
     fingerprint ``attenuations`` (dB; prior :func:`attenuation_prior`); with ``best`` (one
@@ -159,13 +157,13 @@ def scores_at(model: GPLocalizer, test: FingerprintSet, taus: np.ndarray, chunk_
                     arg[r, fi] = L.argmax(axis=1)
     return keys, out, arg
 
-def attenuation_prior(model: GPLocalizer, deltas: np.ndarray) -> np.ndarray:
+def attenuation_prior(model: BaseEstimator, deltas: np.ndarray) -> np.ndarray:
     """Log prior of the fingerprint attenuations ``deltas`` (dB): Gaussian of scale
     ``floor_attenuation_sd_db``, normalised over the grid."""
     lp = -0.5 * (deltas / float(model.floor_attenuation_sd_db)) ** 2
     return lp - logsumexp_rows(lp[None, :])[0]
 
-def floor_levels(model: GPLocalizer, test: FingerprintSet, chunk_cells: int) -> np.ndarray:
+def floor_levels(model: BaseEstimator, test: FingerprintSet, chunk_cells: int) -> np.ndarray:
     """The censoring level of each fingerprint's floor scores, dBm (n_test,)."""
     n = len(test)
     tau0 = float(model.sensitivity_dbm)
@@ -241,7 +239,7 @@ class LikelihoodRanker:
     """Floors ranked by :func:`floor_posteriors` (the interface of
     :meth:`fpkit.localize.floors.FloorClassifier.rank` for :func:`resolve_floors`)."""
 
-    def __init__(self, model: GPLocalizer, chunk_cells: int):
+    def __init__(self, model: BaseEstimator, chunk_cells: int):
         self.model, self.chunk_cells = model, chunk_cells
         self.posteriors: dict = {}      # fp_id -> {floor key: probability} of the last rank
 

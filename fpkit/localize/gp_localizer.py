@@ -805,10 +805,12 @@ class GPLocalizer(BaseEstimator):
         return write_model(self, path)
 
     @classmethod
-    def load(cls, path: str | os.PathLike) -> "GPLocalizer":
+    def load(cls, path: str | os.PathLike, *, buildings=None) -> "GPLocalizer":
         """Read a model written by :meth:`save` (any earlier version of the format, with the
-        settings it was made with: :data:`fpkit.localize.model_file.MIGRATIONS`)."""
-        return read_model(cls, path)
+        settings it was made with: :data:`fpkit.localize.model_file.MIGRATIONS`); with
+        ``buildings`` (ids), only their floors (:func:`~fpkit.localize.model_file.read_model`).
+        """
+        return read_model(cls, path, buildings=buildings)
 
 
 

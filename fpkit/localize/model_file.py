@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import json
 import os
-from collections.abc import Callable
+from collections.abc import Callable, Collection
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -142,9 +142,23 @@ def write_model(model, path: str | os.PathLike) -> Path:
     return path
 
 
-def read_model(cls, path: str | os.PathLike):
+def header_buildings(h: dict) -> dict[str, Building]:
+    """The buildings of a model file's header (:func:`read_header`), by id."""
+    from fpkit.geo import LocalFrame
+    return {bid: Building(bid, v["name"], tuple(v["floors"]),
+                          None if v["frame"] is None else LocalFrame(*v["frame"]),
+                          np.asarray(v["perimeter_xy"], float))
+            for bid, v in h["buildings"].items()}
+
+
+def read_model(cls, path: str | os.PathLike, *, buildings: Collection[str] | None = None):
     """A localizer of class ``cls`` (:class:`~fpkit.localize.GPLocalizer`) as
     :func:`write_model` wrote it, its settings migrated (:func:`migrate_params`).
+
+    ``buildings`` (ids) reads only those buildings' floor models (the file's arrays are read
+    on demand, so the others cost nothing): enough for test fingerprints whose building is
+    known; the floor classifier and the WKNN companion are read whole. ``skipped_floors_``
+    lists the floors left in the file.
 
     Raises
     ------
@@ -152,8 +166,6 @@ def read_model(cls, path: str | os.PathLike):
         No such file, not a model file, or a version newer than this fpkit reads.
     """
     from scipy import sparse
-
-    from fpkit.geo import LocalFrame
     path = Path(path)
     if not path.exists():
         raise LocalizeError(f"{path}: no such model file")
@@ -163,10 +175,16 @@ def read_model(cls, path: str | os.PathLike):
         raise LocalizeError(f"{path}: model format version {version} is newer than this fpkit "
                             f"reads ({MODEL_VERSION}); upgrade fpkit")
     model = cls(**migrate_params(h["params"], version))
+    wanted = None if buildings is None else {str(b) for b in buildings}
+    model.skipped_floors_ = []
     with np.load(path, allow_pickle=False) as z:
         model.floors_ = {}
         for i, f in enumerate(h["floors"]):
-            model.floors_[(f["building_id"], int(f["floor"]))] = FloorModel(
+            key = (f["building_id"], int(f["floor"]))
+            if wanted is not None and key[0] not in wanted:
+                model.skipped_floors_.append(key)
+                continue
+            model.floors_[key] = FloorModel(
                 f["bssids"], *(z[f"f{i}_{name}"] for name in FLOOR_ARRAYS), f["n_train"],
                 f["loglik"], f["fit_s"])
         c = h["classifier"]
@@ -177,11 +195,7 @@ def read_model(cls, path: str | os.PathLike):
                                   shape=tuple(z["clf_X_shape"]))
         model.floor_classifier_ = FloorClassifier(c["k"], c["fill_dbm"]).fit_arrays(
             X, z["clf_y"], [tuple(lab) for lab in c["labels"]], c["bssids"])
-        model.buildings_ = {
-            bid: Building(bid, v["name"], tuple(v["floors"]),
-                          None if v["frame"] is None else LocalFrame(*v["frame"]),
-                          np.asarray(v["perimeter_xy"], float))
-            for bid, v in h["buildings"].items()}
+        model.buildings_ = header_buildings(h)
         model.wknn_ = None if "wknn" not in h else WKNNLocalizer.from_arrays(
             z, h["wknn"], "w", model.buildings_, model.floor_classifier_)
     model.skipped_ = {}

@@ -85,11 +85,20 @@ def localize(test: str | os.PathLike, *, train: str | os.PathLike | None = None,
         check_predictions_out(out, overwrite=overwrite, error=LocalizeError)
     t0 = time.perf_counter()
     spec = localizer(method)
+    ts = None
     if model is not None:
         if not spec.saves_models:
             raise LocalizeError(f"--model holds a saved model; --method {method} keeps none, "
                                 "so it needs --train")
-        loc = spec.cls.load(model)
+        # the test file first: when it names every fingerprint's building, only those
+        # buildings' floors are read from the model file
+        from fpkit.localize.model_file import header_buildings, read_header
+        if not Path(model).exists():
+            raise LocalizeError(f"{model}: no such model file")
+        ts = read_test(test, header_buildings(read_header(model)))
+        named = ts.meta["building_id"] if "building_id" in ts.meta else None
+        need = None if named is None or named.isna().any() else set(named.astype(str))
+        loc = spec.cls.load(model, buildings=need)
         buildings = loc.buildings_
     else:
         tr, buildings = load_training(train, valid_only=valid_only)
@@ -103,7 +112,7 @@ def localize(test: str | os.PathLike, *, train: str | os.PathLike | None = None,
         if calibration is not None:
             loc.calibration = calibration
     t1 = time.perf_counter()
-    ts = read_test(test, buildings)
+    ts = read_test(test, buildings) if ts is None else ts
     pred = loc.predict(ts, progress=progress)
     if "device_model" in ts.meta:
         pred["device_model"] = ts.meta["device_model"].to_numpy()

@@ -136,3 +136,24 @@ def test_localizers_by_name_share_one_signature(demo_dataset, tmp_path):
     with pytest.raises(LocalizeError, match="needs --train"):
         localize(test, model=tmp_path / "any.npz", method="wknn")
     assert {n for n, s in LOCALIZERS.items() if s.saves_models} == {"gp"}
+
+
+def test_a_saved_model_reads_only_the_test_files_buildings(demo_dataset, tmp_path):
+    """fpkit localize --model: a test file that names its buildings reads only their floors
+    from the model file, with the same predictions as the whole model; a test file with an
+    unnamed building reads every floor."""
+    from fpkit.localize import GPLocalizer
+    ds, test = demo_dataset.ds, demo_dataset.test
+    localize(test, train=ds, out=tmp_path / "a.parquet", save_model=tmp_path / "m.npz",
+             figure=False)
+    df = pd.read_parquet(test)
+    sci = _test_file(tmp_path, df[df["building_id"] == "SCI"], "sci.parquet")
+    part = localize(sci, model=tmp_path / "m.npz", out=tmp_path / "b.parquet", figure=False)
+    whole = GPLocalizer.load(tmp_path / "m.npz").predict(read_test(sci))
+    pd.testing.assert_frame_equal(part.predictions.drop(columns="device_model"), whole)
+    only = GPLocalizer.load(tmp_path / "m.npz", buildings={"SCI"})
+    assert {k[0] for k in only.floors_} == {"SCI"}
+    assert {k[0] for k in only.skipped_floors_} == {"ENG", "LIB"}
+    anon = _test_file(tmp_path, df.assign(building_id=None, floor=None), "anon.parquet")
+    r = localize(anon, model=tmp_path / "m.npz", out=tmp_path / "c.parquet", figure=False)
+    assert set(r.predictions["building_id"].dropna()) == {"ENG", "LIB", "SCI"}
