@@ -40,21 +40,17 @@ def floor_scores(model: BaseEstimator, test: FingerprintSet, *,
     (``floor_sensitivity``): with ``"device"``, each device model's level is fitted to
     which of the model's APs its fingerprints (at most 200 of them) reported at their most
     likely points on their best floor, scored first at ``sensitivity_dbm``
-    (:func:`~fpkit.localize.calibration.fit_sensitivity`, levels up to 25 dB above).
-    Phones differ: on UJIIndoorLoc, leave one phone out with building and floor hidden,
-    the best fixed level for one phone ranges from -100 to -77 dBm. Fingerprints without
-    a device model are scored at ``sensitivity_dbm``.
+    (:func:`~fpkit.localize.calibration.fit_sensitivity`, levels up to 25 dB above), as
+    phones differ in what they report. Fingerprints without a device model are scored at
+    ``sensitivity_dbm``.
 
     A whole fingerprint can read weaker than the map: the body or a pocket between the
     phone and every AP. With the fingerprint attenuated by ``delta`` dB, a reading ``y``
     is the map's ``y + delta``, and the device (reporting above its level ``tau``) misses
     every AP below ``tau + delta`` on the map's scale. The score is the likelihood
     averaged over ``delta`` in ``floor_attenuation_db`` under a Gaussian prior
-    (``floor_attenuation_sd_db``). On UJIIndoorLoc leave one phone out (building and
-    floor hidden), 0, 3 and 6 dB took the floor hit rate from 92.07% to 92.35% of
-    fingerprints and the building hit rate from 99.29% to 99.52%; most of the buildings
-    won back were phone 13's weak scans (every reading -84 to -96 dBm). Averaging over
-    -12 to 12 dB, or a prior fitted per device, did no better.
+    (``floor_attenuation_sd_db``). How these settings were chosen: docs/cli.md
+    ("Building and floor"); their hit rates: docs/results-localize.md.
 
     Returns
     -------
@@ -64,8 +60,9 @@ def floor_scores(model: BaseEstimator, test: FingerprintSet, *,
     model._check_fitted()
     taus = floor_levels(model, test, chunk_cells)
     keys, out, _ = scores_at(model, test, taus, chunk_cells,
-                                   attenuations=model.floor_attenuation_db)
+                             attenuations=model.floor_attenuation_db)
     return keys, out
+
 
 def floor_posteriors(model: BaseEstimator, test: FingerprintSet, *,
                      chunk_cells: int = 4_000_000) -> tuple[list[tuple[str, int]], np.ndarray]:
@@ -76,16 +73,10 @@ def floor_posteriors(model: BaseEstimator, test: FingerprintSet, *,
     -105 dBm, an unheard AP at 0).
 
     A test file often holds several scans of one spot, or of spots metres apart, and
-    they share a floor even when one scan alone reads closer to the floor above. On
-    UJIIndoorLoc, leave one phone out with building and floor hidden (the fingerprints
-    that heard an AP), 10 neighbours (coupling 1 nat, scale 100 dB) took the floor hit
-    rate from 92.5% to 93.6%, and with one scan per surveyed spot kept from 92.2% to
-    94.1%; with 3% of the scans kept (about 40 per phone) it still gained (90.3% to
-    92.0%). Of 36 settings tried, these were within 0.05 points of the best on average
-    over these densities. Neighbours are sought among the fingerprints of the same
-    device model (those without one form one group): with the 16 phones'
-    one-scan-per-spot sets scored as one test set, neighbours of any phone gave 92.9%
-    and neighbours of the same phone 94.1% (92.3% alone).
+    they share a floor even when one scan alone reads closer to the floor above.
+    Neighbours are sought among the fingerprints of the same device model (those without
+    one form one group). How the settings were chosen (UJIIndoorLoc, leave one phone out):
+    docs/cli.md; the hit rates: docs/results-localize.md.
 
     Returns
     -------

@@ -21,8 +21,8 @@ def plan(problem, method: str = "ga", seed: int | None = 0, **options):
     ``rg``: ``depth`` (1 or 2); ``greedy``: ``order_time_s``; ``greedy-plus``: ``batch``.
     """
     from fpkit._threads import one_blas_thread
-    # thousands of products of a few hundred rows: one BLAS thread is faster (ETB floor 1 at
-    # 200 m: GA 62 s against 100 s on two threads) and the same bits on any machine
+    # thousands of products of a few hundred rows: one BLAS thread is faster
+    # (benchmarks/ipp.py) and gives the same bits on any machine
     with one_blas_thread():
         return _plan(problem, method, seed, **options)
 

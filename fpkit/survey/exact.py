@@ -60,11 +60,10 @@ walk's own gain if larger, is ``Plan.bound_nats``: no walk within the budget gai
 ``Plan.gap`` is ``(bound - gain) / bound``; a stopped search whose open bounds are all below
 its walk is a proof too. The default order is best-first (:meth:`_Search.run_best_first`):
 the open walk of the highest bound is expanded next, so that largest open bound falls as fast
-as the bound allows; on ETB floor 1 at 200 m, after 300 s, the gap was 3.0% against 7.7%
-depth-first with the same bound (13.2% with the white-noise surrogate). Depth-first
+as the bound allows, which matters when a time limit stops the search. Depth-first
 (:meth:`_Search.run`; the open walks are the siblings still waiting at each depth) does less
-work per node and proved the 100 m optimum in 29 s against 49 s, so ``order="depth-first"``
-suits searches expected to finish.
+work per node, so ``order="depth-first"`` suits searches expected to finish (the two compared
+on a real floor: docs/cli.md, "plan-survey").
 
 The per-node state is the conditional covariance of the universe of sample points given ``A``
 (and given ``A`` and ``f_V``), updated by a rank-k downdate per traversal (a k x k Cholesky and
