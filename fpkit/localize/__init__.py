@@ -4,12 +4,35 @@
 >>> train, buildings = load_training("fpkit-demo/dataset")
 >>> model = GPLocalizer().fit(train, buildings)
 >>> pred = model.predict(read_test("datasets/demo-campaign/test.parquet", buildings))
+
+The names below are imported on first use, so that a light module of the package (the
+localizer registry, :mod:`fpkit.localize.methods`, which the command line reads to build its
+parser) does not load the localizers and scikit-learn with it.
 """
 
-from fpkit.localize.base import PREDICTION_COLUMNS
-from fpkit.localize.data import FingerprintSet, LocalizeError, load_training, read_test
-from fpkit.localize.gp_localizer import GPLocalizer
-from fpkit.localize.wknn import WKNNLocalizer
+import importlib
+
+_LAZY = {
+    "PREDICTION_COLUMNS": "fpkit.localize.base",
+    "FingerprintSet": "fpkit.localize.data",
+    "LocalizeError": "fpkit.localize.data",
+    "load_training": "fpkit.localize.data",
+    "read_test": "fpkit.localize.data",
+    "GPLocalizer": "fpkit.localize.gp_localizer",
+    "WKNNLocalizer": "fpkit.localize.wknn",
+}
 
 __all__ = ["GPLocalizer", "WKNNLocalizer", "FingerprintSet", "LocalizeError", "load_training",
            "read_test", "PREDICTION_COLUMNS"]
+
+
+def __getattr__(name: str):
+    if name not in _LAZY:
+        raise AttributeError(f"module 'fpkit.localize' has no attribute {name!r}")
+    value = getattr(importlib.import_module(_LAZY[name]), name)
+    globals()[name] = value   # later look-ups skip __getattr__
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))

@@ -11,7 +11,7 @@ from __future__ import annotations
 import importlib
 from dataclasses import dataclass
 
-from fpkit.localize.data import LocalizeError
+from fpkit.errors import LocalizeError
 
 
 @dataclass(frozen=True)
