@@ -59,6 +59,10 @@ CASES = [
       "--out", "{tmp}/p.parquet"],
      2, r"--engine, --workers and --scheduler say where a model is fitted \(--train\); a "
         r"saved --model is used here$"),
+    ("localize: a model file that does not exist",
+     ["localize", str(DEMO / "test.parquet"), "--model", "{tmp}/none.npz", "--out",
+      "{tmp}/p.parquet"],
+     2, r"none.npz: no such model file$"),
     ("localize: --seed not a number",
      ["localize", str(DEMO / "test.parquet"), "--train", "{ds}", "--seed", "abc"],
      2, r"^fpkit localize: error: argument --seed: invalid int value: 'abc' \(see fpkit "

@@ -86,9 +86,11 @@ def read_header(path: str | os.PathLike) -> dict:
     Raises
     ------
     LocalizeError
-        Not a readable ``.npz`` with a header, or not a GP localizer's.
+        No such file, not a readable ``.npz`` with a header, or not a GP localizer's.
     """
     path = Path(path)
+    if not path.exists():
+        raise LocalizeError(f"{path}: no such model file")
     try:
         with np.load(path, allow_pickle=False) as z:
             h = json.loads(bytes(z["header"]).decode())
@@ -167,8 +169,6 @@ def read_model(cls, path: str | os.PathLike, *, buildings: Collection[str] | Non
     """
     from scipy import sparse
     path = Path(path)
-    if not path.exists():
-        raise LocalizeError(f"{path}: no such model file")
     h = read_header(path)
     version = int(h.get("version", 1))
     if version > MODEL_VERSION:

@@ -93,11 +93,9 @@ def localize(test: str | os.PathLike, *, train: str | os.PathLike | None = None,
         # the test file first: when it names every fingerprint's building, only those
         # buildings' floors are read from the model file
         from fpkit.localize.model_file import header_buildings, read_header
-        if not Path(model).exists():
-            raise LocalizeError(f"{model}: no such model file")
         ts = read_test(test, header_buildings(read_header(model)))
-        named = ts.meta["building_id"] if "building_id" in ts.meta else None
-        need = None if named is None or named.isna().any() else set(named.astype(str))
+        named = ts.meta["building_id"]          # None where the test file names no building
+        need = None if named.isna().any() else set(named.astype(str))
         loc = spec.cls.load(model, buildings=need)
         buildings = loc.buildings_
     else:

@@ -84,6 +84,18 @@ def _peaks(t: np.ndarray, m: np.ndarray, cutoff_hz: float, min_period_s: float,
     return grid[p]
 
 
+def _walking_peaks(t: np.ndarray, m: np.ndarray, *, cutoff_hz: float, min_period_s: float,
+                   min_prominence: float, stride_ratio: float, min_run: int, max_step_s: float,
+                   max_gap_ms: float) -> np.ndarray:
+    """The candidate peaks of the magnitude ``m`` (at sorted times ``t``, ms; each gap-free
+    segment apart) that lie in a walking run (:func:`walking_runs`), ms."""
+    cand = [_peaks(t[s], m[s], cutoff_hz, min_period_s, min_prominence)
+            for s in _segments(t, max_gap_ms) if s.stop - s.start >= 4]
+    cand = np.concatenate(cand) if cand else np.empty(0)
+    return cand[walking_runs(cand, stride_ratio=stride_ratio, min_run=min_run,
+                             max_step_s=max_step_s)]
+
+
 def walking_runs(step_t_ms: np.ndarray, *, stride_ratio: float = 1.3, min_run: int = 6,
                  max_step_s: float = 2.0, window: int = 9) -> np.ndarray:
     """Boolean mask of the candidate steps that lie in a walking run.
@@ -167,11 +179,9 @@ def detect_steps(t_ms, ax, ay, az, *, gyro=None, cutoff_hz: float = 2.5,
     t, m = _clean(t_ms, ax, ay, az)
     if len(t) < 4:
         return np.empty(0)
-    cand = [_peaks(t[s], m[s], cutoff_hz, min_period_s, min_prominence)
-            for s in _segments(t, max_gap_ms) if s.stop - s.start >= 4]
-    cand = np.concatenate(cand) if cand else np.empty(0)
-    steps = cand[walking_runs(cand, stride_ratio=stride_ratio, min_run=min_run,
-                              max_step_s=max_step_s)]
+    steps = _walking_peaks(t, m, cutoff_hz=cutoff_hz, min_period_s=min_period_s,
+                           min_prominence=min_prominence, stride_ratio=stride_ratio,
+                           min_run=min_run, max_step_s=max_step_s, max_gap_ms=max_gap_ms)
     if gyro is None:
         return steps
     return gyro_steps(*gyro, steps, cutoff_hz=cutoff_hz, min_period_s=min_period_s,
@@ -220,11 +230,9 @@ def gyro_steps(t_ms, gx, gy, gz, acc_steps: np.ndarray, *, cutoff_hz: float = 2.
     t, m = _clean(t_ms, gx, gy, gz)
     if len(t) < 4:
         return out, src
-    cand = [_peaks(t[s], m[s], cutoff_hz, min_period_s, min_prominence)
-            for s in _segments(t, max_gap_ms) if s.stop - s.start >= 4]
-    cand = np.concatenate(cand) if cand else np.empty(0)
-    g = cand[walking_runs(cand, stride_ratio=stride_ratio, min_run=min_run,
-                          max_step_s=max_step_s)]
+    g = _walking_peaks(t, m, cutoff_hz=cutoff_hz, min_period_s=min_period_s,
+                       min_prominence=min_prominence, stride_ratio=stride_ratio,
+                       min_run=min_run, max_step_s=max_step_s, max_gap_ms=max_gap_ms)
     for run in _run_bounds(g, 1000.0 * max_step_s):
         r = g[run]
         if len(r) < min_run:

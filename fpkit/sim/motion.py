@@ -205,7 +205,8 @@ def swinging_arm(rng: np.random.Generator, step_t: np.ndarray, duration_s: float
     t = np.sort(np.arange(n) / rate_hz + rng.normal(0, 0.002, n).clip(-0.4 / rate_hz,
                                                                       0.4 / rate_hz))
     t = t[(t >= 0) & (t < fine[-1])]
-    c, s = np.cos(np.interp(t, fine, theta)), np.sin(np.interp(t, fine, theta))
+    th = np.interp(t, fine, theta)
+    c, s = np.cos(th), np.sin(th)
     wx, wz = np.interp(t, fine, fx), np.interp(t, fine, fz)
     acc = np.column_stack([c * wx + s * wz, np.zeros_like(t), -s * wx + c * wz])
     acc += rng.normal(0, noise, acc.shape)
