@@ -56,12 +56,18 @@ sys.path.insert(0, str(ROOT))
 
 import numpy as np  # noqa: E402
 
-from fpkit.localize import GPLocalizer, WKNNLocalizer, load_training  # noqa: E402
+from fpkit.localize import (  # noqa: E402
+    BlendLocalizer,
+    GPLocalizer,
+    MapSettings,
+    WKNNLocalizer,
+    load_training,
+)
 from fpkit.localize.evaluate import summarize  # noqa: E402
 
 SHARED = Path(os.environ.get("FPKIT_SHARED_DATA", ROOT.parent / "shared" / "data"))
 METHODS = ("GP (default: censored, per-device calibration, 0.2 WKNN companion)",
-           "GP alone (wknn_weight 0)", "GP, per-fingerprint calibration",
+           "GP alone (blend weight 0)", "GP, per-fingerprint calibration",
            "GP uncalibrated", "GP uncalibrated, alone", "GP, thesis observation model (fill, MAP)",
            "WKNN (tuned)", "WKNN k=3 (untuned)", "ExtraTrees (200 trees, per floor)")
 COVERAGE: dict[str, list] = {}      # split -> [(errors, radius50, radius95)] of the default
@@ -100,25 +106,30 @@ def run_methods(train, buildings, test, models: dict | None = None
     """Errors and times of every method; ``models`` (if given) receives the fitted ones."""
     out = {}
     t0 = time.perf_counter()
-    gp = GPLocalizer().fit(train, buildings)
+    blend = BlendLocalizer().fit(train, buildings)
+    gp = blend.gp_
     t_fit = time.perf_counter() - t0
     # the prediction-time settings the variants change, at their defaults
-    default = {k: gp.get_params()[k]
-               for k in ("calibrate", "calibration", "unheard", "estimate", "wknn_weight")}
-    for name, change in ((METHODS[0], {}), (METHODS[1], {"wknn_weight": 0.0}),
-                         (METHODS[2], {"calibration": "fingerprint"}),
-                         (METHODS[3], {"calibrate": False}),
-                         (METHODS[4], {"calibrate": False, "wknn_weight": 0.0}),
-                         (METHODS[5], {"unheard": "fill", "estimate": "map",
-                                       "calibration": "fingerprint", "wknn_weight": 0.0})):
-        gp.set_params(**{**default, **change})
+    obs, cal, est = gp.observation, gp.calibration, gp.estimate
+    for name, weight, change in (
+            (METHODS[0], 0.2, {}), (METHODS[1], 0.0, {}),
+            (METHODS[2], 0.2, {"calibration": cal.replace(mode="fingerprint")}),
+            (METHODS[3], 0.2, {"calibration": cal.replace(mode="none")}),
+            (METHODS[4], 0.0, {"calibration": cal.replace(mode="none")}),
+            (METHODS[5], 0.0, {"observation": obs.replace(unheard="fill"),
+                               "estimate": est.replace(kind="map"),
+                               "calibration": cal.replace(mode="fingerprint")})):
+        gp.set_params(**{"observation": obs, "calibration": cal, "estimate": est, **change})
+        blend.weight = weight
         t1 = time.perf_counter()
-        pred = gp.predict(test)
+        pred = blend.predict(test)
         out[name] = (pred["error_m"].to_numpy(), t_fit + time.perf_counter() - t1)
-        if not change:
+        if name == METHODS[0]:
             out["_coverage"] = pred[["error_m", "radius50_m", "radius95_m"]].to_numpy()
             out["_transforms"] = pred.assign(device_model=test.meta["device_model"].to_numpy()
                                              if "device_model" in test.meta else None)
+    gp.set_params(observation=obs, calibration=cal, estimate=est)
+    blend.weight = 0.2
     t3 = time.perf_counter()
     wk = WKNNLocalizer().fit(train, buildings)
     out["WKNN (tuned)"] = (wk.predict(test)["error_m"].to_numpy(), time.perf_counter() - t3)
@@ -134,8 +145,7 @@ def run_methods(train, buildings, test, models: dict | None = None
     out["ExtraTrees (200 trees, per floor)"] = (extra_trees(train, test),
                                                time.perf_counter() - t5)
     if models is not None:
-        gp.set_params(**default)
-        models.update(gp=gp, wknn=wk)
+        models.update(gp=gp, blend=blend, wknn=wk)
     return out
 
 
@@ -187,11 +197,11 @@ def hidden_predictions(gp: GPLocalizer, test) -> dict:
     hidden = FingerprintSet(test.meta.assign(
         building_id=None, floor=pd.array([pd.NA] * len(test), dtype="Int32")), test.rss)
     out = {}
-    was = gp.floor_sensitivity, gp.floor_attenuation_db, gp.floor_neighbours
+    was = gp.floor
     for name, (level, att, k) in FLOOR_LEVELS.items():
-        gp.floor_sensitivity, gp.floor_attenuation_db, gp.floor_neighbours = level, att, k
+        gp.floor = was.replace(sensitivity=level, attenuation_db=att, neighbours=k)
         out[name] = gp.predict(hidden)
-    gp.floor_sensitivity, gp.floor_attenuation_db, gp.floor_neighbours = was
+    gp.floor = was
     return out
 
 
@@ -366,15 +376,17 @@ def transforms_vs_true_positions(gp: GPLocalizer, test, pred, title: str) -> Non
             obs = sub.matrix(fm.bssids, np.nan)
             heard = np.isfinite(obs)
             low = min(low, np.nanmin(np.where(heard, obs, np.nan)))
-            mu, s2, transform, _ = gp._floor_terms(fm)
+            t = gp.map_terms()[key]
+            mu, s2, transform = t.mu, t.s2, t.transform
             xy = sub.meta[["x_m", "y_m"]].to_numpy(float)
             nn = np.argmin(((fm.grid_xy[None] - xy[:, None]) ** 2).sum(-1), axis=1)
             post = np.zeros((len(xy), len(fm.grid_xy)))
             post[np.arange(len(xy)), nn] = 1.0
-            cells = mu > gp.device_fit_min_dbm
+            cells = mu > gp.calibration.fit_min_dbm
             ev.add(post, obs, heard, mu, s2, cells if transform is None else cells & transform)
-        a0, b0, *_ = fit_device_transform(ev, tau=low - 0.5, miss_prob=gp.miss_prob, prior=None,
-                                         a_bounds=gp.a_bounds, b_bounds=gp.b_bounds)
+        a0, b0, *_ = fit_device_transform(ev, tau=low - 0.5, miss_prob=gp.observation.miss_prob,
+                                         prior=None, a_bounds=gp.calibration.a_bounds,
+                                         b_bounds=gp.calibration.b_bounds)
         g = pred[pred["device_model"] == d].dropna(subset=["a"])
         a, b = g["a"].iloc[0], g["b"].iloc[0]
         print(f"\n{title}, {d}: fitted (a, b) = ({a:.3f}, {b:+.2f} dB), at the true positions "
@@ -452,7 +464,8 @@ def part_speed() -> None:
             L, A, B = loglik_grid(obs[s:s + 500], mu, np.maximum(s2, 25), heard=heard[s:s + 500])
             L.argmax(axis=1)
         t_pred = time.perf_counter() - t0
-        # end to end: GPLocalizer.predict on the same floor (2,000 fingerprints, one device)
+        # end to end: the default localizer's predict on the same floor (2,000 fingerprints,
+        # one device)
         import pandas as pd
 
         from fpkit.buildings import Building
@@ -469,11 +482,12 @@ def part_speed() -> None:
                               "rss_dbm": Y[r, c]}))
         ring = np.array([[0, 0], [100, 0], [100, 40], [0, 40], [0, 0]], float)
         site = {"S": Building("S", "synthetic", (0,), None, ring)}
-        loc = GPLocalizer(support_m=None).fit(fpset(train_xy, y, "t"), site)
+        loc = BlendLocalizer(GPLocalizer(map=MapSettings(support_m=None))).fit(
+            fpset(train_xy, y, "t"), site)
         test_set = fpset(test_xy, obs, "q")
         e2e = {}
         for mode in ("device", "fingerprint"):
-            loc.calibration = mode
+            loc.calibrated(True, mode)
             t0 = time.perf_counter()
             loc.predict(test_set)
             e2e[mode] = time.perf_counter() - t0
@@ -510,9 +524,10 @@ def part_speed() -> None:
           f"({len(obs) / t_pred:,.0f} fingerprints/s) | {t_base_per_fp * 1e3:,.0f} ms "
           f"(scipy per point, extrapolated from {n_base_pts} points) | "
           f"{t_base_per_fp / (t_pred / len(obs)):,.0f}x |")
-    n_grid_used = len(loc.floors_[("S", 0)].grid_xy)
+    n_grid_used = len(loc.gp_.floors_[("S", 0)].grid_xy)
     for mode, t in e2e.items():
-        print(f"| GPLocalizer.predict, calibration per {mode} ({n_grid_used:,} reference points, "
+        print(f"| BlendLocalizer.predict, calibration per {mode} ({n_grid_used:,} reference "
+              f"points, "
               f"everything included) | {len(obs) / t:,.0f} fingerprints/s | | |")
     from fpkit.importers.fingerprint_sets import import_fingerprints
     with tempfile.TemporaryDirectory() as tmp:
@@ -521,7 +536,7 @@ def part_speed() -> None:
         train, buildings = load_training(Path(tmp) / "uji")
     for jobs in (1, 2):
         t0 = time.perf_counter()
-        m = GPLocalizer(n_jobs=jobs).fit(train, buildings)
+        m = BlendLocalizer(GPLocalizer(n_jobs=jobs)).fit(train, buildings).gp_
         print(f"\nUJIIndoorLoc: all {len(m.floors_)} floors ({len(train):,} fingerprints, "
               f"{sum(len(f.bssids) for f in m.floors_.values())} per-floor APs, "
               f"{sum(len(f.grid_xy) for f in m.floors_.values()):,} reference points) fitted in "
@@ -558,9 +573,9 @@ def part_recovery() -> None:
         phones = [TestPhone(f"p{i}", float(rng.uniform(0.85, 1.15)), float(rng.uniform(-12, 12)),
                             float(rng.uniform(-92, -86))) for i in range(5)]
         train, b, test = calibration_survey(seed, phones, n_test=30)
-        gp = GPLocalizer().fit(train, b)
+        gp = BlendLocalizer().fit(train, b)
         p = gp.predict(test)
-        unc = gp.set_params(calibrate=False).predict(test)["error_m"].mean()
+        unc = gp.calibrated(False).predict(test)["error_m"].mean()
         dev = test.meta["device_model"].to_numpy()
         for ph in phones:
             g = p[(dev == ph.device_model) & p["a"].notna().to_numpy()]

@@ -103,13 +103,14 @@ def child(args) -> None:
         elif stage == "fit":
             import pickle
 
+            from fpkit.localize.blend import BlendLocalizer
             from fpkit.localize.data import load_training
-            from fpkit.localize.gp_localizer import GPLocalizer
             from fpkit.localize.radio_map import fit_work
             tr, buildings = load_training(ds)
-            m = GPLocalizer().fit(tr, buildings, engine=eng)
+            m = BlendLocalizer().fit(tr, buildings, engine=eng).gp_
+            pts = m.map.max_fit_points
             out.update(floors=len(m.floors_),
-                       fit_work=float(sum(fit_work(f.n_train, len(f.bssids), m.max_fit_points)
+                       fit_work=float(sum(fit_work(f.n_train, len(f.bssids), pts)
                                           for f in m.floors_.values())),
                        floor_fit_s=float(sum(f.fit_s for f in m.floors_.values())))
             (ds / "bench-model.pkl").write_bytes(pickle.dumps(

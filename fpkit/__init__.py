@@ -6,7 +6,7 @@ The stages, by name (each imported on first use, so ``import fpkit`` stays fast)
     fpkit.ingest(["uploads/"], "ds", site="site.geojson")     # campaign uploads -> dataset
     fpkit.process("ds")                                      # steps, labels, validity, fps
     train, buildings = fpkit.load_training("ds")
-    model = fpkit.GPLocalizer().fit(train, buildings)        # device-calibrated GP (6.4)
+    model = fpkit.BlendLocalizer().fit(train, buildings)     # calibrated GP (6.4) + WKNN
     pred = model.predict(fpkit.read_test("test.parquet", buildings))
     fpkit.score("ds", write=True)                            # contribution scores (6.1.1)
     fpkit.build_report("ds", "reports/ds")                   # the campaign report
@@ -20,7 +20,8 @@ Names (``help(fpkit.<name>)`` for each):
   commented ``campaign.toml``, what ``fpkit init`` writes);
 - processing: ``process``, ``format_summary``, ``detect_steps``, ``check_validity``,
   ``fingerprint_matrix``;
-- localization: ``GPLocalizer``, ``WKNNLocalizer``, ``FloorClassifier``, ``load_training``,
+- localization: ``BlendLocalizer`` (``fpkit localize``'s default), ``GPLocalizer``,
+  ``WKNNLocalizer``, ``FloorClassifier``, ``load_training``,
   ``read_test``, ``error_table``, ``format_error_table``, ``localize_file`` (what
   ``fpkit localize`` runs);
 - analytics and reports: ``score`` (= ``score_dataset``; awarded, over the campaign window),
@@ -96,6 +97,7 @@ _LAZY: dict[str, tuple[str, str | None]] = {
     "format_summary": ("fpkit.processing.pipeline", "format_summary"),
     # localization
     "GPLocalizer": ("fpkit.localize.gp_localizer", "GPLocalizer"),
+    "BlendLocalizer": ("fpkit.localize.blend", "BlendLocalizer"),
     "WKNNLocalizer": ("fpkit.localize.wknn", "WKNNLocalizer"),
     "FloorClassifier": ("fpkit.localize.floors", "FloorClassifier"),
     "FingerprintSet": ("fpkit.localize.data", "FingerprintSet"),

@@ -306,8 +306,8 @@ def _add_localize(sub) -> None:
     src.add_argument("--model", metavar="FILE", help="model saved by --save-model")
     p.add_argument("--out", metavar="FILE", default="predictions.parquet",
                    help="predictions parquet (default ./predictions.parquet)")
-    from fpkit.localize.methods import LOCALIZERS
-    p.add_argument("--method", choices=list(LOCALIZERS), default="gp",
+    from fpkit.localize.methods import DEFAULT, LOCALIZERS
+    p.add_argument("--method", choices=list(LOCALIZERS), default=DEFAULT,
                    help="; ".join(f"{n}: {s.summary}" for n, s in LOCALIZERS.items()))
     p.add_argument("--no-calibrate", action="store_true", help="GP without the device "
                    "transform (a = 1, b = 0)")

@@ -206,8 +206,8 @@ def test_simulated_city_is_the_same_on_dask(city, tmp_path, dask_engine):
 @pytest.mark.slow
 def test_every_stage_gives_the_same_tables_on_dask(city, tmp_path, dask_engine):
     from fpkit.io.ingestion import ingest
+    from fpkit.localize.blend import BlendLocalizer
     from fpkit.localize.data import load_training
-    from fpkit.localize.gp_localizer import GPLocalizer
     from fpkit.localize.wknn import WKNNLocalizer
     from fpkit.processing import process
     from fpkit.scores import score_dataset
@@ -225,7 +225,7 @@ def test_every_stage_gives_the_same_tables_on_dask(city, tmp_path, dask_engine):
         score_dataset(ds, variant="awarded", write=True, engine=eng)
         score_dataset(ds, write=True, engine=eng)
         tr, buildings = load_training(ds)
-        model = GPLocalizer().fit(tr, buildings, engine=eng)
+        model = BlendLocalizer().fit(tr, buildings, engine=eng)
         knn = WKNNLocalizer().fit(tr, buildings, engine=eng)
         plans = plan_floors(SurveyRequest(dataset=ds, budget_m=40.0, spacing_m=5.0,
                                           generations=5, population=20),
@@ -244,13 +244,13 @@ def test_every_stage_gives_the_same_tables_on_dask(city, tmp_path, dask_engine):
                         "scores"))
     assert set(_frame(a, "submissions")["building_id"]) == {"S001-ENG", "S001-SCI",
                                                              "S002-ENG", "S002-SCI"}
-    assert sorted(ma.floors_) == sorted(mb.floors_) and len(ma.floors_) >= 6
-    for key, fa in ma.floors_.items():
-        fb = mb.floors_[key]
+    assert sorted(ma.gp_.floors_) == sorted(mb.gp_.floors_) and len(ma.gp_.floors_) >= 6
+    for key, fa in ma.gp_.floors_.items():
+        fb = mb.gp_.floors_[key]
         for field in ("grid_xy", "mu", "s2", "sf2", "mean", "lengthscale", "noise_ratio"):
             assert np.array_equal(np.asarray(getattr(fa, field)),
                                   np.asarray(getattr(fb, field))), (key, field)
-    # the WKNN companion, cross-validated in the same units: the same choice and error
+    # the blend's WKNN, cross-validated on each engine: the same choice and error
     ca, cb = ma.wknn_, mb.wknn_
     assert (ca.k_, ca.weights_, ca.representation_, ca.unheard_dbm_, ca.cv_error_) == \
         (cb.k_, cb.weights_, cb.representation_, cb.unheard_dbm_, cb.cv_error_)

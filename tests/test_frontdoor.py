@@ -42,7 +42,8 @@ def test_every_error_class_has_the_one_base():
     assert DatasetError is errors.DatasetError and LocalizeError is errors.LocalizeError
 
 
-@pytest.mark.parametrize("name", ["GPLocalizer", "WKNNLocalizer", "FloorClassifier"])
+@pytest.mark.parametrize("name", ["GPLocalizer", "BlendLocalizer", "WKNNLocalizer",
+                                  "FloorClassifier"])
 def test_estimators_clone_and_repr(name):
     from sklearn.base import clone
     est = getattr(fpkit, name)()

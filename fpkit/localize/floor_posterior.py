@@ -18,6 +18,7 @@ from sklearn.base import BaseEstimator
 from fpkit.localize.calibration import FixedTransformLikelihood, fit_sensitivity
 from fpkit.localize.data import FingerprintSet
 from fpkit.localize.floors import NEIGHBOUR_FILL_DBM, rss_offsets, smooth_floor_posteriors
+from fpkit.localize.observation import MapTerms
 
 log = logging.getLogger(__name__)
 
@@ -25,19 +26,20 @@ log = logging.getLogger(__name__)
 DEVICE_SAMPLE = 200
 
 
-def floor_scores(model: BaseEstimator, test: FingerprintSet, *,
-                 chunk_cells: int = 4_000_000) -> tuple[list[tuple[str, int]], np.ndarray]:
+def floor_scores(model: BaseEstimator, test: FingerprintSet, *, chunk_cells: int = 4_000_000,
+                 terms: MapTerms | None = None) -> tuple[list[tuple[str, int]], np.ndarray]:
     """How well each floor model explains each fingerprint: ``ln p(o | floor)``, the
     likelihood (uncalibrated, censored model) averaged over the floor's reference points
     (a uniform prior), nats.
 
     The floors are compared on the same APs, all the model knows: an AP that a floor's
     survey did not hear (in ``min_heard`` fingerprints) has a flat map on that floor, at
-    ``unheard_dbm`` with ``min_std_dbm``. A strong reading of it is strong evidence against
-    the floor, and not hearing it costs what not hearing an AP at that level costs.
+    the map's ``unheard_dbm`` with the observation model's ``min_std_dbm``. A strong reading
+    of it is strong evidence against the floor, and not hearing it costs what not hearing an
+    AP at that level costs.
 
     Not hearing an AP the map predicts costs what the device's censoring level says
-    (``floor_sensitivity``): with ``"device"``, each device model's level is fitted to
+    (``FloorSettings.sensitivity``): with ``"device"``, each device model's level is fitted to
     which of the model's APs its fingerprints (at most 200 of them) reported at their most
     likely points on their best floor, scored first at ``sensitivity_dbm``
     (:func:`~fpkit.localize.calibration.fit_sensitivity`, levels up to 25 dB above), as
@@ -48,9 +50,10 @@ def floor_scores(model: BaseEstimator, test: FingerprintSet, *,
     phone and every AP. With the fingerprint attenuated by ``delta`` dB, a reading ``y``
     is the map's ``y + delta``, and the device (reporting above its level ``tau``) misses
     every AP below ``tau + delta`` on the map's scale. The score is the likelihood
-    averaged over ``delta`` in ``floor_attenuation_db`` under a Gaussian prior
-    (``floor_attenuation_sd_db``). How these settings were chosen: docs/cli.md
-    ("Building and floor"); their hit rates: docs/results-localize.md.
+    averaged over ``delta`` in ``attenuation_db`` under a Gaussian prior
+    (``attenuation_sd_db``). ``terms``: the observation model on the floors' maps
+    (:meth:`GPLocalizer.map_terms`; made here if not given). How these settings were
+    chosen: docs/cli.md ("Building and floor"); their hit rates: docs/results-localize.md.
 
     Returns
     -------
@@ -58,18 +61,20 @@ def floor_scores(model: BaseEstimator, test: FingerprintSet, *,
         The fitted floors (sorted) and a (n_test, n_floors) array.
     """
     model._check_fitted()
-    taus = floor_levels(model, test, chunk_cells)
-    keys, out, _ = scores_at(model, test, taus, chunk_cells,
-                             attenuations=model.floor_attenuation_db)
+    terms = model.map_terms() if terms is None else terms
+    taus = floor_levels(model, terms, test, chunk_cells)
+    keys, out, _ = scores_at(model, terms, test, taus, chunk_cells,
+                             attenuations=model.floor.attenuation_db)
     return keys, out
 
 
 def floor_posteriors(model: BaseEstimator, test: FingerprintSet, *,
-                     chunk_cells: int = 4_000_000) -> tuple[list[tuple[str, int]], np.ndarray]:
+                     chunk_cells: int = 4_000_000, terms: MapTerms | None = None
+                     ) -> tuple[list[tuple[str, int]], np.ndarray]:
     """The floor of each fingerprint, predicted together with the rest of ``test``:
-    :func:`floor_scores` tempered by ``temperature``, each fingerprint pulled towards
-    the floors of its ``floor_neighbours`` nearest fingerprints of ``test`` in RSS space
-    (:func:`~fpkit.localize.floors.smooth_floor_posteriors`; readings in dB above
+    :func:`floor_scores` tempered by the estimate's ``temperature``, each fingerprint pulled
+    towards the floors of its ``FloorSettings.neighbours`` nearest fingerprints of ``test``
+    in RSS space (:func:`~fpkit.localize.floors.smooth_floor_posteriors`; readings in dB above
     -105 dBm, an unheard AP at 0).
 
     A test file often holds several scans of one spot, or of spots metres apart, and
@@ -86,18 +91,18 @@ def floor_posteriors(model: BaseEstimator, test: FingerprintSet, *,
     """
     model._check_fitted()
     model._check_params()
-    keys, scores = floor_scores(model, test, chunk_cells=chunk_cells)
+    keys, scores = floor_scores(model, test, chunk_cells=chunk_cells, terms=terms)
     features = rss_offsets(test, sorted(set(test.rss["bssid"])), NEIGHBOUR_FILL_DBM)
     post = np.empty_like(scores)
     for rows in device_groups(test):
         post[rows] = smooth_floor_posteriors(
-            scores[rows], features[rows], k=model.floor_neighbours,
-            coupling=model.floor_coupling, scale_db=model.floor_neighbour_scale_db,
-            temperature=model.temperature)
+            scores[rows], features[rows], k=model.floor.neighbours,
+            coupling=model.floor.coupling, scale_db=model.floor.neighbour_scale_db,
+            temperature=model.estimate.temperature)
     return keys, post
 
-def scores_at(model: BaseEstimator, test: FingerprintSet, taus: np.ndarray, chunk_cells: int,
-              best: bool = False, attenuations=(0.0,)):
+def scores_at(model: BaseEstimator, terms: MapTerms, test: FingerprintSet, taus: np.ndarray,
+              chunk_cells: int, best: bool = False, attenuations=(0.0,)):
     """Floor scores with censoring level ``taus[i]`` for fingerprint i, averaged over the
     fingerprint ``attenuations`` (dB; prior :func:`attenuation_prior`); with ``best`` (one
     attenuation only), also the index of each floor's most likely reference point
@@ -109,7 +114,8 @@ def scores_at(model: BaseEstimator, test: FingerprintSet, taus: np.ndarray, chun
     keys = sorted(model.floors_)
     universe = set().union(*(f.bssids for f in model.floors_.values()))
     heard_aps = sorted(set(test.rss["bssid"]) & universe)
-    flat = (model.unheard_dbm, model.min_std_dbm ** 2)
+    obs_model = model.observation
+    flat = (model.map.unheard_dbm, obs_model.min_std_dbm ** 2)
     out = np.full((len(test), len(keys)), -np.inf)
     arg = np.zeros((len(test), len(keys)), np.int64) if best else None
     levels = np.unique(taus)
@@ -117,7 +123,7 @@ def scores_at(model: BaseEstimator, test: FingerprintSet, taus: np.ndarray, chun
         fm = model.floors_[key]
         known = set(fm.bssids)
         extra = [ap for ap in heard_aps if ap not in known]
-        mu, s2, _, _ = model._floor_terms(fm)
+        mu, s2 = terms[key].mu, terms[key].s2
         g = len(mu)
         pad = (g, len(extra))
         obs = test.matrix(fm.bssids + extra, np.nan)
@@ -130,9 +136,9 @@ def scores_at(model: BaseEstimator, test: FingerprintSet, taus: np.ndarray, chun
                                        for d in zip(deltas, log_prior)):
             rows = np.flatnonzero(taus == tau)
             # attenuated by delta: readings delta below the map, misses below tau + delta
-            ulp = model._unheard_logp(mu, s2, tau + delta)
-            flat_unheard = float(model._unheard_logp(np.array(flat[0]), np.array(flat[1]),
-                                                    tau + delta))
+            ulp = obs_model.unheard_logp(mu, s2, tau + delta)
+            flat_unheard = float(obs_model.unheard_logp(np.array(flat[0]), np.array(flat[1]),
+                                                        tau + delta))
             lik = FixedTransformLikelihood(
                 mu_all, s2_all,
                 unheard_logp=np.concatenate([ulp, np.full(pad, flat_unheard)], axis=1),
@@ -150,16 +156,17 @@ def scores_at(model: BaseEstimator, test: FingerprintSet, taus: np.ndarray, chun
 
 def attenuation_prior(model: BaseEstimator, deltas: np.ndarray) -> np.ndarray:
     """Log prior of the fingerprint attenuations ``deltas`` (dB): Gaussian of scale
-    ``floor_attenuation_sd_db``, normalised over the grid."""
-    lp = -0.5 * (deltas / float(model.floor_attenuation_sd_db)) ** 2
+    ``FloorSettings.attenuation_sd_db``, normalised over the grid."""
+    lp = -0.5 * (deltas / float(model.floor.attenuation_sd_db)) ** 2
     return lp - logsumexp_rows(lp[None, :])[0]
 
-def floor_levels(model: BaseEstimator, test: FingerprintSet, chunk_cells: int) -> np.ndarray:
+def floor_levels(model: BaseEstimator, terms: MapTerms, test: FingerprintSet,
+                 chunk_cells: int) -> np.ndarray:
     """The censoring level of each fingerprint's floor scores, dBm (n_test,)."""
     n = len(test)
-    tau0 = float(model.sensitivity_dbm)
-    if model.floor_sensitivity != "device":
-        return np.full(n, float(model.floor_sensitivity))
+    tau0 = float(model.observation.sensitivity_dbm)
+    if model.floor.sensitivity != "device":
+        return np.full(n, float(model.floor.sensitivity))
     taus = np.full(n, tau0)
     if "device_model" not in test.meta or n == 0:
         return taus
@@ -169,14 +176,14 @@ def floor_levels(model: BaseEstimator, test: FingerprintSet, chunk_cells: int) -
     if not sample.any():
         return taus
     sub = test.subset(sample)
-    keys, scores, arg = scores_at(model, sub, np.full(len(sub), tau0), chunk_cells,
-                                        best=True)
+    keys, scores, arg = scores_at(model, terms, sub, np.full(len(sub), tau0), chunk_cells,
+                                  best=True)
     top = scores.argmax(axis=1)
     sub_dev = dev[sample]
     pooled: dict = {}
     for fi in np.unique(top):
         fm = model.floors_[keys[fi]]
-        mu, s2, _, _ = model._floor_terms(fm)
+        mu, s2 = terms[keys[fi]].mu, terms[keys[fi]].s2
         rows = np.flatnonzero(top == fi)
         heard = np.isfinite(sub.matrix(fm.bssids, np.nan)[rows])
         pts = arg[rows, fi]
@@ -187,7 +194,7 @@ def floor_levels(model: BaseEstimator, test: FingerprintSet, chunk_cells: int) -
     levels = tau0 + np.arange(0.0, 25.0 + 1e-9, 0.5)
     for d, chunks in pooled.items():
         h, m, v = (np.concatenate(c) for c in zip(*chunks))
-        tau = fit_sensitivity(h, m, v, levels=levels, miss_prob=model.miss_prob)
+        tau = fit_sensitivity(h, m, v, levels=levels, miss_prob=model.observation.miss_prob)
         taus[known & (dev == d)] = tau
         log.info("device %s: floor-score censoring level %.1f dBm", d, tau)
     return taus
@@ -230,12 +237,13 @@ class LikelihoodRanker:
     """Floors ranked by :func:`floor_posteriors` (the interface of
     :meth:`fpkit.localize.floors.FloorClassifier.rank` for :func:`resolve_floors`)."""
 
-    def __init__(self, model: BaseEstimator, chunk_cells: int):
-        self.model, self.chunk_cells = model, chunk_cells
+    def __init__(self, model: BaseEstimator, chunk_cells: int, terms: MapTerms | None = None):
+        self.model, self.chunk_cells, self.terms = model, chunk_cells, terms
         self.posteriors: dict = {}      # fp_id -> {floor key: probability} of the last rank
 
     def rank(self, test: FingerprintSet) -> list[list[tuple[str, int]]]:
-        keys, post = floor_posteriors(self.model, test, chunk_cells=self.chunk_cells)
+        keys, post = floor_posteriors(self.model, test, chunk_cells=self.chunk_cells,
+                                      terms=self.terms)
         self.posteriors = {fid: dict(zip(keys, np.exp(row)))
                            for fid, row in zip(test.meta["fp_id"], post)}
         order = np.argsort(-post, axis=1, kind="stable")

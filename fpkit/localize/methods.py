@@ -33,13 +33,19 @@ class LocalizerSpec:
 
 
 LOCALIZERS: dict[str, LocalizerSpec] = {s.name: s for s in (
+    LocalizerSpec("blend", "fpkit.localize.blend:BlendLocalizer", True,
+                  "the GP's estimate moved a fifth of the way to a WKNN's on the same floor "
+                  "(the default)"),
     LocalizerSpec("gp", "fpkit.localize.gp_localizer:GPLocalizer", True,
-                  "one GP per access point and floor; a fingerprint is located at the "
-                  "reference point of highest likelihood with its device's transform"),
+                  "one GP per access point and floor; a fingerprint is located from the "
+                  "posterior over reference points, with its device's transform"),
     LocalizerSpec("wknn", "fpkit.localize.wknn:WKNNLocalizer", False,
                   "weighted k nearest neighbours, its settings chosen by grouped "
                   "cross-validation"),
 )}
+
+#: The localizer ``fpkit localize`` and :func:`fpkit.localize.run.localize` use by default.
+DEFAULT = "blend"
 
 
 def localizer(name: str) -> LocalizerSpec:

@@ -1,9 +1,12 @@
 """GP localizer model files: the format, its versions, and what each version's settings meant.
 
-A model file is one ``.npz`` (no pickle): a JSON ``header`` (format, version, the localizer's
-settings, one entry per floor, the buildings, the floor classifier's settings, the WKNN
-companion's) and arrays: ``f<i>_<name>`` for floor ``i``'s :class:`~fpkit.localize.radio_map.
-FloorModel`, ``clf_*`` for the floor classifier's training matrix, ``w*`` for the companion.
+A model file is one ``.npz`` (no pickle): a JSON ``header`` (format, version, the settings:
+``params = {"gp": {group: {...}, "n_jobs", "seed"}, "blend": {"weight", "radius_factors"}}``,
+one entry per floor, the buildings, the floor classifier's settings, a blend's WKNN's) and
+arrays: ``f<i>_<name>`` for floor ``i``'s :class:`~fpkit.localize.radio_map.FloorModel`,
+``clf_*`` for the floor classifier's training matrix, ``w*`` for the WKNN. Written by
+:meth:`GPLocalizer.save <fpkit.localize.GPLocalizer.save>` (no ``blend``, no WKNN) and
+:meth:`BlendLocalizer.save <fpkit.localize.BlendLocalizer.save>`.
 
 Versions: a file of an older version loads with the settings it was made with. What changed
 is one row of :data:`MIGRATIONS` each: the version that introduced a setting, and the value
@@ -24,12 +27,18 @@ import numpy as np
 from fpkit.buildings import Building
 from fpkit.localize.data import LocalizeError
 from fpkit.localize.floors import FloorClassifier
+from fpkit.localize.observation import Calibration, ObservationModel
 from fpkit.localize.radio_map import FloorModel
+from fpkit.localize.settings import EstimateSettings, FloorSettings, MapSettings
 from fpkit.localize.wknn import WKNNLocalizer
 
 MODEL_FORMAT = "fpkit-gp-localizer"
-MODEL_VERSION = 6
+MODEL_VERSION = 7
 FLOOR_ARRAYS = ("grid_xy", "mu", "s2", "sf2", "mean", "lengthscale", "noise_ratio")
+#: The settings groups of the GP (:class:`~fpkit.localize.gp_localizer.GPLocalizer`'s
+#: parameters) as a version-7 header stores them.
+GROUPS = {"map": MapSettings, "observation": ObservationModel, "calibration": Calibration,
+          "floor": FloorSettings, "estimate": EstimateSettings}
 
 
 @dataclass(frozen=True)
@@ -48,6 +57,46 @@ def _v1(p: dict) -> dict:
     return {**implied, **{k: v for k, v in p.items() if k != "top_k"}}
 
 
+#: Version 6's flat settings: where each went in version 7 (group, name).
+FLAT_NAMES = {
+    **{k: ("map", k) for k in ("kernel", "mean", "grid_m", "min_heard", "unheard_dbm",
+                               "max_fit_points", "min_train", "hyper", "refine", "support_m")},
+    **{k: ("observation", k) for k in ("unheard", "sensitivity_dbm", "miss_prob",
+                                       "min_std_dbm")},
+    "calib_min_dbm": ("calibration", "min_dbm"),
+    "min_calib_readings": ("calibration", "min_readings"),
+    "a_bounds": ("calibration", "a_bounds"), "b_bounds": ("calibration", "b_bounds"),
+    "device_iters": ("calibration", "iters"), "device_prior": ("calibration", "prior"),
+    "device_prior_sd": ("calibration", "prior_sd"),
+    "device_fit_min_dbm": ("calibration", "fit_min_dbm"),
+    "device_estep": ("calibration", "estep"),
+    "device_temperature": ("calibration", "temperature"),
+    "floor_method": ("floor", "method"), "floor_sensitivity": ("floor", "sensitivity"),
+    "floor_attenuation_db": ("floor", "attenuation_db"),
+    "floor_attenuation_sd_db": ("floor", "attenuation_sd_db"),
+    "floor_neighbours": ("floor", "neighbours"), "floor_coupling": ("floor", "coupling"),
+    "floor_neighbour_scale_db": ("floor", "neighbour_scale_db"),
+    "estimate": ("estimate", "kind"), "temperature": ("estimate", "temperature"),
+    "wknn_weight": ("blend", "weight"), "radius_disagreement": ("blend", "radius_factors"),
+    "n_jobs": (None, "n_jobs"), "seed": (None, "seed"),
+}
+
+
+def _v7(p: dict) -> dict:
+    """Flat settings -> ``{"gp": {group: {...}, "n_jobs", "seed"}, "blend": {...}}``."""
+    gp: dict = {g: {} for g in GROUPS}
+    blend: dict = {}
+    p = dict(p)
+    calibrate, mode = p.pop("calibrate", True), p.pop("calibration", "device")
+    gp["calibration"]["mode"] = mode if calibrate else "none"
+    for name, value in p.items():
+        if name not in FLAT_NAMES:
+            raise LocalizeError(f"model file setting {name!r} is not one this fpkit knows")
+        group, new = FLAT_NAMES[name]
+        (gp if group is None else blend if group == "blend" else gp[group])[new] = value
+    return {"gp": gp, "blend": blend}
+
+
 MIGRATIONS: tuple[Migration, ...] = (
     Migration(2, "the censored observation model: version-1 files filled unheard readings, "
                  "calibrated per fingerprint, took the MAP cell and classified floors by k-NN",
@@ -60,24 +109,27 @@ MIGRATIONS: tuple[Migration, ...] = (
               lambda p: {"floor_neighbours": 0, **p}),
     Migration(6, "the WKNN companion: the estimate was the GP's alone",
               lambda p: {"wknn_weight": 0.0, **p}),
+    Migration(7, "settings in groups (map, observation, calibration, floor, estimate) and the "
+                 "blend's apart from the GP's", _v7),
 )
-
-#: settings stored as JSON lists that the localizer takes as tuples
-_TUPLES = ("floor_attenuation_db", "a_bounds", "b_bounds", "device_prior_sd",
-           "radius_disagreement")
 
 
 def migrate_params(params: dict, version: int) -> dict:
-    """The settings of a file of ``version`` as this fpkit's localizer takes them: every
-    :data:`MIGRATIONS` row newer than the file applied in order, JSON lists made tuples."""
+    """The settings of a file of ``version`` as this fpkit stores them: every
+    :data:`MIGRATIONS` row newer than the file applied in order (``{"gp": ..., "blend":
+    ...}``)."""
     p = dict(params)
     for m in MIGRATIONS:
         if version < m.version:
             p = m.upgrade(p)
-    for name in _TUPLES:
-        if name in p and p[name] is not None:
-            p[name] = tuple(p[name])
     return p
+
+
+def gp_settings(gp: dict) -> dict:
+    """The GP's constructor arguments from a version-7 ``"gp"`` entry (groups made)."""
+    out = {g: cls.from_dict(gp.get(g, {})) for g, cls in GROUPS.items()}
+    out.update({k: v for k, v in gp.items() if k not in GROUPS})
+    return out
 
 
 def read_header(path: str | os.PathLike) -> dict:
@@ -101,10 +153,11 @@ def read_header(path: str | os.PathLike) -> dict:
     return h
 
 
-def write_model(model, path: str | os.PathLike) -> Path:
-    """Write a fitted :class:`~fpkit.localize.GPLocalizer` to ``path`` (atomically: a
-    temporary file renamed into place). Refuses to overwrite a file that is not an fpkit
-    model."""
+def write_model(gp, path: str | os.PathLike, *, companion=None,
+                blend: dict | None = None) -> Path:
+    """Write a fitted :class:`~fpkit.localize.GPLocalizer` (and a blend's fitted WKNN
+    ``companion`` and its settings ``blend``) to ``path``, atomically: a temporary file
+    renamed into place. Refuses to overwrite a file that is not an fpkit model."""
     path = Path(path)
     if path.exists():
         try:
@@ -113,12 +166,12 @@ def write_model(model, path: str | os.PathLike) -> Path:
             raise LocalizeError(f"{path} exists and is not an fpkit model; not "
                                 f"overwriting it") from None
     arrays, floors = {}, []
-    for i, (key, m) in enumerate(sorted(model.floors_.items())):
+    for i, (key, m) in enumerate(sorted(gp.floors_.items())):
         floors.append({"building_id": key[0], "floor": key[1], "bssids": m.bssids,
                        "n_train": m.n_train, "loglik": m.loglik, "fit_s": m.fit_s})
         for name in FLOOR_ARRAYS:
             arrays[f"f{i}_{name}"] = getattr(m, name)
-    clf = model.floor_classifier_
+    clf = gp.floor_classifier_
     arrays["clf_X_data"], arrays["clf_X_indices"], arrays["clf_X_indptr"] = \
         clf.X_.data, clf.X_.indices, clf.X_.indptr
     arrays["clf_X_shape"] = np.asarray(clf.X_.shape)
@@ -126,16 +179,16 @@ def write_model(model, path: str | os.PathLike) -> Path:
     buildings = {bid: {"name": b.name, "floors": list(b.floors),
                        "frame": None if b.frame is None else [b.frame.lat0_deg, b.frame.lon0_deg],
                        "perimeter_xy": b.perimeter_xy.tolist()}
-                 for bid, b in model.buildings_.items()}
-    params = model.get_params()
-    params["floor_attenuation_db"] = [float(x) for x in np.ravel(
-        params["floor_attenuation_db"])]                    # JSON, whatever sequence it was
-    header = {"format": MODEL_FORMAT, "version": MODEL_VERSION, "params": params,
+                 for bid, b in gp.buildings_.items()}
+    settings = {g: getattr(gp, g).to_dict() for g in GROUPS}
+    settings.update(n_jobs=gp.n_jobs, seed=gp.seed)
+    header = {"format": MODEL_FORMAT, "version": MODEL_VERSION,
+              "params": {"gp": settings, "blend": dict(blend or {})},
               "floors": floors, "buildings": buildings,
               "classifier": {"k": clf.k, "fill_dbm": clf.fill_dbm, "bssids": clf.bssids_,
                              "labels": [list(lab) for lab in clf.labels_]}}
-    if getattr(model, "wknn_", None) is not None:
-        w_arrays, header["wknn"] = model.wknn_.to_arrays("w")
+    if companion is not None:
+        w_arrays, header["wknn"] = companion.to_arrays("w")
         arrays.update(w_arrays)
     arrays["header"] = np.frombuffer(json.dumps(header).encode(), dtype=np.uint8)
     tmp = path.with_name(path.name + ".tmp.npz")
@@ -153,19 +206,31 @@ def header_buildings(h: dict) -> dict[str, Building]:
             for bid, v in h["buildings"].items()}
 
 
-def read_model(cls, path: str | os.PathLike, *, buildings: Collection[str] | None = None):
-    """A localizer of class ``cls`` (:class:`~fpkit.localize.GPLocalizer`) as
-    :func:`write_model` wrote it, its settings migrated (:func:`migrate_params`).
+@dataclass
+class SavedModel:
+    """What a model file holds: the fitted GP, a blend's fitted WKNN companion (None) and the
+    blend's settings (``weight``, ``radius_factors``; empty: none stored)."""
+
+    gp: object
+    companion: object | None
+    blend: dict
+
+
+def read_model(path: str | os.PathLike, gp_cls: type, *,
+               buildings: Collection[str] | None = None) -> SavedModel:
+    """The model :func:`write_model` wrote (the GP an instance of ``gp_cls``, a
+    :class:`~fpkit.localize.GPLocalizer`), its settings migrated (:func:`migrate_params`).
 
     ``buildings`` (ids) reads only those buildings' floor models (the file's arrays are read
     on demand, so the others cost nothing): enough for test fingerprints whose building is
-    known; the floor classifier and the WKNN companion are read whole. ``skipped_floors_``
-    lists the floors left in the file.
+    known; the floor classifier and the WKNN companion are read whole. The GP's
+    ``skipped_floors_`` lists the floors left in the file.
 
     Raises
     ------
     LocalizeError
-        No such file, not a model file, or a version newer than this fpkit reads.
+        No such file, not a model file, a version newer than this fpkit reads, or settings it
+        does not know.
     """
     from scipy import sparse
     path = Path(path)
@@ -174,7 +239,11 @@ def read_model(cls, path: str | os.PathLike, *, buildings: Collection[str] | Non
     if version > MODEL_VERSION:
         raise LocalizeError(f"{path}: model format version {version} is newer than this fpkit "
                             f"reads ({MODEL_VERSION}); upgrade fpkit")
-    model = cls(**migrate_params(h["params"], version))
+    try:
+        settings = migrate_params(h["params"], version)
+        model = gp_cls(**gp_settings(settings["gp"]))
+    except LocalizeError as e:
+        raise LocalizeError(f"{path}: {e}") from None
     wanted = None if buildings is None else {str(b) for b in buildings}
     model.skipped_floors_ = []
     with np.load(path, allow_pickle=False) as z:
@@ -196,7 +265,7 @@ def read_model(cls, path: str | os.PathLike, *, buildings: Collection[str] | Non
         model.floor_classifier_ = FloorClassifier(c["k"], c["fill_dbm"]).fit_arrays(
             X, z["clf_y"], [tuple(lab) for lab in c["labels"]], c["bssids"])
         model.buildings_ = header_buildings(h)
-        model.wknn_ = None if "wknn" not in h else WKNNLocalizer.from_arrays(
+        companion = None if "wknn" not in h else WKNNLocalizer.from_arrays(
             z, h["wknn"], "w", model.buildings_, model.floor_classifier_)
     model.skipped_ = {}
-    return model
+    return SavedModel(model, companion, settings["blend"])

@@ -15,7 +15,7 @@ import numpy as np
 
 from fpkit import gp
 from fpkit.buildings import reference_grid
-from fpkit.localize.data import LocalizeError
+from fpkit.localize.settings import MapSettings
 
 
 @dataclass
@@ -53,7 +53,7 @@ def support_radius(xy: np.ndarray, support_m, grid_m: float) -> float | None:
     return max(float(grid_m), float(np.median(cKDTree(u).query(u, k=2)[0][:, 1])))
 
 
-def fit_floor(key, xy, Y, bssids, building, params: dict, seed: int) -> FloorModel:
+def fit_floor(key, xy, Y, bssids, building, settings: MapSettings, seed: int) -> FloorModel:
     """Fit one floor's radio map.
 
     Parameters
@@ -66,29 +66,26 @@ def fit_floor(key, xy, Y, bssids, building, params: dict, seed: int) -> FloorMod
         RSS of the ``bssids`` at them, dBm (unheard filled).
     building : Building
         The floor's building (its reference grid).
-    params : dict
-        The localizer's settings (``kernel``, ``mean``, ``hyper``, ``refine``, ``grid_m``,
-        ``support_m``, ``max_fit_points``).
+    settings : MapSettings
+        How the map is fitted (kernel, mean, hyperparameters, reference grid, support).
     seed : int
         Seeds the subsample the hyperparameters are fitted on.
     """
     t0 = time.perf_counter()
     rng = np.random.default_rng(seed)
     n = len(xy)
-    sub = rng.choice(n, params["max_fit_points"], replace=False) \
-        if n > params["max_fit_points"] else np.arange(n)
-    if params["hyper"] == "shared":
-        ell, ratio = gp.fit_hyperparameters(xy[sub], Y[sub], kernel=params["kernel"],
-                                            mean=params["mean"])
-    elif params["hyper"] == "per_ap":
-        ell, ratio, _ = gp.fit_per_output(xy[sub], Y[sub], kernel=params["kernel"],
-                                          mean=params["mean"], refine=params["refine"])
+    p = settings
+    sub = rng.choice(n, p.max_fit_points, replace=False) if n > p.max_fit_points \
+        else np.arange(n)
+    if p.hyper == "shared":
+        ell, ratio = gp.fit_hyperparameters(xy[sub], Y[sub], kernel=p.kernel, mean=p.mean)
     else:
-        raise LocalizeError(f"hyper must be 'per_ap' or 'shared', not {params['hyper']!r}")
-    g = gp.IndependentGPs(lengthscale=ell, noise_ratio=ratio, kernel=params["kernel"],
-                          mean=params["mean"]).fit(xy, Y)
-    grid = reference_grid(building, params["grid_m"])
-    support = support_radius(xy, params["support_m"], params["grid_m"])
+        ell, ratio, _ = gp.fit_per_output(xy[sub], Y[sub], kernel=p.kernel, mean=p.mean,
+                                          refine=p.refine)
+    g = gp.IndependentGPs(lengthscale=ell, noise_ratio=ratio, kernel=p.kernel,
+                          mean=p.mean).fit(xy, Y)
+    grid = reference_grid(building, p.grid_m)
+    support = support_radius(xy, p.support_m, p.grid_m)
     if support is not None:
         from scipy.spatial import cKDTree
         near = cKDTree(xy).query(grid)[0] <= support

@@ -12,7 +12,7 @@ import pyarrow.parquet as pq
 
 from fpkit.localize.data import LocalizeError, load_training, read_test
 from fpkit.localize.evaluate import error_table, format_error_table, summarize
-from fpkit.localize.methods import LOCALIZERS, localizer
+from fpkit.localize.methods import DEFAULT, LOCALIZERS, localizer
 from fpkit.outputs import PREDICTIONS_MARK, check_predictions_out
 
 
@@ -23,7 +23,7 @@ class LocalizeResult:
     figure: Path | None
     table: pd.DataFrame | None
     seconds: dict = field(default_factory=dict)
-    method: str = "gp"
+    method: str = DEFAULT
 
     def summary(self) -> str:
         p = self.predictions
@@ -64,7 +64,7 @@ def write_predictions(pred: pd.DataFrame, out: Path, *, overwrite: bool = False)
 
 def localize(test: str | os.PathLike, *, train: str | os.PathLike | None = None,
              model: str | os.PathLike | None = None, out: str | os.PathLike | None = None,
-             method: str = "gp", calibrate: bool = True, calibration: str | None = None,
+             method: str = DEFAULT, calibrate: bool = True, calibration: str | None = None,
              save_model: str | os.PathLike | None = None, overwrite: bool = False,
              figure: bool = True, valid_only: bool = True, seed: int = 0,
              progress: bool | None = False, engine=None) -> LocalizeResult:
@@ -104,11 +104,9 @@ def localize(test: str | os.PathLike, *, train: str | os.PathLike | None = None,
         with open_engine(engine) as eng:
             loc = spec.cls(seed=seed).fit(tr, buildings, progress=progress,
                                           engine=None if eng.name == "local" else eng)
-    if hasattr(loc, "calibrate"):
+    if hasattr(loc, "calibrated"):
         # prediction-time settings: the same for a fitted and a loaded model
-        loc.calibrate = calibrate
-        if calibration is not None:
-            loc.calibration = calibration
+        loc.calibrated(calibrate, calibration)
     t1 = time.perf_counter()
     ts = read_test(test, buildings) if ts is None else ts
     pred = loc.predict(ts, progress=progress)
@@ -129,7 +127,8 @@ def localize(test: str | os.PathLike, *, train: str | os.PathLike | None = None,
         if figure and outp is not None:
             fig = outp.with_name(outp.stem + "-cdf.png")
             from fpkit import plotting
-            plotting.save(plotting.error_cdf_plot(
-                {f"{method}{' (uncal.)' if getattr(loc, 'calibrate', True) is False else ''}":
-                 pred["error_m"].to_numpy()}), fig)
+            cal = getattr(getattr(loc, "gp_", loc), "calibration", None)
+            uncal = " (uncal.)" if cal is not None and not cal.enabled else ""
+            plotting.save(plotting.error_cdf_plot({f"{method}{uncal}":
+                                                   pred["error_m"].to_numpy()}), fig)
     return LocalizeResult(pred, outp, fig, table, {"fit": t1 - t0, "predict": t2 - t1}, name)

@@ -121,11 +121,13 @@ class WKNNLocalizer(BaseEstimator):
         self.k_grid, self.cv_folds, self.min_train, self.seed = k_grid, cv_folds, min_train, seed
 
     def fit(self, train: FingerprintSet, buildings: dict[str, Building], *,
-            progress: bool | None = False, engine=None) -> "WKNNLocalizer":
+            progress: bool | None = False, engine=None,
+            floor_classifier: FloorClassifier | None = None) -> "WKNNLocalizer":
         """Gather each floor's training fingerprints and choose the settings by grouped
         cross-validation, floor by floor on ``engine`` (a name or an open
         :class:`~fpkit.engine.Engine`; default here; the same settings on any engine);
-        ``progress`` shows a bar over the floors."""
+        ``progress`` shows a bar over the floors. ``floor_classifier``: one already fitted on
+        the same training fingerprints (a GP's, by a blend), used instead of fitting another."""
         from fpkit.engine import open_engine
         keys = floor_keys(train.meta)
         floors = {}
@@ -145,7 +147,8 @@ class WKNNLocalizer(BaseEstimator):
                 errors = eng.map(_floor_cv_job, jobs, desc="wknn settings", unit="floor",
                                  progress=progress)
             cv = dict(zip(floors, errors))
-        return self.fit_floors(floors, cv, buildings, FloorClassifier().fit(train))
+        return self.fit_floors(floors, cv, buildings, floor_classifier if floor_classifier
+                               is not None else FloorClassifier().fit(train))
 
     def grid(self) -> "SettingsGrid":
         """The settings to choose from: what is not given, over its candidates."""

@@ -128,14 +128,22 @@ class SurveyField:
         """Localization errors (m) at the test points after surveying ``walks`` (a list of
         vertex-index walks; ``[]`` for the pilots alone); ``localizer`` defaults to the
         thesis's estimate (Sec. 3.3.2: the reference point most likely to give the test
-        fingerprint), ``GPLocalizer(estimate="map", calibrate=False, grid_m=0.5)`` (one
-        phone: nothing to calibrate). fpkit's default posterior-mean estimate, tuned on real
-        phones' noise, flattens the likelihood of the simulator's 2 dB readings, and then more
-        survey data does not show as lower error."""
-        from fpkit.localize import GPLocalizer
+        fingerprint) on a 0.5 m grid, uncalibrated (one phone: nothing to calibrate), blended
+        with a WKNN as ``fpkit localize`` does (:class:`~fpkit.localize.BlendLocalizer`).
+        fpkit's default posterior-mean estimate, tuned on real phones' noise, flattens the
+        likelihood of the simulator's 2 dB readings, and then more survey data does not show
+        as lower error."""
+        from fpkit.localize import (
+            BlendLocalizer,
+            Calibration,
+            EstimateSettings,
+            GPLocalizer,
+            MapSettings,
+        )
         from fpkit.localize.data import FingerprintSet
-        model = localizer if localizer is not None else \
-            GPLocalizer(estimate="map", calibrate=False, grid_m=0.5)
+        model = localizer if localizer is not None else BlendLocalizer(GPLocalizer(
+            map=MapSettings(grid_m=0.5), calibration=Calibration(mode="none"),
+            estimate=EstimateSettings(kind="map")))
         model.fit(self.survey(walks), {"AREA": self.building})
         pred = model.predict(FingerprintSet(*self._test))
         est = pred[["x_m", "y_m"]].to_numpy(float)

@@ -1,5 +1,5 @@
 """The GP localizer end to end on synthetic floors: calibration, estimates, floors, the
-WKNN companion, error radii."""
+blend with a WKNN, error radii, the settings' checks."""
 
 from __future__ import annotations
 
@@ -9,9 +9,15 @@ import pytest
 
 from fpkit.buildings import Building
 from fpkit.localize import (
+    BlendLocalizer,
+    Calibration,
+    EstimateSettings,
     FingerprintSet,
+    FloorSettings,
     GPLocalizer,
     LocalizeError,
+    MapSettings,
+    ObservationModel,
     WKNNLocalizer,
 )
 from fpkit.localize.calibration import (
@@ -24,6 +30,12 @@ from fpkit.localize.wknn import REPRESENTATIONS, represent
 from tests.localize.synthetic import synthetic_floor as _floor
 
 
+def _gp(grid_m: float = 1.0, min_std_dbm: float | None = None, **groups) -> GPLocalizer:
+    """A GP on a ``grid_m`` grid (and the map's noise floored at ``min_std_dbm``)."""
+    obs = {} if min_std_dbm is None else {"observation": ObservationModel(min_std_dbm=min_std_dbm)}
+    return GPLocalizer(map=MapSettings(grid_m=grid_m), **obs, **groups)
+
+
 # ------------------------------------------------------------------ a synthetic floor
 def test_calibration_recovers_a_known_device_and_the_position():
     """A device reading 0.9 y - 12 dBm. Over the readings' range a and b trade off against
@@ -31,7 +43,7 @@ def test_calibration_recovers_a_known_device_and_the_position():
     readings are) and the positions."""
     b, rss, fpset, train_xy = _floor()
     train = fpset(train_xy, rss(train_xy), "t")
-    model = GPLocalizer(grid_m=1.0, min_std_dbm=2.0).fit(train, {"B": b})
+    model = _gp(1.0, 2.0).fit(train, {"B": b})
     test_xy = train_xy[::7] + 0.5                      # on reference points (grid centres)
     test = fpset(test_xy, rss(test_xy, a=0.9, bb=-12.0, noise=0.5), "q", device="other")
     p = model.predict(test)
@@ -40,7 +52,7 @@ def test_calibration_recovers_a_known_device_and_the_position():
         est = np.median(p["a"] * y + p["b"])
         assert est == pytest.approx(0.9 * y - 12, abs=2.0), y
     assert p["error_m"].mean() < 2.0
-    model.calibrate = False
+    model.calibrated(False)
     q = model.predict(test)
     assert q["error_m"].mean() > 3 * p["error_m"].mean()
     assert (q["a"] == 1).all() and (q["b"] == 0).all()
@@ -53,7 +65,7 @@ def test_one_transform_per_device_and_each_calibration_mode(estep):
     better than none."""
     b, rss, fpset, train_xy = _floor(seed=1)
     train = fpset(train_xy, rss(train_xy), "t")
-    model = GPLocalizer(grid_m=1.0, min_std_dbm=2.0, device_estep=estep).fit(train, {"B": b})
+    model = _gp(1.0, 2.0, calibration=Calibration(estep=estep)).fit(train, {"B": b})
     xy = train_xy[::3] + 0.5
     d1 = fpset(xy, rss(xy, a=0.9, bb=-12.0, noise=1.0), "p", device="one")
     d2 = fpset(xy, rss(xy, a=1.1, bb=6.0, noise=1.0), "q", device="two")
@@ -67,16 +79,16 @@ def test_one_transform_per_device_and_each_calibration_mode(estep):
         for y in (-80.0, -60.0):
             assert q["a"].iloc[0] * y + q["b"].iloc[0] == pytest.approx(ta * y + tb, abs=2.5)
     errs = {}
-    for mode in ("device", "fingerprint"):
-        model.calibration = mode
+    for mode in ("device", "fingerprint", "none"):
+        model.calibrated(True, mode)
         errs[mode] = model.predict(test)["error_m"].mean()
-    model.calibrate = False
-    errs["none"] = model.predict(test)["error_m"].mean()
+    model.calibrated(False)
+    assert model.calibration.mode == "none"
+    assert model.predict(test)["error_m"].mean() == errs["none"]
     assert errs["device"] < 2.0 and errs["fingerprint"] < 2.5, errs
     assert errs["none"] > 2 * errs["device"], errs
-    model.calibration = "neither"
-    with pytest.raises(LocalizeError, match="calibration must be one of"):
-        model.predict(test)
+    with pytest.raises(LocalizeError, match="Calibration.mode must be one of"):
+        model.calibrated(True, "neither")
 
 
 def test_posterior_mean_and_map_estimates():
@@ -84,10 +96,9 @@ def test_posterior_mean_and_map_estimates():
     train = fpset(train_xy, rss(train_xy), "t")
     xy = train_xy[::4] + 1.0
     test = fpset(xy, rss(xy, noise=1.0), "q")
-    mean = GPLocalizer(grid_m=1.0, wknn_weight=0.0).fit(train, {"B": b})   # the GP's own
-    assert mean.wknn_ is None
+    mean = _gp(1.0).fit(train, {"B": b})
     pm = mean.predict(test)
-    mean.estimate = "map"
+    mean.estimate = EstimateSettings(kind="map")
     pmap = mean.predict(test)
     fm = mean.floors_[("B", 1)]
     # the MAP estimate is a reference point; the mean is near it (at the floor's edge the
@@ -98,9 +109,9 @@ def test_posterior_mean_and_map_estimates():
     assert pm["error_m"].mean() < 2.5 and pmap["error_m"].mean() < 2.5
     # a hot posterior (temperature -> 0) is the MAP point (at the same transforms: the
     # device transforms' EM weighs its evidence by the temperature too)
-    mean.calibrate = False
+    mean.calibrated(False)
     pmap = mean.predict(test)
-    mean.estimate, mean.temperature = "mean", 1e-6
+    mean.estimate = EstimateSettings(kind="mean", temperature=1e-6)
     np.testing.assert_allclose(mean.predict(test)[["x_m", "y_m"]].to_numpy(),
                                pmap[["x_m", "y_m"]].to_numpy(), atol=1e-6)
 
@@ -108,8 +119,9 @@ def test_posterior_mean_and_map_estimates():
 def test_fingerprint_at_a_reference_point_is_located_there():
     b, rss, fpset, train_xy = _floor(seed=3)
     train = fpset(train_xy, rss(train_xy, noise=0.0), "t")
-    model = GPLocalizer(grid_m=2.0, calibrate=False, support_m=None, estimate="map",
-                        wknn_weight=0.0).fit(train, {"B": b})
+    model = GPLocalizer(map=MapSettings(grid_m=2.0, support_m=None),
+                        calibration=Calibration(mode="none"),
+                        estimate=EstimateSettings(kind="map")).fit(train, {"B": b})
     fm = model.floors_[("B", 1)]
     pts = fm.grid_xy[[10, 100, 200]]
     test = FingerprintSet(
@@ -123,48 +135,59 @@ def test_fingerprint_at_a_reference_point_is_located_there():
     np.testing.assert_allclose(p[["x_m", "y_m"]].to_numpy(), pts)
 
 
-def test_the_estimate_blends_the_gp_with_its_wknn_companion():
-    """The default estimate is 0.8 x the GP's + 0.2 x a WKNN companion's, located on the same
-    floor: the companion is the tuned WKNNLocalizer of the same training fingerprints (same
-    settings, same positions), fitted in the floors' fit units; ``wknn_weight=0`` is the GP
-    alone and fits no companion; the weight is checked."""
+def test_the_blend_moves_the_gp_towards_its_wknn():
+    """BlendLocalizer's estimate is 0.8 x the GP's + 0.2 x a WKNN's, located on the same
+    floor: the WKNN is the tuned WKNNLocalizer of the same training fingerprints (same
+    settings, same positions); the GP's side is the GP fitted alone; ``weight=0`` is the GP
+    alone and fits no WKNN; the weight and radius factors are checked."""
     b, rss, fpset, train_xy = _floor(seed=6)
     rng = np.random.default_rng(0)
     train_xy = np.vstack([train_xy, train_xy + rng.normal(0, 0.5, train_xy.shape)])
     train = fpset(train_xy, rss(train_xy), "t")
     xy = train_xy[::7] + 1.0
     test = fpset(xy, rss(xy, a=0.9, bb=-4), "q")
-    model = GPLocalizer(grid_m=2.0).fit(train, {"B": b})
-    assert model.wknn_weight == 0.2
-    alone = GPLocalizer(grid_m=2.0, wknn_weight=0.0).fit(train, {"B": b})
+    model = BlendLocalizer(_gp(2.0)).fit(train, {"B": b})
+    assert model.weight == 0.2
+    assert not hasattr(model.gp, "floors_")            # the given GP is cloned, not fitted
+    alone = BlendLocalizer(_gp(2.0), weight=0.0).fit(train, {"B": b})
     assert alone.wknn_ is None
-    alone.wknn_weight = 0.2                   # no companion to blend with: said, not ignored
+    alone.weight = 0.2                   # no WKNN to blend with: said, not ignored
     with pytest.raises(LocalizeError, match="fitted without a WKNN companion"):
         alone.predict(test)
-    alone.wknn_weight = 0.0
+    alone.weight = 0.0
     wk = WKNNLocalizer().fit(train, {"B": b})
     c = model.wknn_
     assert (c.k_, c.weights_, c.representation_, c.unheard_dbm_) == \
         (wk.k_, wk.weights_, wk.representation_, wk.unheard_dbm_)
     assert c.cv_error_ == pytest.approx(wk.cv_error_)
-    p, g, w = model.predict(test), alone.predict(test), wk.predict(test)
+    gp = _gp(2.0).fit(train, {"B": b})
+    p, g, w = model.predict(test), gp.predict(test), wk.predict(test)
+    pd.testing.assert_frame_equal(alone.predict(test), g)
     np.testing.assert_allclose(p[["x_m", "y_m"]].to_numpy(),
                                0.8 * g[["x_m", "y_m"]].to_numpy()
                                + 0.2 * w[["x_m", "y_m"]].to_numpy(), atol=1e-9)
-    pd.testing.assert_frame_equal(p[["a", "b", "loglik", "floor"]],
-                                  g[["a", "b", "loglik", "floor"]])
-    model.wknn_weight = 0.0
-    np.testing.assert_allclose(model.predict(test)[["x_m", "y_m"]].to_numpy(),
-                               g[["x_m", "y_m"]].to_numpy())
-    for bad in (-0.1, 1.5, "half"):
-        model.wknn_weight = bad
-        with pytest.raises(LocalizeError, match="wknn_weight"):
-            model.predict(test)
+    pd.testing.assert_frame_equal(p[["a", "b", "loglik", "floor", "floor_prob"]],
+                                  g[["a", "b", "loglik", "floor", "floor_prob"]])
+    # the radii widen with the two estimates' distance: never narrower than at factors 0
+    model.radius_factors = (0.0, 0.0)
+    narrow = model.predict(test)
+    assert (p["radius95_m"] >= narrow["radius95_m"] - 1e-9).all()
+    assert (p["radius95_m"] > narrow["radius95_m"]).any()
+    model.radius_factors = (0.5, 2.5)
+    model.weight = 0.0
+    pd.testing.assert_frame_equal(model.predict(test), g)
+    assert model.describe() == "gp, calibrated per device"
+    model.weight = 0.2
+    assert model.describe() == "gp, calibrated per device, 0.2 WKNN companion"
+    for name, bad in (("weight", -0.1), ("weight", 1.5), ("weight", "half"),
+                      ("radius_factors", (1.0,)), ("radius_factors", (1.0, -2.0))):
+        with pytest.raises(LocalizeError, match=name):
+            BlendLocalizer(**{name: bad}).fit(train, {"B": b})
 
 
 def test_unknown_floor_and_no_common_ap_get_a_reason_and_the_rest_are_located():
     b, rss, fpset, train_xy = _floor()
-    model = GPLocalizer(grid_m=2.0).fit(fpset(train_xy, rss(train_xy), "t"), {"B": b})
+    model = _gp(2.0).fit(fpset(train_xy, rss(train_xy), "t"), {"B": b})
     good = fpset(train_xy[:2], rss(train_xy[:2]), "g")
     other = fpset(train_xy[:1], rss(train_xy[:1]), "u", floor=7)
     alien = FingerprintSet(pd.DataFrame({"fp_id": ["z"], "building_id": "B",
@@ -179,8 +202,10 @@ def test_unknown_floor_and_no_common_ap_get_a_reason_and_the_rest_are_located():
     parts = (good, other, alien, nofloor, empty)
     test = FingerprintSet(pd.concat([g.meta for g in parts], ignore_index=True),
                           pd.concat([g.rss for g in parts]))
-    for loc in (model, WKNNLocalizer(k=2, weights="uniform").fit(
-            fpset(train_xy, rss(train_xy), "t"), {"B": b})):
+    for loc in (model, BlendLocalizer(_gp(2.0)).fit(fpset(train_xy, rss(train_xy), "t"),
+                                                    {"B": b}),
+                WKNNLocalizer(k=2, weights="uniform").fit(
+                    fpset(train_xy, rss(train_xy), "t"), {"B": b})):
         p = loc.predict(test).set_index("fp_id")
         assert p.loc[["g0", "g1", "n0"], "x_m"].notna().all()
         assert p.at["n0", "floor_source"] == "predicted" and p.at["n0", "floor"] == 1
@@ -211,7 +236,7 @@ def test_a_predicted_floor_sharing_no_ap_falls_back_to_the_next_that_does():
         pd.DataFrame({"fp_id": ["q"], "building_id": [None], "floor": pd.array([pd.NA],
                       dtype="Int32"), "device_model": "d", "x_m": [5.0], "y_m": [5.0]}),
         pd.DataFrame({"fp_id": ["q"], "bssid": ["b"], "rss_dbm": [-99.0]}))
-    for loc in (GPLocalizer(grid_m=2.0, min_heard=3).fit(train, {"B": b}),
+    for loc in (GPLocalizer(map=MapSettings(grid_m=2.0, min_heard=3)).fit(train, {"B": b}),
                 WKNNLocalizer(k=3).fit(train, {"B": b})):
         assert loc.floor_classifier_.predict(test) == [("B", 1)]
         assert loc.floor_classifier_.rank(test)[0] == [("B", 1), ("B", 2)]
@@ -246,7 +271,7 @@ def test_floor_scores_fit_one_censoring_level_per_device(caplog):
     import logging
     import re
     b, rss, fpset, train_xy = _floor(seed=3)
-    model = GPLocalizer(grid_m=2.0).fit(fpset(train_xy, rss(train_xy), "t"), {"B": b})
+    model = _gp(2.0).fit(fpset(train_xy, rss(train_xy), "t"), {"B": b})
     xy = train_xy[::3] + 1.0
     deaf = rss(xy)
     deaf[deaf < -70] = np.nan
@@ -261,13 +286,12 @@ def test_floor_scores_fit_one_censoring_level_per_device(caplog):
         for r in caplog.records) if m}
     assert set(level) == {"keen", "deaf"} and level["deaf"] >= level["keen"] + 5
     n = len(xy)
-    for i, tau in enumerate([level["keen"], level["deaf"], model.sensitivity_dbm]):
-        model.floor_sensitivity = tau
+    for i, tau in enumerate([level["keen"], level["deaf"], model.observation.sensitivity_dbm]):
+        model.floor = FloorSettings(sensitivity=tau)
         np.testing.assert_allclose(scores[i * n:(i + 1) * n], model.floor_scores(parts[i])[1],
                                    rtol=1e-5)
-    model.floor_sensitivity = "loud"
-    with pytest.raises(LocalizeError, match="floor_sensitivity"):
-        model.predict(test)
+    with pytest.raises(LocalizeError, match="FloorSettings.sensitivity"):
+        FloorSettings(sensitivity="loud")
 
 
 def _two_floors(seed: int = 5):
@@ -281,7 +305,7 @@ def _two_floors(seed: int = 5):
     t1, t2 = fpset(train_xy, v1, "a", floor=1), fpset(train_xy, v2, "b", floor=2)
     train = FingerprintSet(pd.concat([t1.meta, t2.meta], ignore_index=True),
                            pd.concat([t1.rss, t2.rss]))
-    return GPLocalizer(grid_m=2.0).fit(train, {"B": b}), rss, fpset, train_xy
+    return _gp(2.0).fit(train, {"B": b}), rss, fpset, train_xy
 
 
 def test_floors_by_likelihood_compare_every_floor_on_the_same_aps():
@@ -301,7 +325,7 @@ def test_floors_by_likelihood_compare_every_floor_on_the_same_aps():
         fpset(xy, q2, "q", building=None, floor=pd.NA)
     test = FingerprintSet(pd.concat([s1.meta, s2.meta], ignore_index=True),
                           pd.concat([s1.rss, s2.rss]))
-    model.floor_sensitivity = -100.0       # the device's own level: next test
+    model.floor = model.floor.replace(sensitivity=-100.0)   # the device's own: next test
     keys, scores = model.floor_scores(test)
     assert keys == [("B", 1), ("B", 2)]
     truth = np.repeat([0, 1], len(xy))
@@ -318,9 +342,9 @@ def test_floors_by_likelihood_compare_every_floor_on_the_same_aps():
     mu[:, cols], s2[:, cols] = fm.mu, np.maximum(fm.s2, 25.0)
     o = test.matrix(aps, np.nan)
     h = np.isfinite(o)
-    assert model.floor_attenuation_db == (0.0, 3.0, 6.0)
+    assert model.floor.attenuation_db == (0.0, 3.0, 6.0)
     deltas = np.array([0.0, 3.0, 6.0])
-    prior = np.exp(-0.5 * (deltas / model.floor_attenuation_sd_db) ** 2)
+    prior = np.exp(-0.5 * (deltas / model.floor.attenuation_sd_db) ** 2)
     per_delta = []
     for delta, w in zip(deltas, prior / prior.sum()):
         # attenuated by delta: the map reads delta above the phone, and the phone's level
@@ -329,18 +353,17 @@ def test_floors_by_likelihood_compare_every_floor_on_the_same_aps():
                           unheard_logp=unheard_logprob(mu, s2, sensitivity_dbm=-100 + delta))
         per_delta.append(np.log(w) + logsumexp(ll, axis=1) - np.log(len(mu)))
     np.testing.assert_allclose(scores[:, 0], logsumexp(per_delta, axis=0), rtol=1e-4)
-    model.floor_attenuation_db = (0.0,)
+    was = model.floor
+    model.floor = was.replace(attenuation_db=[0.0])         # any sequence: kept as a tuple
+    assert model.floor.attenuation_db == (0.0,)
     np.testing.assert_allclose(model.floor_scores(test)[1][:, 0], per_delta[0] - np.log(
         prior[0] / prior.sum()), rtol=1e-4)
     for bad in ((), ("3 dB",), (np.nan,)):
-        model.floor_attenuation_db = bad
-        with pytest.raises(LocalizeError, match="floor_attenuation_db"):
-            model.predict(test)
-    model.floor_attenuation_db, model.floor_attenuation_sd_db = (0.0, 3.0, 6.0), 0.0
-    with pytest.raises(LocalizeError, match="floor_attenuation_sd_db"):
-        model.predict(test)
-    model.floor_attenuation_sd_db = 6.0
-    model.floor_method = "knn"
+        with pytest.raises(LocalizeError, match="FloorSettings.attenuation_db"):
+            was.replace(attenuation_db=bad)
+    with pytest.raises(LocalizeError, match="FloorSettings.attenuation_sd_db"):
+        was.replace(attenuation_sd_db=0.0)
+    model.floor = was.replace(method="knn")
     assert (model.predict(test)["floor"].to_numpy() == truth + 1).all()
 
 
@@ -404,19 +427,17 @@ def test_floor_posteriors_predict_a_test_set_s_floors_together():
     for rows in (np.arange(n), np.arange(n, len(xy))):
         np.testing.assert_allclose(post[rows], smooth_floor_posteriors(
             scores[rows], X[rows], k=10, coupling=1.0, scale_db=100.0,
-            temperature=model.temperature))
+            temperature=model.estimate.temperature))
     assert not np.allclose(post, smooth_floor_posteriors(scores, X, k=10, temperature=3.0))
     assert (post.argmax(axis=1) == 1).all()
     assert (model.predict(test)["floor"] == 2).all()
-    model.floor_neighbours = 0
+    model.floor = model.floor.replace(neighbours=0)
     np.testing.assert_allclose(model.floor_posteriors(test)[1],
-                               log_softmax(scores / model.temperature, axis=1))
-    for name, bad in (("floor_neighbours", -1), ("floor_neighbours", 2.5),
-                      ("floor_coupling", -1.0), ("floor_neighbour_scale_db", 0.0)):
-        setattr(model, name, bad)
-        with pytest.raises(LocalizeError, match=name):
-            model.predict(test)
-        setattr(model, name, GPLocalizer().get_params()[name])
+                               log_softmax(scores / model.estimate.temperature, axis=1))
+    for name, bad in (("neighbours", -1), ("neighbours", 2.5), ("neighbours", True),
+                      ("coupling", -1.0), ("neighbour_scale_db", 0.0)):
+        with pytest.raises(LocalizeError, match=f"FloorSettings.{name} "):
+            FloorSettings(**{name: bad})
 
 
 def test_wknn_hand_case():
@@ -466,7 +487,7 @@ def test_transforms_recovered_on_a_map_surveyed_by_identity_phones():
                             float(rng.uniform(-12, 12)), float(rng.uniform(-92, -86)))
                   for i in range(5)]
         train, b, test = calibration_survey(seed, phones, n_test=30)
-        gp = GPLocalizer().fit(train, b)
+        gp = BlendLocalizer().fit(train, b)
         p = gp.predict(test)
         dev = test.meta["device_model"].to_numpy()
         for ph in phones:
@@ -475,7 +496,7 @@ def test_transforms_recovered_on_a_map_surveyed_by_identity_phones():
             a, bb = g["a"].iloc[0], g["b"].iloc[0]
             da.append(a - ph.gain)
             d70.append((a - ph.gain) * -70 + bb - ph.offset_db)
-        gain.append(gp.set_params(calibrate=False).predict(test)["error_m"].mean()
+        gain.append(gp.calibrated(False).predict(test)["error_m"].mean()
                     - p["error_m"].mean())
     da, d70 = np.abs(da), np.abs(d70)
     assert np.mean(da <= 0.05) >= 0.7 and da.max() <= 0.11
@@ -505,16 +526,34 @@ def test_device_loglik_is_the_censored_model_cell_by_cell():
             assert L[i, v] == pytest.approx(want, rel=1e-9)
 
 
-@pytest.mark.parametrize("name,value", [("device_prior", "wide"), ("device_estep", "both"),
-                                        ("device_temperature", 0.0),
-                                        ("device_prior_sd", (0.1,)),
-                                        ("device_prior_sd", (0.1, -1.0)),
-                                        ("radius_disagreement", (1.0,)),
-                                        ("radius_disagreement", (1.0, -2.0)),
-                                        ("device_fit_min_dbm", None)])
-def test_device_settings_are_checked_by_name(name, value):
-    with pytest.raises(LocalizeError, match=name):
-        GPLocalizer(**{name: value})._check_params()
+@pytest.mark.parametrize("group,name,value", [
+    (Calibration, "prior", "wide"), (Calibration, "estep", "both"),
+    (Calibration, "temperature", 0.0), (Calibration, "prior_sd", (0.1,)),
+    (Calibration, "prior_sd", (0.1, -1.0)), (Calibration, "fit_min_dbm", None),
+    (Calibration, "a_bounds", (1.2, 0.8)), (Calibration, "iters", 0),
+    (ObservationModel, "miss_prob", 0.0), (ObservationModel, "unheard", "zero"),
+    (MapSettings, "kernel", "gaussian"), (MapSettings, "support_m", -1.0),
+    (MapSettings, "refine", "yes"), (EstimateSettings, "temperature", -3.0)])
+def test_each_setting_is_checked_with_its_group_and_name(group, name, value):
+    with pytest.raises(LocalizeError, match=f"^{group.__name__}.{name} must "):
+        group(**{name: value})
+
+
+def test_the_localizer_takes_its_groups_by_keyword_and_checks_their_type():
+    with pytest.raises(TypeError):
+        GPLocalizer(MapSettings())                        # keyword-only
+    b, rss, fpset, train_xy = _floor(seed=3)
+    train = fpset(train_xy, rss(train_xy), "t")
+    for params, says in (({"observation": {"miss_prob": 0.1}}, "observation must be an "
+                          "ObservationModel"), ({"n_jobs": 0}, "n_jobs must be"),
+                         ({"seed": -1}, "seed must be")):
+        with pytest.raises(LocalizeError, match=says):
+            GPLocalizer(**params).fit(train, {"B": b})
+    # scikit-learn conventions: the groups are parameters, a clone has equal ones
+    from sklearn.base import clone
+    g = GPLocalizer(calibration=Calibration(mode="fingerprint"), seed=4)
+    assert clone(g).get_params() == g.get_params()
+    assert BlendLocalizer(g).get_params()["gp__calibration"].mode == "fingerprint"
 
 
 def test_predictions_carry_error_radii_and_floor_probabilities():
@@ -523,7 +562,7 @@ def test_predictions_carry_error_radii_and_floor_probabilities():
     covers most truths."""
     b, rss, fpset, train_xy = _floor(seed=2)
     train = fpset(train_xy, rss(train_xy), "t")
-    model = GPLocalizer(grid_m=1.0, min_std_dbm=2.0).fit(train, {"B": b})
+    model = _gp(1.0, 2.0).fit(train, {"B": b})
     xy = np.random.default_rng(5).uniform([2, 2], [58, 28], (60, 2))
     test = fpset(xy, rss(xy), "q")
     p = model.predict(test)
@@ -541,7 +580,7 @@ def test_predictions_carry_error_radii_and_floor_probabilities():
     upper = fpset(train_xy, rss(train_xy) - 12.0, "u", floor=2)
     both = FingerprintSet(pd.concat([train.meta, upper.meta], ignore_index=True),
                           pd.concat([train.rss, upper.rss], ignore_index=True))
-    model2 = GPLocalizer(grid_m=1.0, min_std_dbm=2.0).fit(both, {"B": b2})
+    model2 = _gp(1.0, 2.0).fit(both, {"B": b2})
     q2 = model2.predict(hidden)
     keys, logpost = model2.floor_posteriors(hidden)
     assert np.allclose(q2["floor_prob"], np.exp(logpost.max(axis=1)))
@@ -549,3 +588,16 @@ def test_predictions_carry_error_radii_and_floor_probabilities():
     w = WKNNLocalizer().fit(train, {"B": b}).predict(test)
     assert w["radius95_m"].isna().all() and (w["floor_prob"] == 1.0).all()
     assert list(w.columns) == list(p.columns)
+
+
+def test_the_settings_page_is_the_code_s():
+    """docs/localize-settings.md is generated from the settings' declarations; regenerate it
+    with ``python -c "from fpkit.localize.gp_localizer import settings_doc;
+    open('docs/localize-settings.md', 'w').write(settings_doc())"``."""
+    from pathlib import Path
+
+    from fpkit.localize.gp_localizer import settings_doc
+    page = Path(__file__).resolve().parents[2] / "docs" / "localize-settings.md"
+    assert page.read_text() == settings_doc()
+    for group in (MapSettings, ObservationModel, Calibration, FloorSettings, EstimateSettings):
+        assert f"={group.__name__}(...)" in page.read_text()

@@ -1,106 +1,160 @@
-"""Model files: the round trip, refusals, and every older version through the migration
-table."""
+"""Model files: the round trip, refusals, a file written by the previous format (6) that
+predicts as it did, and every older version through the migration table."""
 
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
 import pytest
 
 from fpkit.localize import (
+    BlendLocalizer,
+    Calibration,
+    FloorSettings,
     GPLocalizer,
     LocalizeError,
+    MapSettings,
 )
 from tests.localize.synthetic import synthetic_floor as _floor
+
+DATA = Path(__file__).parent / "data"
+V6 = DATA / "gp-v6.npz"
+
+
+def _test_set():
+    """The test set gp-v6's predictions are of (data/make_v6.py: the training set's noise is
+    drawn first)."""
+    b, rss, fpset, train_xy = _floor()
+    rss(train_xy)
+    return fpset(train_xy[::5] + 1, rss(train_xy[::5] + 1, a=0.9, bb=-4), "q", device="other")
 
 
 def test_model_file_round_trip_and_refusals(tmp_path):
     b, rss, fpset, train_xy = _floor()
-    model = GPLocalizer(grid_m=2.0).fit(fpset(train_xy, rss(train_xy), "t"), {"B": b})
-    test = fpset(train_xy[::5] + 1, rss(train_xy[::5] + 1, a=0.9, bb=-4), "q")
-    f = model.save(tmp_path / "m.npz")
-    again = GPLocalizer.load(f)
-    pd.testing.assert_frame_equal(model.predict(test), again.predict(test))
-    model.floor_attenuation_db = np.arange(0, 9, 3)           # any real sequence, saved as JSON
-    assert GPLocalizer.load(model.save(tmp_path / "m2.npz")).floor_attenuation_db == \
+    test = _test_set()
+    train = fpset(train_xy, rss(train_xy), "t")
+    blend = BlendLocalizer(GPLocalizer(map=MapSettings(grid_m=2.0))).fit(train, {"B": b})
+    f = blend.save(tmp_path / "m.npz")
+    again = BlendLocalizer.load(f)
+    pd.testing.assert_frame_equal(blend.predict(test), again.predict(test))
+    assert again.gp_.get_params() == blend.gp_.get_params() and again.weight == 0.2
+    # the GP alone of a blend's file, and a GP's own file (a blend of weight 0)
+    gp_only = GPLocalizer.load(f)
+    pd.testing.assert_frame_equal(gp_only.predict(test), blend.gp_.predict(test))
+    g = blend.gp_.save(tmp_path / "g.npz")
+    as_blend = BlendLocalizer.load(g)
+    assert as_blend.weight == 0.0 and as_blend.wknn_ is None
+    pd.testing.assert_frame_equal(as_blend.predict(test), blend.gp_.predict(test))
+    blend.gp_.floor = FloorSettings(attenuation_db=np.arange(0, 9, 3))   # any real sequence
+    assert GPLocalizer.load(blend.save(tmp_path / "m2.npz")).floor.attenuation_db == \
         (0.0, 3.0, 6.0)
-    model.floor_attenuation_db = (0.0, 3.0, 6.0)
     with np.load(f, allow_pickle=False) as z:                  # arrays and JSON only
-        assert json.loads(bytes(z["header"]).decode())["format"] == "fpkit-gp-localizer"
+        h = json.loads(bytes(z["header"]).decode())
+    assert h["format"] == "fpkit-gp-localizer" and h["version"] == 7
+    assert h["params"]["gp"]["calibration"]["mode"] == "device"
     other = tmp_path / "notes.npz"
     other.write_bytes(b"my notes")
     with pytest.raises(LocalizeError, match="not an fpkit model; not overwriting"):
-        model.save(other)
+        blend.save(other)
     assert other.read_bytes() == b"my notes"
     with pytest.raises(LocalizeError, match="not an fpkit model file"):
         GPLocalizer.load(other)
     with pytest.raises(LocalizeError, match="not fitted"):
         GPLocalizer().predict(test)
-    # a version-1 file (before the censored model) loads with the settings it was made with
-    with np.load(f, allow_pickle=False) as z:
+    with pytest.raises(LocalizeError, match="not fitted"):
+        BlendLocalizer().predict(test)
+
+
+def test_a_version_6_file_predicts_as_the_fpkit_that_wrote_it():
+    """data/gp-v6.npz was written by fpkit 0870add (flat settings, the WKNN companion inside
+    the GP) with its predictions: it loads as a blend that predicts the same, table for table,
+    and as the GP alone that predicts what that GP did without its companion."""
+    test = _test_set()
+    blend = BlendLocalizer.load(V6)
+    assert blend.weight == 0.2 and blend.wknn_ is not None
+    assert blend.gp_.map.grid_m == 2.0 and blend.gp_.calibration == Calibration()
+    pd.testing.assert_frame_equal(blend.predict(test),
+                                  pd.read_parquet(DATA / "gp-v6-predictions.parquet"))
+    pd.testing.assert_frame_equal(GPLocalizer.load(V6).predict(test), pd.read_parquet(
+        DATA / "gp-v6-predictions-gp-alone.parquet"))
+
+
+def _older(tmp_path, version: int, drop: tuple = (), add: dict | None = None,
+           drop_wknn: bool = False) -> Path:
+    """gp-v6.npz rewritten as a file of ``version``: its flat settings without ``drop``."""
+    with np.load(V6, allow_pickle=False) as z:
         arrays = dict(z)
     h = json.loads(bytes(arrays["header"]).decode())
-    h["version"] = 1
-    h["params"] = {k: v for k, v in h["params"].items()
-                   if k not in ("unheard", "calibration", "estimate", "temperature",
-                                "sensitivity_dbm", "miss_prob", "device_iters")}
-    h["params"]["top_k"] = 1
+    h["version"] = version
+    h["params"] = {k: v for k, v in h["params"].items() if k not in drop} | (add or {})
+    if drop_wknn:
+        del h["wknn"]
     arrays["header"] = np.frombuffer(json.dumps(h).encode(), dtype=np.uint8)
-    np.savez(tmp_path / "v1.npz", **arrays)
-    v1 = GPLocalizer.load(tmp_path / "v1.npz")
-    assert (v1.unheard, v1.calibration, v1.estimate) == ("fill", "fingerprint", "map")
-    # a version-2 file (before per-device floor levels) scores floors at its sensitivity
-    assert again.floor_sensitivity == "device"
-    h2 = json.loads(bytes(dict(np.load(f))["header"]).decode())
-    h2["version"] = 2
-    del h2["params"]["floor_sensitivity"]
-    arrays["header"] = np.frombuffer(json.dumps(h2).encode(), dtype=np.uint8)
-    np.savez(tmp_path / "v2.npz", **arrays)
-    assert GPLocalizer.load(tmp_path / "v2.npz").floor_sensitivity == -100.0
-    # a version-3 file (before the fingerprint attenuations) scores floors without them
-    assert again.floor_attenuation_db == (0.0, 3.0, 6.0)
-    h3 = json.loads(bytes(dict(np.load(f))["header"]).decode())
-    h3["version"] = 3
-    del h3["params"]["floor_attenuation_db"], h3["params"]["floor_attenuation_sd_db"]
-    arrays["header"] = np.frombuffer(json.dumps(h3).encode(), dtype=np.uint8)
-    np.savez(tmp_path / "v3.npz", **arrays)
-    assert GPLocalizer.load(tmp_path / "v3.npz").floor_attenuation_db == (0.0,)
-    # a version-4 file (before the neighbour consensus) predicts each floor on its own
-    assert again.floor_neighbours == 10
-    h4 = json.loads(bytes(dict(np.load(f))["header"]).decode())
-    h4["version"] = 4
-    for name in ("floor_neighbours", "floor_coupling", "floor_neighbour_scale_db"):
-        del h4["params"][name]
-    arrays["header"] = np.frombuffer(json.dumps(h4).encode(), dtype=np.uint8)
-    np.savez(tmp_path / "v4.npz", **arrays)
-    assert GPLocalizer.load(tmp_path / "v4.npz").floor_neighbours == 0
-    # a version-5 file (before the WKNN companion) gives the GP's own estimate
-    assert again.wknn_weight == 0.2 and again.wknn_ is not None
-    h5 = json.loads(bytes(dict(np.load(f))["header"]).decode())
-    h5["version"] = 5
-    del h5["params"]["wknn_weight"], h5["wknn"]
-    arrays["header"] = np.frombuffer(json.dumps(h5).encode(), dtype=np.uint8)
-    np.savez(tmp_path / "v5.npz", **arrays)
-    v5 = GPLocalizer.load(tmp_path / "v5.npz")
-    assert v5.wknn_weight == 0.0 and v5.wknn_ is None
-    h["version"] = 99
-    arrays["header"] = np.frombuffer(json.dumps(h).encode(), dtype=np.uint8)
-    np.savez(tmp_path / "v99.npz", **arrays)
+    out = tmp_path / f"v{version}.npz"
+    np.savez(out, **arrays)
+    return out
+
+
+def test_every_older_version_loads_with_the_settings_it_was_made_with(tmp_path):
+    # version 1 (before the censored model): fill, per fingerprint, the MAP point, k-NN floors
+    v1 = GPLocalizer.load(_older(tmp_path, 1, ("unheard", "calibration", "estimate",
+                                               "temperature", "sensitivity_dbm", "miss_prob",
+                                               "device_iters", "floor_method"), {"top_k": 1}))
+    assert (v1.observation.unheard, v1.calibration.mode, v1.estimate.kind, v1.floor.method) \
+        == ("fill", "fingerprint", "map", "knn")
+    # version 2 (before per-device floor levels): floors scored at the sensitivity
+    assert GPLocalizer.load(V6).floor.sensitivity == "device"
+    assert GPLocalizer.load(_older(tmp_path, 2, ("floor_sensitivity",))).floor.sensitivity \
+        == -100.0
+    # version 3 (before the fingerprint attenuations): floors scored without them
+    v3 = _older(tmp_path, 3, ("floor_attenuation_db", "floor_attenuation_sd_db"))
+    assert GPLocalizer.load(v3).floor.attenuation_db == (0.0,)
+    # version 4 (before the neighbour consensus): each floor on its own
+    v4 = _older(tmp_path, 4, ("floor_neighbours", "floor_coupling", "floor_neighbour_scale_db"))
+    assert GPLocalizer.load(v4).floor.neighbours == 0
+    # version 5 (before the WKNN companion): the GP's own estimate
+    v5 = BlendLocalizer.load(_older(tmp_path, 5, ("wknn_weight",), drop_wknn=True))
+    assert v5.weight == 0.0 and v5.wknn_ is None
+    pd.testing.assert_frame_equal(v5.predict(_test_set()), pd.read_parquet(
+        DATA / "gp-v6-predictions-gp-alone.parquet"))
+    # a v6 file whose localizer was uncalibrated: mode "none"
+    v6 = GPLocalizer.load(_older(tmp_path, 6, add={"calibrate": False}))
+    assert v6.calibration.mode == "none"
+    with pytest.raises(LocalizeError, match="setting 'magic' is not one this fpkit knows"):
+        GPLocalizer.load(_older(tmp_path, 6, add={"magic": 1}))
     with pytest.raises(LocalizeError, match="newer than this fpkit reads"):
-        GPLocalizer.load(tmp_path / "v99.npz")
+        GPLocalizer.load(_older(tmp_path, 99))
 
 
 def test_migration_table_covers_every_version_once():
-    from fpkit.localize.model_file import MIGRATIONS, MODEL_VERSION, migrate_params
+    from fpkit.localize.model_file import (
+        FLAT_NAMES,
+        MIGRATIONS,
+        MODEL_VERSION,
+        gp_settings,
+        migrate_params,
+    )
     assert [m.version for m in MIGRATIONS] == list(range(2, MODEL_VERSION + 1))
-    # today's settings pass through unchanged (lists made tuples)
-    today = GPLocalizer().get_params()
-    assert migrate_params({**today, "a_bounds": list(today["a_bounds"])},
-                          MODEL_VERSION) == today
+    # today's settings pass through unchanged
+    today = GPLocalizer(seed=3)
+    stored = {"gp": {**{g: getattr(today, g).to_dict() for g in
+                        ("map", "observation", "calibration", "floor", "estimate")},
+                     "n_jobs": 1, "seed": 3}, "blend": {"weight": 0.2}}
+    assert migrate_params(stored, MODEL_VERSION) == stored
+    assert gp_settings(stored["gp"]) == today.get_params()
     # a version-1 file's implied settings, and every later default it lacked
     v1 = migrate_params({"a_bounds": [0.8, 1.2], "b_bounds": [-20, 20], "top_k": 1}, 1)
-    assert (v1["unheard"], v1["floor_sensitivity"], v1["floor_attenuation_db"],
-            v1["floor_neighbours"], v1["wknn_weight"]) == ("fill", -100.0, (0.0,), 0, 0.0)
-    assert "top_k" not in v1 and v1["a_bounds"] == (0.8, 1.2)
+    assert v1["gp"]["observation"]["unheard"] == "fill"
+    assert v1["gp"]["floor"] == {"method": "knn", "sensitivity": -100.0,
+                                 "attenuation_db": (0.0,), "neighbours": 0}
+    assert v1["blend"] == {"weight": 0.0}
+    assert GPLocalizer(**gp_settings(v1["gp"])).calibration.a_bounds == (0.8, 1.2)
+    # every version-6 setting has a place in version 7
+    v6 = GPLocalizer.load(V6)
+    with np.load(V6, allow_pickle=False) as z:
+        flat = json.loads(bytes(z["header"]).decode())["params"]
+    assert set(flat) - {"calibrate", "calibration"} <= set(FLAT_NAMES)
+    assert v6.calibration.a_bounds == tuple(flat["a_bounds"])

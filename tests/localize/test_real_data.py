@@ -15,7 +15,9 @@ from fpkit.importers.fingerprint_sets import (
     read_ujiindoorloc,
 )
 from fpkit.localize import (
+    BlendLocalizer,
     FingerprintSet,
+    FloorSettings,
     GPLocalizer,
     WKNNLocalizer,
     load_training,
@@ -84,7 +86,7 @@ def test_across_time_on_real_data_the_default_beats_knn(tmp_path):
                         tmp_path / "tst")
     train, buildings = load_training(tmp_path / "trn")
     test, _ = load_training(tmp_path / "tst")
-    gp_model = GPLocalizer().fit(train, buildings)
+    gp_model = BlendLocalizer().fit(train, buildings)
     p = gp_model.predict(test)
     assert p["x_m"].notna().all()
     knn = WKNNLocalizer(k=3, weights="distance", representation="raw", unheard_dbm=-105.0)
@@ -92,9 +94,9 @@ def test_across_time_on_real_data_the_default_beats_knn(tmp_path):
     assert p["error_m"].mean() < 0.85 * e_knn, (p["error_m"].mean(), e_knn)
     # the GP alone: calibrated beats uncalibrated; the WKNN companion helps the calibrated GP
     # (measured: 2.48 m default, 2.50 the GP alone, 2.56 uncalibrated, k-NN 3.37)
-    gp_model.wknn_weight = 0.0
+    gp_model.weight = 0.0
     e_alone = gp_model.predict(test)["error_m"].mean()
-    gp_model.calibrate = False
+    gp_model.calibrated(False)
     e_uncal = gp_model.predict(test)["error_m"].mean()
     assert p["error_m"].mean() <= e_alone <= e_uncal, (p["error_m"].mean(), e_alone, e_uncal)
 
@@ -120,10 +122,11 @@ def test_hidden_floors_on_real_data_a_level_per_device_beats_one_level(tmp_path)
     level and the attenuations over 97% (measured: 85.9%, 93.4%, 98.4%)."""
     data, buildings, hidden, truth = _uji_phone_held_out(tmp_path, "phone10")
     held = (data.meta["device_model"] == "phone10").to_numpy()
-    model = GPLocalizer(n_jobs=2, floor_neighbours=0).fit(data.subset(~held), buildings)
+    model = GPLocalizer(n_jobs=2, floor=FloorSettings(neighbours=0)).fit(data.subset(~held),
+                                                                         buildings)
     hit = {}
     for level, att in (("device", (0.0,)), (-100.0, (0.0,)), ("device", (0.0, 3.0, 6.0))):
-        model.floor_sensitivity, model.floor_attenuation_db = level, att
+        model.floor = model.floor.replace(sensitivity=level, attenuation_db=att)
         p = model.predict(hidden)
         hit[level, len(att)] = np.mean([(b, f) == t for b, f, t in zip(
             p["building_id"], p["floor"], truth)])
@@ -142,7 +145,7 @@ def test_hidden_floors_on_real_data_neighbours_agree(tmp_path):
     model = GPLocalizer(n_jobs=2).fit(data.subset(~held), buildings)
     hit = {}
     for k in (0, 10):
-        model.floor_neighbours = k
+        model.floor = model.floor.replace(neighbours=k)
         p = model.predict(hidden)
         assert p["x_m"].notna().all()
         hit[k] = np.mean([(b, f) == t for b, f, t in zip(p["building_id"], p["floor"], truth)])

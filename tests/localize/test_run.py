@@ -125,7 +125,7 @@ def test_localizers_by_name_share_one_signature(demo_dataset, tmp_path):
     """The registry: every localizer fits and predicts through the same calls; a model file
     only where the localizer keeps one; an unknown name lists the known ones."""
     from fpkit.localize.methods import LOCALIZERS, localizer
-    with pytest.raises(LocalizeError, match="gp, wknn"):
+    with pytest.raises(LocalizeError, match="blend, gp, wknn"):
         localizer("svm")
     ds, test = demo_dataset.ds, demo_dataset.test
     r = localize(test, train=ds, method="wknn", out=tmp_path / "w.parquet")
@@ -135,23 +135,30 @@ def test_localizers_by_name_share_one_signature(demo_dataset, tmp_path):
         localize(test, train=ds, method="wknn", save_model=tmp_path / "m.npz")
     with pytest.raises(LocalizeError, match="needs --train"):
         localize(test, model=tmp_path / "any.npz", method="wknn")
-    assert {n for n, s in LOCALIZERS.items() if s.saves_models} == {"gp"}
+    assert {n for n, s in LOCALIZERS.items() if s.saves_models} == {"blend", "gp"}
+    # the GP alone by name: the blend's GP, without the WKNN
+    g = localize(test, train=ds, method="gp", out=tmp_path / "g.parquet", figure=False)
+    assert g.method == "gp, calibrated per device"
+    d = localize(test, train=ds, out=tmp_path / "d.parquet", figure=False)
+    assert d.method == "gp, calibrated per device, 0.2 WKNN companion"
+    for col in ("building_id", "floor", "a", "b", "loglik", "floor_prob"):
+        pd.testing.assert_series_equal(g.predictions[col], d.predictions[col])
 
 
 def test_a_saved_model_reads_only_the_test_files_buildings(demo_dataset, tmp_path):
     """fpkit localize --model: a test file that names its buildings reads only their floors
     from the model file, with the same predictions as the whole model; a test file with an
     unnamed building reads every floor."""
-    from fpkit.localize import GPLocalizer
+    from fpkit.localize import BlendLocalizer
     ds, test = demo_dataset.ds, demo_dataset.test
     localize(test, train=ds, out=tmp_path / "a.parquet", save_model=tmp_path / "m.npz",
              figure=False)
     df = pd.read_parquet(test)
     sci = _test_file(tmp_path, df[df["building_id"] == "SCI"], "sci.parquet")
     part = localize(sci, model=tmp_path / "m.npz", out=tmp_path / "b.parquet", figure=False)
-    whole = GPLocalizer.load(tmp_path / "m.npz").predict(read_test(sci))
+    whole = BlendLocalizer.load(tmp_path / "m.npz").predict(read_test(sci))
     pd.testing.assert_frame_equal(part.predictions.drop(columns="device_model"), whole)
-    only = GPLocalizer.load(tmp_path / "m.npz", buildings={"SCI"})
+    only = BlendLocalizer.load(tmp_path / "m.npz", buildings={"SCI"}).gp_
     assert {k[0] for k in only.floors_} == {"SCI"}
     assert {k[0] for k in only.skipped_floors_} == {"ENG", "LIB"}
     anon = _test_file(tmp_path, df.assign(building_id=None, floor=None), "anon.parquet")

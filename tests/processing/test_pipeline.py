@@ -179,7 +179,7 @@ def test_every_campaign_shape_runs_every_stage(campaign, tmp_path_factory, capsy
                        str(tmp / "pred.parquet"), "--all-fingerprints")
     located = pd.read_parquet(ds / "fingerprints").dropna(subset=["x_m", "floor"])
     per_floor = located.groupby(["building_id", "floor"]).size()
-    if not has_fp or (per_floor.max() if len(per_floor) else 0) < GPLocalizer().min_train:
+    if not has_fp or (per_floor.max() if len(per_floor) else 0) < GPLocalizer().map.min_train:
         assert rc == EXIT_NO_DATA and "no fingerprints to train on" in err
     else:
         assert rc in (EXIT_OK, EXIT_PARTIAL, EXIT_INCOMPLETE), err
