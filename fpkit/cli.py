@@ -342,9 +342,6 @@ def _cmd_localize(args) -> int:
         if not Path(train).exists():
             raise UsageError("no --train or --model given and ./fpkit-demo/dataset does not "
                              "exist (run fpkit demo first, or pass --train DATASET)")
-    if args.model is not None and (args.engine != "local" or args.workers or args.scheduler):
-        raise UsageError("--engine, --workers and --scheduler say where a model is fitted "
-                         "(--train); a saved --model is used here")
     with _open_engine(args) as eng:
         r = localize(test, train=train, model=args.model, out=args.out, method=args.method,
                      calibrate=not args.no_calibrate, calibration=args.calibration,

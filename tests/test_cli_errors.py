@@ -54,11 +54,6 @@ CASES = [
     ("report: --out an earlier report, no --overwrite",
      ["report", "{ds}", "--out", "{tmp}/old_report"],
      2, r"old_report holds an earlier fpkit report output; pass --overwrite to replace it$"),
-    ("localize: an engine for a saved model",
-     ["localize", str(DEMO / "test.parquet"), "--model", "{tmp}/m.npz", "--engine", "dask",
-      "--out", "{tmp}/p.parquet"],
-     2, r"--engine, --workers and --scheduler say where a model is fitted \(--train\); a "
-        r"saved --model is used here$"),
     ("localize: a model file that does not exist",
      ["localize", str(DEMO / "test.parquet"), "--model", "{tmp}/none.npz", "--out",
       "{tmp}/p.parquet"],

@@ -207,7 +207,7 @@ def test_simulated_city_is_the_same_on_dask(city, tmp_path, dask_engine):
 def test_every_stage_gives_the_same_tables_on_dask(city, tmp_path, dask_engine):
     from fpkit.io.ingestion import ingest
     from fpkit.localize.blend import BlendLocalizer
-    from fpkit.localize.data import load_training
+    from fpkit.localize.data import load_training, read_test
     from fpkit.localize.wknn import WKNNLocalizer
     from fpkit.processing import process
     from fpkit.scores import score_dataset
@@ -216,7 +216,7 @@ def test_every_stage_gives_the_same_tables_on_dask(city, tmp_path, dask_engine):
 
     side = dict(site=city / "site.geojson", participants=city / "participants.csv",
                 config=city / "campaign.toml")
-    runs, settings = {}, {}
+    runs, settings, preds = {}, {}, {}
     for name, eng in (("local", "local"), ("dask", dask_engine)):
         ds = tmp_path / name
         rep = ingest([city / "uploads"], ds, progress=False, engine=eng, **side)
@@ -227,6 +227,8 @@ def test_every_stage_gives_the_same_tables_on_dask(city, tmp_path, dask_engine):
         tr, buildings = load_training(ds)
         model = BlendLocalizer().fit(tr, buildings, engine=eng)
         knn = WKNNLocalizer().fit(tr, buildings, engine=eng)
+        test = read_test(city / "test.parquet", buildings)
+        preds[name] = (model.predict(test, engine=eng), knn.predict(test, engine=eng))
         plans = plan_floors(SurveyRequest(dataset=ds, budget_m=40.0, spacing_m=5.0,
                                           generations=5, population=20),
                             tmp_path / f"plans-{name}", engine=eng,
@@ -254,6 +256,10 @@ def test_every_stage_gives_the_same_tables_on_dask(city, tmp_path, dask_engine):
     ca, cb = ma.wknn_, mb.wknn_
     assert (ca.k_, ca.weights_, ca.representation_, ca.unheard_dbm_, ca.cv_error_) == \
         (cb.k_, cb.weights_, cb.representation_, cb.unheard_dbm_, cb.cv_error_)
+    # every test fingerprint located alike on either engine, each floor a unit
+    for local, dask in zip(preds["local"], preds["dask"]):
+        assert local["x_m"].notna().sum() > 20          # something to compare
+        pd.testing.assert_frame_equal(local, dask, check_exact=True)
     cols = [c for c in pa_.columns if c != "seconds"]
     pd.testing.assert_frame_equal(pa_[cols], pb[cols], check_exact=True)
     # the floor that cannot be planned has its reason; the others have plans

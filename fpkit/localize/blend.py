@@ -91,22 +91,24 @@ class BlendLocalizer(BaseEstimator):
         return self.gp_.buildings_
 
     def predict(self, test: FingerprintSet, *, chunk_cells: int = 4_000_000,
-                progress: bool | None = False):
+                progress: bool | None = False, engine=None):
         """Locate every test fingerprint (:data:`fpkit.localize.base.PREDICTION_COLUMNS`):
         the GP's prediction, each position moved ``weight`` of the way to the WKNN's on the
-        GP's floor and its radii widened (:class:`~fpkit.localize.gp_localizer.Anchor`)."""
+        GP's floor and its radii widened (:class:`~fpkit.localize.gp_localizer.Anchor`);
+        ``engine``: where the GP's floors are located (:meth:`GPLocalizer.predict`)."""
+        from fpkit.engine import open_engine
         self._check_fitted()
         self._check_params()
-        anchor = None
-        if self.weight > 0:
-            if self.wknn_ is None:
-                raise LocalizeError(f"weight is {self.weight:g} but this model was fitted "
-                                    "without a WKNN companion (weight 0); refit it with the "
-                                    "weight set, or set weight=0")
-            anchor = Anchor(lambda t, keys: self.wknn_.locate_on(t, keys)[0],
-                            float(self.weight), tuple(map(float, self.radius_factors)))
-        return self.gp_.predict(test, chunk_cells=chunk_cells, progress=progress,
-                                anchor=anchor)
+        if self.weight > 0 and self.wknn_ is None:
+            raise LocalizeError(f"weight is {self.weight:g} but this model was fitted without "
+                                "a WKNN companion (weight 0); refit it with the weight set, "
+                                "or set weight=0")
+        with open_engine(engine or "local") as eng:      # one engine for both, opened once
+            anchor = None if self.weight == 0 else Anchor(
+                lambda t, keys: self.wknn_.locate_on(t, keys, engine=eng)[0],
+                float(self.weight), tuple(map(float, self.radius_factors)))
+            return self.gp_.predict(test, chunk_cells=chunk_cells, progress=progress,
+                                    anchor=anchor, engine=eng)
 
     def calibrated(self, calibrate: bool, mode: str | None = None) -> "BlendLocalizer":
         """The GP's :meth:`GPLocalizer.calibrated` (a prediction setting)."""

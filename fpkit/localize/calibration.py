@@ -119,6 +119,16 @@ class CellBins:
     def __len__(self) -> int:
         return len(self.mu)
 
+    def lattice_keys(self) -> np.ndarray:
+        """Each bin's place on the lattice of every map's bins: ``mu / MU_STEP * _S_SPAN +
+        s / S_STEP`` (integers; the same bin of two floors has the same key)."""
+        return np.round(self.mu / self.MU_STEP).astype(np.int64) * _S_SPAN + \
+            np.round(self.s / self.S_STEP).astype(np.int64)
+
+
+#: Lattice keys of :class:`CellBins`: s / S_STEP below this (s under 20,000 dB).
+_S_SPAN = 1_000_000
+
 
 def _stationary(A, B, C, M):
     """Positive root of M a^2 + B a - C = 0 (C >= 0 up to rounding)."""
@@ -384,14 +394,32 @@ class TransformEvidence:
     of the fingerprints added together heard count as missed: an AP none of them reported is
     gone since the survey (or out of their reach), which says nothing of the device. The
     heard part is seven sums (the Gaussian's sufficient statistics), the missed part a weight
-    per map cell.
+    per (mu, s) bin of :class:`CellBins` (the bins of every floor on one lattice, so a bin
+    that several floors share is evaluated once).
     Evidence from several floors adds up (:meth:`add`).
     """
 
     def __init__(self):
         self.heard = np.zeros(7)          # N, Sw, Sx, Sxx, Sy, Syy, Sxy
-        self.cells: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []   # (c, mu, s)
+        self._parts: list[tuple[np.ndarray, np.ndarray]] = []   # (lattice key, weight)
+        self._merged: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         self.n_fingerprints = 0
+
+    @property
+    def cells(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The misses' weights per bin and the bins' mu and s (dBm): ``(c, mu, s)``, the
+        floors' bins merged on the lattice."""
+        if self._merged is None:
+            if not self._parts:
+                self._merged = (np.zeros(0), np.zeros(0), np.zeros(0))
+            else:
+                keys = np.concatenate([k for k, _ in self._parts])
+                u, inv = np.unique(keys, return_inverse=True)
+                c = np.bincount(inv, weights=np.concatenate([w for _, w in self._parts]),
+                                minlength=len(u))
+                m, sd = np.divmod(u, _S_SPAN)
+                self._merged = (c, m * CellBins.MU_STEP, sd * CellBins.S_STEP)
+        return self._merged
 
     def add(self, post: np.ndarray, obs: np.ndarray, heard: np.ndarray, mu: np.ndarray,
             s2: np.ndarray, transform: np.ndarray | None = None,
@@ -435,7 +463,8 @@ class TransformEvidence:
         bins = CellBins(mu, s2) if bins is None else bins
         w = np.bincount(bins.index[keep], weights=c[keep], minlength=len(bins))
         used = w > 0
-        self.cells.append((w[used], bins.mu[used], bins.s[used]))
+        self._parts.append((bins.lattice_keys()[used], w[used]))
+        self._merged = None
         self.n_fingerprints += len(post)
         return self
 
@@ -452,10 +481,36 @@ class TransformEvidence:
         q = Syy - 2 * a * Sxy - 2 * b * Sy + a * a * Sxx + 2 * a * b * Sx + b * b * Sw
         ll = -0.5 * max(q, 0.0) / scale2 - 0.5 * N * np.log(scale2)
         if miss_prob < 1:
-            k = np.sqrt(scale2)
-            for c, m, s in self.cells:
-                ll += float(c @ miss_logprob((tau - a * m - b) / (k * s), miss_prob))
+            c, m, s = self.cells
+            ll += float(c @ miss_logprob((tau - a * m - b) / (np.sqrt(scale2) * s), miss_prob))
         return float(ll)
+
+    def loglik_grad(self, a: float, b: float, log_scale2: float, *, tau: float,
+                    miss_prob: float) -> tuple[float, np.ndarray]:
+        """:meth:`loglik` at ``scale2 = exp(log_scale2)`` and its gradient in
+        ``(a, b, log_scale2)``. With ``z = (tau - a mu - b) / (k s)``, ``k^2 = scale2``, a
+        miss's ``ln(eps + (1 - eps) Phi(z))`` has derivative ``(1 - eps) phi(z) / (eps + (1 -
+        eps) Phi(z))`` in ``z``, and ``dz = -(mu da + db) / (k s) - z dlog_scale2 / 2``."""
+        N, Sw, Sx, Sxx, Sy, Syy, Sxy = self.heard
+        k2 = float(np.exp(log_scale2))
+        q = Syy - 2 * a * Sxy - 2 * b * Sy + a * a * Sxx + 2 * a * b * Sx + b * b * Sw
+        if q > 0:
+            ll = -0.5 * q / k2 - 0.5 * N * log_scale2
+            g = np.array([-(a * Sxx + b * Sx - Sxy) / k2, -(a * Sx + b * Sw - Sy) / k2,
+                          0.5 * q / k2 - 0.5 * N])
+        else:
+            ll, g = -0.5 * N * log_scale2, np.array([0.0, 0.0, -0.5 * N])
+        if miss_prob < 1:
+            c, m, s = self.cells
+            ks = np.sqrt(k2) * s
+            z = (tau - a * m - b) / ks
+            lp = miss_logprob(z, miss_prob)
+            # d lp / dz, from logs: phi(z) (1 - eps) / exp(lp)
+            dz = np.exp(np.log1p(-miss_prob) - 0.5 * z * z - 0.5 * np.log(2 * np.pi) - lp)
+            cd = c * dz
+            ll += float(c @ lp)
+            g += [-float(cd @ (m / ks)), -float(cd @ (1.0 / ks)), -0.5 * float(cd @ z)]
+        return float(ll), g
 
 
 @dataclass(frozen=True)
@@ -536,7 +591,10 @@ class DeviceLikelihood:
         return sub
 
     def __call__(self, a: float, b: float, *, tau: float, miss_prob: float,
-                 scale2: float = 1.0) -> np.ndarray:
+                 scale2: float = 1.0, table: np.ndarray | None = None) -> np.ndarray:
+        """The log-likelihood (T, G) at (a, b, k = ``scale2``); ``table``: the misses'
+        log-probabilities of ``bins`` at these values if already evaluated
+        (:class:`SharedBins`)."""
         k = float(scale2)
         q = (self.O2 - 2 * b * self.O1 + b * b * self.H0
              - 2 * a * (self.OM - b * self.HM) + a * a * self.HM2)
@@ -547,9 +605,32 @@ class DeviceLikelihood:
         if self.bins is None:
             ulp = miss_logprob((tau - a * self.mu - b) / (sk * self.s), miss_prob)
         else:
-            table = miss_logprob((tau - a * self.bins.mu - b) / (sk * self.bins.s), miss_prob)
+            if table is None:
+                table = miss_logprob((tau - a * self.bins.mu - b) / (sk * self.bins.s),
+                                     miss_prob)
             ulp = np.take(table.astype(np.float32), self.bins.index)
         return heard + self.miss @ ulp.T
+
+
+class SharedBins:
+    """The :class:`CellBins` of several maps on their common lattice: the misses'
+    log-probabilities at one (a, b, k) evaluated once per distinct (mu, s) and handed to each
+    map (:meth:`tables`), the same values as each map's own evaluation. A device's fingerprints
+    on many floors of one campus share most of their bins."""
+
+    def __init__(self, bins: list[CellBins]):
+        keys = [b.lattice_keys() for b in bins]
+        u, inv = np.unique(np.concatenate(keys) if keys else np.zeros(0, np.int64),
+                           return_inverse=True)
+        m, sd = np.divmod(u, _S_SPAN)
+        self.mu, self.s = m * CellBins.MU_STEP, sd * CellBins.S_STEP
+        self.pos = np.split(inv, np.cumsum([len(k) for k in keys])[:-1])
+
+    def tables(self, a: float, b: float, *, tau: float, miss_prob: float,
+               scale2: float = 1.0) -> list[np.ndarray]:
+        """Each map's ``table`` for :meth:`DeviceLikelihood.__call__` at (a, b, k)."""
+        t = miss_logprob((tau - a * self.mu - b) / (np.sqrt(float(scale2)) * self.s), miss_prob)
+        return [t[p] for p in self.pos]
 
 
 def device_loglik(obs: np.ndarray, heard: np.ndarray, mu: np.ndarray, s2: np.ndarray, *,
@@ -589,14 +670,21 @@ def fit_device_transform(evidence: TransformEvidence, *, tau: float, miss_prob: 
         return -evidence.loglik(a, b, tau=tau, miss_prob=miss_prob,
                                 scale2=float(np.exp(logk))) / temperature
 
-    # parameters scaled alike for the optimiser: a in units of 0.01, b in dB, ln k
+    # parameters scaled alike for the optimiser: a in units of 0.01, b in dB, ln k; the
+    # gradient exact (TransformEvidence.loglik_grad)
     def f(u):
         a, b = u[0] / 100.0, u[1]
-        return nll(a, b, u[2]) - (prior.logpdf(a, b) if prior is not None else 0.0)
+        ll, g = evidence.loglik_grad(a, b, u[2], tau=tau, miss_prob=miss_prob)
+        val, grad = -ll / temperature, -g / temperature
+        if prior is not None:
+            val -= prior.logpdf(a, b)
+            grad[:2] += [(a - 1.0) / prior.sd_a ** 2, b / prior.sd_b ** 2]
+        grad[0] /= 100.0
+        return val, grad
 
     x0 = np.clip(np.asarray(start, float), [a_bounds[0], b_bounds[0]],
                  [a_bounds[1], b_bounds[1]])
-    res = minimize(f, (x0[0] * 100.0, x0[1], 0.0), method="L-BFGS-B",
+    res = minimize(f, (x0[0] * 100.0, x0[1], 0.0), jac=True, method="L-BFGS-B",
                    bounds=[(a_bounds[0] * 100.0, a_bounds[1] * 100.0), b_bounds,
                            (np.log(0.04), np.log(4.0))])
     a, b, logk = float(res.x[0] / 100.0), float(res.x[1]), float(res.x[2])

@@ -22,6 +22,7 @@ from fpkit.localize import floor_posterior
 from fpkit.localize.calibration import (
     CellBins,
     DeviceLikelihood,
+    SharedBins,
     TransformEvidence,
     TransformPrior,
     fit_device_transform,
@@ -95,27 +96,34 @@ def transform_starts(units: list[DeviceUnit], group, a_dev, b_dev, tau: dict,
     a_grid = np.linspace(calibration.a_bounds[0], calibration.a_bounds[1], 5)
     b_grid = np.arange(calibration.b_bounds[0], calibration.b_bounds[1] + 1e-9, 2.5)
     fns: dict = {}                       # group -> its per-floor marginal likelihoods
+    used: dict = {}                      # group -> its units' bins
+    censored = calibration.estep == "censored"
     for u in units:
         mine = chosen[u.rows]
         if (group == u.group).sum() < 2 or not mine.any():
             continue
-        if calibration.estep == "censored":
-            def f(a, b, u=u, dl=u.likelihood().subset(mine)):
-                L = dl(a, b, tau=tau[u.group], miss_prob=miss_prob)
+        if censored:
+            def f(a, b, table, u=u, dl=u.likelihood().subset(mine)):
+                L = dl(a, b, tau=tau[u.group], miss_prob=miss_prob, table=table)
                 return floor_posterior.logsumexp_rows(L / calibration.temperature).sum()
         else:
-            def f(a, b, u=u, lik=terms[u.key].fixed(), m=mine):
+            def f(a, b, table, u=u, lik=terms[u.key].fixed(), m=mine):
                 L = lik(u.obs[m], u.heard[m], a, b).astype(float)
                 return floor_posterior.logsumexp_rows(L / temperature).sum()
         fns.setdefault(u.group, []).append(f)
+        used.setdefault(u.group, []).append(u.bins)
     start = {}
     for g, fs in fns.items():
         seen: dict = {}
+        shared = SharedBins(used[g]) if censored else None
 
         def score(i, j):
             if (i, j) not in seen:
                 a, b = a_grid[i], b_grid[j]
-                seen[(i, j)] = sum(f(a, b) for f in fs) + prior.logpdf(a, b)
+                tables = shared.tables(a, b, tau=tau[g], miss_prob=miss_prob) if censored \
+                    else [None] * len(fs)
+                seen[(i, j)] = sum(f(a, b, t) for f, t in zip(fs, tables)) + \
+                    prior.logpdf(a, b)
             return seen[(i, j)]
         # every other lattice point, then uphill on the lattice from the best
         best = max(((i, j) for i in range(0, len(a_grid), 2)
@@ -166,9 +174,23 @@ def device_transforms(test: FingerprintSet, parts: list, terms: MapTerms,
                              calibration, miss, temperature)
     scale2: dict = {}
     fits: dict = {}
+    # each group's units' bins on one lattice: a round's misses evaluated once per device
+    members: dict = {}
+    for i, u in enumerate(units):
+        members.setdefault(u.group, []).append(i)
+    shared = {g: SharedBins([units[i].bins for i in idx]) for g, idx in members.items()
+              if len(idx) > 1}
     for _ in range(max(1, calibration.iters)):
         evidence: dict[str, TransformEvidence] = {}
-        for u in units:
+        tables: dict = {}
+        if calibration.estep == "censored":
+            for g, sb in shared.items():
+                i0 = units[members[g][0]].rows[0]
+                for i, t in zip(members[g], sb.tables(a_dev[i0], b_dev[i0], tau=tau[g],
+                                                      miss_prob=miss,
+                                                      scale2=scale2.get(g, 1.0))):
+                    tables[i] = t
+        for ui, u in enumerate(units):
             t = terms[u.key]
             fit_cells = t.mu > calibration.fit_min_dbm
             if t.transform is not None:
@@ -176,7 +198,7 @@ def device_transforms(test: FingerprintSet, parts: list, terms: MapTerms,
             g, i0 = u.group, u.rows[0]
             if calibration.estep == "censored":
                 L = u.likelihood()(a_dev[i0], b_dev[i0], tau=tau[g], miss_prob=miss,
-                                   scale2=scale2.get(g, 1.0))
+                                   scale2=scale2.get(g, 1.0), table=tables.get(ui))
                 ps = softmax_rows(L / calibration.temperature)
             else:
                 L = t.fixed()(u.obs, u.heard, a_dev[u.rows], b_dev[u.rows]).astype(float)

@@ -62,7 +62,6 @@ from fpkit.localize.settings import (
     either,
     one_of,
 )
-from fpkit.progress import progress_bar
 
 log = logging.getLogger(__name__)
 
@@ -286,14 +285,17 @@ class GPLocalizer(BaseEstimator):
         return MapTerms(self.floors_, self.observation, self.calibration, self.map.unheard_dbm)
 
     def predict(self, test: FingerprintSet, *, chunk_cells: int = 4_000_000,
-                progress: bool | None = False, anchor: Anchor | None = None):
+                progress: bool | None = False, anchor: Anchor | None = None, engine=None):
         """Locate every test fingerprint (see :data:`fpkit.localize.base.PREDICTION_COLUMNS`).
 
         Fingerprints that cannot be located (unknown building/floor, no AP in common with the
         floor's model) get null positions and a ``reason``; the others are located.
         ``chunk_cells`` bounds the (fingerprints x reference points) block held at once;
         ``progress`` shows a bar over the floors; ``anchor`` moves the estimates towards
-        another estimator's (:class:`Anchor`).
+        another estimator's (:class:`Anchor`). ``engine`` (a name or an open
+        :class:`~fpkit.engine.Engine`; default here) locates the floors' fingerprints where
+        it runs its units, one floor each (:func:`locate_floor`); the predictions are the
+        same on any engine.
         """
         self._check_fitted()
         self._check_params()
@@ -311,8 +313,7 @@ class GPLocalizer(BaseEstimator):
         ll = np.full(n, np.nan)
         n_common = np.zeros(n, np.int64)
         parts = []                                   # (key, rows, readings, heard)
-        for key in progress_bar(sorted({k for k in keys if k is not None}), desc="locating",
-                                unit="floor", enabled=progress):
+        for key in sorted({k for k in keys if k is not None}):
             idx = np.array([i for i, k in enumerate(keys) if k == key])
             fm = self.floors_[key]
             obs = test.subset(np.isin(np.arange(n), idx)).matrix(fm.bssids, np.nan)
@@ -333,11 +334,22 @@ class GPLocalizer(BaseEstimator):
                 temperature=self.estimate.temperature, seed=self.seed)
         towards = None if anchor is None else anchor.locate(test, keys)
         radius = np.full((n, 2), np.nan)
-        for key, rows, obs, heard in parts:
-            fixed = (a_dev[rows], b_dev[rows]) if mode == "device" else None
-            est, la, lb, lbest, rad = self._locate(
-                terms[key], self.floors_[key].grid_xy, obs, heard, fixed, chunk_cells,
-                None if anchor is None else (towards[rows], anchor))
+        from fpkit.engine import open_engine
+        with open_engine(engine or "local") as eng:
+            here = eng.name == "local"       # elsewhere, each unit builds its floor's terms
+            jobs = [LocateJob(self.floors_[key], obs, heard,
+                              (a_dev[rows], b_dev[rows]) if mode == "device" else None,
+                              None if anchor is None else towards[rows],
+                              0.0 if anchor is None else anchor.weight,
+                              (0.0, 0.0) if anchor is None else anchor.radius_factors,
+                              self.observation, self.calibration, self.estimate,
+                              self.map.unheard_dbm, self.map.grid_m, chunk_cells,
+                              terms[key] if here else None)
+                    for key, rows, obs, heard in parts]
+            located = eng.map(locate_floor, jobs, desc="locating", unit="floor",
+                              progress=progress,
+                              cost=[j.obs.size * len(j.floor.grid_xy) for j in jobs])
+        for (_, rows, _, _), (est, la, lb, lbest, rad) in zip(parts, located):
             xy[rows], a[rows], b[rows], ll[rows], radius[rows] = est, la, lb, lbest, rad
         floor_prob = np.where(np.array(source) == "given", 1.0, np.nan)
         post = getattr(ranker, "posteriors", {})
@@ -359,77 +371,6 @@ class GPLocalizer(BaseEstimator):
         of each fingerprint, predicted together with the rest of ``test`` ((floors,
         log_posteriors))."""
         return floor_posterior.floor_posteriors(self, test, chunk_cells=chunk_cells)
-
-    def _locate(self, t: FloorTerms, grid_xy: np.ndarray, obs, heard, fixed, chunk_cells,
-                towards=None):
-        """Estimates (n, 2), a, b (n,), the log-likelihood at the most likely point (n,) and
-        the error radii (n, 2) of one floor's fingerprints; ``fixed`` = (a, b) per row or None
-        (per-fingerprint calibration, or none); ``towards`` = (points (n, 2), the
-        :class:`Anchor`) or None."""
-        per_fp = fixed is None and self.calibration.mode == "fingerprint"
-        cal, temp = self.calibration, self.estimate.temperature
-        n = len(obs)
-        est = np.empty((n, 2))
-        radius = np.empty((n, 2))
-        out_a, out_b, out_ll = np.ones(n), np.zeros(n), np.empty(n)
-        step = max(1, chunk_cells // max(len(grid_xy), 1))
-        for s in range(0, n, step):
-            r = slice(s, s + step)
-            if per_fp:
-                L, A, B = loglik_grid(obs[r], t.mu, t.s2, heard=heard[r], transform=t.transform,
-                                      min_readings=cal.min_readings, a_bounds=cal.a_bounds,
-                                      b_bounds=cal.b_bounds, unheard_logp=t.ulp)
-            else:
-                fa, fb = (1.0, 0.0) if fixed is None else (fixed[0][r], fixed[1][r])
-                L = t.fixed()(obs[r], heard[r], fa, fb)
-                A = B = None
-            k = L.argmax(axis=1)
-            ar = np.arange(len(k))
-            out_ll[r] = L[ar, k]
-            if A is not None:
-                out_a[r], out_b[r] = A[ar, k], B[ar, k]
-            elif fixed is not None:
-                out_a[r], out_b[r] = fixed[0][r], fixed[1][r]
-            w = np.exp((L - L[ar, k][:, None]) / temp)
-            w /= w.sum(axis=1, keepdims=True)
-            e = (w @ grid_xy) if self.estimate.kind == "mean" else grid_xy[k]
-            apart = np.zeros(len(e))
-            factors = (0.0, 0.0)
-            if towards is not None:
-                pts, anchor = towards
-                p = pts[r]
-                ok = np.isfinite(p[:, 0])
-                apart[ok] = np.hypot(*(e[ok] - p[ok]).T)
-                e[ok] = (1.0 - anchor.weight) * e[ok] + anchor.weight * p[ok]
-                factors = anchor.radius_factors
-            est[r] = e
-            radius[r] = self._radii(grid_xy, w, e, apart, factors)
-        return est, out_a, out_b, out_ll, radius
-
-    def _radii(self, grid_xy: np.ndarray, w: np.ndarray, est: np.ndarray,
-               apart: np.ndarray, factors: tuple[float, float]) -> np.ndarray:
-        """The error radii (n, 2) at 50% and 95%, m: ``sqrt(r_q^2 + (c_q d)^2)``, where
-        ``r_q`` is the radius around ``est`` holding the share q of the tempered posterior
-        ``w`` (n, G) over the reference points, ``d`` (``apart``, n) the distance to an
-        :class:`Anchor`'s estimate, ``c_q`` its ``factors``; at least half the grid
-        spacing."""
-        # the posterior's mass by distance, in rings a tenth of the grid spacing wide (a
-        # histogram per row, no sort; points of weight below 1e-12 left out); a radius is
-        # the outer edge of the ring where the cumulative mass reaches q
-        grid_m = float(self.map.grid_m)
-        res = 0.1 * grid_m
-        n = len(w)
-        r, c = np.nonzero(w > 1e-12)
-        d = np.hypot(grid_xy[c, 0] - est[r, 0], grid_xy[c, 1] - est[r, 1])
-        nb = int(d.max() / res) + 2 if d.size else 1
-        cw = np.bincount(r * nb + (d / res).astype(np.int64), weights=w[r, c],
-                         minlength=n * nb).reshape(n, nb)
-        cw = np.cumsum(cw, axis=1)
-        out = np.empty((n, 2))
-        for j, q in enumerate((0.5, 0.95)):
-            i = np.minimum((cw < q * cw[:, -1:]).sum(axis=1), nb - 1)
-            out[:, j] = np.hypot((i + 1) * res, float(factors[j]) * apart)
-        return np.maximum(out, 0.5 * grid_m)
 
     def calibrated(self, calibrate: bool, mode: str | None = None) -> "GPLocalizer":
         """Set how test fingerprints are calibrated (a prediction setting: a fitted or loaded
@@ -468,3 +409,98 @@ class GPLocalizer(BaseEstimator):
         (ids), only their floors (:func:`~fpkit.localize.model_file.read_model`)."""
         from fpkit.localize.model_file import read_model
         return read_model(path, cls, buildings=buildings).gp
+
+
+@dataclass
+class LocateJob:
+    """One floor's fingerprints to locate (a unit of an engine's map): the floor's map, the
+    readings (dBm, the fill where unheard) and heard mask (T, M), the transforms ``fixed``
+    ((a, b) per row; None: per fingerprint, or none, as ``calibration.mode`` says), an
+    :class:`Anchor`'s points (T, 2) with its weight and radius factors (None: no anchor),
+    and the settings. ``terms``: the floor's :class:`~fpkit.localize.observation.FloorTerms`
+    if already built (else built from ``floor`` where the unit runs)."""
+
+    floor: FloorModel
+    obs: np.ndarray
+    heard: np.ndarray
+    fixed: tuple[np.ndarray, np.ndarray] | None
+    towards: np.ndarray | None
+    weight: float
+    radius_factors: tuple[float, float]
+    observation: ObservationModel
+    calibration: Calibration
+    estimate: EstimateSettings
+    fill_dbm: float
+    grid_m: float
+    chunk_cells: int
+    terms: FloorTerms | None = None
+
+
+def locate_floor(job: LocateJob) -> tuple[np.ndarray, ...]:
+    """Estimates (T, 2), a, b (T,), the log-likelihood at the most likely point (T,) and the
+    error radii (T, 2) of one floor's fingerprints (:class:`LocateJob`)."""
+    t = job.terms if job.terms is not None else \
+        FloorTerms(job.floor, job.observation, job.calibration, job.fill_dbm)
+    grid_xy, obs, heard, fixed = job.floor.grid_xy, job.obs, job.heard, job.fixed
+    cal, temp = job.calibration, job.estimate.temperature
+    per_fp = fixed is None and cal.mode == "fingerprint"
+    n = len(obs)
+    est = np.empty((n, 2))
+    radius = np.empty((n, 2))
+    out_a, out_b, out_ll = np.ones(n), np.zeros(n), np.empty(n)
+    step = max(1, job.chunk_cells // max(len(grid_xy), 1))
+    for s in range(0, n, step):
+        r = slice(s, s + step)
+        if per_fp:
+            L, A, B = loglik_grid(obs[r], t.mu, t.s2, heard=heard[r], transform=t.transform,
+                                  min_readings=cal.min_readings, a_bounds=cal.a_bounds,
+                                  b_bounds=cal.b_bounds, unheard_logp=t.ulp)
+        else:
+            fa, fb = (1.0, 0.0) if fixed is None else (fixed[0][r], fixed[1][r])
+            L = t.fixed()(obs[r], heard[r], fa, fb)
+            A = B = None
+        k = L.argmax(axis=1)
+        ar = np.arange(len(k))
+        out_ll[r] = L[ar, k]
+        if A is not None:
+            out_a[r], out_b[r] = A[ar, k], B[ar, k]
+        elif fixed is not None:
+            out_a[r], out_b[r] = fixed[0][r], fixed[1][r]
+        w = np.exp((L - L[ar, k][:, None]) / temp)
+        w /= w.sum(axis=1, keepdims=True)
+        e = (w @ grid_xy) if job.estimate.kind == "mean" else grid_xy[k]
+        apart = np.zeros(len(e))
+        if job.towards is not None:
+            p = job.towards[r]
+            ok = np.isfinite(p[:, 0])
+            apart[ok] = np.hypot(*(e[ok] - p[ok]).T)
+            e[ok] = (1.0 - job.weight) * e[ok] + job.weight * p[ok]
+        est[r] = e
+        radius[r] = error_radii(grid_xy, w, e, apart, job.radius_factors, job.grid_m)
+    return est, out_a, out_b, out_ll, radius
+
+
+def error_radii(grid_xy: np.ndarray, w: np.ndarray, est: np.ndarray, apart: np.ndarray,
+                factors: tuple[float, float], grid_m: float) -> np.ndarray:
+    """The error radii (n, 2) at 50% and 95%, m: ``sqrt(r_q^2 + (c_q d)^2)``, where ``r_q``
+    is the radius around ``est`` holding the share q of the tempered posterior ``w`` (n, G)
+    over the reference points ``grid_xy`` (spacing ``grid_m``), ``d`` (``apart``, n) the
+    distance to an :class:`Anchor`'s estimate, ``c_q`` its ``factors``; at least half the grid
+    spacing."""
+    # the posterior's mass by distance, in rings a tenth of the grid spacing wide (a
+    # histogram per row, no sort; points of weight below 1e-12 left out); a radius is
+    # the outer edge of the ring where the cumulative mass reaches q
+    grid_m = float(grid_m)
+    res = 0.1 * grid_m
+    n = len(w)
+    r, c = np.nonzero(w > 1e-12)
+    d = np.hypot(grid_xy[c, 0] - est[r, 0], grid_xy[c, 1] - est[r, 1])
+    nb = int(d.max() / res) + 2 if d.size else 1
+    cw = np.bincount(r * nb + (d / res).astype(np.int64), weights=w[r, c],
+                     minlength=n * nb).reshape(n, nb)
+    cw = np.cumsum(cw, axis=1)
+    out = np.empty((n, 2))
+    for j, q in enumerate((0.5, 0.95)):
+        i = np.minimum((cw < q * cw[:, -1:]).sum(axis=1), nb - 1)
+        out[:, j] = np.hypot((i + 1) * res, float(factors[j]) * apart)
+    return np.maximum(out, 0.5 * grid_m)

@@ -75,16 +75,26 @@ def localize(test: str | os.PathLike, *, train: str | os.PathLike | None = None,
     ``calibration`` (``"device"`` or ``"fingerprint"``; None: the model's own, ``"device"`` for
     a new one) chooses how the GP's device transform is shared. ``engine`` (an open
     :class:`~fpkit.engine.Engine` or a name, :func:`fpkit.engine.open_engine`) says where the
-    floors' GPs are fitted.
+    floors are fitted and located (the same predictions on any engine).
     """
-    import time
     if model is None and train is None:
         raise LocalizeError("give a training dataset (--train) or a fitted model (--model)")
     if out:
         # refused before the work, not after
         check_predictions_out(out, overwrite=overwrite, error=LocalizeError)
-    t0 = time.perf_counter()
     spec = localizer(method)
+    from fpkit.engine import open_engine
+    with open_engine(engine) as eng:       # where the floors are fitted and located
+        return _localize(test, train, model, out, spec=spec, method=method,
+                         calibrate=calibrate, calibration=calibration, save_model=save_model,
+                         overwrite=overwrite, figure=figure, valid_only=valid_only, seed=seed,
+                         progress=progress, engine=eng)
+
+
+def _localize(test, train, model, out, *, spec, method, calibrate, calibration, save_model,
+              overwrite, figure, valid_only, seed, progress, engine) -> LocalizeResult:
+    import time
+    t0 = time.perf_counter()
     ts = None
     if model is not None:
         if not spec.saves_models:
@@ -100,16 +110,13 @@ def localize(test: str | os.PathLike, *, train: str | os.PathLike | None = None,
         buildings = loc.buildings_
     else:
         tr, buildings = load_training(train, valid_only=valid_only)
-        from fpkit.engine import open_engine
-        with open_engine(engine) as eng:
-            loc = spec.cls(seed=seed).fit(tr, buildings, progress=progress,
-                                          engine=None if eng.name == "local" else eng)
+        loc = spec.cls(seed=seed).fit(tr, buildings, progress=progress, engine=engine)
     if hasattr(loc, "calibrated"):
         # prediction-time settings: the same for a fitted and a loaded model
         loc.calibrated(calibrate, calibration)
     t1 = time.perf_counter()
     ts = read_test(test, buildings) if ts is None else ts
-    pred = loc.predict(ts, progress=progress)
+    pred = loc.predict(ts, progress=progress, engine=engine)
     if "device_model" in ts.meta:
         pred["device_model"] = ts.meta["device_model"].to_numpy()
     t2 = time.perf_counter()

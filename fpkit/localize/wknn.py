@@ -38,7 +38,6 @@ from fpkit.localize.floors import (
     resolve_floors,
     rss_offsets,
 )
-from fpkit.progress import progress_bar
 
 REPRESENTATIONS = ("raw", "positive", "exponential", "powed")
 
@@ -187,14 +186,15 @@ class WKNNLocalizer(BaseEstimator):
         self.unheard_dbm_, self.representation_, self.k_, self.weights_ = best
         return self
 
-    def predict(self, test: FingerprintSet, *, progress: bool | None = False):
+    def predict(self, test: FingerprintSet, *, progress: bool | None = False, engine=None):
         """Locate every test fingerprint (:data:`fpkit.localize.base.PREDICTION_COLUMNS`;
-        ``a`` 1 and ``b`` 0: no calibration); ``progress`` shows a bar over the floors."""
+        ``a`` 1 and ``b`` 0: no calibration); ``progress`` shows a bar over the floors;
+        ``engine``: where (:meth:`locate_on`)."""
         self._check_fitted()
         keys, source, reason = resolve_floors(test, set(self.floors_), self.floor_classifier_,
                                               aps={k: set(v.bssids)
                                                    for k, v in self.floors_.items()})
-        xy, n_common = self.locate_on(test, keys, progress=progress)
+        xy, n_common = self.locate_on(test, keys, progress=progress, engine=engine)
         empty = reading_counts(test) == 0
         for i, k in enumerate(keys):
             if k is not None and n_common[i] == 0:
@@ -205,18 +205,20 @@ class WKNNLocalizer(BaseEstimator):
         return assemble(test, keys, source, reason, xy, one, 0 * one, np.full(n, np.nan),
                         n_common, self.buildings_)
 
-    def locate_on(self, test: FingerprintSet, keys: list, *, progress: bool | None = False
-                  ) -> tuple[np.ndarray, np.ndarray]:
+    def locate_on(self, test: FingerprintSet, keys: list, *, progress: bool | None = False,
+                  engine=None) -> tuple[np.ndarray, np.ndarray]:
         """Positions of ``test``'s fingerprints on the floors ``keys`` (one per fingerprint,
         None: not located), m (n, 2; NaN where not located), and how many of each
-        fingerprint's APs the floor's training data heard (n,)."""
+        fingerprint's APs the floor's training data heard (n,). ``engine`` (a name or an open
+        :class:`~fpkit.engine.Engine`; default here) runs one unit per floor; the same
+        positions on any engine."""
+        from fpkit.engine import open_engine
         self._check_fitted()
         n = len(test)
         xy = np.full((n, 2), np.nan)
         n_common = np.zeros(n, np.int64)
-        rep, fill = self.representation_, self.unheard_dbm_
-        for key in progress_bar(sorted({k for k in keys if k is not None and k in self.floors_}),
-                                desc="locating", unit="floor", enabled=progress):
+        jobs, rows = [], []
+        for key in sorted({k for k in keys if k is not None and k in self.floors_}):
             idx = np.array([i for i, k in enumerate(keys) if k == key])
             fl = self.floors_[key]
             obs = test.subset(np.isin(np.arange(n), idx)).matrix(fl.bssids, np.nan)
@@ -224,9 +226,14 @@ class WKNNLocalizer(BaseEstimator):
             n_common[idx] = common
             ok = common > 0
             if ok.any():
-                nn, dist = _neighbours(represent(fl.dense(), rep, fill),
-                                       represent(obs[ok], rep, fill), self.k_)
-                xy[idx[ok]] = _positions(nn, dist, fl.xy, self.k_, self.weights_)
+                jobs.append((fl, obs[ok], self.representation_, self.unheard_dbm_, self.k_,
+                             self.weights_))
+                rows.append(idx[ok])
+        with open_engine(engine or "local") as eng:
+            located = eng.map(_locate_floor_job, jobs, desc="locating", unit="floor",
+                              progress=progress, cost=[len(j[1]) * len(j[0].xy) for j in jobs])
+        for r, p in zip(rows, located):
+            xy[r] = p
         return xy, n_common
 
     def describe(self) -> str:
@@ -325,6 +332,14 @@ class SettingsGrid:
         """Every (unheard_dbm, representation, k, weights), in a fixed order."""
         return [(f, r, k, w) for f in self.fills for r in self.reps for k in self.ks
                 for w in self.weights]
+
+
+def _locate_floor_job(job: tuple) -> np.ndarray:
+    """One floor's positions (a unit of :meth:`WKNNLocalizer.locate_on`): the floor's
+    :class:`WKNNFloor`, the readings (dBm, NaN unheard) and the chosen settings."""
+    fl, obs, rep, fill, k, weights = job
+    nn, dist = _neighbours(represent(fl.dense(), rep, fill), represent(obs, rep, fill), k)
+    return _positions(nn, dist, fl.xy, k, weights)
 
 
 def _floor_cv_job(job: tuple) -> tuple[np.ndarray, np.ndarray]:

@@ -226,5 +226,73 @@ def test_device_transform_evidence_ignores_aps_nobody_heard():
     H = np.array([[True, False], [True, False]])
     mu = np.array([[-60.0, -50.0]] * 3)
     ev = TransformEvidence().add(post, obs, H, mu, np.full((3, 2), 25.0))
-    assert sum(len(c) for c, _, _ in ev.cells) == 0
+    assert len(ev.cells[0]) == 0
     assert ev.n_readings == pytest.approx(2.0)
+
+
+def test_device_transform_evidence_of_two_floors_is_the_sum_of_each():
+    """Evidence adds up over floors: the misses' bins of two maps merged on one lattice give
+    the log-likelihood of the two floors' evidence summed, whatever (a, b, k)."""
+    rng = np.random.default_rng(8)
+    evs, both = [], TransformEvidence()
+    for _ in range(2):
+        G, M, T = 30, 6, 4
+        mu = np.round(rng.uniform(-95, -45, (G, M)))
+        s2 = rng.choice([25.0, 36.0, 49.0], (G, M))
+        post = rng.dirichlet(np.ones(G), T)
+        H = rng.uniform(size=(T, M)) < 0.6
+        obs = np.where(H, rng.uniform(-90, -40, (T, M)), 0.0)
+        evs.append(TransformEvidence().add(post, obs, H, mu, s2))
+        both.add(post, obs, H, mu, s2)
+    assert len(both.cells[0]) < len(evs[0].cells[0]) + len(evs[1].cells[0])   # bins shared
+    for a, b, k in ((1.0, 0.0, 1.0), (0.9, -5.0, 0.7), (1.15, 8.0, 1.6)):
+        kw = dict(tau=-88.0, miss_prob=0.05, scale2=k)
+        assert both.loglik(a, b, **kw) == pytest.approx(
+            sum(e.loglik(a, b, **kw) for e in evs), rel=1e-10)
+
+
+def test_device_transform_evidence_gradient_is_the_loglik_s():
+    """The M step's exact gradient against central differences of the log-likelihood, in
+    (a, b, ln k), with and without misses."""
+    rng = np.random.default_rng(9)
+    G, M, T = 40, 8, 6
+    mu = rng.uniform(-95, -45, (G, M))
+    s2 = rng.uniform(20, 60, (G, M))
+    post = rng.dirichlet(np.ones(G), T)
+    H = rng.uniform(size=(T, M)) < 0.6
+    obs = np.where(H, rng.uniform(-90, -40, (T, M)), 0.0)
+    ev = TransformEvidence().add(post, obs, H, mu, s2)
+    for eps in (0.05, 1.0):
+        for x in ((1.0, 0.0, 0.0), (0.87, -6.0, -0.4), (1.12, 9.0, 0.5)):
+            ll, g = ev.loglik_grad(*x, tau=-88.0, miss_prob=eps)
+            assert ll == pytest.approx(ev.loglik(x[0], x[1], tau=-88.0, miss_prob=eps,
+                                                 scale2=float(np.exp(x[2]))), rel=1e-12)
+            for j, h in enumerate((1e-5, 1e-4, 1e-5)):
+                up, down = np.array(x), np.array(x)
+                up[j] += h
+                down[j] -= h
+                num = (ev.loglik_grad(*up, tau=-88.0, miss_prob=eps)[0]
+                       - ev.loglik_grad(*down, tau=-88.0, miss_prob=eps)[0]) / (2 * h)
+                assert g[j] == pytest.approx(num, rel=1e-5, abs=1e-6), (eps, x, j)
+
+
+def test_shared_bins_give_each_map_its_own_misses_bit_for_bit():
+    """Several maps' bins on one lattice: the misses' table of each map, evaluated once for
+    all, is the one the map evaluates itself, to the last bit."""
+    from fpkit.localize.calibration import CellBins, DeviceLikelihood, SharedBins
+    rng = np.random.default_rng(10)
+    liks, bins = [], []
+    for _ in range(3):
+        G, M, T = 25, 5, 3
+        mu = np.round(rng.uniform(-100, -40, (G, M)), 1)
+        s2 = rng.choice([25.0, 36.0, 49.0, 57.3], (G, M))
+        H = rng.uniform(size=(T, M)) < 0.5
+        obs = np.where(H, rng.uniform(-90, -40, (T, M)), 0.0)
+        bins.append(CellBins(mu, s2))
+        liks.append(DeviceLikelihood(obs, H, mu, s2, bins=bins[-1]))
+    shared = SharedBins(bins)
+    assert len(shared.mu) < sum(len(b) for b in bins)
+    for a, b, k in ((1.0, 0.0, 1.0), (0.91, -7.5, 0.6)):
+        for lik, table in zip(liks, shared.tables(a, b, tau=-89.0, miss_prob=0.05, scale2=k)):
+            assert np.array_equal(lik(a, b, tau=-89.0, miss_prob=0.05, scale2=k, table=table),
+                                  lik(a, b, tau=-89.0, miss_prob=0.05, scale2=k))

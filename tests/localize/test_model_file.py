@@ -68,6 +68,23 @@ def test_model_file_round_trip_and_refusals(tmp_path):
         BlendLocalizer().predict(test)
 
 
+#: How far a column may move: BLAS sums the float32 likelihood in an order that depends on
+#: its threads, and the device transform's optimiser has an exact gradient since version 6
+#: (its optimum moved by 0.006 dB in b): positions to a millimetre.
+_TOLERANCE = {"a": 1e-3, "b": 0.01, "loglik": 0.01}
+
+
+def _same_predictions(got: pd.DataFrame, want: pd.DataFrame) -> None:
+    """The same table: every column, numbers within :data:`_TOLERANCE` (1 mm otherwise)."""
+    assert list(got.columns) == list(want.columns)
+    for c in want.columns:
+        if pd.api.types.is_float_dtype(want[c]):
+            np.testing.assert_allclose(got[c], want[c], rtol=1e-6,
+                                       atol=_TOLERANCE.get(c, 1e-3), err_msg=c)
+        else:
+            pd.testing.assert_series_equal(got[c], want[c])
+
+
 def test_a_version_6_file_predicts_as_the_fpkit_that_wrote_it():
     """data/gp-v6.npz was written by fpkit 0870add (flat settings, the WKNN companion inside
     the GP) with its predictions: it loads as a blend that predicts the same, table for table,
@@ -76,9 +93,8 @@ def test_a_version_6_file_predicts_as_the_fpkit_that_wrote_it():
     blend = BlendLocalizer.load(V6)
     assert blend.weight == 0.2 and blend.wknn_ is not None
     assert blend.gp_.map.grid_m == 2.0 and blend.gp_.calibration == Calibration()
-    pd.testing.assert_frame_equal(blend.predict(test),
-                                  pd.read_parquet(DATA / "gp-v6-predictions.parquet"))
-    pd.testing.assert_frame_equal(GPLocalizer.load(V6).predict(test), pd.read_parquet(
+    _same_predictions(blend.predict(test), pd.read_parquet(DATA / "gp-v6-predictions.parquet"))
+    _same_predictions(GPLocalizer.load(V6).predict(test), pd.read_parquet(
         DATA / "gp-v6-predictions-gp-alone.parquet"))
 
 
@@ -118,7 +134,7 @@ def test_every_older_version_loads_with_the_settings_it_was_made_with(tmp_path):
     # version 5 (before the WKNN companion): the GP's own estimate
     v5 = BlendLocalizer.load(_older(tmp_path, 5, ("wknn_weight",), drop_wknn=True))
     assert v5.weight == 0.0 and v5.wknn_ is None
-    pd.testing.assert_frame_equal(v5.predict(_test_set()), pd.read_parquet(
+    _same_predictions(v5.predict(_test_set()), pd.read_parquet(
         DATA / "gp-v6-predictions-gp-alone.parquet"))
     # a v6 file whose localizer was uncalibrated: mode "none"
     v6 = GPLocalizer.load(_older(tmp_path, 6, add={"calibrate": False}))
