@@ -40,7 +40,7 @@ from fpkit.localize.settings import (
 )
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, repr=False)
 class ObservationModel(Settings):
     """The censoring of a fingerprint's readings."""
 
@@ -62,7 +62,7 @@ class ObservationModel(Settings):
                                sensitivity_dbm=self.sensitivity_dbm if tau is None else tau)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, repr=False)
 class Calibration(Settings):
     """The device transform ``y* = a y + b`` and how it is fitted."""
 

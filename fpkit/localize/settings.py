@@ -120,8 +120,14 @@ class Settings:
         """A copy with ``changes`` (checked as on creation)."""
         return dataclasses.replace(self, **changes)
 
+    def __repr__(self) -> str:
+        """The settings that differ from the defaults: ``Calibration(mode='none')``."""
+        changed = [f"{f.name}={getattr(self, f.name)!r}" for f in fields(self)
+                   if getattr(self, f.name) != f.default]
+        return f"{type(self).__name__}({', '.join(changed)})"
 
-@dataclass(frozen=True)
+
+@dataclass(frozen=True, repr=False)
 class MapSettings(Settings):
     """How each floor's radio map is fitted (:func:`fpkit.localize.radio_map.fit_floor`)."""
 
@@ -149,7 +155,7 @@ class MapSettings(Settings):
         "median spacing of the training positions, at least grid_m; None: all)")
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, repr=False)
 class FloorSettings(Settings):
     """How building and floor are predicted for fingerprints that do not give them
     (:mod:`fpkit.localize.floor_posterior`)."""
@@ -173,7 +179,7 @@ class FloorSettings(Settings):
                                         "scale of a neighbour weight's decay, dB")
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, repr=False)
 class EstimateSettings(Settings):
     """The position reported from the posterior over a floor's reference points."""
 

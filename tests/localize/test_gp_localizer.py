@@ -554,6 +554,7 @@ def test_the_localizer_takes_its_groups_by_keyword_and_checks_their_type():
     g = GPLocalizer(calibration=Calibration(mode="fingerprint"), seed=4)
     assert clone(g).get_params() == g.get_params()
     assert BlendLocalizer(g).get_params()["gp__calibration"].mode == "fingerprint"
+    assert repr(g) == "GPLocalizer(calibration=Calibration(mode='fingerprint'), seed=4)"
 
 
 def test_predictions_carry_error_radii_and_floor_probabilities():
