@@ -130,6 +130,14 @@ class CellBins:
 _S_SPAN = 1_000_000
 
 
+def _on_lattice(keys: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The distinct bins of lattice ``keys`` (:meth:`CellBins.lattice_keys`): each key's
+    index among them, and their mu and s (dBm)."""
+    u, inv = np.unique(keys, return_inverse=True)
+    m, sd = np.divmod(u, _S_SPAN)
+    return inv, m * CellBins.MU_STEP, sd * CellBins.S_STEP
+
+
 def _stationary(A, B, C, M):
     """Positive root of M a^2 + B a - C = 0 (C >= 0 up to rounding)."""
     C = np.maximum(C, 0.0)
@@ -413,12 +421,10 @@ class TransformEvidence:
             if not self._parts:
                 self._merged = (np.zeros(0), np.zeros(0), np.zeros(0))
             else:
-                keys = np.concatenate([k for k, _ in self._parts])
-                u, inv = np.unique(keys, return_inverse=True)
+                inv, mu, sd = _on_lattice(np.concatenate([k for k, _ in self._parts]))
                 c = np.bincount(inv, weights=np.concatenate([w for _, w in self._parts]),
-                                minlength=len(u))
-                m, sd = np.divmod(u, _S_SPAN)
-                self._merged = (c, m * CellBins.MU_STEP, sd * CellBins.S_STEP)
+                                minlength=len(mu))
+                self._merged = (c, mu, sd)
         return self._merged
 
     def add(self, post: np.ndarray, obs: np.ndarray, heard: np.ndarray, mu: np.ndarray,
@@ -477,13 +483,7 @@ class TransformEvidence:
                scale2: float = 1.0) -> float:
         """The expected log-likelihood at (a, b), nats (up to a constant), with the map's
         predictive variances scaled by ``scale2``."""
-        N, Sw, Sx, Sxx, Sy, Syy, Sxy = self.heard
-        q = Syy - 2 * a * Sxy - 2 * b * Sy + a * a * Sxx + 2 * a * b * Sx + b * b * Sw
-        ll = -0.5 * max(q, 0.0) / scale2 - 0.5 * N * np.log(scale2)
-        if miss_prob < 1:
-            c, m, s = self.cells
-            ll += float(c @ miss_logprob((tau - a * m - b) / (np.sqrt(scale2) * s), miss_prob))
-        return float(ll)
+        return self._evaluate(a, b, scale2, np.log(scale2), tau, miss_prob, False)[0]
 
     def loglik_grad(self, a: float, b: float, log_scale2: float, *, tau: float,
                     miss_prob: float) -> tuple[float, np.ndarray]:
@@ -491,25 +491,29 @@ class TransformEvidence:
         ``(a, b, log_scale2)``. With ``z = (tau - a mu - b) / (k s)``, ``k^2 = scale2``, a
         miss's ``ln(eps + (1 - eps) Phi(z))`` has derivative ``(1 - eps) phi(z) / (eps + (1 -
         eps) Phi(z))`` in ``z``, and ``dz = -(mu da + db) / (k s) - z dlog_scale2 / 2``."""
+        return self._evaluate(a, b, float(np.exp(log_scale2)), log_scale2, tau, miss_prob,
+                              True)
+
+    def _evaluate(self, a, b, k2, log_k2, tau, miss_prob, grad: bool):
+        """(log-likelihood, its gradient in (a, b, ln k^2) or None) at ``k2`` = k^2."""
         N, Sw, Sx, Sxx, Sy, Syy, Sxy = self.heard
-        k2 = float(np.exp(log_scale2))
         q = Syy - 2 * a * Sxy - 2 * b * Sy + a * a * Sxx + 2 * a * b * Sx + b * b * Sw
-        if q > 0:
-            ll = -0.5 * q / k2 - 0.5 * N * log_scale2
+        ll = -0.5 * max(q, 0.0) / k2 - 0.5 * N * log_k2
+        g = None
+        if grad:
             g = np.array([-(a * Sxx + b * Sx - Sxy) / k2, -(a * Sx + b * Sw - Sy) / k2,
-                          0.5 * q / k2 - 0.5 * N])
-        else:
-            ll, g = -0.5 * N * log_scale2, np.array([0.0, 0.0, -0.5 * N])
+                          0.5 * q / k2 - 0.5 * N]) if q > 0 else np.array([0.0, 0.0, -0.5 * N])
         if miss_prob < 1:
             c, m, s = self.cells
             ks = np.sqrt(k2) * s
             z = (tau - a * m - b) / ks
             lp = miss_logprob(z, miss_prob)
-            # d lp / dz, from logs: phi(z) (1 - eps) / exp(lp)
-            dz = np.exp(np.log1p(-miss_prob) - 0.5 * z * z - 0.5 * np.log(2 * np.pi) - lp)
-            cd = c * dz
             ll += float(c @ lp)
-            g += [-float(cd @ (m / ks)), -float(cd @ (1.0 / ks)), -0.5 * float(cd @ z)]
+            if grad:
+                # d lp / dz, from logs: phi(z) (1 - eps) / exp(lp)
+                cd = c * np.exp(np.log1p(-miss_prob) - 0.5 * z * z - 0.5 * np.log(2 * np.pi)
+                                - lp)
+                g += [-float(cd @ (m / ks)), -float(cd @ (1.0 / ks)), -0.5 * float(cd @ z)]
         return float(ll), g
 
 
@@ -620,10 +624,8 @@ class SharedBins:
 
     def __init__(self, bins: list[CellBins]):
         keys = [b.lattice_keys() for b in bins]
-        u, inv = np.unique(np.concatenate(keys) if keys else np.zeros(0, np.int64),
-                           return_inverse=True)
-        m, sd = np.divmod(u, _S_SPAN)
-        self.mu, self.s = m * CellBins.MU_STEP, sd * CellBins.S_STEP
+        inv, self.mu, self.s = _on_lattice(np.concatenate(keys) if keys
+                                           else np.zeros(0, np.int64))
         self.pos = np.split(inv, np.cumsum([len(k) for k in keys])[:-1])
 
     def tables(self, a: float, b: float, *, tau: float, miss_prob: float,

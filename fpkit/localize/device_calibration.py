@@ -87,18 +87,19 @@ def device_units(parts: list, group: np.ndarray, terms: MapTerms) -> list[Device
 
 def transform_starts(units: list[DeviceUnit], group, a_dev, b_dev, tau: dict,
                      prior: TransformPrior, chosen: np.ndarray, terms: MapTerms,
-                     calibration: Calibration, miss_prob: float, temperature: float) -> dict:
+                     calibration: Calibration, miss_prob: float, temperature: float,
+                     shared: dict, members: dict) -> dict:
     """Each device's EM start: the (a, b) of a coarse grid that maximises the marginal
     likelihood over the reference points of its ``chosen`` fingerprints (a mask over all rows;
     :data:`DEVICE_START_SAMPLE` per device) times the prior (sets ``a_dev``, ``b_dev`` in
     place). EM from the identity converges towards positions that fit the identity; the grid
-    sees a phone reading 15 dB high as such from the start."""
+    sees a phone reading 15 dB high as such from the start. ``shared``: each group's
+    :class:`~fpkit.localize.calibration.SharedBins` over its ``members`` (unit indices)."""
     a_grid = np.linspace(calibration.a_bounds[0], calibration.a_bounds[1], 5)
     b_grid = np.arange(calibration.b_bounds[0], calibration.b_bounds[1] + 1e-9, 2.5)
-    fns: dict = {}                       # group -> its per-floor marginal likelihoods
-    used: dict = {}                      # group -> its units' bins
+    fns: dict = {}                       # group -> (unit index, its marginal likelihood)
     censored = calibration.estep == "censored"
-    for u in units:
+    for ui, u in enumerate(units):
         mine = chosen[u.rows]
         if (group == u.group).sum() < 2 or not mine.any():
             continue
@@ -110,19 +111,17 @@ def transform_starts(units: list[DeviceUnit], group, a_dev, b_dev, tau: dict,
             def f(a, b, table, u=u, lik=terms[u.key].fixed(), m=mine):
                 L = lik(u.obs[m], u.heard[m], a, b).astype(float)
                 return floor_posterior.logsumexp_rows(L / temperature).sum()
-        fns.setdefault(u.group, []).append(f)
-        used.setdefault(u.group, []).append(u.bins)
+        fns.setdefault(u.group, []).append((ui, f))
     start = {}
     for g, fs in fns.items():
         seen: dict = {}
-        shared = SharedBins(used[g]) if censored else None
 
         def score(i, j):
             if (i, j) not in seen:
                 a, b = a_grid[i], b_grid[j]
-                tables = shared.tables(a, b, tau=tau[g], miss_prob=miss_prob) if censored \
-                    else [None] * len(fs)
-                seen[(i, j)] = sum(f(a, b, t) for f, t in zip(fs, tables)) + \
+                tables = dict(zip(members[g], shared[g].tables(
+                    a, b, tau=tau[g], miss_prob=miss_prob))) if censored and g in shared else {}
+                seen[(i, j)] = sum(f(a, b, tables.get(ui)) for ui, f in fs) + \
                     prior.logpdf(a, b)
             return seen[(i, j)]
         # every other lattice point, then uphill on the lattice from the best
@@ -142,10 +141,9 @@ def transform_starts(units: list[DeviceUnit], group, a_dev, b_dev, tau: dict,
 
 def device_transforms(test: FingerprintSet, parts: list, terms: MapTerms,
                       calibration: Calibration, observation: ObservationModel, *,
-                      temperature: float, seed: int
-                      ) -> tuple[np.ndarray, np.ndarray, TransformPrior]:
-    """One (a, b) per device model of ``test`` (module docstring): the transform of each row
-    (n,), (n,), and the prior of the last round.
+                      temperature: float, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """One (a, b) per device model of ``test`` (module docstring): the transform of each row,
+    (n,) and (n,).
 
     ``parts``: the located fingerprints per floor, (floor key, rows, readings (dBm, the fill
     where unheard), heard mask); ``terms``: the observation model on the floors' maps;
@@ -169,17 +167,24 @@ def device_transforms(test: FingerprintSet, parts: list, terms: MapTerms,
                           sd_b=float(calibration.prior_sd[1]))
     prior = base
     miss = observation.miss_prob
-    chosen = floor_posterior.device_sample(group, seed, sample, size=DEVICE_START_SAMPLE)
-    start = transform_starts(units, group, a_dev, b_dev, tau, prior, chosen, terms,
-                             calibration, miss, temperature)
-    scale2: dict = {}
-    fits: dict = {}
-    # each group's units' bins on one lattice: a round's misses evaluated once per device
+    # each group's units' bins on one lattice: the misses at one (a, b, k) evaluated once per
+    # device, for the start grid and every round
     members: dict = {}
     for i, u in enumerate(units):
         members.setdefault(u.group, []).append(i)
     shared = {g: SharedBins([units[i].bins for i in idx]) for g, idx in members.items()
               if len(idx) > 1}
+    chosen = floor_posterior.device_sample(group, seed, sample, size=DEVICE_START_SAMPLE)
+    start = transform_starts(units, group, a_dev, b_dev, tau, prior, chosen, terms,
+                             calibration, miss, temperature, shared, members)
+    scale2: dict = {}
+    fits: dict = {}
+    fit_cells: dict = {}                 # each floor's cells that enter the transform fit
+    for key in {u.key for u in units}:
+        t = terms[key]
+        fit_cells[key] = t.mu > calibration.fit_min_dbm
+        if t.transform is not None:
+            fit_cells[key] &= t.transform
     for _ in range(max(1, calibration.iters)):
         evidence: dict[str, TransformEvidence] = {}
         tables: dict = {}
@@ -192,9 +197,6 @@ def device_transforms(test: FingerprintSet, parts: list, terms: MapTerms,
                     tables[i] = t
         for ui, u in enumerate(units):
             t = terms[u.key]
-            fit_cells = t.mu > calibration.fit_min_dbm
-            if t.transform is not None:
-                fit_cells &= t.transform
             g, i0 = u.group, u.rows[0]
             if calibration.estep == "censored":
                 L = u.likelihood()(a_dev[i0], b_dev[i0], tau=tau[g], miss_prob=miss,
@@ -204,7 +206,7 @@ def device_transforms(test: FingerprintSet, parts: list, terms: MapTerms,
                 L = t.fixed()(u.obs, u.heard, a_dev[u.rows], b_dev[u.rows]).astype(float)
                 ps = softmax_rows(L / temperature)
             evidence.setdefault(g, TransformEvidence()).add(
-                ps, u.obs, u.heard, t.mu, t.s2, fit_cells, bins=u.bins)
+                ps, u.obs, u.heard, t.mu, t.s2, fit_cells[u.key], bins=u.bins)
         fits = {}
         for g, ev in evidence.items():
             if ev.n_readings < 20:          # too little to move the prior's identity
@@ -222,4 +224,4 @@ def device_transforms(test: FingerprintSet, parts: list, terms: MapTerms,
             prior = pooled_prior([f for g, f in fits.items() if g.startswith("device:")], base)
     for g, (ga, gb, *_) in fits.items():
         log.info("%s: a = %.3f, b = %+.1f dB (censoring level %.1f dBm)", g, ga, gb, tau[g])
-    return a_dev, b_dev, prior
+    return a_dev, b_dev

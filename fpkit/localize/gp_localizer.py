@@ -52,6 +52,7 @@ from fpkit.localize.floors import (
     reading_counts,
     resolve_floors,
 )
+from fpkit.localize.model_file import GROUPS, read_model, write_model
 from fpkit.localize.observation import Calibration, FloorTerms, MapTerms, ObservationModel
 from fpkit.localize.radio_map import FloorModel, fit_floor, fit_work
 from fpkit.localize.settings import (
@@ -65,11 +66,9 @@ from fpkit.localize.settings import (
 
 log = logging.getLogger(__name__)
 
-#: The estimator's parameters: the settings group each must be, or the rule of a plain one.
-PARAMETERS = {"map": MapSettings, "observation": ObservationModel,
-              "calibration": Calibration, "floor": FloorSettings,
-              "estimate": EstimateSettings,
-              "n_jobs": either(at_least(1, whole=True), one_of(-1)),
+#: The estimator's parameters: the settings group each must be (the groups a model file
+#: stores), or the rule of a plain one.
+PARAMETERS = {**GROUPS, "n_jobs": either(at_least(1, whole=True), one_of(-1)),
               "seed": at_least(0, whole=True)}
 
 
@@ -329,7 +328,7 @@ class GPLocalizer(BaseEstimator):
                               heard[ok]))
         mode = self.calibration.mode
         if mode == "device":
-            a_dev, b_dev, _ = device_transforms(
+            a_dev, b_dev = device_transforms(
                 test, parts, terms, self.calibration, self.observation,
                 temperature=self.estimate.temperature, seed=self.seed)
         towards = None if anchor is None else anchor.locate(test, keys)
@@ -398,7 +397,6 @@ class GPLocalizer(BaseEstimator):
         """Write the fitted model to ``path`` (``.npz``: arrays and a JSON header; no pickle;
         :mod:`fpkit.localize.model_file`). Refuses to overwrite an existing file that is not an
         fpkit model."""
-        from fpkit.localize.model_file import write_model
         self._check_fitted()
         return write_model(self, path)
 
@@ -407,7 +405,6 @@ class GPLocalizer(BaseEstimator):
         """Read the GP of a model file (any version: :data:`fpkit.localize.model_file.
         MIGRATIONS`; a blend's WKNN companion is left in the file); with ``buildings``
         (ids), only their floors (:func:`~fpkit.localize.model_file.read_model`)."""
-        from fpkit.localize.model_file import read_model
         return read_model(path, cls, buildings=buildings).gp
 
 
