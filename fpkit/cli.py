@@ -303,7 +303,8 @@ def _add_localize(sub) -> None:
     src = p.add_mutually_exclusive_group()
     src.add_argument("--train", metavar="DATASET", help="processed dataset to fit on (default: "
                      "./fpkit-demo/dataset, what fpkit demo wrote)")
-    src.add_argument("--model", metavar="FILE", help="model saved by --save-model")
+    src.add_argument("--model", metavar="PATH", help="model saved by --save-model (a file or "
+                     "a directory)")
     p.add_argument("--out", metavar="FILE", default="predictions.parquet",
                    help="predictions parquet (default ./predictions.parquet)")
     from fpkit.localize.methods import DEFAULT, LOCALIZERS
@@ -316,7 +317,9 @@ def _add_localize(sub) -> None:
                    "per fingerprint (thesis 6.4.5)")
     p.add_argument("--all-fingerprints", action="store_true", help="train on invalid "
                    "submissions' fingerprints too")
-    p.add_argument("--save-model", metavar="FILE", help="write the fitted GP model (.npz)")
+    p.add_argument("--save-model", metavar="PATH", help="write the fitted model: PATH.npz one "
+                   "file; any other PATH a directory with one part per floor (with --engine "
+                   "dask the workers write the parts where they fit the floors)")
     p.add_argument("--overwrite", action="store_true",
                    help="replace --out if it is an earlier fpkit localize result")
     p.add_argument("--seed", type=int, default=0, help="random seed of the GP's fit and "

@@ -208,6 +208,7 @@ def test_every_stage_gives_the_same_tables_on_dask(city, tmp_path, dask_engine):
     from fpkit.io.ingestion import ingest
     from fpkit.localize.blend import BlendLocalizer
     from fpkit.localize.data import load_training, read_test
+    from fpkit.localize.model_file import StoredFloor, new_floor_dir, read_header
     from fpkit.localize.wknn import WKNNLocalizer
     from fpkit.processing import process
     from fpkit.scores import score_dataset
@@ -225,10 +226,25 @@ def test_every_stage_gives_the_same_tables_on_dask(city, tmp_path, dask_engine):
         score_dataset(ds, variant="awarded", write=True, engine=eng)
         score_dataset(ds, write=True, engine=eng)
         tr, buildings = load_training(ds)
-        model = BlendLocalizer().fit(tr, buildings, engine=eng)
+        # on Dask, the workers write the floor models into a model directory's parts and
+        # the predict units read them there: only the index comes back
+        parts = new_floor_dir(tmp_path / "model") if name == "dask" else None
+        model = BlendLocalizer().fit(tr, buildings, engine=eng, floor_dir=parts)
         knn = WKNNLocalizer().fit(tr, buildings, engine=eng)
         test = read_test(city / "test.parquet", buildings)
         preds[name] = (model.predict(test, engine=eng), knn.predict(test, engine=eng))
+        if parts is not None:
+            floors = model.gp_.floors_.values()
+            assert all(isinstance(f, StoredFloor) and not f.loaded for f in floors)
+            assert sorted(p.name for p in parts.iterdir()) == \
+                [f"{i:05d}.npz" for i in range(len(floors))]
+            saved = BlendLocalizer.load(model.save(tmp_path / "model"), buildings=["S001-ENG"])
+            assert read_header(tmp_path / "model")["parts"] == parts.name   # adopted
+            assert {k[0] for k in saved.gp_.floors_} == {"S001-ENG"}
+            on = (test.meta["building_id"] == "S001-ENG").to_numpy()
+            pd.testing.assert_frame_equal(
+                saved.predict(test.subset(on), engine=eng),
+                model.predict(test.subset(on), engine=eng), check_exact=True)
         plans = plan_floors(SurveyRequest(dataset=ds, budget_m=40.0, spacing_m=5.0,
                                           generations=5, population=20),
                             tmp_path / f"plans-{name}", engine=eng,

@@ -68,12 +68,14 @@ class BlendLocalizer(BaseEstimator):
             raise LocalizeError(f"radius_factors {_FACTORS.says}, not {self.radius_factors!r}")
 
     def fit(self, train: FingerprintSet, buildings: dict[str, Building], *,
-            progress: bool | None = False, engine=None) -> "BlendLocalizer":
+            progress: bool | None = False, engine=None,
+            floor_dir: str | os.PathLike | None = None) -> "BlendLocalizer":
         """Fit the GP, then the WKNN on the training fingerprints of the GP's floors (both on
-        ``engine``: :meth:`GPLocalizer.fit`)."""
+        ``engine``; ``floor_dir``: where the GP's floor models are written as they are
+        fitted, :meth:`GPLocalizer.fit`)."""
         self._check_params()
         self.gp_ = clone(self.gp) if self.gp is not None else GPLocalizer(seed=self.seed)
-        self.gp_.fit(train, buildings, progress=progress, engine=engine)
+        self.gp_.fit(train, buildings, progress=progress, engine=engine, floor_dir=floor_dir)
         self.wknn_ = None
         if self.weight > 0:
             w = clone(self.wknn) if self.wknn is not None else WKNNLocalizer(seed=self.seed)

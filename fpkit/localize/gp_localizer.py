@@ -52,7 +52,13 @@ from fpkit.localize.floors import (
     reading_counts,
     resolve_floors,
 )
-from fpkit.localize.model_file import GROUPS, read_model, write_model
+from fpkit.localize.model_file import (
+    GROUPS,
+    StoredFloor,
+    read_model,
+    write_floor,
+    write_model,
+)
 from fpkit.localize.observation import Calibration, FloorTerms, MapTerms, ObservationModel
 from fpkit.localize.radio_map import FloorModel, fit_floor, fit_work
 from fpkit.localize.settings import (
@@ -123,8 +129,9 @@ class _FloorJobs(Sequence):
     """The packed jobs of :meth:`GPLocalizer.fit`, each built (its training matrix) when an
     engine sends it, so that building them overlaps the workers' fitting."""
 
-    def __init__(self, jobs: list, settings: MapSettings, seed: int):
-        self.jobs, self.settings, self.seed = jobs, settings, seed
+    def __init__(self, jobs: list, settings: MapSettings, seed: int,
+                 floor_dir: Path | None = None):
+        self.jobs, self.settings, self.seed, self.floor_dir = jobs, settings, seed, floor_dir
 
     def __len__(self) -> int:
         return len(self.jobs)
@@ -133,13 +140,17 @@ class _FloorJobs(Sequence):
         key, part, bssids, b = self.jobs[i]
         return (key, part.meta[["x_m", "y_m"]].to_numpy(float),
                 part.matrix(bssids, self.settings.unheard_dbm), bssids, b, self.settings,
-                self.seed + i)
+                self.seed + i), None if self.floor_dir is None else \
+            str(Path(self.floor_dir) / f"{i:05d}.npz")
 
 
-def _fit_floor_job(job: tuple) -> FloorModel:
+def _fit_floor_job(job: tuple) -> FloorModel | StoredFloor:
     """:func:`~fpkit.localize.radio_map.fit_floor` of one packed job (a unit of an engine's
-    map)."""
-    return fit_floor(*job)
+    map): the floor's model, or, given a part file, its index entry once the model is
+    written there (the arrays stay where they were fitted)."""
+    args, part = job
+    m = fit_floor(*args)
+    return m if part is None else write_floor(part, args[0], m)
 
 
 class GPLocalizer(BaseEstimator):
@@ -191,13 +202,19 @@ class GPLocalizer(BaseEstimator):
 
     # ------------------------------------------------------------------ fit
     def fit(self, train: FingerprintSet, buildings: dict[str, Building], *,
-            progress: bool | None = False, engine=None) -> "GPLocalizer":
+            progress: bool | None = False, engine=None,
+            floor_dir: str | os.PathLike | None = None) -> "GPLocalizer":
         """Fit every floor with at least ``map.min_train`` located training fingerprints.
 
         ``engine`` (a :class:`fpkit.engine.Engine`, or ``"local"`` / ``"dask"``) fits the
         floors' GPs where it runs its units, e.g. on Dask workers; the models are the same
         (each floor is fitted from its own data and seed). Default: here, with ``n_jobs``
-        threads.
+        threads. ``floor_dir`` (an empty directory every unit can reach, e.g.
+        :func:`~fpkit.localize.model_file.new_floor_dir` of a model directory): each unit
+        writes its floor's model there as a part file, and ``floors_`` holds only their
+        index (:class:`~fpkit.localize.model_file.StoredFloor`), so the maps stay out of
+        this process; predict units read them where they run, and :meth:`save` to the
+        directory above adopts them.
 
         Raises
         ------
@@ -231,7 +248,7 @@ class GPLocalizer(BaseEstimator):
             raise NoTrainingDataError(f"no fingerprints to train on: no floor could be fitted "
                                       f"({why})")
         t0 = time.perf_counter()
-        packed = _FloorJobs(jobs, settings, self.seed)
+        packed = _FloorJobs(jobs, settings, self.seed, floor_dir)
         fitted = {j[0] for j in jobs}
         classifier = None
         if engine is None and self.n_jobs != 1 and len(jobs) > 1:
@@ -294,10 +311,20 @@ class GPLocalizer(BaseEstimator):
         another estimator's (:class:`Anchor`). ``engine`` (a name or an open
         :class:`~fpkit.engine.Engine`; default here) locates the floors' fingerprints where
         it runs its units, one floor each (:func:`locate_floor`); the predictions are the
-        same on any engine.
+        same on any engine. Floors kept as parts (:class:`~fpkit.localize.model_file.
+        StoredFloor`) are read here only where the device transforms or the floor posterior
+        need their maps, and dropped again after the call.
         """
         self._check_fitted()
         self._check_params()
+        unread = [f for f in self.floors_.values() if isinstance(f, StoredFloor) and not f.loaded]
+        try:
+            return self._predict(test, chunk_cells, progress, anchor, engine)
+        finally:
+            for f in unread:
+                f.release()
+
+    def _predict(self, test, chunk_cells, progress, anchor, engine):
         terms = self.map_terms()
         aps = {k: set(m.bssids) for k, m in self.floors_.items()}
         ranker = floor_posterior.LikelihoodRanker(self, chunk_cells, terms) if (
@@ -347,7 +374,7 @@ class GPLocalizer(BaseEstimator):
                     for key, rows, obs, heard in parts]
             located = eng.map(locate_floor, jobs, desc="locating", unit="floor",
                               progress=progress,
-                              cost=[j.obs.size * len(j.floor.grid_xy) for j in jobs])
+                              cost=[j.obs.size * _n_grid(j.floor) for j in jobs])
         for (_, rows, _, _), (est, la, lb, lbest, rad) in zip(parts, located):
             xy[rows], a[rows], b[rows], ll[rows], radius[rows] = est, la, lb, lbest, rad
         floor_prob = np.where(np.array(source) == "given", 1.0, np.nan)
@@ -408,6 +435,11 @@ class GPLocalizer(BaseEstimator):
         return read_model(path, cls, buildings=buildings).gp
 
 
+def _n_grid(fm: FloorModel | StoredFloor) -> int:
+    """A floor's reference points (without reading a stored floor's arrays)."""
+    return fm.n_grid if isinstance(fm, StoredFloor) else len(fm.grid_xy)
+
+
 @dataclass
 class LocateJob:
     """One floor's fingerprints to locate (a unit of an engine's map): the floor's map, the
@@ -417,7 +449,7 @@ class LocateJob:
     and the settings. ``terms``: the floor's :class:`~fpkit.localize.observation.FloorTerms`
     if already built (else built from ``floor`` where the unit runs)."""
 
-    floor: FloorModel
+    floor: FloorModel | StoredFloor
     obs: np.ndarray
     heard: np.ndarray
     fixed: tuple[np.ndarray, np.ndarray] | None

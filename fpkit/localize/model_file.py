@@ -1,12 +1,25 @@
 """GP localizer model files: the format, its versions, and what each version's settings meant.
 
-A model file is one ``.npz`` (no pickle): a JSON ``header`` (format, version, the settings:
-``params = {"gp": {group: {...}, "n_jobs", "seed"}, "blend": {"weight", "radius_factors"}}``,
-one entry per floor, the buildings, the floor classifier's settings, a blend's WKNN's) and
-arrays: ``f<i>_<name>`` for floor ``i``'s :class:`~fpkit.localize.radio_map.FloorModel`,
-``clf_*`` for the floor classifier's training matrix, ``w*`` for the WKNN. Written by
-:meth:`GPLocalizer.save <fpkit.localize.GPLocalizer.save>` (no ``blend``, no WKNN) and
-:meth:`BlendLocalizer.save <fpkit.localize.BlendLocalizer.save>`.
+A model is one ``.npz`` file or one directory (no pickle in either). Both hold a JSON header
+(format, version, the settings: ``params = {"gp": {group: {...}, "n_jobs", "seed"}, "blend":
+{"weight", "radius_factors"}}``, one entry per floor, the buildings, the floor classifier's
+settings, a blend's WKNN's) and arrays: each floor's
+:class:`~fpkit.localize.radio_map.FloorModel`, ``clf_*`` for the floor classifier's training
+matrix, ``w*`` for the WKNN.
+
+- **A file** (a path ending in ``.npz``): the header as the array ``header``, floor ``i``'s
+  arrays as ``f<i>_<name>``.
+- **A directory** (any other path): ``model.json`` (the header; each floor entry names its
+  ``part``), ``shared-<id>.npz`` (the classifier's and the WKNN's arrays) and
+  ``floors-<id>/<i>.npz``, one part per floor (:func:`write_floor`). A part is written by
+  whoever fitted the floor (a Dask worker: :meth:`GPLocalizer.fit
+  <fpkit.localize.GPLocalizer.fit>`'s ``floor_dir``) and read where the floor is used; the
+  driver holds only the index (:class:`StoredFloor`). ``model.json`` is replaced last, so a
+  reader sees the old model or the new one, never a mix; the previous parts are removed
+  after it.
+
+Written by :meth:`GPLocalizer.save <fpkit.localize.GPLocalizer.save>` (no ``blend``, no WKNN)
+and :meth:`BlendLocalizer.save <fpkit.localize.BlendLocalizer.save>`.
 
 Versions: a file of an older version loads with the settings it was made with. What changed
 is one row of :data:`MIGRATIONS` each: the version that introduced a setting, and the value
@@ -18,6 +31,8 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
+import uuid
 from collections.abc import Callable, Collection
 from dataclasses import dataclass
 from pathlib import Path
@@ -33,6 +48,10 @@ from fpkit.localize.settings import EstimateSettings, FloorSettings, MapSettings
 from fpkit.localize.wknn import WKNNLocalizer
 
 MODEL_FORMAT = "fpkit-gp-localizer"
+#: The format of one floor's part of a model directory (:func:`write_floor`).
+FLOOR_FORMAT = "fpkit-gp-floor"
+#: A model directory's header.
+HEADER_FILE = "model.json"
 MODEL_VERSION = 7
 FLOOR_ARRAYS = ("grid_xy", "mu", "s2", "sf2", "mean", "lengthscale", "noise_ratio")
 #: The settings groups of the GP (:class:`~fpkit.localize.gp_localizer.GPLocalizer`'s
@@ -132,45 +151,161 @@ def gp_settings(gp: dict) -> dict:
     return out
 
 
+def is_directory_model(path: str | os.PathLike) -> bool:
+    """Whether a model at ``path`` is (or, written, would be) a directory: an existing
+    directory, or a path that is not an existing file and does not end in ``.npz``."""
+    path = Path(path)
+    if path.is_dir():
+        return True
+    return not path.is_file() and path.suffix.lower() != ".npz"
+
+
 def read_header(path: str | os.PathLike) -> dict:
-    """The JSON header of a model file.
+    """The JSON header of a model file or directory.
 
     Raises
     ------
     LocalizeError
-        No such file, not a readable ``.npz`` with a header, or not a GP localizer's.
+        No such file, not a readable ``.npz`` with a header (or a directory without
+        ``model.json``), or not a GP localizer's.
     """
     path = Path(path)
     if not path.exists():
         raise LocalizeError(f"{path}: no such model file")
     try:
-        with np.load(path, allow_pickle=False) as z:
-            h = json.loads(bytes(z["header"]).decode())
+        if path.is_dir():
+            h = json.loads((path / HEADER_FILE).read_text())
+        else:
+            with np.load(path, allow_pickle=False) as z:
+                h = json.loads(bytes(z["header"]).decode())
     except Exception as e:  # noqa: BLE001 - any unreadable file
-        raise LocalizeError(f"{path}: not an fpkit model file ({type(e).__name__})") from None
-    if h.get("format") != MODEL_FORMAT:
-        raise LocalizeError(f"{path}: not an fpkit GP model (format {h.get('format')!r})")
+        what = f"directory without a readable {HEADER_FILE}" if path.is_dir() else "file"
+        raise LocalizeError(f"{path}: not an fpkit model {what} ({type(e).__name__})") \
+            from None
+    if not isinstance(h, dict) or h.get("format") != MODEL_FORMAT:
+        got = h.get("format") if isinstance(h, dict) else None
+        raise LocalizeError(f"{path}: not an fpkit GP model (format {got!r})")
     return h
 
 
-def write_model(gp, path: str | os.PathLike, *, companion=None,
-                blend: dict | None = None) -> Path:
-    """Write a fitted :class:`~fpkit.localize.GPLocalizer` (and a blend's fitted WKNN
-    ``companion`` and its settings ``blend``) to ``path``, atomically: a temporary file
-    renamed into place. Refuses to overwrite a file that is not an fpkit model."""
+class StoredFloor:
+    """A floor's :class:`~fpkit.localize.radio_map.FloorModel` kept in a part file: what an
+    index holds (``bssids``, ``n_train``, ``loglik``, ``fit_s``, ``n_grid``) and, read from
+    ``path`` on first use, its arrays (``grid_xy``, ``mu``, ...). Sent to another process (a
+    Dask worker) it travels as its index entry; the arrays are read there. :meth:`release`
+    drops the arrays read here."""
+
+    def __init__(self, path: str | os.PathLike, bssids: list[str], n_train: int,
+                 loglik: float, fit_s: float, n_grid: int):
+        self.path, self.bssids, self.n_train = str(path), list(bssids), int(n_train)
+        self.loglik, self.fit_s, self.n_grid = float(loglik), float(fit_s), int(n_grid)
+        self._model: FloorModel | None = None
+
+    def load(self) -> FloorModel:
+        """The floor's model (read once, kept until :meth:`release`)."""
+        if self._model is None:
+            self._model = read_floor(self.path)
+        return self._model
+
+    @property
+    def loaded(self) -> bool:
+        return self._model is not None
+
+    def release(self) -> None:
+        self._model = None
+
+    def __getstate__(self) -> dict:
+        return {k: v for k, v in self.__dict__.items() if k != "_model"}
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state, _model=None)
+
+    def __repr__(self) -> str:
+        return f"StoredFloor({self.path!r}, {len(self.bssids)} APs, {self.n_grid} points)"
+
+
+def _array(name: str) -> property:
+    return property(lambda self: getattr(self.load(), name),
+                    doc=f"The floor model's ``{name}`` (read from the part on first use).")
+
+
+for _name in FLOOR_ARRAYS:
+    setattr(StoredFloor, _name, _array(_name))
+
+
+def write_floor(path: str | os.PathLike, key: tuple[str, int], m: FloorModel) -> StoredFloor:
+    """Write one floor's model as a part file (``.npz``: its arrays and a JSON header naming
+    the floor), atomically; returns its index entry (arrays not kept)."""
     path = Path(path)
-    if path.exists():
-        try:
-            read_header(path)
-        except LocalizeError:
-            raise LocalizeError(f"{path} exists and is not an fpkit model; not "
-                                f"overwriting it") from None
-    arrays, floors = {}, []
-    for i, (key, m) in enumerate(sorted(gp.floors_.items())):
-        floors.append({"building_id": key[0], "floor": key[1], "bssids": m.bssids,
-                       "n_train": m.n_train, "loglik": m.loglik, "fit_s": m.fit_s})
-        for name in FLOOR_ARRAYS:
-            arrays[f"f{i}_{name}"] = getattr(m, name)
+    head = {"format": FLOOR_FORMAT, "building_id": key[0], "floor": int(key[1]),
+            "bssids": list(m.bssids), "n_train": int(m.n_train), "loglik": float(m.loglik),
+            "fit_s": float(m.fit_s)}
+    tmp = path.with_name(path.name + f".{uuid.uuid4().hex[:8]}.tmp.npz")
+    np.savez(tmp, header=np.frombuffer(json.dumps(head).encode(), dtype=np.uint8),
+             **{name: getattr(m, name) for name in FLOOR_ARRAYS})
+    os.replace(tmp, path)
+    return StoredFloor(path, m.bssids, m.n_train, m.loglik, m.fit_s, len(m.grid_xy))
+
+
+def read_floor(path: str | os.PathLike) -> FloorModel:
+    """A part file's floor model (:func:`write_floor`).
+
+    Raises
+    ------
+    LocalizeError
+        The part is missing or not an fpkit floor part.
+    """
+    path = Path(path)
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            h = json.loads(bytes(z["header"]).decode())
+            if h.get("format") != FLOOR_FORMAT:
+                raise ValueError(f"format {h.get('format')!r}")
+            arrays = [z[name] for name in FLOOR_ARRAYS]
+    except FileNotFoundError:
+        raise LocalizeError(f"{path}: the model's part for this floor is missing (was the "
+                            f"model directory moved or changed?)") from None
+    except Exception as e:  # noqa: BLE001 - any unreadable part
+        raise LocalizeError(f"{path}: not an fpkit floor model part ({e})") from None
+    return FloorModel(h["bssids"], *arrays, h["n_train"], h["loglik"], h["fit_s"])
+
+
+def check_model_target(path: str | os.PathLike) -> None:
+    """Refuse (:class:`LocalizeError`) to write a model over anything that is not one (a
+    directory holding nothing, or only a model's parts being written, is fine)."""
+    path = Path(path)
+    if not path.exists() or (path.is_dir() and all(
+            e.name.startswith(("floors-", "shared-", HEADER_FILE)) for e in path.iterdir())):
+        return
+    try:
+        read_header(path)
+    except LocalizeError:
+        kind = "directory" if path.is_dir() else "file"
+        raise LocalizeError(f"{path} exists and is not an fpkit model {kind}; not "
+                            f"overwriting it") from None
+
+
+def new_floor_dir(path: str | os.PathLike) -> Path:
+    """A new, empty folder for the floor parts of the model directory ``path`` (made if
+    need be), for :meth:`GPLocalizer.fit <fpkit.localize.GPLocalizer.fit>`'s ``floor_dir``:
+    a model later saved at ``path`` adopts the parts written there. Refuses a ``path`` that
+    is something other than a model directory (or nothing)."""
+    path = Path(path)
+    if path.is_file():
+        raise LocalizeError(f"{path} is a file; a model directory's parts need a directory")
+    check_model_target(path)
+    d = path / f"floors-{uuid.uuid4().hex[:12]}"
+    d.mkdir(parents=True)
+    return d
+
+
+def _header(gp, companion, blend) -> tuple[dict, dict, list]:
+    """The header, the shared arrays (classifier, WKNN) and the sorted (key, floor) list."""
+    arrays, floors, items = {}, [], sorted(gp.floors_.items())
+    for key, m in items:
+        floors.append({"building_id": key[0], "floor": key[1], "bssids": list(m.bssids),
+                       "n_train": m.n_train, "loglik": m.loglik, "fit_s": m.fit_s,
+                       "n_grid": m.n_grid if isinstance(m, StoredFloor) else len(m.grid_xy)})
     clf = gp.floor_classifier_
     arrays["clf_X_data"], arrays["clf_X_indices"], arrays["clf_X_indptr"] = \
         clf.X_.data, clf.X_.indices, clf.X_.indptr
@@ -190,10 +325,66 @@ def write_model(gp, path: str | os.PathLike, *, companion=None,
     if companion is not None:
         w_arrays, header["wknn"] = companion.to_arrays("w")
         arrays.update(w_arrays)
-    arrays["header"] = np.frombuffer(json.dumps(header).encode(), dtype=np.uint8)
-    tmp = path.with_name(path.name + ".tmp.npz")
+    return header, arrays, items
+
+
+def write_model(gp, path: str | os.PathLike, *, companion=None,
+                blend: dict | None = None) -> Path:
+    """Write a fitted :class:`~fpkit.localize.GPLocalizer` (and a blend's fitted WKNN
+    ``companion`` and its settings ``blend``) to ``path``: a file if it ends in ``.npz`` (or
+    is an existing model file), else a directory (module docstring), atomically either way
+    (a file: a temporary file renamed into place; a directory: ``model.json`` last). Floors
+    already stored as parts in a new folder of ``path`` (:func:`new_floor_dir`) are adopted
+    as they are. Refuses to overwrite anything that is not an fpkit model."""
+    path = Path(path)
+    check_model_target(path)
+    header, arrays, items = _header(gp, companion, blend)
+    if not is_directory_model(path):
+        unread = [m for _, m in items if isinstance(m, StoredFloor) and not m.loaded]
+        for i, (_, m) in enumerate(items):
+            for name in FLOOR_ARRAYS:
+                arrays[f"f{i}_{name}"] = getattr(m, name)
+        arrays["header"] = np.frombuffer(json.dumps(header).encode(), dtype=np.uint8)
+        tmp = path.with_name(path.name + ".tmp.npz")
+        np.savez_compressed(tmp, **arrays)
+        os.replace(tmp, path)
+        for m in unread:                 # read for this file only
+            m.release()
+        return path
+    path.mkdir(parents=True, exist_ok=True)
+    old = read_header(path) if (path / HEADER_FILE).exists() else None
+    stored = [m for _, m in items if isinstance(m, StoredFloor)]
+    dirs = {Path(m.path).parent for m in stored}
+    adopt = len(stored) == len(items) and len(dirs) == 1 and \
+        next(iter(dirs)).parent.resolve() == path.resolve() and \
+        (old is None or next(iter(dirs)).name != old.get("parts"))
+    parts = next(iter(dirs)) if adopt else new_floor_dir(path)
+    token = parts.name.removeprefix("floors-")
+    for i, (entry, (key, m)) in enumerate(zip(header["floors"], items)):
+        part = parts / f"{i:05d}.npz"
+        if adopt:
+            part = Path(m.path)
+        elif isinstance(m, StoredFloor):
+            shutil.copyfile(m.path, part)
+        else:
+            write_floor(part, key, m)
+        entry["part"] = f"{parts.name}/{part.name}"
+    header["parts"], header["shared"] = parts.name, f"shared-{token}.npz"
+    tmp = path / f"shared-{token}.tmp.npz"
     np.savez_compressed(tmp, **arrays)
-    os.replace(tmp, path)
+    os.replace(tmp, path / header["shared"])
+    tmp = path / f"{HEADER_FILE}.{token}.tmp"
+    tmp.write_text(json.dumps(header))
+    os.replace(tmp, path / HEADER_FILE)
+    if old is not None:          # the previous model's parts, now unreferenced
+        if old.get("parts") and old["parts"] != header["parts"]:
+            gone = (path / old["parts"]).resolve()
+            for (_, m), entry in zip(items, header["floors"]):
+                if isinstance(m, StoredFloor) and Path(m.path).resolve().parent == gone:
+                    m.path = str(path / entry["part"])   # the same floor, in its new part
+            shutil.rmtree(path / old["parts"], ignore_errors=True)
+        if old.get("shared") and old["shared"] != header["shared"]:
+            (path / old["shared"]).unlink(missing_ok=True)
     return path
 
 
@@ -221,9 +412,10 @@ def read_model(path: str | os.PathLike, gp_cls: type, *,
     """The model :func:`write_model` wrote (the GP an instance of ``gp_cls``, a
     :class:`~fpkit.localize.GPLocalizer`), its settings migrated (:func:`migrate_params`).
 
-    ``buildings`` (ids) reads only those buildings' floor models (the file's arrays are read
-    on demand, so the others cost nothing): enough for test fingerprints whose building is
-    known; the floor classifier and the WKNN companion are read whole. The GP's
+    A directory's floors are :class:`StoredFloor` entries, each part read where it is first
+    used. ``buildings`` (ids) reads only those buildings' floor models (a file's arrays are
+    read on demand, so the others cost nothing): enough for test fingerprints whose building
+    is known; the floor classifier and the WKNN companion are read whole. The GP's
     ``skipped_floors_`` lists the floors left in the file.
 
     Raises
@@ -246,16 +438,25 @@ def read_model(path: str | os.PathLike, gp_cls: type, *,
         raise LocalizeError(f"{path}: {e}") from None
     wanted = None if buildings is None else {str(b) for b in buildings}
     model.skipped_floors_ = []
-    with np.load(path, allow_pickle=False) as z:
+    directory = path.is_dir()
+    try:
+        z = np.load(path / h["shared"] if directory else path, allow_pickle=False)
+    except (OSError, KeyError, ValueError) as e:
+        raise LocalizeError(f"{path}: the model's shared arrays cannot be read ({e})") from None
+    with z:
         model.floors_ = {}
         for i, f in enumerate(h["floors"]):
             key = (f["building_id"], int(f["floor"]))
             if wanted is not None and key[0] not in wanted:
                 model.skipped_floors_.append(key)
                 continue
-            model.floors_[key] = FloorModel(
-                f["bssids"], *(z[f"f{i}_{name}"] for name in FLOOR_ARRAYS), f["n_train"],
-                f["loglik"], f["fit_s"])
+            if directory:
+                model.floors_[key] = StoredFloor(path / f["part"], f["bssids"], f["n_train"],
+                                                 f["loglik"], f["fit_s"], f["n_grid"])
+            else:
+                model.floors_[key] = FloorModel(
+                    f["bssids"], *(z[f"f{i}_{name}"] for name in FLOOR_ARRAYS), f["n_train"],
+                    f["loglik"], f["fit_s"])
         c = h["classifier"]
         if "clf_X" in z:            # dense dBm (models saved before the sparse matrix)
             X = z["clf_X"]

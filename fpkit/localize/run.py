@@ -13,6 +13,7 @@ import pyarrow.parquet as pq
 from fpkit.localize.data import LocalizeError, load_training, read_test
 from fpkit.localize.evaluate import error_table, format_error_table, summarize
 from fpkit.localize.methods import DEFAULT, LOCALIZERS, localizer
+from fpkit.localize.model_file import check_model_target
 from fpkit.outputs import PREDICTIONS_MARK, check_predictions_out
 
 
@@ -79,10 +80,12 @@ def localize(test: str | os.PathLike, *, train: str | os.PathLike | None = None,
     """
     if model is None and train is None:
         raise LocalizeError("give a training dataset (--train) or a fitted model (--model)")
-    if out:
-        # refused before the work, not after
-        check_predictions_out(out, overwrite=overwrite, error=LocalizeError)
     spec = localizer(method)
+    # refused before the work, not after
+    if out:
+        check_predictions_out(out, overwrite=overwrite, error=LocalizeError)
+    if save_model is not None and spec.saves_models:
+        check_model_target(save_model)
     from fpkit.engine import open_engine
     with open_engine(engine) as eng:       # where the floors are fitted and located
         return _localize(test, train, model, out, spec=spec, method=method,
@@ -95,7 +98,7 @@ def _localize(test, train, model, out, *, spec, method, calibrate, calibration, 
               overwrite, figure, valid_only, seed, progress, engine) -> LocalizeResult:
     import time
     t0 = time.perf_counter()
-    ts = None
+    ts = floor_dir = None
     if model is not None:
         if not spec.saves_models:
             raise LocalizeError(f"--model holds a saved model; --method {method} keeps none, "
@@ -110,7 +113,67 @@ def _localize(test, train, model, out, *, spec, method, calibrate, calibration, 
         buildings = loc.buildings_
     else:
         tr, buildings = load_training(train, valid_only=valid_only)
-        loc = spec.cls(seed=seed).fit(tr, buildings, progress=progress, engine=engine)
+        floor_dir = _floor_dir(spec, engine, save_model, out)
+        fit_kw = {} if floor_dir is None else {"floor_dir": floor_dir.path}
+        try:
+            loc = spec.cls(seed=seed).fit(tr, buildings, progress=progress, engine=engine,
+                                          **fit_kw)
+        except BaseException:
+            if floor_dir is not None:
+                floor_dir.clean()
+            raise
+        del tr                   # the model keeps what it needs; predict runs without it
+    try:
+        return _predict_and_write(loc, ts, test, buildings, out, t0, spec=spec, method=method,
+                                  calibrate=calibrate, calibration=calibration,
+                                  save_model=save_model, overwrite=overwrite, figure=figure,
+                                  progress=progress, engine=engine)
+    finally:
+        if floor_dir is not None:
+            floor_dir.clean()
+
+
+@dataclass
+class _FloorDir:
+    """Where the workers write the floor models they fit: a new folder of the model
+    directory being saved (kept if the save adopts it), or a temporary one."""
+
+    path: Path
+    model: Path | None
+
+    def clean(self) -> None:
+        """Remove the folder unless a saved model refers to it."""
+        import shutil
+
+        from fpkit.localize.model_file import read_header
+        if self.model is not None and (self.model / "model.json").exists() and \
+                read_header(self.model).get("parts") == self.path.name:
+            return
+        shutil.rmtree(self.path, ignore_errors=True)
+
+
+def _floor_dir(spec, engine, save_model, out) -> _FloorDir | None:
+    """A folder for the floor models when the floors are fitted elsewhere (a Dask engine),
+    so that the models stay there (None: here, in memory). Saving a model directory, its
+    new parts folder; otherwise a temporary folder beside the predictions (``out``; a
+    cluster's workers must reach it) or in the system's temporary folder."""
+    import tempfile
+
+    from fpkit.localize.model_file import is_directory_model, new_floor_dir
+    if not spec.saves_models or engine.name == "local":
+        return None
+    if save_model is not None and is_directory_model(save_model):
+        return _FloorDir(new_floor_dir(save_model), Path(save_model))
+    where = Path(out).resolve().parent if out else None
+    if where is not None:
+        where.mkdir(parents=True, exist_ok=True)
+    return _FloorDir(Path(tempfile.mkdtemp(prefix=".fpkit-floors-", dir=where)), None)
+
+
+def _predict_and_write(loc, ts, test, buildings, out, t0, *, spec, method, calibrate,
+                       calibration, save_model, overwrite, figure, progress,
+                       engine) -> LocalizeResult:
+    import time
     if hasattr(loc, "calibrated"):
         # prediction-time settings: the same for a fitted and a loaded model
         loc.calibrated(calibrate, calibration)

@@ -1,5 +1,6 @@
-"""Model files: the round trip, refusals, a file written by the previous format (6) that
-predicts as it did, and every older version through the migration table."""
+"""Model files and directories: the round trip, refusals, floors written where they are
+fitted, a file written by the previous format (6) that predicts as it did, and every older
+version through the migration table."""
 
 from __future__ import annotations
 
@@ -57,7 +58,7 @@ def test_model_file_round_trip_and_refusals(tmp_path):
     assert h["params"]["gp"]["calibration"]["mode"] == "device"
     other = tmp_path / "notes.npz"
     other.write_bytes(b"my notes")
-    with pytest.raises(LocalizeError, match="not an fpkit model; not overwriting"):
+    with pytest.raises(LocalizeError, match="not an fpkit model file; not overwriting"):
         blend.save(other)
     assert other.read_bytes() == b"my notes"
     with pytest.raises(LocalizeError, match="not an fpkit model file"):
@@ -66,6 +67,64 @@ def test_model_file_round_trip_and_refusals(tmp_path):
         GPLocalizer().predict(test)
     with pytest.raises(LocalizeError, match="not fitted"):
         BlendLocalizer().predict(test)
+
+
+def test_model_directory_round_trip_parts_and_refusals(tmp_path):
+    from fpkit.localize.model_file import StoredFloor, new_floor_dir, read_header
+    b, rss, fpset, train_xy = _floor()
+    test = _test_set()
+    train = fpset(train_xy, rss(train_xy), "t")
+    blend = BlendLocalizer(GPLocalizer(map=MapSettings(grid_m=2.0))).fit(train, {"B": b})
+    want = blend.predict(test)
+    d = blend.save(tmp_path / "model")                      # no .npz: a directory
+    h = read_header(d)
+    names = sorted(p.name for p in d.iterdir())
+    assert names == sorted(["model.json", h["parts"], h["shared"]])
+    assert [f["part"] for f in h["floors"]] == [f"{h['parts']}/00000.npz"]
+    again = BlendLocalizer.load(d)
+    floor = again.gp_.floors_[("B", 1)]
+    assert isinstance(floor, StoredFloor) and not floor.loaded     # the index alone
+    pd.testing.assert_frame_equal(again.predict(test), want, check_exact=True)
+    assert not floor.loaded                 # read for the call, dropped after it
+    assert np.array_equal(floor.mu, blend.gp_.floors_[("B", 1)].mu)
+    # saved again in place: new parts, the old ones gone, the loaded model still whole
+    old_parts = h["parts"]
+    again.save(d)
+    h2 = read_header(d)
+    assert h2["parts"] != old_parts and not (d / old_parts).exists()
+    assert sorted(p.name for p in d.iterdir()) == sorted(["model.json", h2["parts"],
+                                                          h2["shared"]])
+    pd.testing.assert_frame_equal(again.predict(test), want, check_exact=True)
+    pd.testing.assert_frame_equal(BlendLocalizer.load(again.save(tmp_path / "one.npz"))
+                                  .predict(test), want, check_exact=True)
+    # fitted into a model directory's new parts folder: the floors stay there, and saving
+    # the model there adopts them as they are
+    parts = new_floor_dir(tmp_path / "fitted")
+    fitted = BlendLocalizer(GPLocalizer(map=MapSettings(grid_m=2.0))).fit(
+        train, {"B": b}, floor_dir=parts)
+    part = fitted.gp_.floors_[("B", 1)]
+    assert isinstance(part, StoredFloor) and not part.loaded and Path(part.path).parent == parts
+    written = Path(part.path).stat().st_mtime_ns
+    pd.testing.assert_frame_equal(fitted.predict(test), want, check_exact=True)
+    fitted.save(tmp_path / "fitted")
+    assert read_header(tmp_path / "fitted")["parts"] == parts.name
+    assert Path(part.path).stat().st_mtime_ns == written
+    pd.testing.assert_frame_equal(BlendLocalizer.load(tmp_path / "fitted").predict(test), want,
+                                  check_exact=True)
+    # refusals: a directory of something else is left as it was; a missing part is named
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "notes.txt").write_text("keep")
+    for act in (lambda: blend.save(mine), lambda: new_floor_dir(mine)):
+        with pytest.raises(LocalizeError, match="not an fpkit model directory; not overwriting"):
+            act()
+    assert [p.name for p in mine.iterdir()] == ["notes.txt"]
+    with pytest.raises(LocalizeError, match="not an fpkit model directory without a readable"):
+        GPLocalizer.load(mine)
+    Path(BlendLocalizer.load(d).gp_.floors_[("B", 1)].path).unlink()
+    with pytest.raises(LocalizeError, match="00000.npz: the model's part for this floor is "
+                                            "missing"):
+        BlendLocalizer.load(d).predict(test)
 
 
 #: How far a column may move: BLAS sums the float32 likelihood in an order that depends on
