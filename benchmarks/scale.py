@@ -122,7 +122,7 @@ def child(args) -> None:
             r = score_dataset(ds, write=True, engine=eng)
             out.update(scored=len(r.scores))
         wall = time.perf_counter() - t0
-        peaks = eng.run_on_workers(_worker_peak) if hasattr(eng, "run_on_workers") else {}
+        peaks = eng.run_on_workers(_worker_peak) if eng.name != "local" else {}
     out.update(stage=stage, seconds=wall, cluster_start_s=t_start, writer_s=writer["s"],
                driver_mib=_peak_mib(),
                worker_mib=max(peaks.values()) if peaks else None)

@@ -31,7 +31,10 @@ import os
 import time
 from collections import deque
 from collections.abc import Callable, Iterable, Iterator, Sequence
+from functools import partial
 from typing import Any, TypeVar
+
+import numpy as np
 
 from fpkit.errors import EngineError  # noqa: F401 (re-exported)
 from fpkit.progress import progress_bar
@@ -77,6 +80,39 @@ def run_unit(fn: Callable[[T], R], item: T) -> R:
         return fn(item)
 
 
+#: Units per worker that :meth:`Engine.map` makes of many small items (``batch=True``).
+BATCHES_PER_WORKER = 3
+
+
+def _run_batch(fn: Callable[[T], R], items: list[T]) -> list[R]:
+    """``[fn(item) for item in items]``: one unit of a batched :meth:`Engine.map`."""
+    return [fn(item) for item in items]
+
+
+def _runs(n: int, cost: Sequence[float] | None, k: int) -> list[range]:
+    """``range(n)`` cut into ``k`` runs of consecutive items of about equal total cost."""
+    c = np.ones(n) if cost is None else np.maximum(np.asarray(cost, float), 0.0)
+    if not c.sum() > 0:
+        c = np.ones(n)
+    # a run ends at the first item whose cumulative cost reaches its share
+    cuts = np.searchsorted(np.cumsum(c), np.arange(1, k) * c.sum() / k, side="left") + 1
+    edges = [0, *sorted({int(e) for e in cuts if 0 < e < n}), n]
+    return [range(a, b) for a, b in zip(edges[:-1], edges[1:])]
+
+
+def unit_place() -> str | None:
+    """Where the calling unit runs: its Dask worker's address, or None (this process), for an
+    engine's ``places`` (:meth:`Engine.imap`)."""
+    import sys
+    if "distributed" not in sys.modules:      # a worker has it imported; nothing else needs it
+        return None
+    from distributed import get_worker
+    try:
+        return get_worker().address
+    except ValueError:                  # not in a worker
+        return None
+
+
 class Engine:
     """Runs a function over units of work and returns results in the units' order."""
 
@@ -89,35 +125,55 @@ class Engine:
 
     def imap(self, fn: Callable[[T], R], items: Iterable[T], *, window: int | None = None,
              desc: str = "work", unit: str = "unit", progress: bool | None = False,
-             total: int | None = None) -> Iterator[R]:
+             total: int | None = None, places: Iterable[str | None] | None = None
+             ) -> Iterator[R]:
         """``fn(item)`` for each item, yielded in the items' order.
 
         ``window`` bounds the units submitted but not yet yielded (memory: at most ``window``
-        results wait here); default twice the workers.
+        results wait here); default twice the workers. ``places`` (one per item, None: any):
+        where each unit should run if it can, a :func:`unit_place` an earlier unit reported
+        (e.g. where it left state for this one); a unit runs elsewhere if that place is gone.
         """
         for item in progress_bar(items, desc=desc, unit=unit, total=total, enabled=progress):
             yield run_unit(fn, item)
 
     def map(self, fn: Callable[[T], R], items: Sequence[T], *,
-            cost: Sequence[float] | None = None, **kw) -> list[R]:
+            cost: Sequence[float] | None = None, batch: bool = False, **kw) -> list[R]:
         """``[fn(item) for item in items]``, run by the engine (keywords as :meth:`imap`).
 
         ``items`` is read item by item as the units are sent, so a sequence that builds each
         item when it is indexed overlaps that work with the workers'. ``cost`` (a rough run
         time per item, any unit) lets a cluster start the costliest items first, so that the
-        last ones to finish are short and the workers finish together. The results are the
-        same, in the items' order, either way.
+        last ones to finish are short and the workers finish together. ``batch``: the items
+        are small (tens of ms), so a cluster runs them in :data:`BATCHES_PER_WORKER` runs of
+        consecutive items per worker, each one unit, rather than paying a task's overhead
+        per item. The results are the same, in the items' order, either way.
         """
         if not isinstance(items, Sequence):
             items = list(items)
         n = len(items)
+        if batch and self.workers > 1 and n > BATCHES_PER_WORKER * self.workers:
+            groups = _runs(n, cost, BATCHES_PER_WORKER * self.workers)
+            kw.pop("places", None)
+            done = self.map(partial(_run_batch, fn), [[items[i] for i in g] for g in groups],
+                            cost=None if cost is None else
+                            [sum(float(cost[i]) for i in g) for g in groups], **kw)
+            return [r for rs in done for r in rs]
         order = range(n) if cost is None or self.workers == 1 else \
             sorted(range(n), key=lambda i: -float(cost[i]))
+        places = kw.pop("places", None)
+        if places is not None:
+            kw["places"] = [places[i] for i in order]
         out: list = [None] * n
         # items are read one by one as units are sent (a lazy sequence builds each when due)
         for i, r in zip(order, self.imap(fn, (items[i] for i in order), total=n, **kw)):
             out[i] = r
         return out
+
+    def run_on_workers(self, fn: Callable[[], R]) -> dict[str, R]:
+        """``fn()`` in every process that runs units (here: this one);
+        ``{worker address: result}``."""
+        return {"local": fn()}
 
     def close(self) -> None:
         """Release the engine's resources (a local cluster is shut down)."""
@@ -271,15 +327,19 @@ class DaskEngine(Engine):
         return max(1, sum(w.get("nthreads", 1) for w in info.get("workers", {}).values()))
 
     def imap(self, fn, items, *, window=None, desc="work", unit="unit", progress=False,
-             total=None):
+             total=None, places=None):
         window = max(1, window or 2 * self.workers)
         self._ready()
         pending: deque = deque()
         bar = progress_bar(iter(()), desc=desc, unit=unit, total=total, enabled=progress)
         update = getattr(bar, "update", None)
+        places = iter(places) if places is not None else None
         try:
             for item in items:
-                pending.append(self.client.submit(run_unit, fn, item, pure=False))
+                where = next(places, None) if places is not None else None
+                pending.append(self.client.submit(
+                    run_unit, fn, item, pure=False,
+                    **({"workers": [where], "allow_other_workers": True} if where else {})))
                 if len(pending) >= window:
                     yield self._take(pending, update)
             while pending:
@@ -354,6 +414,9 @@ class _Borrowed(Engine):
 
     def imap(self, fn, items, **kw):
         return self.inner.imap(fn, items, **kw)
+
+    def run_on_workers(self, fn):
+        return self.inner.run_on_workers(fn)
 
     def __repr__(self) -> str:
         return repr(self.inner)

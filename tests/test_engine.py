@@ -4,6 +4,7 @@ tables, numbers and files on a small multi-building (multi-site) campaign, stage
 from __future__ import annotations
 
 import dataclasses
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -37,6 +38,11 @@ def _fail_on_three(x):
 # ------------------------------------------------------------------ the engine API, no Dask
 
 
+def _where(_=None):
+    from fpkit.engine import unit_place
+    return unit_place()
+
+
 def test_local_engine_maps_in_order_and_imap_is_lazy():
     eng = LocalEngine()
     assert eng.map(_square, [3, 1, 2]) == [9, 1, 4]
@@ -49,6 +55,23 @@ def test_local_engine_maps_in_order_and_imap_is_lazy():
 def test_map_with_costs_keeps_the_items_order():
     eng = LocalEngine()
     assert eng.map(_square, [3, 1, 2], cost=[1, 5, 2]) == [9, 1, 4]
+
+
+def test_batched_map_cuts_consecutive_runs_of_equal_cost_and_keeps_the_order():
+    from fpkit.engine import _runs
+
+    class Wide(LocalEngine):           # a local engine that says it has two workers
+        workers = 2
+    assert [list(r) for r in _runs(6, None, 3)] == [[0, 1], [2, 3], [4, 5]]
+    assert [list(r) for r in _runs(5, [10, 1, 1, 1, 7], 2)] == [[0], [1, 2, 3, 4]]
+    items = list(range(40))
+    want = [i * i for i in items]
+    for eng in (LocalEngine(), Wide()):
+        assert eng.map(_square, items, batch=True) == want
+        assert eng.map(_square, items, batch=True, cost=[(i * 7) % 11 for i in items]) == want
+    assert LocalEngine().run_on_workers(lambda: 7) == {"local": 7}
+    from fpkit.engine import unit_place
+    assert unit_place() is None            # not in a worker
 
 
 def test_open_engine_names_and_errors():
@@ -154,6 +177,15 @@ def test_dask_engine_maps_in_order_and_passes_errors_through(dask_engine):
     assert dask_engine.map(_square, list(range(20)), cost=cost) == [i * i for i in range(20)]
     with pytest.raises(FpkitError, match="unit 3 is bad"):
         dask_engine.map(_fail_on_three, [1, 2, 3, 4])
+    # many small items in a few units, the same results in order
+    assert dask_engine.map(_square, list(range(50)), batch=True) == [i * i for i in range(50)]
+    # a unit sent where an earlier one ran runs there
+    where = dask_engine.map(_where, [0, 1, 2, 3])
+    assert set(where) <= set(dask_engine.client.scheduler_info()["workers"])
+    back = [where[1], where[0]] * 3
+    assert dask_engine.map(_where, list(range(6)), places=back) == back
+    pids = dask_engine.run_on_workers(os.getpid)            # once in each worker
+    assert sorted(pids) == sorted(set(where)) and len(set(pids.values())) == 2
 
 
 @pytest.mark.slow

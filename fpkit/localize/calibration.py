@@ -61,7 +61,7 @@ from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
-from scipy.special import log_ndtr
+from scipy.special import log_ndtr, ndtr
 
 LOG2PI = np.log(2 * np.pi)
 
@@ -94,7 +94,12 @@ def miss_logprob(z: np.ndarray, miss_prob: float) -> np.ndarray:
     z = np.asarray(z, float)
     if miss_prob >= 1:
         return np.zeros_like(z)
-    return np.logaddexp(np.log(miss_prob), np.log1p(-miss_prob) + log_ndtr(z))
+    if miss_prob <= 0:
+        return log_ndtr(z)
+    # eps > 0 bounds the sum away from 0, so Phi itself (accurate to its last bits where it
+    # does not underflow, and eps alone where it does) loses nothing against log_ndtr, at
+    # half the cost
+    return np.log(miss_prob + (1.0 - miss_prob) * ndtr(z))
 
 
 class CellBins:
@@ -472,6 +477,15 @@ class TransformEvidence:
         self._parts.append((bins.lattice_keys()[used], w[used]))
         self._merged = None
         self.n_fingerprints += len(post)
+        return self
+
+    def merge(self, other: "TransformEvidence") -> "TransformEvidence":
+        """Add another's evidence (of other floors): the same as having added its floors
+        here, in the same order."""
+        self.heard += other.heard
+        self._parts.extend(other._parts)
+        self._merged = None
+        self.n_fingerprints += other.n_fingerprints
         return self
 
     @property

@@ -354,15 +354,16 @@ class GPLocalizer(BaseEstimator):
                 parts.append((key, idx[ok], np.where(heard[ok], obs[ok], self.map.unheard_dbm),
                               heard[ok]))
         mode = self.calibration.mode
-        if mode == "device":
-            a_dev, b_dev = device_transforms(
-                test, parts, terms, self.calibration, self.observation,
-                temperature=self.estimate.temperature, seed=self.seed)
         towards = None if anchor is None else anchor.locate(test, keys)
         radius = np.full((n, 2), np.nan)
         from fpkit.engine import open_engine
         with open_engine(engine or "local") as eng:
             here = eng.name == "local"       # elsewhere, each unit builds its floor's terms
+            if mode == "device":
+                a_dev, b_dev = device_transforms(
+                    test, parts, self.floors_, self.calibration, self.observation,
+                    temperature=self.estimate.temperature, seed=self.seed,
+                    fill_dbm=self.map.unheard_dbm, terms=terms if here else None, engine=eng)
             jobs = [LocateJob(self.floors_[key], obs, heard,
                               (a_dev[rows], b_dev[rows]) if mode == "device" else None,
                               None if anchor is None else towards[rows],
@@ -372,7 +373,7 @@ class GPLocalizer(BaseEstimator):
                               self.map.unheard_dbm, self.map.grid_m, chunk_cells,
                               terms[key] if here else None)
                     for key, rows, obs, heard in parts]
-            located = eng.map(locate_floor, jobs, desc="locating", unit="floor",
+            located = eng.map(locate_floor, jobs, desc="locating", unit="floor", batch=True,
                               progress=progress,
                               cost=[j.obs.size * _n_grid(j.floor) for j in jobs])
         for (_, rows, _, _), (est, la, lb, lbest, rad) in zip(parts, located):

@@ -144,7 +144,8 @@ class WKNNLocalizer(BaseEstimator):
             jobs = [(fl, key, grid, self.cv_folds, self.seed) for key, fl in floors.items()]
             with open_engine(engine or "local") as eng:
                 errors = eng.map(_floor_cv_job, jobs, desc="wknn settings", unit="floor",
-                                 progress=progress)
+                                 batch=True, progress=progress,
+                                 cost=[len(fl.xy) ** 2 for fl in floors.values()])
             cv = dict(zip(floors, errors))
         return self.fit_floors(floors, cv, buildings, floor_classifier if floor_classifier
                                is not None else FloorClassifier().fit(train))
@@ -230,7 +231,7 @@ class WKNNLocalizer(BaseEstimator):
                              self.weights_))
                 rows.append(idx[ok])
         with open_engine(engine or "local") as eng:
-            located = eng.map(_locate_floor_job, jobs, desc="locating", unit="floor",
+            located = eng.map(_locate_floor_job, jobs, desc="locating", unit="floor", batch=True,
                               progress=progress, cost=[len(j[1]) * len(j[0].xy) for j in jobs])
         for r, p in zip(rows, located):
             xy[r] = p

@@ -3,6 +3,8 @@ blend with a WKNN, error radii, the settings' checks."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pandas as pd
 import pytest
@@ -89,6 +91,42 @@ def test_one_transform_per_device_and_each_calibration_mode(estep):
     assert errs["none"] > 2 * errs["device"], errs
     with pytest.raises(LocalizeError, match="Calibration.mode must be one of"):
         model.calibrated(True, "neither")
+
+
+def test_device_transforms_are_the_same_however_the_floors_are_chunked(monkeypatch):
+    """The EM's floor work runs in chunks (one here, twice the workers on a cluster), each
+    chunk keeping its state in its process between steps: three floors in one chunk or in
+    three give the same transforms and predictions, bit for bit, and no state is left."""
+    from fpkit.engine import LocalEngine
+    from fpkit.localize import device_calibration as dc
+
+    class Wide(LocalEngine):          # a local engine that says it has three workers
+        workers = 3
+    b, rss, fpset, train_xy = _floor(seed=1)
+    sets, tests = [], []
+    for f in (1, 2, 3):
+        t = fpset(train_xy, rss(train_xy, bb=f), f"t{f}")
+        t.meta["floor"] = pd.array([f] * len(t), dtype="Int32")
+        sets.append(t)
+        q = fpset(train_xy[::4] + 0.5, rss(train_xy[::4] + 0.5, a=0.9, bb=-8.0 + f), f"q{f}",
+                  device="one" if f < 3 else "two")
+        q.meta["floor"] = pd.array([f] * len(q), dtype="Int32")
+        tests.append(q)
+    join = lambda xs: FingerprintSet(pd.concat([x.meta for x in xs], ignore_index=True),  # noqa: E731
+                                     pd.concat([x.rss for x in xs], ignore_index=True))
+    b3 = dataclasses.replace(b, floors=(1, 2, 3))
+    model = _gp(1.0, 2.0).fit(join(sets), {"B": b3})
+    test = join(tests)
+    chunks = []
+    real = dc._chunks
+    monkeypatch.setattr(dc, "_chunks", lambda *a, **k: chunks.append(real(*a, **k))
+                        or chunks[-1])
+    here = model.predict(test)
+    spread = model.predict(test, engine=Wide())
+    assert [len(c) for c in chunks] == [1, 3]
+    pd.testing.assert_frame_equal(here, spread, check_exact=True)
+    assert here.groupby(test.meta["device_model"].to_numpy())["a"].nunique().tolist() == [1, 1]
+    assert dc._STATES == {}
 
 
 def test_posterior_mean_and_map_estimates():

@@ -251,6 +251,28 @@ def test_device_transform_evidence_of_two_floors_is_the_sum_of_each():
             sum(e.loglik(a, b, **kw) for e in evs), rel=1e-10)
 
 
+def test_merged_evidence_is_the_evidence_added_in_one_place_bit_for_bit():
+    """An engine unit's evidence of its floors, merged in the driver in the units' order, is
+    the evidence added floor after floor in one place: the same sums and bins, bit for bit."""
+    rng = np.random.default_rng(9)
+    one, merged = TransformEvidence(), TransformEvidence()
+    for _ in range(3):
+        G, M, T = 25, 5, 3
+        mu = np.round(rng.uniform(-95, -45, (G, M)))
+        s2 = rng.choice([25.0, 36.0, 49.0], (G, M))
+        post = rng.dirichlet(np.ones(G), T)
+        H = rng.uniform(size=(T, M)) < 0.6
+        obs = np.where(H, rng.uniform(-90, -40, (T, M)), 0.0)
+        one.add(post, obs, H, mu, s2)
+        merged.merge(TransformEvidence().add(post, obs, H, mu, s2))
+    assert np.array_equal(one.heard, merged.heard)
+    assert one.n_fingerprints == merged.n_fingerprints == 9
+    for x, y in zip(one.cells, merged.cells):
+        assert np.array_equal(x, y)
+    assert one.loglik(0.9, -4.0, tau=-90.0, miss_prob=0.05) == \
+        merged.loglik(0.9, -4.0, tau=-90.0, miss_prob=0.05)
+
+
 def test_device_transform_evidence_gradient_is_the_loglik_s():
     """The M step's exact gradient against central differences of the log-likelihood, in
     (a, b, ln k), with and without misses."""
