@@ -14,7 +14,10 @@ wall time and peak memory are the stage's alone:
 - ``process``: steps, labels, validity and fingerprints, floor by floor;
 - ``fit``: the GP localizer's floor models (``GPLocalizer.fit`` on every floor's valid
   fingerprints);
-- ``score`` (only with ``--stages ...,score``): both score variants, floor by floor.
+- ``score`` (only with ``--stages ...,score``): both score variants, floor by floor;
+- ``localize`` (only with ``--stages ...,localize``): ``fpkit localize`` of the campaign's
+  test fingerprints of these buildings, fitting on the dataset (fit and predict timed apart;
+  on a cluster the floor models stay in a folder the workers write and read).
 
 Reported per stage: wall time (s, the Dask cluster's start included, as a command-line user
 pays it), the driver's peak RSS and the largest worker's peak RSS (MiB), the speed-up over the
@@ -116,6 +119,23 @@ def child(args) -> None:
             (ds / "bench-model.pkl").write_bytes(pickle.dumps(
                 {k: (f.mu, f.s2, f.sf2, f.mean, f.lengthscale, f.noise_ratio)
                  for k, f in m.floors_.items()}))
+        elif stage == "localize":
+            # as `fpkit localize` runs it: the blend fitted on the dataset (on a cluster the
+            # floor models stay in a folder the workers write), then the campaign's test
+            # fingerprints of these buildings located; fit and predict timed apart
+            import pandas as pd
+
+            from fpkit.localize.run import localize
+            test = pd.read_parquet(campaign / "test.parquet")
+            test = test[test["building_id"].isin(spec["buildings"])]
+            tpath = ds.parent / f"{ds.name}-test.parquet"
+            test.to_parquet(tpath)
+            pred_out = ds.parent / f"{ds.name}-predictions.parquet"
+            r = localize(tpath, train=ds, out=pred_out, overwrite=True, figure=False,
+                         engine=eng)
+            out.update(fit_s=r.seconds["fit"], predict_s=r.seconds["predict"],
+                       located=int(r.predictions["x_m"].notna().sum()),
+                       mean_error_m=float(r.predictions["error_m"].mean()))
         elif stage == "score":
             from fpkit.scores import score_dataset
             score_dataset(ds, variant="awarded", write=True, engine=eng)
@@ -191,6 +211,16 @@ def compare(a: Path, b: Path) -> list[str]:
                 _same_column(ta.to_table(columns=[c]).column(c),
                              tb.to_table(columns=[c]).column(c)) for c in cols):
             bad.append(name)
+    pa_, pb = (x.parent / f"{x.name}-predictions.parquet" for x in (a, b))
+    if pa_.exists() or pb.exists():
+        import pandas as pd
+        try:
+            pd.testing.assert_frame_equal(pd.read_parquet(pa_), pd.read_parquet(pb),
+                                          check_exact=True)
+        except (AssertionError, FileNotFoundError):
+            bad.append("predictions")
+    if not (a / "bench-model.pkl").exists() and not (b / "bench-model.pkl").exists():
+        return bad
     ma = pickle.loads((a / "bench-model.pkl").read_bytes())
     mb = pickle.loads((b / "bench-model.pkl").read_bytes())
     if sorted(ma) != sorted(mb) or any(
@@ -259,7 +289,10 @@ def main() -> None:
                               "uploads", "rows", "fingerprints", "floors", "scored")
                               if k in r)
                           + (f"  floors' own fits {r['floor_fit_s']:.1f} s"
-                             if "floor_fit_s" in r else ""), flush=True)
+                             if "floor_fit_s" in r else "")
+                          + (f"  fit {r['fit_s']:.1f} s, predict {r['predict_s']:.1f} s, "
+                             f"{r['located']:,} located, mean error {r['mean_error_m']:.2f} m"
+                             if "fit_s" in r else ""), flush=True)
 
     import numpy as np
 
@@ -345,10 +378,13 @@ def main() -> None:
                   + "   per work " + " ".join(f"{(t / w) / (t0 / w0):.2f}" for _, t, w in pts)
                   + f"   | a = {a:.1f} s, worst {100 * off:.1f}% off")
     big = max(sizes)
-    if "local" in chosen and "dask2" in chosen and "fit" in stages and "ingest" in stages:
+    if "local" in chosen and "dask2" in chosen and "ingest" in stages and (
+            "fit" in stages or "localize" in stages):
         bad = compare(work / f"{big}-local", work / f"{big}-dask2")
+        what = ["every table"] + (["every model array"] if "fit" in stages else []) + (
+            ["every prediction"] if "localize" in stages else [])
         print(f"\nlocal and dask2 outputs at {big} buildings: "
-              + ("identical (every table, every model array)" if not bad else
+              + (f"identical ({', '.join(what)})" if not bad else
                  "DIFFER in " + ", ".join(bad)))
 
 

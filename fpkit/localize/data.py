@@ -43,17 +43,26 @@ class FingerprintSet:
         """``{key: subset}`` for the distinct non-None ``keys`` (one per fingerprint, e.g.
         :func:`fpkit.localize.floors.floor_keys`): the same sets as ``subset(keys == key)``
         for each, in one pass over the readings instead of one per key."""
+        return {key: self.take(rows) for key, rows in self.groups(keys).items()}
+
+    def groups(self, keys: list) -> dict:
+        """``{key: (meta rows, rss rows)}``: the row positions of each subset of
+        :meth:`split`, so that a caller can build one subset at a time (:meth:`take`) instead
+        of holding a copy of every one."""
         codes, uniq = pd.factorize(pd.Series([None if k is None else k for k in keys],
                                              dtype=object), use_na_sentinel=True)
         fp_code = pd.Series(codes, index=self.meta["fp_id"].to_numpy())
         rss_code = fp_code.reindex(self.rss["fp_id"].to_numpy()).to_numpy()
         meta_groups = pd.Series(np.arange(len(codes))).groupby(codes).indices
         rss_groups = pd.Series(np.arange(len(rss_code))).groupby(rss_code).indices
-        out = {}
-        for c, key in enumerate(uniq):
-            m = self.meta.iloc[meta_groups.get(c, [])].reset_index(drop=True)
-            out[key] = FingerprintSet(m, self.rss.iloc[rss_groups.get(c, [])])
-        return out
+        empty = np.zeros(0, np.int64)
+        return {key: (meta_groups.get(c, empty), rss_groups.get(c, empty))
+                for c, key in enumerate(uniq)}
+
+    def take(self, rows: tuple[np.ndarray, np.ndarray]) -> "FingerprintSet":
+        """The subset at ``rows`` = (meta rows, rss rows) (:meth:`groups`)."""
+        return FingerprintSet(self.meta.iloc[rows[0]].reset_index(drop=True),
+                              self.rss.iloc[rows[1]])
 
     def matrix(self, bssids: list[str], fill_dbm: float) -> np.ndarray:
         """(n, len(bssids)) RSS matrix in ``meta`` order, unheard at ``fill_dbm``
@@ -85,7 +94,9 @@ def load_training(dataset: str | os.PathLike, *, valid_only: bool = True,
         raise LocalizeError(f"{path} is not an fpkit dataset")
     if "fingerprints" not in dsio.read_manifest(path).get("tables", []):
         raise LocalizeError(f"{path} has no fingerprints table (run fpkit process {path} first)")
-    fp = dsio.read_table(path, "fingerprints")
+    fp = dsio.read_table(path, "fingerprints", columns=["fp_id", "building_id", "floor",
+                                                      "device_model", "x_m", "y_m", "valid",
+                                                      "mode"])
     if fp.empty:
         raise NoTrainingDataError(f"no fingerprints to train on: none of {path}'s submissions "
                                   "gave a located fingerprint (see its validity table)")
@@ -100,8 +111,12 @@ def load_training(dataset: str | os.PathLike, *, valid_only: bool = True,
             f"no fingerprints to train on: {path} has no located fingerprint"
             + (" of a valid submission (--all-fingerprints trains on every one)" if valid_only
                else "") + (f" in modes {', '.join(modes)}" if modes else ""))
-    rss = dsio.read_table(path, "fingerprint_rss")
-    rss = rss[rss["fp_id"].isin(fp["fp_id"])]
+    # only the kept fingerprints' readings, filtered as the files are scanned: the whole
+    # table is never held (its transient buffers were most of this function's memory)
+    import pyarrow as pa
+    import pyarrow.compute as pc
+    rss = dsio.read_table(path, "fingerprint_rss", columns=["fp_id", "bssid", "rss_dbm"],
+                          filter=pc.field("fp_id").isin(pa.array(fp["fp_id"].astype(str))))
     meta = fp[["fp_id", "building_id", "floor", "device_model", "x_m", "y_m"]] \
         .reset_index(drop=True)
     return (FingerprintSet(meta, rss[["fp_id", "bssid", "rss_dbm"]].astype(

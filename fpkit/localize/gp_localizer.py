@@ -129,15 +129,17 @@ class _FloorJobs(Sequence):
     """The packed jobs of :meth:`GPLocalizer.fit`, each built (its training matrix) when an
     engine sends it, so that building them overlaps the workers' fitting."""
 
-    def __init__(self, jobs: list, settings: MapSettings, seed: int,
+    def __init__(self, train: FingerprintSet, jobs: list, settings: MapSettings, seed: int,
                  floor_dir: Path | None = None):
-        self.jobs, self.settings, self.seed, self.floor_dir = jobs, settings, seed, floor_dir
+        self.train, self.jobs, self.settings, self.seed = train, jobs, settings, seed
+        self.floor_dir = floor_dir
 
     def __len__(self) -> int:
         return len(self.jobs)
 
     def __getitem__(self, i: int) -> tuple:
-        key, part, bssids, b = self.jobs[i]
+        key, rows, bssids, b = self.jobs[i]
+        part = self.train.take(rows)
         return (key, part.meta[["x_m", "y_m"]].to_numpy(float),
                 part.matrix(bssids, self.settings.unheard_dbm), bssids, b, self.settings,
                 self.seed + i), None if self.floor_dir is None else \
@@ -225,9 +227,10 @@ class GPLocalizer(BaseEstimator):
         settings = self.map
         keys = floor_keys(train.meta)
         jobs, skipped = [], {}
-        parts = train.split(keys)            # one pass over the readings, not one per floor
-        for key in sorted(parts):
-            part = parts[key]
+        # one pass over the readings, not one per floor; each floor's subset built when used
+        groups = train.groups(keys)
+        for key in sorted(groups):
+            part = train.take(groups[key])
             b = buildings.get(key[0])
             if b is None:
                 skipped[key] = f"building {key[0]!r} has no perimeter"
@@ -241,14 +244,14 @@ class GPLocalizer(BaseEstimator):
             if not bssids:
                 skipped[key] = f"no AP heard in {settings.min_heard}+ fingerprints"
                 continue
-            jobs.append((key, part, bssids, b))
+            jobs.append((key, groups[key], bssids, b))
         if not jobs:
             why = ("; ".join(f"{k[0]}/{k[1]}: {v}" for k, v in skipped.items()) if skipped
                    else "no training fingerprint has a building and floor")
             raise NoTrainingDataError(f"no fingerprints to train on: no floor could be fitted "
                                       f"({why})")
         t0 = time.perf_counter()
-        packed = _FloorJobs(jobs, settings, self.seed, floor_dir)
+        packed = _FloorJobs(train, jobs, settings, self.seed, floor_dir)
         fitted = {j[0] for j in jobs}
         classifier = None
         if engine is None and self.n_jobs != 1 and len(jobs) > 1:
@@ -261,7 +264,8 @@ class GPLocalizer(BaseEstimator):
         else:
             from fpkit.engine import open_engine
             with open_engine(engine or "local") as eng:
-                cost = [fit_work(len(j[1]), len(j[2]), settings.max_fit_points) for j in jobs]
+                cost = [fit_work(len(j[1][0]), len(j[2]), settings.max_fit_points)
+                        for j in jobs]
 
                 def fit_all():
                     return eng.map(_fit_floor_job, packed, desc="fitting floors", unit="floor",

@@ -130,10 +130,10 @@ class WKNNLocalizer(BaseEstimator):
         from fpkit.engine import open_engine
         keys = floor_keys(train.meta)
         floors = {}
-        parts = train.split(keys)
-        for key in sorted(parts):
-            if len(parts[key]) >= self.min_train:
-                floors[key] = WKNNFloor.of(parts[key])
+        groups = train.groups(keys)         # each floor's subset built in turn, then dropped
+        for key in sorted(groups):
+            if len(groups[key][0]) >= self.min_train:
+                floors[key] = WKNNFloor.of(train.take(groups[key]))
         if not floors:
             raise NoTrainingDataError(f"no fingerprints to train on: no floor has "
                                       f"{self.min_train}+ training fingerprints with building "
