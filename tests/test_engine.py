@@ -239,7 +239,7 @@ def test_simulated_city_is_the_same_on_dask(city, tmp_path, dask_engine):
 def test_every_stage_gives_the_same_tables_on_dask(city, tmp_path, dask_engine):
     from fpkit.io.ingestion import ingest
     from fpkit.localize.blend import BlendLocalizer
-    from fpkit.localize.data import load_training, read_test
+    from fpkit.localize.data import FingerprintSet, load_training, read_test
     from fpkit.localize.model_file import StoredFloor, new_floor_dir, read_header
     from fpkit.localize.wknn import WKNNLocalizer
     from fpkit.processing import process
@@ -264,7 +264,12 @@ def test_every_stage_gives_the_same_tables_on_dask(city, tmp_path, dask_engine):
         model = BlendLocalizer().fit(tr, buildings, engine=eng, floor_dir=parts)
         knn = WKNNLocalizer().fit(tr, buildings, engine=eng)
         test = read_test(city / "test.parquet", buildings)
-        preds[name] = (model.predict(test, engine=eng), knn.predict(test, engine=eng))
+        # with the floors hidden, every floor scores every fingerprint, floor by floor
+        hidden = FingerprintSet(test.meta.assign(building_id=None,
+                                                 floor=pd.array([pd.NA] * len(test),
+                                                                dtype="Int32")), test.rss)
+        preds[name] = (model.predict(test, engine=eng), knn.predict(test, engine=eng),
+                       model.predict(hidden, engine=eng))
         if parts is not None:
             floors = model.gp_.floors_.values()
             assert all(isinstance(f, StoredFloor) and not f.loaded for f in floors)
@@ -308,6 +313,7 @@ def test_every_stage_gives_the_same_tables_on_dask(city, tmp_path, dask_engine):
     for local, dask in zip(preds["local"], preds["dask"]):
         assert local["x_m"].notna().sum() > 20          # something to compare
         pd.testing.assert_frame_equal(local, dask, check_exact=True)
+    assert (preds["local"][2]["floor_source"] == "predicted").all()
     cols = [c for c in pa_.columns if c != "seconds"]
     pd.testing.assert_frame_equal(pa_[cols], pb[cols], check_exact=True)
     # the floor that cannot be planned has its reason; the others have plans

@@ -10,6 +10,7 @@ function's ``model`` is a fitted ``GPLocalizer`` (this module sits below it: no 
 from __future__ import annotations
 
 import logging
+from dataclasses import dataclass
 
 import numpy as np
 import pandas as pd
@@ -18,7 +19,7 @@ from sklearn.base import BaseEstimator
 from fpkit.localize.calibration import FixedTransformLikelihood, fit_sensitivity
 from fpkit.localize.data import FingerprintSet
 from fpkit.localize.floors import NEIGHBOUR_FILL_DBM, rss_offsets, smooth_floor_posteriors
-from fpkit.localize.observation import MapTerms
+from fpkit.localize.observation import Calibration, FloorTerms, MapTerms, ObservationModel
 
 log = logging.getLogger(__name__)
 
@@ -27,7 +28,8 @@ DEVICE_SAMPLE = 200
 
 
 def floor_scores(model: BaseEstimator, test: FingerprintSet, *, chunk_cells: int = 4_000_000,
-                 terms: MapTerms | None = None) -> tuple[list[tuple[str, int]], np.ndarray]:
+                 terms: MapTerms | None = None, engine=None
+                 ) -> tuple[list[tuple[str, int]], np.ndarray]:
     """How well each floor model explains each fingerprint: ``ln p(o | floor)``, the
     likelihood (uncalibrated, censored model) averaged over the floor's reference points
     (a uniform prior), nats.
@@ -52,24 +54,30 @@ def floor_scores(model: BaseEstimator, test: FingerprintSet, *, chunk_cells: int
     every AP below ``tau + delta`` on the map's scale. The score is the likelihood
     averaged over ``delta`` in ``attenuation_db`` under a Gaussian prior
     (``attenuation_sd_db``). ``terms``: the observation model on the floors' maps
-    (:meth:`GPLocalizer.map_terms`; made here if not given). How these settings were
-    chosen: docs/cli.md ("Building and floor"); their hit rates: docs/results-localize.md.
+    (:meth:`GPLocalizer.map_terms`; made here if not given, used with a local engine).
+    ``engine`` (a name or an open :class:`~fpkit.engine.Engine`; default here): where the
+    floors are scored, in runs of floors, each unit reading its floors' maps (the same
+    scores on any engine). How these settings were chosen: docs/cli.md ("Building and
+    floor"); their hit rates: docs/results-localize.md.
 
     Returns
     -------
     (floors, scores)
         The fitted floors (sorted) and a (n_test, n_floors) array.
     """
+    from fpkit.engine import open_engine
     model._check_fitted()
-    terms = model.map_terms() if terms is None else terms
-    taus = floor_levels(model, terms, test, chunk_cells)
-    keys, out, _ = scores_at(model, terms, test, taus, chunk_cells,
-                             attenuations=model.floor.attenuation_db)
+    with open_engine(engine or "local") as eng:
+        here = eng.name == "local"
+        terms = (model.map_terms() if terms is None else terms) if here else None
+        taus = floor_levels(model, terms, test, chunk_cells, eng)
+        keys, out, _ = scores_at(model, terms, test, taus, chunk_cells,
+                                 attenuations=model.floor.attenuation_db, engine=eng)
     return keys, out
 
 
 def floor_posteriors(model: BaseEstimator, test: FingerprintSet, *,
-                     chunk_cells: int = 4_000_000, terms: MapTerms | None = None
+                     chunk_cells: int = 4_000_000, terms: MapTerms | None = None, engine=None
                      ) -> tuple[list[tuple[str, int]], np.ndarray]:
     """The floor of each fingerprint, predicted together with the rest of ``test``:
     :func:`floor_scores` tempered by the estimate's ``temperature``, each fingerprint pulled
@@ -91,7 +99,8 @@ def floor_posteriors(model: BaseEstimator, test: FingerprintSet, *,
     """
     model._check_fitted()
     model._check_params()
-    keys, scores = floor_scores(model, test, chunk_cells=chunk_cells, terms=terms)
+    keys, scores = floor_scores(model, test, chunk_cells=chunk_cells, terms=terms,
+                                engine=engine)
     features = rss_offsets(test, sorted(set(test.rss["bssid"])), NEIGHBOUR_FILL_DBM)
     post = np.empty_like(scores)
     for rows in device_groups(test):
@@ -101,12 +110,15 @@ def floor_posteriors(model: BaseEstimator, test: FingerprintSet, *,
             temperature=model.estimate.temperature)
     return keys, post
 
-def scores_at(model: BaseEstimator, terms: MapTerms, test: FingerprintSet, taus: np.ndarray,
-              chunk_cells: int, best: bool = False, attenuations=(0.0,)):
+def scores_at(model: BaseEstimator, terms: MapTerms | None, test: FingerprintSet,
+              taus: np.ndarray, chunk_cells: int, best: bool = False, attenuations=(0.0,),
+              engine=None):
     """Floor scores with censoring level ``taus[i]`` for fingerprint i, averaged over the
     fingerprint ``attenuations`` (dB; prior :func:`attenuation_prior`); with ``best`` (one
     attenuation only), also the index of each floor's most likely reference point
-    (n_test, n_floors)."""
+    (n_test, n_floors). Each floor's column is one item of ``engine``'s map
+    (:func:`score_floor`, in runs of floors); ``terms``: the floors' terms if built here."""
+    from fpkit.engine import open_engine
     deltas = np.unique(np.asarray(attenuations, float).ravel())
     log_prior = attenuation_prior(model, deltas)
     if best and len(deltas) != 1:
@@ -114,45 +126,98 @@ def scores_at(model: BaseEstimator, terms: MapTerms, test: FingerprintSet, taus:
     keys = sorted(model.floors_)
     universe = set().union(*(f.bssids for f in model.floors_.values()))
     heard_aps = sorted(set(test.rss["bssid"]) & universe)
-    obs_model = model.observation
-    flat = (model.map.unheard_dbm, obs_model.min_std_dbm ** 2)
-    out = np.full((len(test), len(keys)), -np.inf)
-    arg = np.zeros((len(test), len(keys)), np.int64) if best else None
-    levels = np.unique(taus)
-    for fi, key in enumerate(keys):
-        fm = model.floors_[key]
-        known = set(fm.bssids)
-        extra = [ap for ap in heard_aps if ap not in known]
-        mu, s2 = terms[key].mu, terms[key].s2
-        g = len(mu)
-        pad = (g, len(extra))
-        obs = test.matrix(fm.bssids + extra, np.nan)
-        heard = np.isfinite(obs)
-        mu_all = np.concatenate([mu, np.full(pad, flat[0])], axis=1)
-        s2_all = np.concatenate([s2, np.full(pad, flat[1])], axis=1)
-        n_rest = len(universe) - len(known) - len(extra)
-        step = max(1, chunk_cells // max(g, 1))
-        for tau, (delta, lp_delta) in ((t, d) for t in levels
-                                       for d in zip(deltas, log_prior)):
-            rows = np.flatnonzero(taus == tau)
-            # attenuated by delta: readings delta below the map, misses below tau + delta
-            ulp = obs_model.unheard_logp(mu, s2, tau + delta)
-            flat_unheard = float(obs_model.unheard_logp(np.array(flat[0]), np.array(flat[1]),
-                                                        tau + delta))
-            lik = FixedTransformLikelihood(
-                mu_all, s2_all,
-                unheard_logp=np.concatenate([ulp, np.full(pad, flat_unheard)], axis=1),
-                dtype=np.float32)
-            # the floor's flat APs that no test fingerprint heard: each costs flat_unheard
-            rest = flat_unheard * n_rest
-            for s in range(0, len(rows), step):
-                r = rows[s:s + step]
-                L = lik(obs[r] + delta, heard[r]).astype(float)
-                sc = logsumexp_rows(L) - np.log(g) + rest + lp_delta
-                out[r, fi] = np.logaddexp(out[r, fi], sc)
-                if best:
-                    arg[r, fi] = L.argmax(axis=1)
+    shared = ScoreSettings(test, taus, heard_aps, len(universe), deltas, log_prior, best,
+                           chunk_cells, model.observation, model.calibration,
+                           model.map.unheard_dbm)
+    jobs = [ScoreJob(model.floors_[key], None if terms is None else terms[key], shared)
+            for key in keys]
+    with open_engine(engine or "local") as eng:
+        cols = eng.map(score_floor, jobs, desc="floor scores", unit="floor", batch=True,
+                       cost=[_cells(j.floor) for j in jobs])
+    out = np.column_stack([c for c, _ in cols]) if cols else np.full((len(test), 0), -np.inf)
+    arg = np.column_stack([a for _, a in cols]) if best and cols else None
     return keys, out, arg
+
+
+def _cells(fm) -> int:
+    n_grid = getattr(fm, "n_grid", None)
+    return (n_grid if n_grid is not None else len(fm.grid_xy)) * len(fm.bssids)
+
+
+@dataclass
+class ScoreSettings:
+    """What every floor's :class:`ScoreJob` shares: the test set, each fingerprint's
+    censoring level, the APs heard by the test set that some floor knows, how many APs the
+    floors know in all, the attenuations and their log prior, ``best``, ``chunk_cells`` and
+    the settings that make a floor's terms."""
+
+    test: FingerprintSet
+    taus: np.ndarray
+    heard_aps: list
+    n_universe: int
+    deltas: np.ndarray
+    log_prior: np.ndarray
+    best: bool
+    chunk_cells: int
+    observation: ObservationModel
+    calibration: Calibration
+    fill_dbm: float
+
+
+@dataclass
+class ScoreJob:
+    """One floor to score (:func:`score_floor`): its map, its terms if built, the shared
+    settings."""
+
+    floor: object
+    terms: FloorTerms | None
+    shared: ScoreSettings
+
+
+def score_floor(job: ScoreJob) -> tuple[np.ndarray, np.ndarray | None]:
+    """One floor's column of :func:`scores_at`: the score of every test fingerprint (n,),
+    and with ``best`` its most likely reference point (n,)."""
+    sh, fm = job.shared, job.floor
+    t = job.terms if job.terms is not None else \
+        FloorTerms(fm, sh.observation, sh.calibration, sh.fill_dbm)
+    test, taus, obs_model = sh.test, sh.taus, sh.observation
+    flat = (sh.fill_dbm, obs_model.min_std_dbm ** 2)
+    out = np.full(len(test), -np.inf)
+    arg = np.zeros(len(test), np.int64) if sh.best else None
+    levels = np.unique(taus)
+    known = set(fm.bssids)
+    extra = [ap for ap in sh.heard_aps if ap not in known]
+    mu, s2 = t.mu, t.s2
+    g = len(mu)
+    pad = (g, len(extra))
+    obs = test.matrix(list(fm.bssids) + extra, np.nan)
+    heard = np.isfinite(obs)
+    mu_all = np.concatenate([mu, np.full(pad, flat[0])], axis=1)
+    s2_all = np.concatenate([s2, np.full(pad, flat[1])], axis=1)
+    n_rest = sh.n_universe - len(known) - len(extra)
+    step = max(1, sh.chunk_cells // max(g, 1))
+    for tau, (delta, lp_delta) in ((t_, d) for t_ in levels
+                                   for d in zip(sh.deltas, sh.log_prior)):
+        rows = np.flatnonzero(taus == tau)
+        # attenuated by delta: readings delta below the map, misses below tau + delta
+        ulp = obs_model.unheard_logp(mu, s2, tau + delta)
+        flat_unheard = float(obs_model.unheard_logp(np.array(flat[0]), np.array(flat[1]),
+                                                    tau + delta))
+        lik = FixedTransformLikelihood(
+            mu_all, s2_all,
+            unheard_logp=np.concatenate([ulp, np.full(pad, flat_unheard)], axis=1),
+            dtype=np.float32)
+        # the floor's flat APs that no test fingerprint heard: each costs flat_unheard
+        rest = flat_unheard * n_rest
+        for s in range(0, len(rows), step):
+            r = rows[s:s + step]
+            L = lik(obs[r] + delta, heard[r]).astype(float)
+            sc = logsumexp_rows(L) - np.log(g) + rest + lp_delta
+            out[r] = np.logaddexp(out[r], sc)
+            if sh.best:
+                arg[r] = L.argmax(axis=1)
+    return out, arg
+
 
 def attenuation_prior(model: BaseEstimator, deltas: np.ndarray) -> np.ndarray:
     """Log prior of the fingerprint attenuations ``deltas`` (dB): Gaussian of scale
@@ -160,9 +225,11 @@ def attenuation_prior(model: BaseEstimator, deltas: np.ndarray) -> np.ndarray:
     lp = -0.5 * (deltas / float(model.floor.attenuation_sd_db)) ** 2
     return lp - logsumexp_rows(lp[None, :])[0]
 
-def floor_levels(model: BaseEstimator, terms: MapTerms, test: FingerprintSet,
-                 chunk_cells: int) -> np.ndarray:
-    """The censoring level of each fingerprint's floor scores, dBm (n_test,)."""
+def floor_levels(model: BaseEstimator, terms: MapTerms | None, test: FingerprintSet,
+                 chunk_cells: int, engine=None) -> np.ndarray:
+    """The censoring level of each fingerprint's floor scores, dBm (n_test,); ``engine``:
+    where the floors' work runs (:func:`scores_at`)."""
+    from fpkit.engine import open_engine
     n = len(test)
     tau0 = float(model.observation.sensitivity_dbm)
     if model.floor.sensitivity != "device":
@@ -176,21 +243,22 @@ def floor_levels(model: BaseEstimator, terms: MapTerms, test: FingerprintSet,
     if not sample.any():
         return taus
     sub = test.subset(sample)
-    keys, scores, arg = scores_at(model, terms, sub, np.full(len(sub), tau0), chunk_cells,
-                                  best=True)
-    top = scores.argmax(axis=1)
-    sub_dev = dev[sample]
+    with open_engine(engine or "local") as eng:
+        keys, scores, arg = scores_at(model, terms, sub, np.full(len(sub), tau0), chunk_cells,
+                                      best=True, engine=eng)
+        top = scores.argmax(axis=1)
+        sub_dev = dev[sample]
+        tops = np.unique(top)
+        jobs = [LevelJob(model.floors_[keys[fi]], None if terms is None else terms[keys[fi]],
+                         sub.subset(top == fi), sub_dev[top == fi], arg[top == fi, fi],
+                         model.observation, model.calibration, model.map.unheard_dbm)
+                for fi in tops]
+        pieces = eng.map(level_pieces, jobs, desc="censoring levels", unit="floor",
+                         batch=True)
     pooled: dict = {}
-    for fi in np.unique(top):
-        fm = model.floors_[keys[fi]]
-        mu, s2 = terms[keys[fi]].mu, terms[keys[fi]].s2
-        rows = np.flatnonzero(top == fi)
-        heard = np.isfinite(sub.matrix(fm.bssids, np.nan)[rows])
-        pts = arg[rows, fi]
-        for d in np.unique(sub_dev[rows]):
-            sel = sub_dev[rows] == d
-            pooled.setdefault(d, []).append((heard[sel].ravel(), mu[pts[sel]].ravel(),
-                                             s2[pts[sel]].ravel()))
+    for got in pieces:
+        for d, piece in got:
+            pooled.setdefault(d, []).append(piece)
     levels = tau0 + np.arange(0.0, 25.0 + 1e-9, 0.5)
     for d, chunks in pooled.items():
         h, m, v = (np.concatenate(c) for c in zip(*chunks))
@@ -198,6 +266,38 @@ def floor_levels(model: BaseEstimator, terms: MapTerms, test: FingerprintSet,
         taus[known & (dev == d)] = tau
         log.info("device %s: floor-score censoring level %.1f dBm", d, tau)
     return taus
+
+
+@dataclass
+class LevelJob:
+    """The fingerprints of the device sample whose best floor is one floor: the floor's map
+    (and terms if built), the fingerprints, their devices and most likely points, and the
+    settings that make the floor's terms (:func:`level_pieces`)."""
+
+    floor: object
+    terms: FloorTerms | None
+    test: FingerprintSet
+    devices: np.ndarray
+    points: np.ndarray
+    observation: ObservationModel
+    calibration: Calibration
+    fill_dbm: float
+
+
+def level_pieces(job: LevelJob) -> list[tuple[object, tuple[np.ndarray, ...]]]:
+    """Per device (in order), which of the floor's APs its fingerprints heard and the map's
+    mean and variance at their most likely points (raveled): the data of the device's
+    censoring level (:func:`~fpkit.localize.calibration.fit_sensitivity`)."""
+    fm = job.floor
+    t = job.terms if job.terms is not None else \
+        FloorTerms(fm, job.observation, job.calibration, job.fill_dbm)
+    heard = np.isfinite(job.test.matrix(list(fm.bssids), np.nan))
+    out = []
+    for d in np.unique(job.devices):
+        sel = job.devices == d
+        pts = job.points[sel]
+        out.append((d, (heard[sel].ravel(), t.mu[pts].ravel(), t.s2[pts].ravel())))
+    return out
 
 
 def device_sample(labels: np.ndarray, seed: int, eligible: np.ndarray | None = None,
@@ -235,15 +335,17 @@ def logsumexp_rows(L: np.ndarray) -> np.ndarray:
 
 class LikelihoodRanker:
     """Floors ranked by :func:`floor_posteriors` (the interface of
-    :meth:`fpkit.localize.floors.FloorClassifier.rank` for :func:`resolve_floors`)."""
+    :meth:`fpkit.localize.floors.FloorClassifier.rank` for :func:`resolve_floors`), the
+    floors scored on ``engine``."""
 
-    def __init__(self, model: BaseEstimator, chunk_cells: int, terms: MapTerms | None = None):
-        self.model, self.chunk_cells, self.terms = model, chunk_cells, terms
+    def __init__(self, model: BaseEstimator, chunk_cells: int, terms: MapTerms | None = None,
+                 engine=None):
+        self.model, self.chunk_cells, self.terms, self.engine = model, chunk_cells, terms, engine
         self.posteriors: dict = {}      # fp_id -> {floor key: probability} of the last rank
 
     def rank(self, test: FingerprintSet) -> list[list[tuple[str, int]]]:
         keys, post = floor_posteriors(self.model, test, chunk_cells=self.chunk_cells,
-                                      terms=self.terms)
+                                      terms=self.terms, engine=self.engine)
         self.posteriors = {fid: dict(zip(keys, np.exp(row)))
                            for fid, row in zip(test.meta["fp_id"], post)}
         order = np.argsort(-post, axis=1, kind="stable")

@@ -329,9 +329,16 @@ class GPLocalizer(BaseEstimator):
                 f.release()
 
     def _predict(self, test, chunk_cells, progress, anchor, engine):
+        from fpkit.engine import open_engine
+        with open_engine(engine or "local") as eng:
+            return self._predict_on(test, chunk_cells, progress, anchor, eng)
+
+    def _predict_on(self, test, chunk_cells, progress, anchor, engine):
         terms = self.map_terms()
+        here = engine.name == "local"        # elsewhere, each unit builds its floors' terms
         aps = {k: set(m.bssids) for k, m in self.floors_.items()}
-        ranker = floor_posterior.LikelihoodRanker(self, chunk_cells, terms) if (
+        ranker = floor_posterior.LikelihoodRanker(
+            self, chunk_cells, terms if here else None, engine=engine) if (
             self.floor.method == "likelihood" and self.observation.unheard == "censored") \
             else self.floor_classifier_
         keys, source, reason = resolve_floors(test, set(self.floors_), ranker, aps=aps)
@@ -361,8 +368,7 @@ class GPLocalizer(BaseEstimator):
         towards = None if anchor is None else anchor.locate(test, keys)
         radius = np.full((n, 2), np.nan)
         from fpkit.engine import open_engine
-        with open_engine(engine or "local") as eng:
-            here = eng.name == "local"       # elsewhere, each unit builds its floor's terms
+        with open_engine(engine) as eng:
             if mode == "device":
                 a_dev, b_dev = device_transforms(
                     test, parts, self.floors_, self.calibration, self.observation,
@@ -390,18 +396,21 @@ class GPLocalizer(BaseEstimator):
         return assemble(test, keys, source, reason, xy, a, b, ll, n_common, self.buildings_,
                         radius=radius, floor_prob=floor_prob)
 
-    def floor_scores(self, test: FingerprintSet, *, chunk_cells: int = 4_000_000
-                     ) -> tuple[list[tuple[str, int]], np.ndarray]:
+    def floor_scores(self, test: FingerprintSet, *, chunk_cells: int = 4_000_000,
+                     engine=None) -> tuple[list[tuple[str, int]], np.ndarray]:
         """:func:`fpkit.localize.floor_posterior.floor_scores` of this model: ``ln p(o |
-        floor)`` of each fingerprint for each fitted floor, nats ((floors, scores))."""
-        return floor_posterior.floor_scores(self, test, chunk_cells=chunk_cells)
+        floor)`` of each fingerprint for each fitted floor, nats ((floors, scores));
+        ``engine``: where the floors are scored."""
+        return floor_posterior.floor_scores(self, test, chunk_cells=chunk_cells,
+                                            engine=engine)
 
-    def floor_posteriors(self, test: FingerprintSet, *, chunk_cells: int = 4_000_000
-                         ) -> tuple[list[tuple[str, int]], np.ndarray]:
+    def floor_posteriors(self, test: FingerprintSet, *, chunk_cells: int = 4_000_000,
+                         engine=None) -> tuple[list[tuple[str, int]], np.ndarray]:
         """:func:`fpkit.localize.floor_posterior.floor_posteriors` of this model: the floor
         of each fingerprint, predicted together with the rest of ``test`` ((floors,
-        log_posteriors))."""
-        return floor_posterior.floor_posteriors(self, test, chunk_cells=chunk_cells)
+        log_posteriors)); ``engine``: where the floors are scored."""
+        return floor_posterior.floor_posteriors(self, test, chunk_cells=chunk_cells,
+                                                engine=engine)
 
     def calibrated(self, calibrate: bool, mode: str | None = None) -> "GPLocalizer":
         """Set how test fingerprints are calibrated (a prediction setting: a fitted or loaded
