@@ -295,9 +295,11 @@ def device_transforms(test: FingerprintSet, parts: list, floors: dict,
     group = device_groups(test)
     tau: dict = {}                       # each device's censoring level
     for _, rows, obs, heard in parts:
-        low = np.where(heard, obs, np.inf).min(axis=1)
-        for g in np.unique(group[rows]):
-            tau[g] = min(tau.get(g, np.inf), float(low[group[rows] == g].min()) - 0.5)
+        low = pd.Series(np.where(heard, obs, np.inf).min(axis=1)).groupby(group[rows]).min()
+        for g, v in low.items():
+            tau[g] = min(tau.get(g, np.inf), float(v) - 0.5)
+    # each group's rows, found once (a test file without device models is n groups of one)
+    rows_of = pd.Series(np.arange(n)).groupby(group).indices
     sample = floor_posterior.device_sample(group, seed)
     masks = [sample[rows] for _, rows, _, _ in parts]
     parts = [(key, rows[m], obs[m], heard[m])
@@ -322,8 +324,8 @@ def device_transforms(test: FingerprintSet, parts: list, floors: dict,
             start = _starts(steps, chunks, unit_groups, group, chosen, tau, prior,
                             calibration, temperature)
             for g, ab in start.items():
-                a_dev[group == g], b_dev[group == g] = ab
-            fits = _rounds(steps, unit_groups, group, a_dev, b_dev, start, tau, base, prior,
+                a_dev[rows_of[g]], b_dev[rows_of[g]] = ab
+            fits = _rounds(steps, unit_groups, rows_of, a_dev, b_dev, start, tau, base, prior,
                            calibration, miss, temperature)
         finally:
             eng.run_on_workers(partial(_forget, token))
@@ -383,15 +385,13 @@ def _starts(steps: _Steps, chunks: list[EMChunk], unit_groups: list, group: np.n
     return {g: (float(a_grid[i]), float(b_grid[j])) for g, (i, j) in best.items()}
 
 
-def _rounds(steps: _Steps, unit_groups: list, group: np.ndarray, a_dev, b_dev, start: dict,
+def _rounds(steps: _Steps, unit_groups: list, rows_of: dict, a_dev, b_dev, start: dict,
             tau: dict, base: TransformPrior, prior: TransformPrior, calibration: Calibration,
             miss: float, temperature: float) -> dict:
     """The EM's rounds (sets ``a_dev``, ``b_dev`` in place); the last round's fits."""
     scale2: dict = {}
     fits: dict = {}
-    first_row = {}
-    for g in dict.fromkeys(unit_groups):
-        first_row[g] = int(np.flatnonzero(group == g)[0])
+    first_row = {g: int(rows_of[g][0]) for g in dict.fromkeys(unit_groups)}
     for _ in range(max(1, calibration.iters)):
         transforms = {g: (a_dev[i0], b_dev[i0], scale2.get(g, 1.0))
                       for g, i0 in first_row.items()}
@@ -403,13 +403,13 @@ def _rounds(steps: _Steps, unit_groups: list, group: np.ndarray, a_dev, b_dev, s
         fits = {}
         for g, ev in evidence.items():
             if ev.n_readings < 20:          # too little to move the prior's identity
-                a_dev[group == g], b_dev[group == g] = 1.0, 0.0
+                a_dev[rows_of[g]], b_dev[rows_of[g]] = 1.0, 0.0
                 continue
             fits[g] = fit_device_transform(
                 ev, tau=tau[g], miss_prob=miss, prior=prior, temperature=temperature,
                 a_bounds=calibration.a_bounds, b_bounds=calibration.b_bounds,
                 start=start.get(g, (1.0, 0.0)))
-            sel = group == g
+            sel = rows_of[g]
             a_dev[sel], b_dev[sel] = fits[g][:2]
             start[g] = fits[g][:2]
             scale2[g] = fits[g].scale2

@@ -350,10 +350,11 @@ class GPLocalizer(BaseEstimator):
         ll = np.full(n, np.nan)
         n_common = np.zeros(n, np.int64)
         parts = []                                   # (key, rows, readings, heard)
-        for key in sorted({k for k in keys if k is not None}):
-            idx = np.array([i for i, k in enumerate(keys) if k == key])
+        groups = test.groups(keys)          # each floor's rows, in one pass
+        for key in sorted(groups):
+            idx = groups[key][0]
             fm = self.floors_[key]
-            obs = test.subset(np.isin(np.arange(n), idx)).matrix(fm.bssids, np.nan)
+            obs = test.take(groups[key]).matrix(fm.bssids, np.nan)
             heard = np.isfinite(obs)
             common = heard.sum(axis=1)
             n_common[idx] = common

@@ -219,10 +219,11 @@ class WKNNLocalizer(BaseEstimator):
         xy = np.full((n, 2), np.nan)
         n_common = np.zeros(n, np.int64)
         jobs, rows = [], []
-        for key in sorted({k for k in keys if k is not None and k in self.floors_}):
-            idx = np.array([i for i, k in enumerate(keys) if k == key])
+        groups = test.groups(keys)          # each floor's rows, in one pass
+        for key in sorted(k for k in groups if k in self.floors_):
+            idx = groups[key][0]
             fl = self.floors_[key]
-            obs = test.subset(np.isin(np.arange(n), idx)).matrix(fl.bssids, np.nan)
+            obs = test.take(groups[key]).matrix(fl.bssids, np.nan)
             common = np.isfinite(obs).sum(axis=1)
             n_common[idx] = common
             ok = common > 0
