@@ -189,6 +189,42 @@ def test_dask_engine_maps_in_order_and_passes_errors_through(dask_engine):
 
 
 @pytest.mark.slow
+def test_localize_on_dask_keeps_the_floor_models_in_the_saved_directory(city, tmp_path,
+                                                                        dask_engine):
+    """fpkit localize on a cluster: the workers write the floor parts into the --save-model
+    directory (adopted by the saved model), or into a temporary folder beside the
+    predictions that is removed after; the predictions are the local engine's."""
+    from fpkit.io.ingestion import ingest
+    from fpkit.localize.model_file import read_header
+    from fpkit.localize.run import localize
+    from fpkit.processing import process
+    ds = tmp_path / "ds"
+    ingest([city / "uploads"], ds, progress=False, site=city / "site.geojson",
+           participants=city / "participants.csv", config=city / "campaign.toml")
+    process(ds, progress=False)
+    test = city / "test.parquet"
+    here = localize(test, train=ds, out=tmp_path / "local.parquet", figure=False)
+    out = tmp_path / "preds"
+    there = localize(test, train=ds, out=out / "dask.parquet", figure=False,
+                     save_model=tmp_path / "model", engine=dask_engine)
+    pd.testing.assert_frame_equal(here.predictions, there.predictions, check_exact=True)
+    h = read_header(tmp_path / "model")
+    parts = sorted((tmp_path / "model" / h["parts"]).iterdir())
+    assert len(parts) == len(h["floors"]) >= 6
+    assert sorted(p.name for p in (tmp_path / "model").iterdir()) == sorted(
+        ["model.json", h["parts"], h["shared"]])
+    again = localize(test, model=tmp_path / "model", out=out / "again.parquet", figure=False,
+                     engine=dask_engine)
+    pd.testing.assert_frame_equal(here.predictions, again.predictions, check_exact=True)
+    # without --save-model: a temporary folder of parts beside the predictions, removed after
+    temp = localize(test, train=ds, out=out / "temp.parquet", figure=False,
+                    engine=dask_engine)
+    pd.testing.assert_frame_equal(here.predictions, temp.predictions, check_exact=True)
+    assert sorted(p.name for p in out.iterdir()) == ["again.parquet", "dask.parquet",
+                                                      "temp.parquet"]
+
+
+@pytest.mark.slow
 def test_a_cluster_that_lost_every_worker_is_a_clear_error_not_a_hang(monkeypatch):
     import time
 

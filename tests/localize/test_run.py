@@ -91,6 +91,31 @@ def test_cli_localize(demo_dataset, tmp_path, capsys, monkeypatch):
     assert "not located (1): unknown building/floor 'ENG'/9" in capsys.readouterr().out
 
 
+def test_cli_model_directory_and_refusals(demo_dataset, tmp_path, capsys):
+    """--save-model DIR (no .npz) writes a model directory that --model reads, with the same
+    predictions as the file; a directory that holds something else is refused before the
+    fit, and left as it was."""
+    ds, test = demo_dataset.ds, demo_dataset.test
+    assert main(["localize", str(test), "--train", str(ds), "--out",
+                 str(tmp_path / "a.parquet"), "--save-model", str(tmp_path / "m.npz")]) == 0
+    assert main(["localize", str(test), "--model", str(tmp_path / "m.npz"), "--out",
+                 str(tmp_path / "b.parquet"), "--save-model", str(tmp_path / "model")]) == 0
+    assert (tmp_path / "model" / "model.json").is_file()
+    assert main(["localize", str(test), "--model", str(tmp_path / "model"), "--out",
+                 str(tmp_path / "c.parquet")]) == 0
+    capsys.readouterr()
+    a, c = (pd.read_parquet(tmp_path / f) for f in ("a.parquet", "c.parquet"))
+    pd.testing.assert_frame_equal(a, c, check_exact=True)
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "notes.txt").write_text("keep")
+    assert main(["localize", str(test), "--train", str(ds), "--out",
+                 str(tmp_path / "d.parquet"), "--save-model", str(mine)]) == 2
+    assert "not an fpkit model directory; not overwriting it" in capsys.readouterr().err
+    assert [q.name for q in mine.iterdir()] == ["notes.txt"]
+    assert not (tmp_path / "d.parquet").exists()          # refused before the work
+
+
 def test_write_predictions_is_atomic_and_marked(tmp_path):
     p = write_predictions(pd.DataFrame({"fp_id": ["a"]}), tmp_path / "x.parquet")
     import pyarrow.parquet as pq
