@@ -41,6 +41,7 @@ from fpkit.localize.calibration import (
 )
 from fpkit.localize.data import FingerprintSet
 from fpkit.localize.observation import Calibration, FloorTerms, ObservationModel
+from fpkit.localize.radio_map import floor_cells
 
 log = logging.getLogger(__name__)
 
@@ -238,7 +239,7 @@ def _chunks(parts: list, group: np.ndarray, floors: dict, terms, workers: int, t
     """The sample's floors in consecutive chunks of about equal size (cells x fingerprints):
     one with one worker, twice the workers otherwise."""
     n = 1 if workers <= 1 else min(len(parts), 2 * workers)
-    size = np.array([len(rows) * _cells(floors[key]) for key, rows, _, _ in parts], float)
+    size = np.array([len(rows) * floor_cells(floors[key]) for key, rows, _, _ in parts], float)
     edges = np.searchsorted(np.cumsum(size), np.arange(1, n) * size.sum() / n, side="right")
     cuts = [0, *sorted(set(int(e) for e in edges if 0 < e < len(parts))), len(parts)]
     chunks = []
@@ -250,11 +251,6 @@ def _chunks(parts: list, group: np.ndarray, floors: dict, terms, workers: int, t
                               observation, calibration, fill_dbm,
                               None if terms is None else [terms[k] for k in keys]))
     return chunks
-
-
-def _cells(fm) -> int:
-    n_grid = getattr(fm, "n_grid", None)
-    return (n_grid if n_grid is not None else len(fm.grid_xy)) * len(fm.bssids)
 
 
 class _Steps:

@@ -20,6 +20,7 @@ from fpkit.localize.calibration import FixedTransformLikelihood, fit_sensitivity
 from fpkit.localize.data import FingerprintSet
 from fpkit.localize.floors import NEIGHBOUR_FILL_DBM, rss_offsets, smooth_floor_posteriors
 from fpkit.localize.observation import Calibration, FloorTerms, MapTerms, ObservationModel
+from fpkit.localize.radio_map import floor_cells
 
 log = logging.getLogger(__name__)
 
@@ -133,15 +134,10 @@ def scores_at(model: BaseEstimator, terms: MapTerms | None, test: FingerprintSet
             for key in keys]
     with open_engine(engine or "local") as eng:
         cols = eng.map(score_floor, jobs, desc="floor scores", unit="floor", batch=True,
-                       cost=[_cells(j.floor) for j in jobs])
+                       cost=[floor_cells(j.floor) for j in jobs])
     out = np.column_stack([c for c, _ in cols]) if cols else np.full((len(test), 0), -np.inf)
     arg = np.column_stack([a for _, a in cols]) if best and cols else None
     return keys, out, arg
-
-
-def _cells(fm) -> int:
-    n_grid = getattr(fm, "n_grid", None)
-    return (n_grid if n_grid is not None else len(fm.grid_xy)) * len(fm.bssids)
 
 
 @dataclass

@@ -60,7 +60,7 @@ from fpkit.localize.model_file import (
     write_model,
 )
 from fpkit.localize.observation import Calibration, FloorTerms, MapTerms, ObservationModel
-from fpkit.localize.radio_map import FloorModel, fit_floor, fit_work
+from fpkit.localize.radio_map import FloorModel, fit_floor, fit_work, grid_size
 from fpkit.localize.settings import (
     EstimateSettings,
     FloorSettings,
@@ -386,7 +386,7 @@ class GPLocalizer(BaseEstimator):
                     for key, rows, obs, heard in parts]
             located = eng.map(locate_floor, jobs, desc="locating", unit="floor", batch=True,
                               progress=progress,
-                              cost=[j.obs.size * _n_grid(j.floor) for j in jobs])
+                              cost=[j.obs.size * grid_size(j.floor) for j in jobs])
         for (_, rows, _, _), (est, la, lb, lbest, rad) in zip(parts, located):
             xy[rows], a[rows], b[rows], ll[rows], radius[rows] = est, la, lb, lbest, rad
         floor_prob = np.where(np.array(source) == "given", 1.0, np.nan)
@@ -448,11 +448,6 @@ class GPLocalizer(BaseEstimator):
         MIGRATIONS`; a blend's WKNN companion is left in the file); with ``buildings``
         (ids), only their floors (:func:`~fpkit.localize.model_file.read_model`)."""
         return read_model(path, cls, buildings=buildings).gp
-
-
-def _n_grid(fm: FloorModel | StoredFloor) -> int:
-    """A floor's reference points (without reading a stored floor's arrays)."""
-    return fm.n_grid if isinstance(fm, StoredFloor) else len(fm.grid_xy)
 
 
 @dataclass

@@ -43,7 +43,7 @@ from fpkit.buildings import Building
 from fpkit.localize.data import LocalizeError
 from fpkit.localize.floors import FloorClassifier
 from fpkit.localize.observation import Calibration, ObservationModel
-from fpkit.localize.radio_map import FloorModel
+from fpkit.localize.radio_map import FloorModel, grid_size
 from fpkit.localize.settings import EstimateSettings, FloorSettings, MapSettings
 from fpkit.localize.wknn import WKNNLocalizer
 
@@ -305,7 +305,7 @@ def _header(gp, companion, blend) -> tuple[dict, dict, list]:
     for key, m in items:
         floors.append({"building_id": key[0], "floor": key[1], "bssids": list(m.bssids),
                        "n_train": m.n_train, "loglik": m.loglik, "fit_s": m.fit_s,
-                       "n_grid": m.n_grid if isinstance(m, StoredFloor) else len(m.grid_xy)})
+                       "n_grid": grid_size(m)})
     clf = gp.floor_classifier_
     arrays["clf_X_data"], arrays["clf_X_indices"], arrays["clf_X_indptr"] = \
         clf.X_.data, clf.X_.indices, clf.X_.indptr

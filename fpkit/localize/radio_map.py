@@ -99,6 +99,18 @@ def fit_floor(key, xy, Y, bssids, building, settings: MapSettings, seed: int) ->
                       time.perf_counter() - t0)
 
 
+def grid_size(fm) -> int:
+    """A floor model's reference points, without reading the arrays of a floor kept as a
+    part file (:class:`~fpkit.localize.model_file.StoredFloor` knows its ``n_grid``)."""
+    n = getattr(fm, "n_grid", None)
+    return int(n) if n is not None else len(fm.grid_xy)
+
+
+def floor_cells(fm) -> int:
+    """A floor model's cells (reference points x APs), the size of its maps."""
+    return grid_size(fm) * len(fm.bssids)
+
+
 def fit_work(n_train: int, n_aps: int, max_fit_points: int) -> int:
     """A floor's fitting work: its grid search's Cholesky factor (n^3) and solves (n^2 per AP)
     per cell, n = min(n_train, max_fit_points) its fitting points (the engines' cost of a

@@ -230,20 +230,26 @@ def test_device_transform_evidence_ignores_aps_nobody_heard():
     assert ev.n_readings == pytest.approx(2.0)
 
 
+def _evidence_floor(rng, G: int, M: int, T: int) -> tuple:
+    """A random floor's evidence arguments: posteriors (T, G), readings and heard mask
+    (T, M), the map's mu and s2 (G, M)."""
+    mu = np.round(rng.uniform(-95, -45, (G, M)))
+    s2 = rng.choice([25.0, 36.0, 49.0], (G, M))
+    post = rng.dirichlet(np.ones(G), T)
+    H = rng.uniform(size=(T, M)) < 0.6
+    obs = np.where(H, rng.uniform(-90, -40, (T, M)), 0.0)
+    return post, obs, H, mu, s2
+
+
 def test_device_transform_evidence_of_two_floors_is_the_sum_of_each():
     """Evidence adds up over floors: the misses' bins of two maps merged on one lattice give
     the log-likelihood of the two floors' evidence summed, whatever (a, b, k)."""
     rng = np.random.default_rng(8)
     evs, both = [], TransformEvidence()
     for _ in range(2):
-        G, M, T = 30, 6, 4
-        mu = np.round(rng.uniform(-95, -45, (G, M)))
-        s2 = rng.choice([25.0, 36.0, 49.0], (G, M))
-        post = rng.dirichlet(np.ones(G), T)
-        H = rng.uniform(size=(T, M)) < 0.6
-        obs = np.where(H, rng.uniform(-90, -40, (T, M)), 0.0)
-        evs.append(TransformEvidence().add(post, obs, H, mu, s2))
-        both.add(post, obs, H, mu, s2)
+        floor = _evidence_floor(rng, 30, 6, 4)
+        evs.append(TransformEvidence().add(*floor))
+        both.add(*floor)
     assert len(both.cells[0]) < len(evs[0].cells[0]) + len(evs[1].cells[0])   # bins shared
     for a, b, k in ((1.0, 0.0, 1.0), (0.9, -5.0, 0.7), (1.15, 8.0, 1.6)):
         kw = dict(tau=-88.0, miss_prob=0.05, scale2=k)
@@ -257,14 +263,9 @@ def test_merged_evidence_is_the_evidence_added_in_one_place_bit_for_bit():
     rng = np.random.default_rng(9)
     one, merged = TransformEvidence(), TransformEvidence()
     for _ in range(3):
-        G, M, T = 25, 5, 3
-        mu = np.round(rng.uniform(-95, -45, (G, M)))
-        s2 = rng.choice([25.0, 36.0, 49.0], (G, M))
-        post = rng.dirichlet(np.ones(G), T)
-        H = rng.uniform(size=(T, M)) < 0.6
-        obs = np.where(H, rng.uniform(-90, -40, (T, M)), 0.0)
-        one.add(post, obs, H, mu, s2)
-        merged.merge(TransformEvidence().add(post, obs, H, mu, s2))
+        floor = _evidence_floor(rng, 25, 5, 3)
+        one.add(*floor)
+        merged.merge(TransformEvidence().add(*floor))
     assert np.array_equal(one.heard, merged.heard)
     assert one.n_fingerprints == merged.n_fingerprints == 9
     for x, y in zip(one.cells, merged.cells):
