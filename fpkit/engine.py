@@ -213,6 +213,14 @@ WORKER_CONFIG = {"distributed.worker.profile.enabled": False,
                  "distributed.worker.memory.monitor-interval": "1s"}
 
 
+#: Dask settings of this process's side of a cluster (the client, and a local cluster's
+#: scheduler, which runs here). Dask keeps the last 1,000 messages under 1 MB of every batched
+#: connection for debugging, and fpkit's units are such messages: a floor's training matrix,
+#: a chunk's readings. Kept, they grew this process by up to a gigabyte over a city's fit;
+#: the log is off.
+DRIVER_CONFIG = {"distributed.admin.low-level-log-length": 0}
+
+
 class DaskEngine(Engine):
     """Units as tasks on a ``dask.distributed`` cluster.
 
@@ -251,8 +259,10 @@ class DaskEngine(Engine):
         if scheduler:
             if workers is not None:
                 log.info("--workers is ignored with --scheduler (the cluster has its own)")
+            import dask
             try:
-                self.client = Client(scheduler, timeout=timeout, set_as_default=False)
+                with dask.config.set(DRIVER_CONFIG):
+                    self.client = Client(scheduler, timeout=timeout, set_as_default=False)
             except (OSError, TimeoutError) as e:
                 raise EngineError(f"cannot reach the Dask scheduler at {scheduler}: {e}") \
                     from None
@@ -265,11 +275,11 @@ class DaskEngine(Engine):
             spawn_env = {**dask.config.get("distributed.nanny.pre-spawn-environ", {}),
                          **WORKER_MALLOC}
             with dask.config.set({"distributed.nanny.pre-spawn-environ": spawn_env,
-                                  **WORKER_CONFIG}):
+                                  **WORKER_CONFIG, **DRIVER_CONFIG}):
                 self._cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
                                              dashboard_address=":0", memory_limit=memory_limit,
                                              silence_logs=False)
-            self.client = Client(self._cluster, set_as_default=False)
+                self.client = Client(self._cluster, set_as_default=False)
             # new workers import the libraries of fpkit's units now, while this process reads
             # its data, rather than inside their first units. The first unit is sent only once
             # they are done (see _ready): a worker unpickles a task in its event loop's thread
