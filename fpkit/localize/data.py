@@ -51,8 +51,15 @@ class FingerprintSet:
         of holding a copy of every one."""
         codes, uniq = pd.factorize(pd.Series([None if k is None else k for k in keys],
                                              dtype=object), use_na_sentinel=True)
-        fp_code = pd.Series(codes, index=self.meta["fp_id"].to_numpy())
-        rss_code = fp_code.reindex(self.rss["fp_id"].to_numpy()).to_numpy()
+        # each reading's fingerprint by its row in meta, in Arrow (no Python string per
+        # reading: a city's training set has millions)
+        import pyarrow.compute as pc
+        at = pc.index_in(_arrow_strings(self.rss["fp_id"]),
+                         value_set=_arrow_strings(self.meta["fp_id"]))
+        pos = at.to_numpy(zero_copy_only=False)
+        known = ~np.isnan(pos) if pos.dtype.kind == "f" else np.ones(len(pos), bool)
+        rss_code = np.full(len(pos), -1, np.int64)
+        rss_code[known] = codes[pos[known].astype(np.int64)]
         meta_groups = pd.Series(np.arange(len(codes))).groupby(codes).indices
         rss_groups = pd.Series(np.arange(len(rss_code))).groupby(rss_code).indices
         empty = np.zeros(0, np.int64)
@@ -69,6 +76,15 @@ class FingerprintSet:
         (:func:`fpkit.processing.fingerprint_matrix`)."""
         from fpkit.processing import fingerprint_matrix
         return fingerprint_matrix(self.meta, self.rss, fill_dbm=fill_dbm, bssids=bssids)[0]
+
+
+def _arrow_strings(col: pd.Series):
+    """A string column as an Arrow array (without a copy where pandas holds it in Arrow)."""
+    import pyarrow as pa
+    arr = getattr(col.array, "_pa_array", None)
+    if arr is not None:
+        return pa.chunked_array(arr).combine_chunks() if arr.num_chunks != 1 else arr.chunk(0)
+    return pa.array(col.astype(str).to_numpy(object), type=pa.string())
 
 
 def load_training(dataset: str | os.PathLike, *, valid_only: bool = True,
