@@ -29,6 +29,7 @@ from functools import partial
 import numpy as np
 import pandas as pd
 
+from fpkit._threads import one_blas_thread
 from fpkit.localize import floor_posterior
 from fpkit.localize.calibration import (
     CellBins,
@@ -401,10 +402,13 @@ def _rounds(steps: _Steps, unit_groups: list, rows_of: dict, a_dev, b_dev, start
             if ev.n_readings < 20:          # too little to move the prior's identity
                 a_dev[rows_of[g]], b_dev[rows_of[g]] = 1.0, 0.0
                 continue
-            fits[g] = fit_device_transform(
-                ev, tau=tau[g], miss_prob=miss, prior=prior, temperature=temperature,
-                a_bounds=calibration.a_bounds, b_bounds=calibration.b_bounds,
-                start=start.get(g, (1.0, 0.0)))
+            # many small products: on one BLAS thread, as in a unit (a threaded BLAS's
+            # hand-offs cost 10-100x a product of this size, more on a busy machine)
+            with one_blas_thread():
+                fits[g] = fit_device_transform(
+                    ev, tau=tau[g], miss_prob=miss, prior=prior, temperature=temperature,
+                    a_bounds=calibration.a_bounds, b_bounds=calibration.b_bounds,
+                    start=start.get(g, (1.0, 0.0)))
             sel = rows_of[g]
             a_dev[sel], b_dev[sel] = fits[g][:2]
             start[g] = fits[g][:2]
