@@ -89,7 +89,7 @@ def _run_batch(fn: Callable[[T], R], items: list[T]) -> list[R]:
     return [fn(item) for item in items]
 
 
-def _runs(n: int, cost: Sequence[float] | None, k: int) -> list[range]:
+def equal_cost_runs(n: int, cost: Sequence[float] | None, k: int) -> list[range]:
     """``range(n)`` cut into ``k`` runs of consecutive items of about equal total cost."""
     c = np.ones(n) if cost is None else np.maximum(np.asarray(cost, float), 0.0)
     if not c.sum() > 0:
@@ -153,7 +153,7 @@ class Engine:
             items = list(items)
         n = len(items)
         if batch and self.workers > 1 and n > BATCHES_PER_WORKER * self.workers:
-            groups = _runs(n, cost, BATCHES_PER_WORKER * self.workers)
+            groups = equal_cost_runs(n, cost, BATCHES_PER_WORKER * self.workers)
             kw.pop("places", None)
             done = self.map(partial(_run_batch, fn), [[items[i] for i in g] for g in groups],
                             cost=None if cost is None else

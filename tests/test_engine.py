@@ -58,12 +58,12 @@ def test_map_with_costs_keeps_the_items_order():
 
 
 def test_batched_map_cuts_consecutive_runs_of_equal_cost_and_keeps_the_order():
-    from fpkit.engine import _runs
+    from fpkit.engine import equal_cost_runs
 
     class Wide(LocalEngine):           # a local engine that says it has two workers
         workers = 2
-    assert [list(r) for r in _runs(6, None, 3)] == [[0, 1], [2, 3], [4, 5]]
-    assert [list(r) for r in _runs(5, [10, 1, 1, 1, 7], 2)] == [[0], [1, 2, 3, 4]]
+    assert [list(r) for r in equal_cost_runs(6, None, 3)] == [[0, 1], [2, 3], [4, 5]]
+    assert [list(r) for r in equal_cost_runs(5, [10, 1, 1, 1, 7], 2)] == [[0], [1, 2, 3, 4]]
     items = list(range(40))
     want = [i * i for i in items]
     for eng in (LocalEngine(), Wide()):

@@ -115,12 +115,16 @@ class _ChunkState:
         self.terms = chunk.terms if chunk.terms is not None else [
             FloorTerms(f, chunk.observation, cal, chunk.fill_dbm) for f in chunk.floors]
         self.units: list[DeviceUnit] = []
-        for key, t, (rows, groups, obs, heard) in zip(chunk.keys, self.terms, chunk.parts):
+        self.floor_of: list[int] = []       # each unit's floor, by its place in the chunk
+        self.sel: list[np.ndarray] = []     # each unit's rows among its floor's
+        for fi, (key, t, (rows, groups, obs, heard)) in enumerate(
+                zip(chunk.keys, self.terms, chunk.parts)):
             for g in np.unique(groups):
                 sel = groups == g
                 self.units.append(DeviceUnit(key, g, rows[sel], obs[sel], heard[sel], t.mu,
                                              t.s2, t.bins(), keep=g.startswith("device:")))
-        self.floor_of = [chunk.keys.index(u.key) for u in self.units]
+                self.floor_of.append(fi)
+                self.sel.append(sel)
         self.members: dict = {}
         for i, u in enumerate(self.units):
             self.members.setdefault(u.group, []).append(i)
@@ -187,9 +191,7 @@ def _run_step(step: EMStep) -> tuple[list, str | None]:
         for g, pts in step.points.items():
             mine = {}
             for ui in st.members.get(g, []):
-                u = st.units[ui]
-                m = step.chosen[st.floor_of[ui]][np.isin(step.chunk.parts[st.floor_of[ui]][0],
-                                                         u.rows)]
+                m = step.chosen[st.floor_of[ui]][st.sel[ui]]
                 if m.any():
                     mine[ui] = m
             if not mine:
@@ -239,13 +241,12 @@ def _chunks(parts: list, group: np.ndarray, floors: dict, terms, workers: int, t
             ) -> list[EMChunk]:
     """The sample's floors in consecutive chunks of about equal size (cells x fingerprints):
     one with one worker, twice the workers otherwise."""
+    from fpkit.engine import equal_cost_runs
     n = 1 if workers <= 1 else min(len(parts), 2 * workers)
-    size = np.array([len(rows) * floor_cells(floors[key]) for key, rows, _, _ in parts], float)
-    edges = np.searchsorted(np.cumsum(size), np.arange(1, n) * size.sum() / n, side="right")
-    cuts = [0, *sorted(set(int(e) for e in edges if 0 < e < len(parts))), len(parts)]
+    size = [len(rows) * floor_cells(floors[key]) for key, rows, _, _ in parts]
     chunks = []
-    for i, (lo, hi) in enumerate(zip(cuts[:-1], cuts[1:])):
-        sub = parts[lo:hi]
+    for i, run in enumerate(equal_cost_runs(len(parts), size, n)):
+        sub = parts[run.start:run.stop]
         keys = [p[0] for p in sub]
         chunks.append(EMChunk(token, i, keys, [floors[k] for k in keys],
                               [(rows, group[rows], obs, heard) for _, rows, obs, heard in sub],
@@ -313,13 +314,12 @@ def device_transforms(test: FingerprintSet, parts: list, floors: dict,
     chosen = floor_posterior.device_sample(group, seed, sample, size=DEVICE_START_SAMPLE)
     token = uuid.uuid4().hex
     with open_engine(engine or "local") as eng:
-        local = eng.name == "local"
-        chunks = _chunks(parts, group, floors, terms if local else None, eng.workers, token,
-                         observation, calibration, fill_dbm)
+        chunks = _chunks(parts, group, floors, terms if eng.name == "local" else None,
+                         eng.workers, token, observation, calibration, fill_dbm)
         steps = _Steps(eng, chunks)
         try:
-            start = _starts(steps, chunks, unit_groups, group, chosen, tau, prior,
-                            calibration, temperature)
+            start = _starts(steps, unit_groups, rows_of, chosen, tau, prior, calibration,
+                            temperature)
             for g, ab in start.items():
                 a_dev[rows_of[g]], b_dev[rows_of[g]] = ab
             fits = _rounds(steps, unit_groups, rows_of, a_dev, b_dev, start, tau, base, prior,
@@ -331,9 +331,8 @@ def device_transforms(test: FingerprintSet, parts: list, floors: dict,
     return a_dev, b_dev
 
 
-def _starts(steps: _Steps, chunks: list[EMChunk], unit_groups: list, group: np.ndarray,
-            chosen: np.ndarray, tau: dict, prior: TransformPrior, calibration: Calibration,
-            temperature: float) -> dict:
+def _starts(steps: _Steps, unit_groups: list, rows_of: dict, chosen: np.ndarray, tau: dict,
+            prior: TransformPrior, calibration: Calibration, temperature: float) -> dict:
     """Each device's EM start: the (a, b) of a coarse grid that maximises the marginal
     likelihood over the reference points of its ``chosen`` fingerprints (a mask over all rows;
     :data:`DEVICE_START_SAMPLE` per device) times the prior. EM from the identity converges
@@ -342,9 +341,8 @@ def _starts(steps: _Steps, chunks: list[EMChunk], unit_groups: list, group: np.n
     points evaluated by all chunks at once."""
     a_grid = np.linspace(calibration.a_bounds[0], calibration.a_bounds[1], 5)
     b_grid = np.arange(calibration.b_bounds[0], calibration.b_bounds[1] + 1e-9, 2.5)
-    counts = pd.Series(group).value_counts()
-    groups = [g for g in dict.fromkeys(unit_groups) if counts[g] >= 2]
-    chosen_parts = [[chosen[rows] for rows, _, _, _ in c.parts] for c in chunks]
+    groups = [g for g in dict.fromkeys(unit_groups) if len(rows_of[g]) >= 2]
+    chosen_parts = [[chosen[rows] for rows, _, _, _ in c.parts] for c in steps.chunks]
     seen: dict = {g: {} for g in groups}
     live: dict = {}                      # group -> whether any chosen fingerprint is in it
 
@@ -392,10 +390,10 @@ def _rounds(steps: _Steps, unit_groups: list, rows_of: dict, a_dev, b_dev, start
     for _ in range(max(1, calibration.iters)):
         transforms = {g: (a_dev[i0], b_dev[i0], scale2.get(g, 1.0))
                       for g, i0 in first_row.items()}
-        partial = steps.run(kind="estep", tau=tau, temperature=temperature,
-                            transforms=transforms)
+        pieces = steps.run(kind="estep", tau=tau, temperature=temperature,
+                           transforms=transforms)
         evidence: dict[str, TransformEvidence] = {}
-        for g, ev in zip(unit_groups, partial):
+        for g, ev in zip(unit_groups, pieces):
             evidence.setdefault(g, TransformEvidence()).merge(ev)
         fits = {}
         for g, ev in evidence.items():

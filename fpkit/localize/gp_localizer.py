@@ -321,24 +321,20 @@ class GPLocalizer(BaseEstimator):
         """
         self._check_fitted()
         self._check_params()
+        from fpkit.engine import open_engine
         unread = [f for f in self.floors_.values() if isinstance(f, StoredFloor) and not f.loaded]
         try:
-            return self._predict(test, chunk_cells, progress, anchor, engine)
+            with open_engine(engine or "local") as eng:
+                return self._predict_on(test, chunk_cells, progress, anchor, eng)
         finally:
             for f in unread:
                 f.release()
 
-    def _predict(self, test, chunk_cells, progress, anchor, engine):
-        from fpkit.engine import open_engine
-        with open_engine(engine or "local") as eng:
-            return self._predict_on(test, chunk_cells, progress, anchor, eng)
-
-    def _predict_on(self, test, chunk_cells, progress, anchor, engine):
-        terms = self.map_terms()
-        here = engine.name == "local"        # elsewhere, each unit builds its floors' terms
+    def _predict_on(self, test, chunk_cells, progress, anchor, eng):
+        # the floors' terms built here on the local engine; elsewhere each unit builds its own
+        terms = self.map_terms() if eng.name == "local" else None
         aps = {k: set(m.bssids) for k, m in self.floors_.items()}
-        ranker = floor_posterior.LikelihoodRanker(
-            self, chunk_cells, terms if here else None, engine=engine) if (
+        ranker = floor_posterior.LikelihoodRanker(self, chunk_cells, terms, engine=eng) if (
             self.floor.method == "likelihood" and self.observation.unheard == "censored") \
             else self.floor_classifier_
         keys, source, reason = resolve_floors(test, set(self.floors_), ranker, aps=aps)
@@ -368,25 +364,22 @@ class GPLocalizer(BaseEstimator):
         mode = self.calibration.mode
         towards = None if anchor is None else anchor.locate(test, keys)
         radius = np.full((n, 2), np.nan)
-        from fpkit.engine import open_engine
-        with open_engine(engine) as eng:
-            if mode == "device":
-                a_dev, b_dev = device_transforms(
-                    test, parts, self.floors_, self.calibration, self.observation,
-                    temperature=self.estimate.temperature, seed=self.seed,
-                    fill_dbm=self.map.unheard_dbm, terms=terms if here else None, engine=eng)
-            jobs = [LocateJob(self.floors_[key], obs, heard,
-                              (a_dev[rows], b_dev[rows]) if mode == "device" else None,
-                              None if anchor is None else towards[rows],
-                              0.0 if anchor is None else anchor.weight,
-                              (0.0, 0.0) if anchor is None else anchor.radius_factors,
-                              self.observation, self.calibration, self.estimate,
-                              self.map.unheard_dbm, self.map.grid_m, chunk_cells,
-                              terms[key] if here else None)
-                    for key, rows, obs, heard in parts]
-            located = eng.map(locate_floor, jobs, desc="locating", unit="floor", batch=True,
-                              progress=progress,
-                              cost=[j.obs.size * grid_size(j.floor) for j in jobs])
+        if mode == "device":
+            a_dev, b_dev = device_transforms(
+                test, parts, self.floors_, self.calibration, self.observation,
+                temperature=self.estimate.temperature, seed=self.seed,
+                fill_dbm=self.map.unheard_dbm, terms=terms, engine=eng)
+        jobs = [LocateJob(self.floors_[key], obs, heard,
+                          (a_dev[rows], b_dev[rows]) if mode == "device" else None,
+                          None if anchor is None else towards[rows],
+                          0.0 if anchor is None else anchor.weight,
+                          (0.0, 0.0) if anchor is None else anchor.radius_factors,
+                          self.observation, self.calibration, self.estimate,
+                          self.map.unheard_dbm, self.map.grid_m, chunk_cells,
+                          None if terms is None else terms[key])
+                for key, rows, obs, heard in parts]
+        located = eng.map(locate_floor, jobs, desc="locating", unit="floor", batch=True,
+                          progress=progress, cost=[j.obs.size * grid_size(j.floor) for j in jobs])
         for (_, rows, _, _), (est, la, lb, lbest, rad) in zip(parts, located):
             xy[rows], a[rows], b[rows], ll[rows], radius[rows] = est, la, lb, lbest, rad
         floor_prob = np.where(np.array(source) == "given", 1.0, np.nan)

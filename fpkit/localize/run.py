@@ -145,8 +145,8 @@ class _FloorDir:
         """Remove the folder unless a saved model refers to it."""
         import shutil
 
-        from fpkit.localize.model_file import read_header
-        if self.model is not None and (self.model / "model.json").exists() and \
+        from fpkit.localize.model_file import HEADER_FILE, read_header
+        if self.model is not None and (self.model / HEADER_FILE).exists() and \
                 read_header(self.model).get("parts") == self.path.name:
             return
         shutil.rmtree(self.path, ignore_errors=True)

@@ -115,6 +115,9 @@ def test_model_directory_round_trip_parts_and_refusals(tmp_path):
     mine = tmp_path / "mine"
     mine.mkdir()
     (mine / "notes.txt").write_text("keep")
+    with pytest.raises(LocalizeError, match="one.npz is a file; a model directory's parts "
+                                            "need a directory"):
+        new_floor_dir(tmp_path / "one.npz")
     for act in (lambda: blend.save(mine), lambda: new_floor_dir(mine)):
         with pytest.raises(LocalizeError, match="not an fpkit model directory; not overwriting"):
             act()
