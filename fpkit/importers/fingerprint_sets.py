@@ -44,6 +44,7 @@ import numpy as np
 import pandas as pd
 
 from fpkit.errors import FingerprintFormatError  # noqa: F401 (re-exported)
+from fpkit.processing.fingerprints import with_floors
 
 NOT_DETECTED = 100
 FORMATS = ("ujiindoorloc", "uji-longterm", "wide")
@@ -274,6 +275,7 @@ def import_fingerprints(files: list[str | os.PathLike], fmt: str, out: str | os.
             raise dsio.DatasetError(f"{txn.path} already is a dataset; import into a new folder")
         txn.replace(T.FINGERPRINTS, T.arrow_table(T.FINGERPRINTS, {
             c.name: fp[c.name] for c in T.FINGERPRINTS.columns}))
+        rss = with_floors(rss, fp)
         txn.replace(T.FINGERPRINT_RSS, T.arrow_table(T.FINGERPRINT_RSS, {
             c.name: rss[c.name] for c in T.FINGERPRINT_RSS.columns}))
         txn.put_file("site.geojson", siteio.dumps({"type": "FeatureCollection",

@@ -377,11 +377,15 @@ FINGERPRINT_RSS = Table(
     "one row per access point heard in a fingerprint",
     (
         Column("fp_id", pa.string(), "", "the fingerprint", nullable=False),
+        Column("building_id", pa.string(), "", "the fingerprint's building (as in "
+               "`fingerprints`)"),
+        Column("floor", pa.int32(), "", "the fingerprint's floor (as in `fingerprints`)"),
         Column("bssid", pa.string(), "", "access point", nullable=False),
         Column("rss_dbm", pa.float32(), "dBm", "mean RSS over the scans that heard it",
                nullable=False),
         Column("n_heard", pa.int32(), "", "scans that heard it", nullable=False),
     ),
+    partition_by=("building_id", "floor"),
 )
 
 WAYPOINTS = Table(

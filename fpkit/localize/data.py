@@ -77,6 +77,110 @@ class FingerprintSet:
         from fpkit.processing import fingerprint_matrix
         return fingerprint_matrix(self.meta, self.rss, fill_dbm=fill_dbm, bssids=bssids)[0]
 
+    def floor_parts(self, keys: list) -> dict:
+        """``{key: FloorPart}`` for the distinct non-None ``keys`` (one per fingerprint): each
+        floor's fingerprints, to be sent to where a unit builds the floor's subset
+        (:meth:`send`, then ``load()`` there). Here the readings are in memory, so a part is
+        the subset itself; a :class:`DatasetFingerprints` sends a plan to read them."""
+        return {key: FloorPart(key, r[0], len(r[1]), r[1]) for key, r in self.groups(keys).items()}
+
+    def send(self, part: "FloorPart") -> "FingerprintSet | FloorReadings":
+        """What a unit gets of ``part`` (:meth:`floor_parts`): its ``load()`` is the floor's
+        subset."""
+        return self.take((part.rows, part.rss_rows))
+
+    def load(self) -> "FingerprintSet":
+        """This set (the in-memory form of a part that :meth:`send` gives)."""
+        return self
+
+
+@dataclass(frozen=True)
+class FloorPart:
+    """One floor's fingerprints of a set (:meth:`FingerprintSet.floor_parts`): ``rows`` their
+    positions in its ``meta``, ``n_readings`` their readings; ``rss_rows`` the readings'
+    positions in its ``rss`` (None when the readings stay in the dataset)."""
+
+    key: tuple
+    rows: np.ndarray
+    n_readings: int
+    rss_rows: np.ndarray | None = None
+
+    def __len__(self) -> int:
+        return len(self.rows)
+
+
+@dataclass(frozen=True)
+class FloorReadings:
+    """How a unit reads one floor's training readings from the dataset, where it runs: the
+    floor's fingerprints (``meta`` rows) and the number of readings they have
+    (``fingerprints.n_aps``), checked when read, so a dataset processed again in between
+    is an error, not a silently different training set."""
+
+    dataset: str
+    key: tuple
+    meta: pd.DataFrame
+    n_readings: int
+
+    def __len__(self) -> int:
+        return len(self.meta)
+
+    def load(self) -> FingerprintSet:
+        """The floor's :class:`FingerprintSet` (its readings in the table's order, as
+        :func:`load_training` reads them into memory)."""
+        import pyarrow as pa
+        import pyarrow.compute as pc
+        ids = pa.array(self.meta["fp_id"].astype(str).to_numpy(object), type=pa.string())
+        rss = dsio.read_partition(self.dataset, "fingerprint_rss",
+                                  {"building_id": self.key[0], "floor": self.key[1]},
+                                  columns=["fp_id", "bssid", "rss_dbm"],
+                                  filter=pc.field("fp_id").isin(ids))
+        if len(rss) != self.n_readings:
+            raise LocalizeError(
+                f"{self.dataset}: floor {self.key[0]}/{self.key[1]} has {len(rss):,} training "
+                f"readings where its fingerprints list {self.n_readings:,}: the dataset "
+                f"changed while it was read (processed again?); run it again")
+        return FingerprintSet(self.meta, rss.astype({"rss_dbm": float}).reset_index(drop=True))
+
+
+class DatasetFingerprints(FingerprintSet):
+    """A processed dataset's training fingerprints whose readings stay in the dataset
+    (:func:`load_training`, when the ``fingerprint_rss`` files are grouped by floor): ``meta``
+    is in memory; ``rss`` is read on first use (the same table as an in-memory set's), and
+    :meth:`send` gives a fit's units a plan to read their floor's readings themselves
+    (:class:`FloorReadings`), so that the process that plans the fit never holds them."""
+
+    def __init__(self, meta: pd.DataFrame, dataset: str | os.PathLike, n_aps: np.ndarray):
+        self.meta, self.dataset = meta, str(dataset)
+        self._n_aps = np.asarray(n_aps, np.int64)
+        self._rss = None
+
+    @property
+    def rss(self) -> pd.DataFrame:
+        if self._rss is None:
+            self._rss = _read_readings(self.dataset, self.meta["fp_id"])
+        return self._rss
+
+    def __repr__(self) -> str:
+        return f"DatasetFingerprints({self.dataset!r}, {len(self):,} fingerprints)"
+
+    def subset(self, mask) -> "DatasetFingerprints":
+        mask = np.asarray(mask, bool)
+        out = DatasetFingerprints(self.meta[mask].reset_index(drop=True), self.dataset,
+                                  self._n_aps[mask])
+        if self._rss is not None:
+            out._rss = self._rss[self._rss.fp_id.isin(out.meta.fp_id)]
+        return out
+
+    def floor_parts(self, keys: list) -> dict:
+        codes, uniq = pd.factorize(pd.Series(list(keys), dtype=object), use_na_sentinel=True)
+        rows = pd.Series(np.arange(len(codes))).groupby(codes).indices
+        return {key: FloorPart(key, rows[c], int(self._n_aps[rows[c]].sum()))
+                for c, key in enumerate(uniq) if c in rows}
+
+    def send(self, part: FloorPart) -> FloorReadings:
+        return FloorReadings(self.dataset, part.key,
+                             self.meta.iloc[part.rows].reset_index(drop=True), part.n_readings)
+
 
 def _arrow_strings(col: pd.Series):
     """A string column as an Arrow array (without a copy where pandas holds it in Arrow)."""
@@ -88,8 +192,8 @@ def _arrow_strings(col: pd.Series):
 
 
 def load_training(dataset: str | os.PathLike, *, valid_only: bool = True,
-                  modes: tuple[str, ...] | None = None) -> tuple[FingerprintSet,
-                                                                  dict[str, Building]]:
+                  modes: tuple[str, ...] | None = None, readings: str = "auto"
+                  ) -> tuple[FingerprintSet, dict[str, Building]]:
     """Fingerprints of a processed dataset (``fpkit process`` or ``fpkit import-fingerprints``)
     and its buildings.
 
@@ -99,6 +203,13 @@ def load_training(dataset: str | os.PathLike, *, valid_only: bool = True,
         Keep fingerprints of valid submissions only (default).
     modes : tuple of str, optional
         Keep only these collection modes (``"point"``, ``"path"``).
+    readings : {"auto", "memory", "dataset"}
+        Where the readings are held. ``"memory"``: read here, a :class:`FingerprintSet`.
+        ``"dataset"``: left in the dataset, a :class:`DatasetFingerprints` whose fit units
+        read their own floor's readings (on a cluster, where they run), so this process
+        holds only the fingerprints' rows; needs the table grouped by floor
+        (:func:`readings_by_floor`). ``"auto"`` (default): ``"dataset"`` where it can.
+        The same fingerprints, readings and fitted models either way.
 
     Raises
     ------
@@ -110,9 +221,11 @@ def load_training(dataset: str | os.PathLike, *, valid_only: bool = True,
         raise LocalizeError(f"{path} is not an fpkit dataset")
     if "fingerprints" not in dsio.read_manifest(path).get("tables", []):
         raise LocalizeError(f"{path} has no fingerprints table (run fpkit process {path} first)")
+    if readings not in ("auto", "memory", "dataset"):
+        raise LocalizeError(f"readings must be 'auto', 'memory' or 'dataset', not {readings!r}")
     fp = dsio.read_table(path, "fingerprints", columns=["fp_id", "building_id", "floor",
                                                       "device_model", "x_m", "y_m", "valid",
-                                                      "mode"])
+                                                      "mode", "n_aps"])
     if fp.empty:
         raise NoTrainingDataError(f"no fingerprints to train on: none of {path}'s submissions "
                                   "gave a located fingerprint (see its validity table)")
@@ -127,16 +240,36 @@ def load_training(dataset: str | os.PathLike, *, valid_only: bool = True,
             f"no fingerprints to train on: {path} has no located fingerprint"
             + (" of a valid submission (--all-fingerprints trains on every one)" if valid_only
                else "") + (f" in modes {', '.join(modes)}" if modes else ""))
-    # only the kept fingerprints' readings, filtered as the files are scanned: the whole
-    # table is never held (its transient buffers were most of this function's memory)
-    import pyarrow as pa
-    import pyarrow.compute as pc
-    rss = dsio.read_table(path, "fingerprint_rss", columns=["fp_id", "bssid", "rss_dbm"],
-                          filter=pc.field("fp_id").isin(pa.array(fp["fp_id"].astype(str))))
     meta = fp[["fp_id", "building_id", "floor", "device_model", "x_m", "y_m"]] \
         .reset_index(drop=True)
-    return (FingerprintSet(meta, rss[["fp_id", "bssid", "rss_dbm"]].astype(
-        {"rss_dbm": float}).reset_index(drop=True)), load_buildings(path))
+    if readings == "dataset" or (readings == "auto" and readings_by_floor(path)):
+        if not readings_by_floor(path):
+            raise LocalizeError(f"{path}: its fingerprint_rss files are not grouped by floor "
+                                f"(processed by an older fpkit); run fpkit process {path} again "
+                                f"to read them by floor")
+        return (DatasetFingerprints(meta, path, fp["n_aps"].to_numpy()),
+                load_buildings(path))
+    return FingerprintSet(meta, _read_readings(path, meta["fp_id"])), load_buildings(path)
+
+
+def readings_by_floor(dataset: str | os.PathLike) -> bool:
+    """Whether ``dataset``'s ``fingerprint_rss`` files are grouped by building and floor (as
+    ``fpkit process`` and ``fpkit import-fingerprints`` write them), so that one floor's
+    readings can be read alone; False for a table written by an older fpkit (all files at
+    the top)."""
+    folder = Path(dataset) / "fingerprint_rss"
+    return dsio.format_version(Path(dataset)) >= 2 and folder.is_dir() and \
+        not any(folder.glob("*.parquet")) and any(folder.rglob("*.parquet"))
+
+
+def _read_readings(dataset: str | os.PathLike, fp_ids: pd.Series) -> pd.DataFrame:
+    """The ``fingerprint_rss`` rows (``fp_id``, ``bssid``, ``rss_dbm`` as float64) of
+    ``fp_ids``, filtered as the files are scanned: the whole table is never held."""
+    import pyarrow as pa
+    import pyarrow.compute as pc
+    rss = dsio.read_table(dataset, "fingerprint_rss", columns=["fp_id", "bssid", "rss_dbm"],
+                          filter=pc.field("fp_id").isin(pa.array(fp_ids.astype(str))))
+    return rss.astype({"rss_dbm": float}).reset_index(drop=True)
 
 
 def read_test(path: str | os.PathLike, buildings: dict[str, Building] | None = None

@@ -111,6 +111,19 @@ def smooth_floor_posteriors(log_lik: np.ndarray, features, *, k: int = 10,
     return out
 
 
+CLASSIFIER_FILL_DBM = -100.0     # the floor classifier's unheard level (FloorClassifier)
+
+
+def classifier_piece(part: FingerprintSet, fill_dbm: float = CLASSIFIER_FILL_DBM
+                     ) -> tuple[list[str], object]:
+    """One floor's rows of a :class:`FloorClassifier`'s training matrix, built where the
+    floor is: its APs (sorted) and ``rss - fill_dbm`` over them (:func:`rss_offsets`, CSR,
+    ``part``'s fingerprints in ``meta`` order); :meth:`FloorClassifier.fit_pieces` joins
+    the floors' pieces."""
+    bssids = sorted(part.rss["bssid"].unique())
+    return bssids, rss_offsets(part, bssids, fill_dbm)
+
+
 class FloorClassifier(BaseEstimator):
     """Building and floor of a fingerprint: k nearest training fingerprints in RSS space
     (Euclidean over the union of training APs, unheard at ``fill_dbm``), majority vote.
@@ -120,7 +133,7 @@ class FloorClassifier(BaseEstimator):
     ``labels_``); the neighbour search is rebuilt from them (:meth:`fit_arrays`), so a saved
     model holds only these arrays."""
 
-    def __init__(self, k: int = 3, fill_dbm: float = -100.0):
+    def __init__(self, k: int = 3, fill_dbm: float = CLASSIFIER_FILL_DBM):
         self.k, self.fill_dbm = k, fill_dbm
 
     def fit(self, train: FingerprintSet) -> "FloorClassifier":
@@ -134,6 +147,39 @@ class FloorClassifier(BaseEstimator):
         index = {k: i for i, k in enumerate(labels)}
         y = np.array([index[k] for k in keys if k is not None])
         return self.fit_arrays(self._offsets(t, bssids), y, labels, bssids)
+
+    def fit_pieces(self, pieces: list[tuple[np.ndarray, FloorKey, tuple]]
+                   ) -> "FloorClassifier":
+        """Fit from each floor's rows of the training matrix, built where the floor's
+        readings are (:func:`classifier_piece`, at this classifier's ``fill_dbm``):
+        ``(rows, key, piece)`` per floor, ``rows`` the floor's fingerprints' positions in
+        the whole training set. The same classifier as :meth:`fit` of those floors'
+        fingerprints (the same matrix, bit for bit, its rows in the training set's order),
+        without their readings in one place."""
+        from scipy import sparse
+        if not pieces:
+            raise LocalizeError("no training fingerprint has a building and floor")
+        labels = sorted(key for _, key, _ in pieces)
+        index = {k: i for i, k in enumerate(labels)}
+        bssids = sorted(set().union(*(p[0] for _, _, p in pieces)))
+        rows = np.concatenate([np.asarray(r, np.int64) for r, _, _ in pieces])
+        rank = np.empty(len(rows), np.int64)
+        rank[np.argsort(rows, kind="stable")] = np.arange(len(rows))
+        y = np.empty(len(rows), np.int64)
+        r_all, c_all, v_all, start = [], [], [], 0
+        for r, key, (cols, X) in pieces:
+            coo = sparse.coo_matrix(X)
+            at = rank[start:start + len(r)]
+            y[at] = index[key]
+            r_all.append(at[coo.row])
+            c_all.append(pd.Index(bssids).get_indexer(cols)[coo.col] if len(cols) else coo.col)
+            v_all.append(coo.data)
+            start += len(r)
+        r, c, v = (np.concatenate(a) for a in (r_all, c_all, v_all))
+        order = np.lexsort((c, r))
+        X = sparse.csr_matrix((v[order], (r[order], c[order])),
+                              shape=(len(rows), len(bssids)))
+        return self.fit_arrays(X, y, labels, bssids)
 
     def _offsets(self, fs: FingerprintSet, bssids: list[str]):
         """``rss - fill_dbm`` of ``fs`` over ``bssids`` (:func:`rss_offsets`)."""

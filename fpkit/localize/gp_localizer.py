@@ -48,6 +48,7 @@ from fpkit.localize.device_calibration import device_transforms
 from fpkit.localize.floors import (
     NO_READINGS,
     FloorClassifier,
+    classifier_piece,
     floor_keys,
     reading_counts,
     resolve_floors,
@@ -126,8 +127,8 @@ class Anchor:
 
 
 class _FloorJobs(Sequence):
-    """The packed jobs of :meth:`GPLocalizer.fit`, each built (its training matrix) when an
-    engine sends it, so that building them overlaps the workers' fitting."""
+    """The packed jobs of :meth:`GPLocalizer.fit`, each floor's subset (or the plan to read
+    it, :meth:`FingerprintSet.send`) made when an engine sends it."""
 
     def __init__(self, train: FingerprintSet, jobs: list, settings: MapSettings, seed: int,
                  floor_dir: Path | None = None):
@@ -138,21 +139,37 @@ class _FloorJobs(Sequence):
         return len(self.jobs)
 
     def __getitem__(self, i: int) -> tuple:
-        key, rows, bssids, b = self.jobs[i]
-        part = self.train.take(rows)
-        return (key, part.meta[["x_m", "y_m"]].to_numpy(float),
-                part.matrix(bssids, self.settings.unheard_dbm), bssids, b, self.settings,
-                self.seed + i), None if self.floor_dir is None else \
-            str(Path(self.floor_dir) / f"{i:05d}.npz")
+        key, part, b = self.jobs[i]
+        return (key, self.train.send(part), b, self.settings, self.seed + i,
+                None if self.floor_dir is None else str(Path(self.floor_dir) / f"{i:05d}.npz"))
 
 
-def _fit_floor_job(job: tuple) -> FloorModel | StoredFloor:
-    """:func:`~fpkit.localize.radio_map.fit_floor` of one packed job (a unit of an engine's
-    map): the floor's model, or, given a part file, its index entry once the model is
-    written there (the arrays stay where they were fitted)."""
-    args, part = job
-    m = fit_floor(*args)
-    return m if part is None else write_floor(part, args[0], m)
+@dataclass
+class _FloorFit:
+    """What a unit of :meth:`GPLocalizer.fit` returns: the floor's model (or, given a part
+    file, its index entry) and its rows of the floor classifier's matrix
+    (:func:`~fpkit.localize.floors.classifier_piece`), or why the floor has no model."""
+
+    model: FloorModel | StoredFloor | None
+    piece: tuple | None
+    skipped: str | None = None
+
+
+def _fit_floor_job(job: tuple) -> _FloorFit:
+    """One floor of :meth:`GPLocalizer.fit` (a unit of an engine's map): the floor's subset
+    loaded where the unit runs, its APs chosen, its radio map fitted
+    (:func:`~fpkit.localize.radio_map.fit_floor`) and, given a part file, written there (the
+    arrays stay where they were fitted)."""
+    key, data, b, settings, seed, part_file = job
+    part = data.load()
+    heard = part.rss.groupby("bssid")["fp_id"].nunique()
+    bssids = sorted(heard.index[heard >= settings.min_heard])
+    if not bssids:
+        return _FloorFit(None, None, f"no AP heard in {settings.min_heard}+ fingerprints")
+    m = fit_floor(key, part.meta[["x_m", "y_m"]].to_numpy(float),
+                  part.matrix(bssids, settings.unheard_dbm), bssids, b, settings, seed)
+    piece = classifier_piece(part)
+    return _FloorFit(m if part_file is None else write_floor(part_file, key, m), piece)
 
 
 class GPLocalizer(BaseEstimator):
@@ -227,72 +244,56 @@ class GPLocalizer(BaseEstimator):
         settings = self.map
         keys = floor_keys(train.meta)
         jobs, skipped = [], {}
-        # one pass over the readings, not one per floor; each floor's subset built when used
-        groups = train.groups(keys)
-        for key in sorted(groups):
-            part = train.take(groups[key])
+        # each floor's subset built where (and when) its unit runs: from the readings here, or
+        # read from the dataset by the unit itself (DatasetFingerprints)
+        parts = train.floor_parts(keys)
+        for key in sorted(parts):
             b = buildings.get(key[0])
             if b is None:
                 skipped[key] = f"building {key[0]!r} has no perimeter"
-                continue
-            if len(part) < settings.min_train:
-                skipped[key] = (f"{len(part)} training fingerprints (< min_train="
+            elif len(parts[key]) < settings.min_train:
+                skipped[key] = (f"{len(parts[key])} training fingerprints (< min_train="
                                 f"{settings.min_train})")
-                continue
-            heard = part.rss.groupby("bssid")["fp_id"].nunique()
-            bssids = sorted(heard.index[heard >= settings.min_heard])
-            if not bssids:
-                skipped[key] = f"no AP heard in {settings.min_heard}+ fingerprints"
-                continue
-            jobs.append((key, groups[key], bssids, b))
-        if not jobs:
-            why = ("; ".join(f"{k[0]}/{k[1]}: {v}" for k, v in skipped.items()) if skipped
-                   else "no training fingerprint has a building and floor")
+            else:
+                jobs.append((key, parts[key], b))
+        t0 = time.perf_counter()
+        results = []
+        if jobs:
+            packed = _FloorJobs(train, jobs, settings, self.seed, floor_dir)
+            if engine is None and self.n_jobs != 1 and len(jobs) > 1:
+                from joblib import Parallel, delayed
+
+                from fpkit._threads import one_blas_thread
+                with one_blas_thread():   # as an engine's units run
+                    results = Parallel(n_jobs=self.n_jobs, prefer="threads")(
+                        delayed(_fit_floor_job)(j) for j in packed)
+            else:
+                from fpkit.engine import open_engine
+                cost = [fit_work(len(p), p.n_readings // max(len(p), 1), settings.max_fit_points)
+                        for _, p, _ in jobs]
+                with open_engine(engine or "local") as eng:
+                    results = eng.map(_fit_floor_job, packed, desc="fitting floors",
+                                      unit="floor", progress=progress, cost=cost)
+        for (key, _, _), r in zip(jobs, results):
+            if r.skipped is not None:
+                skipped[key] = r.skipped
+        if len(skipped) == len(parts):
+            why = ("; ".join(f"{k[0]}/{k[1]}: {v}" for k, v in sorted(skipped.items()))
+                   if skipped else "no training fingerprint has a building and floor")
             raise NoTrainingDataError(f"no fingerprints to train on: no floor could be fitted "
                                       f"({why})")
-        t0 = time.perf_counter()
-        packed = _FloorJobs(train, jobs, settings, self.seed, floor_dir)
-        fitted = {j[0] for j in jobs}
-        classifier = None
-        if engine is None and self.n_jobs != 1 and len(jobs) > 1:
-            from joblib import Parallel, delayed
-
-            from fpkit._threads import one_blas_thread
-            with one_blas_thread():   # as an engine's units run
-                models = Parallel(n_jobs=self.n_jobs, prefer="threads")(
-                    delayed(_fit_floor_job)(j) for j in packed)
-        else:
-            from fpkit.engine import open_engine
-            with open_engine(engine or "local") as eng:
-                cost = [fit_work(len(j[1][0]), len(j[2]), settings.max_fit_points)
-                        for j in jobs]
-
-                def fit_all():
-                    return eng.map(_fit_floor_job, packed, desc="fitting floors", unit="floor",
-                                   progress=progress, cost=cost)
-                if eng.name == "local":
-                    models = fit_all()
-                else:
-                    # the floor classifier is fitted here while the workers fit the floors
-                    from concurrent.futures import ThreadPoolExecutor
-                    with ThreadPoolExecutor(1) as waiter:
-                        pending = waiter.submit(fit_all)
-                        classifier = self._fit_classifier(train, keys, fitted)
-                        models = pending.result()
-        self.floors_ = {j[0]: m for j, m in zip(jobs, models)}
-        self.skipped_ = skipped
+        fitted = [(j, r) for j, r in zip(jobs, results) if r.skipped is None]
+        self.floors_ = {j[0]: r.model for j, r in fitted}
+        self.skipped_ = dict(sorted(skipped.items()))
         self.buildings_ = {k[0]: buildings[k[0]] for k in self.floors_}
-        self.floor_classifier_ = classifier if classifier is not None else \
-            self._fit_classifier(train, keys, fitted)
+        # the k-NN floor classifier over the modelled floors' training fingerprints, from the
+        # rows each unit built of its floor
+        self.floor_classifier_ = FloorClassifier().fit_pieces(
+            [(j[1].rows, j[0], r.piece) for j, r in fitted])
         self.fit_seconds_ = time.perf_counter() - t0
-        for k, v in skipped.items():
+        for k, v in self.skipped_.items():
             log.info("floor %s/%s not modelled: %s", k[0], k[1], v)
         return self
-
-    @staticmethod
-    def _fit_classifier(train: FingerprintSet, keys: list, fitted: set) -> FloorClassifier:
-        """The k-NN floor classifier over the training fingerprints of the modelled floors."""
-        return FloorClassifier().fit(train.subset(np.array([k in fitted for k in keys])))
 
     def modelled(self, train: FingerprintSet) -> np.ndarray:
         """Which of ``train``'s fingerprints are on a floor this model has (a mask)."""

@@ -21,6 +21,7 @@ k = 1 for memorising them).
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -129,24 +130,22 @@ class WKNNLocalizer(BaseEstimator):
         the same training fingerprints (a GP's, by a blend), used instead of fitting another."""
         from fpkit.engine import open_engine
         keys = floor_keys(train.meta)
-        floors = {}
-        groups = train.groups(keys)         # each floor's subset built in turn, then dropped
-        for key in sorted(groups):
-            if len(groups[key][0]) >= self.min_train:
-                floors[key] = WKNNFloor.of(train.take(groups[key]))
-        if not floors:
+        # each floor's subset built where its unit runs (read there from the dataset when
+        # the readings stay in it: DatasetFingerprints), its WKNNFloor sent back
+        parts = train.floor_parts(keys)
+        keep = [key for key in sorted(parts) if len(parts[key]) >= self.min_train]
+        if not keep:
             raise NoTrainingDataError(f"no fingerprints to train on: no floor has "
                                       f"{self.min_train}+ training fingerprints with building "
                                       "and floor")
         grid = self.grid()
-        cv = None
-        if grid.size > 1:
-            jobs = [(fl, key, grid, self.cv_folds, self.seed) for key, fl in floors.items()]
-            with open_engine(engine or "local") as eng:
-                errors = eng.map(_floor_cv_job, jobs, desc="wknn settings", unit="floor",
-                                 batch=True, progress=progress,
-                                 cost=[len(fl.xy) ** 2 for fl in floors.values()])
-            cv = dict(zip(floors, errors))
+        jobs = _CVJobs(train, [(key, parts[key]) for key in keep],
+                       grid if grid.size > 1 else None, self.cv_folds, self.seed)
+        with open_engine(engine or "local") as eng:
+            done = eng.map(_floor_cv_job, jobs, desc="wknn settings", unit="floor", batch=True,
+                           progress=progress, cost=[len(parts[k]) ** 2 for k in keep])
+        floors = {key: fl for key, (fl, _) in zip(keep, done)}
+        cv = {key: e for key, (_, e) in zip(keep, done)} if grid.size > 1 else None
         return self.fit_floors(floors, cv, buildings, floor_classifier if floor_classifier
                                is not None else FloorClassifier().fit(train))
 
@@ -344,9 +343,30 @@ def _locate_floor_job(job: tuple) -> np.ndarray:
     return _positions(nn, dist, fl.xy, k, weights)
 
 
-def _floor_cv_job(job: tuple) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`floor_cv_errors` of one packed job (a unit of an engine's map)."""
-    return floor_cv_errors(*job)
+class _CVJobs(Sequence):
+    """The units of :meth:`WKNNLocalizer.fit`, each floor's subset (or the plan to read it,
+    :meth:`FingerprintSet.send`) made when an engine sends it."""
+
+    def __init__(self, train: FingerprintSet, parts: list, grid, cv_folds: int, seed: int):
+        self.train, self.parts, self.grid = train, parts, grid
+        self.cv_folds, self.seed = cv_folds, seed
+
+    def __len__(self) -> int:
+        return len(self.parts)
+
+    def __getitem__(self, i: int) -> tuple:
+        key, part = self.parts[i]
+        return self.train.send(part), key, self.grid, self.cv_folds, self.seed
+
+
+def _floor_cv_job(job: tuple) -> tuple["WKNNFloor", tuple | None]:
+    """One floor of :meth:`WKNNLocalizer.fit` (a unit of an engine's map): its
+    :class:`WKNNFloor`, built where it runs, without device models, and its
+    :func:`floor_cv_errors` (None when there is one setting)."""
+    data, key, grid, cv_folds, seed = job
+    floor = WKNNFloor.of(data.load())
+    errors = None if grid is None else floor_cv_errors(floor, key, grid, cv_folds, seed)
+    return replace(floor, devices=None), errors
 
 
 def floor_cv_errors(floor: WKNNFloor, key: tuple, grid: SettingsGrid, cv_folds: int,

@@ -85,7 +85,27 @@ def build_fingerprints(subs: pd.DataFrame, xy: pd.DataFrame, wifi: pd.DataFrame,
     sm = meta.loc[fp["submission_id"]]
     for k in ("participant_id", "building_id", "floor", "mode", "device_model", "valid"):
         fp[k] = sm[k].to_numpy()
-    return fp, rss
+    return fp, with_floors(rss, fp)
+
+
+def with_floors(rss: pd.DataFrame, fingerprints: pd.DataFrame) -> pd.DataFrame:
+    """``rss`` (``fingerprint_rss`` rows) with each reading's ``building_id`` and ``floor``
+    from its fingerprint's row of ``fingerprints``: the keys the table's files are grouped
+    by, so that one floor's readings are read without the rest (fpkit.io.dataset.read_partition).
+
+    Raises
+    ------
+    ValueError
+        A reading whose fingerprint is not in ``fingerprints``.
+    """
+    at = pd.Index(fingerprints["fp_id"]).get_indexer(rss["fp_id"])
+    if (at < 0).any():
+        raise ValueError(f"reading of fingerprint {rss['fp_id'].iloc[int(np.argmax(at < 0))]!r}"
+                         f", which is not among the fingerprints")
+    out = rss.drop(columns=[c for c in ("building_id", "floor") if c in rss.columns])
+    out.insert(1, "building_id", fingerprints["building_id"].to_numpy(object)[at])
+    out.insert(2, "floor", pd.array(fingerprints["floor"].to_numpy()[at], dtype="Int32"))
+    return out
 
 
 def _positions(values: pd.Series, labels: list) -> np.ndarray:

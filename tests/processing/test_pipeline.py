@@ -133,7 +133,8 @@ def localization_test_file(ds: Path, out: Path) -> bool:
     if fp.empty:
         pd.DataFrame({"fp_id": ["t0"], "bssid": [APS[0]], "rss_dbm": [-60.0]}).to_parquet(out)
         return False
-    t = rss.merge(fp[["fp_id", "building_id", "floor", "x_m", "y_m"]], on="fp_id")
+    t = rss.drop(columns=["building_id", "floor"]).merge(
+        fp[["fp_id", "building_id", "floor", "x_m", "y_m"]], on="fp_id")
     t.assign(floor=t["floor"].astype("Int64"))[
         ["fp_id", "bssid", "rss_dbm", "building_id", "floor", "x_m", "y_m"]].to_parquet(out)
     return True
