@@ -162,23 +162,20 @@ class FloorClassifier(BaseEstimator):
         labels = sorted(key for _, key, _ in pieces)
         index = {k: i for i, k in enumerate(labels)}
         bssids = sorted(set().union(*(p[0] for _, _, p in pieces)))
+        at = pd.Index(bssids)
+        blocks, ys = [], []
+        for _, key, (cols, X) in pieces:
+            X = sparse.csr_matrix(X)
+            # a floor's columns in the union's order: sorted into sorted, so every row's
+            # entries stay in column order
+            where = at.get_indexer(cols) if len(cols) else np.zeros(0, np.int64)
+            blocks.append(sparse.csr_matrix((X.data, where[X.indices], X.indptr),
+                                            shape=(X.shape[0], len(bssids))))
+            ys.append(np.full(X.shape[0], index[key], np.int64))
         rows = np.concatenate([np.asarray(r, np.int64) for r, _, _ in pieces])
-        rank = np.empty(len(rows), np.int64)
-        rank[np.argsort(rows, kind="stable")] = np.arange(len(rows))
-        y = np.empty(len(rows), np.int64)
-        r_all, c_all, v_all, start = [], [], [], 0
-        for r, key, (cols, X) in pieces:
-            coo = sparse.coo_matrix(X)
-            at = rank[start:start + len(r)]
-            y[at] = index[key]
-            r_all.append(at[coo.row])
-            c_all.append(pd.Index(bssids).get_indexer(cols)[coo.col] if len(cols) else coo.col)
-            v_all.append(coo.data)
-            start += len(r)
-        r, c, v = (np.concatenate(a) for a in (r_all, c_all, v_all))
-        order = np.lexsort((c, r))
-        X = sparse.csr_matrix((v[order], (r[order], c[order])),
-                              shape=(len(rows), len(bssids)))
+        order = np.argsort(rows, kind="stable")       # the training set's order
+        X = sparse.vstack(blocks, format="csr")[order]
+        y = np.concatenate(ys)[order]
         return self.fit_arrays(X, y, labels, bssids)
 
     def _offsets(self, fs: FingerprintSet, bssids: list[str]):
@@ -199,6 +196,11 @@ class FloorClassifier(BaseEstimator):
         self.bssids_ = list(bssids)
         self.clf_ = KNeighborsClassifier(n_neighbors=min(self.k, len(self.y_)))
         self.clf_.fit(self.X_, self.y_)
+        # scikit-learn keeps its own copy of a sparse X: hold that one, not two (the same
+        # values; a city's classifier is among the largest arrays a fit keeps)
+        kept = getattr(self.clf_, "_fit_X", None)
+        if sparse.issparse(kept) and kept.shape == self.X_.shape and kept.nnz == self.X_.nnz:
+            self.X_ = kept
         return self
 
     def predict(self, test: FingerprintSet) -> list[FloorKey]:
