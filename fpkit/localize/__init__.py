@@ -17,6 +17,7 @@ import importlib
 _LAZY = {
     "PREDICTION_COLUMNS": "fpkit.localize.base",
     "FingerprintSet": "fpkit.localize.data",
+    "DatasetFingerprints": "fpkit.localize.data",
     "LocalizeError": "fpkit.localize.data",
     "load_training": "fpkit.localize.data",
     "read_test": "fpkit.localize.data",
@@ -32,7 +33,8 @@ _LAZY = {
 
 __all__ = ["GPLocalizer", "BlendLocalizer", "WKNNLocalizer", "MapSettings", "ObservationModel",
            "Calibration", "FloorSettings", "EstimateSettings", "FingerprintSet",
-           "LocalizeError", "load_training", "read_test", "PREDICTION_COLUMNS"]
+           "DatasetFingerprints", "LocalizeError", "load_training", "read_test",
+           "PREDICTION_COLUMNS"]
 
 
 def __getattr__(name: str):

@@ -14,6 +14,7 @@ truth optional as ``x_m``, ``y_m`` (the training dataset's frame) or ``lat_deg``
 
 from __future__ import annotations
 
+import logging
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -25,6 +26,8 @@ from fpkit.buildings import Building, load_buildings
 from fpkit.errors import LocalizeError, NoTrainingDataError  # noqa: F401 (re-exported)
 from fpkit.io import dataset as dsio
 from fpkit.io.tables import RSS_MAX_DBM, RSS_MIN_DBM
+
+log = logging.getLogger(__name__)
 
 
 @dataclass
@@ -249,6 +252,9 @@ def load_training(dataset: str | os.PathLike, *, valid_only: bool = True,
                                 f"to read them by floor")
         return (DatasetFingerprints(meta, path, fp["n_aps"].to_numpy()),
                 load_buildings(path))
+    if readings == "auto":
+        log.info("%s: fingerprint_rss is not grouped by floor (processed by an older fpkit), so "
+                 "its readings are read here; fpkit process %s groups them", path, path)
     return FingerprintSet(meta, _read_readings(path, meta["fp_id"])), load_buildings(path)
 
 

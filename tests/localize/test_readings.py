@@ -105,14 +105,16 @@ def test_a_dataset_changed_under_the_fit_is_an_error(both):
         wrong.load()
 
 
-def test_readings_of_an_older_layout_are_read_into_memory(demo_dataset, tmp_path):
+def test_readings_of_an_older_layout_are_read_into_memory(demo_dataset, tmp_path, caplog):
     ds = shutil.copytree(demo_dataset.ds, tmp_path / "ds")
     folder = ds / "fingerprint_rss"
     for i, f in enumerate(sorted(folder.rglob("*.parquet"))):   # all files at the top
         f.rename(folder / f"part-old-{i}.parquet")
     assert not readings_by_floor(ds)
-    train, _ = load_training(ds)
+    with caplog.at_level("INFO", logger="fpkit.localize.data"):
+        train, _ = load_training(ds)
     assert type(train) is FingerprintSet
+    assert "not grouped by floor" in caplog.text and "fpkit process" in caplog.text
     mem, _ = load_training(demo_dataset.ds, readings="memory")
     pd.testing.assert_frame_equal(train.meta, mem.meta)
     assert len(train.rss) == len(mem.rss)
