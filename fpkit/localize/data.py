@@ -153,7 +153,8 @@ class DatasetFingerprints(FingerprintSet):
     (:class:`FloorReadings`), so that the process that plans the fit never holds them."""
 
     def __init__(self, meta: pd.DataFrame, dataset: str | os.PathLike, n_aps: np.ndarray):
-        self.meta, self.dataset = meta, str(dataset)
+        # absolute: a worker of a cluster may run in another folder
+        self.meta, self.dataset = meta, os.path.abspath(dataset)
         self._n_aps = np.asarray(n_aps, np.int64)
         self._rss = None
 
@@ -195,7 +196,7 @@ def _arrow_strings(col: pd.Series):
 
 
 def load_training(dataset: str | os.PathLike, *, valid_only: bool = True,
-                  modes: tuple[str, ...] | None = None, readings: str = "auto"
+                  modes: tuple[str, ...] | None = None, readings: str = "memory"
                   ) -> tuple[FingerprintSet, dict[str, Building]]:
     """Fingerprints of a processed dataset (``fpkit process`` or ``fpkit import-fingerprints``)
     and its buildings.
@@ -206,13 +207,15 @@ def load_training(dataset: str | os.PathLike, *, valid_only: bool = True,
         Keep fingerprints of valid submissions only (default).
     modes : tuple of str, optional
         Keep only these collection modes (``"point"``, ``"path"``).
-    readings : {"auto", "memory", "dataset"}
-        Where the readings are held. ``"memory"``: read here, a :class:`FingerprintSet`.
-        ``"dataset"``: left in the dataset, a :class:`DatasetFingerprints` whose fit units
-        read their own floor's readings (on a cluster, where they run), so this process
-        holds only the fingerprints' rows; needs the table grouped by floor
-        (:func:`readings_by_floor`). ``"auto"`` (default): ``"dataset"`` where it can.
-        The same fingerprints, readings and fitted models either way.
+    readings : {"memory", "dataset", "auto"}
+        Where the readings are held. ``"memory"`` (default): read here, a
+        :class:`FingerprintSet` that does not need the dataset afterwards. ``"dataset"``:
+        left in the dataset, a :class:`DatasetFingerprints` whose fit units read their own
+        floor's readings (on a cluster, where they run), so this process holds only the
+        fingerprints' rows; the dataset must stay where it is until the fit is done, and its
+        table be grouped by floor (:func:`readings_by_floor`). ``"auto"``: ``"dataset"``
+        where it can be, as ``fpkit localize --train`` reads it. The same fingerprints,
+        readings and fitted models either way.
 
     Raises
     ------

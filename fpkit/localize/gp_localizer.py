@@ -233,7 +233,13 @@ class GPLocalizer(BaseEstimator):
         writes its floor's model there as a part file, and ``floors_`` holds only their
         index (:class:`~fpkit.localize.model_file.StoredFloor`), so the maps stay out of
         this process; predict units read them where they run, and :meth:`save` to the
-        directory above adopts them.
+        directory above adopts them. Each unit builds its floor's training subset itself:
+        from a :class:`~fpkit.localize.data.DatasetFingerprints` (what
+        :func:`~fpkit.localize.data.load_training` gives) it reads the floor's readings from
+        the dataset, so they never pass through this process; the floor classifier is
+        joined from the rows each unit built of its floor
+        (:meth:`~fpkit.localize.floors.FloorClassifier.fit_pieces`). Floor ``i`` of those
+        passing the checks here (a perimeter, ``min_train``) is seeded ``seed + i``.
 
         Raises
         ------

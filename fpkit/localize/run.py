@@ -112,7 +112,8 @@ def _localize(test, train, model, out, *, spec, method, calibrate, calibration, 
         loc = spec.cls.load(model, buildings=need)
         buildings = loc.buildings_
     else:
-        tr, buildings = load_training(train, valid_only=valid_only)
+        # the readings left in the dataset: each fit unit reads its own floor's
+        tr, buildings = load_training(train, valid_only=valid_only, readings="auto")
         floor_dir = _floor_dir(spec, engine, save_model, out)
         fit_kw = {} if floor_dir is None else {"floor_dir": floor_dir.path}
         try:

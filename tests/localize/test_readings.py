@@ -27,8 +27,8 @@ from fpkit.processing.fingerprints import with_floors
 @pytest.fixture(scope="module")
 def both(demo_dataset):
     ds = demo_dataset.ds
-    lazy, b = load_training(ds)
-    mem, _ = load_training(ds, readings="memory")
+    lazy, b = load_training(ds, readings="auto")
+    mem, _ = load_training(ds)
     return lazy, mem, b
 
 
@@ -112,7 +112,7 @@ def test_readings_of_an_older_layout_are_read_into_memory(demo_dataset, tmp_path
         f.rename(folder / f"part-old-{i}.parquet")
     assert not readings_by_floor(ds)
     with caplog.at_level("INFO", logger="fpkit.localize.data"):
-        train, _ = load_training(ds)
+        train, _ = load_training(ds, readings="auto")
     assert type(train) is FingerprintSet
     assert "not grouped by floor" in caplog.text and "fpkit process" in caplog.text
     mem, _ = load_training(demo_dataset.ds, readings="memory")
