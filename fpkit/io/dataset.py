@@ -705,6 +705,20 @@ def read_table(dataset: str | os.PathLike, name: str, *, columns: list[str] | No
     return data.replace_schema_metadata(TABLES[name].schema.metadata).to_pandas()
 
 
+def grouped_by_partition(dataset: str | os.PathLike, name: str) -> bool:
+    """Whether table ``name`` of ``dataset`` keeps its files in partition folders
+    (``<table>/<building_id>/<floor>/``), so that :func:`read_partition` reads one floor's
+    rows alone. False for a table that has no files, or whose files are all at the top (a
+    table an older fpkit wrote before it was keyed by building and floor, e.g.
+    ``fingerprint_rss`` before it carried them: ``fpkit process`` rewrites it)."""
+    path = Path(dataset)
+    _check_table(path, name)
+    folder = path / name
+    return bool(TABLES[name].partition_by) and format_version(path) >= 2 and \
+        folder.is_dir() and not any(folder.glob("*.parquet")) and \
+        any(folder.rglob("*.parquet"))
+
+
 def read_partition(dataset: str | os.PathLike, name: str, values: dict[str, object], *,
                    columns: list[str] | None = None, filter=None) -> pd.DataFrame:
     """The rows of one partition (one building's floor) of a partitioned table.

@@ -266,9 +266,7 @@ def readings_by_floor(dataset: str | os.PathLike) -> bool:
     ``fpkit process`` and ``fpkit import-fingerprints`` write them), so that one floor's
     readings can be read alone; False for a table written by an older fpkit (all files at
     the top)."""
-    folder = Path(dataset) / "fingerprint_rss"
-    return dsio.format_version(Path(dataset)) >= 2 and folder.is_dir() and \
-        not any(folder.glob("*.parquet")) and any(folder.rglob("*.parquet"))
+    return dsio.grouped_by_partition(dataset, "fingerprint_rss")
 
 
 def _read_readings(dataset: str | os.PathLike, fp_ids: pd.Series) -> pd.DataFrame:

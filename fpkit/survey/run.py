@@ -181,8 +181,17 @@ def dataset_pilots(dataset: Path, bid: str, floor: int) -> tuple[np.ndarray, np.
     fp = fp.dropna(subset=["x_m", "y_m"])
     if fp.empty:
         return np.zeros((0, 2)), None
-    rss = dsio.read_table(dataset, "fingerprint_rss")
-    m, ids, _ = fingerprint_matrix(fp, rss[rss["fp_id"].isin(fp["fp_id"])])
+    # the floor's readings only: its own folder where the table is grouped by floor, else
+    # the kept fingerprints' rows filtered as the files are scanned
+    import pyarrow as pa
+    import pyarrow.compute as pc
+    cols, keep = ["fp_id", "bssid", "rss_dbm"], pc.field("fp_id").isin(
+        pa.array(fp["fp_id"].astype(str).to_numpy(object), type=pa.string()))
+    rss = dsio.read_partition(dataset, "fingerprint_rss", {"building_id": bid, "floor": floor},
+                              columns=cols, filter=keep) \
+        if dsio.grouped_by_partition(dataset, "fingerprint_rss") else \
+        dsio.read_table(dataset, "fingerprint_rss", columns=cols, filter=keep)
+    m, ids, _ = fingerprint_matrix(fp, rss)
     xy = fp.set_index("fp_id").loc[ids, ["x_m", "y_m"]].to_numpy(float)
     return xy, m
 

@@ -132,3 +132,17 @@ def test_with_floors_names_a_reading_without_its_fingerprint():
     assert out["floor"].iloc[0] == 2
     with pytest.raises(ValueError, match="'zz'"):
         with_floors(pd.DataFrame({"fp_id": ["zz"], "bssid": ["x"], "rss_dbm": [-50.0]}), fp)
+
+
+def test_survey_pilots_read_one_floor_the_same_in_either_layout(demo_dataset, tmp_path):
+    from fpkit.survey.run import dataset_pilots
+    ds = demo_dataset.ds
+    fp = fpkit.read_table(ds, "fingerprints")
+    b, f = fp.loc[fp["valid"], ["building_id", "floor"]].iloc[0]
+    old = shutil.copytree(ds, tmp_path / "ds")
+    folder = old / "fingerprint_rss"
+    for i, p in enumerate(sorted(folder.rglob("*.parquet"))):
+        p.rename(folder / f"part-old-{i}.parquet")
+    xy, m = dataset_pilots(ds, str(b), int(f))
+    xy2, m2 = dataset_pilots(old, str(b), int(f))
+    assert len(xy) > 0 and np.array_equal(xy, xy2) and np.array_equal(m, m2)
