@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import logging
 import os
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -52,8 +53,7 @@ class FingerprintSet:
         """``{key: (meta rows, rss rows)}``: the row positions of each subset of
         :meth:`split`, so that a caller can build one subset at a time (:meth:`take`) instead
         of holding a copy of every one."""
-        codes, uniq = pd.factorize(pd.Series([None if k is None else k for k in keys],
-                                             dtype=object), use_na_sentinel=True)
+        codes, uniq, meta_groups = _key_rows(keys)
         # each reading's fingerprint by its row in meta, in Arrow (no Python string per
         # reading: a city's training set has millions)
         import pyarrow.compute as pc
@@ -63,7 +63,6 @@ class FingerprintSet:
         known = ~np.isnan(pos) if pos.dtype.kind == "f" else np.ones(len(pos), bool)
         rss_code = np.full(len(pos), -1, np.int64)
         rss_code[known] = codes[pos[known].astype(np.int64)]
-        meta_groups = pd.Series(np.arange(len(codes))).groupby(codes).indices
         rss_groups = pd.Series(np.arange(len(rss_code))).groupby(rss_code).indices
         empty = np.zeros(0, np.int64)
         return {key: (meta_groups.get(c, empty), rss_groups.get(c, empty))
@@ -95,6 +94,22 @@ class FingerprintSet:
     def load(self) -> "FingerprintSet":
         """This set (the in-memory form of a part that :meth:`send` gives)."""
         return self
+
+
+class FloorJobs(Sequence):
+    """The units of a per-floor map, each made only when an engine sends it, so that no
+    floor's subset waits in memory before its turn: unit ``i`` is ``pack(i, part, data)``,
+    ``data`` what the unit gets of ``parts[i]`` (:meth:`FingerprintSet.send`)."""
+
+    def __init__(self, train: FingerprintSet, parts: list["FloorPart"],
+                 pack: Callable[[int, "FloorPart", object], tuple]):
+        self.train, self.parts, self.pack = train, parts, pack
+
+    def __len__(self) -> int:
+        return len(self.parts)
+
+    def __getitem__(self, i: int) -> tuple:
+        return self.pack(i, self.parts[i], self.train.send(self.parts[i]))
 
 
 @dataclass(frozen=True)
@@ -130,19 +145,13 @@ class FloorReadings:
     def load(self) -> FingerprintSet:
         """The floor's :class:`FingerprintSet` (its readings in the table's order, as
         :func:`load_training` reads them into memory)."""
-        import pyarrow as pa
-        import pyarrow.compute as pc
-        ids = pa.array(self.meta["fp_id"].astype(str).to_numpy(object), type=pa.string())
-        rss = dsio.read_partition(self.dataset, "fingerprint_rss",
-                                  {"building_id": self.key[0], "floor": self.key[1]},
-                                  columns=["fp_id", "bssid", "rss_dbm"],
-                                  filter=pc.field("fp_id").isin(ids))
+        rss = read_readings(self.dataset, self.meta["fp_id"], floor=self.key)
         if len(rss) != self.n_readings:
             raise LocalizeError(
                 f"{self.dataset}: floor {self.key[0]}/{self.key[1]} has {len(rss):,} training "
                 f"readings where its fingerprints list {self.n_readings:,}: the dataset "
                 f"changed while it was read (processed again?); run it again")
-        return FingerprintSet(self.meta, rss.astype({"rss_dbm": float}).reset_index(drop=True))
+        return FingerprintSet(self.meta, rss)
 
 
 class DatasetFingerprints(FingerprintSet):
@@ -161,7 +170,7 @@ class DatasetFingerprints(FingerprintSet):
     @property
     def rss(self) -> pd.DataFrame:
         if self._rss is None:
-            self._rss = _read_readings(self.dataset, self.meta["fp_id"])
+            self._rss = read_readings(self.dataset, self.meta["fp_id"])
         return self._rss
 
     def __repr__(self) -> str:
@@ -176,14 +185,21 @@ class DatasetFingerprints(FingerprintSet):
         return out
 
     def floor_parts(self, keys: list) -> dict:
-        codes, uniq = pd.factorize(pd.Series(list(keys), dtype=object), use_na_sentinel=True)
-        rows = pd.Series(np.arange(len(codes))).groupby(codes).indices
+        _, uniq, rows = _key_rows(keys)
         return {key: FloorPart(key, rows[c], int(self._n_aps[rows[c]].sum()))
                 for c, key in enumerate(uniq) if c in rows}
 
     def send(self, part: FloorPart) -> FloorReadings:
         return FloorReadings(self.dataset, part.key,
                              self.meta.iloc[part.rows].reset_index(drop=True), part.n_readings)
+
+
+def _key_rows(keys: list) -> tuple[np.ndarray, np.ndarray, dict]:
+    """The distinct non-None ``keys``: each key's code (-1 for None), the keys by code, and
+    ``{code: row positions}``."""
+    codes, uniq = pd.factorize(pd.Series([None if k is None else k for k in keys],
+                                         dtype=object), use_na_sentinel=True)
+    return codes, uniq, pd.Series(np.arange(len(codes))).groupby(codes).indices
 
 
 def _arrow_strings(col: pd.Series):
@@ -248,17 +264,18 @@ def load_training(dataset: str | os.PathLike, *, valid_only: bool = True,
                else "") + (f" in modes {', '.join(modes)}" if modes else ""))
     meta = fp[["fp_id", "building_id", "floor", "device_model", "x_m", "y_m"]] \
         .reset_index(drop=True)
-    if readings == "dataset" or (readings == "auto" and readings_by_floor(path)):
-        if not readings_by_floor(path):
-            raise LocalizeError(f"{path}: its fingerprint_rss files are not grouped by floor "
-                                f"(processed by an older fpkit); run fpkit process {path} again "
-                                f"to read them by floor")
+    by_floor = readings != "memory" and readings_by_floor(path)
+    if readings == "dataset" and not by_floor:
+        raise LocalizeError(f"{path}: its fingerprint_rss files are not grouped by floor "
+                            f"(processed by an older fpkit); run fpkit process {path} again "
+                            f"to read them by floor")
+    if by_floor:
         return (DatasetFingerprints(meta, path, fp["n_aps"].to_numpy()),
                 load_buildings(path))
     if readings == "auto":
         log.info("%s: fingerprint_rss is not grouped by floor (processed by an older fpkit), so "
                  "its readings are read here; fpkit process %s groups them", path, path)
-    return FingerprintSet(meta, _read_readings(path, meta["fp_id"])), load_buildings(path)
+    return FingerprintSet(meta, read_readings(path, meta["fp_id"])), load_buildings(path)
 
 
 def readings_by_floor(dataset: str | os.PathLike) -> bool:
@@ -269,13 +286,22 @@ def readings_by_floor(dataset: str | os.PathLike) -> bool:
     return dsio.grouped_by_partition(dataset, "fingerprint_rss")
 
 
-def _read_readings(dataset: str | os.PathLike, fp_ids: pd.Series) -> pd.DataFrame:
+def read_readings(dataset: str | os.PathLike, fp_ids: pd.Series,
+                  floor: tuple | None = None) -> pd.DataFrame:
     """The ``fingerprint_rss`` rows (``fp_id``, ``bssid``, ``rss_dbm`` as float64) of
-    ``fp_ids``, filtered as the files are scanned: the whole table is never held."""
+    ``fp_ids``, in the table's order, filtered as the files are scanned: the whole table is
+    never held. ``floor`` (``(building_id, floor)``, where :func:`readings_by_floor`): only
+    that floor's folder is read."""
     import pyarrow as pa
     import pyarrow.compute as pc
-    rss = dsio.read_table(dataset, "fingerprint_rss", columns=["fp_id", "bssid", "rss_dbm"],
-                          filter=pc.field("fp_id").isin(pa.array(fp_ids.astype(str))))
+    cols = ["fp_id", "bssid", "rss_dbm"]
+    keep = pc.field("fp_id").isin(pa.array(fp_ids.astype(str).to_numpy(object),
+                                           type=pa.string()))
+    rss = dsio.read_table(dataset, "fingerprint_rss", columns=cols, filter=keep) \
+        if floor is None else \
+        dsio.read_partition(dataset, "fingerprint_rss",
+                            {"building_id": floor[0], "floor": floor[1]}, columns=cols,
+                            filter=keep)
     return rss.astype({"rss_dbm": float}).reset_index(drop=True)
 
 

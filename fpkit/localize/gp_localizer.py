@@ -32,7 +32,7 @@ from __future__ import annotations
 import logging
 import os
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -43,7 +43,7 @@ from fpkit.buildings import Building
 from fpkit.localize import floor_posterior
 from fpkit.localize.base import assemble
 from fpkit.localize.calibration import loglik_grid
-from fpkit.localize.data import FingerprintSet, LocalizeError, NoTrainingDataError
+from fpkit.localize.data import FingerprintSet, FloorJobs, LocalizeError, NoTrainingDataError
 from fpkit.localize.device_calibration import device_transforms
 from fpkit.localize.floors import (
     NO_READINGS,
@@ -124,24 +124,6 @@ class Anchor:
     locate: Callable[[FingerprintSet, list], np.ndarray]
     weight: float
     radius_factors: tuple[float, float]
-
-
-class _FloorJobs(Sequence):
-    """The packed jobs of :meth:`GPLocalizer.fit`, each floor's subset (or the plan to read
-    it, :meth:`FingerprintSet.send`) made when an engine sends it."""
-
-    def __init__(self, train: FingerprintSet, jobs: list, settings: MapSettings, seed: int,
-                 floor_dir: Path | None = None):
-        self.train, self.jobs, self.settings, self.seed = train, jobs, settings, seed
-        self.floor_dir = floor_dir
-
-    def __len__(self) -> int:
-        return len(self.jobs)
-
-    def __getitem__(self, i: int) -> tuple:
-        key, part, b = self.jobs[i]
-        return (key, self.train.send(part), b, self.settings, self.seed + i,
-                None if self.floor_dir is None else str(Path(self.floor_dir) / f"{i:05d}.npz"))
 
 
 @dataclass
@@ -265,7 +247,12 @@ class GPLocalizer(BaseEstimator):
         t0 = time.perf_counter()
         results = []
         if jobs:
-            packed = _FloorJobs(train, jobs, settings, self.seed, floor_dir)
+            building = {key: b for key, _, b in jobs}
+
+            def pack(i, part, data):
+                return (part.key, data, building[part.key], settings, self.seed + i,
+                        None if floor_dir is None else str(Path(floor_dir) / f"{i:05d}.npz"))
+            packed = FloorJobs(train, [p for _, p, _ in jobs], pack)
             if engine is None and self.n_jobs != 1 and len(jobs) > 1:
                 from joblib import Parallel, delayed
 

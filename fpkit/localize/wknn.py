@@ -21,7 +21,6 @@ k = 1 for memorising them).
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -30,7 +29,7 @@ from sklearn.base import BaseEstimator
 
 from fpkit.buildings import Building
 from fpkit.localize.base import assemble
-from fpkit.localize.data import FingerprintSet, LocalizeError, NoTrainingDataError
+from fpkit.localize.data import FingerprintSet, FloorJobs, LocalizeError, NoTrainingDataError
 from fpkit.localize.floors import (
     NO_READINGS,
     FloorClassifier,
@@ -139,8 +138,9 @@ class WKNNLocalizer(BaseEstimator):
                                       f"{self.min_train}+ training fingerprints with building "
                                       "and floor")
         grid = self.grid()
-        jobs = _CVJobs(train, [(key, parts[key]) for key in keep],
-                       grid if grid.size > 1 else None, self.cv_folds, self.seed)
+        cv_grid = grid if grid.size > 1 else None
+        jobs = FloorJobs(train, [parts[key] for key in keep], lambda i, part, data: (
+            data, part.key, cv_grid, self.cv_folds, self.seed))
         with open_engine(engine or "local") as eng:
             done = eng.map(_floor_cv_job, jobs, desc="wknn settings", unit="floor", batch=True,
                            progress=progress, cost=[len(parts[k]) ** 2 for k in keep])
@@ -341,22 +341,6 @@ def _locate_floor_job(job: tuple) -> np.ndarray:
     fl, obs, rep, fill, k, weights = job
     nn, dist = _neighbours(represent(fl.dense(), rep, fill), represent(obs, rep, fill), k)
     return _positions(nn, dist, fl.xy, k, weights)
-
-
-class _CVJobs(Sequence):
-    """The units of :meth:`WKNNLocalizer.fit`, each floor's subset (or the plan to read it,
-    :meth:`FingerprintSet.send`) made when an engine sends it."""
-
-    def __init__(self, train: FingerprintSet, parts: list, grid, cv_folds: int, seed: int):
-        self.train, self.parts, self.grid = train, parts, grid
-        self.cv_folds, self.seed = cv_folds, seed
-
-    def __len__(self) -> int:
-        return len(self.parts)
-
-    def __getitem__(self, i: int) -> tuple:
-        key, part = self.parts[i]
-        return self.train.send(part), key, self.grid, self.cv_folds, self.seed
 
 
 def _floor_cv_job(job: tuple) -> tuple["WKNNFloor", tuple | None]:

@@ -166,6 +166,7 @@ def dataset_pilots(dataset: Path, bid: str, floor: int) -> tuple[np.ndarray, np.
     """The pilot survey of a floor from a processed dataset: its located fingerprints'
     positions (n, 2), m, and their RSS matrix (n, APs), dBm (None when there are none)."""
     from fpkit.io import dataset as dsio
+    from fpkit.localize.data import read_readings, readings_by_floor
     from fpkit.processing import fingerprint_matrix
     fp = dsio.read_table(dataset, "fingerprints")
     if fp.empty:
@@ -183,14 +184,8 @@ def dataset_pilots(dataset: Path, bid: str, floor: int) -> tuple[np.ndarray, np.
         return np.zeros((0, 2)), None
     # the floor's readings only: its own folder where the table is grouped by floor, else
     # the kept fingerprints' rows filtered as the files are scanned
-    import pyarrow as pa
-    import pyarrow.compute as pc
-    cols, keep = ["fp_id", "bssid", "rss_dbm"], pc.field("fp_id").isin(
-        pa.array(fp["fp_id"].astype(str).to_numpy(object), type=pa.string()))
-    rss = dsio.read_partition(dataset, "fingerprint_rss", {"building_id": bid, "floor": floor},
-                              columns=cols, filter=keep) \
-        if dsio.grouped_by_partition(dataset, "fingerprint_rss") else \
-        dsio.read_table(dataset, "fingerprint_rss", columns=cols, filter=keep)
+    rss = read_readings(dataset, fp["fp_id"],
+                        floor=(bid, floor) if readings_by_floor(dataset) else None)
     m, ids, _ = fingerprint_matrix(fp, rss)
     xy = fp.set_index("fp_id").loc[ids, ["x_m", "y_m"]].to_numpy(float)
     return xy, m
