@@ -209,8 +209,13 @@ def test_localize_on_dask_keeps_the_floor_models_in_the_saved_directory(city, tm
                      save_model=tmp_path / "model", engine=dask_engine)
     pd.testing.assert_frame_equal(here.predictions, there.predictions, check_exact=True)
     h = read_header(tmp_path / "model")
-    parts = sorted((tmp_path / "model" / h["parts"]).iterdir())
-    assert len(parts) == len(h["floors"]) >= 6
+    # one GP part and one WKNN part per floor, as the workers wrote them; the classifier's
+    # rows in the GP's parts
+    parts = sorted(p.name for p in (tmp_path / "model" / h["parts"]).iterdir())
+    assert len(h["floors"]) >= 6 and parts == sorted(
+        [f"{i:05d}.npz" for i in range(len(h["floors"]))]
+        + [f"w{i:05d}.npz" for i in range(len(h["wknn"]["floors"]))])
+    assert h["classifier"]["in_parts"] and all("part" in f for f in h["wknn"]["floors"])
     assert sorted(p.name for p in (tmp_path / "model").iterdir()) == sorted(
         ["model.json", h["parts"], h["shared"]])
     again = localize(test, model=tmp_path / "model", out=out / "again.parquet", figure=False,
@@ -309,8 +314,9 @@ def test_every_stage_gives_the_same_tables_on_dask(city, tmp_path, dask_engine):
         if parts is not None:
             floors = model.gp_.floors_.values()
             assert all(isinstance(f, StoredFloor) and not f.loaded for f in floors)
-            assert sorted(p.name for p in parts.iterdir()) == \
+            assert sorted(p.name for p in parts.iterdir()) == sorted(
                 [f"{i:05d}.npz" for i in range(len(floors))]
+                + [f"w{i:05d}.npz" for i in range(len(model.wknn_.floors_))])
             saved = BlendLocalizer.load(model.save(tmp_path / "model"), buildings=["S001-ENG"])
             assert read_header(tmp_path / "model")["parts"] == parts.name   # adopted
             assert {k[0] for k in saved.gp_.floors_} == {"S001-ENG"}

@@ -71,8 +71,8 @@ class BlendLocalizer(BaseEstimator):
             progress: bool | None = False, engine=None,
             floor_dir: str | os.PathLike | None = None) -> "BlendLocalizer":
         """Fit the GP, then the WKNN on the training fingerprints of the GP's floors (both on
-        ``engine``; ``floor_dir``: where the GP's floor models are written as they are
-        fitted, :meth:`GPLocalizer.fit`)."""
+        ``engine``; ``floor_dir``: where both write their floors as they are fitted, the
+        GP's and the WKNN's parts side by side, :meth:`GPLocalizer.fit`)."""
         self._check_params()
         self.gp_ = clone(self.gp) if self.gp is not None else GPLocalizer(seed=self.seed)
         self.gp_.fit(train, buildings, progress=progress, engine=engine, floor_dir=floor_dir)
@@ -83,7 +83,8 @@ class BlendLocalizer(BaseEstimator):
             # the GP's floor classifier was fitted on the same fingerprints: shared, not refitted
             self.wknn_ = w.fit(train if on.all() else train.subset(on), self.gp_.buildings_,
                                progress=progress, engine=engine,
-                               floor_classifier=self.gp_.floor_classifier_)
+                               floor_classifier=self.gp_.floor_classifier_,
+                               floor_dir=floor_dir)
             log.info("WKNN companion: %s, k = %d, %s, unheard %g dBm (cross-validated %.2f m)",
                      w.representation_, w.k_, w.weights_, w.unheard_dbm_, w.cv_error_)
         return self

@@ -124,6 +124,10 @@ def classifier_piece(part: FingerprintSet, fill_dbm: float = CLASSIFIER_FILL_DBM
     return bssids, rss_offsets(part, bssids, fill_dbm)
 
 
+#: A fitted :class:`FloorClassifier`'s arrays that a classifier of stored pieces joins on use.
+_JOINED = ("X_", "y_", "bssids_", "clf_")
+
+
 class FloorClassifier(BaseEstimator):
     """Building and floor of a fingerprint: k nearest training fingerprints in RSS space
     (Euclidean over the union of training APs, unheard at ``fill_dbm``), majority vote.
@@ -148,19 +152,60 @@ class FloorClassifier(BaseEstimator):
         y = np.array([index[k] for k in keys if k is not None])
         return self.fit_arrays(self._offsets(t, bssids), y, labels, bssids)
 
-    def fit_pieces(self, pieces: list[tuple[np.ndarray, FloorKey, tuple]]
+    def fit_pieces(self, pieces: list[tuple[np.ndarray, FloorKey, object]]
                    ) -> "FloorClassifier":
         """Fit from each floor's rows of the training matrix, built where the floor's
         readings are (:func:`classifier_piece`, at this classifier's ``fill_dbm``):
         ``(rows, key, piece)`` per floor, ``rows`` the floor's fingerprints' positions in
-        the whole training set. The same classifier as :meth:`fit` of those floors'
-        fingerprints (the same matrix, bit for bit, its rows in the training set's order),
-        without their readings in one place."""
-        from scipy import sparse
+        the whole training set (None: kept by a stored piece). The same classifier as
+        :meth:`fit` of those floors' fingerprints (the same matrix, bit for bit, its rows
+        in the training set's order), without their readings in one place.
+
+        A piece is ``(bssids, X)`` or an object whose ``piece()`` reads it as ``(bssids,
+        X, rows)`` (a floor's part file: :meth:`~fpkit.localize.model_file.StoredFloor.
+        piece`). Given such pieces the matrix is joined only when first needed
+        (:meth:`predict`, :meth:`rank`, ``X_``, ...; :attr:`joined` says whether it is): a
+        model whose floors are given in the test data, or ranked by their likelihood, never
+        holds it."""
         if not pieces:
             raise LocalizeError("no training fingerprint has a building and floor")
-        labels = sorted(key for _, key, _ in pieces)
+        self.labels_ = sorted(tuple(key) for _, key, _ in pieces)
+        if any(hasattr(p, "piece") for _, _, p in pieces):
+            self.__dict__["_pending"] = list(pieces)
+            for name in _JOINED:
+                self.__dict__.pop(name, None)
+            return self
+        return self._join(pieces)
+
+    @property
+    def joined(self) -> bool:
+        """Whether the training matrix is here (False: still in the floors' parts, joined on
+        first use)."""
+        return self.__dict__.get("_pending") is None and "X_" in self.__dict__
+
+    def __getattr__(self, name: str):
+        # the fitted arrays of a classifier fitted from stored pieces, joined on first use
+        pending = self.__dict__.get("_pending")
+        if name in _JOINED and pending is not None:
+            self.__dict__["_pending"] = None
+            self._join(pending)
+            return self.__dict__[name]
+        raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
+
+    def _join(self, pieces: list) -> "FloorClassifier":
+        from scipy import sparse
+        labels = sorted(tuple(key) for _, key, _ in pieces)
         index = {k: i for i, k in enumerate(labels)}
+        read = []
+        for rows, key, p in pieces:
+            got = p.piece() if hasattr(p, "piece") else p
+            if rows is None and len(got) > 2:      # a stored piece keeps its rows
+                rows = got[2]
+            if rows is None:
+                raise LocalizeError(f"floor {key[0]}/{key[1]}: its classifier rows have no "
+                                    "positions in the training set")
+            read.append((rows, key, (got[0], got[1])))
+        pieces = read
         bssids = sorted(set().union(*(p[0] for _, _, p in pieces)))
         at = pd.Index(bssids)
         blocks, ys = [], []
@@ -171,7 +216,7 @@ class FloorClassifier(BaseEstimator):
             where = at.get_indexer(cols) if len(cols) else np.zeros(0, np.int64)
             blocks.append(sparse.csr_matrix((X.data, where[X.indices], X.indptr),
                                             shape=(X.shape[0], len(bssids))))
-            ys.append(np.full(X.shape[0], index[key], np.int64))
+            ys.append(np.full(X.shape[0], index[tuple(key)], np.int64))
         rows = np.concatenate([np.asarray(r, np.int64) for r, _, _ in pieces])
         order = np.argsort(rows, kind="stable")       # the training set's order
         X = sparse.vstack(blocks, format="csr")[order]
@@ -191,6 +236,7 @@ class FloorClassifier(BaseEstimator):
         from sklearn.neighbors import KNeighborsClassifier
         if not sparse.issparse(X):
             X = sparse.csr_matrix(np.asarray(X, float) - self.fill_dbm)
+        self.__dict__.pop("_pending", None)
         self.X_, self.y_ = X.tocsr(), np.asarray(y)
         self.labels_ = [tuple(k) for k in labels]
         self.bssids_ = list(bssids)

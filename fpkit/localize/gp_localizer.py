@@ -130,10 +130,11 @@ class Anchor:
 class _FloorFit:
     """What a unit of :meth:`GPLocalizer.fit` returns: the floor's model (or, given a part
     file, its index entry) and its rows of the floor classifier's matrix
-    (:func:`~fpkit.localize.floors.classifier_piece`), or why the floor has no model."""
+    (:func:`~fpkit.localize.floors.classifier_piece`; given a part file, the index entry
+    whose part keeps them), or why the floor has no model."""
 
     model: FloorModel | StoredFloor | None
-    piece: tuple | None
+    piece: tuple | StoredFloor | None
     skipped: str | None = None
 
 
@@ -142,7 +143,7 @@ def _fit_floor_job(job: tuple) -> _FloorFit:
     loaded where the unit runs, its APs chosen, its radio map fitted
     (:func:`~fpkit.localize.radio_map.fit_floor`) and, given a part file, written there (the
     arrays stay where they were fitted)."""
-    key, data, b, settings, seed, part_file = job
+    key, data, b, settings, seed, part_file, rows = job
     part = data.load()
     heard = part.rss.groupby("bssid")["fp_id"].nunique()
     bssids = sorted(heard.index[heard >= settings.min_heard])
@@ -151,7 +152,11 @@ def _fit_floor_job(job: tuple) -> _FloorFit:
     m = fit_floor(key, part.meta[["x_m", "y_m"]].to_numpy(float),
                   part.matrix(bssids, settings.unheard_dbm), bssids, b, settings, seed)
     piece = classifier_piece(part)
-    return _FloorFit(m if part_file is None else write_floor(part_file, key, m), piece)
+    if part_file is None:
+        return _FloorFit(m, piece)
+    # the classifier's rows stay in the part with the map: the driver joins them on first use
+    stored = write_floor(part_file, key, m, piece=piece, rows=rows)
+    return _FloorFit(stored, stored)
 
 
 class GPLocalizer(BaseEstimator):
@@ -251,7 +256,8 @@ class GPLocalizer(BaseEstimator):
 
             def pack(i, part, data):
                 return (part.key, data, building[part.key], settings, self.seed + i,
-                        None if floor_dir is None else str(Path(floor_dir) / f"{i:05d}.npz"))
+                        None if floor_dir is None else str(Path(floor_dir) / f"{i:05d}.npz"),
+                        None if floor_dir is None else part.rows)
             packed = FloorJobs(train, [p for _, p, _ in jobs], pack)
             if engine is None and self.n_jobs != 1 and len(jobs) > 1:
                 from joblib import Parallel, delayed

@@ -14,9 +14,14 @@ matrix, ``w*`` for the WKNN.
   ``floors-<id>/<i>.npz``, one part per floor (:func:`write_floor`). A part is written by
   whoever fitted the floor (a Dask worker: :meth:`GPLocalizer.fit
   <fpkit.localize.GPLocalizer.fit>`'s ``floor_dir``) and read where the floor is used; the
-  driver holds only the index (:class:`StoredFloor`). ``model.json`` is replaced last, so a
-  reader sees the old model or the new one, never a mix; the previous parts are removed
-  after it.
+  driver holds only the index (:class:`StoredFloor`). Where the workers wrote the parts
+  (since version 8), each also holds its floor's rows of the floor classifier (``clf_*``;
+  the header's ``classifier`` says ``in_parts``), and the WKNN's floors are parts beside
+  them (``floors-<id>/w<i>.npz``, :class:`~fpkit.localize.wknn.StoredWKNNFloor`; each WKNN
+  floor entry names its ``part``), so that neither is in the shared arrays nor read whole
+  where the model is loaded: the classifier is joined from the parts when first used.
+  ``model.json`` is replaced last, so a reader sees the old model or the new one, never a
+  mix; the previous parts are removed after it.
 
 Written by :meth:`GPLocalizer.save <fpkit.localize.GPLocalizer.save>` (no ``blend``, no WKNN)
 and :meth:`BlendLocalizer.save <fpkit.localize.BlendLocalizer.save>`.
@@ -52,7 +57,7 @@ MODEL_FORMAT = "fpkit-gp-localizer"
 FLOOR_FORMAT = "fpkit-gp-floor"
 #: A model directory's header.
 HEADER_FILE = "model.json"
-MODEL_VERSION = 7
+MODEL_VERSION = 8
 FLOOR_ARRAYS = ("grid_xy", "mu", "s2", "sf2", "mean", "lengthscale", "noise_ratio")
 #: The settings groups of the GP (:class:`~fpkit.localize.gp_localizer.GPLocalizer`'s
 #: parameters) as a version-7 header stores them.
@@ -130,6 +135,8 @@ MIGRATIONS: tuple[Migration, ...] = (
               lambda p: {"wknn_weight": 0.0, **p}),
     Migration(7, "settings in groups (map, observation, calibration, floor, estimate) and the "
                  "blend's apart from the GP's", _v7),
+    Migration(8, "a model directory may keep the floor classifier's rows and the WKNN's "
+                 "floors in the floors' parts (the settings unchanged)", lambda p: p),
 )
 
 
@@ -214,6 +221,11 @@ class StoredFloor:
     def release(self) -> None:
         self._model = None
 
+    def piece(self) -> tuple[list[str], object, np.ndarray | None]:
+        """The floor's rows of the floor classifier's matrix kept in the part
+        (:func:`read_piece`)."""
+        return read_piece(self.path)
+
     def __getstate__(self) -> dict:
         return {k: v for k, v in self.__dict__.items() if k != "_model"}
 
@@ -233,41 +245,79 @@ for _name in FLOOR_ARRAYS:
     setattr(StoredFloor, _name, _array(_name))
 
 
-def write_floor(path: str | os.PathLike, key: tuple[str, int], m: FloorModel) -> StoredFloor:
+def write_floor(path: str | os.PathLike, key: tuple[str, int], m: FloorModel,
+                piece: tuple[list[str], object] | None = None,
+                rows: np.ndarray | None = None) -> StoredFloor:
     """Write one floor's model as a part file (``.npz``: its arrays and a JSON header naming
-    the floor), atomically; returns its index entry (arrays not kept)."""
+    the floor), atomically; returns its index entry (arrays not kept). ``piece``: the
+    floor's rows of the floor classifier's matrix (:func:`~fpkit.localize.floors.
+    classifier_piece`), kept in the part too (``clf_*``; :meth:`StoredFloor.piece`), with
+    ``rows``, their positions in the classifier's matrix."""
     path = Path(path)
     head = {"format": FLOOR_FORMAT, "building_id": key[0], "floor": int(key[1]),
             "bssids": list(m.bssids), "n_train": int(m.n_train), "loglik": float(m.loglik),
             "fit_s": float(m.fit_s)}
+    extra = {}
+    if piece is not None:
+        from scipy import sparse
+        cols, X = piece
+        X = sparse.csr_matrix(X)
+        head["clf_bssids"] = list(cols)
+        extra = {"clf_data": X.data, "clf_indices": X.indices, "clf_indptr": X.indptr,
+                 "clf_shape": np.asarray(X.shape, np.int64)}
+        if rows is not None:
+            extra["clf_rows"] = np.asarray(rows, np.int64)
     tmp = path.with_name(path.name + f".{uuid.uuid4().hex[:8]}.tmp.npz")
     np.savez(tmp, header=np.frombuffer(json.dumps(head).encode(), dtype=np.uint8),
-             **{name: getattr(m, name) for name in FLOOR_ARRAYS})
+             **{name: getattr(m, name) for name in FLOOR_ARRAYS}, **extra)
     os.replace(tmp, path)
     return StoredFloor(path, m.bssids, m.n_train, m.loglik, m.fit_s, len(m.grid_xy))
 
 
-def read_floor(path: str | os.PathLike) -> FloorModel:
-    """A part file's floor model (:func:`write_floor`).
+def read_part(path: str | os.PathLike, fmt: str, take: Callable[[dict, object], object],
+              kind: str = "floor model"):
+    """``take(header, arrays)`` of a part file of format ``fmt`` (a ``.npz`` with a JSON
+    ``header``; :func:`write_floor`, :meth:`~fpkit.localize.wknn.WKNNFloor.write`).
 
     Raises
     ------
     LocalizeError
-        The part is missing or not an fpkit floor part.
+        The part is missing, or not an fpkit part of that format (or ``take`` failed on it).
     """
     path = Path(path)
     try:
         with np.load(path, allow_pickle=False) as z:
             h = json.loads(bytes(z["header"]).decode())
-            if h.get("format") != FLOOR_FORMAT:
+            if h.get("format") != fmt:
                 raise ValueError(f"format {h.get('format')!r}")
-            arrays = [z[name] for name in FLOOR_ARRAYS]
+            return take(h, z)
     except FileNotFoundError:
         raise LocalizeError(f"{path}: the model's part for this floor is missing (was the "
                             f"model directory moved or changed?)") from None
     except Exception as e:  # noqa: BLE001 - any unreadable part
-        raise LocalizeError(f"{path}: not an fpkit floor model part ({e})") from None
-    return FloorModel(h["bssids"], *arrays, h["n_train"], h["loglik"], h["fit_s"])
+        raise LocalizeError(f"{path}: not an fpkit {kind} part ({e})") from None
+
+
+def read_floor(path: str | os.PathLike) -> FloorModel:
+    """A part file's floor model (:func:`write_floor`; errors: :func:`read_part`)."""
+    return read_part(path, FLOOR_FORMAT, lambda h, z: FloorModel(
+        h["bssids"], *(z[name] for name in FLOOR_ARRAYS), h["n_train"], h["loglik"],
+        h["fit_s"]))
+
+
+def read_piece(path: str | os.PathLike) -> tuple[list[str], object, np.ndarray | None]:
+    """The floor classifier's rows kept in a part file (:func:`write_floor`'s ``piece``):
+    the floor's APs, its CSR matrix and the rows' positions in the classifier's matrix
+    (None: not kept). Errors: :func:`read_part`, and a part that holds no such rows."""
+    from scipy import sparse
+
+    def take(h, z):
+        if "clf_bssids" not in h:
+            raise ValueError("it holds no floor classifier rows")
+        X = sparse.csr_matrix((z["clf_data"], z["clf_indices"], z["clf_indptr"]),
+                              shape=tuple(z["clf_shape"]))
+        return list(h["clf_bssids"]), X, (z["clf_rows"] if "clf_rows" in z else None)
+    return read_part(path, FLOOR_FORMAT, take)
 
 
 def check_model_target(path: str | os.PathLike) -> None:
@@ -299,18 +349,25 @@ def new_floor_dir(path: str | os.PathLike) -> Path:
     return d
 
 
-def _header(gp, companion, blend) -> tuple[dict, dict, list]:
-    """The header, the shared arrays (classifier, WKNN) and the sorted (key, floor) list."""
+def _header(gp, companion, blend, parts: Path | None = None) -> tuple[dict, dict, list]:
+    """The header, the shared arrays (classifier, WKNN) and the sorted (key, floor) list.
+    ``parts``: the folder of floor parts a directory model adopts; a classifier still in
+    those parts (not joined) and WKNN floors kept there stay there (``in_parts``)."""
     arrays, floors, items = {}, [], sorted(gp.floors_.items())
     for key, m in items:
         floors.append({"building_id": key[0], "floor": key[1], "bssids": list(m.bssids),
                        "n_train": m.n_train, "loglik": m.loglik, "fit_s": m.fit_s,
                        "n_grid": grid_size(m)})
     clf = gp.floor_classifier_
-    arrays["clf_X_data"], arrays["clf_X_indices"], arrays["clf_X_indptr"] = \
-        clf.X_.data, clf.X_.indices, clf.X_.indptr
-    arrays["clf_X_shape"] = np.asarray(clf.X_.shape)
-    arrays["clf_y"] = clf.y_
+    mine = {id(m) for _, m in items}
+    pending = None if clf.joined else clf.__dict__.get("_pending")
+    clf_in_parts = parts is not None and pending is not None and all(
+        id(p) in mine for _, _, p in pending)
+    if not clf_in_parts:
+        arrays["clf_X_data"], arrays["clf_X_indices"], arrays["clf_X_indptr"] = \
+            clf.X_.data, clf.X_.indices, clf.X_.indptr
+        arrays["clf_X_shape"] = np.asarray(clf.X_.shape)
+        arrays["clf_y"] = clf.y_
     buildings = {bid: {"name": b.name, "floors": list(b.floors),
                        "frame": None if b.frame is None else [b.frame.lat0_deg, b.frame.lon0_deg],
                        "perimeter_xy": b.perimeter_xy.tolist()}
@@ -320,10 +377,14 @@ def _header(gp, companion, blend) -> tuple[dict, dict, list]:
     header = {"format": MODEL_FORMAT, "version": MODEL_VERSION,
               "params": {"gp": settings, "blend": dict(blend or {})},
               "floors": floors, "buildings": buildings,
-              "classifier": {"k": clf.k, "fill_dbm": clf.fill_dbm, "bssids": clf.bssids_,
+              "classifier": {"k": clf.k, "fill_dbm": clf.fill_dbm,
                              "labels": [list(lab) for lab in clf.labels_]}}
+    if clf_in_parts:
+        header["classifier"]["in_parts"] = True       # each floor's part holds its rows
+    else:
+        header["classifier"]["bssids"] = clf.bssids_
     if companion is not None:
-        w_arrays, header["wknn"] = companion.to_arrays("w")
+        w_arrays, header["wknn"] = companion.to_arrays("w", parts=parts)
         arrays.update(w_arrays)
     return header, arrays, items
 
@@ -338,8 +399,8 @@ def write_model(gp, path: str | os.PathLike, *, companion=None,
     as they are. Refuses to overwrite anything that is not an fpkit model."""
     path = Path(path)
     check_model_target(path)
-    header, arrays, items = _header(gp, companion, blend)
     if not is_directory_model(path):
+        header, arrays, items = _header(gp, companion, blend)
         unread = [m for _, m in items if isinstance(m, StoredFloor) and not m.loaded]
         for i, (_, m) in enumerate(items):
             for name in FLOOR_ARRAYS:
@@ -353,11 +414,16 @@ def write_model(gp, path: str | os.PathLike, *, companion=None,
         return path
     path.mkdir(parents=True, exist_ok=True)
     old = read_header(path) if (path / HEADER_FILE).exists() else None
+    items = sorted(gp.floors_.items())
     stored = [m for _, m in items if isinstance(m, StoredFloor)]
     dirs = {Path(m.path).parent for m in stored}
     adopt = len(stored) == len(items) and len(dirs) == 1 and \
         next(iter(dirs)).parent.resolve() == path.resolve() and \
         (old is None or next(iter(dirs)).name != old.get("parts"))
+    # an adopted folder keeps what the units wrote beside the maps (the classifier's rows,
+    # the WKNN's floors); anything else is joined into the shared arrays
+    header, arrays, items = _header(gp, companion, blend,
+                                    parts=next(iter(dirs)) if adopt else None)
     parts = next(iter(dirs)) if adopt else new_floor_dir(path)
     token = parts.name.removeprefix("floors-")
     for i, (entry, (key, m)) in enumerate(zip(header["floors"], items)):
@@ -382,6 +448,10 @@ def write_model(gp, path: str | os.PathLike, *, companion=None,
             for (_, m), entry in zip(items, header["floors"]):
                 if isinstance(m, StoredFloor) and Path(m.path).resolve().parent == gone:
                     m.path = str(path / entry["part"])   # the same floor, in its new part
+            if companion is not None:    # its floors kept there are in the shared arrays now
+                for k, fl in companion.floors_.items():
+                    if hasattr(fl, "read") and Path(fl.path).resolve().parent == gone:
+                        companion.floors_[k] = fl.read()
             shutil.rmtree(path / old["parts"], ignore_errors=True)
         if old.get("shared") and old["shared"] != header["shared"]:
             (path / old["shared"]).unlink(missing_ok=True)
@@ -458,15 +528,24 @@ def read_model(path: str | os.PathLike, gp_cls: type, *,
                     f["bssids"], *(z[f"f{i}_{name}"] for name in FLOOR_ARRAYS), f["n_train"],
                     f["loglik"], f["fit_s"])
         c = h["classifier"]
-        if "clf_X" in z:            # dense dBm (models saved before the sparse matrix)
-            X = z["clf_X"]
+        clf = FloorClassifier(c["k"], c["fill_dbm"])
+        if c.get("in_parts"):
+            # each floor's part holds its rows, read when the classifier is first used
+            clf.fit_pieces([(None, (f["building_id"], int(f["floor"])), model.floors_.get(
+                (f["building_id"], int(f["floor"]))) or StoredFloor(
+                    path / f["part"], f["bssids"], f["n_train"], f["loglik"], f["fit_s"],
+                    f["n_grid"])) for f in h["floors"]])
         else:
-            X = sparse.csr_matrix((z["clf_X_data"], z["clf_X_indices"], z["clf_X_indptr"]),
-                                  shape=tuple(z["clf_X_shape"]))
-        model.floor_classifier_ = FloorClassifier(c["k"], c["fill_dbm"]).fit_arrays(
-            X, z["clf_y"], [tuple(lab) for lab in c["labels"]], c["bssids"])
+            if "clf_X" in z:            # dense dBm (models saved before the sparse matrix)
+                X = z["clf_X"]
+            else:
+                X = sparse.csr_matrix((z["clf_X_data"], z["clf_X_indices"],
+                                       z["clf_X_indptr"]), shape=tuple(z["clf_X_shape"]))
+            clf.fit_arrays(X, z["clf_y"], [tuple(lab) for lab in c["labels"]], c["bssids"])
+        model.floor_classifier_ = clf
         model.buildings_ = header_buildings(h)
         companion = None if "wknn" not in h else WKNNLocalizer.from_arrays(
-            z, h["wknn"], "w", model.buildings_, model.floor_classifier_)
+            z, h["wknn"], "w", model.buildings_, model.floor_classifier_,
+            base=path if directory else None)
     model.skipped_ = {}
     return SavedModel(model, companion, settings["blend"])

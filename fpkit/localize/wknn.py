@@ -21,7 +21,9 @@ k = 1 for memorising them).
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass, replace
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -121,12 +123,17 @@ class WKNNLocalizer(BaseEstimator):
 
     def fit(self, train: FingerprintSet, buildings: dict[str, Building], *,
             progress: bool | None = False, engine=None,
-            floor_classifier: FloorClassifier | None = None) -> "WKNNLocalizer":
+            floor_classifier: FloorClassifier | None = None,
+            floor_dir: str | os.PathLike | None = None) -> "WKNNLocalizer":
         """Gather each floor's training fingerprints and choose the settings by grouped
         cross-validation, floor by floor on ``engine`` (a name or an open
         :class:`~fpkit.engine.Engine`; default here; the same settings on any engine);
         ``progress`` shows a bar over the floors. ``floor_classifier``: one already fitted on
-        the same training fingerprints (a GP's, by a blend), used instead of fitting another."""
+        the same training fingerprints (a GP's, by a blend), used instead of fitting another.
+        ``floor_dir`` (a directory every unit can reach): each unit writes its floor there
+        (``w<i>.npz``) and ``floors_`` holds only their index (:class:`StoredWKNNFloor`),
+        each read where it is used, as a GP's floors in :meth:`GPLocalizer.fit
+        <fpkit.localize.GPLocalizer.fit>`."""
         from fpkit.engine import open_engine
         keys = floor_keys(train.meta)
         # each floor's subset built where its unit runs (read there from the dataset when
@@ -140,7 +147,8 @@ class WKNNLocalizer(BaseEstimator):
         grid = self.grid()
         cv_grid = grid if grid.size > 1 else None
         jobs = FloorJobs(train, [parts[key] for key in keep], lambda i, part, data: (
-            data, part.key, cv_grid, self.cv_folds, self.seed))
+            data, part.key, cv_grid, self.cv_folds, self.seed,
+            None if floor_dir is None else str(Path(floor_dir) / f"w{i:05d}.npz")))
         with open_engine(engine or "local") as eng:
             done = eng.map(_floor_cv_job, jobs, desc="wknn settings", unit="floor", batch=True,
                            progress=progress, cost=[len(parts[k]) ** 2 for k in keep])
@@ -167,7 +175,8 @@ class WKNNLocalizer(BaseEstimator):
         one setting) and a floor classifier: the settings with the least mean error over all
         floors' held-out fingerprints. The fitted floors keep no device models (they served
         the cross-validation only)."""
-        self.floors_ = {k: replace(fl, devices=None) for k, fl in floors.items()}
+        self.floors_ = {k: fl if isinstance(fl, StoredWKNNFloor) else replace(fl, devices=None)
+                        for k, fl in floors.items()}
         self.buildings_ = {k[0]: buildings[k[0]] for k in self.floors_ if k[0] in buildings}
         self.floor_classifier_ = classifier
         grid = self.grid()
@@ -232,7 +241,7 @@ class WKNNLocalizer(BaseEstimator):
                 rows.append(idx[ok])
         with open_engine(engine or "local") as eng:
             located = eng.map(_locate_floor_job, jobs, desc="locating", unit="floor", batch=True,
-                              progress=progress, cost=[len(j[1]) * len(j[0].xy) for j in jobs])
+                              progress=progress, cost=[len(j[1]) * j[0].n_train for j in jobs])
         for r, p in zip(rows, located):
             xy[r] = p
         return xy, n_common
@@ -246,13 +255,23 @@ class WKNNLocalizer(BaseEstimator):
             raise LocalizeError("this WKNNLocalizer is not fitted yet")
 
     # the fitted state as arrays (a GP model file holds its WKNN companion)
-    def to_arrays(self, prefix: str) -> tuple[dict[str, np.ndarray], dict]:
+    def to_arrays(self, prefix: str, parts: Path | None = None
+                  ) -> tuple[dict[str, np.ndarray], dict]:
         """The fitted floors and settings as ``{name: array}`` (names start with ``prefix``)
-        and a JSON-able header; :meth:`from_arrays` reads them back."""
+        and a JSON-able header; :meth:`from_arrays` reads them back. ``parts``: a model
+        directory's folder of parts; floors kept there (:class:`StoredWKNNFloor`) are named
+        by their part (relative to the directory) instead of copied."""
         self._check_fitted()
         arrays, floors = {}, []
         for i, (key, fl) in enumerate(sorted(self.floors_.items())):
-            floors.append({"building_id": key[0], "floor": key[1], "bssids": fl.bssids})
+            floors.append({"building_id": key[0], "floor": key[1], "bssids": fl.bssids,
+                           "n_train": fl.n_train})
+            if isinstance(fl, StoredWKNNFloor) and parts is not None and \
+                    Path(fl.path).parent.resolve() == Path(parts).resolve():
+                floors[-1]["part"] = f"{Path(parts).name}/{Path(fl.path).name}"
+                continue
+            if isinstance(fl, StoredWKNNFloor):
+                fl = fl.read()               # a part's arrays, for this file only
             arrays[f"{prefix}{i}_data"] = fl.X.data
             arrays[f"{prefix}{i}_indices"] = fl.X.indices
             arrays[f"{prefix}{i}_indptr"] = fl.X.indptr
@@ -266,13 +285,22 @@ class WKNNLocalizer(BaseEstimator):
 
     @classmethod
     def from_arrays(cls, z, header: dict, prefix: str, buildings: dict[str, Building],
-                    classifier: FloorClassifier) -> "WKNNLocalizer":
-        """A fitted WKNNLocalizer from :meth:`to_arrays`' output (``z``: the arrays)."""
+                    classifier: FloorClassifier, base: Path | None = None
+                    ) -> "WKNNLocalizer":
+        """A fitted WKNNLocalizer from :meth:`to_arrays`' output (``z``: the arrays; ``base``:
+        the model directory its floors' parts are named in)."""
         from scipy import sparse
         p = {k: (tuple(v) if isinstance(v, list) else v) for k, v in header["params"].items()}
         self = cls(**p)
         floors = {}
         for i, f in enumerate(header["floors"]):
+            if "part" in f:
+                if base is None:
+                    raise LocalizeError(f"WKNN floor {f['building_id']}/{f['floor']} names a "
+                                        f"part but the model is not a directory")
+                floors[(f["building_id"], int(f["floor"]))] = StoredWKNNFloor(
+                    str(Path(base) / f["part"]), list(f["bssids"]), int(f["n_train"]))
+                continue
             xy = z[f"{prefix}{i}_xy"]
             X = sparse.csr_matrix((z[f"{prefix}{i}_data"], z[f"{prefix}{i}_indices"],
                                    z[f"{prefix}{i}_indptr"]), shape=(len(xy), len(f["bssids"])))
@@ -309,11 +337,70 @@ class WKNNFloor:
         return cls(bssids, X, part.meta[["x_m", "y_m"]].to_numpy(float),
                    part.meta["device_model"].to_numpy(object))
 
+    @property
+    def n_train(self) -> int:
+        """The floor's training fingerprints."""
+        return len(self.xy)
+
     def dense(self) -> np.ndarray:
         """The readings, dBm (fingerprints x APs; NaN: unheard)."""
         D = self.X.toarray().astype(float)
         D[D == 0] = np.nan
         return D + STORE_FLOOR_DBM
+
+    def write(self, path: str | os.PathLike, key: tuple) -> "StoredWKNNFloor":
+        """Write the floor (without device models) as a part file (``.npz``: ``X``'s CSR
+        arrays, ``xy`` and a JSON header naming the floor and its APs), atomically; returns
+        its index entry."""
+        import json
+        import uuid
+        path = Path(path)
+        head = {"format": WKNN_FLOOR_FORMAT, "building_id": key[0], "floor": int(key[1]),
+                "bssids": list(self.bssids)}
+        tmp = path.with_name(path.name + f".{uuid.uuid4().hex[:8]}.tmp.npz")
+        np.savez(tmp, header=np.frombuffer(json.dumps(head).encode(), dtype=np.uint8),
+                 data=self.X.data, indices=self.X.indices, indptr=self.X.indptr, xy=self.xy)
+        os.replace(tmp, path)
+        return StoredWKNNFloor(str(path), list(self.bssids), self.n_train)
+
+
+#: The format of a WKNN floor's part file (:meth:`WKNNFloor.write`).
+WKNN_FLOOR_FORMAT = "fpkit-wknn-floor"
+
+
+@dataclass
+class StoredWKNNFloor:
+    """A :class:`WKNNFloor` kept in a part file (:meth:`WKNNFloor.write`): its index
+    (``path``, ``bssids``, ``n_train``) here, its arrays read where it is used (``X``,
+    ``xy``, :meth:`dense`: each use reads the part), so that it travels to a worker as its
+    index."""
+
+    path: str
+    bssids: list[str]
+    n_train: int
+    devices = None
+
+    def read(self) -> WKNNFloor:
+        """The floor, read from its part (errors: :func:`~fpkit.localize.model_file.
+        read_part`)."""
+        from scipy import sparse
+
+        from fpkit.localize.model_file import read_part
+        return read_part(self.path, WKNN_FLOOR_FORMAT, lambda h, z: WKNNFloor(
+            list(h["bssids"]), sparse.csr_matrix((z["data"], z["indices"], z["indptr"]),
+                                                 shape=(len(z["xy"]), len(h["bssids"]))),
+            z["xy"], None), kind="WKNN floor")
+
+    def dense(self) -> np.ndarray:
+        return self.read().dense()
+
+    @property
+    def X(self):
+        return self.read().X
+
+    @property
+    def xy(self) -> np.ndarray:
+        return self.read().xy
 
 
 @dataclass(frozen=True)
@@ -339,6 +426,8 @@ def _locate_floor_job(job: tuple) -> np.ndarray:
     """One floor's positions (a unit of :meth:`WKNNLocalizer.locate_on`): the floor's
     :class:`WKNNFloor`, the readings (dBm, NaN unheard) and the chosen settings."""
     fl, obs, rep, fill, k, weights = job
+    if isinstance(fl, StoredWKNNFloor):
+        fl = fl.read()
     nn, dist = _neighbours(represent(fl.dense(), rep, fill), represent(obs, rep, fill), k)
     return _positions(nn, dist, fl.xy, k, weights)
 
@@ -347,10 +436,11 @@ def _floor_cv_job(job: tuple) -> tuple["WKNNFloor", tuple | None]:
     """One floor of :meth:`WKNNLocalizer.fit` (a unit of an engine's map): its
     :class:`WKNNFloor`, built where it runs, without device models, and its
     :func:`floor_cv_errors` (None when there is one setting)."""
-    data, key, grid, cv_folds, seed = job
+    data, key, grid, cv_folds, seed, part_file = job
     floor = WKNNFloor.of(data.load())
     errors = None if grid is None else floor_cv_errors(floor, key, grid, cv_folds, seed)
-    return replace(floor, devices=None), errors
+    floor = replace(floor, devices=None)
+    return (floor if part_file is None else floor.write(part_file, key)), errors
 
 
 def floor_cv_errors(floor: WKNNFloor, key: tuple, grid: SettingsGrid, cv_folds: int,

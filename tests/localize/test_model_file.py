@@ -54,7 +54,7 @@ def test_model_file_round_trip_and_refusals(tmp_path):
         (0.0, 3.0, 6.0)
     with np.load(f, allow_pickle=False) as z:                  # arrays and JSON only
         h = json.loads(bytes(z["header"]).decode())
-    assert h["format"] == "fpkit-gp-localizer" and h["version"] == 7
+    assert h["format"] == "fpkit-gp-localizer" and h["version"] == 8
     assert h["params"]["gp"]["calibration"]["mode"] == "device"
     other = tmp_path / "notes.npz"
     other.write_bytes(b"my notes")
@@ -109,6 +109,25 @@ def test_model_directory_round_trip_parts_and_refusals(tmp_path):
     fitted.save(tmp_path / "fitted")
     assert read_header(tmp_path / "fitted")["parts"] == parts.name
     assert Path(part.path).stat().st_mtime_ns == written
+    pd.testing.assert_frame_equal(BlendLocalizer.load(tmp_path / "fitted").predict(test), want,
+                                  check_exact=True)
+    # beside the maps, the units wrote the classifier's rows and the WKNN's floors: the
+    # adopted folder keeps them, and the shared arrays hold neither
+    from fpkit.localize.wknn import StoredWKNNFloor
+    h3 = read_header(tmp_path / "fitted")
+    assert h3["classifier"]["in_parts"] and all("part" in f for f in h3["wknn"]["floors"])
+    with np.load(tmp_path / "fitted" / h3["shared"]) as z:
+        assert not any(n.startswith(("clf_", "w")) for n in z.files)
+    loaded = BlendLocalizer.load(tmp_path / "fitted")
+    clf, whole = loaded.gp_.floor_classifier_, blend.gp_.floor_classifier_
+    assert not clf.joined
+    assert all(isinstance(f, StoredWKNNFloor) for f in loaded.wknn_.floors_.values())
+    assert clf.predict(test) == whole.predict(test) and clf.joined
+    assert (clf.X_ != whole.X_).nnz == 0 and np.array_equal(clf.y_, whole.y_)
+    # saved again in place: its parts copied, the WKNN's floors into the shared arrays
+    loaded.save(tmp_path / "fitted")
+    assert not (tmp_path / "fitted" / h3["parts"]).exists()
+    pd.testing.assert_frame_equal(loaded.predict(test), want, check_exact=True)
     pd.testing.assert_frame_equal(BlendLocalizer.load(tmp_path / "fitted").predict(test), want,
                                   check_exact=True)
     # refusals: a directory of something else is left as it was; a missing part is named

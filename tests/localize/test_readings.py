@@ -96,6 +96,39 @@ def test_classifier_from_pieces_is_the_classifier_of_the_whole(both):
         FloorClassifier().fit_pieces([])
 
 
+def test_classifier_of_stored_pieces_is_joined_only_when_used(both, demo_dataset, tmp_path):
+    from fpkit.localize.model_file import new_floor_dir
+    _, mem, b = both
+    test = read_test(demo_dataset.test, b)
+    stored = BlendLocalizer(seed=2).fit(mem, b, floor_dir=new_floor_dir(tmp_path / "m"))
+    inmem = BlendLocalizer(seed=2).fit(mem, b)
+    clf = stored.gp_.floor_classifier_
+    assert not clf.joined and clf.labels_ == inmem.gp_.floor_classifier_.labels_
+    # floors given, or ranked by their likelihood: the matrix stays in the parts
+    pd.testing.assert_frame_equal(stored.predict(test), inmem.predict(test), check_exact=True)
+    hidden = FingerprintSet(test.meta.assign(building_id=None, floor=pd.NA), test.rss)
+    pd.testing.assert_frame_equal(stored.predict(hidden), inmem.predict(hidden),
+                                  check_exact=True)
+    assert not clf.joined
+    # a k-NN vote joins it: the same arrays and votes as the classifier fitted in memory
+    whole = inmem.gp_.floor_classifier_
+    assert clf.predict(hidden) == whole.predict(hidden)
+    assert clf.joined and clf.bssids_ == whole.bssids_ and np.array_equal(clf.y_, whole.y_)
+    for a in ("data", "indices", "indptr"):
+        assert np.array_equal(getattr(clf.X_, a), getattr(whole.X_, a))
+    # saved before the join: the parts keep the rows, and the loaded model joins the same
+    # classifier when it needs it; saved to a file, it is joined into the file
+    again = BlendLocalizer(seed=2).fit(mem, b, floor_dir=new_floor_dir(tmp_path / "n"))
+    again.save(tmp_path / "n")
+    loaded = BlendLocalizer.load(tmp_path / "n").gp_.floor_classifier_
+    assert not loaded.joined and (loaded.X_ != whole.X_).nnz == 0 and loaded.joined
+    assert not again.gp_.floor_classifier_.joined
+    again.save(tmp_path / "n.npz")
+    assert again.gp_.floor_classifier_.joined
+    loaded = BlendLocalizer.load(tmp_path / "n.npz").gp_.floor_classifier_
+    assert loaded.joined and (loaded.X_ != whole.X_).nnz == 0
+
+
 def test_a_dataset_changed_under_the_fit_is_an_error(both):
     lazy, _, _ = both
     part = next(iter(lazy.floor_parts(floor_keys(lazy.meta)).values()))
