@@ -82,6 +82,9 @@ def run_unit(fn: Callable[[T], R], item: T) -> R:
 
 #: Units per worker that :meth:`Engine.map` makes of many small items (``batch=True``).
 BATCHES_PER_WORKER = 3
+#: ... and more where the items are many, about this many items per unit at most, so that a
+#: unit's payload (and what waits in flight) does not grow with the number of items.
+BATCH_ITEMS = 32
 
 
 def _run_batch(fn: Callable[[T], R], items: list[T]) -> list[R]:
@@ -111,6 +114,21 @@ def unit_place() -> str | None:
         return get_worker().address
     except ValueError:                  # not in a worker
         return None
+
+
+class _Runs(Sequence):
+    """Runs of consecutive items (``groups``: ranges of positions), each made when it is
+    indexed, so that a lazy sequence's items are built as their run is sent, not all at
+    once (:meth:`Engine.map` with ``batch``)."""
+
+    def __init__(self, items: Sequence, groups: list[range]):
+        self.items, self.groups = items, groups
+
+    def __len__(self) -> int:
+        return len(self.groups)
+
+    def __getitem__(self, j: int) -> list:
+        return [self.items[i] for i in self.groups[j]]
 
 
 class Engine:
@@ -146,16 +164,18 @@ class Engine:
         time per item, any unit) lets a cluster start the costliest items first, so that the
         last ones to finish are short and the workers finish together. ``batch``: the items
         are small (tens of ms), so a cluster runs them in :data:`BATCHES_PER_WORKER` runs of
-        consecutive items per worker, each one unit, rather than paying a task's overhead
-        per item. The results are the same, in the items' order, either way.
+        consecutive items per worker (more, of about :data:`BATCH_ITEMS` items, where they
+        are many), each one unit, rather than paying a task's overhead per item. The
+        results are the same, in the items' order, either way.
         """
         if not isinstance(items, Sequence):
             items = list(items)
         n = len(items)
         if batch and self.workers > 1 and n > BATCHES_PER_WORKER * self.workers:
-            groups = equal_cost_runs(n, cost, BATCHES_PER_WORKER * self.workers)
+            runs = max(BATCHES_PER_WORKER * self.workers, -(-n // BATCH_ITEMS))
+            groups = equal_cost_runs(n, cost, runs)
             kw.pop("places", None)
-            done = self.map(partial(_run_batch, fn), [[items[i] for i in g] for g in groups],
+            done = self.map(partial(_run_batch, fn), _Runs(items, groups),
                             cost=None if cost is None else
                             [sum(float(cost[i]) for i in g) for g in groups], **kw)
             return [r for rs in done for r in rs]

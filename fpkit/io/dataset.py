@@ -666,7 +666,7 @@ def _roll_forward(path: Path) -> None:
 
 
 def read_table(dataset: str | os.PathLike, name: str, *, columns: list[str] | None = None,
-               filter=None) -> pd.DataFrame:
+               filter=None, sequential: bool = False) -> pd.DataFrame:
     """Read one table of a dataset as a pandas DataFrame.
 
     Parameters
@@ -681,6 +681,11 @@ def read_table(dataset: str | os.PathLike, name: str, *, columns: list[str] | No
     filter : pyarrow.compute.Expression, optional
         Row filter, e.g. ``pc.field("building_id") == "ITB"`` (files and row groups are
         skipped by their statistics).
+    sequential : bool
+        Read the files one at a time, without Arrow's scan threads (no ``filter``). The
+        same table; for a table of many small files (``fingerprints``: one per floor) the
+        process keeps far less memory after the read (at 600 files, about 36 instead of
+        106 MiB), at the cost of reading big files without parallel decoding.
 
     Returns
     -------
@@ -697,12 +702,38 @@ def read_table(dataset: str | os.PathLike, name: str, *, columns: list[str] | No
     _check_table(path, name)
     if (path / JOURNAL).exists():
         _roll_forward(path)
+    if sequential and filter is not None:
+        raise TypeError("read_table: sequential reads take no filter")
     with _commit_lock(path, shared=True):
         ds = _open(path, name)
-        data = ds.to_table(columns=columns, filter=filter)
+        hive = bool(TABLES[name].partition_by) and format_version(path) < 2
+        data = _read_files(ds, columns) if sequential and not hive else \
+            ds.to_table(columns=columns, filter=filter)
     # the stored files' pandas metadata: the same dtypes as pandas.read_parquet gives (nullable
     # integer columns as pandas' Int32/Int64, whether or not this read holds a null)
     return data.replace_schema_metadata(TABLES[name].schema.metadata).to_pandas()
+
+
+def _read_files(ds: pads.Dataset, columns: list[str] | None) -> pa.Table:
+    """``ds.to_table(columns=columns)``, one file at a time and without threads: each file's
+    columns read with Arrow's plain Parquet reader, cast to the dataset's schema (a column a
+    file lacks is null), the files in the dataset's order."""
+    import pyarrow.parquet as pq
+    if not isinstance(ds, pads.FileSystemDataset):      # a table without files
+        return ds.to_table(columns=columns)
+    schema = ds.schema
+    target = pa.schema([schema.field(c) for c in (columns or schema.names)])
+    parts = []
+    for path in ds.files:
+        f = pq.ParquetFile(path, pre_buffer=False)
+        have = set(f.schema_arrow.names)
+        t = f.read(columns=[c for c in target.names if c in have], use_threads=False)
+        parts.append(pa.Table.from_arrays(
+            [t[c] if c in have else pa.nulls(t.num_rows, fld.type)
+             for c, fld in zip(target.names, target)], names=target.names).cast(target))
+    if not parts:
+        return target.empty_table()
+    return pa.concat_tables(parts)
 
 
 def grouped_by_partition(dataset: str | os.PathLike, name: str) -> bool:

@@ -194,11 +194,43 @@ class DatasetFingerprints(FingerprintSet):
                              self.meta.iloc[part.rows].reset_index(drop=True), part.n_readings)
 
 
-def _key_rows(keys: list) -> tuple[np.ndarray, np.ndarray, dict]:
-    """The distinct non-None ``keys``: each key's code (-1 for None), the keys by code, and
-    ``{code: row positions}``."""
-    codes, uniq = pd.factorize(pd.Series([None if k is None else k for k in keys],
-                                         dtype=object), use_na_sentinel=True)
+@dataclass(frozen=True)
+class FloorCodes:
+    """Each fingerprint's floor as a code (``codes``, -1: no building and floor) into
+    ``keys`` (the distinct ``(building_id, floor)`` in order of first appearance): what
+    :func:`floor_codes` gives, and what :meth:`FingerprintSet.floor_parts` and
+    :meth:`FingerprintSet.groups` take instead of one key per fingerprint."""
+
+    codes: np.ndarray
+    keys: list
+
+    def __len__(self) -> int:
+        return len(self.codes)
+
+
+def floor_codes(meta: pd.DataFrame) -> FloorCodes:
+    """The floors of ``meta``'s fingerprints as :class:`FloorCodes`, vectorised (the same
+    keys as :func:`fpkit.localize.floors.floor_keys`, without a tuple per fingerprint)."""
+    b, f = meta["building_id"], meta["floor"]
+    ok = (b.notna() & f.notna()).to_numpy(bool)
+    codes = np.full(len(meta), -1, np.int64)
+    if not ok.any():
+        return FloorCodes(codes, [])
+    sub = pd.DataFrame({"b": b[ok].astype(str).to_numpy(object),
+                        "f": f[ok].astype("int64").to_numpy()})
+    codes[ok] = sub.groupby(["b", "f"], sort=False).ngroup().to_numpy()
+    first = sub.drop_duplicates()
+    return FloorCodes(codes, [(str(x), int(y)) for x, y in zip(first["b"], first["f"])])
+
+
+def _key_rows(keys) -> tuple[np.ndarray, list, dict]:
+    """The distinct non-None ``keys`` (one per fingerprint, or :class:`FloorCodes`): each
+    key's code (-1 for None), the keys by code, and ``{code: row positions}``."""
+    if isinstance(keys, FloorCodes):
+        codes, uniq = keys.codes, keys.keys
+    else:
+        codes, uniq = pd.factorize(pd.Series([None if k is None else k for k in keys],
+                                             dtype=object), use_na_sentinel=True)
     return codes, uniq, pd.Series(np.arange(len(codes))).groupby(codes).indices
 
 
@@ -245,9 +277,11 @@ def load_training(dataset: str | os.PathLike, *, valid_only: bool = True,
         raise LocalizeError(f"{path} has no fingerprints table (run fpkit process {path} first)")
     if readings not in ("auto", "memory", "dataset"):
         raise LocalizeError(f"readings must be 'auto', 'memory' or 'dataset', not {readings!r}")
+    # one file at a time: a city's table is hundreds of small files (one per floor), which
+    # Arrow's threaded scan reads into far more retained memory than the table's size
     fp = dsio.read_table(path, "fingerprints", columns=["fp_id", "building_id", "floor",
                                                       "device_model", "x_m", "y_m", "valid",
-                                                      "mode", "n_aps"])
+                                                      "mode", "n_aps"], sequential=True)
     if fp.empty:
         raise NoTrainingDataError(f"no fingerprints to train on: none of {path}'s submissions "
                                   "gave a located fingerprint (see its validity table)")
@@ -321,7 +355,11 @@ def read_test(path: str | os.PathLike, buildings: dict[str, Building] | None = N
     if not path.exists():
         raise LocalizeError(f"{path}: no such test file")
     try:
-        df = pd.read_parquet(path)
+        if path.is_dir():                # a folder of parquet files
+            df = pd.read_parquet(path)
+        else:                            # one file, without Arrow's threads: less memory kept
+            import pyarrow.parquet as pq
+            df = pq.ParquetFile(path, pre_buffer=False).read(use_threads=False).to_pandas()
     except Exception as e:  # noqa: BLE001 - pyarrow raises many kinds
         raise LocalizeError(f"{path}: not a readable parquet file ({e})") from None
     missing = [c for c in ("fp_id", "bssid", "rss_dbm") if c not in df.columns]

@@ -43,13 +43,18 @@ from fpkit.buildings import Building
 from fpkit.localize import floor_posterior
 from fpkit.localize.base import assemble
 from fpkit.localize.calibration import loglik_grid
-from fpkit.localize.data import FingerprintSet, FloorJobs, LocalizeError, NoTrainingDataError
+from fpkit.localize.data import (
+    FingerprintSet,
+    FloorJobs,
+    LocalizeError,
+    NoTrainingDataError,
+    floor_codes,
+)
 from fpkit.localize.device_calibration import device_transforms
 from fpkit.localize.floors import (
     NO_READINGS,
     FloorClassifier,
     classifier_piece,
-    floor_keys,
     reading_counts,
     resolve_floors,
 )
@@ -235,7 +240,7 @@ class GPLocalizer(BaseEstimator):
         """
         self._check_params()
         settings = self.map
-        keys = floor_keys(train.meta)
+        keys = floor_codes(train.meta)
         jobs, skipped = [], {}
         # each floor's subset built where (and when) its unit runs: from the readings here, or
         # read from the dataset by the unit itself (DatasetFingerprints)
@@ -297,7 +302,9 @@ class GPLocalizer(BaseEstimator):
     def modelled(self, train: FingerprintSet) -> np.ndarray:
         """Which of ``train``'s fingerprints are on a floor this model has (a mask)."""
         self._check_fitted()
-        return np.array([k in self.floors_ for k in floor_keys(train.meta)], dtype=bool)
+        fc = floor_codes(train.meta)
+        known = np.array([k in self.floors_ for k in fc.keys] + [False], dtype=bool)
+        return known[fc.codes]          # code -1: no floor, the appended False
 
     # ------------------------------------------------------------------ predict
     def map_terms(self) -> MapTerms:

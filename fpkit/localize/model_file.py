@@ -48,6 +48,7 @@ from fpkit.buildings import Building
 from fpkit.localize.data import LocalizeError
 from fpkit.localize.floors import FloorClassifier
 from fpkit.localize.observation import Calibration, ObservationModel
+from fpkit.localize.parts import read_part
 from fpkit.localize.radio_map import FloorModel, grid_size
 from fpkit.localize.settings import EstimateSettings, FloorSettings, MapSettings
 from fpkit.localize.wknn import WKNNLocalizer
@@ -272,30 +273,6 @@ def write_floor(path: str | os.PathLike, key: tuple[str, int], m: FloorModel,
              **{name: getattr(m, name) for name in FLOOR_ARRAYS}, **extra)
     os.replace(tmp, path)
     return StoredFloor(path, m.bssids, m.n_train, m.loglik, m.fit_s, len(m.grid_xy))
-
-
-def read_part(path: str | os.PathLike, fmt: str, take: Callable[[dict, object], object],
-              kind: str = "floor model"):
-    """``take(header, arrays)`` of a part file of format ``fmt`` (a ``.npz`` with a JSON
-    ``header``; :func:`write_floor`, :meth:`~fpkit.localize.wknn.WKNNFloor.write`).
-
-    Raises
-    ------
-    LocalizeError
-        The part is missing, or not an fpkit part of that format (or ``take`` failed on it).
-    """
-    path = Path(path)
-    try:
-        with np.load(path, allow_pickle=False) as z:
-            h = json.loads(bytes(z["header"]).decode())
-            if h.get("format") != fmt:
-                raise ValueError(f"format {h.get('format')!r}")
-            return take(h, z)
-    except FileNotFoundError:
-        raise LocalizeError(f"{path}: the model's part for this floor is missing (was the "
-                            f"model directory moved or changed?)") from None
-    except Exception as e:  # noqa: BLE001 - any unreadable part
-        raise LocalizeError(f"{path}: not an fpkit {kind} part ({e})") from None
 
 
 def read_floor(path: str | os.PathLike) -> FloorModel:

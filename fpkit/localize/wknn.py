@@ -31,11 +31,16 @@ from sklearn.base import BaseEstimator
 
 from fpkit.buildings import Building
 from fpkit.localize.base import assemble
-from fpkit.localize.data import FingerprintSet, FloorJobs, LocalizeError, NoTrainingDataError
+from fpkit.localize.data import (
+    FingerprintSet,
+    FloorJobs,
+    LocalizeError,
+    NoTrainingDataError,
+    floor_codes,
+)
 from fpkit.localize.floors import (
     NO_READINGS,
     FloorClassifier,
-    floor_keys,
     reading_counts,
     resolve_floors,
     rss_offsets,
@@ -135,7 +140,7 @@ class WKNNLocalizer(BaseEstimator):
         each read where it is used, as a GP's floors in :meth:`GPLocalizer.fit
         <fpkit.localize.GPLocalizer.fit>`."""
         from fpkit.engine import open_engine
-        keys = floor_keys(train.meta)
+        keys = floor_codes(train.meta)
         # each floor's subset built where its unit runs (read there from the dataset when
         # the readings stay in it: DatasetFingerprints), its WKNNFloor sent back
         parts = train.floor_parts(keys)
@@ -381,11 +386,11 @@ class StoredWKNNFloor:
     devices = None
 
     def read(self) -> WKNNFloor:
-        """The floor, read from its part (errors: :func:`~fpkit.localize.model_file.
+        """The floor, read from its part (errors: :func:`~fpkit.localize.parts.
         read_part`)."""
         from scipy import sparse
 
-        from fpkit.localize.model_file import read_part
+        from fpkit.localize.parts import read_part
         return read_part(self.path, WKNN_FLOOR_FORMAT, lambda h, z: WKNNFloor(
             list(h["bssids"]), sparse.csr_matrix((z["data"], z["indices"], z["indptr"]),
                                                  shape=(len(z["xy"]), len(h["bssids"]))),

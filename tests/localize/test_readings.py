@@ -129,6 +129,21 @@ def test_classifier_of_stored_pieces_is_joined_only_when_used(both, demo_dataset
     assert loaded.joined and (loaded.X_ != whole.X_).nnz == 0
 
 
+def test_floor_codes_are_the_floor_keys(both):
+    from fpkit.localize.data import _key_rows, floor_codes
+    _, mem, _ = both
+    meta = mem.meta.copy()
+    meta.loc[meta.index[:3], "building_id"] = None     # fingerprints without a floor
+    meta.loc[meta.index[5:7], "floor"] = pd.NA
+    for m in (mem.meta, meta, meta.iloc[:0]):
+        fc = floor_codes(m)
+        keys = floor_keys(m)
+        assert [None if c < 0 else fc.keys[c] for c in fc.codes] == keys
+        a, b = _key_rows(keys), _key_rows(fc)
+        assert list(a[1]) == b[1] and a[2].keys() == b[2].keys()
+        assert all(np.array_equal(a[2][k], b[2][k]) for k in a[2])
+
+
 def test_a_dataset_changed_under_the_fit_is_an_error(both):
     lazy, _, _ = both
     part = next(iter(lazy.floor_parts(floor_keys(lazy.meta)).values()))

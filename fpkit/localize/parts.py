@@ -1,0 +1,38 @@
+"""Part files of a model directory (``.npz`` with a JSON ``header`` naming their format): the
+one reader of them, for the GP's floors (:func:`fpkit.localize.model_file.write_floor`) and
+the WKNN's (:meth:`fpkit.localize.wknn.WKNNFloor.write`)."""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+from fpkit.errors import LocalizeError
+
+
+def read_part(path: str | os.PathLike, fmt: str, take: Callable[[dict, object], object],
+              kind: str = "floor model"):
+    """``take(header, arrays)`` of a part file of format ``fmt`` (a ``.npz`` with a JSON
+    ``header``; :func:`write_floor`, :meth:`~fpkit.localize.wknn.WKNNFloor.write`).
+
+    Raises
+    ------
+    LocalizeError
+        The part is missing, or not an fpkit part of that format (or ``take`` failed on it).
+    """
+    path = Path(path)
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            h = json.loads(bytes(z["header"]).decode())
+            if h.get("format") != fmt:
+                raise ValueError(f"format {h.get('format')!r}")
+            return take(h, z)
+    except FileNotFoundError:
+        raise LocalizeError(f"{path}: the model's part for this floor is missing (was the "
+                            f"model directory moved or changed?)") from None
+    except Exception as e:  # noqa: BLE001 - any unreadable part
+        raise LocalizeError(f"{path}: not an fpkit {kind} part ({e})") from None
