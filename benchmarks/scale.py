@@ -123,13 +123,8 @@ def child(args) -> None:
             # as `fpkit localize` runs it: the blend fitted on the dataset (on a cluster the
             # floor models stay in a folder the workers write), then the campaign's test
             # fingerprints of these buildings located; fit and predict timed apart
-            import pandas as pd
-
             from fpkit.localize.run import localize
-            test = pd.read_parquet(campaign / "test.parquet")
-            test = test[test["building_id"].isin(spec["buildings"])]
-            tpath = ds.parent / f"{ds.name}-test.parquet"
-            test.to_parquet(tpath)
+            tpath = test_file(ds, campaign, spec["buildings"])     # written by the parent
             pred_out = ds.parent / f"{ds.name}-predictions.parquet"
             r = localize(tpath, train=ds, out=pred_out, overwrite=True, figure=False,
                          engine=eng)
@@ -149,9 +144,27 @@ def child(args) -> None:
     print("RESULT " + json.dumps(out))
 
 
+def test_file(ds: Path, campaign: Path, buildings: list[str]) -> Path:
+    """The campaign's test fingerprints of ``buildings``, beside the dataset (the file a
+    ``localize`` run locates)."""
+    return ds.parent / f"{ds.name}-test.parquet"
+
+
+def write_test_file(ds: Path, campaign: Path, buildings: list[str]) -> Path:
+    """Write :func:`test_file`: here, in the parent, so that the stage's process measures
+    what ``fpkit localize`` does with a test file, not the reading of the whole campaign's."""
+    import pandas as pd
+    test = pd.read_parquet(campaign / "test.parquet")
+    out = test_file(ds, campaign, buildings)
+    test[test["building_id"].isin(buildings)].to_parquet(out)
+    return out
+
+
 def run_stage(stage, engine, workers, ds, campaign, buildings) -> dict:
     spec = dict(stage=stage, engine=engine, workers=workers, dataset=str(ds),
                 campaign=str(campaign), buildings=buildings)
+    if stage == "localize":
+        write_test_file(ds, campaign, buildings)
     env = dict(os.environ, DASK_LOGGING__DISTRIBUTED="error")
     p = subprocess.run([sys.executable, __file__, "--child", json.dumps(spec)],
                        capture_output=True, text=True, env=env)

@@ -359,7 +359,8 @@ def read_test(path: str | os.PathLike, buildings: dict[str, Building] | None = N
             df = pd.read_parquet(path)
         else:                            # one file, without Arrow's threads: less memory kept
             import pyarrow.parquet as pq
-            df = pq.ParquetFile(path, pre_buffer=False).read(use_threads=False).to_pandas()
+            df = pq.ParquetFile(path, pre_buffer=False).read(use_threads=False).to_pandas(
+                split_blocks=True, self_destruct=True)    # each column freed as converted
     except Exception as e:  # noqa: BLE001 - pyarrow raises many kinds
         raise LocalizeError(f"{path}: not a readable parquet file ({e})") from None
     missing = [c for c in ("fp_id", "bssid", "rss_dbm") if c not in df.columns]
@@ -383,9 +384,14 @@ def read_test(path: str | os.PathLike, buildings: dict[str, Building] | None = N
         raise LocalizeError(f"{path}: rss_dbm outside [{RSS_MIN_DBM}, {RSS_MAX_DBM}] dBm, which no "
                             f"phone reports, in {int(out.sum())} row(s), e.g. rows {rows} "
                             f"(values {rss.to_numpy()[rows].tolist()})")
-    df = df.assign(rss_dbm=rss.astype(float), fp_id=df["fp_id"].astype(str),
-                   bssid=df["bssid"].astype(str).str.lower())
-    first = df.groupby("fp_id", sort=False).first()
+    # the readings, and each fingerprint's first non-null value of the other columns; the
+    # file's frame dropped as soon as both are taken (a city's test file is 10^5+ rows)
+    fp_id = df["fp_id"].astype(str)
+    readings = pd.DataFrame({"fp_id": fp_id, "bssid": df["bssid"].astype(str).str.lower(),
+                             "rss_dbm": rss.astype(float)})
+    first = df[[c for c in df.columns if c not in ("fp_id", "bssid", "rss_dbm")]] \
+        .groupby(fp_id, sort=False).first()
+    del df, rss
     meta = pd.DataFrame({"fp_id": first.index.to_numpy()})
     for col, _dtype in (("building_id", object), ("device_model", object)):
         meta[col] = first[col].astype(object).where(first[col].notna(), None).to_numpy() \
@@ -403,5 +409,5 @@ def read_test(path: str | os.PathLike, buildings: dict[str, Building] | None = N
             if b is not None and b.frame is not None and np.isfinite(la) and np.isfinite(lo):
                 x[i], y[i] = (float(v) for v in b.frame.to_xy(la, lo))
     meta["x_m"], meta["y_m"] = x, y
-    agg = df.groupby(["fp_id", "bssid"], sort=False)["rss_dbm"].mean().reset_index()
+    agg = readings.groupby(["fp_id", "bssid"], sort=False)["rss_dbm"].mean().reset_index()
     return FingerprintSet(meta, agg)
