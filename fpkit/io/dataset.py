@@ -722,7 +722,10 @@ def _read_files(ds: pads.Dataset, columns: list[str] | None) -> pa.Table:
     if not isinstance(ds, pads.FileSystemDataset):      # a table without files
         return ds.to_table(columns=columns)
     schema = ds.schema
-    target = pa.schema([schema.field(c) for c in (columns or schema.names)])
+    # nullable, as the scan's own cast is: a column a file lacks is null even where the
+    # table's schema says it never is
+    target = pa.schema([schema.field(c).with_nullable(True)
+                        for c in (columns or schema.names)])
     parts = []
     for path in ds.files:
         f = pq.ParquetFile(path, pre_buffer=False)

@@ -209,8 +209,9 @@ class FloorCodes:
 
 
 def floor_codes(meta: pd.DataFrame) -> FloorCodes:
-    """The floors of ``meta``'s fingerprints as :class:`FloorCodes`, vectorised (the same
-    keys as :func:`fpkit.localize.floors.floor_keys`, without a tuple per fingerprint)."""
+    """The floors of ``meta``'s fingerprints as :class:`FloorCodes`, vectorised: a
+    fingerprint with both ``building_id`` and ``floor`` has the key ``(str, int)`` of them,
+    without a tuple per fingerprint (:func:`fpkit.localize.floors.floor_keys` is the list)."""
     b, f = meta["building_id"], meta["floor"]
     ok = (b.notna() & f.notna()).to_numpy(bool)
     codes = np.full(len(meta), -1, np.int64)

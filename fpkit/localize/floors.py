@@ -7,7 +7,7 @@ import numpy as np
 import pandas as pd
 from sklearn.base import BaseEstimator
 
-from fpkit.localize.data import FingerprintSet, LocalizeError
+from fpkit.localize.data import FingerprintSet, LocalizeError, floor_codes
 
 FloorKey = tuple[str, int]
 
@@ -22,10 +22,10 @@ def reading_counts(test: FingerprintSet) -> np.ndarray:
 
 
 def floor_keys(meta: pd.DataFrame) -> list[FloorKey | None]:
-    out = []
-    for b, f in zip(meta["building_id"], meta["floor"]):
-        out.append(None if b is None or pd.isna(b) or pd.isna(f) else (str(b), int(f)))
-    return out
+    """Each fingerprint's ``(building_id, floor)``, None without both (one per row of
+    ``meta``; :func:`~fpkit.localize.data.floor_codes` as a list)."""
+    fc = floor_codes(meta)
+    return [None if c < 0 else fc.keys[c] for c in fc.codes]
 
 
 def rss_offsets(fs: FingerprintSet, bssids: list[str], fill_dbm: float):
@@ -181,7 +181,13 @@ class FloorClassifier(BaseEstimator):
     def joined(self) -> bool:
         """Whether the training matrix is here (False: still in the floors' parts, joined on
         first use)."""
-        return self.__dict__.get("_pending") is None and "X_" in self.__dict__
+        return self.stored_pieces is None and "X_" in self.__dict__
+
+    @property
+    def stored_pieces(self) -> list | None:
+        """The ``(rows, key, piece)`` of :meth:`fit_pieces` still to be joined (None:
+        joined, or fitted otherwise)."""
+        return self.__dict__.get("_pending")
 
     def __getattr__(self, name: str):
         # the fitted arrays of a classifier fitted from stored pieces, joined on first use

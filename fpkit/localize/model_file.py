@@ -48,10 +48,10 @@ from fpkit.buildings import Building
 from fpkit.localize.data import LocalizeError
 from fpkit.localize.floors import FloorClassifier
 from fpkit.localize.observation import Calibration, ObservationModel
-from fpkit.localize.parts import read_part
+from fpkit.localize.parts import read_part, write_part
 from fpkit.localize.radio_map import FloorModel, grid_size
 from fpkit.localize.settings import EstimateSettings, FloorSettings, MapSettings
-from fpkit.localize.wknn import WKNNLocalizer
+from fpkit.localize.wknn import StoredWKNNFloor, WKNNLocalizer
 
 MODEL_FORMAT = "fpkit-gp-localizer"
 #: The format of one floor's part of a model directory (:func:`write_floor`).
@@ -268,10 +268,7 @@ def write_floor(path: str | os.PathLike, key: tuple[str, int], m: FloorModel,
                  "clf_shape": np.asarray(X.shape, np.int64)}
         if rows is not None:
             extra["clf_rows"] = np.asarray(rows, np.int64)
-    tmp = path.with_name(path.name + f".{uuid.uuid4().hex[:8]}.tmp.npz")
-    np.savez(tmp, header=np.frombuffer(json.dumps(head).encode(), dtype=np.uint8),
-             **{name: getattr(m, name) for name in FLOOR_ARRAYS}, **extra)
-    os.replace(tmp, path)
+    write_part(path, head, {**{name: getattr(m, name) for name in FLOOR_ARRAYS}, **extra})
     return StoredFloor(path, m.bssids, m.n_train, m.loglik, m.fit_s, len(m.grid_xy))
 
 
@@ -337,7 +334,7 @@ def _header(gp, companion, blend, parts: Path | None = None) -> tuple[dict, dict
                        "n_grid": grid_size(m)})
     clf = gp.floor_classifier_
     mine = {id(m) for _, m in items}
-    pending = None if clf.joined else clf.__dict__.get("_pending")
+    pending = clf.stored_pieces
     clf_in_parts = parts is not None and pending is not None and all(
         id(p) in mine for _, _, p in pending)
     if not clf_in_parts:
@@ -427,7 +424,8 @@ def write_model(gp, path: str | os.PathLike, *, companion=None,
                     m.path = str(path / entry["part"])   # the same floor, in its new part
             if companion is not None:    # its floors kept there are in the shared arrays now
                 for k, fl in companion.floors_.items():
-                    if hasattr(fl, "read") and Path(fl.path).resolve().parent == gone:
+                    if isinstance(fl, StoredWKNNFloor) and \
+                            Path(fl.path).resolve().parent == gone:
                         companion.floors_[k] = fl.read()
             shutil.rmtree(path / old["parts"], ignore_errors=True)
         if old.get("shared") and old["shared"] != header["shared"]:

@@ -1,11 +1,12 @@
 """Part files of a model directory (``.npz`` with a JSON ``header`` naming their format): the
-one reader of them, for the GP's floors (:func:`fpkit.localize.model_file.write_floor`) and
-the WKNN's (:meth:`fpkit.localize.wknn.WKNNFloor.write`)."""
+one writer and the one reader of them, for the GP's floors (:func:`fpkit.localize.model_file.
+write_floor`) and the WKNN's (:meth:`fpkit.localize.wknn.WKNNFloor.write`)."""
 
 from __future__ import annotations
 
 import json
 import os
+import uuid
 from collections.abc import Callable
 from pathlib import Path
 
@@ -14,10 +15,20 @@ import numpy as np
 from fpkit.errors import LocalizeError
 
 
+def write_part(path: str | os.PathLike, header: dict, arrays: dict[str, np.ndarray]) -> Path:
+    """Write a part file atomically (a temporary file beside it, renamed into place):
+    ``header`` (JSON, with its ``format``) and ``arrays``; :func:`read_part` reads it."""
+    path = Path(path)
+    tmp = path.with_name(path.name + f".{uuid.uuid4().hex[:8]}.tmp.npz")
+    np.savez(tmp, header=np.frombuffer(json.dumps(header).encode(), dtype=np.uint8), **arrays)
+    os.replace(tmp, path)
+    return path
+
+
 def read_part(path: str | os.PathLike, fmt: str, take: Callable[[dict, object], object],
               kind: str = "floor model"):
     """``take(header, arrays)`` of a part file of format ``fmt`` (a ``.npz`` with a JSON
-    ``header``; :func:`write_floor`, :meth:`~fpkit.localize.wknn.WKNNFloor.write`).
+    ``header``; :func:`write_part`).
 
     Raises
     ------

@@ -45,6 +45,7 @@ from fpkit.localize.floors import (
     resolve_floors,
     rss_offsets,
 )
+from fpkit.localize.parts import read_part, write_part
 
 REPRESENTATIONS = ("raw", "positive", "exponential", "powed")
 
@@ -357,15 +358,10 @@ class WKNNFloor:
         """Write the floor (without device models) as a part file (``.npz``: ``X``'s CSR
         arrays, ``xy`` and a JSON header naming the floor and its APs), atomically; returns
         its index entry."""
-        import json
-        import uuid
-        path = Path(path)
         head = {"format": WKNN_FLOOR_FORMAT, "building_id": key[0], "floor": int(key[1]),
                 "bssids": list(self.bssids)}
-        tmp = path.with_name(path.name + f".{uuid.uuid4().hex[:8]}.tmp.npz")
-        np.savez(tmp, header=np.frombuffer(json.dumps(head).encode(), dtype=np.uint8),
-                 data=self.X.data, indices=self.X.indices, indptr=self.X.indptr, xy=self.xy)
-        os.replace(tmp, path)
+        write_part(path, head, {"data": self.X.data, "indices": self.X.indices,
+                                "indptr": self.X.indptr, "xy": self.xy})
         return StoredWKNNFloor(str(path), list(self.bssids), self.n_train)
 
 
@@ -376,36 +372,21 @@ WKNN_FLOOR_FORMAT = "fpkit-wknn-floor"
 @dataclass
 class StoredWKNNFloor:
     """A :class:`WKNNFloor` kept in a part file (:meth:`WKNNFloor.write`): its index
-    (``path``, ``bssids``, ``n_train``) here, its arrays read where it is used (``X``,
-    ``xy``, :meth:`dense`: each use reads the part), so that it travels to a worker as its
-    index."""
+    (``path``, ``bssids``, ``n_train``) here, the floor read (:meth:`read`) where it is
+    used, so that it travels to a worker as its index."""
 
     path: str
     bssids: list[str]
     n_train: int
-    devices = None
 
     def read(self) -> WKNNFloor:
         """The floor, read from its part (errors: :func:`~fpkit.localize.parts.
         read_part`)."""
         from scipy import sparse
-
-        from fpkit.localize.parts import read_part
         return read_part(self.path, WKNN_FLOOR_FORMAT, lambda h, z: WKNNFloor(
             list(h["bssids"]), sparse.csr_matrix((z["data"], z["indices"], z["indptr"]),
                                                  shape=(len(z["xy"]), len(h["bssids"]))),
             z["xy"], None), kind="WKNN floor")
-
-    def dense(self) -> np.ndarray:
-        return self.read().dense()
-
-    @property
-    def X(self):
-        return self.read().X
-
-    @property
-    def xy(self) -> np.ndarray:
-        return self.read().xy
 
 
 @dataclass(frozen=True)

@@ -33,6 +33,8 @@ def read_four_ways(ds: Path) -> dict[str, dict[str, int]]:
     counts = {}
     for name in json.loads((ds / dsio.MANIFEST).read_text())["tables"]:
         ref = read_table(ds, name)
+        # one file at a time: the same table
+        pd.testing.assert_frame_equal(read_table(ds, name, sequential=True), ref)
         folder = ds / name
         glob = str(folder / "**" / "*.parquet")
         a = pd.read_parquet(folder)
@@ -372,6 +374,21 @@ def test_read_partition_reads_one_floor_in_both_formats(tmp_path):
     check()
     _to_format_1(ds)
     check()
+
+
+def test_sequential_reads_are_the_threaded_reads(demo_copy):
+    ds = demo_copy
+    # a file written without one of the table's columns (as an older writer might): null
+    # there in both reads
+    first = sorted((ds / "fingerprints").glob("*.parquet"))[0]
+    pq.write_table(pq.read_table(first).drop_columns(["n_scans"]), first)
+    for cols in (None, ["fp_id", "n_scans", "valid"]):
+        a = read_table(ds, "fingerprints", columns=cols)
+        b = read_table(ds, "fingerprints", columns=cols, sequential=True)
+        pd.testing.assert_frame_equal(b, a)
+        assert b["n_scans"].isna().sum() == pq.read_metadata(first).num_rows > 0
+    with pytest.raises(TypeError, match="read_table: sequential reads take no filter"):
+        read_table(ds, "fingerprints", filter=pa.compute.field("valid"), sequential=True)
 
 
 def test_tables_staged_by_other_writers_replace_whole_or_not_at_all(demo_copy):

@@ -139,6 +139,8 @@ def test_floor_codes_are_the_floor_keys(both):
         fc = floor_codes(m)
         keys = floor_keys(m)
         assert [None if c < 0 else fc.keys[c] for c in fc.codes] == keys
+        assert keys == [None if pd.isna(b) or pd.isna(f) else (str(b), int(f))
+                        for b, f in zip(m["building_id"], m["floor"])]
         a, b = _key_rows(keys), _key_rows(fc)
         assert list(a[1]) == b[1] and a[2].keys() == b[2].keys()
         assert all(np.array_equal(a[2][k], b[2][k]) for k in a[2])
