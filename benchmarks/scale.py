@@ -86,10 +86,14 @@ def child(args) -> None:
         return wrap
     dsio.Transaction.append = timed(dsio.Transaction.append)
     dsio.Transaction.commit = timed(dsio.Transaction.commit)
-    t0 = time.perf_counter()
+    t0 = time.perf_counter()        # the stage's imports included, as a command pays them
+    warm_up = None
+    if stage == "localize":         # as `fpkit localize` opens its engine
+        from fpkit.localize.run import WARM_UP as warm_up
     out = {}
-    with open_engine(engine, workers=workers) as eng:
-        t_start = time.perf_counter() - t0
+    t_open = time.perf_counter()
+    with open_engine(engine, workers=workers, warm_up=warm_up) as eng:
+        t_start = time.perf_counter() - t_open
         if stage == "ingest":
             from fpkit.io.ingestion import ingest
             if ds.exists():

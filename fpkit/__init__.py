@@ -46,9 +46,9 @@ The command line (``fpkit --help``) runs the same functions.
 
 from __future__ import annotations
 
-import importlib
 import logging
 
+from fpkit._lazy import lazy_names
 from fpkit.errors import (  # noqa: F401
     ConfigError,
     DatasetBusy,
@@ -157,20 +157,6 @@ __all__ = sorted(set(_LAZY) | {n for n in _SUBMODULES if n != "cli"} | {
     "SiteError", "SurveyError"})
 
 
-def __getattr__(name: str):
-    if name in _LAZY:
-        module, attr = _LAZY[name]
-        value = getattr(importlib.import_module(module), attr)
-    elif name in _SUBMODULES:
-        value = importlib.import_module(f"{__name__}.{name}")
-    else:
-        raise AttributeError(f"module 'fpkit' has no attribute {name!r}")
-    globals()[name] = value   # later look-ups skip __getattr__
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(__all__))
-
+__getattr__, __dir__ = lazy_names(__name__, globals(), _LAZY, _SUBMODULES, __all__)
 
 logging.getLogger(__name__).addHandler(logging.NullHandler())

@@ -131,11 +131,13 @@ def _engine(p, what: str) -> None:
                    "must see the dataset at the same path)")
 
 
-def _open_engine(args):
+def _open_engine(args, warm_up=None):
     """The engine of ``--engine``, ``--workers`` and ``--scheduler``, opened once for the
-    command (a context manager: a local cluster stops when the command ends)."""
+    command (a context manager: a local cluster stops when the command ends); ``warm_up``:
+    what a new worker imports first (default :data:`fpkit.engine.WARM_UP`)."""
     from fpkit.engine import open_engine
-    return open_engine(args.engine, workers=args.workers, scheduler=args.scheduler)
+    return open_engine(args.engine, workers=args.workers, scheduler=args.scheduler,
+                       warm_up=warm_up)
 
 
 def _read_config(args):
@@ -332,7 +334,7 @@ def _cmd_localize(args) -> int:
     from fpkit.outputs import check_predictions_out
     if args.out:       # before the localizer's imports (seconds) and the work
         check_predictions_out(args.out, overwrite=args.overwrite, error=UsageError)
-    from fpkit.localize.run import localize
+    from fpkit.localize.run import WARM_UP, localize
 
     if args.test and args.test_option and args.test != args.test_option:
         raise UsageError("give the test file once (TEST, or the older --test TEST)")
@@ -345,7 +347,7 @@ def _cmd_localize(args) -> int:
         if not Path(train).exists():
             raise UsageError("no --train or --model given and ./fpkit-demo/dataset does not "
                              "exist (run fpkit demo first, or pass --train DATASET)")
-    with _open_engine(args) as eng:
+    with _open_engine(args, WARM_UP) as eng:
         r = localize(test, train=train, model=args.model, out=args.out, method=args.method,
                      calibrate=not args.no_calibrate, calibration=args.calibration,
                      save_model=args.save_model, overwrite=args.overwrite,

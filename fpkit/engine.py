@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import logging
 import os
+import threading
 import time
 from collections import deque
 from collections.abc import Callable, Iterable, Iterator, Sequence
@@ -53,15 +54,18 @@ POLL_S = 5.0
 NO_WORKERS_S = 20.0
 
 
-#: The libraries fpkit's units import: most of a unit's first-time cost on a new worker.
+#: The libraries fpkit's units import: most of a unit's first-time cost on a new worker. A
+#: command whose units need fewer names its own (``warm_up`` of :func:`open_engine`, e.g.
+#: :data:`fpkit.localize.run.WARM_UP`). Every module a unit imports inside its body, or needs
+#: to unpickle its payload, belongs here (see :class:`DaskEngine`).
 WARM_UP = ("numpy", "pandas", "pyarrow.parquet", "scipy.linalg", "scipy.signal", "scipy.spatial",
-           "scipy.optimize", "sklearn.neighbors")
+           "scipy.optimize")
 
 
-def _warm_up() -> None:
-    """Import :data:`WARM_UP` (on a new worker, before its first unit)."""
+def _warm_up(modules: Sequence[str] = WARM_UP) -> None:
+    """Import ``modules`` (on a new worker, before its first unit)."""
     import importlib
-    for name in WARM_UP:
+    for name in modules:
         try:
             importlib.import_module(name)
         except ImportError:
@@ -256,6 +260,9 @@ class DaskEngine(Engine):
         Per worker of a local cluster (Dask's ``"auto"``: the machine's memory shared out).
     timeout : str
         How long to try to reach ``scheduler`` (Dask's duration form, ``"10s"``).
+    warm_up : sequence of str, optional
+        Modules each new worker of a local cluster imports before its first unit (default
+        :data:`WARM_UP`, what every stage's units import).
 
     Raises
     ------
@@ -266,29 +273,48 @@ class DaskEngine(Engine):
     name = "dask"
 
     def __init__(self, workers: int | None = None, scheduler: str | None = None, *,
-                 memory_limit: str | int = "auto", timeout: str = "10s"):
-        try:
-            from distributed import Client, LocalCluster
+                 memory_limit: str | int = "auto", timeout: str = "10s",
+                 warm_up: Sequence[str] | None = None):
+        try:       # here, not in the starting thread: this process's imports go on meanwhile
+            from distributed import Client
         except ImportError:
             raise EngineError("the Dask engine needs dask.distributed, which is not installed: "
                               'pip install "fpkit[dask]" (or use --engine local)') from None
         if workers is not None and workers < 1:
             raise EngineError(f"workers must be at least 1, not {workers}")
         self._cluster = None
+        self._client = None
         self._warm: list = []
+        self._starting: threading.Thread | None = None
+        self._start_error: BaseException | None = None
         if scheduler:
             if workers is not None:
                 log.info("--workers is ignored with --scheduler (the cluster has its own)")
             import dask
             try:
                 with dask.config.set(DRIVER_CONFIG):
-                    self.client = Client(scheduler, timeout=timeout, set_as_default=False)
+                    self._client = Client(scheduler, timeout=timeout, set_as_default=False)
             except (OSError, TimeoutError) as e:
                 raise EngineError(f"cannot reach the Dask scheduler at {scheduler}: {e}") \
                     from None
         else:
-            import dask
+            # the cluster starts in the background (about a second: the workers' processes
+            # spawned, then their warm-up), while this process goes on with the command (its
+            # imports, reading the data); the first use of the client waits for it
             n = workers or os.cpu_count() or 1
+            modules = tuple(WARM_UP if warm_up is None else warm_up)
+            self._starting = threading.Thread(
+                target=self._start_local, args=(n, memory_limit, modules),
+                name="fpkit-dask-start", daemon=True)
+            self._starting.start()
+        self.scheduler = scheduler
+
+    def _start_local(self, n: int, memory_limit, modules: tuple[str, ...]) -> None:
+        """Start a local cluster of ``n`` workers and submit their warm-up (in the thread
+        :meth:`__init__` starts; an error is kept for the client's first use)."""
+        try:
+            import dask
+            from distributed import Client, LocalCluster
             # glibc reads its settings when a process starts: they must be in the environment
             # the workers are spawned with (Dask's pre-spawn environment), set for this
             # cluster's start only
@@ -299,20 +325,39 @@ class DaskEngine(Engine):
                 self._cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
                                              dashboard_address=":0", memory_limit=memory_limit,
                                              silence_logs=False)
-                self.client = Client(self._cluster, set_as_default=False)
+                client = Client(self._cluster, set_as_default=False)
             # new workers import the libraries of fpkit's units now, while this process reads
             # its data, rather than inside their first units. The first unit is sent only once
             # they are done (see _ready): a worker unpickles a task in its event loop's thread
             # while the warm-up imports in its task thread, and two threads importing one
             # package with circular imports (scipy.spatial) can see it half-initialised and
             # fail, which kills the worker
-            self._warm = [self.client.submit(_warm_up, pure=False, workers=[w],
-                                             allow_other_workers=False)
-                          for w in self.client.scheduler_info()["workers"]]
-        self.scheduler = scheduler
+            self._warm = [client.submit(_warm_up, modules, pure=False, workers=[w],
+                                        allow_other_workers=False)
+                          for w in client.scheduler_info()["workers"]]
+            self._client = client
+        except BaseException as e:      # raised where the client is first used
+            self._start_error = e
+
+    @property
+    def client(self):
+        """The cluster's ``distributed.Client`` (waits for a local cluster's start).
+
+        Raises
+        ------
+        EngineError
+            The local cluster could not start.
+        """
+        if self._client is None and self._starting is not None:
+            self._starting.join()
+            if self._start_error is not None:
+                raise EngineError(f"the local Dask cluster did not start: "
+                                  f"{self._start_error}") from self._start_error
+        return self._client
 
     def _ready(self) -> None:
         """Wait for the new workers' warm-up (once), before the first unit is sent."""
+        self.client                             # noqa: B018 (the cluster's start, first)
         warm, self._warm = self._warm, []
         for fut in warm:
             try:
@@ -394,8 +439,11 @@ class DaskEngine(Engine):
         return self.client.run(fn)
 
     def close(self) -> None:
+        if self._starting is not None:
+            self._starting.join()               # a cluster half started is closed too
         try:
-            self.client.close()
+            if self._client is not None:
+                self._client.close()
         finally:
             if self._cluster is not None:
                 self._cluster.close()
@@ -406,10 +454,11 @@ class DaskEngine(Engine):
 
 
 def open_engine(engine: str | Engine | None = "local", *, workers: int | None = None,
-                scheduler: str | None = None) -> Engine:
+                scheduler: str | None = None, warm_up: Sequence[str] | None = None) -> Engine:
     """The engine named by ``engine`` (``"local"`` or ``"dask"``), or ``engine`` itself.
 
-    ``scheduler`` implies ``"dask"``. Use as a context manager: a local cluster is shut down
+    ``scheduler`` implies ``"dask"``; ``warm_up``: what a new local cluster's workers import
+    first (:class:`DaskEngine`). Use as a context manager: a local cluster is shut down
     when the block ends (an :class:`Engine` passed in is the caller's to close, and is returned
     wrapped so that leaving the block does not close it).
 
@@ -427,7 +476,7 @@ def open_engine(engine: str | Engine | None = "local", *, workers: int | None = 
                               "a time)")
         return LocalEngine()
     if name == "dask":
-        return DaskEngine(workers, scheduler)
+        return DaskEngine(workers, scheduler, warm_up=warm_up)
     raise EngineError(f"unknown engine {engine!r}; engines: {', '.join(ENGINES)}")
 
 

@@ -7,6 +7,7 @@ import dataclasses
 import os
 import subprocess
 import sys
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -251,6 +252,35 @@ def test_a_cluster_that_lost_every_worker_is_a_clear_error_not_a_hang(monkeypatc
                                               "stopped"):
             eng.map(_square, [4])
         assert time.monotonic() - t < 30
+
+
+def _imported(names):
+    import sys
+    return {n: n in sys.modules for n in names}
+
+
+@pytest.mark.slow
+def test_a_local_cluster_starts_behind_the_caller_and_warms_up_what_it_is_told():
+    """The cluster starts while the caller goes on; its first use waits for it, and its
+    workers imported the ``warm_up`` modules (and not the others) before their first unit."""
+    from fpkit.localize.run import WARM_UP
+    with open_engine("dask", workers=1, warm_up=WARM_UP) as eng:
+        assert eng.map(_square, [1, 2]) == [1, 4]
+        (got,) = eng.run_on_workers(partial(_imported, ("fpkit.localize.gp_localizer",
+                                                        "fpkit.localize.wknn", "scipy.signal",
+                                                        "sklearn"))).values()
+    assert got == {"fpkit.localize.gp_localizer": True, "fpkit.localize.wknn": True,
+                   "scipy.signal": False, "sklearn": False}
+
+
+@pytest.mark.slow
+def test_a_local_cluster_that_cannot_start_is_a_clear_error_at_its_first_use():
+    from fpkit.engine import DaskEngine
+    eng = DaskEngine(workers=1, memory_limit="no such size")   # returns before the start
+    with pytest.raises(EngineError, match="the local Dask cluster did not start: .*no ?such"
+                                          " ?size"):
+        eng.map(_square, [1])
+    eng.close()                     # nothing to close, no second error
 
 
 @pytest.mark.slow

@@ -9,10 +9,10 @@ their blend (``fpkit localize``'s default).
 
 The names below are imported on first use, so that a light module of the package (the
 localizer registry, :mod:`fpkit.localize.methods`, which the command line reads to build its
-parser) does not load the localizers and scikit-learn with it.
+parser) does not load the localizers with it.
 """
 
-import importlib
+from fpkit._lazy import lazy_names
 
 _LAZY = {
     "PREDICTION_COLUMNS": "fpkit.localize.base",
@@ -37,13 +37,4 @@ __all__ = ["GPLocalizer", "BlendLocalizer", "WKNNLocalizer", "MapSettings", "Obs
            "PREDICTION_COLUMNS"]
 
 
-def __getattr__(name: str):
-    if name not in _LAZY:
-        raise AttributeError(f"module 'fpkit.localize' has no attribute {name!r}")
-    value = getattr(importlib.import_module(_LAZY[name]), name)
-    globals()[name] = value   # later look-ups skip __getattr__
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(__all__))
+__getattr__, __dir__ = lazy_names(__name__, globals(), _LAZY, public=__all__)

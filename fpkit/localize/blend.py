@@ -16,9 +16,8 @@ import logging
 import os
 from pathlib import Path
 
-from sklearn.base import BaseEstimator, clone
-
 from fpkit.buildings import Building
+from fpkit.estimator import Estimator, clone
 from fpkit.localize.data import FingerprintSet, LocalizeError
 from fpkit.localize.gp_localizer import Anchor, GPLocalizer
 from fpkit.localize.model_file import read_model, write_model
@@ -31,7 +30,7 @@ _WEIGHT = between(0.0, 1.0)
 _FACTORS = pair(between(0.0, float("inf")), "must be two factors >= 0 (50%, 95%)")
 
 
-class BlendLocalizer(BaseEstimator):
+class BlendLocalizer(Estimator):
     """A :class:`~fpkit.localize.GPLocalizer` whose estimates move ``weight`` of the way to
     a :class:`~fpkit.localize.wknn.WKNNLocalizer`'s; scikit-learn conventions.
 

@@ -14,8 +14,8 @@ from dataclasses import dataclass
 
 import numpy as np
 import pandas as pd
-from sklearn.base import BaseEstimator
 
+from fpkit.estimator import Estimator
 from fpkit.localize.calibration import FixedTransformLikelihood, fit_sensitivity
 from fpkit.localize.data import FingerprintSet
 from fpkit.localize.floors import NEIGHBOUR_FILL_DBM, rss_offsets, smooth_floor_posteriors
@@ -28,7 +28,7 @@ log = logging.getLogger(__name__)
 DEVICE_SAMPLE = 200
 
 
-def floor_scores(model: BaseEstimator, test: FingerprintSet, *, chunk_cells: int = 4_000_000,
+def floor_scores(model: Estimator, test: FingerprintSet, *, chunk_cells: int = 4_000_000,
                  terms: MapTerms | None = None, engine=None
                  ) -> tuple[list[tuple[str, int]], np.ndarray]:
     """How well each floor model explains each fingerprint: ``ln p(o | floor)``, the
@@ -77,7 +77,7 @@ def floor_scores(model: BaseEstimator, test: FingerprintSet, *, chunk_cells: int
     return keys, out
 
 
-def floor_posteriors(model: BaseEstimator, test: FingerprintSet, *,
+def floor_posteriors(model: Estimator, test: FingerprintSet, *,
                      chunk_cells: int = 4_000_000, terms: MapTerms | None = None, engine=None
                      ) -> tuple[list[tuple[str, int]], np.ndarray]:
     """The floor of each fingerprint, predicted together with the rest of ``test``:
@@ -111,7 +111,7 @@ def floor_posteriors(model: BaseEstimator, test: FingerprintSet, *,
             temperature=model.estimate.temperature)
     return keys, post
 
-def scores_at(model: BaseEstimator, terms: MapTerms | None, test: FingerprintSet,
+def scores_at(model: Estimator, terms: MapTerms | None, test: FingerprintSet,
               taus: np.ndarray, chunk_cells: int, best: bool = False, attenuations=(0.0,),
               engine=None):
     """Floor scores with censoring level ``taus[i]`` for fingerprint i, averaged over the
@@ -215,13 +215,13 @@ def score_floor(job: ScoreJob) -> tuple[np.ndarray, np.ndarray | None]:
     return out, arg
 
 
-def attenuation_prior(model: BaseEstimator, deltas: np.ndarray) -> np.ndarray:
+def attenuation_prior(model: Estimator, deltas: np.ndarray) -> np.ndarray:
     """Log prior of the fingerprint attenuations ``deltas`` (dB): Gaussian of scale
     ``FloorSettings.attenuation_sd_db``, normalised over the grid."""
     lp = -0.5 * (deltas / float(model.floor.attenuation_sd_db)) ** 2
     return lp - logsumexp_rows(lp[None, :])[0]
 
-def floor_levels(model: BaseEstimator, terms: MapTerms | None, test: FingerprintSet,
+def floor_levels(model: Estimator, terms: MapTerms | None, test: FingerprintSet,
                  chunk_cells: int, engine=None) -> np.ndarray:
     """The censoring level of each fingerprint's floor scores, dBm (n_test,); ``engine``:
     where the floors' work runs (:func:`scores_at`)."""
@@ -334,7 +334,7 @@ class LikelihoodRanker:
     :meth:`fpkit.localize.floors.FloorClassifier.rank` for :func:`resolve_floors`), the
     floors scored on ``engine``."""
 
-    def __init__(self, model: BaseEstimator, chunk_cells: int, terms: MapTerms | None = None,
+    def __init__(self, model: Estimator, chunk_cells: int, terms: MapTerms | None = None,
                  engine=None):
         self.model, self.chunk_cells, self.terms, self.engine = model, chunk_cells, terms, engine
         self.posteriors: dict = {}      # fp_id -> {floor key: probability} of the last rank

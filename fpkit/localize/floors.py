@@ -5,8 +5,8 @@ from __future__ import annotations
 
 import numpy as np
 import pandas as pd
-from sklearn.base import BaseEstimator
 
+from fpkit.estimator import Estimator
 from fpkit.localize.data import FingerprintSet, LocalizeError, floor_codes
 
 FloorKey = tuple[str, int]
@@ -128,7 +128,7 @@ def classifier_piece(part: FingerprintSet, fill_dbm: float = CLASSIFIER_FILL_DBM
 _JOINED = ("X_", "y_", "bssids_", "clf_")
 
 
-class FloorClassifier(BaseEstimator):
+class FloorClassifier(Estimator):
     """Building and floor of a fingerprint: k nearest training fingerprints in RSS space
     (Euclidean over the union of training APs, unheard at ``fill_dbm``), majority vote.
 

@@ -37,9 +37,9 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from sklearn.base import BaseEstimator
 
 from fpkit.buildings import Building
+from fpkit.estimator import Estimator
 from fpkit.localize import floor_posterior
 from fpkit.localize.base import assemble
 from fpkit.localize.calibration import loglik_grid
@@ -164,7 +164,7 @@ def _fit_floor_job(job: tuple) -> _FloorFit:
     return _FloorFit(stored, stored)
 
 
-class GPLocalizer(BaseEstimator):
+class GPLocalizer(Estimator):
     """Per-AP GP radio maps, a censored model of unheard APs, device calibration;
     scikit-learn conventions.
 

@@ -63,6 +63,15 @@ def write_predictions(pred: pd.DataFrame, out: Path, *, overwrite: bool = False)
     return out
 
 
+#: What a new Dask worker imports before its first localize unit (:func:`fpkit.engine.
+#: open_engine`'s ``warm_up``): the libraries of the fit's, the floor scores' and the
+#: locating units, and their modules (not the step detector's signal processing).
+WARM_UP = ("numpy", "pandas", "pyarrow.parquet", "scipy.linalg", "scipy.sparse", "scipy.spatial",
+           "scipy.optimize", "scipy.special", "fpkit.localize.gp_localizer",
+           "fpkit.localize.wknn", "fpkit.localize.floor_posterior",
+           "fpkit.localize.device_calibration")
+
+
 def localize(test: str | os.PathLike, *, train: str | os.PathLike | None = None,
              model: str | os.PathLike | None = None, out: str | os.PathLike | None = None,
              method: str = DEFAULT, calibrate: bool = True, calibration: str | None = None,
@@ -87,7 +96,7 @@ def localize(test: str | os.PathLike, *, train: str | os.PathLike | None = None,
     if save_model is not None and spec.saves_models:
         check_model_target(save_model)
     from fpkit.engine import open_engine
-    with open_engine(engine) as eng:       # where the floors are fitted and located
+    with open_engine(engine, warm_up=WARM_UP) as eng:   # where floors are fitted and located
         return _localize(test, train, model, out, spec=spec, method=method,
                          calibrate=calibrate, calibration=calibration, save_model=save_model,
                          overwrite=overwrite, figure=figure, valid_only=valid_only, seed=seed,

@@ -27,9 +27,9 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
-from sklearn.base import BaseEstimator
 
 from fpkit.buildings import Building
+from fpkit.estimator import Estimator
 from fpkit.localize.base import assemble
 from fpkit.localize.data import (
     FingerprintSet,
@@ -86,7 +86,7 @@ def _positions(nn: np.ndarray, dist: np.ndarray, xytr: np.ndarray, k: int,
     return np.einsum("tk,tkd->td", w, xytr[nn])
 
 
-class WKNNLocalizer(BaseEstimator):
+class WKNNLocalizer(Estimator):
     """WKNN over RSS vectors.
 
     Parameters
