@@ -89,7 +89,7 @@ def child(args) -> None:
     t0 = time.perf_counter()        # the stage's imports included, as a command pays them
     warm_up = None
     if stage == "localize":         # as `fpkit localize` opens its engine
-        from fpkit.localize.run import WARM_UP as warm_up
+        from fpkit.localize.methods import WARM_UP as warm_up
     out = {}
     t_open = time.perf_counter()
     with open_engine(engine, workers=workers, warm_up=warm_up) as eng:

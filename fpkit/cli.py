@@ -334,7 +334,7 @@ def _cmd_localize(args) -> int:
     from fpkit.outputs import check_predictions_out
     if args.out:       # before the localizer's imports (seconds) and the work
         check_predictions_out(args.out, overwrite=args.overwrite, error=UsageError)
-    from fpkit.localize.run import WARM_UP, localize
+    from fpkit.localize.methods import WARM_UP
 
     if args.test and args.test_option and args.test != args.test_option:
         raise UsageError("give the test file once (TEST, or the older --test TEST)")
@@ -347,7 +347,8 @@ def _cmd_localize(args) -> int:
         if not Path(train).exists():
             raise UsageError("no --train or --model given and ./fpkit-demo/dataset does not "
                              "exist (run fpkit demo first, or pass --train DATASET)")
-    with _open_engine(args, WARM_UP) as eng:
+    with _open_engine(args, WARM_UP) as eng:      # a local cluster starts meanwhile
+        from fpkit.localize.run import localize
         r = localize(test, train=train, model=args.model, out=args.out, method=args.method,
                      calibrate=not args.no_calibrate, calibration=args.calibration,
                      save_model=args.save_model, overwrite=args.overwrite,

@@ -63,13 +63,17 @@ WARM_UP = ("numpy", "pandas", "pyarrow.parquet", "scipy.linalg", "scipy.signal",
 
 
 def _warm_up(modules: Sequence[str] = WARM_UP) -> None:
-    """Import ``modules`` (on a new worker, before its first unit)."""
+    """Import ``modules`` and make the BLAS controller every unit uses (:func:`run_unit`):
+    on a new worker, before its first unit."""
     import importlib
     for name in modules:
         try:
             importlib.import_module(name)
         except ImportError:
             pass
+    from fpkit._threads import one_blas_thread
+    with one_blas_thread():
+        pass
 
 
 def run_unit(fn: Callable[[T], R], item: T) -> R:
@@ -261,8 +265,9 @@ class DaskEngine(Engine):
     timeout : str
         How long to try to reach ``scheduler`` (Dask's duration form, ``"10s"``).
     warm_up : sequence of str, optional
-        Modules each new worker of a local cluster imports before its first unit (default
-        :data:`WARM_UP`, what every stage's units import).
+        The stage's modules: each new worker of a local cluster imports them before its first
+        unit, and this process meanwhile, while the cluster starts (default: the workers
+        import :data:`WARM_UP`, what every stage's units import, and this process nothing).
 
     Raises
     ------
@@ -307,6 +312,12 @@ class DaskEngine(Engine):
                 target=self._start_local, args=(n, memory_limit, modules),
                 name="fpkit-dask-start", daemon=True)
             self._starting.start()
+            if warm_up is not None:
+                # the stage's code has its driver's side here too (e.g. the M step of the
+                # device transforms): its modules imported meanwhile, not on the way of its
+                # first result (none of them is among what the cluster's start imports in
+                # its thread)
+                _warm_up(modules)
         self.scheduler = scheduler
 
     def _start_local(self, n: int, memory_limit, modules: tuple[str, ...]) -> None:

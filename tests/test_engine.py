@@ -263,7 +263,7 @@ def _imported(names):
 def test_a_local_cluster_starts_behind_the_caller_and_warms_up_what_it_is_told():
     """The cluster starts while the caller goes on; its first use waits for it, and its
     workers imported the ``warm_up`` modules (and not the others) before their first unit."""
-    from fpkit.localize.run import WARM_UP
+    from fpkit.localize.methods import WARM_UP
     with open_engine("dask", workers=1, warm_up=WARM_UP) as eng:
         assert eng.map(_square, [1, 2]) == [1, 4]
         (got,) = eng.run_on_workers(partial(_imported, ("fpkit.localize.gp_localizer",

@@ -74,9 +74,9 @@ def test_init_with_star_args_is_refused():
 
 
 def test_the_localizers_units_import_no_heavy_library_they_do_not_use():
-    """What a Dask worker loads to run a localize unit (fpkit.localize.run.WARM_UP): no
+    """What a Dask worker loads to run a localize unit (fpkit.localize.methods.WARM_UP): no
     scikit-learn, no step detection's signal processing, no upload decoder's compiler."""
-    code = ("import sys; from fpkit.localize.run import WARM_UP; import importlib; "
+    code = ("import sys; from fpkit.localize.methods import WARM_UP; import importlib; "
             "[importlib.import_module(m) for m in WARM_UP]; "
             "print(','.join(m for m in ('sklearn', 'scipy.signal', 'scipy.stats', 'numba', "
             "'fpkit.io.decode', 'fpkit.processing.pipeline') if m in sys.modules))")

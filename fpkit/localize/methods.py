@@ -47,6 +47,17 @@ LOCALIZERS: dict[str, LocalizerSpec] = {s.name: s for s in (
 #: The localizer ``fpkit localize`` and :func:`fpkit.localize.run.localize` use by default.
 DEFAULT = "blend"
 
+#: What a new Dask worker imports before its first localize unit, and this process meanwhile
+#: (:func:`fpkit.engine.open_engine`'s ``warm_up``): the libraries and modules of the fit's,
+#: the floor scores' and the locating units and of their driver's side (not the step
+#: detector's signal processing, nor scikit-learn, which only a k-NN floor vote here uses).
+#: Here, beside the registry, so that a command can start its cluster before it imports the
+#: localizers.
+WARM_UP = ("numpy", "pandas", "pyarrow.parquet", "scipy.linalg", "scipy.sparse", "scipy.spatial",
+           "scipy.optimize", "scipy.special", "threadpoolctl", "fpkit.processing.fingerprints",
+           "fpkit.localize.gp_localizer", "fpkit.localize.wknn",
+           "fpkit.localize.floor_posterior", "fpkit.localize.device_calibration")
+
 
 def localizer(name: str) -> LocalizerSpec:
     """The localizer called ``name`` (LocalizeError listing the known ones)."""

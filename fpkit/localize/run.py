@@ -12,7 +12,7 @@ import pyarrow.parquet as pq
 
 from fpkit.localize.data import LocalizeError, load_training, read_test
 from fpkit.localize.evaluate import error_table, format_error_table, summarize
-from fpkit.localize.methods import DEFAULT, LOCALIZERS, localizer
+from fpkit.localize.methods import DEFAULT, LOCALIZERS, WARM_UP, localizer
 from fpkit.localize.model_file import check_model_target
 from fpkit.outputs import PREDICTIONS_MARK, check_predictions_out
 
@@ -61,15 +61,6 @@ def write_predictions(pred: pd.DataFrame, out: Path, *, overwrite: bool = False)
     pq.write_table(table, tmp)
     os.replace(tmp, out)
     return out
-
-
-#: What a new Dask worker imports before its first localize unit (:func:`fpkit.engine.
-#: open_engine`'s ``warm_up``): the libraries of the fit's, the floor scores' and the
-#: locating units, and their modules (not the step detector's signal processing).
-WARM_UP = ("numpy", "pandas", "pyarrow.parquet", "scipy.linalg", "scipy.sparse", "scipy.spatial",
-           "scipy.optimize", "scipy.special", "fpkit.localize.gp_localizer",
-           "fpkit.localize.wknn", "fpkit.localize.floor_posterior",
-           "fpkit.localize.device_calibration")
 
 
 def localize(test: str | os.PathLike, *, train: str | os.PathLike | None = None,
