@@ -685,7 +685,8 @@ def read_table(dataset: str | os.PathLike, name: str, *, columns: list[str] | No
         Read the files one at a time, without Arrow's scan threads (no ``filter``). The
         same table; for a table of many small files (``fingerprints``: one per floor) the
         process keeps far less memory after the read (at 600 files, about 36 instead of
-        106 MiB), at the cost of reading big files without parallel decoding.
+        106 MiB; :func:`release_arrow_memory` hands back most of the rest), at the cost of
+        reading big files without parallel decoding.
 
     Returns
     -------
@@ -712,6 +713,17 @@ def read_table(dataset: str | os.PathLike, name: str, *, columns: list[str] | No
     # the stored files' pandas metadata: the same dtypes as pandas.read_parquet gives (nullable
     # integer columns as pandas' Int32/Int64, whether or not this read holds a null)
     return data.replace_schema_metadata(TABLES[name].schema.metadata).to_pandas()
+
+
+def release_arrow_memory() -> None:
+    """Hand the memory Arrow's pool keeps after a read back to the system.
+
+    Arrow's allocator keeps the buffers a Parquet read decoded through for its next
+    allocations; after reading hundreds of files (a city's ``fingerprints``) or a big test
+    file, that was 40-55 MiB more than the table itself, kept for the rest of the run. It
+    changes no setting; the next read allocates afresh.
+    """
+    pa.default_memory_pool().release_unused()
 
 
 def _read_files(ds: pads.Dataset, columns: list[str] | None) -> pa.Table:

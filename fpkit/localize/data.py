@@ -299,14 +299,16 @@ def load_training(dataset: str | os.PathLike, *, valid_only: bool = True,
                else "") + (f" in modes {', '.join(modes)}" if modes else ""))
     meta = fp[["fp_id", "building_id", "floor", "device_model", "x_m", "y_m"]] \
         .reset_index(drop=True)
+    n_aps = fp["n_aps"].to_numpy()
+    del fp, keep
+    dsio.release_arrow_memory()      # what the read and the filtering kept in Arrow's pool
     by_floor = readings != "memory" and readings_by_floor(path)
     if readings == "dataset" and not by_floor:
         raise LocalizeError(f"{path}: its fingerprint_rss files are not grouped by floor "
                             f"(processed by an older fpkit); run fpkit process {path} again "
                             f"to read them by floor")
     if by_floor:
-        return (DatasetFingerprints(meta, path, fp["n_aps"].to_numpy()),
-                load_buildings(path))
+        return DatasetFingerprints(meta, path, n_aps), load_buildings(path)
     if readings == "auto":
         log.info("%s: fingerprint_rss is not grouped by floor (processed by an older fpkit), so "
                  "its readings are read here; fpkit process %s groups them", path, path)
@@ -411,4 +413,6 @@ def read_test(path: str | os.PathLike, buildings: dict[str, Building] | None = N
                 x[i], y[i] = (float(v) for v in b.frame.to_xy(la, lo))
     meta["x_m"], meta["y_m"] = x, y
     agg = readings.groupby(["fp_id", "bssid"], sort=False)["rss_dbm"].mean().reset_index()
+    del readings, first
+    dsio.release_arrow_memory()          # what the file's read kept in Arrow's pool
     return FingerprintSet(meta, agg)
