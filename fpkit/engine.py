@@ -56,7 +56,7 @@ NO_WORKERS_S = 20.0
 
 #: The libraries fpkit's units import: most of a unit's first-time cost on a new worker. A
 #: command whose units need fewer names its own (``warm_up`` of :func:`open_engine`, e.g.
-#: :data:`fpkit.localize.run.WARM_UP`). Every module a unit imports inside its body, or needs
+#: :data:`fpkit.localize.methods.WARM_UP`). Every module a unit imports inside its body, or needs
 #: to unpickle its payload, belongs here (see :class:`DaskEngine`).
 WARM_UP = ("numpy", "pandas", "pyarrow.parquet", "scipy.linalg", "scipy.signal", "scipy.spatial",
            "scipy.optimize")
