@@ -342,12 +342,21 @@ def read_readings(dataset: str | os.PathLike, fp_ids: pd.Series,
     return rss.astype({"rss_dbm": float}).reset_index(drop=True)
 
 
+#: rows of the test file decoded at a time (:func:`read_test`)
+TEST_BATCH_ROWS = 8192
+
+
 def read_test(path: str | os.PathLike, buildings: dict[str, Building] | None = None
               ) -> FingerprintSet:
     """Read a ``test.parquet`` (see the module docstring) into a :class:`FingerprintSet`.
 
     Readings of one fingerprint are averaged per BSSID. Truth given as lat/lon is mapped into
-    the building's frame (needs ``buildings``).
+    the building's frame (needs ``buildings``). ``path`` may be one file or a folder of parquet
+    files (hive partitions such as ``building_id=B1/`` give their columns).
+
+    The file is decoded :data:`TEST_BATCH_ROWS` rows at a time and each batch reduced before
+    the next: a city's test file (10^5+ readings) decoded whole took 2.5 times the table's
+    size in memory on top of it.
 
     Raises
     ------
@@ -357,45 +366,58 @@ def read_test(path: str | os.PathLike, buildings: dict[str, Building] | None = N
     path = Path(path)
     if not path.exists():
         raise LocalizeError(f"{path}: no such test file")
-    try:
-        if path.is_dir():                # a folder of parquet files
-            df = pd.read_parquet(path)
-        else:                            # one file, without Arrow's threads: less memory kept
-            import pyarrow.parquet as pq
-            df = pq.ParquetFile(path, pre_buffer=False).read(use_threads=False).to_pandas(
-                split_blocks=True, self_destruct=True)    # each column freed as converted
-    except Exception as e:  # noqa: BLE001 - pyarrow raises many kinds
-        raise LocalizeError(f"{path}: not a readable parquet file ({e})") from None
-    missing = [c for c in ("fp_id", "bssid", "rss_dbm") if c not in df.columns]
+    files, names = _test_files(path)
+    missing = [c for c in ("fp_id", "bssid", "rss_dbm") if c not in names]
     if missing:
         raise LocalizeError(f"{path}: missing column(s) {', '.join(missing)} (need fp_id, "
                             f"bssid, rss_dbm; optional building_id, floor, device_model, "
                             f"x_m/y_m or lat_deg/lon_deg)")
-    if df.empty:
+    # each batch reduced to codes (fingerprint, BSSID: the position of its first appearance)
+    # and RSS, and to its fingerprints' first non-null value of the other columns
+    fp_codes, bssid_codes = _Codes(), _Codes(str.lower)
+    codes, values, firsts = [], [], []
+    n_rows = n_bad = n_out = 0
+    bad_rows: list[int] = []
+    out_rows: list[int] = []
+    out_values: list[float] = []
+    for df in _test_batches(path, files):
+        rss = pd.to_numeric(df["rss_dbm"], errors="coerce")
+        bad = (rss.isna() | ~np.isfinite(rss)).to_numpy()
+        out = ((rss < RSS_MIN_DBM) | (rss > RSS_MAX_DBM)).to_numpy()
+        if bad.any():
+            n_bad += int(bad.sum())
+            bad_rows += (n_rows + np.flatnonzero(bad)[:5]).tolist()
+        if out.any():
+            n_out += int(out.sum())
+            at = np.flatnonzero(out)[:5]
+            out_rows += (n_rows + at).tolist()
+            out_values += rss.to_numpy()[at].tolist()
+        n_rows += len(df)
+        if n_bad or n_out:               # the file is refused: only count what is wrong
+            continue
+        fp = fp_codes.add(df["fp_id"])
+        codes.append((fp, bssid_codes.add(df["bssid"])))
+        values.append(rss.to_numpy(float))
+        firsts.append(df[[c for c in df.columns if c not in ("fp_id", "bssid", "rss_dbm")]]
+                      .groupby(fp, sort=False).first())
+        del df, rss
+    if n_rows == 0:
         raise LocalizeError(f"{path}: no rows")
-    rss = pd.to_numeric(df["rss_dbm"], errors="coerce")
-    bad = rss.isna() | ~np.isfinite(rss)
-    if bad.all():
+    if n_bad == n_rows:
         raise LocalizeError(f"{path}: rss_dbm has no numeric value")
-    if bad.any():
-        rows = np.flatnonzero(bad.to_numpy())[:5].tolist()
-        raise LocalizeError(f"{path}: rss_dbm not a finite number in {int(bad.sum())} row(s), "
-                            f"e.g. rows {rows}")
-    out = (rss < RSS_MIN_DBM) | (rss > RSS_MAX_DBM)
-    if out.any():
-        rows = np.flatnonzero(out.to_numpy())[:5].tolist()
+    if n_bad:
+        raise LocalizeError(f"{path}: rss_dbm not a finite number in {n_bad} row(s), "
+                            f"e.g. rows {bad_rows[:5]}")
+    if n_out:
         raise LocalizeError(f"{path}: rss_dbm outside [{RSS_MIN_DBM}, {RSS_MAX_DBM}] dBm, which no "
-                            f"phone reports, in {int(out.sum())} row(s), e.g. rows {rows} "
-                            f"(values {rss.to_numpy()[rows].tolist()})")
-    # the readings, and each fingerprint's first non-null value of the other columns; the
-    # file's frame dropped as soon as both are taken (a city's test file is 10^5+ rows)
-    fp_id = df["fp_id"].astype(str)
-    readings = pd.DataFrame({"fp_id": fp_id, "bssid": df["bssid"].astype(str).str.lower(),
-                             "rss_dbm": rss.astype(float)})
-    first = df[[c for c in df.columns if c not in ("fp_id", "bssid", "rss_dbm")]] \
-        .groupby(fp_id, sort=False).first()
-    del df, rss
-    meta = pd.DataFrame({"fp_id": first.index.to_numpy()})
+                            f"phone reports, in {n_out} row(s), e.g. rows {out_rows[:5]} "
+                            f"(values {out_values[:5]})")
+    # a fingerprint's rows may span batches: its first values across them, in the order of
+    # the fingerprints' first appearance (= their codes)
+    first = pd.concat(firsts).groupby(level=0, sort=True).first() if len(firsts) > 1 \
+        else firsts[0].sort_index()
+    del firsts
+    meta = pd.DataFrame({"fp_id": fp_codes.names()})
     for col, _dtype in (("building_id", object), ("device_model", object)):
         meta[col] = first[col].astype(object).where(first[col].notna(), None).to_numpy() \
             if col in first else None
@@ -412,7 +434,85 @@ def read_test(path: str | os.PathLike, buildings: dict[str, Building] | None = N
             if b is not None and b.frame is not None and np.isfinite(la) and np.isfinite(lo):
                 x[i], y[i] = (float(v) for v in b.frame.to_xy(la, lo))
     meta["x_m"], meta["y_m"] = x, y
-    agg = readings.groupby(["fp_id", "bssid"], sort=False)["rss_dbm"].mean().reset_index()
-    del readings, first
+    del first
+    # the mean of each (fingerprint, BSSID)'s readings, in the order of their first reading
+    n_b = max(len(bssid_codes), 1)
+    key = np.concatenate([f.astype(np.int64) * n_b + b for f, b in codes])
+    del codes
+    mean = pd.Series(np.concatenate(values)).groupby(key, sort=False).mean()
+    del key, values
+    pair = mean.index.to_numpy()
+    agg = pd.DataFrame({"fp_id": pd.Series(fp_codes.names()[pair // n_b]).astype(str),
+                        "bssid": pd.Series(bssid_codes.names()[pair % n_b]).astype(str),
+                        "rss_dbm": mean.to_numpy(float)})
+    del mean, pair
     dsio.release_arrow_memory()          # what the file's read kept in Arrow's pool
     return FingerprintSet(meta, agg)
+
+
+class _Codes:
+    """Integer codes of strings in the order of their first appearance, kept across batches
+    (:func:`read_test`): each distinct string once, instead of one per reading."""
+
+    def __init__(self, normalise: Callable[[str], str] | None = None) -> None:
+        self._code: dict[str, int] = {}
+        self._names: list[str] = []
+        self._normalise = normalise
+
+    def __len__(self) -> int:
+        return len(self._names)
+
+    def add(self, values: pd.Series) -> np.ndarray:
+        """The codes (int32) of ``values`` (as strings, normalised), new strings coded
+        after those already seen."""
+        first, uniq = pd.factorize(values.astype(str), sort=False)
+        out = np.empty(len(uniq), np.int32)
+        for i, v in enumerate(uniq):
+            name = self._normalise(v) if self._normalise else v
+            code = self._code.get(name)
+            if code is None:
+                code = self._code[name] = len(self._names)
+                self._names.append(name)
+            out[i] = code
+        return out[first]
+
+    def names(self) -> np.ndarray:
+        """The strings by code (object array)."""
+        return np.array(self._names, dtype=object)
+
+
+def _test_files(path: Path) -> tuple[list, list[str]]:
+    """The test file's parquet files (``[(path, {partition column: value})]``, in the order
+    ``pandas.read_parquet`` reads them) and its column names."""
+    import pyarrow.dataset as pads
+    import pyarrow.parquet as pq
+    try:
+        if not path.is_dir():
+            return [(path, {})], pq.read_schema(path).names
+        ds = pads.dataset(path, format="parquet", partitioning="hive")
+        files = [(Path(f.path), pads.get_partition_keys(f.partition_expression))
+                 for f in ds.get_fragments()]
+        return files, ds.schema.names
+    except Exception as e:  # noqa: BLE001 - pyarrow raises many kinds
+        raise LocalizeError(f"{path}: not a readable parquet file ({e})") from None
+
+
+def _test_batches(path: Path, files: list):
+    """The rows of ``files`` (:func:`_test_files`) as pandas frames of at most
+    :data:`TEST_BATCH_ROWS` rows, in order, each decoded as it is needed (one file, one
+    batch at a time, without Arrow's threads)."""
+    import pyarrow.parquet as pq
+    for file, keys in files:
+        try:
+            pf = pq.ParquetFile(file, pre_buffer=False)
+            batches = pf.iter_batches(batch_size=TEST_BATCH_ROWS, use_threads=False)
+            for batch in batches:
+                df = batch.to_pandas(split_blocks=True)
+                for col, value in keys.items():
+                    df[col] = value
+                yield df
+        except LocalizeError:
+            raise
+        except Exception as e:  # noqa: BLE001 - pyarrow raises many kinds
+            where = path if file == path else f"{path} ({file.name})"
+            raise LocalizeError(f"{where}: not a readable parquet file ({e})") from None

@@ -76,7 +76,8 @@ def localize(test: str | os.PathLike, *, train: str | os.PathLike | None = None,
     ``calibration`` (``"device"`` or ``"fingerprint"``; None: the model's own, ``"device"`` for
     a new one) chooses how the GP's device transform is shared. ``engine`` (an open
     :class:`~fpkit.engine.Engine` or a name, :func:`fpkit.engine.open_engine`) says where the
-    floors are fitted and located (the same predictions on any engine).
+    floors are fitted and located (the same predictions on any engine). ``test`` is read
+    before the fit, so that a file that cannot be read is refused before the work.
     """
     if model is None and train is None:
         raise LocalizeError("give a training dataset (--train) or a fitted model (--model)")
@@ -99,6 +100,7 @@ def _localize(test, train, model, out, *, spec, method, calibrate, calibration, 
     import time
     t0 = time.perf_counter()
     ts = floor_dir = None
+    t_read = 0.0
     if model is not None:
         if not spec.saves_models:
             raise LocalizeError(f"--model holds a saved model; --method {method} keeps none, "
@@ -106,7 +108,9 @@ def _localize(test, train, model, out, *, spec, method, calibrate, calibration, 
         # the test file first: when it names every fingerprint's building, only those
         # buildings' floors are read from the model file
         from fpkit.localize.model_file import header_buildings, read_header
+        t_read = time.perf_counter()
         ts = read_test(test, header_buildings(read_header(model)))
+        t_read = time.perf_counter() - t_read
         named = ts.meta["building_id"]          # None where the test file names no building
         need = None if named.isna().any() else set(named.astype(str))
         loc = spec.cls.load(model, buildings=need)
@@ -114,6 +118,11 @@ def _localize(test, train, model, out, *, spec, method, calibrate, calibration, 
     else:
         # the readings left in the dataset: each fit unit reads its own floor's
         tr, buildings = load_training(train, valid_only=valid_only, readings="auto")
+        # the test file before the fit: a file that cannot be read is refused at once, not
+        # after minutes of fitting (its time counted in predict's)
+        t_read = time.perf_counter()
+        ts = read_test(test, buildings)
+        t_read = time.perf_counter() - t_read
         floor_dir = _floor_dir(spec, engine, save_model, out)
         fit_kw = {} if floor_dir is None else {"floor_dir": floor_dir.path}
         try:
@@ -125,8 +134,8 @@ def _localize(test, train, model, out, *, spec, method, calibrate, calibration, 
             raise
         del tr                   # the model keeps what it needs; predict runs without it
     try:
-        return _predict_and_write(loc, ts, test, buildings, out, t0, spec=spec, method=method,
-                                  calibrate=calibrate, calibration=calibration,
+        return _predict_and_write(loc, ts, test, buildings, out, t0, t_read, spec=spec,
+                                  method=method, calibrate=calibrate, calibration=calibration,
                                   save_model=save_model, overwrite=overwrite, figure=figure,
                                   progress=progress, engine=engine)
     finally:
@@ -171,7 +180,7 @@ def _floor_dir(spec, engine, save_model, out) -> _FloorDir | None:
     return _FloorDir(Path(tempfile.mkdtemp(prefix=".fpkit-floors-", dir=where)), None)
 
 
-def _predict_and_write(loc, ts, test, buildings, out, t0, *, spec, method, calibrate,
+def _predict_and_write(loc, ts, test, buildings, out, t0, t_read, *, spec, method, calibrate,
                        calibration, save_model, overwrite, figure, progress,
                        engine) -> LocalizeResult:
     import time
@@ -202,4 +211,5 @@ def _predict_and_write(loc, ts, test, buildings, out, t0, *, spec, method, calib
             uncal = " (uncal.)" if cal is not None and not cal.enabled else ""
             plotting.save(plotting.error_cdf_plot({f"{method}{uncal}":
                                                    pred["error_m"].to_numpy()}), fig)
-    return LocalizeResult(pred, outp, fig, table, {"fit": t1 - t0, "predict": t2 - t1}, name)
+    return LocalizeResult(pred, outp, fig, table, {"fit": t1 - t0 - t_read,
+                                                     "predict": t2 - t1 + t_read}, name)

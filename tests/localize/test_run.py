@@ -43,6 +43,90 @@ def test_read_test_errors(tmp_path):
     assert t.meta["building_id"].isna().all() and np.isnan(t.meta.at[0, "x_m"])
 
 
+def _expected(df):
+    """What read_test gives, computed on the whole frame at once: readings averaged per
+    (fingerprint, lower-case BSSID) in the order of their first reading, and each
+    fingerprint's first non-null building and position."""
+    df = df.assign(bssid=df["bssid"].str.lower())
+    rss = df.groupby(["fp_id", "bssid"], sort=False)["rss_dbm"].mean().reset_index()
+    first = df.groupby("fp_id", sort=False)[["building_id", "x_m"]].first()
+    return rss, first
+
+
+@pytest.mark.parametrize("batch", [1, 3, 4, 10_000])
+def test_read_test_in_batches_gives_the_whole_files_answer(tmp_path, monkeypatch, batch):
+    import fpkit.localize.data as data
+    monkeypatch.setattr(data, "TEST_BATCH_ROWS", batch)
+    # fingerprints interleaved and spanning batches, a BSSID repeated in another batch and
+    # case, the building and truth only on a later row of the fingerprint
+    df = pd.DataFrame({
+        "fp_id": ["b", "a", "a", "b", "c", "a", "b", "c", "a"],
+        "bssid": ["X", "x", "y", "y", "z", "X", "x", "x", "z"],
+        "rss_dbm": [-50, -60, -70, -40, -80, -62, -52, -90, -75],
+        "building_id": [None, "B1", None, "B2", None, None, None, "B1", None],
+        "x_m": [np.nan, 1.0, 2.0, 3.0, np.nan, 4.0, np.nan, 5.0, 6.0]})
+    t = read_test(_test_file(tmp_path, df))
+    rss, first = _expected(df)
+    pd.testing.assert_frame_equal(t.rss.reset_index(drop=True), rss, check_dtype=False)
+    assert t.meta["fp_id"].tolist() == ["b", "a", "c"]
+    assert t.meta["building_id"].tolist() == first["building_id"].tolist() == ["B2", "B1", "B1"]
+    assert t.meta["x_m"].tolist() == [3.0, 1.0, 5.0]
+    assert t.rss.set_index(["fp_id", "bssid"]).at[("b", "x"), "rss_dbm"] == -51
+
+
+@pytest.mark.parametrize("batch", [2, 10_000])
+def test_read_test_names_the_bad_rows_of_the_whole_file(tmp_path, monkeypatch, batch):
+    import fpkit.localize.data as data
+    monkeypatch.setattr(data, "TEST_BATCH_ROWS", batch)
+    df = pd.DataFrame({"fp_id": list("aaaaaa"), "bssid": list("uvwxyz"),
+                       "rss_dbm": ["-50", "-60", "loud", "-70", "-80", "nan"]})
+    with pytest.raises(LocalizeError, match=r"not a finite number in 2 row\(s\), e.g. rows "
+                                            r"\[2, 5\]"):
+        read_test(_test_file(tmp_path, df))
+    df["rss_dbm"] = [-50, -60, 5, -70, -300, -80]
+    with pytest.raises(LocalizeError, match=r"outside \[.*\] dBm.* in 2 row\(s\), e.g. rows "
+                                            r"\[2, 4\] \(values \[5(\.0)?, -300(\.0)?\]\)"):
+        read_test(_test_file(tmp_path, df))
+    df["rss_dbm"] = ["x"] * 6
+    with pytest.raises(LocalizeError, match="rss_dbm has no numeric value"):
+        read_test(_test_file(tmp_path, df))
+
+
+def test_read_test_reads_a_folder_and_its_partitions(tmp_path):
+    df = pd.DataFrame({"fp_id": ["a", "a", "b", "c"], "bssid": ["x", "y", "x", "z"],
+                       "rss_dbm": [-50.0, -60.0, -70.0, -80.0],
+                       "building_id": ["B1", "B1", "B1", "B2"]})
+    flat = tmp_path / "flat"
+    flat.mkdir()
+    df.iloc[:2].to_parquet(flat / "part-0.parquet")
+    df.iloc[2:].to_parquet(flat / "part-1.parquet")
+    hive = tmp_path / "hive"
+    df.to_parquet(hive, partition_cols=["building_id"])
+    whole = read_test(_test_file(tmp_path, df))
+    for folder in (flat, hive):
+        t = read_test(folder)
+        pd.testing.assert_frame_equal(t.rss.reset_index(drop=True),
+                                      whole.rss.reset_index(drop=True))
+        assert t.meta["building_id"].tolist() == ["B1", "B1", "B2"]
+        assert t.meta["fp_id"].tolist() == ["a", "b", "c"]
+    (flat / "part-2.parquet").write_text("not parquet")
+    with pytest.raises(LocalizeError, match="not a readable parquet"):
+        read_test(flat)
+
+
+def test_a_bad_test_file_is_refused_before_the_fit(demo_dataset, tmp_path, monkeypatch):
+    from fpkit.localize import blend
+
+    def no_fit(*args, **kwargs):
+        raise AssertionError("the fit ran before the test file was read")
+    monkeypatch.setattr(blend.BlendLocalizer, "fit", no_fit)
+    bad = _test_file(tmp_path, pd.DataFrame({"fp_id": ["a"], "bssid": ["x"],
+                                             "rss_dbm": [-500]}))
+    with pytest.raises(LocalizeError, match="outside"):
+        localize(bad, train=demo_dataset.ds, out=tmp_path / "p.parquet")
+    assert not (tmp_path / "p.parquet").exists()
+
+
 @pytest.mark.slow
 def test_demo_localization_calibrated_beats_uncalibrated(demo_dataset, tmp_path):
     ds, test = demo_dataset.ds, demo_dataset.test
