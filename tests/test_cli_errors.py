@@ -58,6 +58,10 @@ CASES = [
      ["localize", str(DEMO / "test.parquet"), "--model", "{tmp}/none.npz", "--out",
       "{tmp}/p.parquet"],
      2, r"none.npz: no such model file$"),
+    ("localize: a test file with a reading no phone reports, refused before the fit",
+     ["localize", "{tmp}/loud.parquet", "--train", "{ds}", "--out", "{tmp}/p.parquet"],
+     2, r"loud.parquet: rss_dbm outside \[-120, 0\] dBm, which no phone reports, in 1 "
+        r"row\(s\), e.g. rows \[1\] \(values \[5\]\)$"),
     ("localize: --seed not a number",
      ["localize", str(DEMO / "test.parquet"), "--train", "{ds}", "--seed", "abc"],
      2, r"^fpkit localize: error: argument --seed: invalid int value: 'abc' \(see fpkit "
@@ -147,13 +151,15 @@ def test_bad_input_exit_status_and_message(case, argv, status, pattern, demo_dat
     (tmp_path / "table.csv").write_text("x_m,y_m\n1,2\n")
     _earlier_outputs(tmp_path)
     (tmp_path / "graph.json").write_text(json.dumps(GRAPH))
+    pd.DataFrame({"fp_id": ["a", "a"], "bssid": ["x", "y"],
+                  "rss_dbm": [-50, 5]}).to_parquet(tmp_path / "loud.parquet")
     args = [a.format(ds=demo_dataset.ds, raw=raw_dataset, bad=bad_dataset, tmp=tmp_path)
             for a in argv]
     assert _status(args) == status, case
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and re.search(pattern, err[0]), err
     assert not (tmp_path / "r").exists() and not (tmp_path / "plan").exists()
-    assert not (tmp_path / "new").exists()
+    assert not (tmp_path / "new").exists() and not (tmp_path / "p.parquet").exists()
 
 
 @pytest.mark.slow
