@@ -489,12 +489,17 @@ def _test_files(path: Path) -> tuple[list, list[str]]:
     try:
         if not path.is_dir():
             return [(path, {})], pq.read_schema(path).names
+    except Exception as e:  # noqa: BLE001 - pyarrow raises many kinds
+        raise LocalizeError(f"{path}: not a readable parquet file ({e})") from None
+    try:
         ds = pads.dataset(path, format="parquet", partitioning="hive")
         files = [(Path(f.path), pads.get_partition_keys(f.partition_expression))
                  for f in ds.get_fragments()]
-        return files, ds.schema.names
     except Exception as e:  # noqa: BLE001 - pyarrow raises many kinds
         raise LocalizeError(f"{path}: not a readable parquet file ({e})") from None
+    if not files:
+        raise LocalizeError(f"{path}: a folder without parquet files")
+    return files, ds.schema.names
 
 
 def _test_batches(path: Path, files: list):

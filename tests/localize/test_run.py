@@ -109,6 +109,9 @@ def test_read_test_reads_a_folder_and_its_partitions(tmp_path):
                                       whole.rss.reset_index(drop=True))
         assert t.meta["building_id"].tolist() == ["B1", "B1", "B2"]
         assert t.meta["fp_id"].tolist() == ["a", "b", "c"]
+    (tmp_path / "none").mkdir()
+    with pytest.raises(LocalizeError, match="none: a folder without parquet files"):
+        read_test(tmp_path / "none")
     (flat / "part-2.parquet").write_text("not parquet")
     with pytest.raises(LocalizeError, match="not a readable parquet"):
         read_test(flat)
