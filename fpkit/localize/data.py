@@ -414,10 +414,10 @@ def read_test(path: str | os.PathLike, buildings: dict[str, Building] | None = N
                             f"(values {out_values[:5]})")
     # a fingerprint's rows may span batches: its first values across them, in the order of
     # the fingerprints' first appearance (= their codes)
-    first = pd.concat(firsts).groupby(level=0, sort=True).first() if len(firsts) > 1 \
-        else firsts[0].sort_index()
+    first = pd.concat(firsts).groupby(level=0, sort=True).first()
     del firsts
-    meta = pd.DataFrame({"fp_id": fp_codes.names()})
+    fp_names = fp_codes.names()
+    meta = pd.DataFrame({"fp_id": fp_names})
     for col, _dtype in (("building_id", object), ("device_model", object)):
         meta[col] = first[col].astype(object).where(first[col].notna(), None).to_numpy() \
             if col in first else None
@@ -442,7 +442,7 @@ def read_test(path: str | os.PathLike, buildings: dict[str, Building] | None = N
     mean = pd.Series(np.concatenate(values)).groupby(key, sort=False).mean()
     del key, values
     pair = mean.index.to_numpy()
-    agg = pd.DataFrame({"fp_id": pd.Series(fp_codes.names()[pair // n_b]).astype(str),
+    agg = pd.DataFrame({"fp_id": pd.Series(fp_names[pair // n_b]).astype(str),
                         "bssid": pd.Series(bssid_codes.names()[pair % n_b]).astype(str),
                         "rss_dbm": mean.to_numpy(float)})
     del mean, pair
@@ -489,9 +489,6 @@ def _test_files(path: Path) -> tuple[list, list[str]]:
     try:
         if not path.is_dir():
             return [(path, {})], pq.read_schema(path).names
-    except Exception as e:  # noqa: BLE001 - pyarrow raises many kinds
-        raise LocalizeError(f"{path}: not a readable parquet file ({e})") from None
-    try:
         ds = pads.dataset(path, format="parquet", partitioning="hive")
         files = [(Path(f.path), pads.get_partition_keys(f.partition_expression))
                  for f in ds.get_fragments()]
@@ -516,8 +513,6 @@ def _test_batches(path: Path, files: list):
                 for col, value in keys.items():
                     df[col] = value
                 yield df
-        except LocalizeError:
-            raise
         except Exception as e:  # noqa: BLE001 - pyarrow raises many kinds
             where = path if file == path else f"{path} ({file.name})"
             raise LocalizeError(f"{where}: not a readable parquet file ({e})") from None

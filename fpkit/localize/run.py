@@ -10,7 +10,7 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from fpkit.localize.data import LocalizeError, load_training, read_test
+from fpkit.localize.data import FingerprintSet, LocalizeError, load_training, read_test
 from fpkit.localize.evaluate import error_table, format_error_table, summarize
 from fpkit.localize.methods import DEFAULT, LOCALIZERS, WARM_UP, localizer
 from fpkit.localize.model_file import check_model_target
@@ -99,8 +99,7 @@ def _localize(test, train, model, out, *, spec, method, calibrate, calibration, 
               overwrite, figure, valid_only, seed, progress, engine) -> LocalizeResult:
     import time
     t0 = time.perf_counter()
-    ts = floor_dir = None
-    t_read = 0.0
+    floor_dir = None
     if model is not None:
         if not spec.saves_models:
             raise LocalizeError(f"--model holds a saved model; --method {method} keeps none, "
@@ -108,9 +107,7 @@ def _localize(test, train, model, out, *, spec, method, calibrate, calibration, 
         # the test file first: when it names every fingerprint's building, only those
         # buildings' floors are read from the model file
         from fpkit.localize.model_file import header_buildings, read_header
-        t_read = time.perf_counter()
-        ts = read_test(test, header_buildings(read_header(model)))
-        t_read = time.perf_counter() - t_read
+        ts, t_read = _read_test_timed(test, header_buildings(read_header(model)))
         named = ts.meta["building_id"]          # None where the test file names no building
         need = None if named.isna().any() else set(named.astype(str))
         loc = spec.cls.load(model, buildings=need)
@@ -120,9 +117,7 @@ def _localize(test, train, model, out, *, spec, method, calibrate, calibration, 
         tr, buildings = load_training(train, valid_only=valid_only, readings="auto")
         # the test file before the fit: a file that cannot be read is refused at once, not
         # after minutes of fitting (its time counted in predict's)
-        t_read = time.perf_counter()
-        ts = read_test(test, buildings)
-        t_read = time.perf_counter() - t_read
+        ts, t_read = _read_test_timed(test, buildings)
         floor_dir = _floor_dir(spec, engine, save_model, out)
         fit_kw = {} if floor_dir is None else {"floor_dir": floor_dir.path}
         try:
@@ -134,13 +129,21 @@ def _localize(test, train, model, out, *, spec, method, calibrate, calibration, 
             raise
         del tr                   # the model keeps what it needs; predict runs without it
     try:
-        return _predict_and_write(loc, ts, test, buildings, out, t0, t_read, spec=spec,
+        return _predict_and_write(loc, ts, out, t0, t_read, spec=spec,
                                   method=method, calibrate=calibrate, calibration=calibration,
                                   save_model=save_model, overwrite=overwrite, figure=figure,
                                   progress=progress, engine=engine)
     finally:
         if floor_dir is not None:
             floor_dir.clean()
+
+
+def _read_test_timed(test, buildings) -> tuple[FingerprintSet, float]:
+    """:func:`read_test`, and the seconds it took (counted in predict's)."""
+    import time
+    t = time.perf_counter()
+    ts = read_test(test, buildings)
+    return ts, time.perf_counter() - t
 
 
 @dataclass
@@ -180,7 +183,7 @@ def _floor_dir(spec, engine, save_model, out) -> _FloorDir | None:
     return _FloorDir(Path(tempfile.mkdtemp(prefix=".fpkit-floors-", dir=where)), None)
 
 
-def _predict_and_write(loc, ts, test, buildings, out, t0, t_read, *, spec, method, calibrate,
+def _predict_and_write(loc, ts, out, t0, t_read, *, spec, method, calibrate,
                        calibration, save_model, overwrite, figure, progress,
                        engine) -> LocalizeResult:
     import time
@@ -188,7 +191,6 @@ def _predict_and_write(loc, ts, test, buildings, out, t0, t_read, *, spec, metho
         # prediction-time settings: the same for a fitted and a loaded model
         loc.calibrated(calibrate, calibration)
     t1 = time.perf_counter()
-    ts = read_test(test, buildings) if ts is None else ts
     pred = loc.predict(ts, progress=progress, engine=engine)
     if "device_model" in ts.meta:
         pred["device_model"] = ts.meta["device_model"].to_numpy()
